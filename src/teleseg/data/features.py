@@ -1,0 +1,55 @@
+"""Features of eq. (1): position, velocity and acceleration by differentiation.
+
+Velocity is ``np.gradient(pos, dt)`` along time (central differences, one-sided at the ends),
+the same rule the 2Dletters files used for their ``vel`` and ``acc`` fields, so features computed
+here from their positions equal theirs at ``dt = 0.01 s``. Units: cm, cm/s, cm/s².
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+KINDS = ("pos", "vel", "acc")
+
+
+def derivatives(pos: np.ndarray, dt: float, order: int = 2, axis: int = -2) -> list[np.ndarray]:
+    """``[pos, vel, acc, ...]`` up to ``order`` derivatives along the time ``axis``."""
+    if order < 0:
+        raise ValueError(f"order must be >= 0, got {order}")
+    out = [np.asarray(pos, dtype=float)]
+    for _ in range(order):
+        if out[-1].shape[axis] < 2:
+            raise ValueError("need at least 2 samples to differentiate")
+        out.append(np.gradient(out[-1], dt, axis=axis))
+    return out
+
+
+def features(pos: np.ndarray, dt: float, kinds: Sequence[str] = ("pos", "vel")) -> np.ndarray:
+    """Stack the requested ``kinds`` of eq. (1) along the last axis.
+
+    Parameters
+    ----------
+    pos : array, shape (..., n_samples, n_dims)
+    dt : float, seconds
+    kinds : subset of ``("pos", "vel", "acc")`` in any order
+
+    Returns
+    -------
+    xi : array, shape (..., n_samples, n_dims * len(kinds))
+    """
+    kinds = tuple(kinds)
+    unknown = [k for k in kinds if k not in KINDS]
+    if unknown or not kinds:
+        raise ValueError(f"feature kinds must be a non-empty subset of {KINDS}, got {kinds}")
+    order = max(KINDS.index(k) for k in kinds)
+    ders = derivatives(pos, dt, order)
+    return np.concatenate([ders[KINDS.index(k)] for k in kinds], axis=-1)
+
+
+def feature_names(kinds: Sequence[str], n_dims: int = 2) -> list[str]:
+    """Column names, e.g. ``['x', 'y', 'vx', 'vy']``."""
+    axes = "xyz"[:n_dims] if n_dims <= 3 else [f"q{i}" for i in range(n_dims)]
+    prefix = {"pos": "", "vel": "v", "acc": "a"}
+    return [prefix[k] + a for k in kinds for a in axes]

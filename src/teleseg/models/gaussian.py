@@ -1,0 +1,93 @@
+"""Multivariate normal densities, batched, and covariance hygiene.
+
+The one seam for emissions (hmmlearn's ``_compute_log_likelihood``): every model here turns
+samples into a ``(..., n_samples, n_states)`` array of log-densities with :func:`log_mvn`, and the
+inference cores in :mod:`teleseg.models.hmm` and :mod:`teleseg.models.hsmm` take only that array.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+LOG_2PI = float(np.log(2.0 * np.pi))
+
+
+class CovarianceError(ValueError):
+    """A covariance matrix that is not symmetric positive definite."""
+
+
+def precision_cholesky(covs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Factor covariances for fast log-densities.
+
+    Parameters
+    ----------
+    covs : array, shape (..., n_states, n_features, n_features)
+
+    Returns
+    -------
+    inv_chol : array, same shape
+        ``inv(L)`` where ``covs = L @ L.T``; ``maha = ||inv_chol @ (x - mu)||²``.
+    log_det : array, shape (..., n_states)
+        ``log |covs|``.
+    """
+    try:
+        chol = np.linalg.cholesky(covs)
+    except np.linalg.LinAlgError as exc:
+        raise CovarianceError("covariance is not positive definite") from exc
+    d = covs.shape[-1]
+    eye = np.broadcast_to(np.eye(d), covs.shape)
+    inv_chol = np.linalg.solve(chol, eye)
+    log_det = 2.0 * np.log(np.diagonal(chol, axis1=-2, axis2=-1)).sum(-1)
+    return inv_chol, log_det
+
+
+def log_mvn(x: np.ndarray, means: np.ndarray, covs: np.ndarray | None = None,
+            factors: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+    """Log-density of every sample under every Gaussian.
+
+    Parameters
+    ----------
+    x : array, shape (..., n_samples, n_features)
+        Leading axes broadcast against the leading axes of ``means`` (e.g. one model per letter:
+        ``x`` of shape (n_letters, n_seqs, n_samples, n_features) with ``means`` of shape
+        (n_letters, 1, n_states, n_features)).
+    means : array, shape (..., n_states, n_features)
+    covs : array, shape (..., n_states, n_features, n_features), optional if ``factors`` given
+    factors : output of :func:`precision_cholesky`, to reuse across calls
+
+    Returns
+    -------
+    log_prob : array, shape (..., n_samples, n_states)
+    """
+    if factors is None:
+        factors = precision_cholesky(covs)
+    inv_chol, log_det = factors
+    d = means.shape[-1]
+    # diff: (..., n_samples, n_states, n_features)
+    diff = x[..., :, None, :] - means[..., None, :, :]
+    y = np.einsum("...kij,...kj->...ki", inv_chol[..., None, :, :, :], diff)
+    maha = np.einsum("...i,...i->...", y, y)
+    return -0.5 * (maha + d * LOG_2PI + log_det[..., None, :])
+
+
+def regularize(covs: np.ndarray, reg: np.ndarray | float) -> np.ndarray:
+    """Symmetrize and add ``reg`` (scalar or per-feature vector) to the diagonal."""
+    covs = 0.5 * (covs + np.swapaxes(covs, -1, -2))
+    d = covs.shape[-1]
+    return covs + np.eye(d) * np.broadcast_to(np.asarray(reg, dtype=float), (d,))
+
+
+def check_covariances(covs: np.ndarray, name: str = "covariances") -> None:
+    """Raise :class:`CovarianceError` unless every matrix is finite, symmetric and PD."""
+    covs = np.asarray(covs)
+    if covs.ndim < 2 or covs.shape[-1] != covs.shape[-2]:
+        raise CovarianceError(f"{name}: expected (..., d, d) matrices, got shape {covs.shape}")
+    if not np.all(np.isfinite(covs)):
+        raise CovarianceError(f"{name}: contains NaN or inf")
+    scale = np.maximum(np.abs(covs).max(axis=(-1, -2), keepdims=True), 1e-300)
+    if np.any(np.abs(covs - np.swapaxes(covs, -1, -2)) > 1e-8 * scale):
+        raise CovarianceError(f"{name}: not symmetric")
+    try:
+        np.linalg.cholesky(covs)
+    except np.linalg.LinAlgError as exc:
+        raise CovarianceError(f"{name}: not positive definite") from exc

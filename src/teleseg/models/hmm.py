@@ -1,0 +1,461 @@
+"""Hidden Markov models with Gaussian emissions: pure inference functions and Baum–Welch.
+
+Inference (eq. 10–11) is written, as in dynamax, as functions of
+``(initial_probs, transition_matrix, log_likelihoods)`` that return small NamedTuples; they know
+nothing of letters, files or clocks. Every array may carry leading batch axes (one model per
+letter, one sequence per demonstration) that broadcast, so the Cloud trains all 26 letters in one
+pass and the Remote filters all 26 at once.
+
+All recursions run on log-probabilities shifted by their running maximum, so an observation far
+from every reachable state (a wrong letter's model, a noisy sample) neither underflows nor yields
+NaN: the result is a very small but exact log-likelihood.
+
+Shapes: ``K`` states, ``T`` samples, ``D`` features, ``...`` batch axes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import NamedTuple
+
+import numpy as np
+
+from .gaussian import log_mvn, precision_cholesky
+
+TOPOLOGIES = ("left-to-right", "ergodic")
+
+
+# --------------------------------------------------------------------------------------------
+# Inference core
+# --------------------------------------------------------------------------------------------
+class FilterResult(NamedTuple):
+    marginal_loglik: np.ndarray
+    """(...,) log p(x_1..T)."""
+    filtered_probs: np.ndarray
+    """(..., T, K) p(z_t | x_1..t), eq. (10)."""
+    log_norms: np.ndarray
+    """(..., T) log p(x_t | x_1..t-1); their cumulative sum is the prefix log-likelihood."""
+
+
+class PosteriorResult(NamedTuple):
+    marginal_loglik: np.ndarray
+    """(...,) log p(x_1..T)."""
+    smoothed_probs: np.ndarray
+    """(..., T, K) p(z_t | x_1..T)."""
+    transition_counts: np.ndarray
+    """(..., K, K) sum_t p(z_t = i, z_t+1 = j | x_1..T)."""
+
+
+def predict(probs: np.ndarray, transition_matrix: np.ndarray) -> np.ndarray:
+    """Push state probabilities ``(..., K)`` one step through the transitions."""
+    return np.matmul(probs[..., None, :], transition_matrix)[..., 0, :]
+
+
+def condition_on(probs: np.ndarray, log_lik: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Multiply in one sample's likelihood and renormalize.
+
+    Parameters
+    ----------
+    probs : array, shape (..., K)
+        Predicted state probabilities p(z_t | x_1..t-1).
+    log_lik : array, shape (..., K)
+        log p(x_t | z_t = k).
+
+    Returns
+    -------
+    filtered : array, shape (..., K)
+        p(z_t | x_1..t).
+    log_norm : array, shape (...)
+        log p(x_t | x_1..t-1).
+    """
+    with np.errstate(divide="ignore"):
+        lp = np.log(probs) + log_lik
+    m = lp.max(-1, keepdims=True)
+    p = np.exp(lp - m)
+    s = p.sum(-1, keepdims=True)
+    return p / s, (np.log(s) + m)[..., 0]
+
+
+def forward_filter(initial_probs: np.ndarray, transition_matrix: np.ndarray,
+                   log_likelihoods: np.ndarray) -> FilterResult:
+    """Forward filtering (eq. 10–11), one :func:`predict` / :func:`condition_on` per sample."""
+    T = log_likelihoods.shape[-2]
+    filtered = np.empty(np.broadcast_shapes(log_likelihoods.shape,
+                                            np.shape(initial_probs)[:-1] + (1, 1)))
+    norms = np.empty(filtered.shape[:-1])
+    probs = np.broadcast_to(initial_probs, filtered.shape[:-2] + filtered.shape[-1:])
+    for t in range(T):
+        if t:
+            probs = predict(probs, transition_matrix)
+        probs, norms[..., t] = condition_on(probs, log_likelihoods[..., t, :])
+        filtered[..., t, :] = probs
+    return FilterResult(norms.sum(-1), filtered, norms)
+
+
+def _log_forward(initial_probs, transition_matrix, log_likelihoods):
+    """Unnormalized log alpha, shape (..., T, K), via max-shifted products."""
+    T = log_likelihoods.shape[-2]
+    shape = np.broadcast_shapes(log_likelihoods.shape, np.shape(initial_probs)[:-1] + (1, 1))
+    la = np.empty(shape)
+    with np.errstate(divide="ignore"):
+        la[..., 0, :] = np.log(initial_probs) + log_likelihoods[..., 0, :]
+        for t in range(1, T):
+            prev = la[..., t - 1, :]
+            m = prev.max(-1, keepdims=True)
+            q = predict(np.exp(prev - m), transition_matrix)
+            la[..., t, :] = np.log(q) + m + log_likelihoods[..., t, :]
+    return la
+
+
+def _log_backward(transition_matrix, log_likelihoods, shape):
+    T = shape[-2]
+    lb = np.zeros(shape)
+    at = np.swapaxes(transition_matrix, -1, -2)
+    with np.errstate(divide="ignore"):
+        for t in range(T - 2, -1, -1):
+            v = log_likelihoods[..., t + 1, :] + lb[..., t + 1, :]
+            m = v.max(-1, keepdims=True)
+            lb[..., t, :] = np.log(predict(np.exp(v - m), at)) + m
+    return lb
+
+
+def _logsumexp(a, axis):
+    m = np.max(a, axis=axis, keepdims=True)
+    m = np.where(np.isfinite(m), m, 0.0)
+    return (np.log(np.sum(np.exp(a - m), axis=axis, keepdims=True)) + m).squeeze(axis)
+
+
+def forward_backward(initial_probs: np.ndarray, transition_matrix: np.ndarray,
+                     log_likelihoods: np.ndarray) -> PosteriorResult:
+    """Smoothed state posteriors and expected transition counts (the E-step)."""
+    la = _log_forward(initial_probs, transition_matrix, log_likelihoods)
+    lb = _log_backward(transition_matrix, log_likelihoods, la.shape)
+    loglik = _logsumexp(la[..., -1, :], -1)
+    gamma = np.exp(la + lb - loglik[..., None, None])
+    # xi_t(i, j) = alpha_t(i) A_ij b_j(x_t+1) beta_t+1(j) / p(x); shifted per t for stability
+    a = la[..., :-1, :]
+    w = log_likelihoods[..., 1:, :] + lb[..., 1:, :]
+    am = a.max(-1, keepdims=True)
+    wm = w.max(-1, keepdims=True)
+    am = np.where(np.isfinite(am), am, 0.0)
+    wm = np.where(np.isfinite(wm), wm, 0.0)
+    scale = np.exp(am + wm - loglik[..., None, None])  # (..., T-1, 1)
+    counts = np.einsum("...ti,...tj->...ij", np.exp(a - am) * scale, np.exp(w - wm))
+    counts = counts * transition_matrix
+    return PosteriorResult(loglik, gamma, counts)
+
+
+def viterbi(initial_probs: np.ndarray, transition_matrix: np.ndarray,
+            log_likelihoods: np.ndarray) -> np.ndarray:
+    """Most likely state sequence, shape (..., T), int."""
+    T = log_likelihoods.shape[-2]
+    with np.errstate(divide="ignore"):
+        log_a = np.log(transition_matrix)
+        delta = np.log(initial_probs) + log_likelihoods[..., 0, :]
+    shape = np.broadcast_shapes(log_likelihoods.shape, np.shape(initial_probs)[:-1] + (1, 1))
+    back = np.zeros(shape, dtype=np.intp)
+    delta = np.broadcast_to(delta, shape[:-2] + shape[-1:])
+    for t in range(1, T):
+        scores = delta[..., :, None] + log_a  # (..., i, j)
+        back[..., t, :] = scores.argmax(-2)
+        delta = np.take_along_axis(scores, back[..., t, None, :], -2)[..., 0, :]
+        delta = delta + log_likelihoods[..., t, :]
+    states = np.empty(shape[:-1], dtype=np.intp)
+    states[..., -1] = delta.argmax(-1)
+    for t in range(T - 1, 0, -1):
+        states[..., t - 1] = np.take_along_axis(back[..., t, :], states[..., t, None], -1)[..., 0]
+    return states
+
+
+# --------------------------------------------------------------------------------------------
+# Parameters, initialisation, Baum–Welch
+# --------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class HMMParams:
+    """Parameters of one (or a batch of) Gaussian HMMs.
+
+    Attributes
+    ----------
+    initial_probs : array, shape (..., K)
+    transition_matrix : array, shape (..., K, K), rows sum to 1
+    means : array, shape (..., K, D)
+    covs : array, shape (..., K, D, D)
+    """
+
+    initial_probs: np.ndarray
+    transition_matrix: np.ndarray
+    means: np.ndarray
+    covs: np.ndarray
+
+    @property
+    def n_states(self) -> int:
+        return self.means.shape[-2]
+
+    def log_likelihoods(self, x: np.ndarray) -> np.ndarray:
+        """Emission log-densities, shape (..., T, K), for ``x`` of shape (..., T, D)."""
+        return log_mvn(x, self.means, self.covs)
+
+    def __getitem__(self, i) -> HMMParams:
+        return HMMParams(self.initial_probs[i], self.transition_matrix[i], self.means[i],
+                         self.covs[i])
+
+
+def topology_matrix(n_states: int, topology: str, self_prob: float | None = None) -> np.ndarray:
+    """An initial transition matrix; its zeros are kept by Baum–Welch.
+
+    ``left-to-right``: each state stays or moves to the next one; the last is absorbing.
+    ``ergodic``: every transition allowed.
+    """
+    K = n_states
+    if topology == "left-to-right":
+        p = 1.0 - 1.0 / max(K, 2) if self_prob is None else self_prob
+        A = np.eye(K) * p + np.eye(K, k=1) * (1.0 - p)
+        A[-1, -1] = 1.0
+        return A
+    if topology == "ergodic":
+        p = 0.5 if self_prob is None else self_prob
+        off = (1.0 - p) / max(K - 1, 1)
+        return np.full((K, K), off) + np.eye(K) * (p - off)
+    raise ValueError(f"topology must be one of {TOPOLOGIES}, got {topology!r}")
+
+
+def initial_probs_for(n_states: int, topology: str) -> np.ndarray:
+    if topology == "left-to-right":
+        pi = np.zeros(n_states)
+        pi[0] = 1.0
+        return pi
+    return np.full(n_states, 1.0 / n_states)
+
+
+@dataclass(frozen=True)
+class CovariancePrior:
+    """Regularization as a fixed prior, so that EM stays exact and monotone.
+
+    The M-step sets ``cov_k = (S_k + psi) / N_k`` with ``S_k`` the weighted scatter of state k:
+    the exact maximizer of ``Q - 0.5 * sum_k tr(psi inv(cov_k))``. ``psi`` is
+    ``reg * diag(var(X)) * N / K``, so a state that holds its share of the ``N`` training samples
+    gets about ``reg`` times the data variance added to its covariance.
+    """
+
+    psi: np.ndarray  # (..., D, D)
+
+    @classmethod
+    def from_data(cls, x: np.ndarray, weights: np.ndarray, n_states: int, reg: float):
+        """``x`` (M, N, T, D), ``weights`` (M, N) -> prior per model (M, D, D)."""
+        w = weights[..., None, None] * np.ones(x.shape[:-1] + (1,))
+        tot = w.sum((1, 2))
+        mean = (w * x).sum((1, 2)) / tot
+        var = (w * (x - mean[:, None, None]) ** 2).sum((1, 2)) / tot
+        var = np.maximum(var, 1e-12)
+        scale = reg * tot / n_states
+        return cls(np.eye(x.shape[-1]) * (var * scale)[:, :, None])
+
+    def log_prior(self, covs: np.ndarray) -> np.ndarray:
+        """``-0.5 * sum_k tr(psi inv(cov_k))`` per model, shape (M,)."""
+        inv = np.linalg.inv(covs)
+        return -0.5 * np.einsum("mde,mked->m", self.psi, inv)
+
+
+def time_sliced_init(x: np.ndarray, weights: np.ndarray, n_states: int,
+                     prior: CovariancePrior) -> tuple[np.ndarray, np.ndarray]:
+    """Means and covariances from K equal time slices of every sequence (pbdlib's ``kbins``).
+
+    ``x`` (M, N, T, D) -> means (M, K, D), covs (M, K, D, D).
+    """
+    M, N, T, D = x.shape
+    if T < n_states:
+        raise ValueError(f"{T} samples per sequence cannot be split into {n_states} states")
+    edges = np.linspace(0, T, n_states + 1).round().astype(int)
+    resp = np.zeros((T, n_states))
+    for k in range(n_states):
+        resp[edges[k]:edges[k + 1], k] = 1.0
+    gamma = weights[:, :, None, None] * resp  # (M, N, T, K)
+    return _gaussian_m_step(x, gamma, prior)
+
+
+def _gaussian_m_step(x, gamma, prior: CovariancePrior):
+    """Weighted means and prior-regularized covariances. x (M,N,T,D), gamma (M,N,T,K)."""
+    nk = gamma.sum((1, 2))  # (M, K)
+    nk_safe = np.maximum(nk, 1e-10)
+    means = np.einsum("mntk,mntd->mkd", gamma, x) / nk_safe[..., None]
+    diff = x[:, :, :, None, :] - means[:, None, None]  # (M,N,T,K,D)
+    scatter = np.einsum("mntk,mntkd,mntke->mkde", gamma, diff, diff)
+    covs = (scatter + prior.psi[:, None]) / nk_safe[..., None, None]
+    covs = 0.5 * (covs + np.swapaxes(covs, -1, -2))
+    return means, covs
+
+
+@dataclass
+class EMTrace:
+    """What Baum–Welch did, per model."""
+
+    history: list[list[float]] = field(default_factory=list)
+    """Per model, the penalized log-likelihood (log p(X) + log prior) at each iteration."""
+    n_iter: np.ndarray | None = None
+    converged: np.ndarray | None = None
+
+
+def baum_welch(x: np.ndarray, params: HMMParams, weights: np.ndarray | None = None,
+               prior: CovariancePrior | None = None, reg: float = 1e-3, max_iter: int = 50,
+               tol: float = 1e-4, callback=None) -> tuple[HMMParams, EMTrace]:
+    """Baum–Welch for a batch of M independent HMMs, each with N equal-length sequences.
+
+    Parameters
+    ----------
+    x : array, shape (M, N, T, D)
+    params : HMMParams with arrays of shape (M, K, ...)
+    weights : array, shape (M, N), optional
+        1 for a real sequence, 0 for padding (models with fewer sequences than N).
+    prior : CovariancePrior, optional; default built from the data with ``reg``
+    max_iter : int
+    tol : float
+        A model stops when its penalized log-likelihood per sample rises by less than ``tol``.
+    callback : callable(iteration, objective (M,)), optional (progress bars)
+
+    Returns
+    -------
+    params : HMMParams, fitted
+    trace : EMTrace
+
+    Zero transitions of ``params.transition_matrix`` stay zero (a left-to-right model stays
+    left-to-right; cf. hmmlearn#77).
+    """
+    x = np.asarray(x, dtype=float)
+    M, N, T, D = x.shape
+    K = params.n_states
+    weights = np.ones((M, N)) if weights is None else np.asarray(weights, dtype=float)
+    if prior is None:
+        prior = CovariancePrior.from_data(x, weights, K, reg)
+    allowed = params.transition_matrix > 0
+    pi, A, mu, cov = (np.array(a, dtype=float) for a in
+                      (params.initial_probs, params.transition_matrix, params.means, params.covs))
+    n_samples = weights.sum(1) * T
+    active = np.ones(M, dtype=bool)
+    n_iter = np.zeros(M, dtype=int)
+    history: list[list[float]] = [[] for _ in range(M)]
+    for it in range(max_iter + 1):
+        ll = log_mvn(x, mu[:, None], factors=tuple(f[:, None] for f in precision_cholesky(cov)))
+        post = forward_backward(pi[:, None], A[:, None], ll)
+        objective = (weights * post.marginal_loglik).sum(1) + prior.log_prior(cov)
+        for m in np.flatnonzero(active):
+            history[m].append(float(objective[m]))
+            h = history[m]
+            if len(h) > 1 and (h[-1] - h[-2]) < tol * n_samples[m]:
+                active[m] = False
+        if callback is not None:
+            callback(it, objective)
+        if it == max_iter or not active.any():
+            break
+        gamma = post.smoothed_probs * weights[:, :, None, None]
+        counts = (post.transition_counts * weights[:, :, None, None]).sum(1)
+        new_pi = gamma[:, :, 0].sum(1)
+        new_pi /= new_pi.sum(-1, keepdims=True)
+        counts = np.where(allowed, counts, 0.0)
+        rows = counts.sum(-1, keepdims=True)
+        new_A = np.where(rows > 0, counts / np.where(rows > 0, rows, 1.0), A)
+        new_mu, new_cov = _gaussian_m_step(x, gamma, prior)
+        unvisited = gamma.sum((1, 2)) < 1e-10  # keep an unvisited state as it was
+        new_mu = np.where(unvisited[..., None], mu, new_mu)
+        new_cov = np.where(unvisited[..., None, None], cov, new_cov)
+        a = active
+        pi[a], A[a], mu[a], cov[a] = new_pi[a], new_A[a], new_mu[a], new_cov[a]
+        n_iter[a] += 1
+    trace = EMTrace(history, n_iter, ~active)
+    return HMMParams(pi, A, mu, cov), trace
+
+
+# --------------------------------------------------------------------------------------------
+# Estimator (hmmlearn / scikit-learn conventions)
+# --------------------------------------------------------------------------------------------
+def split_sequences(X: np.ndarray, lengths=None) -> list[np.ndarray]:
+    X = np.asarray(X, dtype=float)
+    if X.ndim == 3:
+        return list(X)
+    if X.ndim != 2:
+        raise ValueError(f"X must have shape (n_samples, n_features), got {X.shape}")
+    if lengths is None:
+        return [X]
+    lengths = np.asarray(lengths, dtype=int)
+    if lengths.sum() != len(X) or np.any(lengths < 1):
+        raise ValueError(f"lengths sum to {lengths.sum()}, X has {len(X)} samples")
+    return np.split(X, np.cumsum(lengths)[:-1])
+
+
+def stack_equal(seqs: list[np.ndarray]) -> np.ndarray:
+    lens = {len(s) for s in seqs}
+    if len(lens) != 1:
+        raise ValueError(f"training sequences must have equal lengths (resample them first), "
+                         f"got {sorted(lens)}")
+    return np.stack(seqs)
+
+
+class GaussianHMM:
+    """Gaussian HMM with full covariances, fitted by Baum–Welch.
+
+    Parameters
+    ----------
+    n_states : int
+    topology : ``"left-to-right"`` or ``"ergodic"``
+    reg : float
+        Covariance regularization, relative to the data variance (see :class:`CovariancePrior`).
+    max_iter, tol : EM stopping rule (``tol`` in nats per training sample)
+    """
+
+    def __init__(self, n_states: int = 8, topology: str = "left-to-right", reg: float = 1e-3,
+                 max_iter: int = 50, tol: float = 1e-4):
+        self.n_states = n_states
+        self.topology = topology
+        self.reg = reg
+        self.max_iter = max_iter
+        self.tol = tol
+
+    def fit(self, X, lengths=None) -> GaussianHMM:
+        x = stack_equal(split_sequences(X, lengths))[None]
+        w = np.ones(x.shape[:2])
+        prior = CovariancePrior.from_data(x, w, self.n_states, self.reg)
+        mu, cov = time_sliced_init(x, w, self.n_states, prior)
+        p0 = HMMParams(initial_probs_for(self.n_states, self.topology)[None],
+                       topology_matrix(self.n_states, self.topology)[None], mu, cov)
+        params, trace = baum_welch(x, p0, w, prior, max_iter=self.max_iter, tol=self.tol)
+        self.params_ = params[0]
+        self.history_ = trace.history[0]
+        self.n_iter_ = int(trace.n_iter[0])
+        self.converged_ = bool(trace.converged[0])
+        return self
+
+    @property
+    def startprob_(self):
+        return self.params_.initial_probs
+
+    @property
+    def transmat_(self):
+        return self.params_.transition_matrix
+
+    @property
+    def means_(self):
+        return self.params_.means
+
+    @property
+    def covars_(self):
+        return self.params_.covs
+
+    def score(self, X, lengths=None) -> float:
+        p = self.params_
+        return float(sum(forward_filter(p.initial_probs, p.transition_matrix,
+                                        p.log_likelihoods(s)).marginal_loglik
+                         for s in split_sequences(X, lengths)))
+
+    def predict_proba(self, X) -> np.ndarray:
+        p = self.params_
+        return forward_backward(p.initial_probs, p.transition_matrix,
+                                p.log_likelihoods(np.asarray(X, float))).smoothed_probs
+
+    def filter(self, X) -> FilterResult:
+        p = self.params_
+        return forward_filter(p.initial_probs, p.transition_matrix,
+                              p.log_likelihoods(np.asarray(X, float)))
+
+    def predict(self, X) -> np.ndarray:
+        p = self.params_
+        ll = p.log_likelihoods(np.asarray(X, float))
+        return viterbi(p.initial_probs, p.transition_matrix, ll)

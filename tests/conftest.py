@@ -1,0 +1,32 @@
+"""Shared fixtures: where the real data set is, and small seeded models."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def letters_root() -> Path:
+    env = os.environ.get("TELESEG_DATA")
+    return Path(env) if env else ROOT.parent / "shared" / "data" / "2Dletters"
+
+
+@pytest.fixture(scope="session")
+def letters2d():
+    """The real 2Dletters data set (skips where it is not on this machine)."""
+    from teleseg.data.letters2d import available, load_2dletters
+
+    root = letters_root()
+    if not available(root):
+        pytest.skip(f"2Dletters not found at {root} (set TELESEG_DATA)")
+    return load_2dletters(root)
+
+
+def random_spd(rng: np.random.Generator, k: int, d: int, scale: float = 1.0) -> np.ndarray:
+    a = rng.normal(size=(k, d, d))
+    return scale * (a @ np.swapaxes(a, -1, -2) / d + 0.5 * np.eye(d))

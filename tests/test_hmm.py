@@ -1,0 +1,155 @@
+"""HMM inference and Baum–Welch against hmmlearn and against their own guarantees."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from teleseg.models import hmm
+from teleseg.models.gaussian import log_mvn
+
+from .conftest import random_spd
+
+hmmlearn_hmm = pytest.importorskip("hmmlearn.hmm")
+hmmc = pytest.importorskip("hmmlearn._hmmc")
+
+
+def random_params(rng, K=4, D=3, topology="ergodic"):
+    A = rng.dirichlet(np.ones(K), size=K)
+    if topology == "left-to-right":
+        A = np.triu(A) * (np.triu(np.ones((K, K))) - np.triu(np.ones((K, K)), 2))
+        A[-1, -1] = 1.0
+        A /= A.sum(1, keepdims=True)
+        pi = hmm.initial_probs_for(K, topology)
+    else:
+        pi = rng.dirichlet(np.ones(K))
+    means = rng.normal(scale=2.0, size=(K, D))
+    return hmm.HMMParams(pi, A, means, random_spd(rng, K, D))
+
+
+def oracle(p: hmm.HMMParams):
+    ref = hmmlearn_hmm.GaussianHMM(p.n_states, covariance_type="full", init_params="", params="")
+    ref.startprob_, ref.transmat_ = p.initial_probs, p.transition_matrix
+    ref.means_, ref.covars_ = p.means, p.covs
+    return ref
+
+
+@pytest.mark.parametrize("topology", hmm.TOPOLOGIES)
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_filter_and_smoother_equal_hmmlearn(topology, seed):
+    rng = np.random.default_rng(seed)
+    p = random_params(rng, topology=topology)
+    ref = oracle(p)
+    X, _ = ref.sample(60, random_state=seed)
+    ll = p.log_likelihoods(X)
+    f = hmm.forward_filter(p.initial_probs, p.transition_matrix, ll)
+    np.testing.assert_allclose(f.marginal_loglik, ref.score(X), rtol=1e-6)
+    # filtered posteriors p(z_t | x_1..t) from hmmlearn's own forward lattice
+    _, fwd = hmmc.forward_log(p.initial_probs, p.transition_matrix, ll)
+    ref_filtered = np.exp(fwd - np.logaddexp.reduce(fwd, axis=1, keepdims=True))
+    np.testing.assert_allclose(f.filtered_probs, ref_filtered, rtol=1e-6, atol=1e-12)
+    np.testing.assert_allclose(np.cumsum(f.log_norms)[-1], f.marginal_loglik)
+    post = hmm.forward_backward(p.initial_probs, p.transition_matrix, ll)
+    np.testing.assert_allclose(post.marginal_loglik, ref.score(X), rtol=1e-6)
+    np.testing.assert_allclose(post.smoothed_probs, ref.predict_proba(X), rtol=1e-6, atol=1e-10)
+    np.testing.assert_array_equal(hmm.viterbi(p.initial_probs, p.transition_matrix, ll),
+                                  ref.predict(X))
+
+
+def test_log_mvn_equals_scipy():
+    from scipy.stats import multivariate_normal
+
+    rng = np.random.default_rng(3)
+    covs = random_spd(rng, 3, 4)
+    means = rng.normal(size=(3, 4))
+    x = rng.normal(size=(10, 4))
+    got = log_mvn(x, means, covs)
+    for k in range(3):
+        np.testing.assert_allclose(got[:, k], multivariate_normal(means[k], covs[k]).logpdf(x),
+                                   rtol=1e-10)
+
+
+def test_batched_inference_equals_one_by_one():
+    rng = np.random.default_rng(4)
+    ps = [random_params(rng) for _ in range(3)]
+    X = rng.normal(size=(3, 2, 30, 3))  # 3 models x 2 sequences
+    stack = hmm.HMMParams(*(np.stack([getattr(p, f) for p in ps]) for f in
+                            ("initial_probs", "transition_matrix", "means", "covs")))
+    ll = log_mvn(X, stack.means[:, None], stack.covs[:, None])
+    batch = hmm.forward_backward(stack.initial_probs[:, None], stack.transition_matrix[:, None],
+                                 ll)
+    for m, p in enumerate(ps):
+        for n in range(2):
+            one = hmm.forward_backward(p.initial_probs, p.transition_matrix,
+                                       p.log_likelihoods(X[m, n]))
+            np.testing.assert_allclose(batch.marginal_loglik[m, n], one.marginal_loglik)
+            np.testing.assert_allclose(batch.smoothed_probs[m, n], one.smoothed_probs)
+            np.testing.assert_allclose(batch.transition_counts[m, n], one.transition_counts)
+
+
+def test_far_observation_gives_finite_tiny_likelihood():
+    """A sample 1000 sigma from every reachable state must not give NaN (wrong letter)."""
+    p = hmm.HMMParams(np.array([1.0, 0.0]), np.array([[0.9, 0.1], [0.0, 1.0]]),
+                      np.array([[0.0], [1e4]]), np.ones((2, 1, 1)))
+    x = np.array([[1e4], [1e4]])
+    f = hmm.forward_filter(p.initial_probs, p.transition_matrix, p.log_likelihoods(x))
+    assert np.isfinite(f.marginal_loglik) and f.marginal_loglik < -1e6
+    assert np.all(np.isfinite(f.filtered_probs))
+
+
+def test_transition_counts_sum_to_steps():
+    rng = np.random.default_rng(5)
+    p = random_params(rng)
+    X = rng.normal(size=(40, 3))
+    post = hmm.forward_backward(p.initial_probs, p.transition_matrix, p.log_likelihoods(X))
+    assert post.transition_counts.sum() == pytest.approx(39)
+    np.testing.assert_allclose(post.transition_counts.sum(1), post.smoothed_probs[:-1].sum(0))
+
+
+def test_left_to_right_keeps_zero_transitions():
+    """hmmlearn#77: a left-to-right model must stay left-to-right after EM."""
+    rng = np.random.default_rng(6)
+    X = np.concatenate([rng.normal(loc=k, scale=0.3, size=(20, 2)) for k in range(4)])
+    X = np.stack([X + rng.normal(scale=0.1, size=X.shape) for _ in range(5)])
+    m = hmm.GaussianHMM(4, "left-to-right", max_iter=20).fit(X)
+    zero = hmm.topology_matrix(4, "left-to-right") == 0
+    assert np.all(m.transmat_[zero] == 0.0)
+    assert m.startprob_[0] == 1.0 and np.all(m.startprob_[1:] == 0.0)
+    np.testing.assert_allclose(m.transmat_.sum(1), 1.0)
+    # and it found the four blocks in order
+    assert list(np.unique(m.predict(X[0]))) == [0, 1, 2, 3]
+
+
+@settings(max_examples=15, deadline=None)
+@given(seed=st.integers(0, 10_000), K=st.integers(2, 4), topology=st.sampled_from(hmm.TOPOLOGIES),
+       reg=st.sampled_from([1e-4, 1e-2, 1.0]))
+def test_em_never_decreases_objective(seed, K, topology, reg):
+    rng = np.random.default_rng(seed)
+    truth = random_params(rng, K=K, D=2, topology=topology)
+    ref = oracle(truth)
+    X = np.stack([ref.sample(40, random_state=seed + i)[0] for i in range(3)])
+    m = hmm.GaussianHMM(K, topology, reg=reg, max_iter=15, tol=0.0).fit(X)
+    h = np.asarray(m.history_)
+    assert np.all(np.diff(h) >= -1e-7 * np.abs(h[:-1])), h
+
+
+def test_fit_is_deterministic_and_reports_history():
+    rng = np.random.default_rng(7)
+    X = rng.normal(size=(4, 50, 2)).cumsum(1)
+    a = hmm.GaussianHMM(3, max_iter=10).fit(X)
+    b = hmm.GaussianHMM(3, max_iter=10).fit(X.reshape(-1, 2), lengths=[50] * 4)
+    np.testing.assert_array_equal(a.means_, b.means_)
+    assert a.history_ == b.history_ and len(a.history_) == a.n_iter_ + 1
+
+
+def test_bad_input():
+    with pytest.raises(ValueError, match="lengths"):
+        hmm.GaussianHMM(2).fit(np.zeros((10, 2)), lengths=[3, 3])
+    with pytest.raises(ValueError, match="equal lengths"):
+        hmm.GaussianHMM(2).fit(np.zeros((10, 2)), lengths=[4, 6])
+    with pytest.raises(ValueError, match="topology"):
+        hmm.topology_matrix(3, "circular")
+    with pytest.raises(ValueError, match="cannot be split"):
+        hmm.GaussianHMM(20).fit(np.zeros((2, 10, 2)))
