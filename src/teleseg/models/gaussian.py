@@ -63,10 +63,12 @@ def log_mvn(x: np.ndarray, means: np.ndarray, covs: np.ndarray | None = None,
         factors = precision_cholesky(covs)
     inv_chol, log_det = factors
     d = means.shape[-1]
-    # diff: (..., n_samples, n_states, n_features)
-    diff = x[..., :, None, :] - means[..., None, :, :]
-    y = np.einsum("...kij,...kj->...ki", inv_chol[..., None, :, :, :], diff)
-    maha = np.einsum("...i,...i->...", y, y)
+    # whiten samples and means with inv(L): y = inv(L) (x - mu), as batched matmuls
+    w = np.swapaxes(inv_chol, -1, -2)  # (..., K, D, D)
+    xw = np.matmul(x[..., None, :, :], w)  # (..., K, T, D)
+    mw = np.matmul(means[..., :, None, :], w)  # (..., K, 1, D)
+    y = xw - mw
+    maha = np.swapaxes(np.einsum("...i,...i->...", y, y), -1, -2)  # (..., T, K)
     return -0.5 * (maha + d * LOG_2PI + log_det[..., None, :])
 
 

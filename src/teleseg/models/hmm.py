@@ -48,7 +48,11 @@ class PosteriorResult(NamedTuple):
 
 def predict(probs: np.ndarray, transition_matrix: np.ndarray) -> np.ndarray:
     """Push state probabilities ``(..., K)`` one step through the transitions."""
-    return np.matmul(probs[..., None, :], transition_matrix)[..., 0, :]
+    A = transition_matrix
+    if probs.ndim >= 2 and A.ndim == probs.ndim + 1 and A.shape[-3] == 1:
+        # one matrix shared by a row of sequences: (..., N, K) @ (..., K, K), one BLAS call
+        return np.matmul(probs, A[..., 0, :, :])
+    return np.matmul(probs[..., None, :], A)[..., 0, :]
 
 
 def condition_on(probs: np.ndarray, log_lik: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -76,9 +80,35 @@ def condition_on(probs: np.ndarray, log_lik: np.ndarray) -> tuple[np.ndarray, np
     return p / s, (np.log(s) + m)[..., 0]
 
 
-def forward_filter(initial_probs: np.ndarray, transition_matrix: np.ndarray,
-                   log_likelihoods: np.ndarray) -> FilterResult:
-    """Forward filtering (eq. 10–11), one :func:`predict` / :func:`condition_on` per sample."""
+def _scaled_forward(initial_probs, transition_matrix, log_likelihoods):
+    """Textbook scaled forward pass: fast, but gives up (returns None) on underflow.
+
+    Emission factors ``B_t = exp(ll_t - max_k ll_t)`` are taken once for all samples; if every
+    reachable state's factor underflows at some ``t`` (a sample ~750 nats less likely under the
+    reachable states than under an unreachable one), the caller falls back to log space.
+    """
+    shift = log_likelihoods.max(-1, keepdims=True)
+    B = np.exp(log_likelihoods - shift)
+    T = B.shape[-2]
+    shape = np.broadcast_shapes(B.shape, np.shape(initial_probs)[:-1] + (1, 1))
+    alpha = np.empty(shape)
+    c = np.empty(shape[:-1] + (1,))
+    ones = np.ones((shape[-1], 1))
+    q = initial_probs * B[..., 0, :]
+    for t in range(T):
+        if t:
+            q = predict(q, transition_matrix) * B[..., t, :]
+        s = q @ ones
+        q = q / s
+        alpha[..., t, :] = q
+        c[..., t, :] = s
+    if not np.all(c > 0) or not np.all(np.isfinite(c)):
+        return None
+    log_norms = np.log(c[..., 0]) + shift[..., 0]
+    return alpha, c, B, log_norms
+
+
+def _filter_log_space(initial_probs, transition_matrix, log_likelihoods) -> FilterResult:
     T = log_likelihoods.shape[-2]
     filtered = np.empty(np.broadcast_shapes(log_likelihoods.shape,
                                             np.shape(initial_probs)[:-1] + (1, 1)))
@@ -90,6 +120,20 @@ def forward_filter(initial_probs: np.ndarray, transition_matrix: np.ndarray,
         probs, norms[..., t] = condition_on(probs, log_likelihoods[..., t, :])
         filtered[..., t, :] = probs
     return FilterResult(norms.sum(-1), filtered, norms)
+
+
+def forward_filter(initial_probs: np.ndarray, transition_matrix: np.ndarray,
+                   log_likelihoods: np.ndarray) -> FilterResult:
+    """Forward filtering (eq. 10–11) over a whole sequence.
+
+    The same numbers as repeated :func:`predict` / :func:`condition_on`; computed with the
+    scaled recursion where it does not underflow, else in log space.
+    """
+    fast = _scaled_forward(initial_probs, transition_matrix, log_likelihoods)
+    if fast is None:
+        return _filter_log_space(initial_probs, transition_matrix, log_likelihoods)
+    alpha, _, _, log_norms = fast
+    return FilterResult(log_norms.sum(-1), alpha, log_norms)
 
 
 def _log_forward(initial_probs, transition_matrix, log_likelihoods):
@@ -125,9 +169,7 @@ def _logsumexp(a, axis):
     return (np.log(np.sum(np.exp(a - m), axis=axis, keepdims=True)) + m).squeeze(axis)
 
 
-def forward_backward(initial_probs: np.ndarray, transition_matrix: np.ndarray,
-                     log_likelihoods: np.ndarray) -> PosteriorResult:
-    """Smoothed state posteriors and expected transition counts (the E-step)."""
+def _forward_backward_log_space(initial_probs, transition_matrix, log_likelihoods):
     la = _log_forward(initial_probs, transition_matrix, log_likelihoods)
     lb = _log_backward(transition_matrix, log_likelihoods, la.shape)
     loglik = _logsumexp(la[..., -1, :], -1)
@@ -140,9 +182,34 @@ def forward_backward(initial_probs: np.ndarray, transition_matrix: np.ndarray,
     am = np.where(np.isfinite(am), am, 0.0)
     wm = np.where(np.isfinite(wm), wm, 0.0)
     scale = np.exp(am + wm - loglik[..., None, None])  # (..., T-1, 1)
-    counts = np.einsum("...ti,...tj->...ij", np.exp(a - am) * scale, np.exp(w - wm))
-    counts = counts * transition_matrix
-    return PosteriorResult(loglik, gamma, counts)
+    counts = np.matmul(np.swapaxes(np.exp(a - am) * scale, -1, -2), np.exp(w - wm))
+    return PosteriorResult(loglik, gamma, counts * transition_matrix)
+
+
+def forward_backward(initial_probs: np.ndarray, transition_matrix: np.ndarray,
+                     log_likelihoods: np.ndarray) -> PosteriorResult:
+    """Smoothed state posteriors and expected transition counts (the E-step).
+
+    Scaled recursions (alpha_hat, beta_hat with the forward normalizers c_t) where they do not
+    underflow, else the same quantities in log space.
+    """
+    fast = _scaled_forward(initial_probs, transition_matrix, log_likelihoods)
+    if fast is None:
+        return _forward_backward_log_space(initial_probs, transition_matrix, log_likelihoods)
+    alpha, c, B, log_norms = fast
+    T = alpha.shape[-2]
+    at = np.swapaxes(transition_matrix, -1, -2)
+    beta = np.empty_like(alpha)
+    beta[..., T - 1, :] = 1.0
+    # w_t = B_t * beta_t / c_t, the factor both beta and the transition counts need
+    w = np.empty_like(alpha)
+    w[..., T - 1, :] = B[..., T - 1, :] / c[..., T - 1, :]
+    for t in range(T - 2, -1, -1):
+        beta[..., t, :] = predict(w[..., t + 1, :], at)
+        w[..., t, :] = B[..., t, :] * beta[..., t, :] / c[..., t, :]
+    gamma = alpha * beta
+    counts = np.matmul(np.swapaxes(alpha[..., :-1, :], -1, -2), w[..., 1:, :])
+    return PosteriorResult(log_norms.sum(-1), gamma, counts * transition_matrix)
 
 
 def viterbi(initial_probs: np.ndarray, transition_matrix: np.ndarray,
@@ -275,11 +342,19 @@ def time_sliced_init(x: np.ndarray, weights: np.ndarray, n_states: int,
 
 def _gaussian_m_step(x, gamma, prior: CovariancePrior):
     """Weighted means and prior-regularized covariances. x (M,N,T,D), gamma (M,N,T,K)."""
-    nk = gamma.sum((1, 2))  # (M, K)
+    M, N, T, D = x.shape
+    K = gamma.shape[-1]
+    center = x.reshape(M, -1, D).mean(1)[:, None, :]  # shift for a well-conditioned scatter
+    xf = x.reshape(M, N * T, D) - center
+    g = gamma.reshape(M, N * T, K)
+    nk = g.sum(1)  # (M, K)
     nk_safe = np.maximum(nk, 1e-10)
-    means = np.einsum("mntk,mntd->mkd", gamma, x) / nk_safe[..., None]
-    diff = x[:, :, :, None, :] - means[:, None, None]  # (M,N,T,K,D)
-    scatter = np.einsum("mntk,mntkd,mntke->mkde", gamma, diff, diff)
+    sums = np.matmul(np.swapaxes(g, 1, 2), xf)  # (M, K, D)
+    mean_c = sums / nk_safe[..., None]
+    gx = np.swapaxes(g, 1, 2)[..., None] * xf[:, None]  # (M, K, NT, D)
+    second = np.matmul(np.swapaxes(gx, -1, -2), xf[:, None])  # (M, K, D, D)
+    scatter = second - nk[..., None, None] * mean_c[..., :, None] * mean_c[..., None, :]
+    means = mean_c + center
     covs = (scatter + prior.psi[:, None]) / nk_safe[..., None, None]
     covs = 0.5 * (covs + np.swapaxes(covs, -1, -2))
     return means, covs

@@ -1,0 +1,1 @@
+"""Models: GMM, HMM, HSMM and stationary-point segments as pure functions over parameters."""
