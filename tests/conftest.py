@@ -30,3 +30,18 @@ def letters2d():
 def random_spd(rng: np.random.Generator, k: int, d: int, scale: float = 1.0) -> np.ndarray:
     a = rng.normal(size=(k, d, d))
     return scale * (a @ np.swapaxes(a, -1, -2) / d + 0.5 * np.eye(d))
+
+
+@pytest.fixture(scope="session")
+def small_data():
+    """Generated letters, small enough to train in a fraction of a second."""
+    from teleseg.data.generator import generate_dataset
+
+    return generate_dataset(letters="ABCOPR", n_demos=6, n_samples=120, seed=1)
+
+
+@pytest.fixture(scope="session")
+def small_bank(small_data):
+    from teleseg.cloud.train import TrainConfig, train_bank
+
+    return train_bank(small_data, TrainConfig(n_states=6, max_iter=15))

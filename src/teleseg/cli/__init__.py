@@ -1,0 +1,1 @@
+"""The ``teleseg`` command line."""

@@ -1,0 +1,117 @@
+"""The bank file: round trip, and refusal of anything damaged or tampered with."""
+
+from __future__ import annotations
+
+import json
+import struct
+
+import numpy as np
+import pytest
+
+from teleseg.cloud import bank as bank_mod
+from teleseg.cloud.bank import Bank, BankError, load_bank, save_bank
+
+
+def test_round_trip_is_exact(small_bank, tmp_path):
+    digest = save_bank(small_bank, tmp_path / "b.tsb")
+    back = load_bank(tmp_path / "b.tsb")
+    assert back.content_hash == digest == small_bank.content_hash
+    assert back.labels == small_bank.labels and back.dt == small_bank.dt
+    for f in ("initial_probs", "transition_matrix", "means", "covs", "duration_pmf"):
+        np.testing.assert_array_equal(getattr(back.hsmm, f), getattr(small_bank.hsmm, f))
+    np.testing.assert_array_equal(back.gmm.covs, small_bank.gmm.covs)
+    for lab in small_bank.labels:
+        a, b = back.segments[lab], small_bank.segments[lab]
+        np.testing.assert_array_equal(a.waypoints, b.waypoints)
+        assert len(a.templates) == len(b.templates)
+        for ta, tb in zip(a.templates, b.templates, strict=True):
+            np.testing.assert_array_equal(ta, tb)
+        assert a.threshold == b.threshold
+    assert back.training == json.loads(json.dumps(small_bank.training))
+    assert back.to_bytes() == small_bank.to_bytes()  # deterministic serialization
+
+
+def test_no_pickle_in_the_file(small_bank):
+    blob = small_bank.to_bytes()
+    assert blob[:8] == bank_mod.MAGIC
+    assert b"\x80\x04\x95" not in blob[:2048]  # no pickle protocol-4 frame in the header
+
+
+def _blob(bank: Bank) -> bytearray:
+    return bytearray(bank.to_bytes())
+
+
+def test_flipped_payload_byte_is_refused(small_bank):
+    blob = _blob(small_bank)
+    blob[-100] ^= 0x01
+    with pytest.raises(BankError, match="hash mismatch"):
+        Bank.from_bytes(bytes(blob))
+
+
+def test_edited_header_is_refused(small_bank):
+    blob = bytes(_blob(small_bank))
+    n = struct.unpack("<Q", blob[8:16])[0]
+    header = json.loads(blob[16:16 + n])
+    header["meta"]["dt"] = 0.02
+    hb = json.dumps(header, sort_keys=True).encode()
+    forged = bank_mod.MAGIC + struct.pack("<Q", len(hb)) + hb + blob[16 + n:]
+    with pytest.raises(BankError, match="hash mismatch"):
+        Bank.from_bytes(forged)
+
+
+@pytest.mark.parametrize("cut", [5, 20, 200, -1, -1000])
+def test_truncated_file_is_refused(small_bank, tmp_path, cut):
+    blob = small_bank.to_bytes()
+    (tmp_path / "t.tsb").write_bytes(blob[:cut])
+    with pytest.raises(BankError, match=r"t\.tsb: (truncated|not a teleseg bank|payload)"):
+        load_bank(tmp_path / "t.tsb")
+
+
+def test_not_a_bank_and_missing_file(tmp_path):
+    (tmp_path / "x.tsb").write_bytes(b"PK\x03\x04 zip file, not a bank" * 3)
+    with pytest.raises(BankError, match="bad magic"):
+        load_bank(tmp_path / "x.tsb")
+    with pytest.raises(BankError, match="cannot read"):
+        load_bank(tmp_path / "missing.tsb")
+
+
+def _repacked(bank: Bank, edit):
+    arrays, meta = bank._arrays_and_meta()
+    arrays = {k: np.array(v, copy=True) for k, v in arrays.items()}
+    edit(arrays, meta)
+    return bank_mod.pack(meta, arrays)  # a valid hash over invalid content
+
+
+def test_non_positive_definite_covariance_is_refused(small_bank):
+    def edit(a, m):
+        a["hsmm/covs"][0, 0] = -np.eye(a["hsmm/covs"].shape[-1])
+
+    with pytest.raises(BankError, match="hsmm/covs.*not positive definite"):
+        Bank.from_bytes(_repacked(small_bank, edit))
+
+
+def test_nan_wrong_shape_bad_pmf_and_version_are_refused(small_bank):
+    def nan(a, m):
+        a["gmm/means"][0, 0, 0] = np.nan
+
+    def shape(a, m):
+        a["hsmm/means"] = a["hsmm/means"][:, :-1]
+
+    def pmf(a, m):
+        a["hsmm/duration_pmf"][0, 0] *= 2
+
+    for edit, msg in ((nan, "NaN"), (shape, "shape"), (pmf, "probability distribution")):
+        with pytest.raises(BankError, match=msg):
+            Bank.from_bytes(_repacked(small_bank, edit))
+    blob = bytes(small_bank.to_bytes())
+    n = struct.unpack("<Q", blob[8:16])[0]
+    header = json.loads(blob[16:16 + n])
+    header["version"] = 99
+    hb = json.dumps(header).encode()
+    with pytest.raises(BankError, match="version 99"):
+        Bank.from_bytes(bank_mod.MAGIC + struct.pack("<Q", len(hb)) + hb + blob[16 + n:])
+
+
+def test_unknown_label_is_a_clear_error(small_bank):
+    with pytest.raises(KeyError, match="no label 'Q'"):
+        small_bank.letter_hsmm("Q")

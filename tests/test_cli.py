@@ -1,0 +1,51 @@
+"""The command line, end to end (in-process: ``main(argv)``)."""
+
+from __future__ import annotations
+
+import pytest
+
+from teleseg.cli.main import main
+
+from .conftest import letters_root
+
+
+def test_train_then_inspect(tmp_path, capsys):
+    out = tmp_path / "g.tsb"
+    assert main(["train", "--data", "generated:3", "--n-train", "4", "--n-states", "5",
+                 "--max-iter", "5", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "| A | 4 |" in text and "sha256" in text
+    assert main(["inspect", str(out)]) == 0
+    table = capsys.readouterr().out
+    assert table.count("\n| ") == 26 + 1  # header row + one per letter
+    assert "5 states" in table
+
+
+def test_bad_data_and_bad_bank_exit_2_with_a_message(tmp_path, capsys):
+    assert main(["train", "--data", str(tmp_path / "nope"), "--out", str(tmp_path / "x")]) == 2
+    assert "no such folder" in capsys.readouterr().err
+    (tmp_path / "bad.tsb").write_bytes(b"garbage")
+    assert main(["inspect", str(tmp_path / "bad.tsb")]) == 2
+    assert "not a teleseg bank" in capsys.readouterr().err
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    assert main(["train", "--data", str(empty), "--out", str(tmp_path / "x")]) == 2
+    assert "empty" in capsys.readouterr().err
+
+
+def test_data_verify(capsys):
+    root = letters_root()
+    if not (root / "A.mat").exists():
+        pytest.skip("2Dletters not here")
+    assert main(["data", "verify", "--dest", str(root)]) == 0
+    assert capsys.readouterr().out.count(" ok") == 26
+
+
+def test_train_on_a_csv_folder(tmp_path, capsys):
+    from teleseg.data.folder import write_folder
+    from teleseg.data.generator import generate_dataset
+
+    write_folder(generate_dataset(letters="LOV", n_demos=4, n_samples=80), tmp_path / "mine")
+    assert main(["train", "--data", str(tmp_path / "mine"), "--n-states", "4", "--max-iter", "3",
+                 "--out", str(tmp_path / "m.tsb")]) == 0
+    assert "3 labels" in capsys.readouterr().out
