@@ -95,13 +95,14 @@ def _scaled_forward(initial_probs, transition_matrix, log_likelihoods):
     c = np.empty(shape[:-1] + (1,))
     ones = np.ones((shape[-1], 1))
     q = initial_probs * B[..., 0, :]
-    for t in range(T):
-        if t:
-            q = predict(q, transition_matrix) * B[..., t, :]
-        s = q @ ones
-        q = q / s
-        alpha[..., t, :] = q
-        c[..., t, :] = s
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for t in range(T):
+            if t:
+                q = predict(q, transition_matrix) * B[..., t, :]
+            s = q @ ones
+            q = q / s
+            alpha[..., t, :] = q
+            c[..., t, :] = s
     if not np.all(c > 0) or not np.all(np.isfinite(c)):
         return None
     log_norms = np.log(c[..., 0]) + shift[..., 0]

@@ -38,6 +38,10 @@ from .hmm import (
 
 DURATION_KINDS = ("gaussian", "lognormal")
 
+LOG_FACTOR_CAP = 500.0
+"""Largest log emission factor a state gets in one step. A state only needs more when its
+predicted probability is below ``exp(-500)``: such a state is kept at (effectively) zero."""
+
 
 # --------------------------------------------------------------------------------------------
 # Duration models
@@ -224,7 +228,7 @@ def condition_on(prior: np.ndarray, log_lik: np.ndarray) -> tuple[np.ndarray, np
     with np.errstate(divide="ignore"):
         lp = np.log(state_mass) + log_lik
     m = lp.max(-1, keepdims=True)
-    factor = np.exp(np.minimum(log_lik - m, 700.0))
+    factor = np.exp(np.minimum(log_lik - m, LOG_FACTOR_CAP))
     post = prior * factor[..., None]
     s = post.sum((-1, -2))
     return post / s[..., None, None], np.log(s) + m[..., 0]
@@ -289,7 +293,7 @@ def forward_backward(params: HSMMParams, log_likelihoods: np.ndarray) -> HSMMPos
         alpha, norms[..., t] = condition_on(alpha, log_likelihoods[..., t, :])
         alphas[..., t, :, :] = alpha
     # emission factors exactly as condition_on used them, and the step normalizers c_t
-    factors = np.exp(np.minimum(log_likelihoods - shifts, 700.0))  # (..., T, K)
+    factors = np.exp(np.minimum(log_likelihoods - shifts, LOG_FACTOR_CAP))  # (..., T, K)
     c = np.exp(norms - shifts[..., 0])  # (..., T)
     beta = np.ones(alphas.shape[:-3] + alphas.shape[-2:])
     smoothed = np.empty(batch + (T, params.n_states))

@@ -1,0 +1,272 @@
+"""Online letter recognition: every letter's HSMM filtered at once, one sample at a time.
+
+Why the prefix likelihood separates letters
+-------------------------------------------
+Eq. (10) normalizes each model's forward variable by its own sum, ``h_t,i = α_t,i / Σ_k α_t,k``:
+that is a distribution over *that letter's states* and sums to one for every letter, however
+badly the letter explains the samples. Comparing letters needs what that normalization throws
+away: the sum itself, ``Σ_k α_t,k = p(ξ_1..t | letter)``, the likelihood of the prefix under the
+letter's model. Bayes' rule with a prior over letters turns the 26 prefix likelihoods into the
+posterior ``P(letter | ξ_1..t)``; its argmax is the recognized letter (eq. 13, read with the
+prefix likelihood in place of ``h``). The filter keeps the normalized forward variable per
+letter (so nothing underflows) and accumulates the log of each step's normalizer, which is
+exactly ``log p(ξ_1..t | letter)``.
+
+Cost
+----
+The forward variable over (state, remaining duration) is stored per letter as a ring buffer
+laid out ``(L, K, Dmax)``, with a lazy per-state scale: counting down is a moved index, not a
+copy; an emission multiplies ``L·K`` scales, not ``L·K·Dmax`` entries. The ``O(L·K·Dmax)``
+work per sample is one sum (the state masses) and one multiply-add restricted to the states
+that segments enter at this sample (a few per letter). Every stored
+entry is a true probability divided by its state's scale, so folding a scale that leaves a safe
+range back into the entries can never overflow. The numbers equal
+:func:`teleseg.models.hsmm.online_step`'s (tested).
+
+Sensor noise
+------------
+The Remote knows its own sensor. Adding the sensor's noise covariance to every state's emission
+covariance (``Σ_k + Σ_noise``) is the exact likelihood of a noisy sample under a Gaussian state
+with Gaussian noise, and a good approximation for other zero-mean noise of the same covariance
+(uniform noise: variance ``a²/3`` for ``U(-a, a)``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+from ..models import hsmm
+from ..models.gaussian import LOG_2PI, precision_cholesky
+
+
+@dataclass(frozen=True)
+class SensorNoise:
+    """Per-feature noise variances of the operator-side sensor, shape (D,)."""
+
+    variances: np.ndarray
+
+    @classmethod
+    def uniform(cls, kinds, n_dims: int = 2, pos: float = 0.0, vel: float = 0.0,
+                acc: float = 0.0) -> SensorNoise:
+        """Noise ``U(-a, a)`` per feature kind, ``a`` in cm, cm/s, cm/s²: variance ``a²/3``."""
+        half = {"pos": pos, "vel": vel, "acc": acc}
+        return cls(np.repeat([half[k] ** 2 / 3.0 for k in kinds], n_dims))
+
+    @classmethod
+    def none(cls, n_features: int) -> SensorNoise:
+        return cls(np.zeros(n_features))
+
+
+GROWTH_CAP = 300.0
+"""Largest log growth of a state's scale in one step (see :meth:`LetterFilter.update`)."""
+SCALE_MIN, SCALE_MAX = 1e-250, 1e170
+"""Scales outside this range are folded into the stored entries."""
+
+
+class RecognitionStep(NamedTuple):
+    """What the Remote knows after a sample (arrays over a leading batch of sequences, if any)."""
+
+    posterior: np.ndarray
+    """(..., L) P(letter | ξ_1..t)."""
+    log_likelihood: np.ndarray
+    """(..., L) log p(ξ_1..t | letter), the prefix log-likelihoods."""
+    top: np.ndarray
+    """(...) index of the most likely letter (eq. 13)."""
+    state: np.ndarray
+    """(..., L) most likely HSMM state of every letter, p(z_t | ξ_1..t, letter) argmax."""
+
+
+class LetterFilter:
+    """Online HSMM filter over all letters of a bank at once.
+
+    Parameters
+    ----------
+    params : HSMMParams with arrays (L, K, ...), e.g. ``bank.hsmm``
+    prior : array (L,), prior over letters (default uniform)
+    noise : SensorNoise, optional; added to every emission covariance
+    batch_shape : tuple, optional; filter that many sequences side by side (offline evaluation)
+
+    Use ``reset()`` before a new letter, ``update(x)`` with each feature vector ``x`` of shape
+    ``batch_shape + (D,)``.
+    """
+
+    def __init__(self, params: hsmm.HSMMParams, prior: np.ndarray | None = None,
+                 noise: SensorNoise | None = None, batch_shape: tuple[int, ...] = ()):
+        self.params = params
+        L, K, D = params.means.shape
+        self.n_letters, self.n_states, self.n_features = L, K, D
+        covs = params.covs
+        if noise is not None:
+            v = np.asarray(noise.variances, dtype=float)
+            if v.shape != (D,):
+                raise ValueError(f"sensor noise has {v.shape} variances, the bank {D} features")
+            covs = covs + np.diag(v)
+        inv_chol, log_det = precision_cholesky(covs)
+        # y = W x - W mu with W = inv(L): one (L*K*D, D) matrix-vector product per sample
+        self._W = inv_chol.reshape(L * K * D, D)
+        self._Wmu = np.einsum("lkij,lkj->lki", inv_chol, params.means).reshape(L * K * D)
+        self._const = -0.5 * (D * LOG_2PI + log_det)  # (L, K)
+        self._ones_d = np.ones(D)
+        prior = np.full(L, 1.0 / L) if prior is None else np.asarray(prior, dtype=float)
+        if prior.shape != (L,) or np.any(prior < 0) or not np.isclose(prior.sum(), 1.0):
+            raise ValueError(f"prior must be a distribution over the {L} letters")
+        with np.errstate(divide="ignore"):
+            self._log_prior = np.log(prior)
+        A = params.transition_matrix
+        self._A = A
+        chain = np.eye(K, k=1)
+        chain[-1, -1] = 1.0
+        self._chain = bool(np.all(A == chain))
+        self.batch_shape = tuple(batch_shape)
+        pmf = params.duration_pmf  # (L, K, Dmax), [d - 1] = p(d)
+        self._dmax = pmf.shape[-1]
+        # (L*K, 2 Dmax): duration pmf twice, so the ring's rotation is a slice, not a copy
+        self._lk = L * K
+        self._pmf2 = np.concatenate([pmf, pmf], -1).reshape(L * K, 2 * self._dmax)
+        self._pi = params.initial_probs
+        self.reset()
+
+    # ------------------------------------------------------------------ state
+    def reset(self) -> None:
+        """Forget the current letter; the next sample is the first of a new one."""
+        shape = self.batch_shape + (self.n_letters, self.n_states)
+        # ring[..., l, k, i]: remaining duration r at slot i = (head + r - 1) % Dmax, / scale
+        self._ring = np.zeros(shape + (self._dmax,))
+        self._head = 0
+        self._scale = np.ones(shape)
+        self._mass = np.zeros(shape)
+        self.loglik = np.zeros(self.batch_shape + (self.n_letters,))
+        self.t = 0
+        self.folds = 0
+
+    def state_probs(self) -> np.ndarray:
+        """p(z_t | ξ_1..t, letter), shape (..., L, K)."""
+        return self._mass
+
+    def alpha(self) -> np.ndarray:
+        """The normalized forward variable (..., L, K, Dmax) in the layout of
+        :mod:`teleseg.models.hsmm` (``[..., r - 1]``: remaining duration r), for synthesis."""
+        ring = np.roll(self._ring, -self._head, axis=-1)
+        return ring * self._scale[..., None]
+
+    # ------------------------------------------------------------------ step
+    def log_likelihoods(self, x: np.ndarray) -> np.ndarray:
+        """Emission log-densities of a sample under every letter's states, (..., L, K)."""
+        L, K, D = self.n_letters, self.n_states, self.n_features
+        y = x @ self._W.T - self._Wmu  # (..., L*K*D): whitened distance to every state
+        y *= y
+        maha = y.reshape(x.shape[:-1] + (L * K, D)) @ self._ones_d
+        return self._const - 0.5 * maha.reshape(x.shape[:-1] + (L, K))
+
+    def update(self, x: np.ndarray) -> RecognitionStep:
+        """Take one feature vector per sequence, shape ``batch_shape + (D,)``."""
+        x = np.asarray(x, dtype=float)
+        if x.shape != self.batch_shape + (self.n_features,):
+            raise ValueError(f"sample has shape {x.shape}, expected "
+                             f"{self.batch_shape + (self.n_features,)}")
+        if not np.isfinite(x.sum()):
+            raise ValueError("sample contains NaN or inf")
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            self._step(x)
+        return self.result()
+
+    def _step(self, x: np.ndarray) -> None:
+        ll = self.log_likelihoods(x)
+        D = self._dmax
+        ring = self._ring
+        if self.t == 0:
+            ring[...] = 0.0
+            self._head = h = 0
+            self._scale = np.ones_like(self._scale)
+            coef = np.broadcast_to(self._pi, self._scale.shape)
+        else:
+            h = self._head
+            ended = self._scale * ring[..., h]  # segments that ended at t - 1
+            ring[..., h] = 0.0  # this slot now holds remaining duration Dmax
+            h = (h + 1) % D
+            self._head = h
+            if self._chain:  # left-to-right: the next state, and the last re-enters itself
+                inflow = np.empty_like(ended)
+                inflow[..., 1:] = ended[..., :-1]
+                inflow[..., 0] = 0.0
+                inflow[..., -1] += ended[..., -1]
+            else:
+                inflow = np.einsum("...lk,lkj->...lj", ended, self._A)
+            coef = inflow / self._scale
+        # segments starting now, with their duration distributions; most states have no
+        # inflow at a given sample (the probability sits in a few states per letter)
+        cf = coef.reshape(-1)
+        idx = np.flatnonzero(cf)
+        rows = idx if not self.batch_shape else idx % self._lk
+        flat = ring.reshape(-1, D)
+        flat[idx] += cf[idx, None] * self._pmf2[rows, D - h:2 * D - h]
+        mass = ring.sum(-1) * self._scale  # predicted p(z_t = k | ξ_1..t-1)
+        # emission: per-state factors, shifted so that the largest used one is finite
+        lp = np.log(mass) + ll
+        m = lp.max(-1, keepdims=True)
+        log_factor = np.minimum(ll - m, hsmm.LOG_FACTOR_CAP)
+        alive = mass > 0.0
+        mass *= np.exp(log_factor)
+        total = mass.sum(-1, keepdims=True)
+        if not total.min() > 0.0:  # a letter none of whose states can hold the sample
+            dead = ~(total > 0.0)
+            total = np.where(dead, 1.0, total)
+            m = np.where(dead, -np.inf, m)
+        self._mass = mass / total
+        log_total = np.log(total)
+        self.loglik = self.loglik + (log_total + m)[..., 0]
+        # scale *= factor / total, in logs and clipped at exp(GROWTH_CAP): only a state that
+        # held less than exp(-GROWTH_CAP) of its letter's probability can need more (it stays
+        # at zero in effect); a state with no probability keeps its scale (entries all zero)
+        growth = np.exp(np.minimum(log_factor - log_total, GROWTH_CAP))
+        growth[~alive] = 1.0
+        s = self._scale
+        s *= growth
+        self.t += 1
+        # keep scales where neither the next division (entries up to 1/scale) nor the next
+        # growth can overflow; stored entries are true probabilities (<= 1) / scale, so
+        # folding a scale into them cannot overflow either
+        bad = np.flatnonzero((s < SCALE_MIN) | (s > SCALE_MAX))
+        if bad.size:
+            self.folds += 1
+            flat = ring.reshape(-1, D)
+            sf = s.reshape(-1)
+            flat[bad] *= sf[bad, None]
+            sf[bad] = 1.0
+
+    def result(self) -> RecognitionStep:
+        lp = self.loglik + self._log_prior
+        best = lp.max(-1, keepdims=True)
+        if not np.isfinite(best).all():
+            best = np.where(np.isfinite(best), best, 0.0)
+        post = np.exp(lp - best)
+        post /= post.sum(-1, keepdims=True)
+        return RecognitionStep(post, self.loglik.copy(), lp.argmax(-1), self._mass.argmax(-1))
+
+
+class BatchRecognition(NamedTuple):
+    """Per-sample recognition over whole sequences (offline evaluation)."""
+
+    posterior: np.ndarray  # (..., T, L)
+    log_likelihood: np.ndarray  # (..., T, L)
+    state: np.ndarray  # (..., T, L)
+
+
+def recognize_batch(params: hsmm.HSMMParams, x: np.ndarray, prior=None,
+                    noise: SensorNoise | None = None) -> BatchRecognition:
+    """Run :class:`LetterFilter` over sequences ``x`` (..., T, D); row t is what the online
+    filter reports after sample t (the same code path, so the same numbers)."""
+    x = np.asarray(x, dtype=float)
+    f = LetterFilter(params, prior, noise, batch_shape=x.shape[:-2])
+    T = x.shape[-2]
+    L = f.n_letters
+    post = np.empty(x.shape[:-2] + (T, L))
+    ll = np.empty_like(post)
+    st = np.empty(x.shape[:-2] + (T, L), dtype=np.intp)
+    for t in range(T):
+        r = f.update(x[..., t, :])
+        post[..., t, :], ll[..., t, :], st[..., t, :] = r.posterior, r.log_likelihood, r.state
+    return BatchRecognition(post, ll, st)
