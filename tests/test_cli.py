@@ -49,3 +49,21 @@ def test_train_on_a_csv_folder(tmp_path, capsys):
     assert main(["train", "--data", str(tmp_path / "mine"), "--n-states", "4", "--max-iter", "3",
                  "--out", str(tmp_path / "m.tsb")]) == 0
     assert "3 labels" in capsys.readouterr().out
+
+
+def test_plot_writes_the_figures(tmp_path, capsys):
+    bank = tmp_path / "b.tsb"
+    assert main(["train", "--data", "generated:2", "--n-train", "4", "--n-states", "5",
+                 "--max-iter", "3", "--out", str(bank)]) == 0
+    capsys.readouterr()
+    assert main(["plot", str(bank), "--n-train", "4", "--out", str(tmp_path / "f"),
+                 "--letters", "A", "B"]) == 0
+    names = {p.name for p in (tmp_path / "f").iterdir()}
+    assert {"fig4_gmm_alphabet.png", "fig5_hsmm_A.png", "segments_B.png"} <= names
+
+
+def test_demo_runs_on_the_embedded_default(tmp_path, capsys):
+    assert main(["demo", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "Cloud: training" in out and (tmp_path / "bank.tsb").exists()
+    assert any((tmp_path / "figures").glob("fig5_hsmm_*.png"))

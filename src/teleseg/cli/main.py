@@ -166,6 +166,19 @@ def write_figures_safe(bank, ds, out):
     return write_figures(bank, ds, out, letters=letters)
 
 
+BENCHES = {
+    "speed": "teleseg.bench.speed",
+    "recognition": "teleseg.bench.recognition",
+}
+
+
+def cmd_bench(args) -> int:
+    import importlib
+
+    mod = importlib.import_module(BENCHES[args.which])
+    return int(mod.main(args.rest) or 0)
+
+
 def build_parser() -> argparse.ArgumentParser:
     from .. import __version__
 
@@ -197,6 +210,12 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--out", default="out/figures")
     pl.add_argument("--letters", nargs="+", default=["A", "G", "H", "B", "P", "K"])
     pl.set_defaults(func=cmd_plot)
+
+    b = sub.add_parser("bench", help="benchmarks: speed, recognition (Fig. 7); --help each",
+                       add_help=False)
+    b.add_argument("which", choices=sorted(BENCHES))
+    b.add_argument("rest", nargs=argparse.REMAINDER, help="the benchmark's own options")
+    b.set_defaults(func=cmd_bench)
 
     da = sub.add_parser("data", help="fetch or verify the 2Dletters data set")
     da.add_argument("action", choices=("fetch", "verify"))

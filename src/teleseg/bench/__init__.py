@@ -1,0 +1,1 @@
+"""Benchmarks that the `teleseg bench` command runs (scripts under bench/ wrap them)."""

@@ -1,0 +1,182 @@
+"""``teleseg bench speed``: what the Remote, the Edge and the Cloud each cost per call.
+
+Measured in one process, BLAS pinned to one thread:
+
+=============================  ===========================================================
+key                            meaning
+=============================  ===========================================================
+``online_update_us_median``    one :class:`~teleseg.recognition.LetterFilter` update of all
+                               letters (µs), median over every sample of the test letters
+``online_update_us_p99``       its 99th percentile (µs)
+``hmmlearn_rescore_us_median`` re-scoring the prefix at 50 % length with hmmlearn: one
+                               ``GaussianHMM.score`` per letter, same parameters (µs, median)
+``rescore_ratio``              ``hmmlearn_rescore_us_median / online_update_us_median``
+``oracle_step_us_median``      the pure reference step :func:`teleseg.models.hsmm.online_step`
+                               with its log-likelihoods, at mid-letter, on the same bank (µs):
+                               the baseline the filter is tested against
+``synthesis_ms_median``        one 200-step synthesis, prediction (eq. 14–15) + LQT (eq. 16),
+                               from the start of a letter (ms, median)
+``train_bank_s``               training the whole bank (s, median of ``repeats`` runs)
+``n_letters``, ``n_states``,   the bank that was measured
+``max_duration``, ``data``
+=============================  ===========================================================
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+
+def _timed(fn, n: int) -> np.ndarray:
+    out = np.empty(n)
+    for i in range(n):
+        t0 = time.perf_counter()
+        fn()
+        out[i] = time.perf_counter() - t0
+    return out
+
+
+def measure(dataset, n_train: int = 8, repeats: int = 3, n_test_letters: int | None = None,
+            synth_repeats: int = 200) -> dict:
+    from ..cloud.train import TrainConfig, train_bank
+    from ..data.features import features
+    from ..models import hsmm
+    from ..recognition import LetterFilter
+    from ..synthesis.reference import synthesize
+
+    train, test = dataset.split(n_train)
+    times, bank = [], None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        bank = train_bank(train, TrainConfig())
+        times.append(time.perf_counter() - t0)
+    p = bank.hsmm
+    labels = bank.labels[:n_test_letters] if n_test_letters else bank.labels
+
+    # the Remote: one update of all letters, over every sample of one test demo per letter
+    f = LetterFilter(p)
+    upd = []
+    for lab in labels:
+        x = features(test[lab].pos[0], test.dt, bank.kinds)
+        f.reset()
+        for t in range(len(x)):
+            t0 = time.perf_counter()
+            f.update(x[t])
+            upd.append(time.perf_counter() - t0)
+    upd = np.array(upd)
+    # the same step with the pure oracle, for scale
+    x = features(test[labels[0]].pos[0], test.dt, bank.kinds)
+    st = hsmm.online_init(p)
+    for t in range(len(x) // 2):
+        st = hsmm.online_step(p, st, hsmm.log_mvn(x[t][None], p.means, p.covs)[..., 0, :])
+    xt = x[len(x) // 2][None]
+    oracle = _timed(lambda: hsmm.online_step(p, st, hsmm.log_mvn(xt, p.means, p.covs)[..., 0, :]),
+                    200)
+
+    # hmmlearn re-scoring the 50 % prefix under every letter
+    from hmmlearn.hmm import GaussianHMM
+
+    models = []
+    for i in range(len(bank.labels)):
+        m = GaussianHMM(bank.n_states, covariance_type="full", init_params="", params="")
+        # the HSMM's emissions with its left-to-right order and mean durations as an HMM
+        mean_d = bank.durations.mean()[i]
+        stay = 1.0 - 1.0 / np.maximum(mean_d, 1.0)
+        A = np.diag(stay) + np.diag(1.0 - stay[:-1], 1)
+        A[-1, -1] = 1.0
+        m.startprob_ = p.initial_probs[i]
+        m.transmat_ = A
+        m.means_ = p.means[i]
+        m.covars_ = p.covs[i]
+        models.append(m)
+    half = x[: len(x) // 2]
+    rescore = _timed(lambda: [m.score(half) for m in models], 50)
+
+    # the Edge: a 200-step synthesis from the start of a letter
+    lab = labels[0]
+    i = bank.index(lab)
+    alpha = hsmm.initial_alpha(p.initial_probs[i], p.duration_pmf[i])
+    x0 = test[lab].pos[0, 0]
+    synth = _timed(lambda: synthesize(p[i], alpha, 200, x0, bank.dt, kinds=bank.kinds),
+                   synth_repeats)
+    med = float(np.median(upd) * 1e6)
+    return {
+        "online_update_us_median": med,
+        "online_update_us_p99": float(np.percentile(upd, 99) * 1e6),
+        "hmmlearn_rescore_us_median": float(np.median(rescore) * 1e6),
+        "rescore_ratio": float(np.median(rescore) * 1e6 / med),
+        "oracle_step_us_median": float(np.median(oracle) * 1e6),
+        "synthesis_ms_median": float(np.median(synth) * 1e3),
+        "train_bank_s": float(np.median(times)),
+        "n_letters": len(bank.labels),
+        "n_states": bank.n_states,
+        "max_duration": bank.durations.max_duration,
+        "data": dataset.name,
+    }
+
+
+TARGETS = (
+    ("online_update_us_median", "<=", 100.0, "online update median <= 100 us"),
+    ("online_update_us_p99", "<=", 500.0, "online update p99 <= 500 us"),
+    ("rescore_ratio", ">=", 50.0, "online update >= 50x faster than hmmlearn re-scoring"),
+    ("synthesis_ms_median", "<=", 2.0, "200-step synthesis <= 2 ms"),
+    ("train_bank_s", "<=", 5.0, "whole bank <= 5 s"),
+)
+
+
+def report(r: dict) -> str:
+    lines = [
+        f"data {r['data']}: {r['n_letters']} letters, {r['n_states']} states, "
+        f"Dmax {r['max_duration']}",
+        "",
+        "| what | median | p99 | baseline (same run) | ratio |",
+        "|---|---:|---:|---:|---:|",
+        f"| Remote: online update, all letters | {r['online_update_us_median']:.1f} us | "
+        f"{r['online_update_us_p99']:.1f} us | hmmlearn re-score 50 %: "
+        f"{r['hmmlearn_rescore_us_median']:.0f} us | {r['rescore_ratio']:.0f}x faster |",
+        f"| Remote: pure oracle step (hsmm.online_step) | {r['oracle_step_us_median']:.1f} us | "
+        f"| | filter {r['oracle_step_us_median'] / r['online_update_us_median']:.1f}x faster |",
+        f"| Edge: 200-step synthesis (prediction + LQT) | {r['synthesis_ms_median']:.2f} ms | "
+        f"| | |",
+        f"| Cloud: train the whole bank | {r['train_bank_s']:.2f} s | | | |",
+        "",
+    ]
+    for key, op, bound, text in TARGETS:
+        ok = r[key] <= bound if op == "<=" else r[key] >= bound
+        lines.append(f"{'PASS' if ok else 'FAIL'}: {text} ({r[key]:.3g})")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    from ..data.sources import default_spec, load_dataset
+
+    ap = argparse.ArgumentParser(prog="teleseg bench speed", description=__doc__.splitlines()[0])
+    ap.add_argument("--data", default=None, help="data spec (default: 2dletters if present)")
+    ap.add_argument("--quick", action="store_true", help="fewer repeats and letters (CI)")
+    ap.add_argument("--json", default=None, help="write the numbers as one JSON record")
+    args = ap.parse_args(argv)
+    spec = args.data or default_spec()
+    ds = load_dataset(spec)
+    if args.quick:
+        r = measure(ds, repeats=1, n_test_letters=3, synth_repeats=20)
+    else:
+        r = measure(ds)
+    print(report(r))
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(r, fh, indent=2)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
