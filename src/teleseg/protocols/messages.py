@@ -1,0 +1,121 @@
+"""The one message schema for everything that crosses the network between Remote and Edge.
+
+Version :data:`SCHEMA_VERSION`. A message is a flat record; its ``kind`` says which optional
+fields it carries. The same bytes go over the simulated links now and over Eclipse Zenoh later
+(:meth:`Message.to_bytes` / :meth:`Message.from_bytes`: UTF-8 JSON, keys sorted, with the
+schema version; no pickle).
+
+========== =================================================================================
+kind       meaning and fields
+========== =================================================================================
+sample     one operator sample for direct following: ``position`` (cm), ``velocity`` (cm/s),
+           ``t_op`` (operator time, s)
+segment    execute a letter autonomously up to the end of a segment: ``letter``, ``segment``
+           (last HSMM state, or stationary-point segment, to execute), ``entries`` (operator
+           times at which the letter's segments began so far), ``speedup``, ``t_op``;
+           ``waypoints`` for stationary-point segments (Protocol I)
+letter     the Remote commits: finish the whole letter autonomously; same fields as segment
+revision   the Remote changed its mind after a commit: the corrected letter and timeline;
+           the Edge blends from its actual state onto the new plan
+end        the operator lifted the pen: the letter is over (``t_op``)
+========== =================================================================================
+
+Common fields: ``seq`` (per sender, strictly increasing), ``send_time`` (sender clock, s),
+``ttl`` (s; the Edge drops a message older than this on arrival and never executes it late),
+``session``.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+SCHEMA_VERSION = 1
+KINDS = ("sample", "segment", "letter", "revision", "end")
+_COMMAND_KINDS = ("segment", "letter", "revision")
+
+
+class MessageError(ValueError):
+    """A message that does not follow the schema; the text names the field."""
+
+
+@dataclass(frozen=True)
+class Message:
+    kind: str
+    seq: int
+    send_time: float
+    ttl: float = 1.0
+    session: str = "default"
+    t_op: float | None = None
+    position: tuple[float, ...] | None = None
+    velocity: tuple[float, ...] | None = None
+    letter: str | None = None
+    segment: int | None = None
+    entries: tuple[float, ...] | None = None
+    waypoints: tuple[tuple[float, ...], ...] | None = None
+    speedup: float | None = None
+    version: int = field(default=SCHEMA_VERSION)
+
+    def __post_init__(self):
+        if self.kind not in KINDS:
+            raise MessageError(f"kind must be one of {KINDS}, got {self.kind!r}")
+        if self.version != SCHEMA_VERSION:
+            raise MessageError(f"schema version {self.version}; this teleseg speaks "
+                               f"{SCHEMA_VERSION}")
+        if not isinstance(self.seq, int) or self.seq < 0:
+            raise MessageError(f"seq must be a non-negative integer, got {self.seq!r}")
+        for name in ("send_time", "ttl"):
+            if not np.isfinite(getattr(self, name)):
+                raise MessageError(f"{name} must be finite")
+        if self.ttl <= 0:
+            raise MessageError(f"ttl must be positive, got {self.ttl}")
+        if self.kind == "sample":
+            for name in ("t_op", "position", "velocity"):
+                if getattr(self, name) is None:
+                    raise MessageError(f"a sample needs {name}")
+            if not np.all(np.isfinite(self.position + self.velocity)):
+                raise MessageError("sample position/velocity must be finite")
+        if self.kind in _COMMAND_KINDS:
+            if self.letter is None or self.entries is None or self.t_op is None:
+                raise MessageError(f"a {self.kind} message needs letter, entries and t_op")
+            if self.speedup is None or not (np.isfinite(self.speedup) and self.speedup > 0):
+                raise MessageError(f"a {self.kind} message needs a positive speedup")
+            if any(np.diff(self.entries) < 0) or not np.all(np.isfinite(self.entries)):
+                raise MessageError("entries must be finite and non-decreasing")
+        if self.kind == "segment" and self.segment is None:
+            raise MessageError("a segment message needs segment")
+
+    def is_command(self) -> bool:
+        return self.kind in _COMMAND_KINDS
+
+    def to_bytes(self) -> bytes:
+        return json.dumps(asdict(self), sort_keys=True, separators=(",", ":")).encode()
+
+    @classmethod
+    def from_bytes(cls, blob: bytes) -> Message:
+        try:
+            d = json.loads(blob.decode())
+        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise MessageError(f"not a JSON message ({exc})") from None
+        if not isinstance(d, dict):
+            raise MessageError("a message is a JSON object")
+        unknown = set(d) - set(cls.__dataclass_fields__)
+        if unknown:
+            raise MessageError(f"unknown fields {sorted(unknown)}")
+        for name in ("position", "velocity", "entries"):
+            if d.get(name) is not None:
+                d[name] = tuple(float(v) for v in d[name])
+        if d.get("waypoints") is not None:
+            d["waypoints"] = tuple(tuple(float(v) for v in w) for w in d["waypoints"])
+        try:
+            return cls(**d)
+        except TypeError as exc:
+            raise MessageError(str(exc)) from None
+
+    def age(self, now: float) -> float:
+        return now - self.send_time
+
+    def expired(self, now: float) -> bool:
+        return self.age(now) > self.ttl

@@ -1,0 +1,256 @@
+"""The Remote's side of each protocol: operator samples in, messages out.
+
+A Remote is a block with one input (``on_sample(t_op, position, velocity)``) and one output
+(the list of :class:`~teleseg.protocols.messages.Message` it returns); it knows neither the
+clock nor the transport, so the same object runs in the simulator and live.
+
+=========== ==========================================================================
+protocol    what the Remote sends
+=========== ==========================================================================
+direct      every sample
+I           every sample, and at each recognized way-point of the top letter's
+            stationary-point model the next segment (Protocol I, catch-up and wait)
+II          samples until the commit rule fires, then the letter (recognize and finish);
+            a revision if the recognition changes after the commit
+III         samples, segments of the top letter as soon as every still-likely letter
+            agrees on them (shared beginnings are executed before letters are told
+            apart), then the letter at the commit; revisions as in II
+=========== ==========================================================================
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..recognition import CommitRule, LetterFilter, SensorNoise
+from .messages import Message
+from .timeline import entries_from_states
+
+
+class Remote:
+    """Common part: the recognizer over all letters, the timeline of every letter, and
+    message numbering. Subclasses decide what to send."""
+
+    protocol = "base"
+
+    def __init__(self, bank, noise: SensorNoise | None = None, speedup: float = 2.0,
+                 ttl: float = 1.0, session: str = "default"):
+        self.bank = bank
+        self.filter = LetterFilter(bank.hsmm, noise=noise)
+        self.speedup = float(speedup)
+        self.ttl = float(ttl)
+        self.session = session
+        self._seq = 0
+        self.reset()
+
+    def reset(self) -> None:
+        self.filter.reset()
+        self._times: list[float] = []
+        self._states: list[np.ndarray] = []
+        self.last = None
+        self.sent = {"sample": 0, "segment": 0, "letter": 0, "revision": 0, "end": 0}
+
+    # ---------------------------------------------------------------- helpers
+    def _msg(self, kind: str, t_send: float, **kw) -> Message:
+        m = Message(kind, self._seq, float(t_send), self.ttl, self.session, **kw)
+        self._seq += 1
+        self.sent[kind] += 1
+        return m
+
+    def _features(self, position, velocity) -> np.ndarray:
+        kinds = self.bank.kinds
+        parts = {"pos": np.asarray(position, float), "vel": np.asarray(velocity, float)}
+        if "acc" in kinds:
+            raise ValueError("the online Remote feeds position and velocity; a bank trained "
+                             "with acceleration features needs an acceleration sensor")
+        return np.concatenate([parts[k] for k in kinds])
+
+    def entries(self, letter: int) -> tuple[float, ...]:
+        """The timeline of letter ``letter`` so far (operator times its states began)."""
+        states = np.array([s[letter] for s in self._states])
+        return tuple(entries_from_states(states, np.array(self._times),
+                                         self.bank.n_states).tolist())
+
+    def sample_message(self, t_op, position, velocity) -> Message:
+        return self._msg("sample", t_op, t_op=float(t_op),
+                         position=tuple(map(float, position)),
+                         velocity=tuple(map(float, velocity)))
+
+    def command(self, kind: str, t_op: float, letter: int, **kw) -> Message:
+        return self._msg(kind, t_op, t_op=float(t_op), letter=self.bank.labels[letter],
+                         entries=self.entries(letter), speedup=self.speedup, **kw)
+
+    # ---------------------------------------------------------------- input
+    def observe(self, t_op: float, position, velocity):
+        """Update the recognizer with one sample; returns its RecognitionStep."""
+        r = self.filter.update(self._features(position, velocity))
+        self._times.append(float(t_op))
+        self._states.append(r.state)
+        self.last = r
+        return r
+
+    def on_sample(self, t_op: float, position, velocity) -> list[Message]:
+        self.observe(t_op, position, velocity)
+        return [self.sample_message(t_op, position, velocity)]
+
+    def on_end(self, t_op: float) -> list[Message]:
+        """The operator finished the letter (pen up)."""
+        return [self._msg("end", t_op, t_op=float(t_op))]
+
+
+class DirectRemote(Remote):
+    """Direct teleoperation: every sample goes to the Edge."""
+
+    protocol = "direct"
+
+
+class CommitRemote(Remote):
+    """Protocol II, recognize and finish: samples until the commit rule fires, then the
+    letter; afterwards the same rule watches for a different letter and sends a revision."""
+
+    protocol = "II"
+
+    def __init__(self, bank, rule: CommitRule | None = None, **kw):
+        self.rule_template = rule or CommitRule(window=40)
+        super().__init__(bank, **kw)
+
+    def reset(self) -> None:
+        super().reset()
+        r = self.rule_template
+        self.rule = CommitRule(r.window, r.threshold, r.min_samples)
+        self.revise = CommitRule(r.window, r.threshold, r.min_samples)
+        self.committed: int | None = None
+        self.commit_t: float | None = None
+        self.revisions = 0
+
+    def _watch(self, t_op, r) -> list[Message]:
+        top, post = int(r.top), float(r.posterior[r.top])
+        if self.committed is None:
+            if self.rule.update(top, post) is not None:
+                self.committed, self.commit_t = top, t_op
+                return [self.command("letter", t_op, top)]
+            return []
+        fired = self.revise.update(top, post)
+        if fired is None:
+            return []
+        t = self.rule_template
+        self.revise = CommitRule(t.window, t.threshold)  # keep watching
+        if fired == self.committed:
+            return []
+        self.committed = fired
+        self.revisions += 1
+        return [self.command("revision", t_op, fired)]
+
+    def on_sample(self, t_op, position, velocity) -> list[Message]:
+        r = self.observe(t_op, position, velocity)
+        out = [] if self.committed is not None else [self.sample_message(t_op, position,
+                                                                         velocity)]
+        return out + self._watch(t_op, r)
+
+
+class SegmentRemote(CommitRemote):
+    """Protocol III, segment by segment.
+
+    Before the commit, the Remote sends the top letter's next segments (HSMM states) as soon
+    as every letter that is still likely (posterior >= ``candidate_p``) is drawn alike up to
+    the end of those segments (:func:`teleseg.protocols.prefix.shared_prefix_table`): a
+    shared beginning is executed before the letters are told apart. When the top letter is
+    the only candidate for ``window`` samples it releases ``lookahead`` segments beyond the
+    operator's current one. The commit and revisions are those of Protocol II.
+    """
+
+    protocol = "III"
+
+    def __init__(self, bank, rule: CommitRule | None = None, candidate_p: float = 0.01,
+                 lookahead: int = 1, window: int = 10, shared=None, **kw):
+        from .prefix import shared_prefix_table
+
+        self.candidate_p = candidate_p
+        self.lookahead = lookahead
+        self.window = window
+        self.shared = shared_prefix_table(bank) if shared is None else shared
+        self._durations = bank.durations.mean() * bank.dt  # (L, K) seconds
+        super().__init__(bank, rule=rule, **kw)
+
+    def reset(self) -> None:
+        super().reset()
+        self.sent_upto = (-1, -1)  # (letter, last state released)
+        self._stable = CommitRule(self.window)  # only its run length is used
+
+    def _release(self, t_op, r) -> list[Message]:
+        top = int(r.top)
+        self._stable.update(top)
+        if self._stable.run < self.window:
+            return []
+        cands = np.flatnonzero(r.posterior >= self.candidate_p)
+        others = [c for c in cands if c != top]
+        entries = np.array(self.entries(top))
+        k_now = len(entries) - 1
+        if others:
+            horizon = float(min(self.shared[top, c] for c in others))
+            # last state whose expected end (from the letter's start) is within the horizon
+            ends = np.cumsum(self._durations[top])
+            k = int(np.searchsorted(ends, horizon, side="right")) - 1
+        else:
+            k = k_now + self.lookahead
+        k = min(k, self.bank.n_states - 1)
+        last_letter, last_k = self.sent_upto
+        if k < k_now or (last_letter == top and k <= last_k):
+            return []
+        self.sent_upto = (top, k)
+        return [self.command("segment", t_op, top, segment=int(k))]
+
+    def on_sample(self, t_op, position, velocity) -> list[Message]:
+        r = self.observe(t_op, position, velocity)
+        if self.committed is not None:
+            return self._watch(t_op, r)
+        out = [self.sample_message(t_op, position, velocity)]
+        commit = self._watch(t_op, r)
+        if commit:
+            return out + commit
+        return out + self._release(t_op, r)
+
+
+class WaypointRemote(Remote):
+    """Protocol I, catch-up and wait (section 5.2).
+
+    Every sample is sent. When the operator's pen comes to rest (stationarity ``H`` of eq. 5
+    below the top letter's threshold), the nearest way-point of the top letter's
+    stationary-point model (eq. 7) says which segment starts here; if it is a new one, the
+    Remote sends it (the segment index, its two way-points, the operator time). The Edge
+    replays the stored segment at speed-up when its own progress reaches that point and
+    waits at the next way-point. The first segment is not known before the first way-point:
+    until then the Edge follows the samples, as in direct teleoperation.
+    """
+
+    protocol = "I"
+
+    def reset(self) -> None:
+        super().reset()
+        self._prev_vel = None
+        self._below = True  # the pen starts at rest
+        self.last_waypoint = 0
+
+    def on_sample(self, t_op, position, velocity) -> list[Message]:
+        r = self.observe(t_op, position, velocity)
+        out = [self.sample_message(t_op, position, velocity)]
+        v = np.asarray(velocity, float)
+        acc = np.zeros_like(v) if self._prev_vel is None else (v - self._prev_vel) / self.bank.dt
+        self._prev_vel = v
+        label = self.bank.labels[int(r.top)]
+        seg = self.bank.segments[label]
+        h = float(v @ v / seg.scale[0] + acc @ acc / seg.scale[1])
+        below = h < seg.threshold
+        if below and not self._below:  # the pen just came to rest
+            d = np.linalg.norm(seg.waypoints - np.asarray(position, float), axis=-1)
+            i = int(d.argmin())  # eq. 7
+            if self.last_waypoint < i < seg.n_clusters - 1:
+                self.last_waypoint = i
+                wp = (tuple(map(float, seg.waypoints[i])), tuple(map(float, seg.waypoints[i + 1])))
+                out.append(self.command("segment", t_op, int(r.top), segment=i, waypoints=wp))
+        self._below = below
+        return out
+
+
+PROTOCOLS = {"direct": DirectRemote, "I": WaypointRemote, "II": CommitRemote,
+             "III": SegmentRemote}

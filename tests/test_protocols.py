@@ -1,0 +1,146 @@
+"""Protocol blocks (Remote, Edge, messages, timelines) driven by a minimal constant-delay loop.
+
+The full simulator with link models and plants is tested in test_teleop.py; here the blocks
+are fed directly, which is what "they know neither the clock nor the transport" buys.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from teleseg.protocols import PROTOCOLS, Edge, Message, MessageError
+from teleseg.protocols.timeline import alpha_at, entries_from_states, state_at
+from teleseg.synthesis.trajectory import Limits
+
+
+def drive(bank, proto, pos, delay, ctrl_hz=240.0, remote_kw=None, mangle=None):
+    """Operator -> Remote -> constant delay -> Edge -> perfect plant; returns what happened."""
+    dt = bank.dt
+    vel = np.gradient(pos, dt, axis=0)
+    remote = PROTOCOLS[proto](bank, **(remote_kw or {}))
+    edge = Edge(bank, Limits(300.0, 1e4))
+    edge.reset(pos[0])
+    events, k = [], 0
+    for t in range(len(pos)):
+        msgs = remote.on_sample(t * dt, pos[t], vel[t])
+        if t == len(pos) - 1:
+            msgs += remote.on_end(t * dt)
+        for m in msgs:
+            for arrive, mm in (mangle(t * dt + delay, m) if mangle else [(t * dt + delay, m)]):
+                events.append((arrive, k, mm))
+                k += 1
+    events.sort(key=lambda e: (e[0], e[1]))
+    now, i, path, modes = 0.0, 0, [], []
+    end = (len(pos) - 1) * dt
+    while now < end + delay + 3.0:
+        while i < len(events) and events[i][0] <= now:
+            edge.on_message(now, events[i][2])
+            i += 1
+        r = edge.reference(now)
+        edge.observe(now, r.position, r.velocity)
+        path.append(r.position)
+        modes.append(r.mode)
+        if edge.finish_time is not None and now > edge.finish_time + 0.05:
+            break
+        now += 1.0 / ctrl_hz
+    lag = None if edge.finish_time is None else edge.finish_time - end
+    return remote, edge, np.array(path), lag, modes
+
+
+def test_message_round_trip_and_schema_errors():
+    m = Message("letter", 3, 1.25, ttl=0.5, t_op=1.2, letter="B", entries=(0.0, 0.3, 0.9),
+                speedup=2.0)
+    back = Message.from_bytes(m.to_bytes())
+    assert back == m and back.is_command()
+    assert m.expired(1.8) and not m.expired(1.7)
+    s = Message("sample", 0, 0.0, t_op=0.0, position=(1.0, 2.0), velocity=(0.0, 0.0))
+    assert Message.from_bytes(s.to_bytes()) == s
+    with pytest.raises(MessageError, match="kind"):
+        Message("teleport", 0, 0.0)
+    with pytest.raises(MessageError, match="needs position"):
+        Message("sample", 0, 0.0, t_op=0.0)
+    with pytest.raises(MessageError, match="speedup"):
+        Message("letter", 1, 0.0, t_op=0.0, letter="A", entries=(0.0,), speedup=-1.0)
+    with pytest.raises(MessageError, match="entries"):
+        Message("letter", 1, 0.0, t_op=0.0, letter="A", entries=(0.5, 0.1), speedup=2.0)
+    with pytest.raises(MessageError, match="version"):
+        Message.from_bytes(m.to_bytes().replace(b'"version":1', b'"version":7'))
+    with pytest.raises(MessageError, match="unknown fields"):
+        Message.from_bytes(b'{"kind":"end","seq":1,"send_time":0,"teleport":1}')
+    with pytest.raises(MessageError, match="not a JSON"):
+        Message.from_bytes(b"\xff\x00")
+
+
+def test_timeline_and_alpha():
+    times = np.arange(10) * 0.1
+    states = np.array([0, 0, 1, 0, 1, 2, 2, 2, 3, 3])  # a filter that steps back once
+    e = entries_from_states(states, times, 5)
+    np.testing.assert_allclose(e, [0.0, 0.2, 0.5, 0.8])
+    assert state_at(e, 0.55) == (2, 0.5)
+
+
+def test_alpha_at_conditions_the_duration_on_elapsed_time(small_bank):
+    p = small_bank.letter_hsmm("A")
+    a = alpha_at(p, (0.0, 0.2), 0.25, small_bank.dt)  # 6 samples into state 1
+    assert a.shape == p.duration_pmf.shape and a[1].sum() == pytest.approx(1.0)
+    want = p.duration_pmf[1, 5:] / p.duration_pmf[1, 5:].sum()
+    np.testing.assert_allclose(a[1, :len(want)], want)
+
+
+@pytest.mark.parametrize("proto", sorted(PROTOCOLS))
+def test_every_protocol_draws_the_letter(small_bank, small_data, proto):
+    pos = small_data["P"].pos[-1]
+    remote, edge, path, lag, modes = drive(small_bank, proto, pos, delay=0.3)
+    assert lag is not None, "the robot never finished the letter"
+    # the robot drew the letter: every operator point is near the robot's path
+    d = np.linalg.norm(pos[:, None] - path[None], axis=-1).min(1)
+    assert np.median(d) < 1.0 and d.max() < 4.0
+    if proto == "direct":
+        assert lag == pytest.approx(0.3, abs=0.02)
+        assert set(modes) <= {"follow", "hold"}
+    if proto in ("II", "III"):
+        assert remote.committed == small_bank.index("P")
+        assert lag < 0.3  # the delay was (partly) hidden inside the motion
+        assert "plan" in modes
+
+
+def test_protocol_ii_hides_half_the_second_phase(small_bank, small_data):
+    """With a constant delay the robot is at the commit point when the letter arrives, so it
+    finishes ``delay - (T - t_commit) / s`` after the operator (section 7.2)."""
+    pos = small_data["O"].pos[-1]
+    T = (len(pos) - 1) * small_bank.dt
+    remote, edge, _, lag, _ = drive(small_bank, "II", pos, delay=0.4)
+    s = edge.stats.speedups[0]
+    predicted = 0.4 - (T - remote.commit_t) * (1 - 1 / s)
+    assert lag == pytest.approx(predicted, abs=0.05)
+
+
+def test_expired_duplicate_and_reordered_commands_are_not_executed(small_bank, small_data):
+    pos = small_data["B"].pos[-1]
+
+    def mangle(arrive, m):
+        if m.kind == "letter":  # late beyond its ttl, plus an on-time duplicate of a sample
+            return [(m.send_time + m.ttl + 0.2, m)]
+        if m.kind == "sample" and m.seq == 5:
+            return [(arrive, m), (arrive + 0.01, m)]
+        return [(arrive, m)]
+
+    remote, edge, _, lag, _ = drive(small_bank, "II", pos, delay=0.2, mangle=mangle)
+    assert edge.stats.expired == 1 and edge.stats.duplicate == 1
+    assert edge.stats.plans == 0  # the stale commit never ran
+    # with the samples stopped after the commit, the Edge holds rather than guess
+    assert edge.committed_letter is None
+
+
+def test_a_wrong_commit_is_revised_from_the_actual_state(small_bank, small_data):
+    """A commit rule that fires far too early commits wrongly; the revision re-plans."""
+    from teleseg.recognition import CommitRule
+
+    pos = small_data["R"].pos[-1]
+    remote, edge, path, lag, _ = drive(small_bank, "II", pos, delay=0.2,
+                                       remote_kw={"rule": CommitRule(window=2)})
+    assert remote.revisions >= 1 and edge.stats.revisions == remote.revisions
+    assert edge.committed_letter == "R"
+    step = np.linalg.norm(np.diff(path, axis=0), axis=-1)
+    assert step.max() < 300.0 / 240.0 * 1.5  # no jump beyond the speed limit
