@@ -58,7 +58,7 @@ def test_message_round_trip_and_schema_errors():
     assert Message.from_bytes(s.to_bytes()) == s
     with pytest.raises(MessageError, match="kind"):
         Message("teleport", 0, 0.0)
-    with pytest.raises(MessageError, match="needs position"):
+    with pytest.raises(MessageError, match="sample message needs position"):
         Message("sample", 0, 0.0, t_op=0.0)
     with pytest.raises(MessageError, match="speedup"):
         Message("letter", 1, 0.0, t_op=0.0, letter="A", entries=(0.0,), speedup=-1.0)
@@ -91,7 +91,8 @@ def test_alpha_at_conditions_the_duration_on_elapsed_time(small_bank):
 @pytest.mark.parametrize("proto", sorted(PROTOCOLS))
 def test_every_protocol_draws_the_letter(small_bank, small_data, proto):
     pos = small_data["P"].pos[-1]
-    remote, edge, path, lag, modes = drive(small_bank, proto, pos, delay=0.3)
+    kw = {"letter": "P"} if proto == "oracle" else None
+    remote, edge, path, lag, modes = drive(small_bank, proto, pos, delay=0.3, remote_kw=kw)
     assert lag is not None, "the robot never finished the letter"
     # the robot drew the letter: every operator point is near the robot's path
     d = np.linalg.norm(pos[:, None] - path[None], axis=-1).min(1)
@@ -99,6 +100,10 @@ def test_every_protocol_draws_the_letter(small_bank, small_data, proto):
     if proto == "direct":
         assert lag == pytest.approx(0.3, abs=0.02)
         assert set(modes) <= {"follow", "hold"}
+    if proto == "oracle":  # the bound: (1 - 1/s) T of the delay hidden
+        T = (len(pos) - 1) * small_bank.dt
+        s = edge.stats.speedups[0]
+        assert lag == pytest.approx(0.3 - (1 - 1 / s) * T, abs=0.05)
     if proto in ("II", "III"):
         assert remote.committed == small_bank.index("P")
         assert lag < 0.3  # the delay was (partly) hidden inside the motion

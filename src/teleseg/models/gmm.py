@@ -113,6 +113,7 @@ def fit_gmm(x: np.ndarray, n_components: int, weights: np.ndarray | None = None,
         new_means, new_covs = _gaussian_m_step(x, resp, prior)
         a = active
         weights_new = params.weights.copy()
+        nk = np.maximum(nk, 1e-10)  # a component that lost every sample keeps a tiny weight
         weights_new[a] = (nk / nk.sum(-1, keepdims=True))[a]
         m_new, c_new = params.means.copy(), params.covs.copy()
         m_new[a], c_new[a] = new_means[a], new_covs[a]

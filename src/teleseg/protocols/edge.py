@@ -29,7 +29,7 @@ from ..synthesis.replay import replay_segment
 from ..synthesis.retime import synthesize_fast
 from ..synthesis.trajectory import Limits, Trajectory
 from .messages import Message
-from .timeline import alpha_at, state_end_steps
+from .timeline import alpha_at
 
 
 @dataclass(frozen=True)
@@ -44,34 +44,63 @@ class Reference:
 
 @dataclass
 class Plan:
-    """A motion the Edge executes on its own, in its own time."""
+    """A motion the Edge executes on its own, in its own time.
+
+    ``limit`` is the progress (operator time) up to which the Edge may execute it: a
+    Protocol III plan covers the rest of the letter, but only the segments the Remote has
+    released; at the limit the Edge waits until the limit moves on.
+    """
 
     traj: Trajectory
     t_start: float
     progress0: float
-    rate: float  # operator seconds per Edge second (the speed-up actually used)
-    kind: str  # "letter", "segment" or "replay"
-    letter: str
     progress_end: float
-    final: bool = False  # it ends the letter (a letter plan, or the last replayed segment)
+    kind: str  # "letter" or "replay"
+    letter: str
+    final: bool = False  # reaching its end finishes the letter
+    limit: float = np.inf
 
     @property
-    def t_end(self) -> float:
-        return self.t_start + self.traj.duration
+    def rate(self) -> float:
+        """Operator seconds per Edge second (the speed-up actually used)."""
+        return self.traj.speedup
 
-    def at(self, now: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    def progress_of(self, u: float) -> float:
+        n = max(self.traj.n_steps, 1)
+        return self.progress0 + (self.progress_end - self.progress0) * u / n
+
+    def u_of(self, progress: float) -> float:
+        if not np.isfinite(progress):
+            return float(self.traj.n_steps)
+        span = self.progress_end - self.progress0
+        u = (progress - self.progress0) / span * self.traj.n_steps if span > 0 else 0.0
+        return float(min(max(u, 0.0), self.traj.n_steps))
+
+    def state_limit(self, last_state: int) -> float:
+        """Progress at the end of the reference's ``last_state`` (inf: the whole plan)."""
+        st = self.traj.states
+        if last_state >= st.max():
+            return np.inf
+        j = int(np.searchsorted(st, last_state, side="right"))  # first sample past it
+        return self.progress_of(j)
+
+    def sample(self, u: float):
         tr = self.traj
-        u = min(max((now - self.t_start) / tr.dt, 0.0), tr.n_steps)
-        j = min(int(u), tr.n_steps - 1) if tr.n_steps else 0
-        w = u - j
         if tr.n_steps == 0:
-            return tr.positions[0], tr.velocities[0], np.zeros_like(tr.positions[0]), \
-                self.progress0
+            z = np.zeros_like(tr.positions[0])
+            return tr.positions[0], z, z
+        j = min(int(u), tr.n_steps - 1)
+        w = u - j
         pos = (1 - w) * tr.positions[j] + w * tr.positions[j + 1]
         vel = (1 - w) * tr.velocities[j] + w * tr.velocities[j + 1]
-        acc = tr.controls[j]
-        progress = self.progress0 + (self.progress_end - self.progress0) * u / tr.n_steps
-        return pos, vel, acc, progress
+        return pos, vel, tr.controls[j]
+
+    def nearest_u(self, position, u_guess: float, back: float = 40, ahead: float = 8) -> float:
+        """Where on the plan the robot actually is: the nearest sample near ``u_guess``."""
+        lo = int(max(u_guess - back, 0))
+        hi = int(min(u_guess + ahead, self.traj.n_steps)) + 1
+        d = np.linalg.norm(self.traj.positions[lo:hi] - position, axis=-1)
+        return float(lo + int(d.argmin()))
 
 
 @dataclass
@@ -109,6 +138,7 @@ class Edge:
         self.samples: list[tuple[float, np.ndarray, np.ndarray]] = []
         self._min_delay = np.inf
         self.plan: Plan | None = None
+        self._paused = False
         self.pending: Message | None = None  # a Protocol I segment waiting for its start
         self.progress = -np.inf
         self.letter_done = False
@@ -157,30 +187,46 @@ class Edge:
             self.letter_done = False
         if self.letter_done and msg.kind != "revision":
             return
-        self._start_plan(now, msg)
+        self._command(now, msg)
 
     # ---------------------------------------------------------------- planning
-    def _start_plan(self, now: float, msg: Message) -> None:
+    def _command(self, now: float, msg: Message) -> None:
+        plan = self.plan
+        same = plan is not None and plan.kind == "letter" and plan.letter == msg.letter
+        if msg.kind == "revision" or not same:
+            self._start_plan(now, msg)
+            return
+        # the same letter: move the limit on, re-planning only if the robot waited at it
+        limit = np.inf if msg.kind == "letter" else plan.state_limit(int(msg.segment))
+        if limit <= plan.limit:
+            return
+        if msg.kind == "letter":
+            plan.final = True
+            self.committed_letter = msg.letter
+        if self._paused:
+            self._start_plan(now, msg, limit)
+        else:
+            plan.limit = limit
+
+    def _start_plan(self, now: float, msg: Message, limit: float | None = None) -> None:
         bank = self.bank
         params = bank.letter_hsmm(msg.letter)
-        start = self.current_progress(now)
+        start = self.actual_progress(now)
         if not np.isfinite(start):
             start = msg.entries[0] if msg.entries else 0.0
         alpha = alpha_at(params, msg.entries, start, bank.dt)
-        n_steps = None
-        if msg.kind == "segment":
-            n_steps = state_end_steps(params, alpha, int(msg.segment))
-            if n_steps < 1:
-                return
         x0 = np.concatenate([self.pos, self.vel])
         traj = synthesize_fast(params, alpha, x0, bank.dt, speedup=msg.speedup,
-                               limits=self.limits, n_steps=n_steps, kinds=bank.kinds,
-                               on_infeasible="fastest")
+                               limits=self.limits, kinds=bank.kinds, on_infeasible="fastest")
         nominal = traj.n_steps * traj.speedup * bank.dt
-        kind = "letter" if msg.kind in ("letter", "revision") else "segment"
-        self.plan = Plan(traj, now, start, traj.speedup, kind, msg.letter, start + nominal,
-                         final=kind == "letter")
-        if kind == "letter":
+        final = msg.kind in ("letter", "revision")
+        plan = Plan(traj, now, start, start + nominal, "letter", msg.letter, final=final)
+        if limit is None:
+            limit = np.inf if final else plan.state_limit(int(msg.segment))
+        plan.limit = limit
+        self.plan = plan
+        self._paused = False
+        if final:
             self.committed_letter = msg.letter
         self.stats.plans += 1
         self.stats.speedups.append(traj.speedup)
@@ -191,17 +237,22 @@ class Edge:
         traj = replay_segment(seg, i, self.pos, speedup=msg.speedup, limits=self.limits,
                               on_infeasible="fastest")
         nominal = float(seg.durations[i]) * self.bank.dt
-        start = msg.t_op
-        self.plan = Plan(traj, now, start, traj.speedup, "replay", msg.letter, start + nominal,
+        self.plan = Plan(traj, now, msg.t_op, msg.t_op + nominal, "replay", msg.letter,
                          final=i == seg.n_segments - 1)
+        self._paused = False
         self.stats.plans += 1
         self.stats.speedups.append(traj.speedup)
 
     # ---------------------------------------------------------------- output
-    def current_progress(self, now: float) -> float:
-        if self.plan is not None:
-            return self.plan.at(now)[3]
-        return self.progress
+    def actual_progress(self, now: float) -> float:
+        """The progress the robot has really reached: on a plan, that of the plan's point
+        nearest to the pen (a pen that lags its reference has not got as far as the plan's
+        clock says; re-planning from the clock would cut the letter short)."""
+        plan = self.plan
+        if plan is None:
+            return self.progress
+        u = min((now - plan.t_start) / plan.traj.dt, plan.u_of(plan.limit))
+        return plan.progress_of(plan.nearest_u(self.pos, u))
 
     def _playout(self, now: float):
         """The followed sample for ``now``: the newest one, or with a jitter buffer the one
@@ -223,19 +274,30 @@ class Edge:
 
     def reference(self, now: float) -> Reference:
         zero = np.zeros(self.bank.n_dims)
-        if self.plan is not None:
-            pos, vel, acc, prog = self.plan.at(now)
-            if now >= self.plan.t_end:
-                self.progress = self.plan.progress_end
-                if self.plan.final:
+        plan = self.plan
+        if plan is not None:
+            n = plan.traj.n_steps
+            u = (now - plan.t_start) / plan.traj.dt
+            u_lim = plan.u_of(plan.limit)
+            if u >= n:
+                self.progress = plan.progress_end
+                if plan.final:
                     self.letter_done = True
                     if self.finish_time is None:
-                        self.finish_time = self.plan.t_end
-                self._hold = (self.plan.traj.positions[-1], zero)
+                        self.finish_time = plan.t_start + n * plan.traj.dt
+                self._hold = (plan.traj.positions[-1], zero)
                 self._follow = None
                 self.plan = None
                 return Reference(self._hold[0], zero, zero, self.progress, "hold")
-            return Reference(pos, vel, acc, prog, "plan")
+            if u >= u_lim:  # wait at the limit for the next released segment
+                self._paused = True
+                self.progress = plan.progress_of(u_lim)
+                pos, _, _ = plan.sample(u_lim)
+                plan.t_start = now - u_lim * plan.traj.dt  # the plan waits with the robot
+                return Reference(pos, zero, zero, self.progress, "hold")
+            pos, vel, acc = plan.sample(u)
+            self.progress = plan.progress_of(u)
+            return Reference(pos, vel, acc, self.progress, "plan")
         if self.letter_done:
             return Reference(self._hold[0], zero, zero, self.progress, "hold")
         if self.pending is not None and self.progress >= self.pending.t_op - 1e-9:

@@ -18,6 +18,8 @@ letter     the Remote commits: finish the whole letter autonomously; same fields
 revision   the Remote changed its mind after a commit: the corrected letter and timeline;
            the Edge blends from its actual state onto the new plan
 end        the operator lifted the pen: the letter is over (``t_op``)
+state      Edge to Remote: the robot's ``position``, ``velocity`` and progress ``t_op``
+           (for the operator's display)
 ========== =================================================================================
 
 Common fields: ``seq`` (per sender, strictly increasing), ``send_time`` (sender clock, s),
@@ -33,7 +35,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 SCHEMA_VERSION = 1
-KINDS = ("sample", "segment", "letter", "revision", "end")
+KINDS = ("sample", "segment", "letter", "revision", "end", "state")
 _COMMAND_KINDS = ("segment", "letter", "revision")
 
 
@@ -71,12 +73,12 @@ class Message:
                 raise MessageError(f"{name} must be finite")
         if self.ttl <= 0:
             raise MessageError(f"ttl must be positive, got {self.ttl}")
-        if self.kind == "sample":
+        if self.kind in ("sample", "state"):
             for name in ("t_op", "position", "velocity"):
                 if getattr(self, name) is None:
-                    raise MessageError(f"a sample needs {name}")
+                    raise MessageError(f"a {self.kind} message needs {name}")
             if not np.all(np.isfinite(self.position + self.velocity)):
-                raise MessageError("sample position/velocity must be finite")
+                raise MessageError(f"{self.kind} position/velocity must be finite")
         if self.kind in _COMMAND_KINDS:
             if self.letter is None or self.entries is None or self.t_op is None:
                 raise MessageError(f"a {self.kind} message needs letter, entries and t_op")

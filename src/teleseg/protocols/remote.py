@@ -252,5 +252,27 @@ class WaypointRemote(Remote):
         return out
 
 
+class OracleRemote(Remote):
+    """The bound no protocol can beat: a Remote told the letter before the operator starts.
+
+    It sends the letter with the first sample; the Edge synthesizes it all from the start at
+    speed-up ``s``, so at most ``(1 - 1/s) T`` of the delay can be hidden.
+    """
+
+    protocol = "oracle"
+
+    def __init__(self, bank, letter: str, **kw):
+        self.true_letter = bank.index(letter)
+        super().__init__(bank, **kw)
+
+    def on_sample(self, t_op, position, velocity) -> list[Message]:
+        first = not self._times
+        self.observe(t_op, position, velocity)
+        if first:
+            self.committed = self.true_letter
+            return [self.command("letter", t_op, self.true_letter)]
+        return []
+
+
 PROTOCOLS = {"direct": DirectRemote, "I": WaypointRemote, "II": CommitRemote,
-             "III": SegmentRemote}
+             "III": SegmentRemote, "oracle": OracleRemote}

@@ -1,0 +1,252 @@
+"""One teleoperation session on the virtual clock: operator → Remote → link → Edge → plant,
+and the robot's state back over the return link.
+
+The operator is a demonstration replayed at the bank's sample rate (60 Hz for the paper's
+timing). The Edge runs at the plant's control rate. Everything is deterministic for a seed.
+
+Metrics of a session (:class:`SessionResult`):
+
+``completion_lag_s``    robot finish − operator finish (negative: the robot was done first);
+                        the robot has finished when the Edge's progress reached the end of the
+                        letter and the pen is within ``settle_cm`` of the final point
+``hidden_latency_s``    mean one-way delay of the forward link − max(completion lag, 0)
+``path_lag_s``          mean and max of (time − progress) while drawing: how far behind the
+                        operator the robot is along the letter
+``spatial_error_cm``    mean distance between the pen and the operator's position at the
+                        pen's progress (eq. 18 with progress as the time alignment); also the
+                        largest (``peak_error_cm``)
+``wait_s``              time the Edge held still between its first motion and its finish
+``peak_speed``, ``peak_acc``, ``peak_jerk``  of the pen (cm/s, cm/s², cm/s³)
+``limit_violations``    control ticks at which the pen's speed, acceleration or position left
+                        the robot's limits (must be 0)
+``wrong_commit``        the Edge executed a letter other than the operator's
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from ..net.scenarios import make_scenario
+from ..plants.base import Setpoint
+from ..protocols import PROTOCOLS, Edge
+from ..protocols.messages import Message
+from ..synthesis.trajectory import Limits
+from .channel import Channel
+from .core import Simulator
+
+
+@dataclass
+class SessionConfig:
+    protocol: str = "II"
+    scenario: str = "paper-0.5"
+    seed: int = 0
+    speedup: float = 2.0
+    jitter_buffer: float = 0.0
+    ttl: float = 2.5
+    settle_cm: float = 0.5
+    tail_s: float = 4.0  # how long after the operator's end the run may go on
+    remote_kw: dict = field(default_factory=dict)
+    scenario_kw: dict = field(default_factory=dict)
+
+
+@dataclass
+class SessionResult:
+    protocol: str
+    letter: str
+    scenario: str
+    mean_delay_s: float
+    operator_finish_s: float
+    robot_finish_s: float | None
+    completion_lag_s: float | None
+    hidden_latency_s: float | None
+    path_lag_mean_s: float
+    path_lag_max_s: float
+    spatial_error_cm: float
+    peak_error_cm: float
+    wait_s: float
+    peak_speed: float
+    peak_acc: float
+    peak_jerk: float
+    limit_violations: int
+    interventions: int
+    wrong_commit: bool
+    executed_letter: str | None
+    revisions: int
+    commit_time_s: float | None
+    messages: dict
+    dropped: dict
+    trace: dict = field(default_factory=dict, repr=False)
+
+    def record(self) -> dict:
+        d = asdict(self)
+        d.pop("trace")
+        return d
+
+
+def _limits_for(plant) -> Limits:
+    return Limits(plant.limits.v_max, plant.limits.a_max)
+
+
+def run_session(bank, demo_pos: np.ndarray, letter: str, plant, config: SessionConfig,
+                links=None, keep_trace: bool = False) -> SessionResult:
+    """Simulate one letter drawn by the operator and executed by the robot.
+
+    Parameters
+    ----------
+    bank : Bank shared by Remote and Edge
+    demo_pos : array (T, 2), the operator's positions at the bank's dt (cm)
+    letter : the label the operator draws (for the oracle protocol and the wrong-commit check)
+    plant : IntegratorPlant or ArmPlant (its ``dt`` is the control period)
+    config : SessionConfig
+    links : (forward, backward) Link pair; default ``make_scenario(config.scenario, seed)``
+    """
+    dt = bank.dt
+    pos = np.asarray(demo_pos, float)
+    vel = np.gradient(pos, dt, axis=0)
+    T = len(pos)
+    op_end = (T - 1) * dt
+    sim = Simulator()
+    fwd, back = links or make_scenario(config.scenario, seed=config.seed, **config.scenario_kw)
+    cls = PROTOCOLS[config.protocol]
+    kw = dict(config.remote_kw)
+    if config.protocol == "oracle":
+        kw["letter"] = letter
+    remote = cls(bank, speedup=config.speedup, ttl=config.ttl, **kw)
+    edge = Edge(bank, _limits_for(plant), jitter_buffer=config.jitter_buffer)
+    edge.reset(pos[0])
+    plant.reset(pos[0])
+    feedback: list[Message] = []
+    to_edge = Channel(sim, fwd, lambda m: edge.on_message(sim.now, m))
+    to_remote = Channel(sim, back, feedback.append)
+
+    def send(msgs):
+        for m in msgs:
+            to_edge.send(m)
+
+    k = {"i": 0}
+
+    def operator():
+        i = k["i"]
+        if i >= T:
+            return
+        msgs = remote.on_sample(i * dt, pos[i], vel[i])
+        if i == T - 1:
+            msgs = msgs + remote.on_end(i * dt)
+        send(msgs)
+        k["i"] = i + 1
+
+    rec = {"t": [], "pos": [], "vel": [], "acc": [], "progress": [], "mode": [], "flags": []}
+    seq = {"n": 0}
+
+    def control():
+        now = sim.now
+        r = edge.reference(now)
+        st = plant.step(Setpoint(r.position, r.velocity, r.acceleration))
+        edge.observe(now, st.pos, st.vel)
+        rec["t"].append(now)
+        rec["pos"].append(st.pos)
+        rec["vel"].append(st.vel)
+        rec["acc"].append(st.acc)
+        rec["progress"].append(r.progress)
+        rec["mode"].append(r.mode)
+        rec["flags"].append(int(st.flags))
+
+    def report_back():
+        seq["n"] += 1
+        p = rec["progress"][-1] if rec["progress"] else 0.0
+        to_remote.send(Message("state", seq["n"], sim.now, t_op=float(max(p, 0.0)),
+                               position=tuple(map(float, plant_pos())),
+                               velocity=tuple(map(float, plant_vel()))))
+
+    def plant_pos():
+        return rec["pos"][-1] if rec["pos"] else pos[0]
+
+    def plant_vel():
+        return rec["vel"][-1] if rec["vel"] else np.zeros(2)
+
+    horizon = op_end + config.tail_s + 2.5
+    sim.every(dt, operator, start=0.0, until=op_end + 1e-9, priority=0)
+    sim.every(plant.dt, control, start=0.0, until=horizon, priority=2)
+    sim.every(dt, report_back, start=dt / 2, until=horizon, priority=3)
+    sim.run(until=horizon)
+    return _evaluate(bank, config, letter, pos, op_end, remote, edge, rec, fwd, plant,
+                     to_edge, feedback, keep_trace)
+
+
+def _evaluate(bank, config, letter, pos, op_end, remote, edge, rec, fwd, plant, to_edge,
+              feedback, keep_trace) -> SessionResult:
+    t = np.array(rec["t"])
+    p = np.array(rec["pos"])
+    v = np.array(rec["vel"])
+    a = np.array(rec["acc"])
+    prog = np.array(rec["progress"], dtype=float)
+    modes = np.array(rec["mode"])
+    dt = bank.dt
+    # finish: progress at the end and the pen settled at the last reference point
+    final = pos[-1] if edge.committed_letter is None else None
+    done_idx = None
+    end_prog = op_end - 1e-6
+    target = p[-1] if final is None else final
+    for i in np.flatnonzero(prog >= end_prog):
+        if np.linalg.norm(p[i] - target) <= config.settle_cm or edge.letter_done:
+            if edge.finish_time is None or t[i] >= edge.finish_time - 1e-9:
+                done_idx = i
+                break
+    robot_finish = None if done_idx is None else float(t[done_idx])
+    lag = None if robot_finish is None else robot_finish - op_end
+    mean_delay = _mean_delay(fwd, config)
+    hidden = None if lag is None else mean_delay - max(lag, 0.0)
+    # progress alignment: the operator's position at the pen's progress
+    drawing = (prog >= 0) & (t <= (robot_finish if robot_finish is not None else t[-1]))
+    ref = np.stack([np.interp(np.clip(prog[drawing], 0, op_end), np.arange(len(pos)) * dt,
+                              pos[:, j]) for j in range(pos.shape[1])], -1)
+    err = np.linalg.norm(p[drawing] - ref, axis=-1) if drawing.any() else np.zeros(1)
+    started = np.flatnonzero(np.linalg.norm(v, axis=-1) > 1e-3)
+    first_move = t[started[0]] if started.size else 0.0
+    holding = (modes == "hold") & (t >= first_move) & drawing
+    speed = np.linalg.norm(v, axis=-1)
+    acc_n = np.linalg.norm(a, axis=-1)
+    jerk = np.linalg.norm(np.diff(a, axis=0), axis=-1) / plant.dt if len(a) > 1 else np.zeros(1)
+    lim = plant.limits
+    viol = ((speed > lim.v_max * (1 + 1e-6)) | (acc_n > lim.a_max * (1 + 1e-6))
+            | ~np.array([lim.contains(x) for x in p]))
+    lag_path = (t - prog)[drawing & (t <= op_end + mean_delay + 5)]
+    executed = edge.committed_letter
+    wrong = executed is not None and executed != letter
+    res = SessionResult(
+        protocol=config.protocol, letter=letter, scenario=config.scenario,
+        mean_delay_s=mean_delay, operator_finish_s=op_end, robot_finish_s=robot_finish,
+        completion_lag_s=lag, hidden_latency_s=hidden,
+        path_lag_mean_s=float(lag_path.mean()) if lag_path.size else float("nan"),
+        path_lag_max_s=float(lag_path.max()) if lag_path.size else float("nan"),
+        spatial_error_cm=float(err.mean()), peak_error_cm=float(err.max()),
+        wait_s=float(holding.sum() * plant.dt), peak_speed=float(speed.max()),
+        peak_acc=float(acc_n.max()), peak_jerk=float(jerk.max()),
+        limit_violations=int(viol.sum()), interventions=int(np.count_nonzero(rec["flags"])),
+        wrong_commit=bool(wrong), executed_letter=executed,
+        revisions=edge.stats.revisions,
+        commit_time_s=getattr(remote, "commit_t", None),
+        messages=dict(remote.sent),
+        dropped={"expired": edge.stats.expired, "duplicate": edge.stats.duplicate,
+                 "stale": edge.stats.stale},
+    )
+    if keep_trace:
+        res.trace = {"t": t, "pos": p, "progress": prog, "mode": modes, "operator": pos}
+    return res
+
+
+def _mean_delay(link, config) -> float:
+    """Mean one-way delay of the forward link, estimated by probing a copy of it."""
+    import copy
+
+    probe = copy.deepcopy(link)
+    probe.reset(seed=config.seed + 10_007)
+    ts = np.arange(2000) * 0.01
+    arrivals = []
+    for t0 in ts:
+        out = probe.send(float(t0), None)
+        if out:
+            arrivals.append(out[0][0] - t0)
+    return float(np.mean(arrivals)) if arrivals else float("nan")
