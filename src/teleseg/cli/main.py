@@ -23,7 +23,7 @@ def _train_config(args):
 
 
 def _add_train_options(p):
-    p.add_argument("--n-states", type=int, default=8, help="HSMM states per letter (8)")
+    p.add_argument("--n-states", type=int, default=10, help="HSMM states per letter (10)")
     p.add_argument("--max-iter", type=int, default=50, help="EM iteration cap (50)")
     p.add_argument("--reg", type=float, default=1e-3,
                    help="covariance regularization relative to data variance (1e-3)")
@@ -33,6 +33,8 @@ def _add_train_options(p):
                    help="train on the first N demonstrations of each label (the paper: 8)")
     p.add_argument("--dt", type=float, default=None,
                    help="time step in s (default: the data's; the paper's timing is 1/60)")
+    p.add_argument("--no-calibrate", action="store_true",
+                   help="skip the cross-validated calibration of the recognizer's confidence")
 
 
 def _load_training_data(spec: str, n_train: int | None, dt: float | None):
@@ -56,6 +58,8 @@ def bank_summary(bank: Bank) -> str:
         f"data       {bank.data['name']} (fingerprint {bank.data['fingerprint'][:16]})",
         f"training   reg {cfg['reg']:g}, max_iter {cfg['max_iter']}, durations "
         f"{bank.durations.kind}; {tr['timings']['total_s']:.2f} s",
+        f"recognizer temperature {bank.temperature:.3g}"
+        + ("" if bank.calibration else " (not calibrated)"),
         f"hash       {bank.content_hash}",
         "",
         "| label | demos | EM iter | conv | loglik/sample first -> last | mean state durations (s)"
@@ -83,13 +87,31 @@ def cmd_train(args) -> int:
     print(f"training on {ds.name}: {len(ds)} labels, "
           f"{sum(ds[L].n_demos for L in ds)} demonstrations, dt {ds.dt:g} s", file=sys.stderr)
     bar = Progress()
-    bank = train_bank(ds, _train_config(args), progress=bar)
+    config = _train_config(args)
+    bank = train_bank(ds, config, progress=bar)
     bar.close()
     bank.data["spec"] = args.data
+    if not args.no_calibrate:
+        bank = _calibrated(bank, ds, config)
     digest = save_bank(bank, args.out)
     print(bank_summary(bank))
     print(f"\nwrote {args.out} (sha256 {digest})")
     return 0
+
+
+def _calibrated(bank, ds, config):
+    import time
+
+    from ..recognition.calibrate import calibrate_temperature
+
+    if min(ds[L].n_demos for L in ds) < 3:
+        print("calibration skipped: it needs 3 demonstrations per label", file=sys.stderr)
+        return bank
+    t0 = time.perf_counter()
+    cal = calibrate_temperature(ds, config)
+    print(f"  calibrate  temperature {cal['temperature']:.3g} (2-fold cross-validation, "
+          f"{time.perf_counter() - t0:.1f} s)", file=sys.stderr)
+    return bank.with_calibration(cal)
 
 
 def cmd_inspect(args) -> int:
@@ -151,6 +173,7 @@ def cmd_demo(args) -> int:
           f"demonstrations each)")
     bank = train_bank(train, TrainConfig())
     bank.data["spec"] = args.data
+    bank = _calibrated(bank, train, TrainConfig())
     digest = save_bank(bank, out / "bank.tsb")
     print(bank_summary(bank))
     print(f"\nwrote {out / 'bank.tsb'} (sha256 {digest})")
@@ -169,6 +192,7 @@ def write_figures_safe(bank, ds, out):
 BENCHES = {
     "speed": "teleseg.bench.speed",
     "recognition": "teleseg.bench.recognition",
+    "latency": "teleseg.bench.latency",
 }
 
 
@@ -211,7 +235,7 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--letters", nargs="+", default=["A", "G", "H", "B", "P", "K"])
     pl.set_defaults(func=cmd_plot)
 
-    b = sub.add_parser("bench", help="benchmarks: speed, recognition (Fig. 7); --help each",
+    b = sub.add_parser("bench", help="benchmarks: speed, recognition (Fig. 7), latency (7.2)",
                        add_help=False)
     b.add_argument("which", choices=sorted(BENCHES))
     b.add_argument("rest", nargs=argparse.REMAINDER, help="the benchmark's own options")

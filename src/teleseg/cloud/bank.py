@@ -22,7 +22,7 @@ import hashlib
 import json
 import os
 import struct
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
@@ -58,6 +58,7 @@ class Bank:
     segments : dict label -> SegmentModel (stationary-point segmentation, Protocol I)
     training : dict, JSON: config, per-label EM history, iterations, timings
     data : dict, JSON: data set name, fingerprint, demonstrations per label
+    calibration : dict, JSON: the recognizer's cross-validated ``temperature`` (empty: none)
     """
 
     labels: tuple[str, ...]
@@ -70,6 +71,17 @@ class Bank:
     segments: dict
     training: dict
     data: dict
+    calibration: dict = field(default_factory=dict)
+
+    @property
+    def temperature(self) -> float:
+        """The recognizer's calibrated temperature (1 where the bank was not calibrated)."""
+        return float(self.calibration.get("temperature", 1.0))
+
+    def with_calibration(self, calibration: dict) -> Bank:
+        from dataclasses import replace
+
+        return replace(self, calibration=dict(calibration))
 
     @property
     def n_states(self) -> int:
@@ -130,6 +142,7 @@ class Bank:
             "segments": seg_meta,
             "training": self.training,
             "data": self.data,
+            "calibration": self.calibration,
             "teleseg_version": __version__,
         }
         return arrays, meta
@@ -199,7 +212,8 @@ class Bank:
                         kw[f.name] = need(key)
                 segs[lab] = SegmentModel(**kw)
             return cls(labels, float(meta["dt"]), tuple(meta["kinds"]), int(meta["n_dims"]), hs,
-                       dur, gm, segs, meta["training"], meta["data"])
+                       dur, gm, segs, meta["training"], meta["data"],
+                       meta.get("calibration", {}))
         except BankError:
             raise
         except (KeyError, TypeError, ValueError) as exc:

@@ -35,7 +35,7 @@ class TrainConfig:
     seed : for k-means
     """
 
-    n_states: int = 8
+    n_states: int = 10
     kinds: tuple[str, ...] = ("pos", "vel")
     reg: float = 1e-3
     max_iter: int = 50

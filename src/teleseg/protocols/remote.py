@@ -36,7 +36,7 @@ class Remote:
     def __init__(self, bank, noise: SensorNoise | None = None, speedup: float = 2.0,
                  ttl: float = 1.0, session: str = "default"):
         self.bank = bank
-        self.filter = LetterFilter(bank.hsmm, noise=noise)
+        self.filter = LetterFilter(bank.hsmm, noise=noise, temperature=bank.temperature)
         self.speedup = float(speedup)
         self.ttl = float(ttl)
         self.session = session

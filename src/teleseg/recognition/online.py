@@ -87,6 +87,12 @@ class LetterFilter:
     params : HSMMParams with arrays (L, K, ...), e.g. ``bank.hsmm``
     prior : array (L,), prior over letters (default uniform)
     noise : SensorNoise, optional; added to every emission covariance
+    temperature : float
+        The posterior is ``softmax(log p(ξ_1..t | letter) / temperature + log prior)``.
+        Successive samples of a smooth motion are far from independent, so the raw product
+        of their likelihoods is wildly overconfident; the Cloud calibrates ``temperature``
+        by cross-validation (:func:`teleseg.recognition.calibrate.calibrate_temperature`).
+        It changes the confidence, never the ranking of letters or the log-likelihoods.
     batch_shape : tuple, optional; filter that many sequences side by side (offline evaluation)
 
     Use ``reset()`` before a new letter, ``update(x)`` with each feature vector ``x`` of shape
@@ -94,8 +100,12 @@ class LetterFilter:
     """
 
     def __init__(self, params: hsmm.HSMMParams, prior: np.ndarray | None = None,
-                 noise: SensorNoise | None = None, batch_shape: tuple[int, ...] = ()):
+                 noise: SensorNoise | None = None, batch_shape: tuple[int, ...] = (),
+                 temperature: float = 1.0):
         self.params = params
+        if not (np.isfinite(temperature) and temperature > 0):
+            raise ValueError(f"temperature must be a positive number, got {temperature}")
+        self.temperature = float(temperature)
         L, K, D = params.means.shape
         self.n_letters, self.n_states, self.n_features = L, K, D
         covs = params.covs
@@ -238,7 +248,7 @@ class LetterFilter:
             sf[bad] = 1.0
 
     def result(self) -> RecognitionStep:
-        lp = self.loglik + self._log_prior
+        lp = self.loglik / self.temperature + self._log_prior
         best = lp.max(-1, keepdims=True)
         if not np.isfinite(best).all():
             best = np.where(np.isfinite(best), best, 0.0)
@@ -256,11 +266,12 @@ class BatchRecognition(NamedTuple):
 
 
 def recognize_batch(params: hsmm.HSMMParams, x: np.ndarray, prior=None,
-                    noise: SensorNoise | None = None) -> BatchRecognition:
+                    noise: SensorNoise | None = None,
+                    temperature: float = 1.0) -> BatchRecognition:
     """Run :class:`LetterFilter` over sequences ``x`` (..., T, D); row t is what the online
     filter reports after sample t (the same code path, so the same numbers)."""
     x = np.asarray(x, dtype=float)
-    f = LetterFilter(params, prior, noise, batch_shape=x.shape[:-2])
+    f = LetterFilter(params, prior, noise, batch_shape=x.shape[:-2], temperature=temperature)
     T = x.shape[-2]
     L = f.n_letters
     post = np.empty(x.shape[:-2] + (T, L))

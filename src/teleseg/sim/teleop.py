@@ -139,12 +139,21 @@ def run_session(bank, demo_pos: np.ndarray, letter: str, plant, config: SessionC
 
     rec = {"t": [], "pos": [], "vel": [], "acc": [], "progress": [], "mode": [], "flags": []}
     seq = {"n": 0}
+    finish = {"t": None}
+    tasks = []
 
     def control():
         now = sim.now
         r = edge.reference(now)
         st = plant.step(Setpoint(r.position, r.velocity, r.acceleration))
         edge.observe(now, st.pos, st.vel)
+        if finish["t"] is None and edge.finish_time is not None and now >= edge.finish_time:
+            goal = edge._hold[0] if edge.letter_done else pos[-1]
+            if np.linalg.norm(st.pos - goal) <= config.settle_cm:
+                finish["t"] = now
+        if finish["t"] is not None and now > finish["t"] + 0.25:
+            for task in tasks:
+                task.cancel()
         rec["t"].append(now)
         rec["pos"].append(st.pos)
         rec["vel"].append(st.vel)
@@ -168,15 +177,15 @@ def run_session(bank, demo_pos: np.ndarray, letter: str, plant, config: SessionC
 
     horizon = op_end + config.tail_s + 2.5
     sim.every(dt, operator, start=0.0, until=op_end + 1e-9, priority=0)
-    sim.every(plant.dt, control, start=0.0, until=horizon, priority=2)
-    sim.every(dt, report_back, start=dt / 2, until=horizon, priority=3)
+    tasks.append(sim.every(plant.dt, control, start=0.0, until=horizon, priority=2))
+    tasks.append(sim.every(dt, report_back, start=dt / 2, until=horizon, priority=3))
     sim.run(until=horizon)
     return _evaluate(bank, config, letter, pos, op_end, remote, edge, rec, fwd, plant,
-                     to_edge, feedback, keep_trace)
+                     finish["t"], keep_trace)
 
 
-def _evaluate(bank, config, letter, pos, op_end, remote, edge, rec, fwd, plant, to_edge,
-              feedback, keep_trace) -> SessionResult:
+def _evaluate(bank, config, letter, pos, op_end, remote, edge, rec, fwd, plant,
+              robot_finish, keep_trace) -> SessionResult:
     t = np.array(rec["t"])
     p = np.array(rec["pos"])
     v = np.array(rec["vel"])
@@ -184,17 +193,8 @@ def _evaluate(bank, config, letter, pos, op_end, remote, edge, rec, fwd, plant, 
     prog = np.array(rec["progress"], dtype=float)
     modes = np.array(rec["mode"])
     dt = bank.dt
-    # finish: progress at the end and the pen settled at the last reference point
-    final = pos[-1] if edge.committed_letter is None else None
-    done_idx = None
-    end_prog = op_end - 1e-6
-    target = p[-1] if final is None else final
-    for i in np.flatnonzero(prog >= end_prog):
-        if np.linalg.norm(p[i] - target) <= config.settle_cm or edge.letter_done:
-            if edge.finish_time is None or t[i] >= edge.finish_time - 1e-9:
-                done_idx = i
-                break
-    robot_finish = None if done_idx is None else float(t[done_idx])
+    # finish (found during the run): the Edge reached the end of the letter (its last plan
+    # ended, or it followed the operator's last sample) and the pen settled there
     lag = None if robot_finish is None else robot_finish - op_end
     mean_delay = _mean_delay(fwd, config)
     hidden = None if lag is None else mean_delay - max(lag, 0.0)

@@ -1,0 +1,477 @@
+"""``teleseg bench latency``: the paper's section 7.2, and a sweep of every protocol over
+delays, jitter and loss on both plants.
+
+1. **Protocol I per segment of "A"** (paper: 63, 43, 81, 12 steps → 0.5, 0.3, 0.7, 0.1 s at
+   60 Hz and 2x): the stationary-point segments and the delay each can hide, ``(1 - 1/s) T_i``.
+2. **Protocol II for G, H, B, P, K** (paper: second phase 153, 107, 83, 61, 127 steps; 1.3,
+   1.4, 0.7, 0.5, 1.0 s hidden): the commit point with the paper's rule (same letter on top
+   for 40 samples), the second phase and the latency it can hide.
+3. **Sweep**: every letter (its first held-out demonstration) × constant delays 0–2 s and
+   jittered / lossy scenarios × protocols ``direct``, ``I``, ``II``, ``III`` and ``oracle``
+   (the Remote told the letter at t = 0: at most ``(1 - 1/s) T`` hidden) × plants
+   ``integrator`` and ``arm`` (MuJoCo, where installed).
+4. **Wrong commits**: over all held-out demonstrations, how often the paper's rule and the
+   calibrated rule commit to a letter the operator is not drawing, and what a wrong commit
+   costs (extra path, time to recover, peak error) in a full session.
+
+Output: a markdown table on stdout (and ``--out DIR/latency.md``), figures (lag vs delay per
+protocol and plant; operator and robot paths), ``--csv PATH`` and ``--json PATH``. The JSON
+is an object ``{"runs": [...], "protocol_I": [...], "protocol_II": [...], "commits": [...],
+"targets": [...]}``; each run record has at least ``protocol``, ``plant``, ``letter``,
+``scenario``, ``mean_delay_s``, ``completion_lag_s``, ``hidden_latency_s``,
+``spatial_error_cm``, ``wrong_commit``, ``limit_violations`` (see
+:class:`teleseg.sim.teleop.SessionResult` for the rest).
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import argparse  # noqa: E402
+import csv  # noqa: E402
+import json  # noqa: E402
+import sys  # noqa: E402
+import tempfile  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+PROTOCOLS = ("direct", "I", "II", "III", "oracle")
+DELAYS = (0.0, 0.25, 0.5, 1.0, 1.5, 2.0)
+EXTRA = ("jittery-300", "lossy-300", "washington-london", "sydney-sao-paulo")
+PAPER_II = {"G": 153, "H": 107, "B": 83, "P": 61, "K": 127}
+PAPER_I_A = (63, 43, 81, 12)
+DT = 1.0 / 60.0
+SPEEDUP = 2.0
+
+
+def calibrated_rule():
+    """The commit rule calibrated in ``teleseg bench recognition``: the tempered posterior of
+    the top letter at least 0.99 for 10 consecutive samples."""
+    from ..recognition import CommitRule
+
+    return CommitRule(window=10, threshold=0.99)
+
+
+# ------------------------------------------------------------------------- set-up
+def prepare(data: str | None, quick: bool, bank_path: str | None):
+    from ..cloud.bank import load_bank
+    from ..cloud.train import TrainConfig, train_bank
+    from ..data.sources import default_spec, load_dataset
+    from ..recognition.calibrate import calibrate_temperature
+
+    spec = data or default_spec()
+    ds = load_dataset(spec, dt=DT)
+    train, test = ds.split(8)
+    if bank_path:
+        bank = load_bank(bank_path)
+        if abs(bank.dt - DT) > 1e-9:
+            raise SystemExit(f"{bank_path}: the bank's dt is {bank.dt}, the benchmark runs at "
+                             f"60 Hz (train with --dt {DT:.10f})")
+        if bank.data.get("fingerprint") != train.with_dt(bank.dt).fingerprint():
+            raise SystemExit(f"{bank_path}: not trained on {spec} demonstrations 0-7 at 60 Hz "
+                             f"(its data: {bank.data.get('name')})")
+    else:
+        cfg = TrainConfig()
+        bank = train_bank(train, cfg)
+        bank = bank.with_calibration(calibrate_temperature(train, cfg))
+    return spec, train, test, bank
+
+
+def make_plant(kind: str, control_hz: float):
+    from ..plants.integrator import IntegratorPlant
+
+    if kind == "integrator":
+        return IntegratorPlant(dt=1.0 / control_hz)
+    from ..plants.arm import ArmConfig, ArmPlant
+
+    return ArmPlant(config=ArmConfig(control_dt=1.0 / control_hz))
+
+
+def links_for(name: str, seed: int = 0):
+    """The link pair of a sweep scenario: ``const-<d>`` (a constant one-way delay of d s,
+    0 to 2 s: the paper's range and beyond), ``lossy-300`` (the jittery 300 ± 100 ms link
+    with Gilbert–Elliott bursty loss, retransmitted as a stream), or a named scenario."""
+    from ..net.links import GilbertElliott, Link
+    from ..net.scenarios import make_scenario
+
+    if name.startswith("const-"):
+        d = float(name.split("-", 1)[1])
+        return (Link(d, mode="stream", seed=seed), Link(d, mode="stream", seed=seed + 1))
+    if name == "lossy-300":
+        return make_scenario("jittery-300", seed=seed,
+                             loss=GilbertElliott(0.02, 0.3, 0.0, 0.5))
+    return make_scenario(name, seed=seed)
+
+
+# ------------------------------------------------------------------------- one run
+_STATE: dict = {}
+
+
+def _init_worker(bank_file: str, test_file: str):
+    from ..cloud.bank import load_bank
+
+    _STATE["bank"] = load_bank(bank_file)
+    _STATE["test"] = dict(np.load(test_file))
+
+
+def _run(job) -> dict:
+    from ..sim.teleop import SessionConfig, run_session
+
+    plant_kind, protocol, letter, scenario, control_hz, rule = job
+    bank = _STATE["bank"]
+    pos = _STATE["test"][letter]
+    remote_kw = {}
+    if protocol in ("II", "III") and rule == "calibrated":
+        remote_kw["rule"] = calibrated_rule()
+    cfg = SessionConfig(protocol=protocol, scenario=scenario, speedup=SPEEDUP,
+                        remote_kw=remote_kw)
+    t0 = time.perf_counter()
+    r = run_session(bank, pos, letter, make_plant(plant_kind, control_hz), cfg,
+                    links=links_for(scenario))
+    rec = r.record()
+    rec.update(plant=plant_kind, scenario=scenario, rule=rule,
+               wall_s=time.perf_counter() - t0,
+               bound_s=(1 - 1 / SPEEDUP) * (len(pos) - 1) * bank.dt)
+    return rec
+
+
+# ------------------------------------------------------------------------- section 7.2
+def protocol_i_table(bank) -> list[dict]:
+    seg = bank.segments["A"]
+    rows = []
+    for i, d in enumerate(seg.durations):
+        rows.append({"segment": i + 1, "steps": int(d), "tolerable_steps": float(d / SPEEDUP),
+                     "tolerable_s": float(d * (1 - 1 / SPEEDUP) * bank.dt),
+                     "paper_steps": PAPER_I_A[i] if i < len(PAPER_I_A) else None,
+                     "paper_s": (0.5, 0.3, 0.7, 0.1)[i] if i < 4 else None})
+    return rows
+
+
+def protocol_ii_table(bank, test) -> list[dict]:
+    from ..protocols import CommitRemote
+
+    rows = []
+    for L, paper in PAPER_II.items():
+        pos = test[L]
+        vel = np.gradient(pos, bank.dt, axis=0)
+        remote = CommitRemote(bank)
+        for t in range(len(pos)):
+            remote.on_sample(t * bank.dt, pos[t], vel[t])
+            if remote.committed is not None:
+                break
+        T = len(pos)
+        if remote.committed is None:
+            rows.append({"letter": L, "commit_step": None, "second_phase_steps": None,
+                         "hidden_s": None, "paper_steps": paper})
+            continue
+        k = int(round(remote.commit_t / bank.dt))
+        phase2 = T - 1 - k
+        rows.append({"letter": L, "committed": bank.labels[remote.committed],
+                     "commit_step": k, "second_phase_steps": phase2,
+                     "hidden_s": phase2 * (1 - 1 / SPEEDUP) * bank.dt, "paper_steps": paper,
+                     "paper_hidden_s": paper * (1 - 1 / SPEEDUP) * DT})
+    return rows
+
+
+def commit_study(bank, test_all: dict, rules: dict) -> list[dict]:
+    """Per rule: commits over every held-out demonstration (Remote alone)."""
+    from ..protocols import CommitRemote
+
+    out = []
+    for name, rule in rules.items():
+        for L, demos in test_all.items():
+            for j, pos in enumerate(demos):
+                vel = np.gradient(pos, bank.dt, axis=0)
+                remote = CommitRemote(bank, rule=rule())
+                for t in range(len(pos)):
+                    remote.on_sample(t * bank.dt, pos[t], vel[t])
+                    if remote.committed is not None:
+                        break
+                c = remote.committed
+                out.append({"rule": name, "letter": L, "demo": j,
+                            "committed": None if c is None else bank.labels[c],
+                            "wrong": c is not None and bank.labels[c] != L,
+                            "commit_fraction": None if c is None else
+                            remote.commit_t / ((len(pos) - 1) * bank.dt)})
+    return out
+
+
+# ------------------------------------------------------------------------- report
+def _mean(xs):
+    xs = [x for x in xs if x is not None and np.isfinite(x)]
+    return float(np.mean(xs)) if xs else float("nan")
+
+
+def summarize(runs, plants, delays) -> str:
+    lines = ["| plant | protocol | " + " | ".join(f"lag @ {d:g} s" for d in delays)
+             + " | hidden (mean) | share of oracle | spatial err cm | wrong | violations |",
+             "|---|---|" + "---:|" * (len(delays) + 5)]
+    for plant in plants:
+        oracle_hidden = _mean([r["hidden_latency_s"] for r in runs if r["plant"] == plant
+                               and r["protocol"] == "oracle"
+                               and r["scenario"].startswith("const-")])
+        for proto in PROTOCOLS:
+            rs = [r for r in runs if r["plant"] == plant and r["protocol"] == proto
+                  and r["rule"] in ("paper", "-")]
+            if not rs:
+                continue
+            cells = []
+            for d in delays:
+                sc = _scen(d)
+                lags = [r["completion_lag_s"] for r in rs if r["scenario"] == sc]
+                cells.append(f"{_mean(lags):.2f}")
+            const = [r for r in rs if r["scenario"].startswith("const-")]
+            hid = _mean([r["hidden_latency_s"] for r in const])
+            lines.append(
+                f"| {plant} | {proto} | " + " | ".join(cells)
+                + f" | {hid:.2f} | {hid / oracle_hidden:.0%} | "
+                f"{_mean([r['spatial_error_cm'] for r in rs]):.2f} | "
+                f"{sum(r['wrong_commit'] for r in rs)}/{len(rs)} | "
+                f"{sum(r['limit_violations'] for r in rs)} |")
+    return "\n".join(lines)
+
+
+def _scen(d: float) -> str:
+    return f"const-{d:g}"
+
+
+def check_targets(runs, commits) -> list[tuple[bool, str]]:
+    out = []
+    for proto in ("II", "III"):
+        ok_runs = [r for r in runs if r["protocol"] == proto and not r["wrong_commit"]
+                   and r["rule"] == "paper" and r["scenario"].startswith("const-")
+                   and r["commit_time_s"] is not None and r["completion_lag_s"] is not None]
+        below = [r for r in ok_runs
+                 if r["mean_delay_s"] <= (r["operator_finish_s"] - r["commit_time_s"])
+                 * (1 - 1 / SPEEDUP) - 0.05]
+        bad = [r for r in below if r["completion_lag_s"] > 0.1]
+        out.append((not bad, f"Protocol {proto}: zero completion lag (<= 0.1 s) wherever the "
+                             f"delay is below its bound: {len(below) - len(bad)}/{len(below)}"))
+    h2 = _mean([r["hidden_latency_s"] for r in runs if r["protocol"] == "II"
+                and r["rule"] == "paper"])
+    h3 = _mean([r["hidden_latency_s"] for r in runs if r["protocol"] == "III"
+                and r["rule"] == "paper"])
+    out.append((h3 > h2, f"Protocol III hides more than II on average: {h3:.3f} s vs {h2:.3f} s"))
+    v = sum(r["limit_violations"] for r in runs)
+    out.append((v == 0, f"no limit violation in any run: {v} in {len(runs)} runs"))
+    cal = [c for c in commits if c["rule"] == "calibrated"]
+    if cal:
+        w = sum(c["wrong"] for c in cal) / len(cal)
+        out.append((w <= 0.01, f"calibrated rule: {w:.1%} wrong commits (<= 1 %)"))
+    return out
+
+
+def figures(runs, plants, delays, traces, out: Path) -> list[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+    fig, axes = plt.subplots(1, len(plants), figsize=(6 * len(plants), 4.2), squeeze=False)
+    for ax, plant in zip(axes[0], plants, strict=True):
+        for proto in PROTOCOLS:
+            ys = [_mean([r["completion_lag_s"] for r in runs if r["plant"] == plant
+                         and r["protocol"] == proto and r["scenario"] == _scen(d)
+                         and r["rule"] in ("paper", "-")]) for d in delays]
+            ax.plot(delays, ys, "o-", label=proto)
+        ax.plot(delays, delays, "k:", lw=1, label="no mitigation (lag = delay)")
+        ax.axhline(0, color="grey", lw=0.8)
+        ax.set(title=f"completion lag vs one-way delay ({plant})", xlabel="delay [s]",
+               ylabel="robot finish - operator finish [s]")
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    p = out / "latency_lag_vs_delay.png"
+    fig.savefig(p, dpi=110)
+    plt.close(fig)
+    paths.append(p)
+    if traces:
+        fig, axes = plt.subplots(1, len(traces), figsize=(3.6 * len(traces), 3.8),
+                                 squeeze=False)
+        for ax, (label, tr) in zip(axes[0], traces.items(), strict=True):
+            ax.plot(*tr["operator"].T, color="0.6", lw=3, label="operator")
+            for proto, rec in tr["robots"].items():
+                ax.plot(*rec.T, lw=1.2, label=proto)
+            ax.set_aspect("equal")
+            ax.set_title(label)
+        axes[0][0].legend(fontsize=7)
+        fig.suptitle("operator and robot paths (integrator, 1 s delay)")
+        fig.tight_layout()
+        p = out / "latency_paths.png"
+        fig.savefig(p, dpi=110)
+        plt.close(fig)
+        paths.append(p)
+    return paths
+
+
+def path_traces(bank, test, letters, control_hz) -> dict:
+    from ..sim.teleop import SessionConfig, run_session
+
+    out = {}
+    for L in letters:
+        robots = {}
+        for proto in ("direct", "II", "III"):
+            r = run_session(bank, test[L], L, make_plant("integrator", control_hz),
+                            SessionConfig(protocol=proto, scenario="const-1"),
+                            links=links_for("const-1"), keep_trace=True)
+            robots[proto] = r.trace["pos"]
+        out[L] = {"operator": test[L], "robots": robots}
+    return out
+
+
+# ------------------------------------------------------------------------- main
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="teleseg bench latency",
+                                 description=__doc__.splitlines()[0])
+    ap.add_argument("--data", default=None, help="data spec (default: 2dletters if present)")
+    ap.add_argument("--bank", default=None, help="a bank trained at 60 Hz (default: train)")
+    ap.add_argument("--quick", action="store_true", help="3 letters, 2 delays, one plant")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--control-hz", type=float, default=250.0)
+    ap.add_argument("--plants", default=None, help="integrator,arm (default: both if MuJoCo)")
+    ap.add_argument("--json", default=None)
+    ap.add_argument("--csv", default=None)
+    ap.add_argument("--out", default=None, help="folder for the table and figures")
+    args = ap.parse_args(argv)
+    t_start = time.perf_counter()
+    spec, train, test, bank = prepare(args.data, args.quick, args.bank)
+    letters = list(bank.labels[:3]) if args.quick else list(bank.labels)
+    delays = (0.0, 1.0) if args.quick else DELAYS
+    if args.plants:
+        plants = args.plants.split(",")
+    else:
+        plants = ["integrator"]
+        if not args.quick:
+            try:
+                import mujoco  # noqa: F401
+
+                plants.append("arm")
+            except ImportError:
+                print("note: MuJoCo not installed (pip install teleseg[arm]): integrator only",
+                      file=sys.stderr)
+    first = {L: test[L].pos[0] for L in bank.labels}
+    jobs = []
+    for plant in plants:
+        for proto in PROTOCOLS:
+            rules = ("paper", "calibrated") if proto in ("II", "III") else ("-",)
+            for rule in rules:
+                scen = [_scen(d) for d in delays]
+                if rule == "calibrated":
+                    scen = [_scen(1.0)]
+                if plant == "integrator" and rule != "calibrated" and not args.quick:
+                    scen += list(EXTRA)
+                for sc in scen:
+                    for L in letters:
+                        jobs.append((plant, proto, L, sc, args.control_hz, rule))
+    with tempfile.TemporaryDirectory() as tmp:
+        bank_file = Path(tmp) / "bank.tsb"
+        test_file = Path(tmp) / "test.npz"
+        from ..cloud.bank import save_bank
+
+        save_bank(bank, bank_file)
+        np.savez(test_file, **first)
+        if args.workers > 1:
+            import multiprocessing as mp
+
+            ctx = mp.get_context("fork")
+            with ctx.Pool(args.workers, _init_worker, (str(bank_file), str(test_file))) as pool:
+                runs = pool.map(_run, jobs, chunksize=4)
+        else:
+            _init_worker(str(bank_file), str(test_file))
+            runs = [_run(j) for j in jobs]
+    t_runs = time.perf_counter() - t_start
+    test_all = {L: test[L].pos for L in bank.labels} if not args.quick else \
+        {L: test[L].pos[:2] for L in letters}
+    from ..recognition import CommitRule
+
+    commits = commit_study(bank, test_all, {"paper": lambda: CommitRule(window=40),
+                                            "calibrated": calibrated_rule})
+    p1 = protocol_i_table(bank)
+    p2 = protocol_ii_table(bank, first) if not args.quick else []
+    targets = check_targets(runs, commits)
+    text = [f"data {spec} at 60 Hz, speed-up {SPEEDUP:g}, control {args.control_hz:g} Hz, "
+            f"{len(runs)} sessions in {t_runs:.0f} s ({args.workers} workers); recognizer "
+            f"temperature {bank.temperature:.3g}", "",
+            "## Protocol I: stationary-point segments of A (paper 63/43/81/12 steps)", "",
+            "| segment | steps | tolerable steps | tolerable s | paper steps | paper s |",
+            "|---|---:|---:|---:|---:|---:|"]
+    for r in p1:
+        text.append(f"| {r['segment']} | {r['steps']} | {r['tolerable_steps']:.1f} | "
+                    f"{r['tolerable_s']:.2f} | {r['paper_steps']} | {r['paper_s']} |")
+    if p2:
+        text += ["", "## Protocol II: second phase (paper's rule, first held-out demo)", "",
+                 "| letter | committed | commit step | 2nd phase steps | hidden s | paper steps "
+                 "| paper hidden s |", "|---|---|---:|---:|---:|---:|---:|"]
+        for r in p2:
+            if r["commit_step"] is None:
+                text.append(f"| {r['letter']} | none | | | | {r['paper_steps']} | |")
+                continue
+            text.append(f"| {r['letter']} | {r['committed']} | {r['commit_step']} | "
+                        f"{r['second_phase_steps']} | {r['hidden_s']:.2f} | "
+                        f"{r['paper_steps']} | {r['paper_hidden_s']:.2f} |")
+    text += ["", "## Sweep: mean completion lag (s) per constant delay", "",
+             summarize(runs, plants, delays), ""]
+    scen_extra = [s for s in EXTRA if any(r["scenario"] == s for r in runs)]
+    if scen_extra:
+        text += ["## Jittered and lossy links (integrator): mean lag / hidden latency (s)", "",
+                 "| protocol | " + " | ".join(scen_extra) + " |",
+                 "|---|" + "---:|" * len(scen_extra)]
+        for proto in PROTOCOLS:
+            cells = []
+            for s in scen_extra:
+                rs = [r for r in runs if r["protocol"] == proto and r["scenario"] == s]
+                cells.append(f"{_mean([r['completion_lag_s'] for r in rs]):.2f} / "
+                             f"{_mean([r['hidden_latency_s'] for r in rs]):.2f}")
+            text.append(f"| {proto} | " + " | ".join(cells) + " |")
+        text.append("")
+    text += ["## Commit rules over all held-out demonstrations (Remote alone)", "",
+             "| rule | commits | wrong | no commit | median commit point |",
+             "|---|---:|---:|---:|---:|"]
+    for rule in ("paper", "calibrated"):
+        cs = [c for c in commits if c["rule"] == rule]
+        made = [c for c in cs if c["committed"] is not None]
+        wrong = sum(c["wrong"] for c in cs)
+        med = np.median([c["commit_fraction"] for c in made]) if made else float("nan")
+        text.append(f"| {rule} | {len(made)}/{len(cs)} | {wrong} ({wrong / max(len(cs), 1):.1%})"
+                    f" | {len(cs) - len(made)} | {med:.0%} |")
+    wrong_runs = [r for r in runs if r["wrong_commit"]]
+    text += ["", f"What a wrong commit cost in the sweep ({len(wrong_runs)} sessions): mean "
+             f"spatial error {_mean([r['spatial_error_cm'] for r in wrong_runs]):.2f} cm, peak "
+             f"{_mean([r['peak_error_cm'] for r in wrong_runs]):.2f} cm, revisions "
+             f"{_mean([r['revisions'] for r in wrong_runs]):.2f}, vs "
+             f"{_mean([r['spatial_error_cm'] for r in runs if not r['wrong_commit']]):.2f} cm "
+             f"without.", ""]
+    for ok, msg in targets:
+        text.append(f"{'PASS' if ok else 'FAIL'}: {msg}")
+    report = "\n".join(text)
+    print(report)
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "latency.md").write_text(report + "\n")
+        traces = path_traces(bank, first, [L for L in ("B", "G", "K") if L in letters]
+                             or letters[:2], args.control_hz)
+        for p in figures(runs, plants, delays, traces, out):
+            print(f"wrote {p}")
+    if args.json:
+        Path(args.json).write_text(json.dumps(
+            {"runs": runs, "protocol_I": p1, "protocol_II": p2, "commits": commits,
+             "targets": [{"pass": ok, "target": m} for ok, m in targets]}, indent=1,
+            default=float))
+    if args.csv:
+        keys = sorted({k for r in runs for k in r if not isinstance(r[k], dict)})
+        with open(args.csv, "w", newline="") as fh:
+            w = csv.DictWriter(fh, fieldnames=keys, extrasaction="ignore")
+            w.writeheader()
+            w.writerows(runs)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,75 @@
+"""Calibrate the recognizer's confidence on the training data alone (the Cloud's job).
+
+The per-sample likelihoods of a smooth motion are strongly correlated, so the posterior over
+letters computed as if they were independent is far too sure of itself (on 2Dletters a
+posterior of 0.99 is right about 95 % of the time). A temperature ``τ`` divides the prefix
+log-likelihoods before Bayes' rule; we pick the ``τ`` that minimizes the cross-validated
+negative log-likelihood of the true letter over prefixes of 10–100 %, with folds made of the
+training demonstrations only (train on the others, recognize the held-out ones).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..data.dataset import Dataset
+from ..data.features import features
+from .online import SensorNoise, recognize_batch
+
+TEMPERATURES = tuple(float(t) for t in np.geomspace(1.0, 1000.0, 31))
+
+
+def _nll(loglik: np.ndarray, y: np.ndarray, tau: float) -> float:
+    z = loglik / tau
+    z = z - z.max(-1, keepdims=True)
+    logp = z - np.log(np.exp(z).sum(-1, keepdims=True))
+    return float(-np.take_along_axis(logp, y[:, None, None].repeat(z.shape[1], 1), -1).mean())
+
+
+def calibrate_temperature(dataset: Dataset, config, folds: int = 2,
+                          noise: SensorNoise | None = None, start: float = 0.1,
+                          temperatures=TEMPERATURES, rng_seed: int = 0) -> dict:
+    """Cross-validated temperature for banks trained with ``config`` on ``dataset``.
+
+    Parameters
+    ----------
+    dataset : the training data (each label needs at least ``2 * folds`` demonstrations... at
+        least 2 per fold's training part)
+    config : TrainConfig
+    folds : int, demonstrations ``i`` with ``i % folds == f`` form fold ``f``
+    noise : SensorNoise to add to the held-out features (and to the filter), optional
+
+    Returns
+    -------
+    dict with ``temperature``, ``nll`` (per tried temperature), ``folds``, ``noise``
+    """
+    from ..cloud.train import train_bank
+
+    n_min = min(dataset[L].n_demos for L in dataset)
+    if n_min < folds + 1 or folds < 2:
+        raise ValueError(f"calibration needs >= {folds + 1} demonstrations per label and >= 2 "
+                         f"folds (fewest: {n_min})")
+    rng = np.random.default_rng(rng_seed)
+    logliks, labels = [], []
+    for f in range(folds):
+        train = {}
+        test = {}
+        for L in dataset:
+            idx = np.arange(dataset[L].n_demos)
+            train[L] = dataset[L].subset(idx[idx % folds != f])
+            test[L] = dataset[L].subset(idx[idx % folds == f])
+        bank = train_bank(Dataset(dataset.name + f"/cv{f}", train), config)
+        x = np.concatenate([features(test[L].pos, dataset.dt, bank.kinds) for L in bank.labels])
+        y = np.concatenate([np.full(test[L].n_demos, i) for i, L in enumerate(bank.labels)])
+        if noise is not None:
+            x = x + rng.uniform(-1, 1, x.shape) * np.sqrt(3 * noise.variances)
+        r = recognize_batch(bank.hsmm, x, noise=noise)
+        T = x.shape[1]
+        logliks.append(r.log_likelihood[:, int(start * T):])
+        labels.append(y)
+    ll = np.concatenate(logliks)
+    y = np.concatenate(labels)
+    nll = {tau: _nll(ll, y, tau) for tau in temperatures}
+    best = min(nll, key=nll.get)
+    return {"temperature": best, "nll": {f"{k:.4g}": v for k, v in nll.items()},
+            "folds": folds, "noise": None if noise is None else noise.variances.tolist()}
