@@ -62,8 +62,12 @@ def test_plot_writes_the_figures(tmp_path, capsys):
     assert {"fig4_gmm_alphabet.png", "fig5_hsmm_A.png", "segments_B.png"} <= names
 
 
-def test_demo_runs_on_the_embedded_default(tmp_path, capsys):
-    assert main(["demo", "--out", str(tmp_path)]) == 0
+def test_demo_runs_a_teleoperation_session_on_the_embedded_default(tmp_path, capsys):
+    assert main(["demo", "--data", "generated", "--letters", "B", "O", "--out",
+                 str(tmp_path)]) == 0
     out = capsys.readouterr().out
     assert "Cloud: training" in out and (tmp_path / "bank.tsb").exists()
-    assert any((tmp_path / "figures").glob("fig5_hsmm_*.png"))
+    rows = [line for line in out.splitlines() if line.startswith(("| B |", "| O |"))]
+    assert len(rows) == 8  # 2 letters x (direct, I, II, III)
+    assert all(line.rstrip("| ").endswith("0") for line in rows)  # no limit violations
+    assert (tmp_path / "teleop_paths.png").stat().st_size > 10_000

@@ -331,7 +331,8 @@ def _teleseg_task(key, lo, hi, noise_aware: bool, synth_n: int) -> Chunk:
     noise = SensorNoise.uniform(bank.kinds, bank.n_dims, pos=NOISE_HALF_WIDTH["pos"],
                                 vel=NOISE_HALF_WIDTH["vel"], acc=NOISE_HALF_WIDTH["acc"]) \
         if noise_aware else None
-    f = LetterFilter(bank.hsmm, None, noise, batch_shape=(M,))
+    tau = _G["temperatures"]["noisy" if noise_aware else "clean"]
+    f = LetterFilter(bank.hsmm, None, noise, batch_shape=(M,), temperature=tau)
     params = [bank.hsmm[i] for i in range(len(bank.labels))]
     pred = np.full((M, F), -1)
     rank = np.full((M, F), -1)
@@ -707,6 +708,20 @@ def run(train: Dataset, tests: dict[str, Dataset], quick: bool, seed: int, jobs:
     cfg = TrainConfig()
     bank = train_bank(train, cfg)
     timings["train_bank_s"] = time.perf_counter() - t0
+    # the recognizer's confidence, calibrated on the training demonstrations alone (2-fold
+    # cross-validation), once for each sensor the Remote may have
+    from ..recognition.calibrate import calibrate_temperature
+    from ..recognition.online import SensorNoise
+
+    t0 = time.perf_counter()
+    sensor = SensorNoise.uniform(bank.kinds, bank.n_dims, pos=NOISE_HALF_WIDTH["pos"],
+                                 vel=NOISE_HALF_WIDTH["vel"], acc=NOISE_HALF_WIDTH["acc"])
+    temperatures = {"clean": calibrate_temperature(train, cfg)["temperature"],
+                    "noisy": calibrate_temperature(train, cfg, noise=sensor,
+                                                   rng_seed=seed)["temperature"]}
+    timings["calibrate_s"] = time.perf_counter() - t0
+    log(f"recognizer temperature (2-fold CV on the training demonstrations): clean "
+        f"{temperatures['clean']:.3g}, noisy {temperatures['noisy']:.3g}")
     labels = list(bank.labels)
     L = len(labels)
     seqs = np.random.SeedSequence(seed).spawn(len(SPLITS))
@@ -733,7 +748,8 @@ def run(train: Dataset, tests: dict[str, Dataset], quick: bool, seed: int, jobs:
     refs = np.concatenate([x[:, ::stride] * scale for x in train_x])
     ref_y = np.concatenate([np.full(len(x), j) for j, x in enumerate(train_x)])
     _G.clear()
-    _G.update(bank=bank, tests=ts, prefix_lengths=tl, train_x=train_x, dtw_stride=stride,
+    _G.update(bank=bank, temperatures=temperatures, tests=ts, prefix_lengths=tl,
+              train_x=train_x, dtw_stride=stride,
               dtw_scale=scale, dtw_refs=refs.astype(np.float32), dtw_ref_y=ref_y)
     try:
         import hmmlearn  # noqa: F401
@@ -824,6 +840,7 @@ def run(train: Dataset, tests: dict[str, Dataset], quick: bool, seed: int, jobs:
         "n_draws": N_DRAWS, "noise_half_width": NOISE_HALF_WIDTH, "seed": seed,
         "quick": quick, "fractions": list(fractions), "prefix_samples": [int(t) for t in tl],
         "n_states": bank.n_states, "max_duration": int(bank.hsmm.duration_pmf.shape[-1]),
+        "temperatures": temperatures,
         "kinds": list(bank.kinds), "dtw_stride": stride, "dtw_vel_scale": vel_scale,
         "dtw_step_pattern": "asymmetric", "hmmlearn_n_iter": 5 if quick else cfg.max_iter,
         "jobs": jobs, "timings": timings, "cpu_s_by_method": cpu, "synthesis_cpu_s": synth_s,

@@ -10,6 +10,8 @@ import argparse
 import sys
 from pathlib import Path
 
+import numpy as np
+
 from ..cloud.bank import Bank, BankError, load_bank, save_bank
 from ..data.dataset import DataError
 
@@ -163,23 +165,106 @@ def cmd_data(args) -> int:
 
 
 def cmd_demo(args) -> int:
+    """A teleoperation session in the simulator: the Cloud trains, then a few held-out
+    letters are drawn over a jittery link with direct teleoperation and Protocols I-III."""
     from ..cloud.train import TrainConfig, train_bank
-    from ..data.sources import load_dataset
+    from ..data.sources import default_spec, load_dataset
+    from ..sim.teleop import SessionConfig, run_session
 
     out = Path(args.out)
-    ds = load_dataset(args.data)
+    spec = args.data or default_spec()
+    ds = load_dataset(spec, dt=1.0 / 60.0)  # the paper's timing: samples at 60 Hz
     train, test = ds.split(args.n_train)
     print(f"Cloud: training the model bank on {ds.name} ({len(ds)} letters, {args.n_train} "
-          f"demonstrations each)")
-    bank = train_bank(train, TrainConfig())
-    bank.data["spec"] = args.data
-    bank = _calibrated(bank, train, TrainConfig())
+          f"demonstrations each, 60 Hz)")
+    config = TrainConfig()
+    bank = train_bank(train, config)
+    bank.data["spec"] = spec
+    bank = _calibrated(bank, train, config)
     digest = save_bank(bank, out / "bank.tsb")
-    print(bank_summary(bank))
-    print(f"\nwrote {out / 'bank.tsb'} (sha256 {digest})")
-    for p in write_figures_safe(bank, train, out / "figures"):
-        print(f"wrote {p}")
+    print(f"  {len(bank.labels)} letters, {bank.n_states} states, recognizer temperature "
+          f"{bank.temperature:.3g}; wrote {out / 'bank.tsb'} (sha256 {digest[:16]})")
+    letters = [L for L in args.letters if L in bank.labels]
+    plant = _plant(args.plant)
+    print(f"\nSession: operator draws held-out letters {' '.join(letters)}; link "
+          f"{args.scenario} both ways; Edge at {1 / plant.dt:.0f} Hz on the {args.plant}; "
+          f"speed-up 2x\n")
+    from ..bench.latency import calibrated_rule
+
+    print("Protocols II and III commit with the calibrated rule (tempered posterior >= 0.99 "
+          "for 10 samples).\n")
+    print("| letter | protocol | lag s | hidden s | spatial err cm | peak err cm | executed "
+          "| violations |")
+    print("|---|---|---:|---:|---:|---:|---|---:|")
+    traces = {}
+    for L in letters:
+        for proto in ("direct", "I", "II", "III"):
+            kw = {"rule": calibrated_rule()} if proto in ("II", "III") else {}
+            r = run_session(bank, test[L].pos[0], L, _plant(args.plant),
+                            SessionConfig(protocol=proto, scenario=args.scenario, seed=7,
+                                          remote_kw=kw), keep_trace=True)
+            traces[(L, proto)] = r.trace
+            lag = "-" if r.completion_lag_s is None else f"{r.completion_lag_s:+.2f}"
+            hid = "-" if r.hidden_latency_s is None else f"{r.hidden_latency_s:.2f}"
+            print(f"| {L} | {proto} | {lag} | {hid} | {r.spatial_error_cm:.2f} | "
+                  f"{r.peak_error_cm:.2f} | {_executed(r)} | "
+                  f"{r.limit_violations} |")
+    fig = _demo_figure(traces, letters, out / "teleop_paths.png", args.scenario)
+    print(f"\nwrote {fig}")
     return 0
+
+
+def _executed(r) -> str:
+    if r.executed_letter is None:
+        return "(followed)"
+    if r.final_letter != r.executed_letter:
+        return f"{r.executed_letter} -> {r.final_letter} (revised)"
+    return r.executed_letter
+
+
+def _plant(kind: str):
+    if kind == "arm":
+        from ..plants.arm import ArmConfig, ArmPlant
+
+        return ArmPlant(config=ArmConfig(control_dt=1 / 250))
+    from ..plants.integrator import IntegratorPlant
+
+    return IntegratorPlant(dt=1 / 250)
+
+
+def _demo_figure(traces, letters, path: Path, scenario: str) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib.figure import Figure
+
+    protos = ("direct", "I", "II", "III")
+    fig = Figure(figsize=(3.0 * len(protos), 3.0 * len(letters)))
+    axes = fig.subplots(len(letters), len(protos), squeeze=False)
+    for i, L in enumerate(letters):
+        for j, proto in enumerate(protos):
+            tr = traces[(L, proto)]
+            ax = axes[i][j]
+            ax.plot(*tr["operator"].T, color="0.7", lw=4, label="operator")
+            plan = tr["mode"] == "plan"
+            p = tr["pos"]
+            ax.plot(*p.T, color="tab:blue", lw=1.0, label="robot")
+            ax.plot(*np.where(plan[:, None], p, np.nan).T, color="tab:red", lw=1.4,
+                    label="robot, autonomous")
+            ax.set_aspect("equal")
+            ax.set_xticks([])
+            ax.set_yticks([])
+            if i == 0:
+                ax.set_title(proto)
+            if j == 0:
+                ax.set_ylabel(L, rotation=0, fontsize=14, labelpad=12)
+    axes[0][0].legend(fontsize=7, loc="lower left")
+    fig.suptitle(f"operator (grey) and robot paths over {scenario}; red: synthesized or "
+                 f"replayed locally at the Edge")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=100)
+    return path
 
 
 def write_figures_safe(bank, ds, out):
@@ -210,9 +295,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--version", action="version", version=f"teleseg {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
 
-    d = sub.add_parser("demo", help="the main job on the embedded default data")
-    d.add_argument("--data", default="generated", help="data spec (default: generated)")
+    d = sub.add_parser("demo", help="a simulated teleoperation session, direct vs I, II, III")
+    d.add_argument("--data", default=None,
+                   help="data spec (default: 2dletters where present, else the embedded "
+                        "generator)")
     d.add_argument("--n-train", type=int, default=8)
+    d.add_argument("--letters", nargs="+", default=["B", "G", "K", "P"])
+    d.add_argument("--scenario", default="jittery-300", help="link (default 300 +- 100 ms)")
+    d.add_argument("--plant", choices=("integrator", "arm"), default="integrator")
     d.add_argument("--out", default="out/demo", help="output folder (out/demo)")
     d.set_defaults(func=cmd_demo)
 

@@ -149,7 +149,8 @@ class Edge:
         self._hold = (self.pos.copy(), self.vel.copy())
         self._follow = None  # (time it became the target, position, velocity)
         self.stats = EdgeStats()
-        self.committed_letter: str | None = None
+        self.committed_letter: str | None = None  # the letter being finished now
+        self.commits: list[str] = []  # every letter the Edge was told to finish, in order
 
     # ---------------------------------------------------------------- inputs
     def observe(self, now: float, position, velocity) -> None:
@@ -203,6 +204,7 @@ class Edge:
         if msg.kind == "letter":
             plan.final = True
             self.committed_letter = msg.letter
+            self.commits.append(msg.letter)
         if self._paused:
             self._start_plan(now, msg, limit)
         else:
@@ -228,6 +230,7 @@ class Edge:
         self._paused = False
         if final:
             self.committed_letter = msg.letter
+            self.commits.append(msg.letter)
         self.stats.plans += 1
         self.stats.speedups.append(traj.speedup)
 

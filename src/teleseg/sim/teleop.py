@@ -19,7 +19,8 @@ Metrics of a session (:class:`SessionResult`):
 ``peak_speed``, ``peak_acc``, ``peak_jerk``  of the pen (cm/s, cm/s², cm/s³)
 ``limit_violations``    control ticks at which the pen's speed, acceleration or position left
                         the robot's limits (must be 0)
-``wrong_commit``        the Edge executed a letter other than the operator's
+``wrong_commit``        the first letter the Edge was told to finish is not the operator's
+                        (``executed_letter``; ``final_letter`` after any revision)
 """
 
 from __future__ import annotations
@@ -73,6 +74,7 @@ class SessionResult:
     interventions: int
     wrong_commit: bool
     executed_letter: str | None
+    final_letter: str | None
     revisions: int
     commit_time_s: float | None
     messages: dict
@@ -213,7 +215,7 @@ def _evaluate(bank, config, letter, pos, op_end, remote, edge, rec, fwd, plant,
     viol = ((speed > lim.v_max * (1 + 1e-6)) | (acc_n > lim.a_max * (1 + 1e-6))
             | ~np.array([lim.contains(x) for x in p]))
     lag_path = (t - prog)[drawing & (t <= op_end + mean_delay + 5)]
-    executed = edge.committed_letter
+    executed = edge.commits[0] if edge.commits else None  # the first commit
     wrong = executed is not None and executed != letter
     res = SessionResult(
         protocol=config.protocol, letter=letter, scenario=config.scenario,
@@ -226,6 +228,7 @@ def _evaluate(bank, config, letter, pos, op_end, remote, edge, rec, fwd, plant,
         peak_acc=float(acc_n.max()), peak_jerk=float(jerk.max()),
         limit_violations=int(viol.sum()), interventions=int(np.count_nonzero(rec["flags"])),
         wrong_commit=bool(wrong), executed_letter=executed,
+        final_letter=edge.committed_letter,
         revisions=edge.stats.revisions,
         commit_time_s=getattr(remote, "commit_t", None),
         messages=dict(remote.sent),
