@@ -58,17 +58,3 @@ def alpha_at(params: HSMMParams, entries, t: float, dt: float) -> np.ndarray:
     else:
         alpha[k, 0] = 1.0
     return alpha
-
-
-def state_end_steps(params: HSMMParams, alpha: np.ndarray, last_state: int) -> int:
-    """Expected samples from the current point to the end of ``last_state`` (inclusive)."""
-    from ..synthesis.reference import current_state
-
-    k = current_state(alpha)
-    pmf = params.duration_pmf
-    r = alpha[k] / max(alpha[k].sum(), 1e-300)
-    remaining = float(r @ np.arange(1, pmf.shape[-1] + 1)) - 1.0
-    means = pmf @ np.arange(1, pmf.shape[-1] + 1)
-    if last_state <= k:
-        return max(int(round(remaining)), 0)
-    return int(round(remaining + means[k + 1:last_state + 1].sum()))
