@@ -27,8 +27,8 @@ def _train_config(args):
 def _add_train_options(p):
     p.add_argument("--n-states", type=int, default=10, help="HSMM states per letter (10)")
     p.add_argument("--max-iter", type=int, default=50, help="EM iteration cap (50)")
-    p.add_argument("--reg", type=float, default=1e-3,
-                   help="covariance regularization relative to data variance (1e-3)")
+    p.add_argument("--reg", type=float, default=1e-2,
+                   help="covariance regularization relative to data variance (1e-2)")
     p.add_argument("--duration-kind", choices=("gaussian", "lognormal"), default="gaussian")
     p.add_argument("--features", default="pos,vel", help="features of eq. 1 (pos,vel)")
     p.add_argument("--n-train", type=int, default=None,

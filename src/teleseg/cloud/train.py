@@ -37,7 +37,7 @@ class TrainConfig:
 
     n_states: int = 10
     kinds: tuple[str, ...] = ("pos", "vel")
-    reg: float = 1e-3
+    reg: float = 1e-2
     max_iter: int = 50
     tol: float = 1e-4
     duration_kind: str = "gaussian"

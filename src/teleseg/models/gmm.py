@@ -97,28 +97,33 @@ def fit_gmm(x: np.ndarray, n_components: int, weights: np.ndarray | None = None,
     active = np.ones(M, dtype=bool)
     n_iter = np.zeros(M, dtype=int)
     history: list[list[float]] = [[] for _ in range(M)]
+    w_all, mu_all, cov_all = (np.array(a) for a in (params.weights, params.means, params.covs))
     for it in range(max_iter + 1):
-        lj = params.log_joint(x.reshape(M, N * T, D)).reshape(M, N, T, K)
+        idx = np.flatnonzero(active)  # only the models still improving pay for an E-step
+        sub = GMMParams(w_all[idx], mu_all[idx], cov_all[idx])
+        xs, sws = x[idx], sw[idx]
+        n = len(idx)
+        lj = sub.log_joint(xs.reshape(n, N * T, D)).reshape(n, N, T, K)
         norm = _logsumexp(lj, -1)
-        obj = (sw * norm).sum((1, 2)) + prior.log_prior(params.covs)
-        for m in np.flatnonzero(active):
-            history[m].append(float(obj[m]))
+        sub_prior = CovariancePrior(prior.psi[idx])
+        obj = (sws * norm).sum((1, 2)) + sub_prior.log_prior(sub.covs)
+        keep = np.ones(n, dtype=bool)
+        for j, m in enumerate(idx):
+            history[m].append(float(obj[j]))
             h = history[m]
             if len(h) > 1 and h[-1] - h[-2] < tol * n_samples[m]:
                 active[m] = False
+                keep[j] = False
         if it == max_iter or not active.any():
             break
-        resp = np.exp(lj - norm[..., None]) * sw[..., None]
-        nk = resp.sum((1, 2))
-        new_means, new_covs = _gaussian_m_step(x, resp, prior)
-        a = active
-        weights_new = params.weights.copy()
-        nk = np.maximum(nk, 1e-10)  # a component that lost every sample keeps a tiny weight
-        weights_new[a] = (nk / nk.sum(-1, keepdims=True))[a]
-        m_new, c_new = params.means.copy(), params.covs.copy()
-        m_new[a], c_new[a] = new_means[a], new_covs[a]
-        params = GMMParams(weights_new, m_new, c_new)
-        n_iter[a] += 1
+        resp = np.exp(lj - norm[..., None]) * sws[..., None]
+        nk = np.maximum(resp.sum((1, 2)), 1e-10)  # a component that lost every sample keeps
+        new_means, new_covs = _gaussian_m_step(xs, resp, sub_prior)  # a tiny weight
+        u = idx[keep]
+        w_all[u] = (nk / nk.sum(-1, keepdims=True))[keep]
+        mu_all[u], cov_all[u] = new_means[keep], new_covs[keep]
+        n_iter[u] += 1
+    params = GMMParams(w_all, mu_all, cov_all)
     return params, history, n_iter
 
 

@@ -409,33 +409,42 @@ def baum_welch(x: np.ndarray, params: HMMParams, weights: np.ndarray | None = No
     active = np.ones(M, dtype=bool)
     n_iter = np.zeros(M, dtype=int)
     history: list[list[float]] = [[] for _ in range(M)]
+    objective = np.full(M, np.nan)
     for it in range(max_iter + 1):
-        ll = log_mvn(x, mu[:, None], factors=tuple(f[:, None] for f in precision_cholesky(cov)))
-        post = forward_backward(pi[:, None], A[:, None], ll)
-        objective = (weights * post.marginal_loglik).sum(1) + prior.log_prior(cov)
-        for m in np.flatnonzero(active):
-            history[m].append(float(objective[m]))
+        # only the models that are still improving pay for an E-step
+        idx = np.flatnonzero(active)
+        xs, ws = x[idx], weights[idx]
+        ll = log_mvn(xs, mu[idx, None],
+                     factors=tuple(f[:, None] for f in precision_cholesky(cov[idx])))
+        post = forward_backward(pi[idx, None], A[idx, None], ll)
+        sub_prior = CovariancePrior(prior.psi[idx])
+        obj = (ws * post.marginal_loglik).sum(1) + sub_prior.log_prior(cov[idx])
+        objective[idx] = obj
+        keep = np.ones(len(idx), dtype=bool)
+        for j, m in enumerate(idx):
+            history[m].append(float(obj[j]))
             h = history[m]
             if len(h) > 1 and (h[-1] - h[-2]) < tol * n_samples[m]:
                 active[m] = False
+                keep[j] = False
         if callback is not None:
             callback(it, objective)
         if it == max_iter or not active.any():
             break
-        gamma = post.smoothed_probs * weights[:, :, None, None]
-        counts = (post.transition_counts * weights[:, :, None, None]).sum(1)
+        gamma = post.smoothed_probs * ws[:, :, None, None]
+        counts = (post.transition_counts * ws[:, :, None, None]).sum(1)
         new_pi = gamma[:, :, 0].sum(1)
         new_pi /= new_pi.sum(-1, keepdims=True)
-        counts = np.where(allowed, counts, 0.0)
+        counts = np.where(allowed[idx], counts, 0.0)
         rows = counts.sum(-1, keepdims=True)
-        new_A = np.where(rows > 0, counts / np.where(rows > 0, rows, 1.0), A)
-        new_mu, new_cov = _gaussian_m_step(x, gamma, prior)
+        new_A = np.where(rows > 0, counts / np.where(rows > 0, rows, 1.0), A[idx])
+        new_mu, new_cov = _gaussian_m_step(xs, gamma, sub_prior)
         unvisited = gamma.sum((1, 2)) < 1e-10  # keep an unvisited state as it was
-        new_mu = np.where(unvisited[..., None], mu, new_mu)
-        new_cov = np.where(unvisited[..., None, None], cov, new_cov)
-        a = active
-        pi[a], A[a], mu[a], cov[a] = new_pi[a], new_A[a], new_mu[a], new_cov[a]
-        n_iter[a] += 1
+        new_mu = np.where(unvisited[..., None], mu[idx], new_mu)
+        new_cov = np.where(unvisited[..., None, None], cov[idx], new_cov)
+        u = idx[keep]
+        pi[u], A[u], mu[u], cov[u] = new_pi[keep], new_A[keep], new_mu[keep], new_cov[keep]
+        n_iter[u] += 1
     trace = EMTrace(history, n_iter, ~active)
     return HMMParams(pi, A, mu, cov), trace
 
