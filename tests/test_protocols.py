@@ -149,3 +149,14 @@ def test_a_wrong_commit_is_revised_from_the_actual_state(small_bank, small_data)
     assert edge.committed_letter == "R"
     step = np.linalg.norm(np.diff(path, axis=0), axis=-1)
     assert step.max() < 300.0 / 240.0 * 1.5  # no jump beyond the speed limit
+
+
+def test_unknown_letter_or_segment_is_rejected_not_executed(small_bank):
+    edge = Edge(small_bank, Limits(300.0, 1e4))
+    edge.reset(np.zeros(2))
+    for seq, (letter, segment) in enumerate((("Q", None), ("A", 99))):
+        kind = "letter" if segment is None else "segment"
+        edge.on_message(0.0, Message(kind, seq, 0.0, t_op=0.0, letter=letter, segment=segment,
+                                     entries=(0.0,), speedup=2.0))
+    assert edge.stats.rejected == 2 and edge.plan is None
+    assert edge.reference(0.1).mode == "hold"

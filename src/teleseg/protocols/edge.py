@@ -111,6 +111,7 @@ class EdgeStats:
     stale: int = 0
     plans: int = 0
     revisions: int = 0
+    rejected: int = 0  # commands naming a letter or segment the bank does not have
     speedups: list = field(default_factory=list)
 
 
@@ -180,6 +181,9 @@ class Edge:
             self.stats.duplicate += 1
             return
         self._last_cmd_seq = msg.seq
+        if not self._valid(msg):
+            self.stats.rejected += 1  # never guess what an unknown command meant
+            return
         if msg.kind == "segment" and msg.waypoints is not None:
             self.pending = msg  # replayed when the robot reaches the segment's start
             return
@@ -189,6 +193,15 @@ class Edge:
         if self.letter_done and msg.kind != "revision":
             return
         self._command(now, msg)
+
+    def _valid(self, msg: Message) -> bool:
+        if msg.letter not in self.bank.labels:
+            return False
+        if msg.segment is None:
+            return True
+        n = (self.bank.segments[msg.letter].n_segments if msg.waypoints is not None
+             else self.bank.n_states)
+        return 0 <= msg.segment < n
 
     # ---------------------------------------------------------------- planning
     def _command(self, now: float, msg: Message) -> None:
