@@ -152,3 +152,18 @@ def test_commit_rule_window_threshold_and_reset():
         CommitRule(window=0)
     with pytest.raises(ValueError, match="threshold"):
         CommitRule(threshold=1.5)
+
+
+def test_a_sample_beyond_every_model_is_refused_and_loses_nothing(small_bank, small_data):
+    f = LetterFilter(small_bank.hsmm)
+    x = features(small_data["A"].pos[0], small_data.dt)
+    for t in range(10):
+        before = f.update(x[t])
+    with pytest.raises(ValueError, match="refused"):
+        f.update(np.array([1e160, 0.0, 0.0, 0.0]))
+    assert f.t == 10
+    np.testing.assert_array_equal(f.result().log_likelihood, before.log_likelihood)
+    after = f.update(x[10])
+    assert np.all(np.isfinite(after.posterior))
+    with pytest.raises(ValueError, match="finite"):
+        CommitRule().update(0, float("nan"))

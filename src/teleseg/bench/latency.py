@@ -231,7 +231,7 @@ def summarize(runs, plants, delays) -> str:
                 f"| {plant} | {proto} | " + " | ".join(cells)
                 + f" | {hid:.2f} | {hid / oracle_hidden:.0%} | "
                 f"{_mean([r['spatial_error_cm'] for r in rs]):.2f} | "
-                f"{sum(r['wrong_commit'] for r in rs)}/{len(rs)} | "
+                f"{sum(bool(r['wrong_commit']) for r in rs)}/{len(rs)} | "
                 f"{sum(r['limit_violations'] for r in rs)} |")
     return "\n".join(lines)
 
@@ -440,7 +440,7 @@ def main(argv=None) -> int:
         med = np.median([c["commit_fraction"] for c in made]) if made else float("nan")
         text.append(f"| {rule} | {len(made)}/{len(cs)} | {wrong} ({wrong / max(len(cs), 1):.1%})"
                     f" | {len(cs) - len(made)} | {med:.0%} |")
-    wrong_runs = [r for r in runs if r["wrong_commit"]]
+    wrong_runs = [r for r in runs if r["wrong_commit"] is True]
     text += ["", f"What a wrong commit cost in the sweep ({len(wrong_runs)} sessions): mean "
              f"spatial error {_mean([r['spatial_error_cm'] for r in wrong_runs]):.2f} cm, peak "
              f"{_mean([r['peak_error_cm'] for r in wrong_runs]):.2f} cm, revisions "

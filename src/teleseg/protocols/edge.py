@@ -140,7 +140,7 @@ class Edge:
         self._min_delay = np.inf
         self.plan: Plan | None = None
         self._paused = False
-        self.pending: Message | None = None  # a Protocol I segment waiting for its start
+        self.pending: list[Message] = []  # Protocol I segments waiting for their start
         self.progress = -np.inf
         self.letter_done = False
         self.end_t_op: float | None = None
@@ -152,6 +152,7 @@ class Edge:
         self.stats = EdgeStats()
         self.committed_letter: str | None = None  # the letter being finished now
         self.commits: list[str] = []  # every letter the Edge was told to finish, in order
+        self.executed: list[str] = []  # the letter of every autonomous motion it started
 
     # ---------------------------------------------------------------- inputs
     def observe(self, now: float, position, velocity) -> None:
@@ -170,7 +171,7 @@ class Edge:
             self._last_sample_seq = msg.seq
             self._min_delay = min(self._min_delay, now - msg.t_op)
             if self.samples and msg.t_op <= self.samples[-1][0]:
-                self.stats.stale += 1
+                self.stats.stale += 1  # out of order: older than what was followed
                 return
             self.samples.append((msg.t_op, np.array(msg.position), np.array(msg.velocity)))
             return
@@ -185,11 +186,12 @@ class Edge:
             self.stats.rejected += 1  # never guess what an unknown command meant
             return
         if msg.kind == "segment" and msg.waypoints is not None:
-            self.pending = msg  # replayed when the robot reaches the segment's start
+            self.pending.append(msg)  # replayed when the robot reaches the segment's start
             return
         if msg.kind == "revision":
             self.stats.revisions += 1
             self.letter_done = False
+            self.finish_time = None  # the letter is not done until the corrected plan is
         if self.letter_done and msg.kind != "revision":
             return
         self._command(now, msg)
@@ -211,19 +213,25 @@ class Edge:
             self._start_plan(now, msg)
             return
         # the same letter: move the limit on, re-planning only if the robot waited at it
-        limit = np.inf if msg.kind == "letter" else plan.state_limit(int(msg.segment))
+        if msg.kind == "letter":
+            if not plan.final:
+                plan.final = True
+                self._record_commit(msg.letter)
+            limit = np.inf
+        else:
+            limit = plan.state_limit(int(msg.segment))
         if limit <= plan.limit:
             return
-        if msg.kind == "letter":
-            plan.final = True
-            self.committed_letter = msg.letter
-            self.commits.append(msg.letter)
         if self._paused:
-            self._start_plan(now, msg, limit)
+            self._start_plan(now, msg, record=False)
         else:
             plan.limit = limit
 
-    def _start_plan(self, now: float, msg: Message, limit: float | None = None) -> None:
+    def _record_commit(self, letter: str) -> None:
+        self.committed_letter = letter
+        self.commits.append(letter)
+
+    def _start_plan(self, now: float, msg: Message, record: bool = True) -> None:
         bank = self.bank
         params = bank.letter_hsmm(msg.letter)
         start = self.actual_progress(now)
@@ -236,14 +244,12 @@ class Edge:
         nominal = traj.n_steps * traj.speedup * bank.dt
         final = msg.kind in ("letter", "revision")
         plan = Plan(traj, now, start, start + nominal, "letter", msg.letter, final=final)
-        if limit is None:
-            limit = np.inf if final else plan.state_limit(int(msg.segment))
-        plan.limit = limit
+        plan.limit = np.inf if final else plan.state_limit(int(msg.segment))
         self.plan = plan
         self._paused = False
-        if final:
-            self.committed_letter = msg.letter
-            self.commits.append(msg.letter)
+        if final and record:
+            self._record_commit(msg.letter)
+        self.executed.append(msg.letter)
         self.stats.plans += 1
         self.stats.speedups.append(traj.speedup)
 
@@ -256,6 +262,7 @@ class Edge:
         self.plan = Plan(traj, now, msg.t_op, msg.t_op + nominal, "replay", msg.letter,
                          final=i == seg.n_segments - 1)
         self._paused = False
+        self.executed.append(msg.letter)
         self.stats.plans += 1
         self.stats.speedups.append(traj.speedup)
 
@@ -316,9 +323,8 @@ class Edge:
             return Reference(pos, vel, acc, self.progress, "plan")
         if self.letter_done:
             return Reference(self._hold[0], zero, zero, self.progress, "hold")
-        if self.pending is not None and self.progress >= self.pending.t_op - 1e-9:
-            msg, self.pending = self.pending, None
-            self._start_replay(now, msg)
+        if self.pending and self.progress >= self.pending[0].t_op - 1e-9:
+            self._start_replay(now, self.pending.pop(0))
             return self.reference(now)
         s = self._playout(now)
         if s is not None and s[0] > self.progress:

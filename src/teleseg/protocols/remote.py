@@ -48,6 +48,7 @@ class Remote:
         self._times: list[float] = []
         self._states: list[np.ndarray] = []
         self.last = None
+        self.robot_state: Message | None = None
         self.sent = {"sample": 0, "segment": 0, "letter": 0, "revision": 0, "end": 0}
 
     # ---------------------------------------------------------------- helpers
@@ -93,6 +94,11 @@ class Remote:
         self.observe(t_op, position, velocity)
         return [self.sample_message(t_op, position, velocity)]
 
+    def on_state(self, msg: Message) -> None:
+        """The robot's state, back from the Edge (what the operator's console shows)."""
+        if msg.kind == "state" and (self.robot_state is None or msg.seq > self.robot_state.seq):
+            self.robot_state = msg
+
     def on_end(self, t_op: float) -> list[Message]:
         """The operator finished the letter (pen up)."""
         return [self._msg("end", t_op, t_op=float(t_op))]
@@ -134,7 +140,7 @@ class CommitRemote(Remote):
         if fired is None:
             return []
         t = self.rule_template
-        self.revise = CommitRule(t.window, t.threshold)  # keep watching
+        self.revise = CommitRule(t.window, t.threshold, t.min_samples)  # keep watching
         if fired == self.committed:
             return []
         self.committed = fired

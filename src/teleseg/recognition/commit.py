@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import numpy as np
+
 
 @dataclass
 class CommitRule:
@@ -45,6 +47,8 @@ class CommitRule:
         self._t = 0
 
     def update(self, top: int, posterior: float = 1.0) -> int | None:
+        if not np.isfinite(posterior):
+            raise ValueError(f"posterior must be finite, got {posterior}")
         self._t += 1
         top = int(top)
         if top == self._run_letter:

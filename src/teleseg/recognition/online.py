@@ -179,12 +179,16 @@ class LetterFilter:
                              f"{self.batch_shape + (self.n_features,)}")
         if not np.isfinite(x.sum()):
             raise ValueError("sample contains NaN or inf")
+        with np.errstate(over="ignore", invalid="ignore"):
+            ll = self.log_likelihoods(x)
+        if not np.isfinite(ll).all():
+            raise ValueError(f"sample {x.tolist()} is so far from every state of every letter "
+                             f"that its likelihood underflows; refused, the filter is unchanged")
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-            self._step(x)
+            self._step(ll)
         return self.result()
 
-    def _step(self, x: np.ndarray) -> None:
-        ll = self.log_likelihoods(x)
+    def _step(self, ll: np.ndarray) -> None:
         D = self._dmax
         ring = self._ring
         if self.t == 0:

@@ -9,18 +9,21 @@ Metrics of a session (:class:`SessionResult`):
 ``completion_lag_s``    robot finish − operator finish (negative: the robot was done first);
                         the robot has finished when the Edge's progress reached the end of the
                         letter and the pen is within ``settle_cm`` of the final point
-``hidden_latency_s``    mean one-way delay of the forward link − max(completion lag, 0)
+``hidden_latency_s``    mean one-way delay of this session's forward messages
+                        − max(completion lag, 0)
 ``path_lag_s``          mean and max of (time − progress) while drawing: how far behind the
                         operator the robot is along the letter
 ``spatial_error_cm``    mean distance between the pen and the operator's position at the
-                        pen's progress (eq. 18 with progress as the time alignment); also the
-                        largest (``peak_error_cm``)
+                        progress of the Edge's reference (eq. 18 with progress as the time
+                        alignment); also the largest (``peak_error_cm``)
 ``wait_s``              time the Edge held still between its first motion and its finish
 ``peak_speed``, ``peak_acc``, ``peak_jerk``  of the pen (cm/s, cm/s², cm/s³)
 ``limit_violations``    control ticks at which the pen's speed, acceleration or position left
                         the robot's limits (must be 0)
-``wrong_commit``        the first letter the Edge was told to finish is not the operator's
-                        (``executed_letter``; ``final_letter`` after any revision)
+``wrong_commit``        some autonomous motion (a finished letter, a released segment, a
+                        replayed segment) was of a letter the operator is not drawing; None when
+                        the Edge only followed samples (``executed_letter`` is the first such
+                        letter, ``final_letter`` the one finished after any revision)
 """
 
 from __future__ import annotations
@@ -72,10 +75,12 @@ class SessionResult:
     peak_jerk: float
     limit_violations: int
     interventions: int
-    wrong_commit: bool
+    wrong_commit: bool | None
     executed_letter: str | None
     final_letter: str | None
     revisions: int
+    speedups: list
+    """speed-up actually used by each autonomous motion (limits may lower the requested one)"""
     commit_time_s: float | None
     messages: dict
     dropped: dict
@@ -119,9 +124,14 @@ def run_session(bank, demo_pos: np.ndarray, letter: str, plant, config: SessionC
     edge = Edge(bank, _limits_for(plant), jitter_buffer=config.jitter_buffer)
     edge.reset(pos[0])
     plant.reset(pos[0])
-    feedback: list[Message] = []
-    to_edge = Channel(sim, fwd, lambda m: edge.on_message(sim.now, m))
-    to_remote = Channel(sim, back, feedback.append)
+    delays: list[float] = []  # what this session's forward messages really took
+
+    def deliver(m):
+        delays.append(sim.now - m.send_time)
+        edge.on_message(sim.now, m)
+
+    to_edge = Channel(sim, fwd, deliver)
+    to_remote = Channel(sim, back, remote.on_state)
 
     def send(msgs):
         for m in msgs:
@@ -141,7 +151,7 @@ def run_session(bank, demo_pos: np.ndarray, letter: str, plant, config: SessionC
 
     rec = {"t": [], "pos": [], "vel": [], "acc": [], "progress": [], "mode": [], "flags": []}
     seq = {"n": 0}
-    finish = {"t": None}
+    finish = {"t": None, "revisions": 0}
     tasks = []
 
     def control():
@@ -149,6 +159,8 @@ def run_session(bank, demo_pos: np.ndarray, letter: str, plant, config: SessionC
         r = edge.reference(now)
         st = plant.step(Setpoint(r.position, r.velocity, r.acceleration))
         edge.observe(now, st.pos, st.vel)
+        if edge.stats.revisions != finish["revisions"]:  # a revision re-opens the letter
+            finish.update(t=None, revisions=edge.stats.revisions)
         if finish["t"] is None and edge.finish_time is not None and now >= edge.finish_time:
             goal = edge._hold[0] if edge.letter_done else pos[-1]
             if np.linalg.norm(st.pos - goal) <= config.settle_cm:
@@ -182,11 +194,12 @@ def run_session(bank, demo_pos: np.ndarray, letter: str, plant, config: SessionC
     tasks.append(sim.every(plant.dt, control, start=0.0, until=horizon, priority=2))
     tasks.append(sim.every(dt, report_back, start=dt / 2, until=horizon, priority=3))
     sim.run(until=horizon)
-    return _evaluate(bank, config, letter, pos, op_end, remote, edge, rec, fwd, plant,
+    mean_delay = float(np.mean(delays)) if delays else float("nan")
+    return _evaluate(bank, config, letter, pos, op_end, remote, edge, rec, mean_delay, plant,
                      finish["t"], keep_trace)
 
 
-def _evaluate(bank, config, letter, pos, op_end, remote, edge, rec, fwd, plant,
+def _evaluate(bank, config, letter, pos, op_end, remote, edge, rec, mean_delay, plant,
               robot_finish, keep_trace) -> SessionResult:
     t = np.array(rec["t"])
     p = np.array(rec["pos"])
@@ -198,10 +211,11 @@ def _evaluate(bank, config, letter, pos, op_end, remote, edge, rec, fwd, plant,
     # finish (found during the run): the Edge reached the end of the letter (its last plan
     # ended, or it followed the operator's last sample) and the pen settled there
     lag = None if robot_finish is None else robot_finish - op_end
-    mean_delay = _mean_delay(fwd, config)
     hidden = None if lag is None else mean_delay - max(lag, 0.0)
     # progress alignment: the operator's position at the pen's progress
-    drawing = (prog >= 0) & (t <= (robot_finish if robot_finish is not None else t[-1]))
+    # while drawing: up to the finish, or (never finished) up to when a follower would be done
+    end_t = robot_finish if robot_finish is not None else op_end + mean_delay
+    drawing = (prog >= 0) & (t <= end_t)
     ref = np.stack([np.interp(np.clip(prog[drawing], 0, op_end), np.arange(len(pos)) * dt,
                               pos[:, j]) for j in range(pos.shape[1])], -1)
     err = np.linalg.norm(p[drawing] - ref, axis=-1) if drawing.any() else np.zeros(1)
@@ -215,8 +229,9 @@ def _evaluate(bank, config, letter, pos, op_end, remote, edge, rec, fwd, plant,
     viol = ((speed > lim.v_max * (1 + 1e-6)) | (acc_n > lim.a_max * (1 + 1e-6))
             | ~np.array([lim.contains(x) for x in p]))
     lag_path = (t - prog)[drawing & (t <= op_end + mean_delay + 5)]
-    executed = edge.commits[0] if edge.commits else None  # the first commit
-    wrong = executed is not None and executed != letter
+    executed = edge.executed[0] if edge.executed else None  # first autonomous motion's letter
+    # wrong: some autonomous motion was of another letter; None: the Edge only followed
+    wrong = None if not edge.executed else any(e != letter for e in edge.executed)
     res = SessionResult(
         protocol=config.protocol, letter=letter, scenario=config.scenario,
         mean_delay_s=mean_delay, operator_finish_s=op_end, robot_finish_s=robot_finish,
@@ -227,9 +242,9 @@ def _evaluate(bank, config, letter, pos, op_end, remote, edge, rec, fwd, plant,
         wait_s=float(holding.sum() * plant.dt), peak_speed=float(speed.max()),
         peak_acc=float(acc_n.max()), peak_jerk=float(jerk.max()),
         limit_violations=int(viol.sum()), interventions=int(np.count_nonzero(rec["flags"])),
-        wrong_commit=bool(wrong), executed_letter=executed,
+        wrong_commit=wrong, executed_letter=executed,
         final_letter=edge.committed_letter,
-        revisions=edge.stats.revisions,
+        revisions=edge.stats.revisions, speedups=[float(v) for v in edge.stats.speedups],
         commit_time_s=getattr(remote, "commit_t", None),
         messages=dict(remote.sent),
         dropped={"expired": edge.stats.expired, "duplicate": edge.stats.duplicate,
@@ -238,18 +253,3 @@ def _evaluate(bank, config, letter, pos, op_end, remote, edge, rec, fwd, plant,
     if keep_trace:
         res.trace = {"t": t, "pos": p, "progress": prog, "mode": modes, "operator": pos}
     return res
-
-
-def _mean_delay(link, config) -> float:
-    """Mean one-way delay of the forward link, estimated by probing a copy of it."""
-    import copy
-
-    probe = copy.deepcopy(link)
-    probe.reset(seed=config.seed + 10_007)
-    ts = np.arange(2000) * 0.01
-    arrivals = []
-    for t0 in ts:
-        out = probe.send(float(t0), None)
-        if out:
-            arrivals.append(out[0][0] - t0)
-    return float(np.mean(arrivals)) if arrivals else float("nan")

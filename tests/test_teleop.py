@@ -1,0 +1,96 @@
+"""Whole sessions on the virtual clock: operator -> Remote -> link -> Edge -> plant -> back."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from teleseg.net.links import Link, UniformJitter
+from teleseg.plants.integrator import IntegratorPlant
+from teleseg.recognition import CommitRule
+from teleseg.sim.teleop import SessionConfig, run_session
+
+
+def const(d, seed=0):
+    return Link(d, mode="stream", seed=seed), Link(d, mode="stream", seed=seed + 1)
+
+
+def session(bank, data, letter, protocol, d=0.4, demo=-1, links=None, **kw):
+    plant = IntegratorPlant(dt=1 / 250)
+    cfg = SessionConfig(protocol=protocol, scenario=f"const-{d}", **kw)
+    return run_session(bank, data[letter].pos[demo], letter, plant, cfg,
+                       links=links or const(d), keep_trace=True)
+
+
+def test_direct_teleoperation_lags_by_the_delay(small_bank, small_data):
+    r = session(small_bank, small_data, "O", "direct", d=0.4)
+    assert r.mean_delay_s == pytest.approx(0.4)
+    assert r.completion_lag_s == pytest.approx(0.4, abs=0.03)
+    assert abs(r.hidden_latency_s) < 0.03
+    assert r.wrong_commit is None and r.executed_letter is None
+    assert r.spatial_error_cm < 0.6 and r.limit_violations == 0
+    assert r.path_lag_mean_s == pytest.approx(0.4, abs=0.05)
+
+
+def test_protocol_ii_finishes_the_letter_early_and_hides_the_delay(small_bank, small_data):
+    r = session(small_bank, small_data, "O", "II", d=0.4)
+    T = r.operator_finish_s
+    assert r.executed_letter == "O" and r.wrong_commit is False
+    # the robot is at the commit point when the letter arrives: lag = d - (T - t_c)(1 - 1/s)
+    s = r.speedups[0]  # the limits may have lowered the requested 2x
+    predicted = 0.4 - (T - r.commit_time_s) * (1 - 1 / s)
+    assert r.completion_lag_s == pytest.approx(predicted, abs=0.08)
+    assert r.hidden_latency_s == pytest.approx(0.4 - max(r.completion_lag_s, 0.0))
+    assert r.spatial_error_cm < 2.5 and r.limit_violations == 0
+
+
+@pytest.mark.parametrize("letter", ["A", "B", "R"])
+@pytest.mark.parametrize("demo", [-1, -2])
+def test_protocol_iii_always_finishes_and_commits_once(small_bank, small_data, letter, demo):
+    r = session(small_bank, small_data, letter, "III", d=0.3, demo=demo)
+    assert r.robot_finish_s is not None, "the robot never finished"
+    assert r.final_letter == letter
+    assert r.limit_violations == 0
+
+
+def test_revision_reopens_the_letter_and_the_robot_finishes_the_right_one(small_bank,
+                                                                           small_data):
+    r = session(small_bank, small_data, "R", "II", d=0.2,
+                remote_kw={"rule": CommitRule(window=2)})
+    assert r.revisions >= 1 and r.wrong_commit is True
+    assert r.final_letter == "R" and r.robot_finish_s is not None
+    # the finish is that of the corrected plan, after the revision
+    assert r.robot_finish_s > r.commit_time_s
+    assert r.limit_violations == 0
+
+
+def test_a_session_is_deterministic_for_a_seed(small_bank, small_data):
+    def jittery(seed):
+        return (Link(UniformJitter(0.3, 0.1), mode="stream", seed=seed),
+                Link(UniformJitter(0.3, 0.1), mode="stream", seed=seed + 1))
+
+    a = session(small_bank, small_data, "C", "III", links=jittery(3))
+    b = session(small_bank, small_data, "C", "III", links=jittery(3))
+    c = session(small_bank, small_data, "C", "III", links=jittery(4))
+    assert a.record() == b.record()
+    np.testing.assert_array_equal(a.trace["pos"], b.trace["pos"])
+    assert a.record() != c.record()
+
+
+def test_the_robot_state_comes_back_to_the_remote(small_bank, small_data):
+    from teleseg.protocols import DirectRemote
+
+    seen = []
+    orig = DirectRemote.on_state
+
+    def spy(self, msg):
+        seen.append(msg)
+        orig(self, msg)
+
+    DirectRemote.on_state = spy
+    try:
+        session(small_bank, small_data, "O", "direct", d=0.1)
+    finally:
+        DirectRemote.on_state = orig
+    assert len(seen) > 20 and all(m.kind == "state" for m in seen)
+    assert seen[-1].t_op > 0.5  # the robot's progress, reported back
