@@ -330,9 +330,9 @@ class Edge:
         if s is not None and s[0] > self.progress:
             self.progress = s[0]
             self._follow = (now, s[1], s[2])
-            if self.end_t_op is not None and s[0] >= self.end_t_op - 1e-9 \
-                    and self.finish_time is None:
-                self.finish_time = now
+        if self.end_t_op is not None and self.progress >= self.end_t_op - 1e-9 \
+                and self.finish_time is None:
+            self.finish_time = now  # followed the operator's last sample (end may come later)
         if self._follow is not None:
             # between samples, dead-reckon the last one for at most one sample period
             t0, p, v = self._follow
