@@ -246,9 +246,11 @@ def check_targets(runs, commits) -> list[tuple[bool, str]]:
         ok_runs = [r for r in runs if r["protocol"] == proto and not r["wrong_commit"]
                    and r["rule"] == "paper" and r["scenario"].startswith("const-")
                    and r["commit_time_s"] is not None and r["completion_lag_s"] is not None]
+        # the bound at the speed-up the limits allowed (the synthesizer lowers a requested s
+        # that the robot cannot execute)
         below = [r for r in ok_runs
                  if r["mean_delay_s"] <= (r["operator_finish_s"] - r["commit_time_s"])
-                 * (1 - 1 / SPEEDUP) - 0.05]
+                 * (1 - 1 / (r["speedups"][0] if r["speedups"] else SPEEDUP)) - 0.05]
         bad = [r for r in below if r["completion_lag_s"] > 0.1]
         out.append((not bad, f"Protocol {proto}: zero completion lag (<= 0.1 s) wherever the "
                              f"delay is below its bound: {len(below) - len(bad)}/{len(below)}"))
