@@ -94,3 +94,18 @@ def test_the_robot_state_comes_back_to_the_remote(small_bank, small_data):
         DirectRemote.on_state = orig
     assert len(seen) > 20 and all(m.kind == "state" for m in seen)
     assert seen[-1].t_op > 0.5  # the robot's progress, reported back
+
+
+def test_a_jitter_buffer_smooths_direct_teleoperation(small_bank, small_data):
+    """Over a jittery stream samples arrive in bursts; playing them out at a steady delay
+    trades a little lag for a much smoother path."""
+    def jittery():
+        return (Link(UniformJitter(0.3, 0.1), mode="stream", seed=11),
+                Link(UniformJitter(0.3, 0.1), mode="stream", seed=12))
+
+    raw = session(small_bank, small_data, "C", "direct", links=jittery())
+    buffered = session(small_bank, small_data, "C", "direct", links=jittery(),
+                       jitter_buffer=0.1)
+    assert buffered.peak_error_cm < raw.peak_error_cm
+    assert buffered.peak_jerk < raw.peak_jerk
+    assert buffered.completion_lag_s > raw.completion_lag_s  # the price: a steadier delay

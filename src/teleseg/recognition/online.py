@@ -116,7 +116,7 @@ class LetterFilter:
             covs = covs + np.diag(v)
         inv_chol, log_det = precision_cholesky(covs)
         # y = W x - W mu with W = inv(L): one (L*K*D, D) matrix-vector product per sample
-        self._W = inv_chol.reshape(L * K * D, D)
+        self._WT = np.ascontiguousarray(inv_chol.reshape(L * K * D, D).T)  # (D, L*K*D)
         self._Wmu = np.einsum("lkij,lkj->lki", inv_chol, params.means).reshape(L * K * D)
         self._const = -0.5 * (D * LOG_2PI + log_det)  # (L, K)
         self._ones_d = np.ones(D)
@@ -166,7 +166,7 @@ class LetterFilter:
     def log_likelihoods(self, x: np.ndarray) -> np.ndarray:
         """Emission log-densities of a sample under every letter's states, (..., L, K)."""
         L, K, D = self.n_letters, self.n_states, self.n_features
-        y = x @ self._W.T - self._Wmu  # (..., L*K*D): whitened distance to every state
+        y = x @ self._WT - self._Wmu  # (..., L*K*D): whitened distance to every state
         y *= y
         maha = y.reshape(x.shape[:-1] + (L * K, D)) @ self._ones_d
         return self._const - 0.5 * maha.reshape(x.shape[:-1] + (L, K))
@@ -181,7 +181,7 @@ class LetterFilter:
             raise ValueError("sample contains NaN or inf")
         with np.errstate(over="ignore", invalid="ignore"):
             ll = self.log_likelihoods(x)
-        if not np.isfinite(ll).all():
+        if not np.isfinite(ll.sum()):  # one reduction: the sum is finite iff every term is
             raise ValueError(f"sample {x.tolist()} is so far from every state of every letter "
                              f"that its likelihood underflows; refused, the filter is unchanged")
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
@@ -254,7 +254,7 @@ class LetterFilter:
     def result(self) -> RecognitionStep:
         lp = self.loglik / self.temperature + self._log_prior
         best = lp.max(-1, keepdims=True)
-        if not np.isfinite(best).all():
+        if not np.isfinite(best.sum()):
             best = np.where(np.isfinite(best), best, 0.0)
         post = np.exp(lp - best)
         post /= post.sum(-1, keepdims=True)
