@@ -42,7 +42,7 @@ import numpy as np  # noqa: E402
 
 PROTOCOLS = ("direct", "I", "II", "III", "oracle")
 DELAYS = (0.0, 0.25, 0.5, 1.0, 1.5, 2.0)
-EXTRA = ("jittery-300", "lossy-300", "washington-london", "sydney-sao-paulo")
+EXTRA = ("jittery-300", "lossy-300", "sydney-sao-paulo")
 PAPER_II = {"G": 153, "H": 107, "B": 83, "P": 61, "K": 127}
 PAPER_I_A = (63, 43, 81, 12)
 DT = 1.0 / 60.0
