@@ -135,6 +135,7 @@ class LetterFilter:
         self._dmax = pmf.shape[-1]
         # (L*K, 2 Dmax): duration pmf twice, so the ring's rotation is a slice, not a copy
         self._lk = L * K
+        self._ones_dmax = np.ones(self._dmax)
         self._pmf2 = np.concatenate([pmf, pmf], -1).reshape(L * K, 2 * self._dmax)
         self._pi = params.initial_probs
         self.reset()
@@ -217,7 +218,8 @@ class LetterFilter:
         rows = idx if not self.batch_shape else idx % self._lk
         flat = ring.reshape(-1, D)
         flat[idx] += cf[idx, None] * self._pmf2[rows, D - h:2 * D - h]
-        mass = ring.sum(-1) * self._scale  # predicted p(z_t = k | ξ_1..t-1)
+        # predicted p(z_t = k | ξ_1..t-1); the row sums as one matrix-vector product
+        mass = (flat @ self._ones_dmax).reshape(self._scale.shape) * self._scale
         # emission: per-state factors, shifted so that the largest used one is finite
         lp = np.log(mass) + ll
         m = lp.max(-1, keepdims=True)
