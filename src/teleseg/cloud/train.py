@@ -41,7 +41,7 @@ class TrainConfig:
     max_iter: int = 50
     tol: float = 1e-4
     duration_kind: str = "gaussian"
-    duration_margin: float = 2.0
+    duration_margin: float = 1.5
     min_duration_cv: float = 0.1
     gmm_init: str = "time"
     segment_clusters: int | None = None
