@@ -217,6 +217,8 @@ def cmd_demo(args) -> int:
 def _executed(r) -> str:
     if r.executed_letter is None:
         return "(followed)"
+    if r.final_letter is None:  # Protocol I replays segments, it never commits a letter
+        return f"{r.executed_letter} (segments)"
     if r.final_letter != r.executed_letter:
         return f"{r.executed_letter} -> {r.final_letter} (revised)"
     return r.executed_letter
