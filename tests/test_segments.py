@@ -220,9 +220,9 @@ def test_property_random_zigzags(n_pieces, rates, dx, ys, n_demos):
     """Random zig-zags: corners strictly increasing in x (>= 3 cm apart: distinct stops).
 
     Durations follow the piece length at 8..14 samples per cm (mean speeds within a factor 1.75
-    of each other, like handwriting; at least 25 samples per piece). The global threshold on
-    median-normalised ``H`` assumes comparable stroke speeds: a stop between two strokes several
-    times faster than the rest can be missed (see module docstring).
+    of each other, like handwriting; at least 25 samples per piece). Stops between strokes of
+    different speeds, which the global threshold alone misses, are caught as deep local dips of
+    ``H`` (regression case below).
     """
     x = np.concatenate([[0.0], np.cumsum(dx[:n_pieces])])
     corners = np.column_stack([x, ys[:n_pieces + 1]])
@@ -237,6 +237,19 @@ def test_property_random_zigzags(n_pieces, rates, dx, ys, n_demos):
     np.testing.assert_allclose(m.waypoints, corners, atol=0.1)
     # waypoints are in drawing order: each corner is assigned to its own id
     assert [assign_waypoint(m, c) for c in corners] == list(range(n_pieces + 1))
+
+
+@pytest.mark.parametrize("corners, d", [
+    ([[0, 0], [3, 4], [6, 0], [9, 1]], [70, 40, 25]),  # found by hypothesis in CI
+    ([[0, 0], [3, 0], [6, 4], [9, -5]], [25, 40, 105]),  # found by a 400-example run
+])
+def test_stop_before_a_stroke_of_another_speed(corners, d):
+    """The corner's H (0.37 in the first case) is above the global threshold 0.3, but it is a
+    deep dip between two strokes: a stop."""
+    corners = np.array(corners, float)
+    m = fit_segments(np.stack([min_jerk(corners, d)]), DT)
+    assert m.n_segments == 3
+    np.testing.assert_allclose(m.durations, d, atol=2)
 
 
 # ---------------------------------------------------------------- bad input

@@ -260,8 +260,33 @@ def stationary_runs(H, threshold: float = DEFAULT_THRESHOLD,
         raise ValueError(f"threshold must be a positive number, got {threshold}")
     if int(merge_gap) != merge_gap or merge_gap < 0:
         raise ValueError(f"merge_gap must be a non-negative integer, got {merge_gap}")
-    return [np.asarray(_runs(h < threshold, int(merge_gap)), dtype=int).reshape(-1, 2)
-            for h in H]
+    return [np.asarray(_runs((h < threshold) | _deep_dips(h), int(merge_gap)),
+                       dtype=int).reshape(-1, 2) for h in H]
+
+
+DIP_RATIO = 0.05
+"""A local minimum of ``H`` counts as stationary, even above the threshold, when it is below
+``DIP_RATIO`` times the lower of the highest ``H`` within ``DIP_WINDOW`` samples on either side
+(and below ``DIP_CAP``): the pen all but stopped between two strokes. This catches the stop at a
+corner between strokes of different speeds, which one global threshold on the median-normalised
+``H`` can miss."""
+DIP_WINDOW = 10
+DIP_CAP = 1.5
+
+
+def _deep_dips(h: np.ndarray) -> np.ndarray:
+    n = len(h)
+    out = np.zeros(n, dtype=bool)
+    if n < 3:
+        return out
+    interior = np.arange(1, n - 1)
+    local_min = (h[interior] <= h[interior - 1]) & (h[interior] <= h[interior + 1])
+    for t in interior[local_min]:
+        left = h[max(t - DIP_WINDOW, 0):t].max()
+        right = h[t + 1:t + 1 + DIP_WINDOW].max()
+        if h[t] < DIP_CAP and h[t] < DIP_RATIO * min(left, right):
+            out[t] = True
+    return out
 
 
 def stationary_events(H, threshold: float = DEFAULT_THRESHOLD,
