@@ -30,6 +30,8 @@ def test_direct_teleoperation_lags_by_the_delay(small_bank, small_data):
     assert r.wrong_commit is None and r.executed_letter is None
     assert r.spatial_error_cm < 0.6 and r.limit_violations == 0
     assert r.path_lag_mean_s == pytest.approx(0.4, abs=0.05)
+    op_length = np.linalg.norm(np.diff(small_data["O"].pos[-1], axis=0), axis=-1).sum()
+    assert abs(r.extra_path_cm) < 0.1 * op_length and r.recovery_s is None
 
 
 def test_protocol_ii_finishes_the_letter_early_and_hides_the_delay(small_bank, small_data):
@@ -62,6 +64,9 @@ def test_revision_reopens_the_letter_and_the_robot_finishes_the_right_one(small_
     # the finish is that of the corrected plan, after the revision
     assert r.robot_finish_s > r.commit_time_s
     assert r.limit_violations == 0
+    # what it cost: the pen left the letter and came back, having drawn a detour
+    assert r.recovery_s is not None and 0.0 < r.recovery_s < r.robot_finish_s
+    assert r.peak_error_cm > 1.5
 
 
 def test_a_session_is_deterministic_for_a_seed(small_bank, small_data):

@@ -442,6 +442,24 @@ def main(argv=None) -> int:
         med = np.median([c["commit_fraction"] for c in made]) if made else float("nan")
         text.append(f"| {rule} | {len(made)}/{len(cs)} | {wrong} ({wrong / max(len(cs), 1):.1%})"
                     f" | {len(cs) - len(made)} | {med:.0%} |")
+    text += ["", "## Wrong executions per protocol and commit rule (every session of the sweep)",
+             "", "| protocol | rule | sessions | wrong | extra path cm | recovery s (recovered) "
+             "| peak error cm | spatial error cm, wrong / right |",
+             "|---|---|---:|---:|---:|---:|---:|---:|"]
+    for proto in ("I", "II", "III"):
+        for rule in ("-", "paper", "calibrated"):
+            rs = [r for r in runs if r["protocol"] == proto and r["rule"] == rule]
+            if not rs:
+                continue
+            bad = [r for r in rs if r["wrong_commit"] is True]
+            good = [r for r in rs if r["wrong_commit"] is not True]
+            rec = [r["recovery_s"] for r in bad if r["recovery_s"] is not None]
+            text.append(
+                f"| {proto} | {rule} | {len(rs)} | {len(bad)} ({len(bad) / len(rs):.1%}) | "
+                f"{_mean([r['extra_path_cm'] for r in bad]):.1f} | {_mean(rec):.2f} "
+                f"({len(rec)}/{len(bad)}) | {_mean([r['peak_error_cm'] for r in bad]):.1f} | "
+                f"{_mean([r['spatial_error_cm'] for r in bad]):.2f} / "
+                f"{_mean([r['spatial_error_cm'] for r in good]):.2f} |")
     wrong_runs = [r for r in runs if r["wrong_commit"] is True]
     text += ["", f"What a wrong commit cost in the sweep ({len(wrong_runs)} sessions): mean "
              f"spatial error {_mean([r['spatial_error_cm'] for r in wrong_runs]):.2f} cm, peak "

@@ -153,6 +153,7 @@ class Edge:
         self.committed_letter: str | None = None  # the letter being finished now
         self.commits: list[str] = []  # every letter the Edge was told to finish, in order
         self.executed: list[str] = []  # the letter of every autonomous motion it started
+        self.executed_at: list[float] = []  # and when it started it
 
     # ---------------------------------------------------------------- inputs
     def observe(self, now: float, position, velocity) -> None:
@@ -250,6 +251,7 @@ class Edge:
         if final and record:
             self._record_commit(msg.letter)
         self.executed.append(msg.letter)
+        self.executed_at.append(now)
         self.stats.plans += 1
         self.stats.speedups.append(traj.speedup)
 
@@ -263,6 +265,7 @@ class Edge:
                          final=i == seg.n_segments - 1)
         self._paused = False
         self.executed.append(msg.letter)
+        self.executed_at.append(now)
         self.stats.plans += 1
         self.stats.speedups.append(traj.speedup)
 

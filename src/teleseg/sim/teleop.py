@@ -20,6 +20,10 @@ Metrics of a session (:class:`SessionResult`):
 ``peak_speed``, ``peak_acc``, ``peak_jerk``  of the pen (cm/s, cm/s², cm/s³)
 ``limit_violations``    control ticks at which the pen's speed, acceleration or position left
                         the robot's limits (must be 0)
+``extra_path_cm``       pen path length − operator path length while drawing
+``recovery_s``          after a wrong autonomous motion: from its start until the pen is back
+                        within ``recovered_cm`` of the operator's letter (None: no wrong motion,
+                        or never back)
 ``wrong_commit``        some autonomous motion (a finished letter, a released segment, a
                         replayed segment) was of a letter the operator is not drawing; None when
                         the Edge only followed samples (``executed_letter`` is the first such
@@ -50,6 +54,7 @@ class SessionConfig:
     jitter_buffer: float = 0.0
     ttl: float = 2.5
     settle_cm: float = 0.5
+    recovered_cm: float = 1.5
     tail_s: float = 4.0  # how long after the operator's end the run may go on
     remote_kw: dict = field(default_factory=dict)
     scenario_kw: dict = field(default_factory=dict)
@@ -75,6 +80,8 @@ class SessionResult:
     peak_jerk: float
     limit_violations: int
     interventions: int
+    extra_path_cm: float
+    recovery_s: float | None
     wrong_commit: bool | None
     executed_letter: str | None
     final_letter: str | None
@@ -229,6 +236,18 @@ def _evaluate(bank, config, letter, pos, op_end, remote, edge, rec, mean_delay, 
     viol = ((speed > lim.v_max * (1 + 1e-6)) | (acc_n > lim.a_max * (1 + 1e-6))
             | ~np.array([lim.contains(x) for x in p]))
     lag_path = (t - prog)[drawing & (t <= op_end + mean_delay + 5)]
+    path = p[drawing]
+    extra = float(np.linalg.norm(np.diff(path, axis=0), axis=-1).sum()
+                  - np.linalg.norm(np.diff(pos, axis=0), axis=-1).sum()) if len(path) > 1 else 0.0
+    recovery = None
+    wrong_at = [tw for e, tw in zip(edge.executed, edge.executed_at, strict=True) if e != letter]
+    if wrong_at:  # over the whole run: the pen may get back onto the letter at its end
+        seen = prog >= 0
+        ref_all = np.stack([np.interp(np.clip(prog[seen], 0, op_end), np.arange(len(pos)) * dt,
+                                      pos[:, j]) for j in range(pos.shape[1])], -1)
+        err_all = np.linalg.norm(p[seen] - ref_all, axis=-1)
+        recovery = _recovery_time(t[seen], err_all, wrong_at[0], config.recovered_cm,
+                                  hold=0.2)
     executed = edge.executed[0] if edge.executed else None  # first autonomous motion's letter
     # wrong: some autonomous motion was of another letter; None: the Edge only followed
     wrong = None if not edge.executed else any(e != letter for e in edge.executed)
@@ -242,6 +261,7 @@ def _evaluate(bank, config, letter, pos, op_end, remote, edge, rec, mean_delay, 
         wait_s=float(holding.sum() * plant.dt), peak_speed=float(speed.max()),
         peak_acc=float(acc_n.max()), peak_jerk=float(jerk.max()),
         limit_violations=int(viol.sum()), interventions=int(np.count_nonzero(rec["flags"])),
+        extra_path_cm=extra, recovery_s=recovery,
         wrong_commit=wrong, executed_letter=executed,
         final_letter=edge.committed_letter,
         revisions=edge.stats.revisions, speedups=[float(v) for v in edge.stats.speedups],
@@ -253,3 +273,20 @@ def _evaluate(bank, config, letter, pos, op_end, remote, edge, rec, mean_delay, 
     if keep_trace:
         res.trace = {"t": t, "pos": p, "progress": prog, "mode": modes, "operator": pos}
     return res
+
+
+def _recovery_time(t, err, t_wrong, tol, hold):
+    """From ``t_wrong`` until the error is back within ``tol`` for ``hold`` seconds (0: it
+    never left; None: never back)."""
+    after = t >= t_wrong
+    off = np.flatnonzero(after & (err > tol))
+    if not off.size:
+        return 0.0
+    ok = err <= tol
+    for j in range(off[0], len(t)):
+        if not ok[j]:
+            continue
+        k = np.searchsorted(t, t[j] + hold)
+        if k <= len(t) and ok[j:k].all() and (k < len(t) or t[-1] - t[j] >= hold):
+            return float(t[j] - t_wrong)
+    return None
