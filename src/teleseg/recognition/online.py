@@ -150,6 +150,7 @@ class LetterFilter:
         self._scale = np.ones(shape)
         self._mass = np.zeros(shape)
         self.loglik = np.zeros(self.batch_shape + (self.n_letters,))
+        self._any_dead = bool(np.isinf(self._log_prior).any())
         self.t = 0
         self.folds = 0
 
@@ -228,6 +229,7 @@ class LetterFilter:
         mass *= np.exp(log_factor)
         total = mass.sum(-1, keepdims=True)
         if not total.min() > 0.0:  # a letter none of whose states can hold the sample
+            self._any_dead = True
             dead = ~(total > 0.0)
             total = np.where(dead, 1.0, total)
             m = np.where(dead, -np.inf, m)
@@ -256,11 +258,12 @@ class LetterFilter:
     def result(self) -> RecognitionStep:
         lp = self.loglik / self.temperature + self._log_prior
         best = lp.max(-1, keepdims=True)
-        if not np.isfinite(best.sum()):
+        if self._any_dead:  # a sequence whose letters all died has best = -inf
             best = np.where(np.isfinite(best), best, 0.0)
         post = np.exp(lp - best)
         post /= post.sum(-1, keepdims=True)
-        return RecognitionStep(post, self.loglik.copy(), lp.argmax(-1), self._mass.argmax(-1))
+        # self.loglik is a new array every step, so handing it out is safe
+        return RecognitionStep(post, self.loglik, lp.argmax(-1), self._mass.argmax(-1))
 
 
 class BatchRecognition(NamedTuple):
