@@ -58,7 +58,7 @@ def calibrated_rule():
 
 
 # ------------------------------------------------------------------------- set-up
-def prepare(data: str | None, quick: bool, bank_path: str | None):
+def prepare(data: str | None, bank_path: str | None):
     from ..cloud.bank import load_bank
     from ..cloud.train import TrainConfig, train_bank
     from ..data.sources import default_spec, load_dataset
@@ -342,7 +342,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=None, help="folder for the table and figures")
     args = ap.parse_args(argv)
     t_start = time.perf_counter()
-    spec, train, test, bank = prepare(args.data, args.quick, args.bank)
+    spec, train, test, bank = prepare(args.data, args.bank)
     letters = list(bank.labels[:3]) if args.quick else list(bank.labels)
     delays = (0.0, 1.0) if args.quick else DELAYS
     if args.plants:

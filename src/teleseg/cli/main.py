@@ -106,11 +106,12 @@ def _calibrated(bank, ds, config):
 
     from ..recognition.calibrate import calibrate_temperature
 
-    if min(ds[L].n_demos for L in ds) < 3:
-        print("calibration skipped: it needs 3 demonstrations per label", file=sys.stderr)
-        return bank
     t0 = time.perf_counter()
-    cal = calibrate_temperature(ds, config)
+    try:
+        cal = calibrate_temperature(ds, config)
+    except ValueError as exc:
+        print(f"calibration skipped: {exc}", file=sys.stderr)
+        return bank
     print(f"  calibrate  temperature {cal['temperature']:.3g} (2-fold cross-validation, "
           f"{time.perf_counter() - t0:.1f} s)", file=sys.stderr)
     return bank.with_calibration(cal)
@@ -128,7 +129,7 @@ def _figures(bank: Bank, spec: str | None, n_train: int | None, out: Path,
     spec = spec or bank.data.get("spec")
     if spec is None:
         raise DataError("the bank does not say which data it was trained on: pass --data")
-    ds = _load_training_data(spec, n_train, bank.dt if spec else None)
+    ds = _load_training_data(spec, n_train, bank.dt)
     if ds.fingerprint() != bank.data["fingerprint"]:
         print(f"note: data {spec!r} is not the bank's training data (fingerprint differs); "
               f"drawing it anyway", file=sys.stderr)
@@ -137,8 +138,7 @@ def _figures(bank: Bank, spec: str | None, n_train: int | None, out: Path,
 
 def cmd_plot(args) -> int:
     bank = load_bank(args.bank)
-    n_train = args.n_train if args.n_train is not None else None
-    paths = _figures(bank, args.data, n_train, Path(args.out), tuple(args.letters))
+    paths = _figures(bank, args.data, args.n_train, Path(args.out), tuple(args.letters))
     for p in paths:
         print(p)
     return 0
@@ -267,13 +267,6 @@ def _demo_figure(traces, letters, path: Path, scenario: str) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=100)
     return path
-
-
-def write_figures_safe(bank, ds, out):
-    from ..viz.figures import write_figures
-
-    letters = [L for L in ("A", "G", "H", "B", "P", "K") if L in bank.labels]
-    return write_figures(bank, ds, out, letters=letters)
 
 
 BENCHES = {

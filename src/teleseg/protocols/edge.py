@@ -60,11 +60,6 @@ class Plan:
     final: bool = False  # reaching its end finishes the letter
     limit: float = np.inf
 
-    @property
-    def rate(self) -> float:
-        """Operator seconds per Edge second (the speed-up actually used)."""
-        return self.traj.speedup
-
     def progress_of(self, u: float) -> float:
         n = max(self.traj.n_steps, 1)
         return self.progress0 + (self.progress_end - self.progress0) * u / n

@@ -181,12 +181,13 @@ class SegmentRemote(CommitRemote):
     def reset(self) -> None:
         super().reset()
         self.sent_upto = (-1, -1)  # (letter, last state released)
-        self._stable = CommitRule(self.window)  # only its run length is used
+        self._top, self._run = -1, 0  # the top letter and for how many samples
 
     def _release(self, t_op, r) -> list[Message]:
         top = int(r.top)
-        self._stable.update(top)
-        if self._stable.run < self.window:
+        self._run = self._run + 1 if top == self._top else 1
+        self._top = top
+        if self._run < self.window:
             return []
         cands = np.flatnonzero(r.posterior >= self.candidate_p)
         others = [c for c in cands if c != top]

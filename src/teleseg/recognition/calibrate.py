@@ -33,8 +33,8 @@ def calibrate_temperature(dataset: Dataset, config, folds: int = 2,
 
     Parameters
     ----------
-    dataset : the training data (each label needs at least ``2 * folds`` demonstrations... at
-        least 2 per fold's training part)
+    dataset : the training data; every fold's training part needs two demonstrations of each
+        label (4 per label for 2 folds)
     config : TrainConfig
     folds : int, demonstrations ``i`` with ``i % folds == f`` form fold ``f``
     noise : SensorNoise to add to the held-out features (and to the filter), optional
@@ -46,9 +46,9 @@ def calibrate_temperature(dataset: Dataset, config, folds: int = 2,
     from ..cloud.train import train_bank
 
     n_min = min(dataset[L].n_demos for L in dataset)
-    if n_min < folds + 1 or folds < 2:
-        raise ValueError(f"calibration needs >= {folds + 1} demonstrations per label and >= 2 "
-                         f"folds (fewest: {n_min})")
+    if folds < 2 or n_min - -(-n_min // folds) < 2:  # fewest left for training in a fold
+        raise ValueError(f"calibration with {folds} folds needs every fold to leave 2 "
+                         f"demonstrations per label for training (fewest per label: {n_min})")
     rng = np.random.default_rng(rng_seed)
     logliks, labels = [], []
     for f in range(folds):

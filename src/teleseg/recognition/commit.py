@@ -34,11 +34,6 @@ class CommitRule:
         if self.threshold is not None and not 0.0 <= self.threshold <= 1.0:
             raise ValueError(f"threshold must be in [0, 1], got {self.threshold}")
 
-    @property
-    def run(self) -> int:
-        """How many consecutive samples the current top letter has been on top."""
-        return self._run
-
     def reset(self) -> None:
         self.committed = None
         self.commit_t = None

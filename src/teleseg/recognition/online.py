@@ -152,7 +152,6 @@ class LetterFilter:
         self.loglik = np.zeros(self.batch_shape + (self.n_letters,))
         self._any_dead = bool(np.isinf(self._log_prior).any())
         self.t = 0
-        self.folds = 0
 
     def state_probs(self) -> np.ndarray:
         """p(z_t | ξ_1..t, letter), shape (..., L, K)."""
@@ -249,8 +248,6 @@ class LetterFilter:
         # folding a scale into them cannot overflow either
         bad = np.flatnonzero((s < SCALE_MIN) | (s > SCALE_MAX))
         if bad.size:
-            self.folds += 1
-            flat = ring.reshape(-1, D)
             sf = s.reshape(-1)
             flat[bad] *= sf[bad, None]
             sf[bad] = 1.0
