@@ -222,10 +222,12 @@ def _evaluate(bank, config, letter, pos, op_end, remote, edge, rec, mean_delay, 
     # progress alignment: the operator's position at the pen's progress
     # while drawing: up to the finish, or (never finished) up to when a follower would be done
     end_t = robot_finish if robot_finish is not None else op_end + mean_delay
-    drawing = (prog >= 0) & (t <= end_t)
-    ref = np.stack([np.interp(np.clip(prog[drawing], 0, op_end), np.arange(len(pos)) * dt,
+    seen = prog >= 0  # the Edge has reached the letter
+    drawing = seen & (t <= end_t)
+    ref = np.stack([np.interp(np.clip(prog[seen], 0, op_end), np.arange(len(pos)) * dt,
                               pos[:, j]) for j in range(pos.shape[1])], -1)
-    err = np.linalg.norm(p[drawing] - ref, axis=-1) if drawing.any() else np.zeros(1)
+    err_seen = np.linalg.norm(p[seen] - ref, axis=-1)  # over the whole run, for recovery
+    err = err_seen[drawing[seen]] if drawing.any() else np.zeros(1)
     started = np.flatnonzero(np.linalg.norm(v, axis=-1) > 1e-3)
     first_move = t[started[0]] if started.size else 0.0
     holding = (modes == "hold") & (t >= first_move) & drawing
@@ -234,7 +236,7 @@ def _evaluate(bank, config, letter, pos, op_end, remote, edge, rec, mean_delay, 
     jerk = np.linalg.norm(np.diff(a, axis=0), axis=-1) / plant.dt if len(a) > 1 else np.zeros(1)
     lim = plant.limits
     viol = ((speed > lim.v_max * (1 + 1e-6)) | (acc_n > lim.a_max * (1 + 1e-6))
-            | ~np.array([lim.contains(x) for x in p]))
+            | ~np.all((p >= lim.lo) & (p <= lim.hi), axis=-1) | ~np.all(np.isfinite(p), -1))
     lag_path = (t - prog)[drawing & (t <= op_end + mean_delay + 5)]
     path = p[drawing]
     extra = float(np.linalg.norm(np.diff(path, axis=0), axis=-1).sum()
@@ -242,11 +244,7 @@ def _evaluate(bank, config, letter, pos, op_end, remote, edge, rec, mean_delay, 
     recovery = None
     wrong_at = [tw for e, tw in zip(edge.executed, edge.executed_at, strict=True) if e != letter]
     if wrong_at:  # over the whole run: the pen may get back onto the letter at its end
-        seen = prog >= 0
-        ref_all = np.stack([np.interp(np.clip(prog[seen], 0, op_end), np.arange(len(pos)) * dt,
-                                      pos[:, j]) for j in range(pos.shape[1])], -1)
-        err_all = np.linalg.norm(p[seen] - ref_all, axis=-1)
-        recovery = _recovery_time(t[seen], err_all, wrong_at[0], config.recovered_cm,
+        recovery = _recovery_time(t[seen], err_seen, wrong_at[0], config.recovered_cm,
                                   hold=0.2)
     executed = edge.executed[0] if edge.executed else None  # first autonomous motion's letter
     # wrong: some autonomous motion was of another letter; None: the Edge only followed
