@@ -6,6 +6,7 @@ import functools
 import hashlib
 import http.server
 import os
+import re
 import shutil
 import threading
 from pathlib import Path
@@ -79,7 +80,7 @@ def server(tmp_path_factory):
 
 def test_sha256_table_complete():
     assert sorted(SHA256) == [f"{c}.mat" for c in "ABCDEFGHIJKLMNOPQRSTUVWXYZ"]
-    assert all(len(h) == 64 and int(h, 16) >= 0 for h in SHA256.values())
+    assert all(re.fullmatch("[0-9a-f]{64}", h) for h in SHA256.values())
     assert fetch.DEFAULT_BASE_URL == ("https://raw.githubusercontent.com/itohdak/pbdlib-python/"
                                       "d2462848daa6c70e2d07d6e2c292b803b8113cf0/"
                                       "pbdlib/data/2Dletters")

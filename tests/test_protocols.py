@@ -100,6 +100,8 @@ def test_every_protocol_draws_the_letter(small_bank, small_data, proto):
     if proto == "direct":
         assert lag == pytest.approx(0.3, abs=0.02)
         assert set(modes) <= {"follow", "hold"}
+    if proto == "I":  # it replayed stored segments, not just followed the samples
+        assert edge.stats.plans >= 1 and "plan" in modes
     if proto == "oracle":  # the bound: (1 - 1/s) T of the delay hidden
         T = (len(pos) - 1) * small_bank.dt
         s = edge.stats.speedups[0]
