@@ -180,12 +180,12 @@ class LetterFilter:
                              f"{self.batch_shape + (self.n_features,)}")
         if not np.isfinite(x.sum()):
             raise ValueError("sample contains NaN or inf")
-        with np.errstate(over="ignore", invalid="ignore"):
-            ll = self.log_likelihoods(x)
-        if not np.isfinite(ll.sum()):  # one reduction: the sum is finite iff every term is
-            raise ValueError(f"sample {x.tolist()} is so far from every state of every letter "
-                             f"that its likelihood underflows; refused, the filter is unchanged")
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            ll = self.log_likelihoods(x)
+            if not np.isfinite(ll.sum()):  # one reduction: finite iff every term is
+                raise ValueError(f"sample {x.tolist()} is so far from every state of every "
+                                 f"letter that its likelihood underflows; refused, the filter "
+                                 f"is unchanged")
             self._step(ll)
         return self.result()
 
