@@ -21,6 +21,7 @@ actual state, so the corrected motion starts where the robot is, with its veloci
 
 from __future__ import annotations
 
+import bisect
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -132,6 +133,7 @@ class Edge:
         self.pos = np.asarray(position, float).copy()
         self.vel = np.zeros(d)
         self.samples: list[tuple[float, np.ndarray, np.ndarray]] = []
+        self._sample_t: list[float] = []  # their operator times, for bisection
         self._min_delay = np.inf
         self.plan: Plan | None = None
         self._paused = False
@@ -170,6 +172,7 @@ class Edge:
                 self.stats.stale += 1  # out of order: older than what was followed
                 return
             self.samples.append((msg.t_op, np.array(msg.position), np.array(msg.velocity)))
+            self._sample_t.append(msg.t_op)
             return
         if msg.kind == "end":
             self.end_t_op = msg.t_op
@@ -283,11 +286,10 @@ class Edge:
         if self.jitter_buffer <= 0:
             return self.samples[-1]
         due = now - self._min_delay - self.jitter_buffer
-        ts = [s[0] for s in self.samples]
-        j = int(np.searchsorted(ts, due, side="right")) - 1
+        j = bisect.bisect_right(self._sample_t, due) - 1  # samples arrive in t_op order
         if j < 0:
             return None
-        if j + 1 < len(ts):
+        if j + 1 < len(self.samples):
             a, b = self.samples[j], self.samples[j + 1]
             w = (due - a[0]) / (b[0] - a[0])
             return (due, (1 - w) * a[1] + w * b[1], (1 - w) * a[2] + w * b[2])
