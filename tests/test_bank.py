@@ -115,3 +115,19 @@ def test_nan_wrong_shape_bad_pmf_and_version_are_refused(small_bank):
 def test_unknown_label_is_a_clear_error(small_bank):
     with pytest.raises(KeyError, match="no label 'Q'"):
         small_bank.letter_hsmm("Q")
+
+
+def test_calibration_round_trips_and_bad_calibration_is_refused(small_bank):
+    cal = small_bank.with_calibration({"temperature": 12.5, "dof": 3.0})
+    back = Bank.from_bytes(cal.to_bytes())
+    assert back.temperature == 12.5 and back.dof == 3.0
+    gauss = Bank.from_bytes(small_bank.with_calibration({"temperature": 2.0,
+                                                          "dof": None}).to_bytes())
+    assert gauss.dof == float("inf")
+    assert small_bank.dof == float("inf") and small_bank.temperature == 1.0  # not calibrated
+    for key, bad in (("dof", -1.0), ("dof", "3"), ("temperature", 0.0)):
+        def edit(a, m, key=key, bad=bad):
+            m["calibration"] = {"temperature": 10.0, "dof": 3.0, key: bad}
+
+        with pytest.raises(BankError, match=f"calibration {key} must be a positive number"):
+            Bank.from_bytes(_repacked(small_bank, edit))

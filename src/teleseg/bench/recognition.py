@@ -34,7 +34,9 @@ Methods
 ``teleseg``
     :func:`teleseg.recognition.LetterFilter` over all letters, batched over the test sequences
     (uniform prior). ``clean``: no sensor noise model; ``noisy``: ``SensorNoise.uniform(kinds,
-    pos=2, vel=20)`` (the Remote knows its sensor).
+    pos=2, vel=20)`` (the Remote knows its sensor). Temperature and emission degrees of freedom
+    per sensor from :func:`teleseg.recognition.calibrate.calibrate_temperature` (2-fold
+    cross-validation on the training demonstrations only; ``meta.temperatures``, ``meta.dofs``).
 ``teleseg-noiseaware-on-clean``
     the noise-aware filter on the clean condition (what assuming noise costs); no synthesis.
 ``hmmlearn``
@@ -331,8 +333,10 @@ def _teleseg_task(key, lo, hi, noise_aware: bool, synth_n: int) -> Chunk:
     noise = SensorNoise.uniform(bank.kinds, bank.n_dims, pos=NOISE_HALF_WIDTH["pos"],
                                 vel=NOISE_HALF_WIDTH["vel"], acc=NOISE_HALF_WIDTH["acc"]) \
         if noise_aware else None
-    tau = _G["temperatures"]["noisy" if noise_aware else "clean"]
-    f = LetterFilter(bank.hsmm, None, noise, batch_shape=(M,), temperature=tau)
+    cal = _G["calibrations"]["noisy" if noise_aware else "clean"]
+    dof = float("inf") if cal["dof"] is None else cal["dof"]
+    f = LetterFilter(bank.hsmm, None, noise, batch_shape=(M,), temperature=cal["temperature"],
+                     dof=dof)
     params = [bank.hsmm[i] for i in range(len(bank.labels))]
     pred = np.full((M, F), -1)
     rank = np.full((M, F), -1)
@@ -710,18 +714,28 @@ def run(train: Dataset, tests: dict[str, Dataset], quick: bool, seed: int, jobs:
     timings["train_bank_s"] = time.perf_counter() - t0
     # the recognizer's confidence, calibrated on the training demonstrations alone (2-fold
     # cross-validation), once for each sensor the Remote may have
-    from ..recognition.calibrate import calibrate_temperature
+    from ..recognition.calibrate import TEMPERATURES, calibrate_temperature
     from ..recognition.online import SensorNoise
 
     t0 = time.perf_counter()
     sensor = SensorNoise.uniform(bank.kinds, bank.n_dims, pos=NOISE_HALF_WIDTH["pos"],
                                  vel=NOISE_HALF_WIDTH["vel"], acc=NOISE_HALF_WIDTH["acc"])
-    temperatures = {"clean": calibrate_temperature(train, cfg)["temperature"],
-                    "noisy": calibrate_temperature(train, cfg, noise=sensor,
-                                                   rng_seed=seed)["temperature"]}
+    # the two sensors' calibrations are independent: one process each
+    cal_ex = (ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("fork"))
+              if jobs > 1 else _Inline())
+    try:
+        futs = {"clean": cal_ex.submit(calibrate_temperature, train, cfg),
+                "noisy": cal_ex.submit(calibrate_temperature, train, cfg, 2, sensor, 0.1,
+                                       TEMPERATURES, seed)}
+        calibrations = {k: f.result() for k, f in futs.items()}
+    finally:
+        cal_ex.shutdown()
+    temperatures = {k: c["temperature"] for k, c in calibrations.items()}
+    dofs = {k: c["dof"] for k, c in calibrations.items()}
     timings["calibrate_s"] = time.perf_counter() - t0
-    log(f"recognizer temperature (2-fold CV on the training demonstrations): clean "
-        f"{temperatures['clean']:.3g}, noisy {temperatures['noisy']:.3g}")
+    log(f"recognizer calibration (2-fold CV on the training demonstrations): temperature "
+        f"clean {temperatures['clean']:.3g}, noisy {temperatures['noisy']:.3g}; emission dof "
+        f"(None: Gaussian) clean {dofs['clean']}, noisy {dofs['noisy']}")
     labels = list(bank.labels)
     L = len(labels)
     seqs = np.random.SeedSequence(seed).spawn(len(SPLITS))
@@ -748,7 +762,7 @@ def run(train: Dataset, tests: dict[str, Dataset], quick: bool, seed: int, jobs:
     refs = np.concatenate([x[:, ::stride] * scale for x in train_x])
     ref_y = np.concatenate([np.full(len(x), j) for j, x in enumerate(train_x)])
     _G.clear()
-    _G.update(bank=bank, temperatures=temperatures, tests=ts, prefix_lengths=tl,
+    _G.update(bank=bank, calibrations=calibrations, tests=ts, prefix_lengths=tl,
               train_x=train_x, dtw_stride=stride,
               dtw_scale=scale, dtw_refs=refs.astype(np.float32), dtw_ref_y=ref_y)
     try:
@@ -841,6 +855,7 @@ def run(train: Dataset, tests: dict[str, Dataset], quick: bool, seed: int, jobs:
         "quick": quick, "fractions": list(fractions), "prefix_samples": [int(t) for t in tl],
         "n_states": bank.n_states, "max_duration": int(bank.hsmm.duration_pmf.shape[-1]),
         "temperatures": temperatures,
+        "dofs": dofs,
         "kinds": list(bank.kinds), "dtw_stride": stride, "dtw_vel_scale": vel_scale,
         "dtw_step_pattern": "asymmetric", "hmmlearn_n_iter": 5 if quick else cfg.max_iter,
         "jobs": jobs, "timings": timings, "cpu_s_by_method": cpu, "synthesis_cpu_s": synth_s,

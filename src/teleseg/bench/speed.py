@@ -6,8 +6,12 @@ Measured in one process, BLAS pinned to one thread:
 key                            meaning
 =============================  ===========================================================
 ``online_update_us_median``    one :class:`~teleseg.recognition.LetterFilter` update of all
-                               letters (µs), median over every sample of the test letters
+                               letters (µs), median over every sample of the test letters,
+                               with Student-t emissions (``dof`` 3, the clean sensor's
+                               calibrated choice on 2Dletters; the costlier of the two)
 ``online_update_us_p99``       its 99th percentile (µs)
+``online_update_gaussian_us_`` the same with Gaussian emissions (``dof = inf``, the noisy
+``median``                     sensor's choice)
 ``hmmlearn_rescore_us_median`` re-scoring the prefix at 50 % length with hmmlearn: one
                                ``GaussianHMM.score`` per letter, same parameters (µs, median)
 ``rescore_ratio``              ``hmmlearn_rescore_us_median / online_update_us_median``
@@ -64,16 +68,20 @@ def measure(dataset, n_train: int = 8, repeats: int = 3, n_test_letters: int | N
     labels = bank.labels[:n_test_letters] if n_test_letters else bank.labels
 
     # the Remote: one update of all letters, over every sample of one test demo per letter
-    f = LetterFilter(p)
-    upd = []
-    for lab in labels:
-        x = features(test[lab].pos[0], test.dt, bank.kinds)
-        f.reset()
-        for t in range(len(x)):
-            t0 = time.perf_counter()
-            f.update(x[t])
-            upd.append(time.perf_counter() - t0)
-    upd = np.array(upd)
+    def updates(dof):
+        f = LetterFilter(p, dof=dof)
+        out = []
+        for lab in labels:
+            x = features(test[lab].pos[0], test.dt, bank.kinds)
+            f.reset()
+            for t in range(len(x)):
+                t0 = time.perf_counter()
+                f.update(x[t])
+                out.append(time.perf_counter() - t0)
+        return np.array(out)
+
+    upd_gauss = updates(np.inf)
+    upd = updates(3.0)
     # the same step with the pure oracle, for scale
     x = features(test[labels[0]].pos[0], test.dt, bank.kinds)
     st = hsmm.online_init(p)
@@ -113,6 +121,7 @@ def measure(dataset, n_train: int = 8, repeats: int = 3, n_test_letters: int | N
     return {
         "online_update_us_median": med,
         "online_update_us_p99": float(np.percentile(upd, 99) * 1e6),
+        "online_update_gaussian_us_median": float(np.median(upd_gauss) * 1e6),
         "hmmlearn_rescore_us_median": float(np.median(rescore) * 1e6),
         "rescore_ratio": float(np.median(rescore) * 1e6 / med),
         "oracle_step_us_median": float(np.median(oracle) * 1e6),
@@ -141,9 +150,12 @@ def report(r: dict) -> str:
         "",
         "| what | median | p99 | baseline (same run) | ratio |",
         "|---|---:|---:|---:|---:|",
-        f"| Remote: online update, all letters | {r['online_update_us_median']:.1f} us | "
+        f"| Remote: online update, all letters (Student-t) | "
+        f"{r['online_update_us_median']:.1f} us | "
         f"{r['online_update_us_p99']:.1f} us | hmmlearn re-score 50 %: "
         f"{r['hmmlearn_rescore_us_median']:.0f} us | {r['rescore_ratio']:.0f}x faster |",
+        f"| Remote: the same, Gaussian emissions | {r['online_update_gaussian_us_median']:.1f} us"
+        f" | | | |",
         f"| Remote: pure oracle step (hsmm.online_step) | {r['oracle_step_us_median']:.1f} us | "
         f"| | filter {r['oracle_step_us_median'] / r['online_update_us_median']:.1f}x faster |",
         f"| Edge: 200-step synthesis (prediction + LQT) | {r['synthesis_ms_median']:.2f} ms | "

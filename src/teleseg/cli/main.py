@@ -60,7 +60,7 @@ def bank_summary(bank: Bank) -> str:
         f"data       {bank.data['name']} (fingerprint {bank.data['fingerprint'][:16]})",
         f"training   reg {cfg['reg']:g}, max_iter {cfg['max_iter']}, durations "
         f"{bank.durations.kind}; {tr['timings']['total_s']:.2f} s",
-        f"recognizer temperature {bank.temperature:.3g}"
+        f"recognizer temperature {bank.temperature:.3g}, emissions {_emissions(bank.dof)}"
         + ("" if bank.calibration else " (not calibrated)"),
         f"hash       {bank.content_hash}",
         "",
@@ -101,6 +101,10 @@ def cmd_train(args) -> int:
     return 0
 
 
+def _emissions(dof: float) -> str:
+    return "Gaussian" if dof == float("inf") else f"Student-t, {dof:g} dof"
+
+
 def _calibrated(bank, ds, config):
     import time
 
@@ -112,7 +116,8 @@ def _calibrated(bank, ds, config):
     except ValueError as exc:
         print(f"calibration skipped: {exc}", file=sys.stderr)
         return bank
-    print(f"  calibrate  temperature {cal['temperature']:.3g} (2-fold cross-validation, "
+    print(f"  calibrate  temperature {cal['temperature']:.3g}, emissions "
+          f"{_emissions(bank.with_calibration(cal).dof)} (2-fold cross-validation, "
           f"{time.perf_counter() - t0:.1f} s)", file=sys.stderr)
     return bank.with_calibration(cal)
 
@@ -183,7 +188,8 @@ def cmd_demo(args) -> int:
     bank = _calibrated(bank, train, config)
     digest = save_bank(bank, out / "bank.tsb")
     print(f"  {len(bank.labels)} letters, {bank.n_states} states, recognizer temperature "
-          f"{bank.temperature:.3g}; wrote {out / 'bank.tsb'} (sha256 {digest[:16]})")
+          f"{bank.temperature:.3g}, emissions {_emissions(bank.dof)}; wrote {out / 'bank.tsb'} "
+          f"(sha256 {digest[:16]})")
     letters = [L for L in args.letters if L in bank.labels]
     plant = _plant(args.plant)
     print(f"\nSession: operator draws held-out letters {' '.join(letters)}; link "

@@ -58,7 +58,8 @@ class Bank:
     segments : dict label -> SegmentModel (stationary-point segmentation, Protocol I)
     training : dict, JSON: config, per-label EM history, iterations, timings
     data : dict, JSON: data set name, fingerprint, demonstrations per label
-    calibration : dict, JSON: the recognizer's cross-validated ``temperature`` (empty: none)
+    calibration : dict, JSON: the recognizer's cross-validated ``temperature`` and emission
+        ``dof`` (null: Gaussian) (empty: none)
     """
 
     labels: tuple[str, ...]
@@ -77,6 +78,13 @@ class Bank:
     def temperature(self) -> float:
         """The recognizer's calibrated temperature (1 where the bank was not calibrated)."""
         return float(self.calibration.get("temperature", 1.0))
+
+    @property
+    def dof(self) -> float:
+        """The recognizer's calibrated emission degrees of freedom (inf: Gaussian, also where
+        the bank was not calibrated)."""
+        v = self.calibration.get("dof")
+        return float("inf") if v is None else float(v)
 
     def with_calibration(self, calibration: dict) -> Bank:
         from dataclasses import replace
@@ -211,9 +219,15 @@ class Bank:
                     else:
                         kw[f.name] = need(key)
                 segs[lab] = SegmentModel(**kw)
+            cal = meta.get("calibration", {})
+            for key in ("temperature", "dof"):
+                v = cal.get(key)
+                if v is not None and not (isinstance(v, (int, float)) and np.isfinite(v)
+                                          and v > 0):
+                    raise BankError(f"{source}: calibration {key} must be a positive number, "
+                                    f"got {v!r}")
             return cls(labels, float(meta["dt"]), tuple(meta["kinds"]), int(meta["n_dims"]), hs,
-                       dur, gm, segs, meta["training"], meta["data"],
-                       meta.get("calibration", {}))
+                       dur, gm, segs, meta["training"], meta["data"], cal)
         except BankError:
             raise
         except (KeyError, TypeError, ValueError) as exc:

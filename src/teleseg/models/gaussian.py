@@ -1,4 +1,4 @@
-"""Multivariate normal densities, batched, and covariance hygiene.
+"""Multivariate normal (and Student-t) densities, batched, and covariance hygiene.
 
 The one seam for emissions (hmmlearn's ``_compute_log_likelihood``): every model here turns
 samples into a ``(..., n_samples, n_states)`` array of log-densities with :func:`log_mvn`, and the
@@ -70,6 +70,37 @@ def log_mvn(x: np.ndarray, means: np.ndarray, covs: np.ndarray | None = None,
     y = xw - mw
     maha = np.swapaxes(np.einsum("...i,...i->...", y, y), -1, -2)  # (..., T, K)
     return -0.5 * (maha + d * LOG_2PI + log_det[..., None, :])
+
+
+def student_t_constant(dof: float, n_features: int, log_det: np.ndarray) -> np.ndarray:
+    """Log normalizer of a ``d``-variate Student-t with ``dof`` degrees of freedom and scale
+    matrices of log-determinant ``log_det``."""
+    from scipy.special import gammaln
+
+    d = n_features
+    return (gammaln(0.5 * (dof + d)) - gammaln(0.5 * dof) - 0.5 * d * np.log(dof * np.pi)
+            - 0.5 * np.asarray(log_det))
+
+
+def log_student_t(x: np.ndarray, means: np.ndarray, scales: np.ndarray, dof: float) -> np.ndarray:
+    """Log-density of every sample under every multivariate Student-t, as :func:`log_mvn`.
+
+    ``scales`` are the scale matrices (the covariance is ``scales * dof / (dof - 2)`` for
+    ``dof > 2``); ``dof = inf`` is the Gaussian :func:`log_mvn`. The density falls off as
+    ``(1 + maha / dof) ** (-(dof + d) / 2)``: a sample far from a state costs it the log of its
+    distance, not the square, which is what makes it robust to a motion that strays further
+    from a state than the training demonstrations did.
+    """
+    if not dof > 0:
+        raise ValueError(f"degrees of freedom must be positive, got {dof}")
+    if np.isinf(dof):
+        return log_mvn(x, means, scales)
+    inv_chol, log_det = precision_cholesky(scales)
+    d = means.shape[-1]
+    # the Mahalanobis distances, recovered from the Gaussian log-density with unit constant
+    maha = -2.0 * log_mvn(x, means, factors=(inv_chol, np.zeros_like(log_det))) - d * LOG_2PI
+    const = student_t_constant(dof, d, log_det)[..., None, :]
+    return const - 0.5 * (dof + d) * np.log1p(np.maximum(maha, 0.0) / dof)
 
 
 def regularize(covs: np.ndarray, reg: np.ndarray | float) -> np.ndarray:

@@ -36,7 +36,8 @@ class Remote:
     def __init__(self, bank, noise: SensorNoise | None = None, speedup: float = 2.0,
                  ttl: float = 1.0, session: str = "default"):
         self.bank = bank
-        self.filter = LetterFilter(bank.hsmm, noise=noise, temperature=bank.temperature)
+        self.filter = LetterFilter(bank.hsmm, noise=noise, temperature=bank.temperature,
+                                     dof=bank.dof)
         self.speedup = float(speedup)
         self.ttl = float(ttl)
         self.session = session

@@ -23,12 +23,24 @@ entry is a true probability divided by its state's scale, so folding a scale tha
 range back into the entries can never overflow. The numbers equal
 :func:`teleseg.models.hsmm.online_step`'s (tested).
 
+Robust emissions
+----------------
+Eight demonstrations per letter tell a state's spread only roughly, and a new operator's motion
+strays further from some state than any of them did. Under a Gaussian emission a sample ``m``
+Mahalanobis units away costs ``m/2`` nats, so a few stray samples outvote the rest of the
+prefix. With ``dof`` = ν finite the emissions are multivariate Student-t with the states'
+covariances as scale matrices: the cost grows as ``(ν + D)/2 · log(1 + m/ν)``, the log of the
+distance. The Cloud picks ν by cross-validation together with the temperature
+(:func:`teleseg.recognition.calibrate.calibrate_temperature`); ``dof = inf`` is the Gaussian.
+
 Sensor noise
 ------------
 The Remote knows its own sensor. Adding the sensor's noise covariance to every state's emission
 covariance (``Σ_k + Σ_noise``) is the exact likelihood of a noisy sample under a Gaussian state
 with Gaussian noise, and a good approximation for other zero-mean noise of the same covariance
-(uniform noise: variance ``a²/3`` for ``U(-a, a)``).
+(uniform noise: variance ``a²/3`` for ``U(-a, a)``). With a finite ``dof`` the noise is added
+to the scale matrices in the same way (an approximation: a Student-t plus noise is not a
+Student-t).
 """
 
 from __future__ import annotations
@@ -39,7 +51,7 @@ from typing import NamedTuple
 import numpy as np
 
 from ..models import hsmm
-from ..models.gaussian import LOG_2PI, precision_cholesky
+from ..models.gaussian import LOG_2PI, precision_cholesky, student_t_constant
 
 
 @dataclass(frozen=True)
@@ -93,6 +105,9 @@ class LetterFilter:
         of their likelihoods is wildly overconfident; the Cloud calibrates ``temperature``
         by cross-validation (:func:`teleseg.recognition.calibrate.calibrate_temperature`).
         It changes the confidence, never the ranking of letters or the log-likelihoods.
+    dof : float
+        Degrees of freedom of Student-t emissions (see "Robust emissions" above); ``inf``, the
+        default, is the Gaussian of the models.
     batch_shape : tuple, optional; filter that many sequences side by side (offline evaluation)
 
     Use ``reset()`` before a new letter, ``update(x)`` with each feature vector ``x`` of shape
@@ -101,11 +116,15 @@ class LetterFilter:
 
     def __init__(self, params: hsmm.HSMMParams, prior: np.ndarray | None = None,
                  noise: SensorNoise | None = None, batch_shape: tuple[int, ...] = (),
-                 temperature: float = 1.0):
+                 temperature: float = 1.0, dof: float = np.inf):
         self.params = params
         if not (np.isfinite(temperature) and temperature > 0):
             raise ValueError(f"temperature must be a positive number, got {temperature}")
         self.temperature = float(temperature)
+        if not dof > 0:
+            raise ValueError(f"dof must be a positive number or inf, got {dof}")
+        self.dof = float(dof)
+        self._gaussian = bool(np.isinf(self.dof))
         L, K, D = params.means.shape
         self.n_letters, self.n_states, self.n_features = L, K, D
         covs = params.covs
@@ -118,7 +137,11 @@ class LetterFilter:
         # y = W x - W mu with W = inv(L): one (L*K*D, D) matrix-vector product per sample
         self._WT = np.ascontiguousarray(inv_chol.reshape(L * K * D, D).T)  # (D, L*K*D)
         self._Wmu = np.einsum("lkij,lkj->lki", inv_chol, params.means).reshape(L * K * D)
-        self._const = -0.5 * (D * LOG_2PI + log_det)  # (L, K)
+        if self._gaussian:
+            self._const = -0.5 * (D * LOG_2PI + log_det)  # (L, K)
+        else:
+            self._const = student_t_constant(self.dof, D, log_det)
+            self._t_power = -0.5 * (self.dof + D)
         self._ones_d = np.ones(D)
         prior = np.full(L, 1.0 / L) if prior is None else np.asarray(prior, dtype=float)
         if prior.shape != (L,) or np.any(prior < 0) or not np.isclose(prior.sum(), 1.0):
@@ -146,6 +169,7 @@ class LetterFilter:
         shape = self.batch_shape + (self.n_letters, self.n_states)
         # ring[..., l, k, i]: remaining duration r at slot i = (head + r - 1) % Dmax, / scale
         self._ring = np.zeros(shape + (self._dmax,))
+        self._tmp = np.empty((int(np.prod(self.batch_shape, dtype=int)), self._lk, self._dmax))
         self._head = 0
         self._scale = np.ones(shape)
         self._mass = np.zeros(shape)
@@ -169,8 +193,10 @@ class LetterFilter:
         L, K, D = self.n_letters, self.n_states, self.n_features
         y = x @ self._WT - self._Wmu  # (..., L*K*D): whitened distance to every state
         y *= y
-        maha = y.reshape(x.shape[:-1] + (L * K, D)) @ self._ones_d
-        return self._const - 0.5 * maha.reshape(x.shape[:-1] + (L, K))
+        maha = (y.reshape(x.shape[:-1] + (L * K, D)) @ self._ones_d).reshape(x.shape[:-1] + (L, K))
+        if self._gaussian:
+            return self._const - 0.5 * maha
+        return self._const + self._t_power * np.log1p(maha / self.dof)
 
     def update(self, x: np.ndarray) -> RecognitionStep:
         """Take one feature vector per sequence, shape ``batch_shape + (D,)``."""
@@ -215,9 +241,15 @@ class LetterFilter:
         # inflow at a given sample (the probability sits in a few states per letter)
         cf = coef.reshape(-1)
         idx = np.flatnonzero(cf)
-        rows = idx if not self.batch_shape else idx % self._lk
         flat = ring.reshape(-1, D)
-        flat[idx] += cf[idx, None] * self._pmf2[rows, D - h:2 * D - h]
+        pmf = self._pmf2[:, D - h:2 * D - h]  # (L*K, Dmax) view: the pmf rotated to the head
+        if 3 * idx.size > cf.size:  # most states have inflow: one dense multiply-add is cheaper
+            tmp = self._tmp
+            np.multiply(coef.reshape(-1, self._lk, 1), pmf, out=tmp)
+            ring += tmp.reshape(ring.shape)
+        else:
+            rows = idx if not self.batch_shape else idx % self._lk
+            flat[idx] += cf[idx, None] * pmf[rows]
         # predicted p(z_t = k | ξ_1..t-1); the row sums as one matrix-vector product
         mass = (flat @ self._ones_dmax).reshape(self._scale.shape) * self._scale
         # emission: per-state factors, shifted so that the largest used one is finite
@@ -273,11 +305,12 @@ class BatchRecognition(NamedTuple):
 
 def recognize_batch(params: hsmm.HSMMParams, x: np.ndarray, prior=None,
                     noise: SensorNoise | None = None,
-                    temperature: float = 1.0) -> BatchRecognition:
+                    temperature: float = 1.0, dof: float = np.inf) -> BatchRecognition:
     """Run :class:`LetterFilter` over sequences ``x`` (..., T, D); row t is what the online
     filter reports after sample t (the same code path, so the same numbers)."""
     x = np.asarray(x, dtype=float)
-    f = LetterFilter(params, prior, noise, batch_shape=x.shape[:-2], temperature=temperature)
+    f = LetterFilter(params, prior, noise, batch_shape=x.shape[:-2], temperature=temperature,
+                     dof=dof)
     T = x.shape[-2]
     L = f.n_letters
     post = np.empty(x.shape[:-2] + (T, L))
