@@ -14,11 +14,12 @@ exactly ``log p(ξ_1..t | letter)``.
 
 Cost
 ----
-The forward variable over (state, remaining duration) is stored per letter as a ring buffer
-laid out ``(L, K, Dmax)``, with a lazy per-state scale: counting down is a moved index, not a
+The forward variable over (state, remaining duration) is stored as a ring buffer laid out
+``(Dmax, L·K)`` per sequence, with a lazy per-state scale: counting down is a moved index, not a
 copy; an emission multiplies ``L·K`` scales, not ``L·K·Dmax`` entries. The ``O(L·K·Dmax)``
-work per sample is one sum (the state masses) and one multiply-add restricted to the states
-that segments enter at this sample (a few per letter). Every stored
+work per sample is one multiply-add (the segments that start now: every state's inflow times
+its duration pmf, rotated to the ring's head) and one sum (the state masses), both running
+along contiguous rows of ``L·K`` states, which is what makes them cheap in numpy. Every stored
 entry is a true probability divided by its state's scale, so folding a scale that leaves a safe
 range back into the entries can never overflow. The numbers equal
 :func:`teleseg.models.hsmm.online_step`'s (tested).
@@ -156,10 +157,13 @@ class LetterFilter:
         self.batch_shape = tuple(batch_shape)
         pmf = params.duration_pmf  # (L, K, Dmax), [d - 1] = p(d)
         self._dmax = pmf.shape[-1]
-        # (L*K, 2 Dmax): duration pmf twice, so the ring's rotation is a slice, not a copy
+        # (2 Dmax, L*K): duration pmf twice, so the ring's rotation is a contiguous block of
+        # rows, not a copy
         self._lk = L * K
+        self._n_seq = int(np.prod(self.batch_shape, dtype=int))
         self._ones_dmax = np.ones(self._dmax)
-        self._pmf2 = np.concatenate([pmf, pmf], -1).reshape(L * K, 2 * self._dmax)
+        self._pmf2 = np.ascontiguousarray(
+            np.concatenate([pmf, pmf], -1).reshape(L * K, 2 * self._dmax).T)
         self._pi = params.initial_probs
         self.reset()
 
@@ -167,9 +171,11 @@ class LetterFilter:
     def reset(self) -> None:
         """Forget the current letter; the next sample is the first of a new one."""
         shape = self.batch_shape + (self.n_letters, self.n_states)
-        # ring[..., l, k, i]: remaining duration r at slot i = (head + r - 1) % Dmax, / scale
-        self._ring = np.zeros(shape + (self._dmax,))
-        self._tmp = np.empty((int(np.prod(self.batch_shape, dtype=int)), self._lk, self._dmax))
+        # ring[n, i, l * K + k] for sequence n: remaining duration r at slot
+        # i = (head + r - 1) % Dmax, divided by the state's scale; the states are the
+        # contiguous axis, so that a step's work runs along rows of L*K entries
+        self._ring = np.zeros((self._n_seq, self._dmax, self._lk))
+        self._tmp = np.empty_like(self._ring)
         self._head = 0
         self._scale = np.ones(shape)
         self._mass = np.zeros(shape)
@@ -184,7 +190,8 @@ class LetterFilter:
     def alpha(self) -> np.ndarray:
         """The normalized forward variable (..., L, K, Dmax) in the layout of
         :mod:`teleseg.models.hsmm` (``[..., r - 1]``: remaining duration r), for synthesis."""
-        ring = np.roll(self._ring, -self._head, axis=-1)
+        ring = np.roll(self._ring, -self._head, axis=1)  # (n, Dmax, L*K), r - 1 along axis 1
+        ring = np.moveaxis(ring, 1, -1).reshape(self._scale.shape + (self._dmax,))
         return ring * self._scale[..., None]
 
     # ------------------------------------------------------------------ step
@@ -217,16 +224,17 @@ class LetterFilter:
 
     def _step(self, ll: np.ndarray) -> None:
         D = self._dmax
-        ring = self._ring
+        ring = self._ring  # (n, Dmax, L*K)
+        shape = self._scale.shape  # batch + (L, K)
         if self.t == 0:
             ring[...] = 0.0
             self._head = h = 0
             self._scale = np.ones_like(self._scale)
-            coef = np.broadcast_to(self._pi, self._scale.shape)
+            coef = np.broadcast_to(self._pi, shape)
         else:
             h = self._head
-            ended = self._scale * ring[..., h]  # segments that ended at t - 1
-            ring[..., h] = 0.0  # this slot now holds remaining duration Dmax
+            ended = self._scale * ring[:, h].reshape(shape)  # segments that ended at t - 1
+            ring[:, h] = 0.0  # this slot now holds remaining duration Dmax
             h = (h + 1) % D
             self._head = h
             if self._chain:  # left-to-right: the next state, and the last re-enters itself
@@ -237,21 +245,14 @@ class LetterFilter:
             else:
                 inflow = np.einsum("...lk,lkj->...lj", ended, self._A)
             coef = inflow / self._scale
-        # segments starting now, with their duration distributions; most states have no
-        # inflow at a given sample (the probability sits in a few states per letter)
-        cf = coef.reshape(-1)
-        idx = np.flatnonzero(cf)
-        flat = ring.reshape(-1, D)
-        pmf = self._pmf2[:, D - h:2 * D - h]  # (L*K, Dmax) view: the pmf rotated to the head
-        if 3 * idx.size > cf.size:  # most states have inflow: one dense multiply-add is cheaper
-            tmp = self._tmp
-            np.multiply(coef.reshape(-1, self._lk, 1), pmf, out=tmp)
-            ring += tmp.reshape(ring.shape)
-        else:
-            rows = idx if not self.batch_shape else idx % self._lk
-            flat[idx] += cf[idx, None] * pmf[rows]
-        # predicted p(z_t = k | ξ_1..t-1); the row sums as one matrix-vector product
-        mass = (flat @ self._ones_dmax).reshape(self._scale.shape) * self._scale
+        # segments starting now, with their duration distributions: row i of the pmf block
+        # (rotated to the head) times every state's inflow, one multiply-add along rows
+        tmp = self._tmp
+        np.multiply(coef.reshape(self._n_seq, 1, self._lk), self._pmf2[D - h:2 * D - h],
+                    out=tmp)
+        ring += tmp
+        # predicted p(z_t = k | ξ_1..t-1); the sums over remaining durations as one product
+        mass = (self._ones_dmax @ ring).reshape(shape) * self._scale
         # emission: per-state factors, shifted so that the largest used one is finite
         lp = np.log(mass) + ll
         m = lp.max(-1, keepdims=True)
@@ -271,17 +272,18 @@ class LetterFilter:
         # held less than exp(-GROWTH_CAP) of its letter's probability can need more (it stays
         # at zero in effect); a state with no probability keeps its scale (entries all zero)
         growth = np.exp(np.minimum(log_factor - log_total, GROWTH_CAP))
-        growth[~alive] = 1.0
+        np.copyto(growth, 1.0, where=~alive)
         s = self._scale
         s *= growth
         self.t += 1
         # keep scales where neither the next division (entries up to 1/scale) nor the next
         # growth can overflow; stored entries are true probabilities (<= 1) / scale, so
         # folding a scale into them cannot overflow either
-        bad = np.flatnonzero((s < SCALE_MIN) | (s > SCALE_MAX))
-        if bad.size:
+        if s.min() < SCALE_MIN or s.max() > SCALE_MAX:
             sf = s.reshape(-1)
-            flat[bad] *= sf[bad, None]
+            bad = np.flatnonzero((sf < SCALE_MIN) | (sf > SCALE_MAX))
+            n, j = np.divmod(bad, self._lk)
+            ring[n, :, j] *= sf[bad, None]
             sf[bad] = 1.0
 
     def result(self) -> RecognitionStep:
