@@ -16,7 +16,8 @@ from teleseg.data.letters2d import available
 RECORD_KEYS = {
     "method", "split", "condition", "fraction", "prefix_samples", "n_sequences",
     "recognition_error", "top3_error", "synthesis_error", "synthesis_error_correct",
-    "synthesis_error_wrong", "n_correct", "n_wrong",
+    "synthesis_error_wrong", "n_correct", "n_wrong", "recognition_error_ci_lo",
+    "recognition_error_ci_hi",
 }
 COMMIT_KEYS = {
     "method", "split", "condition", "rule", "window", "threshold", "n_sequences",
@@ -42,6 +43,8 @@ def _check_layout(rec: dict, n_letters: int) -> None:
         assert 0.0 <= r["recognition_error"] <= 1.0
         assert 0.0 <= r["top3_error"] <= r["recognition_error"] + 1e-12
         assert r["n_correct"] + r["n_wrong"] == r["n_sequences"]
+        assert (r["recognition_error_ci_lo"] - 1e-12 <= r["recognition_error"]
+                <= r["recognition_error_ci_hi"] + 1e-12)
         if r["fraction"] == 0.0:  # no data: the uniform prior, by definition
             assert r["recognition_error"] == pytest.approx(1 - 1 / n_letters)
             assert r["synthesis_error"] is None
@@ -176,3 +179,22 @@ def test_hmmlearn_prefix_loglik_equals_score():
         for j in range(2):
             for t in (1, 7, T):
                 assert lp[m, t - 1, j] == pytest.approx(models[j].score(X[m, :t]), abs=1e-9)
+
+
+def test_bootstrap_interval_resamples_whole_demonstrations():
+    rng = np.random.default_rng(0)
+    # 40 demonstrations, 3 draws each; half of the demonstrations are wrong in every draw
+    groups = np.tile(np.arange(40), 3)
+    wrong = np.tile(np.arange(40) < 20, 3)[:, None]
+    lo, hi = rb.bootstrap_ci(wrong, groups, seed=1)[0]
+    assert lo < 0.5 < hi
+    # the draws of a demonstration are one sample, not three: the interval is as wide as for
+    # 40 independent sequences, not for 120
+    lo1, hi1 = rb.bootstrap_ci(wrong[:40], groups[:40], seed=1)[0]
+    assert hi - lo == pytest.approx(hi1 - lo1, rel=0.15)
+    # no error anywhere: the interval is the point
+    assert rb.bootstrap_ci(np.zeros((30, 2), bool), np.arange(30)).tolist() == [[0, 0], [0, 0]]
+    # a random independent case: the interval covers the rate
+    w = rng.random((200, 1)) < 0.1
+    lo, hi = rb.bootstrap_ci(w, np.arange(200))[0]
+    assert lo <= w.mean() <= hi

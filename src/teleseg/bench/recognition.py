@@ -115,7 +115,10 @@ time. ``--out DIR``: ``recognition_bench.md`` (tables + targets), ``recognition_
 (``clean``/``noisy``), ``fraction`` (0.0-1.0), ``prefix_samples`` (``t``), ``n_sequences``,
 ``recognition_error``, ``top3_error``, ``synthesis_error``, ``synthesis_error_correct``,
 ``synthesis_error_wrong`` (cm; null where undefined: baselines, ``t = 0``, ``t = T``, or no such
-sequence), ``n_correct``, ``n_wrong``. ``commit`` keys: ``method``, ``split``, ``condition``,
+sequence), ``n_correct``, ``n_wrong``, ``recognition_error_ci_lo`` and
+``recognition_error_ci_hi`` (95 % percentile bootstrap interval, :data:`N_BOOTSTRAP`
+resamples of the test demonstrations, each with all of its noise draws; seeded by ``--seed``).
+``commit`` keys: ``method``, ``split``, ``condition``,
 ``rule`` (``window``/``threshold``), ``window``, ``threshold`` (null for window rules),
 ``n_sequences``, ``wrong_commit_share``, ``no_commit_share``, ``wrong_among_commits``,
 ``median_commit_pct``, ``mean_commit_pct`` (null without commits).
@@ -645,8 +648,38 @@ def _mean_or_none(a) -> float | None:
     return float(a.mean()) if a.size else None
 
 
-def length_records(method, split, cond, res, y, fractions, tl, n_letters) -> list[dict]:
+N_BOOTSTRAP = 2000
+"""Bootstrap resamples of the test demonstrations for the error intervals."""
+
+
+def bootstrap_ci(wrong: np.ndarray, groups: np.ndarray, seed: int = 0,
+                 n_boot: int = N_BOOTSTRAP) -> np.ndarray:
+    """95 % percentile intervals of error rates, resampling whole demonstrations.
+
+    ``wrong`` (N, F) booleans, ``groups`` (N,) the demonstration of each sequence (its noise
+    draws are not independent of each other, so a demonstration is resampled with all of its
+    draws). Returns (F, 2): lower and upper bound of the share of wrong sequences.
+    """
+    ids, g = np.unique(groups, return_inverse=True)
+    sums = np.zeros((len(ids), wrong.shape[1]))
+    np.add.at(sums, g, wrong.astype(float))
+    counts = np.bincount(g, minlength=len(ids)).astype(float)
+    w = np.random.default_rng(seed).multinomial(len(ids), np.full(len(ids), 1.0 / len(ids)),
+                                                size=n_boot).astype(float)
+    err = (w @ sums) / (w @ counts)[:, None]  # (B, F)
+    return np.percentile(err, [2.5, 97.5], axis=0).T
+
+
+def length_records(method, split, cond, res, y, fractions, tl, n_letters,
+                   groups: np.ndarray | None = None, seed: int = 0) -> list[dict]:
+    """One record per fraction; ``groups`` (the demonstration of each sequence) adds
+    ``recognition_error_ci_lo`` and ``_ci_hi``, a 95 % bootstrap interval over
+    demonstrations."""
     out = []
+    ci = None
+    if groups is not None:
+        pred = np.asarray(res["pred"])
+        ci = bootstrap_ci(pred != np.asarray(y)[:, None], groups, seed)
     for i, (f, t) in enumerate(zip(fractions, tl, strict=True)):
         n = len(y)
         if t == 0:
@@ -667,6 +700,10 @@ def length_records(method, split, cond, res, y, fractions, tl, n_letters) -> lis
             "synthesis_error_wrong": _mean_or_none(s[~correct]) if defined else None,
             "n_correct": int(correct.sum()), "n_wrong": int(n - correct.sum()),
         })
+        if ci is not None:
+            lo, hi = (rec_err, rec_err) if t == 0 else ci[i]
+            out[-1]["recognition_error_ci_lo"] = float(lo)
+            out[-1]["recognition_error_ci_hi"] = float(hi)
     return out
 
 
@@ -844,7 +881,8 @@ def run(train: Dataset, tests: dict[str, Dataset], quick: bool, seed: int, jobs:
                 res = _merge(cs)
                 y = ts[split].labels(cond)
                 raw[key] = (res, y)
-                records += length_records(method, split, cond, res, y, fractions, tl, L)
+                records += length_records(method, split, cond, res, y, fractions, tl, L,
+                                          groups=ts[split].demos(cond), seed=seed)
                 commits += commit_records(method, split, cond, res["top"], res["ptop"], y)
     timings["total_s"] = time.perf_counter() - t0
     meta = {
@@ -912,9 +950,13 @@ def evaluate_targets(res: dict) -> list[dict]:
         if r is None:
             continue
         v = r["recognition_error"]
+        ci = (r["recognition_error_ci_lo"], r["recognition_error_ci_hi"]) \
+            if "recognition_error_ci_lo" in r else None
         out.append({"name": f"teleseg heldout noisy recognition error at {f:.0%}",
                     "passed": v <= lim, "value": v, "limit": lim,
-                    "detail": f"{v:.4f} <= {lim}"})
+                    "detail": f"{v:.4f} <= {lim}" + (
+                        f" (95 % bootstrap interval over demonstrations {ci[0]:.3f}-{ci[1]:.3f})"
+                        if ci else "")})
     crs = [c for c in res["commit"] if (c["method"], c["split"], c["condition"])
            == ("teleseg", "heldout", "noisy")]
     if crs:
