@@ -198,3 +198,24 @@ def test_bootstrap_interval_resamples_whole_demonstrations():
     w = rng.random((200, 1)) < 0.1
     lo, hi = rb.bootstrap_ci(w, np.arange(200))[0]
     assert lo <= w.mean() <= hi
+
+
+def test_paired_interval_of_teleseg_minus_the_better_baseline():
+    n = 60
+    y = np.zeros(n, int)
+    groups = np.arange(n)
+
+    def res_of(wrong):
+        return {"pred": np.where(wrong, 1, 0)[:, None]}
+
+    ours = np.arange(n) < 12  # 12 wrong
+    dtw = np.arange(n) < 6  # 6 wrong, all among ours: the difference is +0.1 exactly per draw
+    hml = np.arange(n) < 30
+    res = {"meta": {"fractions": [0.4], "seed": 0},
+           "_raw": {("teleseg", "heldout", "clean"): (res_of(ours), y),
+                    ("dtw", "heldout", "clean"): (res_of(dtw), y),
+                    ("hmmlearn", "heldout", "clean"): (res_of(hml), y)},
+           "_groups": {("heldout", "clean"): groups}}
+    lo, hi = rb._paired_interval(res, "clean", 0.4)
+    assert 0.0 < lo < 0.1 < hi  # against dtw (the better one), not hmmlearn
+    assert rb._paired_interval({"meta": res["meta"]}, "clean", 0.4) is None

@@ -656,9 +656,11 @@ def bootstrap_ci(wrong: np.ndarray, groups: np.ndarray, seed: int = 0,
                  n_boot: int = N_BOOTSTRAP) -> np.ndarray:
     """95 % percentile intervals of error rates, resampling whole demonstrations.
 
-    ``wrong`` (N, F) booleans, ``groups`` (N,) the demonstration of each sequence (its noise
-    draws are not independent of each other, so a demonstration is resampled with all of its
-    draws). Returns (F, 2): lower and upper bound of the share of wrong sequences.
+    ``wrong`` (N, F) booleans (or any per-sequence values, e.g. the difference of two
+    methods' errors on the same sequences, for a paired interval), ``groups`` (N,) the
+    demonstration of each sequence (its noise draws are not independent of each other, so a
+    demonstration is resampled with all of its draws). Returns (F, 2): lower and upper bound of
+    the mean over sequences.
     """
     ids, g = np.unique(groups, return_inverse=True)
     sums = np.zeros((len(ids), wrong.shape[1]))
@@ -902,8 +904,9 @@ def run(train: Dataset, tests: dict[str, Dataset], quick: bool, seed: int, jobs:
                    else None, "dtw_vs_dtw_python_max_abs": dtw_diff},
         "hmmlearn_em_iters": [p[4] for p in hml_params],
     }
+    groups = {(s, c): ts[s].demos(c) for s in SPLITS for c in CONDITIONS}
     return {"schema": SCHEMA, "meta": meta, "records": records, "commit": commits,
-            "_raw": raw}
+            "_raw": raw, "_groups": groups}
 
 
 # --------------------------------------------------------------------------------------------
@@ -920,6 +923,31 @@ def _rec(records, method, split, cond, f):
 def _series(records, method, split, cond):
     return sorted((r for r in records if (r["method"], r["split"], r["condition"])
                    == (method, split, cond)), key=lambda r: r["fraction"])
+
+
+def _paired_interval(res: dict, cond: str, f: float):
+    """95 % bootstrap interval (over test demonstrations) of teleseg's held-out error minus the
+    better baseline's at fraction ``f``, on the same sequences; None without the raw results."""
+    raw, groups = res.get("_raw"), res.get("_groups")
+    if not raw or not groups:
+        return None
+    i = int(np.argmin(np.abs(np.asarray(res["meta"]["fractions"]) - f)))
+    ours = raw.get(("teleseg", "heldout", cond))
+    if ours is None:
+        return None
+    r0, y = ours
+    best, err = None, np.inf
+    for m in ("hmmlearn", "dtw"):
+        if (m, "heldout", cond) in raw:
+            rb_, yb = raw[(m, "heldout", cond)]
+            e = float((rb_["pred"][:, i] != yb).mean())
+            if e < err:
+                best, err = rb_, e
+    if best is None:
+        return None
+    diff = (r0["pred"][:, i] != y).astype(float) - (best["pred"][:, i] != y).astype(float)
+    lo, hi = bootstrap_ci(diff[:, None], groups[("heldout", cond)], res["meta"]["seed"])[0]
+    return float(lo), float(hi)
 
 
 def evaluate_targets(res: dict) -> list[dict]:
@@ -939,12 +967,16 @@ def evaluate_targets(res: dict) -> list[dict]:
         worst = max(ours, key=lambda f: ours[f] - base.get(f, np.inf))
         margin = ours[worst] - base[worst]
         bad = [f for f in ours if ours[f] > base[f] + 1e-12]
+        paired = _paired_interval(res, cond, worst) if margin > 0 else None
         out.append({"name": f"teleseg <= best baseline, heldout {cond}, every length >= 20%",
                     "passed": not bad, "value": margin, "limit": 0.0,
                     "detail": (f"worst margin {margin:+.4f} at {worst:.0%} (teleseg "
                                f"{ours[worst]:.4f} vs {base[worst]:.4f})"
                                + (f"; worse at {', '.join(f'{f:.0%}' for f in sorted(bad))}"
-                                  if bad else ""))})
+                                  if bad else "")
+                               + (f"; paired 95 % bootstrap interval of the difference at "
+                                  f"{worst:.0%}: {paired[0]:+.3f} to {paired[1]:+.3f}"
+                                  if paired is not None else ""))})
     for f, lim in TARGET_NOISY.items():
         r = _rec(recs, "teleseg", "heldout", "noisy", f)
         if r is None:
