@@ -79,6 +79,13 @@ SCALE_MIN, SCALE_MAX = 1e-250, 1e170
 """Scales outside this range are folded into the stored entries."""
 
 
+FLUSH = 1e-300
+"""Probabilities below this are stored as zero, never as subnormal numbers (below about
+2.2e-308), on which x86 arithmetic is many times slower: a duration of probability 1e-300,
+or a folded state's entry of 1e-300 of its letter's probability, changes no likelihood by a
+representable amount."""
+
+
 class RecognitionStep(NamedTuple):
     """What the Remote knows after a sample (arrays over a leading batch of sequences, if any)."""
 
@@ -162,8 +169,8 @@ class LetterFilter:
         self._lk = L * K
         self._n_seq = int(np.prod(self.batch_shape, dtype=int))
         self._ones_dmax = np.ones(self._dmax)
-        self._pmf2 = np.ascontiguousarray(
-            np.concatenate([pmf, pmf], -1).reshape(L * K, 2 * self._dmax).T)
+        pmf2 = np.concatenate([pmf, pmf], -1).reshape(L * K, 2 * self._dmax).T
+        self._pmf2 = np.ascontiguousarray(np.where(pmf2 < FLUSH, 0.0, pmf2))  # see FLUSH
         self._pi = params.initial_probs
         self.reset()
 
@@ -176,6 +183,7 @@ class LetterFilter:
         # contiguous axis, so that a step's work runs along rows of L*K entries
         self._ring = np.zeros((self._n_seq, self._dmax, self._lk))
         self._tmp = np.empty_like(self._ring)
+        self._dirty = np.zeros(self._n_seq * self._lk, dtype=bool)  # column may be nonzero
         self._head = 0
         self._scale = np.ones(shape)
         self._mass = np.zeros(shape)
@@ -251,6 +259,7 @@ class LetterFilter:
         np.multiply(coef.reshape(self._n_seq, 1, self._lk), self._pmf2[D - h:2 * D - h],
                     out=tmp)
         ring += tmp
+        self._dirty |= coef.reshape(-1) > 0.0
         # predicted p(z_t = k | ξ_1..t-1); the sums over remaining durations as one product
         mass = (self._ones_dmax @ ring).reshape(shape) * self._scale
         # emission: per-state factors, shifted so that the largest used one is finite
@@ -279,12 +288,18 @@ class LetterFilter:
         # keep scales where neither the next division (entries up to 1/scale) nor the next
         # growth can overflow; stored entries are true probabilities (<= 1) / scale, so
         # folding a scale into them cannot overflow either
-        if s.min() < SCALE_MIN or s.max() > SCALE_MAX:
+        # a state whose predicted mass underflowed to zero may still hold subnormal entries:
+        # they are cleared with the folds (see FLUSH)
+        zombie = self._dirty & ~alive.reshape(-1)
+        if s.min() < SCALE_MIN or s.max() > SCALE_MAX or zombie.any():
             sf = s.reshape(-1)
-            bad = np.flatnonzero((sf < SCALE_MIN) | (sf > SCALE_MAX))
+            bad = np.flatnonzero((sf < SCALE_MIN) | (sf > SCALE_MAX) | zombie)
             n, j = np.divmod(bad, self._lk)
-            ring[n, :, j] *= sf[bad, None]
+            col = ring[n, :, j] * sf[bad, None]  # true probabilities now, <= 1
+            col[col < FLUSH] = 0.0
+            ring[n, :, j] = col
             sf[bad] = 1.0
+            self._dirty[bad] = col.any(-1)
 
     def result(self) -> RecognitionStep:
         lp = self.loglik / self.temperature + self._log_prior
