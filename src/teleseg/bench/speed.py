@@ -136,6 +136,8 @@ def measure(dataset, n_train: int = 8, repeats: int = 3, n_test_letters: int | N
 
 TARGETS = (
     ("online_update_us_median", "<=", 100.0, "online update median <= 100 us"),
+    ("online_update_gaussian_us_median", "<=", 100.0,
+     "online update median <= 100 us, Gaussian emissions (the noisy sensor's)"),
     ("online_update_us_p99", "<=", 500.0, "online update p99 <= 500 us"),
     ("rescore_ratio", ">=", 50.0, "online update >= 50x faster than hmmlearn re-scoring"),
     ("synthesis_ms_median", "<=", 2.0, "200-step synthesis <= 2 ms"),
