@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import json
 
+from teleseg.bench.speed import TARGETS
 from teleseg.cli.main import main
 
 KEYS = ("online_update_us_median", "online_update_us_p99", "hmmlearn_rescore_us_median",
-        "synthesis_ms_median", "train_bank_s", "rescore_ratio", "oracle_step_us_median")
+        "synthesis_ms_median", "train_bank_s", "rescore_ratio", "oracle_step_us_median",
+        "online_update_gaussian_us_median")
 
 
 def test_quick_speed_bench_writes_its_record(tmp_path, capsys):
@@ -18,4 +20,7 @@ def test_quick_speed_bench_writes_its_record(tmp_path, capsys):
         assert rec[k] > 0, k
     assert rec["n_letters"] == 26
     text = capsys.readouterr().out
-    assert "online update" in text and ("PASS" in text or "FAIL" in text)
+    verdicts = [ln for ln in text.splitlines() if ln.startswith(("PASS: ", "FAIL: "))]
+    assert len(verdicts) == len(TARGETS)  # one verdict per target, each naming it
+    for (_, _, _, what), line in zip(TARGETS, verdicts, strict=True):
+        assert what in line

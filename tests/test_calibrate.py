@@ -82,6 +82,7 @@ def test_calibration_picks_from_its_grids_by_held_out_nll(small_data):
     assert set(by) == {"3", "inf"}
     chosen = "inf" if cal["dof"] is None else "3"
     assert by[chosen] == min(by.values()) == min(cal["nll"].values())
+    assert cal["nll"][f"{cal['temperature']:.4g}"] == min(cal["nll"].values())
     with pytest.raises(ValueError, match="degrees of freedom"):
         calibrate_temperature(small_data, cfg, dofs=(0.0,))
     three = Dataset("three", {L: small_data[L].subset(np.arange(3)) for L in small_data})

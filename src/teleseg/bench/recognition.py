@@ -234,8 +234,11 @@ class TestSet:
         return len(self.labels(condition))
 
 
-def noise_half_widths(kinds, n_dims: int) -> np.ndarray:
-    return np.repeat([NOISE_HALF_WIDTH[k] for k in kinds], n_dims)
+def paper_sensor(kinds, n_dims: int):
+    """The paper's noisy sensor, :data:`NOISE_HALF_WIDTH`, as the Remote models it."""
+    from ..recognition.online import SensorNoise
+
+    return SensorNoise.uniform(kinds, n_dims, **NOISE_HALF_WIDTH)
 
 
 def make_test_set(name: str, ds: Dataset, labels: list[str], kinds, rng) -> TestSet:
@@ -253,7 +256,7 @@ def make_test_set(name: str, ds: Dataset, labels: list[str], kinds, rng) -> Test
     pos = np.concatenate(pos)
     x = features(pos, ds.dt, kinds)
     state = features(pos, ds.dt, ("pos", "vel"))
-    a = noise_half_widths(kinds, pos.shape[-1])
+    a = paper_sensor(kinds, pos.shape[-1]).half_widths
     noisy = x[None] + rng.uniform(-1.0, 1.0, (N_DRAWS,) + x.shape) * a
     return TestSet(name, y, pos, state, x, noisy)
 
@@ -321,7 +324,7 @@ def _rank_of_true(score: np.ndarray, y: np.ndarray, larger_is_better: bool = Tru
 
 def _teleseg_task(key, lo, hi, noise_aware: bool, synth_n: int) -> Chunk:
     """teleseg on sequences ``lo:hi``; synthesis for the sequences with index < ``synth_n``."""
-    from ..recognition.online import LetterFilter, SensorNoise
+    from ..recognition.online import LetterFilter
     from ..synthesis.lqt import LQTError
     from ..synthesis.reference import synthesize
 
@@ -333,9 +336,7 @@ def _teleseg_task(key, lo, hi, noise_aware: bool, synth_n: int) -> Chunk:
     M, T, _ = X.shape
     tl = _G["prefix_lengths"]
     F = len(tl)
-    noise = SensorNoise.uniform(bank.kinds, bank.n_dims, pos=NOISE_HALF_WIDTH["pos"],
-                                vel=NOISE_HALF_WIDTH["vel"], acc=NOISE_HALF_WIDTH["acc"]) \
-        if noise_aware else None
+    noise = paper_sensor(bank.kinds, bank.n_dims) if noise_aware else None
     cal = _G["calibrations"]["noisy" if noise_aware else "clean"]
     dof = float("inf") if cal["dof"] is None else cal["dof"]
     f = LetterFilter(bank.hsmm, None, noise, batch_shape=(M,), temperature=cal["temperature"],
@@ -451,7 +452,7 @@ def _hmmlearn_task(key, lo, hi, params, noise_aware: bool) -> Chunk:
     y = ts.labels(cond)[lo:hi]
     nv = None
     if noise_aware:
-        nv = noise_half_widths(bank.kinds, bank.n_dims) ** 2 / 3.0
+        nv = paper_sensor(bank.kinds, bank.n_dims).variances
     models = _hmmlearn_models(params, nv)
     lp = hmmlearn_prefix_loglik(models, X)  # (M, T, L)
     M, T, L = lp.shape
@@ -754,11 +755,8 @@ def run(train: Dataset, tests: dict[str, Dataset], quick: bool, seed: int, jobs:
     # the recognizer's confidence, calibrated on the training demonstrations alone (2-fold
     # cross-validation), once for each sensor the Remote may have
     from ..recognition.calibrate import TEMPERATURES, calibrate_temperature
-    from ..recognition.online import SensorNoise
-
     t0 = time.perf_counter()
-    sensor = SensorNoise.uniform(bank.kinds, bank.n_dims, pos=NOISE_HALF_WIDTH["pos"],
-                                 vel=NOISE_HALF_WIDTH["vel"], acc=NOISE_HALF_WIDTH["acc"])
+    sensor = paper_sensor(bank.kinds, bank.n_dims)
     # the two sensors' calibrations are independent: one process each
     cal_ex = (ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("fork"))
               if jobs > 1 else _Inline())

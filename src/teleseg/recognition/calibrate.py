@@ -78,7 +78,7 @@ def calibrate_temperature(dataset: Dataset, config, folds: int = 2,
         x = np.concatenate([features(test[L].pos, dataset.dt, bank.kinds) for L in bank.labels])
         y = np.concatenate([np.full(test[L].n_demos, i) for i, L in enumerate(bank.labels)])
         if noise is not None:
-            x = x + rng.uniform(-1, 1, x.shape) * np.sqrt(3 * noise.variances)
+            x = x + rng.uniform(-1, 1, x.shape) * noise.half_widths
         T = x.shape[1]
         for v in dofs:
             r = recognize_batch(bank.hsmm, x, noise=noise, dof=v)

@@ -68,13 +68,15 @@ class SensorNoise:
         half = {"pos": pos, "vel": vel, "acc": acc}
         return cls(np.repeat([half[k] ** 2 / 3.0 for k in kinds], n_dims))
 
-    @classmethod
-    def none(cls, n_features: int) -> SensorNoise:
-        return cls(np.zeros(n_features))
+    @property
+    def half_widths(self) -> np.ndarray:
+        """``a`` of the uniform noise ``U(-a, a)`` with these variances, shape (D,)."""
+        return np.sqrt(3.0 * self.variances)
 
 
 GROWTH_CAP = 300.0
 """Largest log growth of a state's scale in one step (see :meth:`LetterFilter.update`)."""
+GROWTH_MAX = float(np.exp(GROWTH_CAP))
 SCALE_MIN, SCALE_MAX = 1e-250, 1e170
 """Scales outside this range are folded into the stored entries."""
 
@@ -125,7 +127,6 @@ class LetterFilter:
     def __init__(self, params: hsmm.HSMMParams, prior: np.ndarray | None = None,
                  noise: SensorNoise | None = None, batch_shape: tuple[int, ...] = (),
                  temperature: float = 1.0, dof: float = np.inf):
-        self.params = params
         if not (np.isfinite(temperature) and temperature > 0):
             raise ValueError(f"temperature must be a positive number, got {temperature}")
         self.temperature = float(temperature)
@@ -172,6 +173,7 @@ class LetterFilter:
         pmf2 = np.concatenate([pmf, pmf], -1).reshape(L * K, 2 * self._dmax).T
         self._pmf2 = np.ascontiguousarray(np.where(pmf2 < FLUSH, 0.0, pmf2))  # see FLUSH
         self._pi = params.initial_probs
+        self._tmp = np.empty((self._n_seq, self._dmax, self._lk))  # the inflow of one step
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -182,13 +184,12 @@ class LetterFilter:
         # i = (head + r - 1) % Dmax, divided by the state's scale; the states are the
         # contiguous axis, so that a step's work runs along rows of L*K entries
         self._ring = np.zeros((self._n_seq, self._dmax, self._lk))
-        self._tmp = np.empty_like(self._ring)
         self._dirty = np.zeros(self._n_seq * self._lk, dtype=bool)  # column may be nonzero
         self._head = 0
         self._scale = np.ones(shape)
         self._mass = np.zeros(shape)
         self.loglik = np.zeros(self.batch_shape + (self.n_letters,))
-        self._any_dead = bool(np.isinf(self._log_prior).any())
+        self._any_dead = False  # the prior sums to one: some letter is alive until a step
         self.t = 0
 
     def state_probs(self) -> np.ndarray:
@@ -234,10 +235,8 @@ class LetterFilter:
         D = self._dmax
         ring = self._ring  # (n, Dmax, L*K)
         shape = self._scale.shape  # batch + (L, K)
-        if self.t == 0:
-            ring[...] = 0.0
-            self._head = h = 0
-            self._scale = np.ones_like(self._scale)
+        if self.t == 0:  # the ring, head and scales are as reset() left them
+            h = 0
             coef = np.broadcast_to(self._pi, shape)
         else:
             h = self._head
@@ -267,7 +266,8 @@ class LetterFilter:
         m = lp.max(-1, keepdims=True)
         log_factor = np.minimum(ll - m, hsmm.LOG_FACTOR_CAP)
         alive = mass > 0.0
-        mass *= np.exp(log_factor)
+        factor = np.exp(log_factor)
+        mass *= factor
         total = mass.sum(-1, keepdims=True)
         if not total.min() > 0.0:  # a letter none of whose states can hold the sample
             self._any_dead = True
@@ -277,10 +277,10 @@ class LetterFilter:
         self._mass = mass / total
         log_total = np.log(total)
         self.loglik = self.loglik + (log_total + m)[..., 0]
-        # scale *= factor / total, in logs and clipped at exp(GROWTH_CAP): only a state that
-        # held less than exp(-GROWTH_CAP) of its letter's probability can need more (it stays
-        # at zero in effect); a state with no probability keeps its scale (entries all zero)
-        growth = np.exp(np.minimum(log_factor - log_total, GROWTH_CAP))
+        # scale *= factor / total, clipped at exp(GROWTH_CAP): only a state that held less
+        # than exp(-GROWTH_CAP) of its letter's probability can need more (it stays at zero in
+        # effect); a state with no probability keeps its scale (entries all zero)
+        growth = np.minimum(factor / total, GROWTH_MAX)
         np.copyto(growth, 1.0, where=~alive)
         s = self._scale
         s *= growth
