@@ -586,7 +586,7 @@ def fit_segments(pos, dt: float, n_clusters: int | None = None,
                         scale=scale, threshold=float(threshold), n_events=n_events)
 
 
-def _resample(seg: np.ndarray, m: int) -> np.ndarray:
+def time_normalize(seg: np.ndarray, m: int) -> np.ndarray:
     """Linearly time-normalise ``seg`` (L, n_dims) to ``m`` samples (endpoints kept)."""
     src = np.linspace(0.0, 1.0, seg.shape[0])
     dst = np.linspace(0.0, 1.0, m)
@@ -599,8 +599,9 @@ def _templates(pos, boundaries, durations, kind: str) -> tuple[np.ndarray, ...]:
     per_seg = []
     for k in range(K - 1):
         m = int(durations[k]) + 1
-        per_seg.append(np.stack([_resample(pos[i, boundaries[i, k]:boundaries[i, k + 1] + 1], m)
-                                 for i in range(n_demos)]))
+        per_seg.append(np.stack([
+            time_normalize(pos[i, boundaries[i, k]:boundaries[i, k + 1] + 1], m)
+            for i in range(n_demos)]))
     if kind == "mean":
         return tuple(s.mean(axis=0) for s in per_seg)
     # medoid: the demo whose boundaries are closest (L1) to the median boundaries

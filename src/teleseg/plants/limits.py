@@ -245,7 +245,7 @@ def safe_acceleration(pos, vel, acc_cmd, limits: RobotLimits, dt: float) -> Safe
         return SafeCommand(c, Intervention.NONFINITE)
     flags = Intervention.NONE
     m = float(np.abs(a).max())
-    if m > a_max / np.sqrt(n):
+    if m > b:  # the per-axis budget a_max / sqrt(n): no norm can exceed a_max below it
         u = a / m  # direction without overflow, for huge commands
         nu = float(np.linalg.norm(u))
         if m * nu > a_max:

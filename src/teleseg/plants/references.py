@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..synthesis.replay import min_jerk
 from ..synthesis.trajectory import Trajectory
 
 __all__ = ["circle", "figure_eight"]
@@ -20,11 +21,8 @@ def _phase(duration: float, dt: float):
         raise ValueError(f"duration {duration} s is shorter than two steps of {dt} s")
     t = np.arange(n + 1) * dt
     T = n * dt
-    tau = t / T
-    s = tau ** 3 * (10 - 15 * tau + 6 * tau ** 2)
-    ds = 30 * tau ** 2 * (1 - tau) ** 2 / T
-    dds = 60 * tau * (1 - tau) * (1 - 2 * tau) / T ** 2
-    return t, s, ds, dds
+    s, ds, dds = min_jerk(t / T)
+    return t, s, ds / T, dds / T ** 2
 
 
 def _trajectory(t, pos, vel, acc, dt, speed) -> Trajectory:

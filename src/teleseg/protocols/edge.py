@@ -148,7 +148,6 @@ class Edge:
         self._follow = None  # (time it became the target, position, velocity)
         self.stats = EdgeStats()
         self.committed_letter: str | None = None  # the letter being finished now
-        self.commits: list[str] = []  # every letter the Edge was told to finish, in order
         self.executed: list[str] = []  # the letter of every autonomous motion it started
         self.executed_at: list[float] = []  # and when it started it
 
@@ -228,7 +227,6 @@ class Edge:
 
     def _record_commit(self, letter: str) -> None:
         self.committed_letter = letter
-        self.commits.append(letter)
 
     def _start_plan(self, now: float, msg: Message, record: bool = True) -> None:
         bank = self.bank

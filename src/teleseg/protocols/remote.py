@@ -48,7 +48,6 @@ class Remote:
         self.filter.reset()
         self._times: list[float] = []
         self._states: list[np.ndarray] = []
-        self.last = None
         self.robot_state: Message | None = None
         self.sent = {"sample": 0, "segment": 0, "letter": 0, "revision": 0, "end": 0}
 
@@ -88,7 +87,6 @@ class Remote:
         r = self.filter.update(self._features(position, velocity))
         self._times.append(float(t_op))
         self._states.append(r.state)
-        self.last = r
         return r
 
     def on_sample(self, t_op: float, position, velocity) -> list[Message]:
@@ -140,8 +138,7 @@ class CommitRemote(Remote):
         fired = self.revise.update(top, post)
         if fired is None:
             return []
-        t = self.rule_template
-        self.revise = CommitRule(t.window, t.threshold, t.min_samples)  # keep watching
+        self.revise.reset()  # keep watching
         if fired == self.committed:
             return []
         self.committed = fired

@@ -64,7 +64,6 @@ class PeriodicTask:
         self.args = args
         self.priority = priority
         self.count = 0
-        self.cancelled = False
         self._event: Event | None = None
         self._schedule_next()
 
@@ -90,7 +89,6 @@ class PeriodicTask:
         self.callback(*self.args)
 
     def cancel(self) -> None:
-        self.cancelled = True
         if self._event is not None:
             self._event.cancel()
             self._event = None

@@ -40,7 +40,6 @@ from ..net.scenarios import make_scenario
 from ..plants.base import Setpoint
 from ..protocols import PROTOCOLS, Edge
 from ..protocols.messages import Message
-from ..synthesis.trajectory import Limits
 from .channel import Channel
 from .core import Simulator
 
@@ -99,10 +98,6 @@ class SessionResult:
         return d
 
 
-def _limits_for(plant) -> Limits:
-    return Limits(plant.limits.v_max, plant.limits.a_max)
-
-
 def run_session(bank, demo_pos: np.ndarray, letter: str, plant, config: SessionConfig,
                 links=None, keep_trace: bool = False) -> SessionResult:
     """Simulate one letter drawn by the operator and executed by the robot.
@@ -128,7 +123,7 @@ def run_session(bank, demo_pos: np.ndarray, letter: str, plant, config: SessionC
     if config.protocol == "oracle":
         kw["letter"] = letter
     remote = cls(bank, speedup=config.speedup, ttl=config.ttl, **kw)
-    edge = Edge(bank, _limits_for(plant), jitter_buffer=config.jitter_buffer)
+    edge = Edge(bank, plant.limits.motion, jitter_buffer=config.jitter_buffer)
     edge.reset(pos[0])
     plant.reset(pos[0])
     delays: list[float] = []  # what this session's forward messages really took
@@ -169,7 +164,7 @@ def run_session(bank, demo_pos: np.ndarray, letter: str, plant, config: SessionC
         if edge.stats.revisions != finish["revisions"]:  # a revision re-opens the letter
             finish.update(t=None, revisions=edge.stats.revisions)
         if finish["t"] is None and edge.finish_time is not None and now >= edge.finish_time:
-            goal = edge._hold[0] if edge.letter_done else pos[-1]
+            goal = r.position if edge.letter_done else pos[-1]  # a done Edge holds there
             if np.linalg.norm(st.pos - goal) <= config.settle_cm:
                 finish["t"] = now
         if finish["t"] is not None and now > finish["t"] + 0.25:

@@ -371,8 +371,17 @@ def synthesize(params: HSMMParams, alpha, n_steps: int | None, x0, dt: float,
     """
     alpha = _check_alpha(params, alpha)
     speedup = _check_positive("speedup", speedup)
-    n = horizon(params, alpha, n_steps)
-    future = predict_state_sequence(params, alpha, n)
+    future = predict_state_sequence(params, alpha, horizon(params, alpha, n_steps))
+    return synthesize_predicted(params, alpha, future, x0, dt, r, kinds, t0, speedup, limits)
+
+
+def synthesize_predicted(params: HSMMParams, alpha: np.ndarray, future: np.ndarray, x0,
+                         dt: float, r: float = DEFAULT_R, kinds=("pos", "vel"),
+                         t0: float = 0.0, speedup: float = 1.0,
+                         limits: Limits | None = None) -> Trajectory:
+    """:func:`synthesize` from an already predicted state sequence ``future``
+    (:func:`predict_state_sequence` of the checked ``alpha``), so that several speed-ups of
+    one prediction cost one prediction."""
     if speedup != 1:
         future = compress_states(future, speedup)
     states = np.concatenate([[current_state(alpha)], future])

@@ -43,7 +43,7 @@ def nearest_waypoint(model: SegmentModel, x) -> int:
     return int(np.argmin(((model.waypoints - x) ** 2).sum(-1)))
 
 
-def _minjerk(u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def min_jerk(u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``beta(u) = 10u^3 - 15u^4 + 6u^5`` and its first two derivatives."""
     b = u ** 3 * (10 - 15 * u + 6 * u ** 2)
     db = 30 * u ** 2 * (1 - u) ** 2
@@ -60,7 +60,7 @@ def _replay(template: np.ndarray, start: np.ndarray, dt: float, speedup: float,
     if time_law == "uniform":
         sig, dsig, ddsig = u, np.ones_like(u), np.zeros_like(u)
     else:
-        sig, dsig, ddsig = _minjerk(u)
+        sig, dsig, ddsig = min_jerk(u)
     tau = d * sig
     dtau = d * dsig / T  # template samples per second
     ddtau = d * ddsig / T ** 2
@@ -76,7 +76,7 @@ def _replay(template: np.ndarray, start: np.ndarray, dt: float, speedup: float,
     acc = ddp * dtau[:, None] ** 2 + dp * ddtau[:, None]
     delta = start - template[0]
     if np.any(delta):
-        b, db, ddb = _minjerk(u)
+        b, db, ddb = min_jerk(u)
         pos = pos + np.outer(1 - b, delta)
         vel = vel - np.outer(db / T, delta)
         acc = acc - np.outer(ddb / T ** 2, delta)

@@ -25,8 +25,16 @@ from __future__ import annotations
 import numpy as np
 
 from teleseg.models.hsmm import HSMMParams
+from teleseg.models.segments import time_normalize
 
-from .reference import DEFAULT_R, _check_alpha, _check_positive, horizon, synthesize
+from .reference import (
+    DEFAULT_R,
+    _check_alpha,
+    _check_positive,
+    horizon,
+    predict_state_sequence,
+    synthesize_predicted,
+)
 from .trajectory import InfeasibleSpeedup, Limits, Trajectory
 
 ON_INFEASIBLE = ("raise", "fastest")
@@ -73,9 +81,9 @@ def synthesize_fast(params: HSMMParams, alpha, x0, dt: float, speedup: float = 2
         raise ValueError(f"on_infeasible must be one of {ON_INFEASIBLE}, got {on_infeasible!r}")
     speedup = _check_positive("speedup", speedup)
     alpha = _check_alpha(params, alpha)
-    n = horizon(params, alpha, n_steps)
+    future = predict_state_sequence(params, alpha, horizon(params, alpha, n_steps))
     if limits is not None:
-        nominal = synthesize(params, alpha, n, x0, dt, r=r, kinds=kinds, t0=t0)
+        nominal = synthesize_predicted(params, alpha, future, x0, dt, r, kinds, t0)
         s_max = feasible_speedup(nominal, limits)
         if speedup > s_max * (1 + 1e-9):
             if on_infeasible == "raise":
@@ -85,8 +93,7 @@ def synthesize_fast(params: HSMMParams, alpha, x0, dt: float, speedup: float = 2
                     f"{nominal.peak_acceleration:.3g} cm/s^2; limits v_max {limits.v_max:.3g}"
                     f" cm/s, a_max {limits.a_max:.3g} cm/s^2")
             speedup = s_max
-    return synthesize(params, alpha, n, x0, dt, r=r, kinds=kinds, t0=t0, speedup=speedup,
-                      limits=limits)
+    return synthesize_predicted(params, alpha, future, x0, dt, r, kinds, t0, speedup, limits)
 
 
 def time_normalized_distance(a: np.ndarray, b: np.ndarray, n: int = 200) -> float:
@@ -94,10 +101,4 @@ def time_normalized_distance(a: np.ndarray, b: np.ndarray, n: int = 200) -> floa
     linearly in normalised time ``[0, 1]`` to ``n`` samples (compares a motion with its
     ``s``-times-faster version)."""
     a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
-    u = np.linspace(0.0, 1.0, n)
-
-    def res(p):
-        s = np.linspace(0.0, 1.0, len(p))
-        return np.column_stack([np.interp(u, s, p[:, j]) for j in range(p.shape[1])])
-
-    return float(np.linalg.norm(res(a) - res(b), axis=-1).mean())
+    return float(np.linalg.norm(time_normalize(a, n) - time_normalize(b, n), axis=-1).mean())
