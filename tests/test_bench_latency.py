@@ -32,3 +32,6 @@ def test_quick_latency_bench(tmp_path, capsys, monkeypatch):
     assert len(rec["protocol_I"]) >= 1 and rec["commits"]
     text = capsys.readouterr().out
     assert "Protocol I" in text and "Commit rules" in text
+    verdicts = [ln for ln in text.splitlines() if ln.startswith(("PASS: ", "FAIL: "))]
+    assert [ln.split(": ", 1)[1] for ln in verdicts] == [t["target"] for t in rec["targets"]]
+    assert [ln.startswith("PASS") for ln in verdicts] == [t["pass"] for t in rec["targets"]]

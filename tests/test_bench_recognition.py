@@ -88,8 +88,10 @@ def test_quick_2dletters(tmp_path, capsys):
                     "--out", str(tmp_path / "fig")]) == 0
     text = capsys.readouterr().out
     assert "| method | split | condition |" in text
-    assert "PASS" in text or "FAIL" in text
     rec = json.loads(out.read_text())
+    verdicts = [ln for ln in text.splitlines() if ln.startswith(("PASS: ", "FAIL: "))]
+    assert [ln.startswith("PASS") for ln in verdicts] == [t["passed"] for t in rec["targets"]]
+    assert all(t["name"] in ln for t, ln in zip(rec["targets"], verdicts, strict=True))
     _check_layout(rec, rb.QUICK_LETTERS)
     assert rec["meta"]["dataset"].startswith("2Dletters")
     rows = list(csv.DictReader(open(tmp_path / "r.csv")))

@@ -69,5 +69,5 @@ def test_demo_runs_a_teleoperation_session_on_the_embedded_default(tmp_path, cap
     assert "Cloud: training" in out and (tmp_path / "bank.tsb").exists()
     rows = [line for line in out.splitlines() if line.startswith(("| B |", "| O |"))]
     assert len(rows) == 8  # 2 letters x (direct, I, II, III)
-    assert all(line.rstrip("| ").endswith("0") for line in rows)  # no limit violations
+    assert all(line.split("|")[-2].strip() == "0" for line in rows)  # no limit violations
     assert (tmp_path / "teleop_paths.png").stat().st_size > 10_000

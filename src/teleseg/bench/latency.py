@@ -40,6 +40,8 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+from ..recognition.commit import calibrated_rule  # noqa: E402
+
 PROTOCOLS = ("direct", "I", "II", "III", "oracle")
 DELAYS = (0.0, 0.25, 0.5, 1.0, 1.5, 2.0)
 EXTRA = ("jittery-300", "lossy-300", "sydney-sao-paulo")
@@ -48,13 +50,6 @@ PAPER_I_A = (63, 43, 81, 12)
 DT = 1.0 / 60.0
 SPEEDUP = 2.0
 
-
-def calibrated_rule():
-    """The commit rule calibrated in ``teleseg bench recognition``: the tempered posterior of
-    the top letter at least 0.99 for 10 consecutive samples."""
-    from ..recognition import CommitRule
-
-    return CommitRule(window=10, threshold=0.99)
 
 
 # ------------------------------------------------------------------------- set-up

@@ -143,7 +143,8 @@ def _figures(bank: Bank, spec: str | None, n_train: int | None, out: Path,
 
 def cmd_plot(args) -> int:
     bank = load_bank(args.bank)
-    paths = _figures(bank, args.data, args.n_train, Path(args.out), tuple(args.letters))
+    paths = _figures(bank, args.data, args.n_train, Path(args.out),
+                     None if args.letters is None else tuple(args.letters))
     for p in paths:
         print(p)
     return 0
@@ -195,7 +196,7 @@ def cmd_demo(args) -> int:
     print(f"\nSession: operator draws held-out letters {' '.join(letters)}; link "
           f"{args.scenario} both ways; Edge at {1 / plant.dt:.0f} Hz on the {args.plant}; "
           f"speed-up 2x\n")
-    from ..bench.latency import calibrated_rule
+    from ..recognition import calibrated_rule
 
     print("Protocols II and III commit with the calibrated rule (tempered posterior >= 0.99 "
           "for 10 samples).\n")
@@ -323,7 +324,9 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--data", default=None, help="data spec (default: the bank's own)")
     pl.add_argument("--n-train", type=int, default=None)
     pl.add_argument("--out", default="out/figures")
-    pl.add_argument("--letters", nargs="+", default=["A", "G", "H", "B", "P", "K"])
+    pl.add_argument("--letters", nargs="+", default=None,
+                    help="letters for Fig. 5 and the segmentation (default: those of "
+                         "teleseg.viz.DEFAULT_LETTERS that the bank has)")
     pl.set_defaults(func=cmd_plot)
 
     b = sub.add_parser("bench", help="benchmarks: speed, recognition (Fig. 7), latency (7.2)",

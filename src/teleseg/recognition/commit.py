@@ -57,3 +57,9 @@ class CommitRule:
             self.committed, self.commit_t = top, self._t
             return top
         return None
+
+
+def calibrated_rule() -> CommitRule:
+    """The commit rule calibrated in ``teleseg bench recognition``: the tempered posterior of
+    the top letter at least 0.99 for 10 consecutive samples."""
+    return CommitRule(window=10, threshold=0.99)
