@@ -173,15 +173,20 @@ class SegmentRemote(CommitRemote):
         self.lookahead = lookahead
         self.window = window
         self.shared = shared_prefix_table(bank) if shared is None else shared
-        self._durations = bank.durations.mean() * bank.dt  # (L, K) seconds
+        # (L, K): expected end of each state from the letter's start, seconds
+        self._ends = np.cumsum(bank.durations.mean() * bank.dt, axis=1)
         super().__init__(bank, rule=rule, **kw)
 
     def reset(self) -> None:
         super().reset()
         self.sent_upto = (-1, -1)  # (letter, last state released)
         self._top, self._run = -1, 0  # the top letter and for how many samples
+        self._reached = np.zeros(len(self.bank.labels), dtype=int)
 
     def _release(self, t_op, r) -> list[Message]:
+        # furthest state of every letter so far: the last entry of its timeline (called for
+        # every sample before the commit, so this running maximum sees them all)
+        np.maximum(self._reached, r.state, out=self._reached)
         top = int(r.top)
         self._run = self._run + 1 if top == self._top else 1
         self._top = top
@@ -189,13 +194,11 @@ class SegmentRemote(CommitRemote):
             return []
         cands = np.flatnonzero(r.posterior >= self.candidate_p)
         others = [c for c in cands if c != top]
-        entries = np.array(self.entries(top))
-        k_now = len(entries) - 1
+        k_now = min(int(self._reached[top]), self.bank.n_states - 1)
         if others:
             horizon = float(min(self.shared[top, c] for c in others))
             # last state whose expected end (from the letter's start) is within the horizon
-            ends = np.cumsum(self._durations[top])
-            k = int(np.searchsorted(ends, horizon, side="right")) - 1
+            k = int(np.searchsorted(self._ends[top], horizon, side="right")) - 1
         else:
             k = k_now + self.lookahead
         k = min(k, self.bank.n_states - 1)
