@@ -109,8 +109,7 @@ class Bank:
         return self.hsmm[self.index(label)]
 
     def letter_gmm(self, label: str) -> GMMParams:
-        i = self.index(label)
-        return GMMParams(self.gmm.weights[i], self.gmm.means[i], self.gmm.covs[i])
+        return self.gmm[self.index(label)]
 
     # ---------------------------------------------------------------- serialization
     def _arrays_and_meta(self) -> tuple[dict[str, np.ndarray], dict]:

@@ -30,6 +30,9 @@ class GMMParams:
     def n_components(self) -> int:
         return self.means.shape[-2]
 
+    def __getitem__(self, i) -> GMMParams:
+        return GMMParams(self.weights[i], self.means[i], self.covs[i])
+
     def log_joint(self, x: np.ndarray) -> np.ndarray:
         """``log(pi_k N(x | mu_k, Sigma_k))``, shape (..., n_samples, K)."""
         return np.log(self.weights)[..., None, :] + log_mvn(x, self.means, self.covs)
@@ -157,7 +160,7 @@ class GMM:
         params, history, n_iter = fit_gmm(seqs[None], self.n_components, init=self.init,
                                           reg=self.reg, max_iter=self.max_iter, tol=self.tol,
                                           seed=self.random_state)
-        self.params_ = GMMParams(params.weights[0], params.means[0], params.covs[0])
+        self.params_ = params[0]
         self.history_ = history[0]
         self.n_iter_ = int(n_iter[0])
         return self

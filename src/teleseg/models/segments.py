@@ -375,16 +375,13 @@ def merge_close_events(pos, H, events, min_travel: float) -> list[np.ndarray]:
         for t in (int(x) for x in ev):
             if kept and arc[i, t] - arc[i, kept[-1]] < min_travel:
                 prev = kept[-1]
-                if prev == 0 and t == n - 1:
-                    kept.append(t)  # never merge the start with the end
-                elif prev == 0:
-                    pass
+                if prev == 0:  # the start is never replaced, nor merged with the end
+                    if t == n - 1:
+                        kept.append(t)
                 elif t == n - 1 or H[i, t] < H[i, prev]:
                     kept[-1] = t
             else:
                 kept.append(t)
-        if kept[0] != 0:  # cannot happen (the start is never replaced), kept for safety
-            kept.insert(0, 0)
         out.append(np.asarray(kept, dtype=int))
     return out
 
@@ -554,8 +551,7 @@ def fit_segments(pos, dt: float, n_clusters: int | None = None,
         relabel = np.empty(K - 2, dtype=int)
         relabel[order] = np.arange(1, K - 1)
         labels[interior] = relabel[raw]
-    else:
-        labels[interior] = -1  # K = 2: interior events belong to no cluster
+    # K = 2: interior events keep -1, they belong to no cluster
     waypoints = np.array([x_ev[labels == k].mean(axis=0) if np.any(labels == k)
                           else np.full(n_dims, np.nan) for k in range(K)])
     if np.any(np.isnan(waypoints)):
