@@ -30,6 +30,8 @@ def letters2d():
 
     root = letters_root()
     if not available(root):
+        if os.environ.get("CI"):  # CI installs the data: a missing set is a failure there
+            pytest.fail(f"2Dletters not found at {root} in CI (TELESEG_DATA)")
         pytest.skip(f"2Dletters not found at {root} (set TELESEG_DATA)")
     return load_2dletters(root)
 

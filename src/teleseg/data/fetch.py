@@ -21,6 +21,7 @@ from collections.abc import Callable, Iterable
 from pathlib import Path
 
 from .dataset import DataError
+from .letters2d import LETTERS
 
 SOURCE_REPO = "itohdak/pbdlib-python"
 SOURCE_COMMIT = "d2462848daa6c70e2d07d6e2c292b803b8113cf0"
@@ -32,7 +33,6 @@ DEFAULT_BASE_URL = (
 
 CACHE_ENV_VAR = "TELESEG_CACHE"
 
-LETTERS = tuple("ABCDEFGHIJKLMNOPQRSTUVWXYZ")
 
 SHA256: dict[str, str] = {
     "A.mat": "f8559c2ddd915b426b7fd76aab11f9323fa10e9a71fbc67c7cde646732c88750",
@@ -144,13 +144,6 @@ def _download(url: str, tmp: Path, timeout: float) -> None:
             raise OSError(f"incomplete download: got {n} of {length} bytes")
 
 
-def _unlink(path: Path) -> None:
-    try:
-        path.unlink()
-    except FileNotFoundError:
-        pass
-
-
 def _fetch_one(name: str, dest: Path, base_url: str, timeout: float) -> str | None:
     """Download ``name`` into ``dest``; return None on success or the reason it failed."""
     expected = SHA256[name]
@@ -174,7 +167,7 @@ def _fetch_one(name: str, dest: Path, base_url: str, timeout: float) -> str | No
         os.replace(tmp, dest / name)
         return None
     finally:
-        _unlink(tmp)
+        tmp.unlink(missing_ok=True)
 
 
 def fetch_2dletters(dest: str | os.PathLike | None = None, base_url: str = DEFAULT_BASE_URL,
@@ -212,7 +205,7 @@ def fetch_2dletters(dest: str | os.PathLike | None = None, base_url: str = DEFAU
             continue
         if status == "corrupt":
             report(name, "corrupt")
-            _unlink(final)
+            final.unlink(missing_ok=True)
         report(name, "downloading")
         reason = _fetch_one(name, dest, base_url, timeout)
         if reason is None:

@@ -178,8 +178,7 @@ def read_csv_demo(path: str | os.PathLike, source: str | None = None) -> _Raw:
 
 def _resample_by_time(raw: _Raw, n: int) -> tuple[np.ndarray, np.ndarray | None]:
     t = raw.t
-    grid = np.linspace(t[0], t[-1], n)
-    grid[-1] = t[-1]
+    grid = np.linspace(t[0], t[-1], n)  # the last point is t[-1] exactly
     pos = np.stack([np.interp(grid, t, raw.pos[:, d]) for d in range(raw.pos.shape[1])], axis=1)
     pen = None
     if raw.pen is not None:
@@ -197,7 +196,6 @@ def _resample_by_arc_length(raw: _Raw, n: int, path: Path) -> tuple[np.ndarray,
         raise DataError(f"{path}: path has zero length (all points are equal) and there is no "
                         f"'t' column to resample by time")
     grid = np.linspace(0.0, total, n)
-    grid[-1] = total
     # Collapse repeated points so the interpolation abscissa is strictly increasing.
     keep = np.concatenate([[True], seg > 0])
     xp = cum[keep]
@@ -253,7 +251,6 @@ def load_folder(root: str | os.PathLike, n_samples: int = 200, dt: float | None 
         raise DataError(f"{root}: no label folders (expected {root}/<label>/<name>.csv)")
 
     raws: dict[str, list[_Raw]] = {}
-    paths: dict[str, list[Path]] = {}
     for d in label_dirs:
         files = sorted((p for p in d.iterdir() if _is_csv(p)), key=lambda p: p.name)
         if not files:
@@ -262,12 +259,8 @@ def load_folder(root: str | os.PathLike, n_samples: int = 200, dt: float | None 
             raise DataError(f"{d}: label {d.name!r} has {len(files)} demonstration(s), "
                             f"needs at least {min_demos} (min_demos)")
         raws[d.name] = [read_csv_demo(f, f.relative_to(root).as_posix()) for f in files]
-        paths[d.name] = files
 
     all_raws = [r for rs in raws.values() for r in rs]
-    dims = {r.pos.shape[1] for r in all_raws}
-    if len(dims) > 1:  # cannot happen with fixed POS_COLUMNS; kept for extra dimensions
-        raise DataError(f"{root}: files have different numbers of dimensions {sorted(dims)}")
     if dt is None:
         if all(r.t is not None for r in all_raws):
             dt = float(np.mean([(r.t[-1] - r.t[0]) / (n_samples - 1) for r in all_raws]))
@@ -277,8 +270,8 @@ def load_folder(root: str | os.PathLike, n_samples: int = 200, dt: float | None 
     letters = {}
     for label, rs in raws.items():
         pos, pens = [], []
-        for r, p in zip(rs, paths[label], strict=True):
-            q, pen = resample(r, n_samples, p)
+        for r in rs:
+            q, pen = resample(r, n_samples, root / r.source)
             pos.append(q)
             pens.append(pen)
         pen_arr = None

@@ -40,20 +40,18 @@ def load_dataset(spec: str, dt: float | None = None, n_samples: int = 200,
                 raise DataError(f"data spec {spec!r}: seed must be an integer") from None
         return generate_dataset(n_demos=n_demos, n_samples=n_samples,
                                 dt=0.01 if dt is None else dt, seed=seed)
+    file_dt = letters2d.FILE_DT if dt is None else dt
     if low == "2dletters":
-        ds = letters2d.load_2dletters(None)
-    else:
-        root = Path(s).expanduser()
-        if not root.exists():
-            raise DataError(f"data spec {spec!r}: no such folder (and not 'generated' or "
-                            f"'2dletters')")
-        if letters2d.available(root):
-            ds = letters2d.load_2dletters(root)
-        else:
-            from .folder import load_folder
+        return letters2d.load_2dletters(None, dt=file_dt)
+    root = Path(s).expanduser()
+    if not root.exists():
+        raise DataError(f"data spec {spec!r}: no such folder (and not 'generated' or "
+                        f"'2dletters')")
+    if letters2d.available(root):
+        return letters2d.load_2dletters(root, dt=file_dt)
+    from .folder import load_folder
 
-            return load_folder(root, n_samples=n_samples, dt=dt)
-    return ds if dt is None else ds.with_dt(dt)
+    return load_folder(root, n_samples=n_samples, dt=dt)
 
 
 def default_spec() -> str:
