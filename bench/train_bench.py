@@ -92,6 +92,7 @@ from pathlib import Path
 
 import numpy as np
 
+from teleseg.bench import baselines
 from teleseg.cloud.train import TrainConfig, train_bank
 from teleseg.data.dataset import DataError, Dataset
 from teleseg.data.features import features
@@ -217,22 +218,8 @@ def fit_teleseg_hmm(xm: np.ndarray, cfg: TrainConfig):
 
 
 def fit_hmmlearn(xm: np.ndarray, cfg: TrainConfig, implementation: str, init: str):
-    N, T, D = xm.shape
-    K = cfg.n_states
-    w = np.ones((1, N))
-    prior = hmm_mod.CovariancePrior.from_data(xm[None], w, K, cfg.reg)
-    model = hmmlearn.hmm.GaussianHMM(
-        n_components=K, covariance_type="full", n_iter=cfg.max_iter, tol=cfg.tol * N * T,
-        params="stmc", init_params="" if init == "teleseg" else "mc",
-        covars_prior=prior.psi[0], covars_weight=1, implementation=implementation,
-        random_state=0)
-    model.startprob_ = hmm_mod.initial_probs_for(K, "left-to-right")
-    model.transmat_ = hmm_mod.topology_matrix(K, "left-to-right")
-    if init == "teleseg":
-        mu, cov = hmm_mod.time_sliced_init(xm[None], w, K, prior)
-        model.means_ = mu[0]
-        model.covars_ = cov[0]
-    model.fit(xm.reshape(N * T, D), lengths=[T] * N)
+    model = baselines.fit_hmmlearn(xm, cfg.n_states, cfg.reg, cfg.max_iter, cfg.tol,
+                                   implementation, init)
     params = (model.startprob_, model.transmat_, model.means_, model.covars_)
     # monitor_.converged is also True when the iteration cap is hit: test the tolerance itself
     h = list(model.monitor_.history)

@@ -140,8 +140,9 @@ def protocol_i_table(bank) -> list[dict]:
     seg = bank.segments["A"]
     rows = []
     for i, d in enumerate(seg.durations):
-        rows.append({"segment": i + 1, "steps": int(d), "tolerable_steps": float(d / SPEEDUP),
-                     "tolerable_s": float(d * (1 - 1 / SPEEDUP) * bank.dt),
+        tolerable = float(d * (1 - 1 / SPEEDUP))  # steps saved by replaying d steps s x faster
+        rows.append({"segment": i + 1, "steps": int(d), "tolerable_steps": tolerable,
+                     "tolerable_s": tolerable * bank.dt,
                      "paper_steps": PAPER_I_A[i] if i < len(PAPER_I_A) else None,
                      "paper_s": (0.5, 0.3, 0.7, 0.1)[i] if i < 4 else None})
     return rows

@@ -387,26 +387,10 @@ def _teleseg_task(key, lo, hi, noise_aware: bool, synth_n: int) -> Chunk:
 
 
 def _hmmlearn_fit_task(m: int, n_iter: int, tol_per_sample: float, reg: float):
-    import hmmlearn.hmm
-
-    from ..models import hmm as hmm_mod
+    from .baselines import fit_hmmlearn
 
     logging.getLogger("hmmlearn").setLevel(logging.ERROR)
-    xm = _G["train_x"][m]
-    N, T, D = xm.shape
-    K = _G["bank"].n_states
-    w = np.ones((1, N))
-    prior = hmm_mod.CovariancePrior.from_data(xm[None], w, K, reg)
-    model = hmmlearn.hmm.GaussianHMM(
-        n_components=K, covariance_type="full", n_iter=n_iter, tol=tol_per_sample * N * T,
-        params="stmc", init_params="", covars_prior=prior.psi[0], covars_weight=1,
-        implementation="log", random_state=0)
-    model.startprob_ = hmm_mod.initial_probs_for(K, "left-to-right")
-    model.transmat_ = hmm_mod.topology_matrix(K, "left-to-right")
-    mu, cov = hmm_mod.time_sliced_init(xm[None], w, K, prior)
-    model.means_ = mu[0]
-    model.covars_ = cov[0]
-    model.fit(xm.reshape(N * T, D), lengths=[T] * N)
+    model = fit_hmmlearn(_G["train_x"][m], _G["bank"].n_states, reg, n_iter, tol_per_sample)
     return (model.startprob_.copy(), model.transmat_.copy(), model.means_.copy(),
             model.covars_.copy(), int(model.monitor_.iter))
 
