@@ -214,7 +214,7 @@ class Edge:
         if msg.kind == "letter":
             if not plan.final:
                 plan.final = True
-                self._record_commit(msg.letter)
+                self.committed_letter = msg.letter
             limit = np.inf
         else:
             limit = plan.state_limit(int(msg.segment))
@@ -224,9 +224,6 @@ class Edge:
             self._start_plan(now, msg, record=False)
         else:
             plan.limit = limit
-
-    def _record_commit(self, letter: str) -> None:
-        self.committed_letter = letter
 
     def _start_plan(self, now: float, msg: Message, record: bool = True) -> None:
         bank = self.bank
@@ -242,14 +239,9 @@ class Edge:
         final = msg.kind in ("letter", "revision")
         plan = Plan(traj, now, start, start + nominal, "letter", msg.letter, final=final)
         plan.limit = np.inf if final else plan.state_limit(int(msg.segment))
-        self.plan = plan
-        self._paused = False
         if final and record:
-            self._record_commit(msg.letter)
-        self.executed.append(msg.letter)
-        self.executed_at.append(now)
-        self.stats.plans += 1
-        self.stats.speedups.append(traj.speedup)
+            self.committed_letter = msg.letter
+        self._begin(now, plan)
 
     def _start_replay(self, now: float, msg: Message) -> None:
         seg = self.bank.segments[msg.letter]
@@ -257,13 +249,17 @@ class Edge:
         traj = replay_segment(seg, i, self.pos, speedup=msg.speedup, limits=self.limits,
                               on_infeasible="fastest")
         nominal = float(seg.durations[i]) * self.bank.dt
-        self.plan = Plan(traj, now, msg.t_op, msg.t_op + nominal, "replay", msg.letter,
-                         final=i == seg.n_segments - 1)
+        self._begin(now, Plan(traj, now, msg.t_op, msg.t_op + nominal, "replay", msg.letter,
+                              final=i == seg.n_segments - 1))
+
+    def _begin(self, now: float, plan: Plan) -> None:
+        """Execute ``plan`` from now on, and account for it."""
+        self.plan = plan
         self._paused = False
-        self.executed.append(msg.letter)
+        self.executed.append(plan.letter)
         self.executed_at.append(now)
         self.stats.plans += 1
-        self.stats.speedups.append(traj.speedup)
+        self.stats.speedups.append(plan.traj.speedup)
 
     # ---------------------------------------------------------------- output
     def actual_progress(self, now: float) -> float:
