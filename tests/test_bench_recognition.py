@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from teleseg.bench import recognition as rb
+from teleseg.bench.baselines import hmmlearn_models
 from teleseg.data.letters2d import available
 
 RECORD_KEYS = {
@@ -174,7 +175,7 @@ def test_hmmlearn_prefix_loglik_equals_score():
         A[-1, -1] = 1.0
         cov = np.stack([np.eye(D) * rng.uniform(0.5, 2.0) for _ in range(K)])
         params.append((np.eye(K)[0], A, rng.normal(size=(K, D)), cov, 0))
-    models = rb._hmmlearn_models(params)
+    models = hmmlearn_models(params)
     X = rng.normal(size=(2, T, D))
     lp = rb.hmmlearn_prefix_loglik(models, X)
     for m in range(2):

@@ -31,3 +31,22 @@ def fit_hmmlearn(xm: np.ndarray, n_states: int, reg: float, n_iter: int, tol_per
         model.covars_ = cov[0]
     model.fit(xm.reshape(N * T, D), lengths=[T] * N)
     return model
+
+
+def hmmlearn_models(params, noise_var=None) -> list:
+    """``hmmlearn.hmm.GaussianHMM`` scorers with given parameters: ``params`` an iterable of
+    ``(startprob, transmat, means, covs, ...)``; ``noise_var`` (D,) added to every covariance
+    (a noise-aware scorer)."""
+    import hmmlearn.hmm
+
+    models = []
+    for pi, A, mu, cov, *_ in params:
+        K, D = mu.shape
+        model = hmmlearn.hmm.GaussianHMM(n_components=K, covariance_type="full")
+        model.n_features = D
+        model.startprob_ = pi
+        model.transmat_ = A
+        model.means_ = mu
+        model.covars_ = cov if noise_var is None else cov + np.diag(noise_var)
+        models.append(model)
+    return models

@@ -160,6 +160,7 @@ import numpy as np
 
 from ..data.dataset import DataError, Dataset
 from ..data.features import features
+from .baselines import hmmlearn_models
 
 SCHEMA = "teleseg.recognition_bench/1"
 N_TRAIN = 8
@@ -395,22 +396,6 @@ def _hmmlearn_fit_task(m: int, n_iter: int, tol_per_sample: float, reg: float):
             model.covars_.copy(), int(model.monitor_.iter))
 
 
-def _hmmlearn_models(params, noise_var=None):
-    import hmmlearn.hmm
-
-    models = []
-    for pi, A, mu, cov, _ in params:
-        K, D = mu.shape
-        model = hmmlearn.hmm.GaussianHMM(n_components=K, covariance_type="full")
-        model.n_features = D
-        model.startprob_ = pi
-        model.transmat_ = A
-        model.means_ = mu
-        model.covars_ = cov if noise_var is None else cov + np.diag(noise_var)
-        models.append(model)
-    return models
-
-
 def hmmlearn_prefix_loglik(models, X: np.ndarray) -> np.ndarray:
     """Prefix log-likelihoods ``log p(x_1..t | letter)`` of every sequence, (M, T, L), from one
     forward pass per letter per sequence (row t - 1 equals ``model.score(x[:t])``)."""
@@ -437,7 +422,7 @@ def _hmmlearn_task(key, lo, hi, params, noise_aware: bool) -> Chunk:
     nv = None
     if noise_aware:
         nv = paper_sensor(bank.kinds, bank.n_dims).variances
-    models = _hmmlearn_models(params, nv)
+    models = hmmlearn_models(params, nv)
     lp = hmmlearn_prefix_loglik(models, X)  # (M, T, L)
     M, T, L = lp.shape
     tl = _G["prefix_lengths"]

@@ -92,21 +92,16 @@ def measure(dataset, n_train: int = 8, repeats: int = 3, n_test_letters: int | N
                     200)
 
     # hmmlearn re-scoring the 50 % prefix under every letter
-    from hmmlearn.hmm import GaussianHMM
+    from .baselines import hmmlearn_models
 
-    models = []
-    for i in range(len(bank.labels)):
-        m = GaussianHMM(bank.n_states, covariance_type="full", init_params="", params="")
-        # the HSMM's emissions with its left-to-right order and mean durations as an HMM
-        mean_d = bank.durations.mean()[i]
-        stay = 1.0 - 1.0 / np.maximum(mean_d, 1.0)
-        A = np.diag(stay) + np.diag(1.0 - stay[:-1], 1)
-        A[-1, -1] = 1.0
-        m.startprob_ = p.initial_probs[i]
-        m.transmat_ = A
-        m.means_ = p.means[i]
-        m.covars_ = p.covs[i]
-        models.append(m)
+    # the HSMM's emissions with its left-to-right order and mean durations as an HMM
+    stay = 1.0 - 1.0 / np.maximum(bank.durations.mean(), 1.0)  # (L, K)
+    A = np.zeros(stay.shape + stay.shape[-1:])
+    k = np.arange(bank.n_states)
+    A[:, k, k] = stay
+    A[:, k[:-1], k[1:]] = 1.0 - stay[:, :-1]
+    A[:, -1, -1] = 1.0
+    models = hmmlearn_models(zip(p.initial_probs, A, p.means, p.covs, strict=True))
     half = x[: len(x) // 2]
     rescore = _timed(lambda: [m.score(half) for m in models], 50)
 
