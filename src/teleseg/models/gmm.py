@@ -13,7 +13,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from .gaussian import log_mvn
-from .hmm import CovariancePrior, _gaussian_m_step, _logsumexp, time_sliced_init
+from .hmm import (
+    CovariancePrior,
+    _gaussian_m_step,
+    _logsumexp,
+    record_and_stop,
+    time_sliced_init,
+)
 
 INITS = ("kmeans", "time")
 
@@ -95,12 +101,11 @@ def fit_gmm(x: np.ndarray, n_components: int, weights: np.ndarray | None = None,
             km = KMeans(K, n_init=4, random_state=seed).fit(real)
             resp[m] = np.eye(K)[km.predict(x[m].reshape(-1, D))].reshape(N, T, K)
         means, covs = _gaussian_m_step(x, resp * sw[..., None], prior)
-    params = GMMParams(np.full((M, K), 1.0 / K), means, covs)
+    w_all, mu_all, cov_all = np.full((M, K), 1.0 / K), np.array(means), np.array(covs)
     n_samples = sw.sum((1, 2))
     active = np.ones(M, dtype=bool)
     n_iter = np.zeros(M, dtype=int)
     history: list[list[float]] = [[] for _ in range(M)]
-    w_all, mu_all, cov_all = (np.array(a) for a in (params.weights, params.means, params.covs))
     for it in range(max_iter + 1):
         idx = np.flatnonzero(active)  # only the models still improving pay for an E-step
         sub = GMMParams(w_all[idx], mu_all[idx], cov_all[idx])
@@ -110,13 +115,7 @@ def fit_gmm(x: np.ndarray, n_components: int, weights: np.ndarray | None = None,
         norm = _logsumexp(lj, -1)
         sub_prior = CovariancePrior(prior.psi[idx])
         obj = (sws * norm).sum((1, 2)) + sub_prior.log_prior(sub.covs)
-        keep = np.ones(n, dtype=bool)
-        for j, m in enumerate(idx):
-            history[m].append(float(obj[j]))
-            h = history[m]
-            if len(h) > 1 and h[-1] - h[-2] < tol * n_samples[m]:
-                active[m] = False
-                keep[j] = False
+        keep = record_and_stop(history, idx, obj, tol * n_samples, active)
         if it == max_iter or not active.any():
             break
         resp = np.exp(lj - norm[..., None]) * sws[..., None]
@@ -126,8 +125,7 @@ def fit_gmm(x: np.ndarray, n_components: int, weights: np.ndarray | None = None,
         w_all[u] = (nk / nk.sum(-1, keepdims=True))[keep]
         mu_all[u], cov_all[u] = new_means[keep], new_covs[keep]
         n_iter[u] += 1
-    params = GMMParams(w_all, mu_all, cov_all)
-    return params, history, n_iter
+    return GMMParams(w_all, mu_all, cov_all), history, n_iter
 
 
 class GMM:

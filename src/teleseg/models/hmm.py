@@ -371,6 +371,22 @@ class EMTrace:
     converged: np.ndarray | None = None
 
 
+def record_and_stop(history: list[list[float]], idx: np.ndarray, obj: np.ndarray,
+                    min_gain: np.ndarray, active: np.ndarray) -> np.ndarray:
+    """The batched EMs' stopping rule: append the objective ``obj[j]`` of each model
+    ``idx[j]`` still iterating to its ``history``; a model whose last gain is below
+    ``min_gain[m]`` is done (``active[m] = False``). Returns the mask over ``idx`` of the
+    models whose M-step is kept."""
+    keep = np.ones(len(idx), dtype=bool)
+    for j, m in enumerate(idx):
+        h = history[m]
+        h.append(float(obj[j]))
+        if len(h) > 1 and h[-1] - h[-2] < min_gain[m]:
+            active[m] = False
+            keep[j] = False
+    return keep
+
+
 def baum_welch(x: np.ndarray, params: HMMParams, weights: np.ndarray | None = None,
                prior: CovariancePrior | None = None, reg: float = 1e-3, max_iter: int = 50,
                tol: float = 1e-4, callback=None) -> tuple[HMMParams, EMTrace]:
@@ -420,13 +436,7 @@ def baum_welch(x: np.ndarray, params: HMMParams, weights: np.ndarray | None = No
         sub_prior = CovariancePrior(prior.psi[idx])
         obj = (ws * post.marginal_loglik).sum(1) + sub_prior.log_prior(cov[idx])
         objective[idx] = obj
-        keep = np.ones(len(idx), dtype=bool)
-        for j, m in enumerate(idx):
-            history[m].append(float(obj[j]))
-            h = history[m]
-            if len(h) > 1 and (h[-1] - h[-2]) < tol * n_samples[m]:
-                active[m] = False
-                keep[j] = False
+        keep = record_and_stop(history, idx, obj, tol * n_samples, active)
         if callback is not None:
             callback(it, objective)
         if it == max_iter or not active.any():
