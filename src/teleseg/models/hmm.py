@@ -387,6 +387,17 @@ def record_and_stop(history: list[list[float]], idx: np.ndarray, obj: np.ndarray
     return keep
 
 
+def initial_params(x: np.ndarray, weights: np.ndarray, n_states: int, topology: str,
+                   prior: CovariancePrior) -> HMMParams:
+    """The EM start for every model of a batch ``x`` (M, N, T, D): the topology's initial and
+    transition probabilities, and means and covariances from :func:`time_sliced_init`."""
+    M = x.shape[0]
+    mu, cov = time_sliced_init(x, weights, n_states, prior)
+    return HMMParams(np.broadcast_to(initial_probs_for(n_states, topology), (M, n_states)),
+                     np.broadcast_to(topology_matrix(n_states, topology),
+                                     (M, n_states, n_states)), mu, cov)
+
+
 def baum_welch(x: np.ndarray, params: HMMParams, weights: np.ndarray | None = None,
                prior: CovariancePrior | None = None, reg: float = 1e-3, max_iter: int = 50,
                tol: float = 1e-4, callback=None) -> tuple[HMMParams, EMTrace]:
@@ -508,9 +519,7 @@ class GaussianHMM:
         x = stack_equal(split_sequences(X, lengths))[None]
         w = np.ones(x.shape[:2])
         prior = CovariancePrior.from_data(x, w, self.n_states, self.reg)
-        mu, cov = time_sliced_init(x, w, self.n_states, prior)
-        p0 = HMMParams(initial_probs_for(self.n_states, self.topology)[None],
-                       topology_matrix(self.n_states, self.topology)[None], mu, cov)
+        p0 = initial_params(x, w, self.n_states, self.topology, prior)
         params, trace = baum_welch(x, p0, w, prior, max_iter=self.max_iter, tol=self.tol)
         self.params_ = params[0]
         self.history_ = trace.history[0]

@@ -30,9 +30,7 @@ from .hmm import (
     CovariancePrior,
     HMMParams,
     baum_welch,
-    initial_probs_for,
-    time_sliced_init,
-    topology_matrix,
+    initial_params,
     viterbi,
 )
 
@@ -370,10 +368,7 @@ def fit_hsmm(x: np.ndarray, n_states: int, weights: np.ndarray | None = None, re
     M, N, T, D = x.shape
     w = np.ones((M, N)) if weights is None else np.asarray(weights, dtype=float)
     prior = CovariancePrior.from_data(x, w, n_states, reg)
-    mu, cov = time_sliced_init(x, w, n_states, prior)
-    p0 = HMMParams(np.broadcast_to(initial_probs_for(n_states, "left-to-right"), (M, n_states)),
-                   np.broadcast_to(topology_matrix(n_states, "left-to-right"),
-                                   (M, n_states, n_states)), mu, cov)
+    p0 = initial_params(x, w, n_states, "left-to-right", prior)
     hmm_params, trace = baum_welch(x, p0, w, prior, max_iter=max_iter, tol=tol,
                                    callback=callback)
     states = viterbi(hmm_params.initial_probs[:, None], hmm_params.transition_matrix[:, None],
