@@ -148,18 +148,25 @@ def protocol_i_table(bank) -> list[dict]:
     return rows
 
 
-def protocol_ii_table(bank, test) -> list[dict]:
+def first_commit(bank, pos: np.ndarray, rule=None):
+    """Feed a demonstration to a Protocol II Remote (Remote alone, no link) until its rule
+    commits; the Remote afterwards (``committed`` None: it never did)."""
     from ..protocols import CommitRemote
 
+    vel = np.gradient(pos, bank.dt, axis=0)
+    remote = CommitRemote(bank, rule=rule)
+    for t in range(len(pos)):
+        remote.on_sample(t * bank.dt, pos[t], vel[t])
+        if remote.committed is not None:
+            break
+    return remote
+
+
+def protocol_ii_table(bank, test) -> list[dict]:
     rows = []
     for L, paper in PAPER_II.items():
         pos = test[L]
-        vel = np.gradient(pos, bank.dt, axis=0)
-        remote = CommitRemote(bank)
-        for t in range(len(pos)):
-            remote.on_sample(t * bank.dt, pos[t], vel[t])
-            if remote.committed is not None:
-                break
+        remote = first_commit(bank, pos)
         T = len(pos)
         if remote.committed is None:
             rows.append({"letter": L, "commit_step": None, "second_phase_steps": None,
@@ -176,18 +183,11 @@ def protocol_ii_table(bank, test) -> list[dict]:
 
 def commit_study(bank, test_all: dict, rules: dict) -> list[dict]:
     """Per rule: commits over every held-out demonstration (Remote alone)."""
-    from ..protocols import CommitRemote
-
     out = []
     for name, rule in rules.items():
         for L, demos in test_all.items():
             for j, pos in enumerate(demos):
-                vel = np.gradient(pos, bank.dt, axis=0)
-                remote = CommitRemote(bank, rule=rule())
-                for t in range(len(pos)):
-                    remote.on_sample(t * bank.dt, pos[t], vel[t])
-                    if remote.committed is not None:
-                        break
+                remote = first_commit(bank, pos, rule())
                 c = remote.committed
                 out.append({"rule": name, "letter": L, "demo": j,
                             "committed": None if c is None else bank.labels[c],
@@ -216,11 +216,7 @@ def summarize(runs, plants, delays) -> str:
                   and r["rule"] in ("paper", "-")]
             if not rs:
                 continue
-            cells = []
-            for d in delays:
-                sc = _scen(d)
-                lags = [r["completion_lag_s"] for r in rs if r["scenario"] == sc]
-                cells.append(f"{_mean(lags):.2f}")
+            cells = [f"{v:.2f}" for v in _lags(rs, delays)]
             const = [r for r in rs if r["scenario"].startswith("const-")]
             hid = _mean([r["hidden_latency_s"] for r in const])
             lines.append(
@@ -234,6 +230,12 @@ def summarize(runs, plants, delays) -> str:
 
 def _scen(d: float) -> str:
     return f"const-{d:g}"
+
+
+def _lags(runs, delays) -> list[float]:
+    """Mean completion lag of ``runs`` at each constant delay of the sweep."""
+    return [_mean([r["completion_lag_s"] for r in runs if r["scenario"] == _scen(d)])
+            for d in delays]
 
 
 def check_targets(runs, commits) -> list[tuple[bool, str]]:
@@ -275,10 +277,9 @@ def figures(runs, plants, delays, traces, out: Path) -> list[Path]:
     fig, axes = plt.subplots(1, len(plants), figsize=(6 * len(plants), 4.2), squeeze=False)
     for ax, plant in zip(axes[0], plants, strict=True):
         for proto in PROTOCOLS:
-            ys = [_mean([r["completion_lag_s"] for r in runs if r["plant"] == plant
-                         and r["protocol"] == proto and r["scenario"] == _scen(d)
-                         and r["rule"] in ("paper", "-")]) for d in delays]
-            ax.plot(delays, ys, "o-", label=proto)
+            rs = [r for r in runs if r["plant"] == plant and r["protocol"] == proto
+                  and r["rule"] in ("paper", "-")]
+            ax.plot(delays, _lags(rs, delays), "o-", label=proto)
         ax.plot(delays, delays, "k:", lw=1, label="no mitigation (lag = delay)")
         ax.axhline(0, color="grey", lw=0.8)
         ax.set(title=f"completion lag vs one-way delay ({plant})", xlabel="delay [s]",
