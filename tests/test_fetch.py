@@ -233,9 +233,9 @@ class _ShortHandler(http.server.BaseHTTPRequestHandler):
         pass
 
 
-@needs_data
 def test_connection_dropped_mid_file(tmp_path):
-    handler = type("S", (_ShortHandler,), {"payload": (DATA / "L.mat").read_bytes()})
+    # any payload: the server hangs up half-way through it (no real file needed)
+    handler = type("S", (_ShortHandler,), {"payload": bytes(range(256)) * 400})
     httpd = http.server.ThreadingHTTPServer(("127.0.0.1", 0), handler)
     t = threading.Thread(target=httpd.serve_forever, kwargs={"poll_interval": 0.05},
                          daemon=True)

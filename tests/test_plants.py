@@ -359,11 +359,16 @@ def test_arm_clips_a_reference_beyond_its_limits(arm_plant):
     traj = circle(radius=8.0, duration=2.0, dt=arm_plant.dt, speed=3.0)
     arm_plant.reset(traj.positions[0])
     tau_max = np.array(arm_plant.limits.joint_torque)
-    forces = []
+    forces, torques = [], []
     for k in range(traj.n_steps):
-        arm_plant.step(Setpoint(traj.positions[k], traj.velocities[k], traj.controls[k]))
+        s = arm_plant.step(Setpoint(traj.positions[k], traj.velocities[k], traj.controls[k]))
         forces.append(arm_plant.data.actuator_force.copy())
+        torques.append(s.torque)
     assert np.all(np.abs(forces) <= tau_max + 1e-12)
+    # MuJoCo's ctrlrange would clamp the applied force anyway: the plant's own command must
+    # already be within the limits, and reach them
+    assert np.all(np.abs(torques) <= tau_max + 1e-12)
+    assert np.any(np.isclose(np.abs(torques), tau_max))
     assert arm_plant.n_torque_clipped > 0 and arm_plant.filter.n_interventions > 0
 
 
