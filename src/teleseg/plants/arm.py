@@ -377,7 +377,8 @@ class ArmPlant:
         ``mj_step`` with the torque held. ``ref`` None: no fresh command, brake and hold."""
         mj, m, d = self._mj, self.model, self.data
         g = self.governor
-        p_s, v_s = g.state.pos, g.state.vel
+        s = g.state  # a copy: built once
+        p_s, v_s = s.pos, s.vel
         cmd = g.step(ref)  # the governed reference for this tick starts at (p_s, v_s, cmd.acc)
         q_r, qd_r, qdd_r = self._joint_reference(p_s, v_s, cmd.acc)
         q, qd = d.qpos, d.qvel
