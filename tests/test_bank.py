@@ -118,14 +118,20 @@ def test_unknown_label_is_a_clear_error(small_bank):
 
 
 def test_calibration_round_trips_and_bad_calibration_is_refused(small_bank):
-    cal = small_bank.with_calibration({"temperature": 12.5, "dof": 3.0})
+    cal = small_bank.with_calibration({"temperature": 12.5, "dof": 3.0, "duration_scale": 0.25})
     back = Bank.from_bytes(cal.to_bytes())
-    assert back.temperature == 12.5 and back.dof == 3.0
+    assert back.temperature == 12.5 and back.dof == 3.0 and back.duration_scale == 0.25
+    sharp = back.recognition_hsmm()
+    np.testing.assert_array_equal(sharp.duration_pmf,
+                                  small_bank.durations.sharpened(0.25).pmf())
+    np.testing.assert_array_equal(sharp.means, small_bank.hsmm.means)
+    assert small_bank.recognition_hsmm() is small_bank.hsmm  # not calibrated: as fitted
     gauss = Bank.from_bytes(small_bank.with_calibration({"temperature": 2.0,
                                                           "dof": None}).to_bytes())
     assert gauss.dof == float("inf")
     assert small_bank.dof == float("inf") and small_bank.temperature == 1.0  # not calibrated
-    for key, bad in (("dof", -1.0), ("dof", "3"), ("temperature", 0.0)):
+    for key, bad in (("dof", -1.0), ("dof", "3"), ("temperature", 0.0),
+                     ("duration_scale", 0.0), ("duration_scale", float("nan"))):
         def edit(a, m, key=key, bad=bad):
             m["calibration"] = {"temperature": 10.0, "dof": 3.0, key: bad}
 

@@ -8,7 +8,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.stats import multivariate_t
 
-from teleseg.cloud.train import TrainConfig
+from teleseg.cloud.bank import Bank
+from teleseg.cloud.train import TrainConfig, train_bank
 from teleseg.data.dataset import Dataset
 from teleseg.data.features import features
 from teleseg.models import hsmm
@@ -58,6 +59,31 @@ def test_filter_with_student_t_emissions_equals_the_pure_hsmm_filter(small_bank,
         LetterFilter(p, dof=-2.0)
 
 
+def test_a_calibrated_bank_builds_the_filter_it_was_calibrated_for(small_bank, small_data):
+    """``LetterFilter.from_bank`` (what the Remote uses) filters the HSMM with the sharpened
+    duration pmf, the Student-t emissions and the temperature of the bank's calibration."""
+    from teleseg.protocols.remote import Remote
+
+    bank = small_bank.with_calibration({"temperature": 7.0, "dof": 3.0, "duration_scale": 0.25})
+    x = features(small_data["P"].pos[-1], small_data.dt)
+    sharp = hsmm.HSMMParams(small_bank.hsmm.initial_probs, small_bank.hsmm.transition_matrix,
+                            small_bank.hsmm.means, small_bank.hsmm.covs,
+                            small_bank.durations.sharpened(0.25).pmf())
+    want = hsmm.forward_filter(sharp, log_student_t(x[None], sharp.means, sharp.covs, 3.0))
+    for f in (LetterFilter.from_bank(bank), Remote(bank).filter):
+        for t in range(len(x)):
+            r = f.update(x[t])
+        np.testing.assert_allclose(r.log_likelihood, want.marginal_loglik, rtol=1e-10)
+        lp = want.marginal_loglik / 7.0
+        np.testing.assert_allclose(r.posterior, np.exp(lp - lp.max()) / np.exp(lp - lp.max()).sum(),
+                                   atol=1e-12)
+    # sharper durations change the numbers: the test above can fail
+    plain = LetterFilter.from_bank(small_bank.with_calibration({"dof": 3.0}))
+    for t in range(len(x)):
+        r0 = plain.update(x[t])
+    assert np.max(np.abs(r0.log_likelihood - r.log_likelihood)) > 1.0
+
+
 def test_heavy_tails_outvote_a_burst_of_stray_samples(small_bank, small_data):
     """Samples far off (a glitch of the operator's sensor) cost a Student-t state the log of
     their distance: the letter's prefix keeps it on top; under a Gaussian the glitch outvotes
@@ -75,16 +101,29 @@ def test_heavy_tails_outvote_a_burst_of_stray_samples(small_bank, small_data):
 
 def test_calibration_picks_from_its_grids_by_held_out_nll(small_data):
     cfg = TrainConfig(n_states=6, max_iter=15)
-    cal = calibrate_temperature(small_data, cfg, dofs=(3.0, np.inf))
+    cal = calibrate_temperature(small_data, cfg, dofs=(3.0, np.inf), duration_scales=(1.0, 0.3))
     assert cal["temperature"] in TEMPERATURES
     assert cal["dof"] in (3.0, None)
+    assert cal["duration_scale"] in (1.0, 0.3)
     by = cal["nll_by_dof"]
     assert set(by) == {"3", "inf"}
     chosen = "inf" if cal["dof"] is None else "3"
-    assert by[chosen] == min(by.values()) == min(cal["nll"].values())
+    assert by[chosen] == min(by.values())
+    # the duration scale is chosen with that dof; scale 1 is the run the dof was chosen on
+    by_scale = cal["nll_by_duration_scale"]
+    assert set(by_scale) == {"1", "0.3"}
+    assert by_scale["1"] == by[chosen]
+    assert by_scale[f"{cal['duration_scale']:.4g}"] == min(by_scale.values()) \
+        == min(cal["nll"].values())
     assert cal["nll"][f"{cal['temperature']:.4g}"] == min(cal["nll"].values())
+    bank = train_bank(small_data, cfg).with_calibration(cal)
+    assert Bank.from_bytes(bank.to_bytes()).duration_scale == cal["duration_scale"]
     with pytest.raises(ValueError, match="degrees of freedom"):
         calibrate_temperature(small_data, cfg, dofs=(0.0,))
+    with pytest.raises(ValueError, match="include 1"):
+        calibrate_temperature(small_data, cfg, duration_scales=(0.5,))
+    with pytest.raises(ValueError, match="duration scales must be positive"):
+        calibrate_temperature(small_data, cfg, duration_scales=(1.0, -0.5))
     three = Dataset("three", {L: small_data[L].subset(np.arange(3)) for L in small_data})
     with pytest.raises(ValueError, match="2 demonstrations per label"):
         calibrate_temperature(three, cfg)

@@ -173,6 +173,34 @@ def test_duration_fit_recovers_mean(kind):
         hsmm.DurationModel("poisson", np.ones(1), np.ones(1), 5)
 
 
+@pytest.mark.parametrize("kind", hsmm.DURATION_KINDS)
+def test_sharpened_durations_keep_their_centre_and_shrink_their_spread(kind):
+    rng = np.random.default_rng(3)
+    samples = [rng.normal(20, 4, size=400).round().clip(1), rng.normal(45, 8, 400).round()]
+    m = hsmm.fit_durations(samples, kind, max_duration=120)
+    d = np.arange(1, 121)
+
+    def spread(model):
+        p = model.pmf()
+        mean = p @ d
+        return mean, np.sqrt(p @ d**2 - mean**2)
+
+    mean, sd = spread(m)
+    np.testing.assert_array_equal(m.sharpened(1.0).pmf(), m.pmf())
+    half = m.sharpened(0.5)
+    mean2, sd2 = spread(half)
+    np.testing.assert_allclose(sd2 / sd, 0.5, rtol=0.05)  # log-normal: to first order
+    np.testing.assert_allclose(mean2, mean, rtol=0.02)
+    # the floor: a spread of half a sample, whatever the scale
+    tiny = m.sharpened(1e-6)
+    if kind == "gaussian":
+        np.testing.assert_array_equal(tiny.sigma, 0.5)
+    assert np.all((spread(tiny)[1] > 0.35) & (spread(tiny)[1] < 0.75))  # no delta
+    for bad in (0.0, -1.0, np.inf, np.nan):
+        with pytest.raises(ValueError, match="duration scale must be a positive number"):
+            m.sharpened(bad)
+
+
 def test_fit_hsmm_on_synthetic_blocks_recovers_durations():
     rng = np.random.default_rng(15)
     durs = [30, 15, 45]

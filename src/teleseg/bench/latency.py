@@ -396,7 +396,8 @@ def main(argv=None) -> int:
     targets = check_targets(runs, commits)
     text = [f"data {spec} at 60 Hz, speed-up {SPEEDUP:g}, control {args.control_hz:g} Hz, "
             f"{len(runs)} sessions in {t_runs:.0f} s ({args.workers} workers); recognizer "
-            f"temperature {bank.temperature:.3g}", "",
+            f"temperature {bank.temperature:.3g}, emission dof {bank.dof:g}, duration spreads "
+            f"x{bank.duration_scale:g}", "",
             "## Protocol I: stationary-point segments of A (paper 63/43/81/12 steps)", "",
             "| segment | steps | tolerable steps | tolerable s | paper steps | paper s |",
             "|---|---:|---:|---:|---:|---:|"]

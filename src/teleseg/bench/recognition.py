@@ -34,9 +34,10 @@ Methods
 ``teleseg``
     :func:`teleseg.recognition.LetterFilter` over all letters, batched over the test sequences
     (uniform prior). ``clean``: no sensor noise model; ``noisy``: ``SensorNoise.uniform(kinds,
-    pos=2, vel=20)`` (the Remote knows its sensor). Temperature and emission degrees of freedom
-    per sensor from :func:`teleseg.recognition.calibrate.calibrate_temperature` (2-fold
-    cross-validation on the training demonstrations only; ``meta.temperatures``, ``meta.dofs``).
+    pos=2, vel=20)`` (the Remote knows its sensor). Temperature, emission degrees of freedom and
+    duration scale per sensor from :func:`teleseg.recognition.calibrate.calibrate_temperature`
+    (2-fold cross-validation on the training demonstrations only; ``meta.temperatures``,
+    ``meta.dofs``, ``meta.duration_scales``).
 ``teleseg-noiseaware-on-clean``
     the noise-aware filter on the clean condition (what assuming noise costs); no synthesis.
 ``hmmlearn``
@@ -339,9 +340,7 @@ def _teleseg_task(key, lo, hi, noise_aware: bool, synth_n: int) -> Chunk:
     F = len(tl)
     noise = paper_sensor(bank.kinds, bank.n_dims) if noise_aware else None
     cal = _G["calibrations"]["noisy" if noise_aware else "clean"]
-    dof = float("inf") if cal["dof"] is None else cal["dof"]
-    f = LetterFilter(bank.hsmm, None, noise, batch_shape=(M,), temperature=cal["temperature"],
-                     dof=dof)
+    f = LetterFilter.from_bank(bank.with_calibration(cal), noise, batch_shape=(M,))
     params = [bank.hsmm[i] for i in range(len(bank.labels))]
     pred = np.full((M, F), -1)
     rank = np.full((M, F), -1)
@@ -738,10 +737,12 @@ def run(train: Dataset, tests: dict[str, Dataset], quick: bool, seed: int, jobs:
         cal_ex.shutdown()
     temperatures = {k: c["temperature"] for k, c in calibrations.items()}
     dofs = {k: c["dof"] for k, c in calibrations.items()}
+    duration_scales = {k: c["duration_scale"] for k, c in calibrations.items()}
     timings["calibrate_s"] = time.perf_counter() - t0
     log(f"recognizer calibration (2-fold CV on the training demonstrations): temperature "
         f"clean {temperatures['clean']:.3g}, noisy {temperatures['noisy']:.3g}; emission dof "
-        f"(None: Gaussian) clean {dofs['clean']}, noisy {dofs['noisy']}")
+        f"(None: Gaussian) clean {dofs['clean']}, noisy {dofs['noisy']}; duration spreads "
+        f"x{duration_scales['clean']:g} clean, x{duration_scales['noisy']:g} noisy")
     labels = list(bank.labels)
     L = len(labels)
     seqs = np.random.SeedSequence(seed).spawn(len(SPLITS))
@@ -862,7 +863,7 @@ def run(train: Dataset, tests: dict[str, Dataset], quick: bool, seed: int, jobs:
         "quick": quick, "fractions": list(fractions), "prefix_samples": [int(t) for t in tl],
         "n_states": bank.n_states, "max_duration": int(bank.hsmm.duration_pmf.shape[-1]),
         "temperatures": temperatures,
-        "dofs": dofs,
+        "dofs": dofs, "duration_scales": duration_scales,
         "kinds": list(bank.kinds), "dtw_stride": stride, "dtw_vel_scale": vel_scale,
         "dtw_step_pattern": "asymmetric", "hmmlearn_n_iter": 5 if quick else cfg.max_iter,
         "jobs": jobs, "timings": timings, "cpu_s_by_method": cpu, "synthesis_cpu_s": synth_s,

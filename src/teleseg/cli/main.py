@@ -60,8 +60,7 @@ def bank_summary(bank: Bank) -> str:
         f"data       {bank.data['name']} (fingerprint {bank.data['fingerprint'][:16]})",
         f"training   reg {cfg['reg']:g}, max_iter {cfg['max_iter']}, durations "
         f"{bank.durations.kind}; {tr['timings']['total_s']:.2f} s",
-        f"recognizer temperature {bank.temperature:.3g}, emissions {_emissions(bank.dof)}"
-        + ("" if bank.calibration else " (not calibrated)"),
+        f"recognizer {_recognizer(bank)}" + ("" if bank.calibration else " (not calibrated)"),
         f"hash       {bank.content_hash}",
         "",
         "| label | demos | EM iter | conv | loglik/sample first -> last | mean state durations (s)"
@@ -101,8 +100,12 @@ def cmd_train(args) -> int:
     return 0
 
 
-def _emissions(dof: float) -> str:
-    return "Gaussian" if dof == float("inf") else f"Student-t, {dof:g} dof"
+def _recognizer(bank) -> str:
+    """The recognizer's calibrated settings, in words."""
+    dof = bank.dof
+    emissions = "Gaussian" if dof == float("inf") else f"Student-t, {dof:g} dof"
+    return (f"temperature {bank.temperature:.3g}, emissions {emissions}, duration spreads "
+            f"x{bank.duration_scale:g}")
 
 
 def _calibrated(bank, ds, config):
@@ -116,8 +119,7 @@ def _calibrated(bank, ds, config):
     except ValueError as exc:
         print(f"calibration skipped: {exc}", file=sys.stderr)
         return bank
-    print(f"  calibrate  temperature {cal['temperature']:.3g}, emissions "
-          f"{_emissions(bank.with_calibration(cal).dof)} (2-fold cross-validation, "
+    print(f"  calibrate  {_recognizer(bank.with_calibration(cal))} (2-fold cross-validation, "
           f"{time.perf_counter() - t0:.1f} s)", file=sys.stderr)
     return bank.with_calibration(cal)
 
@@ -188,9 +190,8 @@ def cmd_demo(args) -> int:
     bank.data["spec"] = spec
     bank = _calibrated(bank, train, config)
     digest = save_bank(bank, out / "bank.tsb")
-    print(f"  {len(bank.labels)} letters, {bank.n_states} states, recognizer temperature "
-          f"{bank.temperature:.3g}, emissions {_emissions(bank.dof)}; wrote {out / 'bank.tsb'} "
-          f"(sha256 {digest[:16]})")
+    print(f"  {len(bank.labels)} letters, {bank.n_states} states, recognizer "
+          f"{_recognizer(bank)}; wrote {out / 'bank.tsb'} (sha256 {digest[:16]})")
     letters = [L for L in args.letters if L in bank.labels]
     plant = _plant(args.plant)
     print(f"\nSession: operator draws held-out letters {' '.join(letters)}; link "

@@ -22,7 +22,7 @@ import hashlib
 import json
 import os
 import struct
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 
 import numpy as np
@@ -58,8 +58,8 @@ class Bank:
     segments : dict label -> SegmentModel (stationary-point segmentation, Protocol I)
     training : dict, JSON: config, per-label EM history, iterations, timings
     data : dict, JSON: data set name, fingerprint, demonstrations per label
-    calibration : dict, JSON: the recognizer's cross-validated ``temperature`` and emission
-        ``dof`` (null: Gaussian) (empty: none)
+    calibration : dict, JSON: the recognizer's cross-validated ``temperature``, emission
+        ``dof`` (null: Gaussian) and ``duration_scale`` (empty: none)
     """
 
     labels: tuple[str, ...]
@@ -86,9 +86,20 @@ class Bank:
         v = self.calibration.get("dof")
         return float("inf") if v is None else float(v)
 
-    def with_calibration(self, calibration: dict) -> Bank:
-        from dataclasses import replace
+    @property
+    def duration_scale(self) -> float:
+        """The recognizer's calibrated factor on every duration spread (1: the fitted
+        spreads, also where the bank was not calibrated); see
+        :meth:`teleseg.models.hsmm.DurationModel.sharpened`."""
+        return float(self.calibration.get("duration_scale", 1.0))
 
+    def recognition_hsmm(self) -> HSMMParams:
+        """The HSMMs the recognizer filters: ``hsmm`` with the calibrated duration spreads."""
+        if self.duration_scale == 1.0:
+            return self.hsmm
+        return replace(self.hsmm, duration_pmf=self.durations.sharpened(self.duration_scale).pmf())
+
+    def with_calibration(self, calibration: dict) -> Bank:
         return replace(self, calibration=dict(calibration))
 
     @property
@@ -219,7 +230,7 @@ class Bank:
                         kw[f.name] = need(key)
                 segs[lab] = SegmentModel(**kw)
             cal = meta.get("calibration", {})
-            for key in ("temperature", "dof"):
+            for key in ("temperature", "dof", "duration_scale"):
                 v = cal.get(key)
                 if v is not None and not (isinstance(v, (int, float)) and np.isfinite(v)
                                           and v > 0):

@@ -36,6 +36,10 @@ from .hmm import (
 
 DURATION_KINDS = ("gaussian", "lognormal")
 
+SHARPEN_MIN_SIGMA = 0.5
+"""Floor of a sharpened duration spread, in samples: a Gaussian of spread 0.5 over whole
+samples already puts up to 68 % on one duration; much below that it is a single value."""
+
 LOG_FACTOR_CAP = 500.0
 """Largest log emission factor a state gets in one step. A state only needs more when its
 predicted probability is below ``exp(-500)``: such a state is kept at (effectively) zero."""
@@ -81,6 +85,29 @@ class DurationModel:
     def mean(self) -> np.ndarray:
         """Mean duration in samples of the truncated pmf, shape (..., K)."""
         return self.pmf() @ np.arange(1, self.max_duration + 1)
+
+    def sharpened(self, scale: float, min_sigma: float = SHARPEN_MIN_SIGMA) -> DurationModel:
+        """The same model with every spread times ``scale``, floored at ``min_sigma`` samples
+        (for the log-normal, at the matching spread of ``log d``).
+
+        Why: the spread of each state's duration is fitted alone, from run lengths whose
+        boundaries the segmentation places only roughly; an early boundary makes one state
+        short and the next one long. The errors of neighbouring durations cancel in the time
+        at which the motion reaches a state, so independent durations with these spreads make
+        that time far more uncertain than it is (on 2Dletters its variance is 0.35–0.5 times
+        the sum of the states' variances after a few states). The recognizer takes a
+        ``scale`` < 1 chosen by cross-validation
+        (:func:`teleseg.recognition.calibrate.calibrate_temperature`).
+        """
+        scale = float(scale)
+        if not (np.isfinite(scale) and scale > 0):
+            raise ValueError(f"duration scale must be a positive number, got {scale}")
+        sg = np.asarray(self.sigma, float) * scale
+        if self.kind == "gaussian":
+            floor = min_sigma
+        else:
+            floor = np.log1p(min_sigma / np.exp(np.asarray(self.mu, float)))
+        return DurationModel(self.kind, self.mu, np.maximum(sg, floor), self.max_duration)
 
 
 def fit_durations(samples: list[np.ndarray], kind: str = "gaussian", max_duration: int = 100,

@@ -36,8 +36,7 @@ class Remote:
     def __init__(self, bank, noise: SensorNoise | None = None, speedup: float = 2.0,
                  ttl: float = 1.0, session: str = "default"):
         self.bank = bank
-        self.filter = LetterFilter(bank.hsmm, noise=noise, temperature=bank.temperature,
-                                     dof=bank.dof)
+        self.filter = LetterFilter.from_bank(bank, noise)
         self.speedup = float(speedup)
         self.ttl = float(ttl)
         self.session = session

@@ -7,10 +7,20 @@ log-likelihoods before Bayes' rule; we pick the ``τ`` that minimizes the cross-
 negative log-likelihood of the true letter over prefixes of 10–100 %, with folds made of the
 training demonstrations only (train on the others, recognize the held-out ones).
 
-The same cross-validation picks the emissions' degrees of freedom ``ν`` (Student-t, ``inf``:
-Gaussian; see :mod:`teleseg.recognition.online`), jointly with ``τ``: the pair of least held-out
-negative log-likelihood. A clean sensor gets heavy tails (ν ≈ 3 on 2Dletters), a noisy one keeps
-the Gaussian (its noise already widens every state).
+The same cross-validation picks two more of the recognizer's settings, each with its own best
+``τ``, by the least held-out negative log-likelihood:
+
+1. the emissions' degrees of freedom ``ν`` (Student-t, ``inf``: Gaussian; see
+   :mod:`teleseg.recognition.online`), with the fitted durations. A clean sensor gets heavy
+   tails (ν = 3 on 2Dletters), a noisy one keeps the Gaussian (its noise already widens every
+   state);
+2. then, with that ``ν``, a factor on every state's duration spread
+   (:meth:`teleseg.models.hsmm.DurationModel.sharpened`): independently fitted durations make
+   the time at which a motion reaches a state too uncertain. On 2Dletters the clean sensor
+   takes the sharpest factor tried (1/8), the noisy one 1/2.
+
+One after the other, not on the joint grid: that costs the sum of the grids' sizes, not their
+product (on 2Dletters the joint grid picks the same pair).
 """
 
 from __future__ import annotations
@@ -24,6 +34,8 @@ from .online import SensorNoise, recognize_batch
 TEMPERATURES = tuple(float(t) for t in np.geomspace(1.0, 1000.0, 31))
 DOFS = (3.0, 10.0, float("inf"))
 """Degrees of freedom tried; ``inf`` is the Gaussian."""
+DURATION_SCALES = (1.0, 0.5, 0.25, 0.125)
+"""Factors on the duration spreads tried; 1 is the fitted model."""
 
 
 def _nll(loglik: np.ndarray, y: np.ndarray, tau: float) -> float:
@@ -36,9 +48,9 @@ def _nll(loglik: np.ndarray, y: np.ndarray, tau: float) -> float:
 def calibrate_temperature(dataset: Dataset, config, folds: int = 2,
                           noise: SensorNoise | None = None, start: float = 0.1,
                           temperatures=TEMPERATURES, rng_seed: int = 0,
-                          dofs=DOFS) -> dict:
-    """Cross-validated temperature and emission degrees of freedom for banks trained with
-    ``config`` on ``dataset``.
+                          dofs=DOFS, duration_scales=DURATION_SCALES) -> dict:
+    """Cross-validated temperature, emission degrees of freedom and duration scale for banks
+    trained with ``config`` on ``dataset``.
 
     Parameters
     ----------
@@ -48,12 +60,14 @@ def calibrate_temperature(dataset: Dataset, config, folds: int = 2,
     folds : int, demonstrations ``i`` with ``i % folds == f`` form fold ``f``
     noise : SensorNoise to add to the held-out features (and to the filter), optional
     dofs : degrees of freedom to try (``inf``: Gaussian emissions)
+    duration_scales : factors on the duration spreads to try, with the chosen ``dof``
 
     Returns
     -------
-    dict, JSON-ready: ``temperature``, ``dof`` (``None`` for the Gaussian), ``nll`` (per tried
-    temperature, at the chosen ``dof``), ``nll_by_dof`` (the best over temperatures, per tried
-    ``dof``), ``folds``, ``noise``
+    dict, JSON-ready: ``temperature``, ``dof`` (``None`` for the Gaussian), ``duration_scale``,
+    ``nll`` (per tried temperature, at the chosen pair), ``nll_by_dof`` (the best over
+    temperatures, per tried ``dof``, fitted durations), ``nll_by_duration_scale`` (the same per
+    tried scale, chosen ``dof``), ``folds``, ``noise``
     """
     from ..cloud.train import train_bank
 
@@ -61,12 +75,16 @@ def calibrate_temperature(dataset: Dataset, config, folds: int = 2,
     dofs = tuple(float(v) for v in dofs)
     if not dofs or not all(v > 0 for v in dofs):
         raise ValueError(f"degrees of freedom must be positive (or inf), got {dofs}")
+    duration_scales = tuple(float(k) for k in duration_scales)
+    if 1.0 not in duration_scales or not all(0 < k < np.inf for k in duration_scales):
+        raise ValueError(f"duration scales must be positive numbers and include 1 (the fitted "
+                         f"durations, with which the degrees of freedom are chosen), got "
+                         f"{duration_scales}")
     if folds < 2 or n_min - -(-n_min // folds) < 2:  # fewest left for training in a fold
         raise ValueError(f"calibration with {folds} folds needs every fold to leave 2 "
                          f"demonstrations per label for training (fewest per label: {n_min})")
     rng = np.random.default_rng(rng_seed)
-    logliks = {v: [] for v in dofs}
-    labels = []
+    folds_data = []  # per fold: its bank, held-out features and labels
     for f in range(folds):
         train = {}
         test = {}
@@ -79,20 +97,28 @@ def calibrate_temperature(dataset: Dataset, config, folds: int = 2,
         y = np.concatenate([np.full(test[L].n_demos, i) for i, L in enumerate(bank.labels)])
         if noise is not None:
             x = x + rng.uniform(-1, 1, x.shape) * noise.half_widths
-        T = x.shape[1]
-        for v in dofs:
-            r = recognize_batch(bank.hsmm, x, noise=noise, dof=v)
-            logliks[v].append(r.log_likelihood[:, int(start * T):])
-        labels.append(y)
-    y = np.concatenate(labels)
-    nll = {}
-    for v in dofs:
-        ll = np.concatenate(logliks[v])
-        nll[v] = {tau: _nll(ll, y, tau) for tau in temperatures}
-    by_dof = {v: min(n.values()) for v, n in nll.items()}
-    dof = min(by_dof, key=by_dof.get)
-    best = min(nll[dof], key=nll[dof].get)
+        folds_data.append((bank, x, y))
+    y = np.concatenate([fd[2] for fd in folds_data])
+
+    def held_out_nll(dof: float, scale: float) -> dict:
+        """NLL per temperature, recognizing every fold's held-out demonstrations."""
+        ll = []
+        for bank, x, _ in folds_data:
+            cal = bank.with_calibration({"duration_scale": scale})
+            r = recognize_batch(cal.recognition_hsmm(), x, noise=noise, dof=dof)
+            ll.append(r.log_likelihood[:, int(start * x.shape[1]):])
+        ll = np.concatenate(ll)
+        return {tau: _nll(ll, y, tau) for tau in temperatures}
+
+    by_dof = {v: held_out_nll(v, 1.0) for v in dofs}
+    dof = min(by_dof, key=lambda v: min(by_dof[v].values()))
+    by_scale = {k: by_dof[dof] if k == 1.0 else held_out_nll(dof, k) for k in duration_scales}
+    scale = min(by_scale, key=lambda k: min(by_scale[k].values()))
+    nll = by_scale[scale]
+    best = min(nll, key=nll.get)
     return {"temperature": best, "dof": None if np.isinf(dof) else dof,
-            "nll": {f"{k:.4g}": v for k, v in nll[dof].items()},
-            "nll_by_dof": {f"{k:.4g}": v for k, v in by_dof.items()},
+            "duration_scale": scale,
+            "nll": {f"{k:.4g}": v for k, v in nll.items()},
+            "nll_by_dof": {f"{k:.4g}": min(n.values()) for k, n in by_dof.items()},
+            "nll_by_duration_scale": {f"{k:.4g}": min(n.values()) for k, n in by_scale.items()},
             "folds": folds, "noise": None if noise is None else noise.variances.tolist()}

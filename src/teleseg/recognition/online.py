@@ -176,6 +176,15 @@ class LetterFilter:
         self._tmp = np.empty((self._n_seq, self._dmax, self._lk))  # the inflow of one step
         self.reset()
 
+    @classmethod
+    def from_bank(cls, bank, noise: SensorNoise | None = None,
+                  batch_shape: tuple[int, ...] = (), prior: np.ndarray | None = None
+                  ) -> LetterFilter:
+        """The filter a bank's calibration asks for: its temperature, emission degrees of
+        freedom and duration spreads (``bank.recognition_hsmm()``)."""
+        return cls(bank.recognition_hsmm(), prior, noise, batch_shape=batch_shape,
+                   temperature=bank.temperature, dof=bank.dof)
+
     # ------------------------------------------------------------------ state
     def reset(self) -> None:
         """Forget the current letter; the next sample is the first of a new one."""
