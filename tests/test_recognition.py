@@ -71,6 +71,24 @@ def test_batch_api_gives_the_online_numbers(small_bank, small_data):
         np.testing.assert_allclose(batch.log_likelihood[n, -1], r.log_likelihood, rtol=1e-12)
 
 
+def test_batch_api_in_chunks_keeps_every_sequence_in_its_place(small_bank, small_data):
+    """More sequences than one chunk, in a 2-d batch: each row equals its own filter."""
+    from teleseg.recognition import online
+
+    p = small_bank.hsmm
+    x = np.concatenate([features(small_data[L].pos, small_data.dt) for L in small_bank.labels])
+    assert len(x) > online.BATCH_CHUNK
+    x = x[:2 * (len(x) // 2)].reshape((2, -1) + x.shape[1:])
+    batch = recognize_batch(p, x, dof=3.0)
+    assert batch.log_likelihood.shape == x.shape[:-1] + (len(small_bank.labels),)
+    for i, n in ((0, 0), (1, x.shape[1] - 1), (1, 5)):
+        f = LetterFilter(p, dof=3.0)
+        for t in range(x.shape[2]):
+            r = f.update(x[i, n, t])
+        np.testing.assert_allclose(batch.log_likelihood[i, n, -1], r.log_likelihood, rtol=1e-12)
+        np.testing.assert_array_equal(batch.state[i, n, -1], r.state)
+
+
 def test_reset_starts_a_new_letter(small_bank, small_data):
     p = small_bank.hsmm
     xa = features(small_data["A"].pos[0], small_data.dt)

@@ -53,7 +53,12 @@ SPEEDUP = 2.0
 
 
 # ------------------------------------------------------------------------- set-up
-def prepare(data: str | None, bank_path: str | None):
+QUICK_CALIBRATION = {"dofs": (3.0, float("inf")), "duration_scales": (1.0, 0.25)}
+"""``--quick``: the calibration's grids cut to two values each (same code path, a third of
+the cost)."""
+
+
+def prepare(data: str | None, bank_path: str | None, quick: bool = False):
     from ..cloud.bank import load_bank
     from ..cloud.train import TrainConfig, train_bank
     from ..data.sources import default_spec, load_dataset
@@ -73,7 +78,8 @@ def prepare(data: str | None, bank_path: str | None):
     else:
         cfg = TrainConfig()
         bank = train_bank(train, cfg)
-        bank = bank.with_calibration(calibrate_temperature(train, cfg))
+        grids = QUICK_CALIBRATION if quick else {}
+        bank = bank.with_calibration(calibrate_temperature(train, cfg, **grids))
     return spec, train, test, bank
 
 
@@ -330,7 +336,8 @@ def main(argv=None) -> int:
                                  description=__doc__.splitlines()[0])
     ap.add_argument("--data", default=None, help="data spec (default: 2dletters if present)")
     ap.add_argument("--bank", default=None, help="a bank trained at 60 Hz (default: train)")
-    ap.add_argument("--quick", action="store_true", help="3 letters, 2 delays, one plant")
+    ap.add_argument("--quick", action="store_true",
+                    help="3 letters, 2 delays, one plant, calibration grids of two values")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--control-hz", type=float, default=250.0)
     ap.add_argument("--plants", default=None, help="integrator,arm (default: both if MuJoCo)")
@@ -339,7 +346,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=None, help="folder for the table and figures")
     args = ap.parse_args(argv)
     t_start = time.perf_counter()
-    spec, train, test, bank = prepare(args.data, args.bank)
+    spec, train, test, bank = prepare(args.data, args.bank, args.quick)
     letters = list(bank.labels[:3]) if args.quick else list(bank.labels)
     delays = (0.0, 1.0) if args.quick else DELAYS
     if args.plants:

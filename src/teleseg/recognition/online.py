@@ -329,20 +329,29 @@ class BatchRecognition(NamedTuple):
     state: np.ndarray  # (..., T, L)
 
 
+BATCH_CHUNK = 26
+"""Sequences :func:`recognize_batch` filters side by side: a chunk's ring (26 x Dmax x L·K
+entries, about 6 MB on 2Dletters) stays in cache; 104 sequences at once run 1.5x slower here."""
+
+
 def recognize_batch(params: hsmm.HSMMParams, x: np.ndarray, prior=None,
                     noise: SensorNoise | None = None,
                     temperature: float = 1.0, dof: float = np.inf) -> BatchRecognition:
     """Run :class:`LetterFilter` over sequences ``x`` (..., T, D); row t is what the online
     filter reports after sample t (the same code path, so the same numbers)."""
     x = np.asarray(x, dtype=float)
-    f = LetterFilter(params, prior, noise, batch_shape=x.shape[:-2], temperature=temperature,
-                     dof=dof)
-    T = x.shape[-2]
-    L = f.n_letters
-    post = np.empty(x.shape[:-2] + (T, L))
+    batch, (T, D) = x.shape[:-2], x.shape[-2:]
+    flat = x.reshape((-1, T, D))
+    L = params.means.shape[0]
+    post = np.empty((len(flat), T, L))
     ll = np.empty_like(post)
-    st = np.empty(x.shape[:-2] + (T, L), dtype=np.intp)
-    for t in range(T):
-        r = f.update(x[..., t, :])
-        post[..., t, :], ll[..., t, :], st[..., t, :] = r.posterior, r.log_likelihood, r.state
-    return BatchRecognition(post, ll, st)
+    st = np.empty((len(flat), T, L), dtype=np.intp)
+    for lo in range(0, len(flat), BATCH_CHUNK):
+        hi = min(lo + BATCH_CHUNK, len(flat))
+        f = LetterFilter(params, prior, noise, batch_shape=(hi - lo,), temperature=temperature,
+                         dof=dof)
+        for t in range(T):
+            r = f.update(flat[lo:hi, t, :])
+            post[lo:hi, t], ll[lo:hi, t], st[lo:hi, t] = r.posterior, r.log_likelihood, r.state
+    shape = batch + (T, L)
+    return BatchRecognition(post.reshape(shape), ll.reshape(shape), st.reshape(shape))
