@@ -95,6 +95,12 @@ def test_quick_2dletters(tmp_path, capsys):
     assert all(t["name"] in ln for t, ln in zip(rec["targets"], verdicts, strict=True))
     _check_layout(rec, rb.QUICK_LETTERS)
     assert rec["meta"]["dataset"].startswith("2Dletters")
+    # the tempo study: every quick tempo x duration scale x fraction, the table printed
+    scales = {1.0, rec["meta"]["duration_scales"]["clean"]}
+    assert {(r["tempo"], r["duration_scale"], r["fraction"]) for r in rec["tempo"]} == {
+        (t, k, f) for t in rb.QUICK_TEMPOS for k in scales for f in rb.TEMPO_FRACTIONS}
+    assert all(0.0 <= r["recognition_error"] <= 1.0 for r in rec["tempo"])
+    assert "| x1 (fitted) |" in text and "tempo x1.25" in text
     rows = list(csv.DictReader(open(tmp_path / "r.csv")))
     assert len(rows) == len(rec["records"])
     assert len(list(csv.DictReader(open(tmp_path / "r_commit.csv")))) == len(rec["commit"])
@@ -130,6 +136,18 @@ def test_bad_arguments(capsys):
         rb.main(["--data", "x", "--train", "a", "--test", "b"])
     assert rb.main(["--data", "/nonexistent/folder"]) == 2
     assert "error" in capsys.readouterr().err
+
+
+def test_retimed_replays_the_same_path_faster_or_slower():
+    t = np.linspace(0.0, 1.0, 200)
+    pos = np.stack([np.cos(3 * t), t ** 2], -1)[None]  # (1, 200, 2)
+    fast = rb.retimed(pos, 1.25)
+    assert fast.shape == (1, 160, 2)
+    np.testing.assert_allclose(fast[0, [0, -1]], pos[0, [0, -1]])  # same start and end
+    tf = np.linspace(0.0, 1.0, 160)
+    np.testing.assert_allclose(fast[0], np.stack([np.cos(3 * tf), tf ** 2], -1), atol=1e-4)
+    assert rb.retimed(pos, 0.8).shape == (1, 250, 2)
+    np.testing.assert_array_equal(rb.retimed(pos, 1.0), pos)
 
 
 def test_commit_points_equal_commit_rule():

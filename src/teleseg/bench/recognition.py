@@ -110,6 +110,7 @@ time. ``--out DIR``: ``recognition_bench.md`` (tables + targets), ``recognition_
      "meta": {...},          # data set, sizes, fractions, seed, timings, checks, settings
      "records": [...],       # one per method x split x condition x fraction
      "commit": [...],        # one per method x split x condition x rule
+     "tempo": [...],         # one per tempo x duration scale x fraction (tempo study)
      "targets": [...]}       # {"name", "passed", "value", "limit", "detail"}
 
 ``records`` keys: ``method``, ``split`` (``heldout``/``insample``), ``condition``
@@ -123,6 +124,17 @@ resamples of the test demonstrations, each with all of its noise draws; seeded b
 ``rule`` (``window``/``threshold``), ``window``, ``threshold`` (null for window rules),
 ``n_sequences``, ``wrong_commit_share``, ``no_commit_share``, ``wrong_among_commits``,
 ``median_commit_pct``, ``mean_commit_pct`` (null without commits).
+``tempo`` keys: ``method``, ``split``, ``condition`` (``teleseg``, ``heldout``, ``clean``),
+``tempo``, ``duration_scale``, ``fraction``, ``prefix_samples``, ``n_sequences``,
+``recognition_error``.
+
+**Tempo study.** The 2Dletters demonstrations are all resampled to 200 samples, so their timing
+is far more alike than a live operator's, and the calibration may sharpen the durations
+(``meta.duration_scales``). The held-out clean demonstrations are replayed at the speeds
+:data:`TEMPOS` (:func:`retimed`: a 1.25x faster letter in 160 samples) and recognized by the
+clean recognizer with its calibrated duration scale and with the fitted durations (scale 1), at
+:data:`TEMPO_FRACTIONS` of each replayed letter: what the sharper timing costs when an operator
+draws faster or slower than the demonstrations.
 
 Targets (PASS/FAIL lines; the exit status is 1 if one fails, except with ``--quick``):
 teleseg's held-out recognition error at every length from 20 % no worse than the better of
@@ -180,6 +192,12 @@ DTW_STRIDE = 2
 QUICK_DTW_STRIDE = 4
 TABLE_FRACTIONS = (0.2, 0.3, 0.5, 0.7, 1.0)
 SYNTH_TABLE_FRACTIONS = (0.3, 0.5, 0.7)
+TEMPOS = (0.8, 0.9, 1.0, 1.1, 1.25)
+"""Speeds at which the tempo study replays the held-out clean demonstrations (1.25: a quarter
+faster, in 200 / 1.25 = 160 samples)."""
+QUICK_TEMPOS = (0.8, 1.25)
+TEMPO_FRACTIONS = (0.3, 0.5, 0.7)
+
 SPLITS = ("heldout", "insample")
 CONDITIONS = ("clean", "noisy")
 METHODS = ("teleseg", "teleseg-noiseaware-on-clean", "hmmlearn", "hmmlearn-noiseaware", "dtw")
@@ -384,6 +402,41 @@ def _teleseg_task(key, lo, hi, noise_aware: bool, synth_n: int) -> Chunk:
                 syn[:, i] = errs
     return Chunk(key, lo, pred, rank, syn, top, ptop,
                  {"synth_failures": failures, "synth_s": t_synth})
+
+
+def retimed(pos: np.ndarray, tempo: float) -> np.ndarray:
+    """Positions (N, T, d) drawn ``tempo`` times as fast, sampled at the same rate:
+    ``round(T / tempo)`` samples, linear interpolation along time."""
+    N, T, d = pos.shape
+    n = max(2, int(round(T / tempo)))
+    src = np.linspace(0.0, T - 1.0, n)
+    i = np.minimum(src.astype(int), T - 2)
+    w = (src - i)[None, :, None]
+    return pos[:, i] * (1.0 - w) + pos[:, i + 1] * w
+
+
+def _tempo_task(tempo: float, duration_scale: float) -> dict:
+    """The clean calibrated recognizer (with ``duration_scale`` in place of the calibrated
+    one) on the held-out demonstrations replayed at ``tempo``."""
+    from ..recognition.online import LetterFilter
+
+    t0 = time.process_time()
+    bank, ts = _G["bank"], _G["tests"]["heldout"]
+    cal = dict(_G["calibrations"]["clean"], duration_scale=duration_scale)
+    x = features(retimed(ts.pos, tempo), bank.dt, bank.kinds)
+    n, T = x.shape[:2]
+    want = {int(t): f for f, t in zip(TEMPO_FRACTIONS, prefix_lengths(TEMPO_FRACTIONS, T),
+                                      strict=True)}
+    f = LetterFilter.from_bank(bank.with_calibration(cal), batch_shape=(n,))
+    out = []
+    for t in range(T):
+        r = f.update(x[:, t])
+        if t + 1 in want:
+            out.append({"method": "teleseg", "split": "heldout", "condition": "clean",
+                        "tempo": tempo, "duration_scale": duration_scale,
+                        "fraction": want[t + 1], "prefix_samples": t + 1, "n_sequences": n,
+                        "recognition_error": float(np.mean(r.top != ts.y))})
+    return {"records": out, "cpu_s": time.process_time() - t0}
 
 
 def _hmmlearn_fit_task(m: int, n_iter: int, tol_per_sample: float, reg: float):
@@ -809,6 +862,10 @@ def run(train: Dataset, tests: dict[str, Dataset], quick: bool, seed: int, jobs:
             for lo, hi in _chunks(n, size):
                 args = (key, lo, hi) if fn is _dtw_task else (key, lo, hi, a, b)
                 futures.append(ex.submit(_timed_task, fn, *args))
+        # the tempo study: the calibrated durations and the fitted ones, if they differ
+        scales = sorted({duration_scales["clean"], 1.0})
+        tempo_futs = [ex.submit(_tempo_task, tempo, k)
+                      for tempo in (QUICK_TEMPOS if quick else TEMPOS) for k in scales]
         hml_params = [f.result() for f in fit_futs]
         timings["hmmlearn_fit_done_s"] = time.perf_counter() - t1
         if have_hmmlearn:
@@ -822,6 +879,7 @@ def run(train: Dataset, tests: dict[str, Dataset], quick: bool, seed: int, jobs:
                                                      (name, split, cond), lo, hi, hml_params,
                                                      na))
         chunks = [f.result() for f in futures]
+        tempo_out = [f.result() for f in tempo_futs]
         dtw_diff = dtw_check()
     finally:
         ex.shutdown(wait=True)
@@ -854,6 +912,8 @@ def run(train: Dataset, tests: dict[str, Dataset], quick: bool, seed: int, jobs:
                 records += length_records(method, split, cond, res, y, fractions, tl, L,
                                           groups=ts[split].demos(cond), seed=seed)
                 commits += commit_records(method, split, cond, res["top"], res["ptop"], y)
+    cpu["teleseg-tempo"] = sum(o["cpu_s"] for o in tempo_out)
+    tempo_records = [r for o in tempo_out for r in o["records"]]
     timings["total_s"] = time.perf_counter() - t0
     meta = {
         "dataset": train.name, "labels": labels, "n_letters": L, "n_samples": int(T),
@@ -874,7 +934,7 @@ def run(train: Dataset, tests: dict[str, Dataset], quick: bool, seed: int, jobs:
     }
     groups = {(s, c): ts[s].demos(c) for s in SPLITS for c in CONDITIONS}
     return {"schema": SCHEMA, "meta": meta, "records": records, "commit": commits,
-            "_raw": raw, "_groups": groups}
+            "tempo": tempo_records, "_raw": raw, "_groups": groups}
 
 
 # --------------------------------------------------------------------------------------------
@@ -1006,6 +1066,27 @@ def _first_below(series, thr):
     return "never"
 
 
+def tempo_lines(res: dict) -> list[str]:
+    """The tempo study's table: error against replay speed, per duration scale."""
+    recs = res.get("tempo") or []
+    if not recs:
+        return []
+    tempos = sorted({r["tempo"] for r in recs})
+    lines = ["", "Tempo study (teleseg, held-out clean demonstrations replayed faster or "
+             "slower; recognition error at 30 / 50 / 70 % of the letter):", "",
+             "| duration spreads | " + " | ".join(f"tempo x{t:g}" for t in tempos) + " |",
+             "|---|" + "---:|" * len(tempos)]
+    for k in sorted({r["duration_scale"] for r in recs}, reverse=True):
+        cells = []
+        for t in tempos:
+            es = [r["recognition_error"] for r in recs
+                  if r["tempo"] == t and r["duration_scale"] == k]
+            cells.append(" / ".join(f"{e:.3f}" for e in es))
+        tag = "fitted" if k == 1.0 else "calibrated"
+        lines.append(f"| x{k:g} ({tag}) | " + " | ".join(cells) + " |")
+    return lines
+
+
 def report_lines(res: dict) -> list[str]:
     meta, recs = res["meta"], res["records"]
     fr = meta["fractions"]
@@ -1067,6 +1148,7 @@ def report_lines(res: dict) -> list[str]:
     for r in res["commit"]:
         if (r["method"], r["split"], r["condition"]) == ("teleseg", "heldout", "noisy"):
             lines.append("| " + crow(r).split(" | ", 3)[3])
+    lines += tempo_lines(res)
     ch = meta["checks"]
     lines += ["", f"checks: hmmlearn forward lattice vs score max |diff| "
               f"{_fmt(ch['hmmlearn_prefix_vs_score_max_abs'], '.2e')} nats; DTW vs dtw-python "
