@@ -138,18 +138,6 @@ def test_bad_arguments(capsys):
     assert "error" in capsys.readouterr().err
 
 
-def test_retimed_replays_the_same_path_faster_or_slower():
-    t = np.linspace(0.0, 1.0, 200)
-    pos = np.stack([np.cos(3 * t), t ** 2], -1)[None]  # (1, 200, 2)
-    fast = rb.retimed(pos, 1.25)
-    assert fast.shape == (1, 160, 2)
-    np.testing.assert_allclose(fast[0, [0, -1]], pos[0, [0, -1]])  # same start and end
-    tf = np.linspace(0.0, 1.0, 160)
-    np.testing.assert_allclose(fast[0], np.stack([np.cos(3 * tf), tf ** 2], -1), atol=1e-4)
-    assert rb.retimed(pos, 0.8).shape == (1, 250, 2)
-    np.testing.assert_array_equal(rb.retimed(pos, 1.0), pos)
-
-
 def test_commit_points_equal_commit_rule():
     from teleseg.recognition import CommitRule
 

@@ -118,6 +118,18 @@ def test_calibration_picks_from_its_grids_by_held_out_nll(small_data):
     assert cal["nll"][f"{cal['temperature']:.4g}"] == min(cal["nll"].values())
     bank = train_bank(small_data, cfg).with_calibration(cal)
     assert Bank.from_bytes(bank.to_bytes()).duration_scale == cal["duration_scale"]
+    assert cal["tempos"] == [1.0]
+    # the NLL is the mean over the tempos: the same tempo twice changes nothing
+    one = calibrate_temperature(small_data, cfg, dofs=(3.0,), duration_scales=(1.0,))
+    twice = calibrate_temperature(small_data, cfg, dofs=(3.0,), duration_scales=(1.0,),
+                                  tempos=(1.0, 1.0))
+    np.testing.assert_allclose(list(twice["nll"].values()), list(one["nll"].values()),
+                               rtol=1e-12)
+    spread = calibrate_temperature(small_data, cfg, dofs=(3.0,), duration_scales=(1.0,),
+                                   tempos=(0.8, 1.25))
+    assert spread["tempos"] == [0.8, 1.25] and spread["nll"] != one["nll"]
+    with pytest.raises(ValueError, match="tempos must be positive"):
+        calibrate_temperature(small_data, cfg, tempos=(0.0,))
     with pytest.raises(ValueError, match="degrees of freedom"):
         calibrate_temperature(small_data, cfg, dofs=(0.0,))
     with pytest.raises(ValueError, match="include 1"):

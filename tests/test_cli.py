@@ -12,13 +12,20 @@ from .conftest import letters_root
 def test_train_then_inspect(tmp_path, capsys):
     out = tmp_path / "g.tsb"
     assert main(["train", "--data", "generated:3", "--n-train", "4", "--n-states", "5",
-                 "--max-iter", "5", "--out", str(out)]) == 0
+                 "--max-iter", "5", "--calibration-tempos", "1.1", "--out", str(out)]) == 0
     text = capsys.readouterr().out
     assert "| A | 4 |" in text and "sha256" in text
     assert main(["inspect", str(out)]) == 0
     table = capsys.readouterr().out
     assert table.count("\n| ") == 26 + 1  # header row + one per letter
     assert "5 states" in table
+    assert "duration spreads x" in table and "for speeds 1.1" in table
+    for bad in ("fast", "1,-2"):
+        with pytest.raises(SystemExit) as exc:
+            main(["train", "--data", "generated:3", "--calibration-tempos", bad, "--out",
+                  str(out)])
+        assert exc.value.code == 2
+        assert "speeds" in capsys.readouterr().err
 
 
 def test_bad_data_and_bad_bank_exit_2_with_a_message(tmp_path, capsys):

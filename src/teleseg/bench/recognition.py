@@ -131,7 +131,8 @@ resamples of the test demonstrations, each with all of its noise draws; seeded b
 **Tempo study.** The 2Dletters demonstrations are all resampled to 200 samples, so their timing
 is far more alike than a live operator's, and the calibration may sharpen the durations
 (``meta.duration_scales``). The held-out clean demonstrations are replayed at the speeds
-:data:`TEMPOS` (:func:`retimed`: a 1.25x faster letter in 160 samples) and recognized by the
+:data:`TEMPOS` (:func:`teleseg.data.features.retimed`: a 1.25x faster letter in 160
+samples) and recognized by the
 clean recognizer with its calibrated duration scale and with the fitted durations (scale 1), at
 :data:`TEMPO_FRACTIONS` of each replayed letter: what the sharper timing costs when an operator
 draws faster or slower than the demonstrations.
@@ -172,7 +173,7 @@ from pathlib import Path
 import numpy as np
 
 from ..data.dataset import DataError, Dataset
-from ..data.features import features
+from ..data.features import features, retimed
 from .baselines import hmmlearn_models
 
 SCHEMA = "teleseg.recognition_bench/1"
@@ -402,17 +403,6 @@ def _teleseg_task(key, lo, hi, noise_aware: bool, synth_n: int) -> Chunk:
                 syn[:, i] = errs
     return Chunk(key, lo, pred, rank, syn, top, ptop,
                  {"synth_failures": failures, "synth_s": t_synth})
-
-
-def retimed(pos: np.ndarray, tempo: float) -> np.ndarray:
-    """Positions (N, T, d) drawn ``tempo`` times as fast, sampled at the same rate:
-    ``round(T / tempo)`` samples, linear interpolation along time."""
-    N, T, d = pos.shape
-    n = max(2, int(round(T / tempo)))
-    src = np.linspace(0.0, T - 1.0, n)
-    i = np.minimum(src.astype(int), T - 2)
-    w = (src - i)[None, :, None]
-    return pos[:, i] * (1.0 - w) + pos[:, i + 1] * w
 
 
 def _tempo_task(tempo: float, duration_scale: float) -> dict:

@@ -24,6 +24,16 @@ def _train_config(args):
                        kinds=tuple(args.features.split(",")))
 
 
+def _tempos(text: str) -> tuple[float, ...]:
+    try:
+        out = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a list of speeds: {text!r}") from None
+    if not all(0 < v < float("inf") for v in out):
+        raise argparse.ArgumentTypeError(f"speeds must be positive numbers: {text!r}")
+    return out
+
+
 def _add_train_options(p):
     p.add_argument("--n-states", type=int, default=10, help="HSMM states per letter (10)")
     p.add_argument("--max-iter", type=int, default=50, help="EM iteration cap (50)")
@@ -37,6 +47,9 @@ def _add_train_options(p):
                    help="time step in s (default: the data's; the paper's timing is 1/60)")
     p.add_argument("--no-calibrate", action="store_true",
                    help="skip the cross-validated calibration of the recognizer's confidence")
+    p.add_argument("--calibration-tempos", type=_tempos, default=(1.0,), metavar="S,S,..",
+                   help="calibrate for operators drawing at these speeds relative to the "
+                        "demonstrations, e.g. 0.9,1,1.1 (default 1: their own speed)")
 
 
 def _load_training_data(spec: str, n_train: int | None, dt: float | None):
@@ -93,7 +106,7 @@ def cmd_train(args) -> int:
     bar.close()
     bank.data["spec"] = args.data
     if not args.no_calibrate:
-        bank = _calibrated(bank, ds, config)
+        bank = _calibrated(bank, ds, config, args.calibration_tempos)
     digest = save_bank(bank, args.out)
     print(bank_summary(bank))
     print(f"\nwrote {args.out} (sha256 {digest})")
@@ -104,18 +117,20 @@ def _recognizer(bank) -> str:
     """The recognizer's calibrated settings, in words."""
     dof = bank.dof
     emissions = "Gaussian" if dof == float("inf") else f"Student-t, {dof:g} dof"
+    tempos = bank.calibration.get("tempos") or [1.0]
+    speeds = "" if tempos == [1.0] else ", for speeds " + ",".join(f"{v:g}" for v in tempos)
     return (f"temperature {bank.temperature:.3g}, emissions {emissions}, duration spreads "
-            f"x{bank.duration_scale:g}")
+            f"x{bank.duration_scale:g}{speeds}")
 
 
-def _calibrated(bank, ds, config):
+def _calibrated(bank, ds, config, tempos=(1.0,)):
     import time
 
     from ..recognition.calibrate import calibrate_temperature
 
     t0 = time.perf_counter()
     try:
-        cal = calibrate_temperature(ds, config)
+        cal = calibrate_temperature(ds, config, tempos=tempos)
     except ValueError as exc:
         print(f"calibration skipped: {exc}", file=sys.stderr)
         return bank

@@ -53,3 +53,19 @@ def feature_names(kinds: Sequence[str], n_dims: int = 2) -> list[str]:
     axes = "xyz"[:n_dims] if n_dims <= 3 else [f"q{i}" for i in range(n_dims)]
     prefix = {"pos": "", "vel": "v", "acc": "a"}
     return [prefix[k] + a for k in kinds for a in axes]
+
+
+def retimed(pos: np.ndarray, tempo: float) -> np.ndarray:
+    """Positions (..., T, d) drawn ``tempo`` times as fast and sampled at the same rate:
+    ``round(T / tempo)`` samples (at least 2), linear interpolation along time."""
+    pos = np.asarray(pos, dtype=float)
+    if not (np.isfinite(tempo) and tempo > 0):
+        raise ValueError(f"tempo must be a positive number, got {tempo}")
+    T = pos.shape[-2]
+    if T < 2:
+        raise ValueError("need at least 2 samples to retime")
+    n = max(2, int(round(T / tempo)))
+    src = np.linspace(0.0, T - 1.0, n)
+    i = np.minimum(src.astype(int), T - 2)
+    w = (src - i)[:, None]
+    return pos[..., i, :] * (1.0 - w) + pos[..., i + 1, :] * w

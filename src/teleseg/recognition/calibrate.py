@@ -28,7 +28,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..data.dataset import Dataset
-from ..data.features import features
+from ..data.features import features, retimed
 from .online import SensorNoise, recognize_batch
 
 TEMPERATURES = tuple(float(t) for t in np.geomspace(1.0, 1000.0, 31))
@@ -48,7 +48,8 @@ def _nll(loglik: np.ndarray, y: np.ndarray, tau: float) -> float:
 def calibrate_temperature(dataset: Dataset, config, folds: int = 2,
                           noise: SensorNoise | None = None, start: float = 0.1,
                           temperatures=TEMPERATURES, rng_seed: int = 0,
-                          dofs=DOFS, duration_scales=DURATION_SCALES) -> dict:
+                          dofs=DOFS, duration_scales=DURATION_SCALES,
+                          tempos=(1.0,)) -> dict:
     """Cross-validated temperature, emission degrees of freedom and duration scale for banks
     trained with ``config`` on ``dataset``.
 
@@ -61,13 +62,19 @@ def calibrate_temperature(dataset: Dataset, config, folds: int = 2,
     noise : SensorNoise to add to the held-out features (and to the filter), optional
     dofs : degrees of freedom to try (``inf``: Gaussian emissions)
     duration_scales : factors on the duration spreads to try, with the chosen ``dof``
+    tempos : the held-out demonstrations are recognized replayed at each of these speeds
+        (:func:`teleseg.data.features.retimed`; 1.1: a tenth faster) and the NLL is the mean
+        over them. The default, their own speed only, calibrates for operators who draw like
+        the demonstrations; a spread of speeds calibrates for operators who draw faster or
+        slower, which keeps the durations looser (see the tempo study of
+        :mod:`teleseg.bench.recognition`).
 
     Returns
     -------
     dict, JSON-ready: ``temperature``, ``dof`` (``None`` for the Gaussian), ``duration_scale``,
     ``nll`` (per tried temperature, at the chosen pair), ``nll_by_dof`` (the best over
     temperatures, per tried ``dof``, fitted durations), ``nll_by_duration_scale`` (the same per
-    tried scale, chosen ``dof``), ``folds``, ``noise``
+    tried scale, chosen ``dof``), ``folds``, ``noise``, ``tempos``
     """
     from ..cloud.train import train_bank
 
@@ -75,6 +82,9 @@ def calibrate_temperature(dataset: Dataset, config, folds: int = 2,
     dofs = tuple(float(v) for v in dofs)
     if not dofs or not all(v > 0 for v in dofs):
         raise ValueError(f"degrees of freedom must be positive (or inf), got {dofs}")
+    tempos = tuple(float(s) for s in tempos)
+    if not tempos or not all(0 < s < np.inf for s in tempos):
+        raise ValueError(f"tempos must be positive numbers, got {tempos}")
     duration_scales = tuple(float(k) for k in duration_scales)
     if 1.0 not in duration_scales or not all(0 < k < np.inf for k in duration_scales):
         raise ValueError(f"duration scales must be positive numbers and include 1 (the fitted "
@@ -93,22 +103,28 @@ def calibrate_temperature(dataset: Dataset, config, folds: int = 2,
             train[L] = dataset[L].subset(idx[idx % folds != f])
             test[L] = dataset[L].subset(idx[idx % folds == f])
         bank = train_bank(Dataset(dataset.name + f"/cv{f}", train), config)
-        x = np.concatenate([features(test[L].pos, dataset.dt, bank.kinds) for L in bank.labels])
+        pos = np.concatenate([test[L].pos for L in bank.labels])
+        xs = []
+        for s in tempos:
+            x = features(pos if s == 1.0 else retimed(pos, s), dataset.dt, bank.kinds)
+            if noise is not None:
+                x = x + rng.uniform(-1, 1, x.shape) * noise.half_widths
+            xs.append(x)
         y = np.concatenate([np.full(test[L].n_demos, i) for i, L in enumerate(bank.labels)])
-        if noise is not None:
-            x = x + rng.uniform(-1, 1, x.shape) * noise.half_widths
-        folds_data.append((bank, x, y))
+        folds_data.append((bank, xs, y))
     y = np.concatenate([fd[2] for fd in folds_data])
 
     def held_out_nll(dof: float, scale: float) -> dict:
-        """NLL per temperature, recognizing every fold's held-out demonstrations."""
-        ll = []
-        for bank, x, _ in folds_data:
-            cal = bank.with_calibration({"duration_scale": scale})
-            r = recognize_batch(cal.recognition_hsmm(), x, noise=noise, dof=dof)
-            ll.append(r.log_likelihood[:, int(start * x.shape[1]):])
-        ll = np.concatenate(ll)
-        return {tau: _nll(ll, y, tau) for tau in temperatures}
+        """NLL per temperature, recognizing every fold's held-out demonstrations (the mean
+        over the tempos)."""
+        ll = [[] for _ in tempos]
+        for bank, xs, _ in folds_data:
+            params = bank.with_calibration({"duration_scale": scale}).recognition_hsmm()
+            for j, x in enumerate(xs):
+                r = recognize_batch(params, x, noise=noise, dof=dof)
+                ll[j].append(r.log_likelihood[:, int(start * x.shape[1]):])
+        ll = [np.concatenate(a) for a in ll]
+        return {tau: float(np.mean([_nll(a, y, tau) for a in ll])) for tau in temperatures}
 
     by_dof = {v: held_out_nll(v, 1.0) for v in dofs}
     dof = min(by_dof, key=lambda v: min(by_dof[v].values()))
@@ -121,4 +137,5 @@ def calibrate_temperature(dataset: Dataset, config, folds: int = 2,
             "nll": {f"{k:.4g}": v for k, v in nll.items()},
             "nll_by_dof": {f"{k:.4g}": min(n.values()) for k, n in by_dof.items()},
             "nll_by_duration_scale": {f"{k:.4g}": min(n.values()) for k, n in by_scale.items()},
-            "folds": folds, "noise": None if noise is None else noise.variances.tolist()}
+            "folds": folds, "noise": None if noise is None else noise.variances.tolist(),
+            "tempos": list(tempos)}
