@@ -9,7 +9,7 @@ from teleseg.cli.main import main
 
 KEYS = ("online_update_us_median", "online_update_us_p99", "hmmlearn_rescore_us_median",
         "synthesis_ms_median", "train_bank_s", "rescore_ratio", "oracle_step_us_median",
-        "online_update_gaussian_us_median")
+        "online_update_noisy_us_median")
 
 
 def test_quick_speed_bench_writes_its_record(tmp_path, capsys):
@@ -19,6 +19,7 @@ def test_quick_speed_bench_writes_its_record(tmp_path, capsys):
     for k in KEYS:
         assert rec[k] > 0, k
     assert rec["n_letters"] == 26
+    assert rec["calibration"]["noisy"]["dof"] is None  # --quick: the fixed settings
     text = capsys.readouterr().out
     verdicts = [ln for ln in text.splitlines() if ln.startswith(("PASS: ", "FAIL: "))]
     assert len(verdicts) == len(TARGETS)  # one verdict per target, each naming it

@@ -765,19 +765,10 @@ def run(train: Dataset, tests: dict[str, Dataset], quick: bool, seed: int, jobs:
     timings["train_bank_s"] = time.perf_counter() - t0
     # the recognizer's confidence, calibrated on the training demonstrations alone (2-fold
     # cross-validation), once for each sensor the Remote may have
-    from ..recognition.calibrate import TEMPERATURES, calibrate_temperature
+    from ..recognition.calibrate import calibrate_sensors
     t0 = time.perf_counter()
     sensor = paper_sensor(bank.kinds, bank.n_dims)
-    # the two sensors' calibrations are independent: one process each
-    cal_ex = (ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("fork"))
-              if jobs > 1 else _Inline())
-    try:
-        futs = {"clean": cal_ex.submit(calibrate_temperature, train, cfg),
-                "noisy": cal_ex.submit(calibrate_temperature, train, cfg, 2, sensor, 0.1,
-                                       TEMPERATURES, seed)}
-        calibrations = {k: f.result() for k, f in futs.items()}
-    finally:
-        cal_ex.shutdown()
+    calibrations = calibrate_sensors(train, cfg, sensor, jobs, seed)
     temperatures = {k: c["temperature"] for k, c in calibrations.items()}
     dofs = {k: c["dof"] for k, c in calibrations.items()}
     duration_scales = {k: c["duration_scale"] for k, c in calibrations.items()}

@@ -6,12 +6,16 @@ Measured in one process, BLAS pinned to one thread:
 key                            meaning
 =============================  ===========================================================
 ``online_update_us_median``    one :class:`~teleseg.recognition.LetterFilter` update of all
-                               letters (µs), median over every sample of the test letters,
-                               with Student-t emissions (``dof`` 3, the clean sensor's
-                               calibrated choice on 2Dletters; the costlier of the two)
+                               letters (µs), median over every sample of the test letters:
+                               the clean sensor's recognizer as the Cloud calibrated it
+                               (:func:`teleseg.recognition.calibrate.calibrate_sensors`;
+                               on 2Dletters Student-t emissions, durations x1/8)
 ``online_update_us_p99``       its 99th percentile (µs)
-``online_update_gaussian_us_`` the same with Gaussian emissions (``dof = inf``, the noisy
-``median``                     sensor's choice)
+``online_update_noisy_us_``    the same for the paper's noisy sensor: its calibrated
+``median``                     recognizer (on 2Dletters Gaussian emissions, durations x1/2),
+                               with the sensor's noise model, on noisy samples
+``calibration``                the two calibrations measured (``--quick``: none, Student-t
+                               3 dof for the clean sensor and Gaussian for the noisy one)
 ``hmmlearn_rescore_us_median`` re-scoring the prefix at 50 % length with hmmlearn: one
                                ``GaussianHMM.score`` per letter, same parameters (µs, median)
 ``rescore_ratio``              ``hmmlearn_rescore_us_median / online_update_us_median``
@@ -51,12 +55,14 @@ def _timed(fn, n: int) -> np.ndarray:
 
 
 def measure(dataset, n_train: int = 8, repeats: int = 3, n_test_letters: int | None = None,
-            synth_repeats: int = 200) -> dict:
+            synth_repeats: int = 200, calibrate: bool = True) -> dict:
     from ..cloud.train import TrainConfig, train_bank
     from ..data.features import features
     from ..models import hsmm
     from ..recognition import LetterFilter
+    from ..recognition.calibrate import calibrate_sensors
     from ..synthesis.reference import synthesize
+    from .recognition import paper_sensor
 
     train, test = dataset.split(n_train)
     times, bank = [], None
@@ -67,12 +73,22 @@ def measure(dataset, n_train: int = 8, repeats: int = 3, n_test_letters: int | N
     p = bank.hsmm
     labels = bank.labels[:n_test_letters] if n_test_letters else bank.labels
 
-    # the Remote: one update of all letters, over every sample of one test demo per letter
-    def updates(dof):
-        f = LetterFilter(p, dof=dof)
+    # the Remote: one update of all letters, over every sample of one test demo per letter,
+    # with each sensor's recognizer as the Cloud calibrated it
+    sensor = paper_sensor(bank.kinds, bank.n_dims)
+    if calibrate:
+        cals = calibrate_sensors(train, TrainConfig(), sensor)
+    else:
+        cals = {"clean": {"dof": 3.0}, "noisy": {"dof": None}}
+    rng = np.random.default_rng(0)
+
+    def updates(cal, noise):
+        f = LetterFilter.from_bank(bank.with_calibration(cal), noise)
         out = []
         for lab in labels:
             x = features(test[lab].pos[0], test.dt, bank.kinds)
+            if noise is not None:
+                x = x + rng.uniform(-1.0, 1.0, x.shape) * noise.half_widths
             f.reset()
             for t in range(len(x)):
                 t0 = time.perf_counter()
@@ -80,8 +96,8 @@ def measure(dataset, n_train: int = 8, repeats: int = 3, n_test_letters: int | N
                 out.append(time.perf_counter() - t0)
         return np.array(out)
 
-    upd_gauss = updates(np.inf)
-    upd = updates(3.0)
+    upd_noisy = updates(cals["noisy"], sensor)
+    upd = updates(cals["clean"], None)
     # the same step with the pure oracle, for scale
     x = features(test[labels[0]].pos[0], test.dt, bank.kinds)
     st = hsmm.online_init(p)
@@ -116,7 +132,7 @@ def measure(dataset, n_train: int = 8, repeats: int = 3, n_test_letters: int | N
     return {
         "online_update_us_median": med,
         "online_update_us_p99": float(np.percentile(upd, 99) * 1e6),
-        "online_update_gaussian_us_median": float(np.median(upd_gauss) * 1e6),
+        "online_update_noisy_us_median": float(np.median(upd_noisy) * 1e6),
         "hmmlearn_rescore_us_median": float(np.median(rescore) * 1e6),
         "rescore_ratio": float(np.median(rescore) * 1e6 / med),
         "oracle_step_us_median": float(np.median(oracle) * 1e6),
@@ -126,18 +142,26 @@ def measure(dataset, n_train: int = 8, repeats: int = 3, n_test_letters: int | N
         "n_states": bank.n_states,
         "max_duration": bank.durations.max_duration,
         "data": dataset.name,
+        "calibration": {k: {"dof": c.get("dof"), "duration_scale": c.get("duration_scale", 1.0),
+                            "temperature": c.get("temperature", 1.0)} for k, c in cals.items()},
     }
 
 
 TARGETS = (
     ("online_update_us_median", "<=", 100.0, "online update median <= 100 us"),
-    ("online_update_gaussian_us_median", "<=", 100.0,
-     "online update median <= 100 us, Gaussian emissions (the noisy sensor's)"),
+    ("online_update_noisy_us_median", "<=", 100.0,
+     "online update median <= 100 us, the noisy sensor's recognizer"),
     ("online_update_us_p99", "<=", 500.0, "online update p99 <= 500 us"),
     ("rescore_ratio", ">=", 50.0, "online update >= 50x faster than hmmlearn re-scoring"),
     ("synthesis_ms_median", "<=", 2.0, "200-step synthesis <= 2 ms"),
     ("train_bank_s", "<=", 5.0, "whole bank <= 5 s"),
 )
+
+
+def _desc(r: dict, sensor: str) -> str:
+    c = r["calibration"][sensor]
+    em = "Gaussian" if c["dof"] is None else f"Student-t {c['dof']:g} dof"
+    return f"{em}, durations x{c['duration_scale']:g}"
 
 
 def report(r: dict) -> str:
@@ -147,12 +171,12 @@ def report(r: dict) -> str:
         "",
         "| what | median | p99 | baseline (same run) | ratio |",
         "|---|---:|---:|---:|---:|",
-        f"| Remote: online update, all letters (Student-t) | "
+        f"| Remote: online update, all letters, clean sensor ({_desc(r, 'clean')}) | "
         f"{r['online_update_us_median']:.1f} us | "
         f"{r['online_update_us_p99']:.1f} us | hmmlearn re-score 50 %: "
         f"{r['hmmlearn_rescore_us_median']:.0f} us | {r['rescore_ratio']:.0f}x faster |",
-        f"| Remote: the same, Gaussian emissions | {r['online_update_gaussian_us_median']:.1f} us"
-        f" | | | |",
+        f"| Remote: the same, noisy sensor ({_desc(r, 'noisy')}) | "
+        f"{r['online_update_noisy_us_median']:.1f} us | | | |",
         f"| Remote: pure oracle step (hsmm.online_step) | {r['oracle_step_us_median']:.1f} us | "
         f"| | filter {r['oracle_step_us_median'] / r['online_update_us_median']:.1f}x faster |",
         f"| Edge: 200-step synthesis (prediction + LQT) | {r['synthesis_ms_median']:.2f} ms | "
@@ -171,13 +195,14 @@ def main(argv=None) -> int:
 
     ap = argparse.ArgumentParser(prog="teleseg bench speed", description=__doc__.splitlines()[0])
     ap.add_argument("--data", default=None, help="data spec (default: 2dletters if present)")
-    ap.add_argument("--quick", action="store_true", help="fewer repeats and letters (CI)")
+    ap.add_argument("--quick", action="store_true",
+                    help="fewer repeats and letters, no calibration (CI)")
     ap.add_argument("--json", default=None, help="write the numbers as one JSON record")
     args = ap.parse_args(argv)
     spec = args.data or default_spec()
     ds = load_dataset(spec)
     if args.quick:
-        r = measure(ds, repeats=1, n_test_letters=3, synth_repeats=20)
+        r = measure(ds, repeats=1, n_test_letters=3, synth_repeats=20, calibrate=False)
     else:
         r = measure(ds)
     print(report(r))

@@ -139,3 +139,20 @@ def calibrate_temperature(dataset: Dataset, config, folds: int = 2,
             "nll_by_duration_scale": {f"{k:.4g}": min(n.values()) for k, n in by_scale.items()},
             "folds": folds, "noise": None if noise is None else noise.variances.tolist(),
             "tempos": list(tempos)}
+
+
+def calibrate_sensors(dataset: Dataset, config, sensor: SensorNoise, jobs: int = 2,
+                      seed: int = 0, **grids) -> dict:
+    """:func:`calibrate_temperature` for a clean sensor and for ``sensor``, in two processes
+    when ``jobs`` > 1 (they are independent). Returns ``{"clean": ..., "noisy": ...}``; the
+    noisy one draws its held-out noise with ``seed``."""
+    args = {"clean": dict(grids), "noisy": dict(grids, noise=sensor, rng_seed=seed)}
+    if jobs <= 1:
+        return {k: calibrate_temperature(dataset, config, **kw) for k, kw in args.items()}
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("fork")) as ex:
+        futs = {k: ex.submit(calibrate_temperature, dataset, config, **kw)
+                for k, kw in args.items()}
+        return {k: f.result() for k, f in futs.items()}

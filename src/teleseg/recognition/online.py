@@ -193,7 +193,6 @@ class LetterFilter:
         # i = (head + r - 1) % Dmax, divided by the state's scale; the states are the
         # contiguous axis, so that a step's work runs along rows of L*K entries
         self._ring = np.zeros((self._n_seq, self._dmax, self._lk))
-        self._dirty = np.zeros(self._n_seq * self._lk, dtype=bool)  # column may be nonzero
         self._head = 0
         self._scale = np.ones(shape)
         self._mass = np.zeros(shape)
@@ -267,9 +266,9 @@ class LetterFilter:
         np.multiply(coef.reshape(self._n_seq, 1, self._lk), self._pmf2[D - h:2 * D - h],
                     out=tmp)
         ring += tmp
-        self._dirty |= coef.reshape(-1) > 0.0
         # predicted p(z_t = k | ξ_1..t-1); the sums over remaining durations as one product
-        mass = (self._ones_dmax @ ring).reshape(shape) * self._scale
+        colsum = (self._ones_dmax @ ring).reshape(shape)
+        mass = colsum * self._scale
         # emission: per-state factors, shifted so that the largest used one is finite
         lp = np.log(mass) + ll
         m = lp.max(-1, keepdims=True)
@@ -297,18 +296,18 @@ class LetterFilter:
         # keep scales where neither the next division (entries up to 1/scale) nor the next
         # growth can overflow; stored entries are true probabilities (<= 1) / scale, so
         # folding a scale into them cannot overflow either
-        # a state whose predicted mass underflowed to zero may still hold subnormal entries:
-        # they are cleared with the folds (see FLUSH)
-        zombie = self._dirty & ~alive.reshape(-1)
+        # a state whose predicted mass underflowed to zero while it still holds entries may
+        # hold subnormal ones: they are cleared with the folds (see FLUSH); a state whose
+        # entries are all zero (its segments all ended) has nothing to clear
+        zombie = (colsum > 0.0) & ~alive
         if s.min() < SCALE_MIN or s.max() > SCALE_MAX or zombie.any():
             sf = s.reshape(-1)
-            bad = np.flatnonzero((sf < SCALE_MIN) | (sf > SCALE_MAX) | zombie)
+            bad = np.flatnonzero((sf < SCALE_MIN) | (sf > SCALE_MAX) | zombie.reshape(-1))
             n, j = np.divmod(bad, self._lk)
             col = ring[n, :, j] * sf[bad, None]  # true probabilities now, <= 1
             col[col < FLUSH] = 0.0
             ring[n, :, j] = col
             sf[bad] = 1.0
-            self._dirty[bad] = col.any(-1)
 
     def result(self) -> RecognitionStep:
         lp = self.loglik / self.temperature + self._log_prior
