@@ -130,10 +130,17 @@ def test_calibration_round_trips_and_bad_calibration_is_refused(small_bank):
                                                           "dof": None}).to_bytes())
     assert gauss.dof == float("inf")
     assert small_bank.dof == float("inf") and small_bank.temperature == 1.0  # not calibrated
-    for key, bad in (("dof", -1.0), ("dof", "3"), ("temperature", 0.0),
-                     ("duration_scale", 0.0), ("duration_scale", float("nan"))):
+    for key, bad in (("dof", -1.0), ("dof", "3"), ("temperature", 0.0), ("temperature", None),
+                     ("duration_scale", 0.0), ("duration_scale", float("nan")),
+                     ("duration_scale", None), ("duration_scale", True)):
         def edit(a, m, key=key, bad=bad):
             m["calibration"] = {"temperature": 10.0, "dof": 3.0, key: bad}
 
         with pytest.raises(BankError, match=f"calibration {key} must be a positive number"):
+            Bank.from_bytes(_repacked(small_bank, edit))
+    for bad in ([], [0.0], "1", [1.0, "fast"]):
+        def edit(a, m, bad=bad):
+            m["calibration"] = {"temperature": 10.0, "tempos": bad}
+
+        with pytest.raises(BankError, match="calibration tempos must be a list"):
             Bank.from_bytes(_repacked(small_bank, edit))

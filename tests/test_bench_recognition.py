@@ -127,6 +127,9 @@ def test_quick_folder(tmp_path):
     assert rec["meta"]["seed"] == 3
     noisy = [r for r in rec["records"] if r["condition"] == "noisy" and r["method"] == "teleseg"]
     assert {r["n_sequences"] for r in noisy} == {6 * rb.N_DRAWS, 12 * rb.N_DRAWS}
+    # the tempo study on the user's own data, too (--jobs 1: inline)
+    assert {r["tempo"] for r in rec["tempo"]} == set(rb.QUICK_TEMPOS)
+    assert all(r["n_sequences"] == 6 for r in rec["tempo"])
 
 
 def test_bad_arguments(capsys):

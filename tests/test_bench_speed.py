@@ -25,3 +25,17 @@ def test_quick_speed_bench_writes_its_record(tmp_path, capsys):
     assert len(verdicts) == len(TARGETS)  # one verdict per target, each naming it
     for (_, _, _, what), line in zip(TARGETS, verdicts, strict=True):
         assert what in line
+
+
+def test_speed_bench_measures_the_calibrated_recognizers():
+    """Without --quick the bench calibrates both sensors and times what it calibrated."""
+    from teleseg.bench.speed import measure
+    from teleseg.data.generator import generate_dataset
+    from teleseg.recognition.calibrate import DURATION_SCALES
+
+    ds = generate_dataset(letters="ABC", n_demos=10, n_samples=120, seed=2)
+    rec = measure(ds, repeats=1, n_test_letters=1, synth_repeats=2)
+    for sensor in ("clean", "noisy"):
+        cal = rec["calibration"][sensor]
+        assert cal["duration_scale"] in DURATION_SCALES and cal["temperature"] > 0
+    assert rec["online_update_us_median"] > 0 and rec["online_update_noisy_us_median"] > 0

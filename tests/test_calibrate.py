@@ -15,7 +15,11 @@ from teleseg.data.features import features
 from teleseg.models import hsmm
 from teleseg.models.gaussian import log_mvn, log_student_t
 from teleseg.recognition import LetterFilter, SensorNoise, recognize_batch
-from teleseg.recognition.calibrate import TEMPERATURES, calibrate_temperature
+from teleseg.recognition.calibrate import (
+    TEMPERATURES,
+    calibrate_sensors,
+    calibrate_temperature,
+)
 
 from .conftest import random_spd
 
@@ -128,8 +132,9 @@ def test_calibration_picks_from_its_grids_by_held_out_nll(small_data):
     spread = calibrate_temperature(small_data, cfg, dofs=(3.0,), duration_scales=(1.0,),
                                    tempos=(0.8, 1.25))
     assert spread["tempos"] == [0.8, 1.25] and spread["nll"] != one["nll"]
-    with pytest.raises(ValueError, match="tempos must be positive"):
-        calibrate_temperature(small_data, cfg, tempos=(0.0,))
+    for bad in ((0.0,), (1.0, 10.0), ()):
+        with pytest.raises(ValueError, match="tempos must be speeds from 0.25 to 4"):
+            calibrate_temperature(small_data, cfg, tempos=bad)
     with pytest.raises(ValueError, match="degrees of freedom"):
         calibrate_temperature(small_data, cfg, dofs=(0.0,))
     with pytest.raises(ValueError, match="include 1"):
@@ -139,3 +144,16 @@ def test_calibration_picks_from_its_grids_by_held_out_nll(small_data):
     three = Dataset("three", {L: small_data[L].subset(np.arange(3)) for L in small_data})
     with pytest.raises(ValueError, match="2 demonstrations per label"):
         calibrate_temperature(three, cfg)
+
+
+def test_both_sensors_calibrated_alike_in_one_or_two_processes(small_data):
+    cfg = TrainConfig(n_states=6, max_iter=15)
+    sensor = SensorNoise.uniform(("pos", "vel"), 2, pos=2, vel=20)
+    grids = {"dofs": (3.0, np.inf), "duration_scales": (1.0, 0.25)}
+    one = calibrate_sensors(small_data, cfg, sensor, jobs=1, seed=4, **grids)
+    two = calibrate_sensors(small_data, cfg, sensor, jobs=2, seed=4, **grids)
+    assert one == two
+    assert one["clean"]["noise"] is None
+    assert one["noisy"]["noise"] == sensor.variances.tolist()
+    alone = calibrate_temperature(small_data, cfg, noise=sensor, rng_seed=4, **grids)
+    assert alone == one["noisy"]

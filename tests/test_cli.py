@@ -20,7 +20,7 @@ def test_train_then_inspect(tmp_path, capsys):
     assert table.count("\n| ") == 26 + 1  # header row + one per letter
     assert "5 states" in table
     assert "duration spreads x" in table and "for speeds 1.1" in table
-    for bad in ("fast", "1,-2"):
+    for bad in ("fast", "1,-2", "0.001"):
         with pytest.raises(SystemExit) as exc:
             main(["train", "--data", "generated:3", "--calibration-tempos", bad, "--out",
                   str(out)])

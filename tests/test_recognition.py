@@ -35,6 +35,35 @@ def test_equals_the_pure_hsmm_filter_on_real_letters(small_bank, small_data):
         assert small_bank.labels[r.top] == lab
 
 
+def test_sharp_durations_and_noise_still_equal_the_pure_hsmm_filter(small_bank, small_data):
+    """Sharpened durations empty states' columns quickly and wide noisy emissions let far
+    states decay: the fold and restart paths of the ring, against the oracle on every letter
+    that can still matter. A state whose entries are all zero restarts at scale 1 (a new
+    inflow divided by an old extreme scale could underflow)."""
+    p = small_bank.with_calibration({"duration_scale": 0.125}).recognition_hsmm()
+    noise = SensorNoise.uniform(small_bank.kinds, small_bank.n_dims, pos=2, vel=20)
+    covs = p.covs + np.diag(noise.variances)
+    rng = np.random.default_rng(5)
+    emptied_scaled = 0
+    for lab in ("B", "O", "R"):
+        x = features(small_data[lab].pos[-1], small_data.dt)
+        x = x + rng.uniform(-1, 1, x.shape) * noise.half_widths
+        f = LetterFilter(p, noise=noise)
+        st = hsmm.online_init(p)
+        for t in range(len(x)):
+            before = f._scale.copy()
+            r = f.update(x[t])
+            st = hsmm.online_step(p, st, hsmm.log_mvn(x[t][None], p.means, covs)[..., 0, :])
+            near = st.loglik > st.loglik.max() - 50
+            np.testing.assert_allclose(r.log_likelihood[near], st.loglik[near], rtol=1e-10)
+            np.testing.assert_allclose(f.alpha()[near], st.alpha[near], atol=1e-10)
+            empty = ~f._ring.any(1).reshape(f._scale.shape)
+            assert np.all(f._scale[empty] == 1.0)
+            emptied_scaled += int(np.sum(empty & (before != 1.0)))
+        assert small_bank.labels[r.top] == lab
+    assert emptied_scaled > 0  # states did empty with a scale to forget
+
+
 def test_general_transitions_path_equals_oracle():
     """Random ergodic HSMMs (not left-to-right chains) use the general transition path."""
     rng = np.random.default_rng(0)

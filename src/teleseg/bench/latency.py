@@ -54,8 +54,8 @@ SPEEDUP = 2.0
 
 # ------------------------------------------------------------------------- set-up
 QUICK_CALIBRATION = {"dofs": (3.0, float("inf")), "duration_scales": (1.0, 0.25)}
-"""``--quick``: the calibration's grids cut to two values each (same code path, a third of
-the cost)."""
+"""``--quick``: the calibration's grids cut to two values each (same code path, half the
+filter passes)."""
 
 
 def prepare(data: str | None, bank_path: str | None, quick: bool = False):

@@ -77,7 +77,9 @@ Metrics
 Per method x split x condition x fraction: **recognition error** (eq. 17: share of test sequences
 whose most likely letter is wrong), **top-3 error**, and for ``teleseg`` the **synthesis error**
 (eq. 18): for the most likely letter at the prefix, :func:`teleseg.synthesis.reference.synthesize`
-from that letter's filter state (``LetterFilter.alpha()`` at the prefix end), starting at the
+from that letter's filter state (``LetterFilter.alpha()`` at the prefix end: the recognizer's
+belief, with its calibrated durations) with the letter's fitted HSMM (as the Edge synthesizes:
+the sharpened durations are the recognizer's only), starting at the
 demo's last observed *clean* feature state ``[pos, vel]`` (sample ``t - 1``), over ``n_steps = T
 - t`` samples; the error is the mean over generated samples of the L2 distance (cm) between the
 synthesized positions (samples ``1..T-t``) and the demo's true positions ``t..T-1``. Its mean over
@@ -104,7 +106,8 @@ time. ``--out DIR``: ``recognition_bench.md`` (tables + targets), ``recognition_
 ``fig7_II_<split>.png`` (recognition error and synthesis error against length, like Fig. 7 II) and
 ``fig7_III_<split>.png`` (synthesis error, correct vs wrong recognition, like Fig. 7 III).
 ``--csv PATH``: the length records to ``PATH`` and the commit records to ``PATH`` with
-``_commit`` before the suffix. ``--json PATH``: one JSON object::
+``_commit`` before the suffix (the tempo study's records are in the JSON and the markdown).
+``--json PATH``: one JSON object::
 
     {"schema": "teleseg.recognition_bench/1",
      "meta": {...},          # data set, sizes, fractions, seed, timings, checks, settings

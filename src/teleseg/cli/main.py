@@ -29,8 +29,11 @@ def _tempos(text: str) -> tuple[float, ...]:
         out = tuple(float(v) for v in text.split(","))
     except ValueError:
         raise argparse.ArgumentTypeError(f"not a list of speeds: {text!r}") from None
-    if not all(0 < v < float("inf") for v in out):
-        raise argparse.ArgumentTypeError(f"speeds must be positive numbers: {text!r}")
+    from ..recognition.calibrate import TEMPO_RANGE
+
+    lo, hi = TEMPO_RANGE
+    if not all(lo <= v <= hi for v in out):
+        raise argparse.ArgumentTypeError(f"speeds must be from {lo:g} to {hi:g}: {text!r}")
     return out
 
 
@@ -46,7 +49,8 @@ def _add_train_options(p):
     p.add_argument("--dt", type=float, default=None,
                    help="time step in s (default: the data's; the paper's timing is 1/60)")
     p.add_argument("--no-calibrate", action="store_true",
-                   help="skip the cross-validated calibration of the recognizer's confidence")
+                   help="skip the cross-validated calibration of the recognizer (temperature, "
+                        "emission tails, duration spreads)")
     p.add_argument("--calibration-tempos", type=_tempos, default=(1.0,), metavar="S,S,..",
                    help="calibrate for operators drawing at these speeds relative to the "
                         "demonstrations, e.g. 0.9,1,1.1 (default 1: their own speed)")
@@ -136,6 +140,10 @@ def _calibrated(bank, ds, config, tempos=(1.0,)):
         return bank
     print(f"  calibrate  {_recognizer(bank.with_calibration(cal))} (2-fold cross-validation, "
           f"{time.perf_counter() - t0:.1f} s)", file=sys.stderr)
+    if cal["duration_scale"] < 1.0 and tuple(cal["tempos"]) == (1.0,):
+        print("  note       the sharpened durations assume operators who draw at the "
+              "demonstrations' speed; for others, train with --calibration-tempos 0.9,1,1.1",
+              file=sys.stderr)
     return bank.with_calibration(cal)
 
 

@@ -230,12 +230,19 @@ class Bank:
                         kw[f.name] = need(key)
                 segs[lab] = SegmentModel(**kw)
             cal = meta.get("calibration", {})
+            def positive(v) -> bool:
+                return (isinstance(v, (int, float)) and not isinstance(v, bool)
+                        and bool(np.isfinite(v)) and v > 0)
+
             for key in ("temperature", "dof", "duration_scale"):
-                v = cal.get(key)
-                if v is not None and not (isinstance(v, (int, float)) and np.isfinite(v)
-                                          and v > 0):
+                # absent: not calibrated; dof null: Gaussian emissions
+                if key in cal and not (positive(cal[key]) or (key == "dof" and cal[key] is None)):
                     raise BankError(f"{source}: calibration {key} must be a positive number, "
-                                    f"got {v!r}")
+                                    f"got {cal[key]!r}")
+            tempos = cal.get("tempos", [1.0])
+            if not (isinstance(tempos, list) and tempos and all(map(positive, tempos))):
+                raise BankError(f"{source}: calibration tempos must be a list of positive "
+                                f"numbers, got {tempos!r}")
             return cls(labels, float(meta["dt"]), tuple(meta["kinds"]), int(meta["n_dims"]), hs,
                        dur, gm, segs, meta["training"], meta["data"], cal)
         except BankError:

@@ -38,7 +38,7 @@ DURATION_KINDS = ("gaussian", "lognormal")
 
 SHARPEN_MIN_SIGMA = 0.5
 """Floor of a sharpened duration spread, in samples: a Gaussian of spread 0.5 over whole
-samples already puts up to 68 % on one duration; much below that it is a single value."""
+samples already puts up to 79 % on one duration; much below that it is a single value."""
 
 LOG_FACTOR_CAP = 500.0
 """Largest log emission factor a state gets in one step. A state only needs more when its

@@ -35,7 +35,10 @@ TEMPERATURES = tuple(float(t) for t in np.geomspace(1.0, 1000.0, 31))
 DOFS = (3.0, 10.0, float("inf"))
 """Degrees of freedom tried; ``inf`` is the Gaussian."""
 DURATION_SCALES = (1.0, 0.5, 0.25, 0.125)
-"""Factors on the duration spreads tried; 1 is the fitted model."""
+"""Factors on the duration spreads tried; 1 is the fitted model. Below 1/8 the floor of
+:data:`teleseg.models.hsmm.SHARPEN_MIN_SIGMA` holds most states on 2Dletters."""
+TEMPO_RANGE = (0.25, 4.0)
+"""Speeds the calibration accepts (a letter drawn 4x slower is 4x longer to filter)."""
 
 
 def _nll(loglik: np.ndarray, y: np.ndarray, tau: float) -> float:
@@ -83,8 +86,9 @@ def calibrate_temperature(dataset: Dataset, config, folds: int = 2,
     if not dofs or not all(v > 0 for v in dofs):
         raise ValueError(f"degrees of freedom must be positive (or inf), got {dofs}")
     tempos = tuple(float(s) for s in tempos)
-    if not tempos or not all(0 < s < np.inf for s in tempos):
-        raise ValueError(f"tempos must be positive numbers, got {tempos}")
+    lo, hi = TEMPO_RANGE
+    if not tempos or not all(lo <= s <= hi for s in tempos):
+        raise ValueError(f"tempos must be speeds from {lo:g} to {hi:g}, got {tempos}")
     duration_scales = tuple(float(k) for k in duration_scales)
     if 1.0 not in duration_scales or not all(0 < k < np.inf for k in duration_scales):
         raise ValueError(f"duration scales must be positive numbers and include 1 (the fitted "

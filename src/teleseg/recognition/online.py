@@ -31,8 +31,9 @@ strays further from some state than any of them did. Under a Gaussian emission a
 Mahalanobis units away costs ``m/2`` nats, so a few stray samples outvote the rest of the
 prefix. With ``dof`` = ν finite the emissions are multivariate Student-t with the states'
 covariances as scale matrices: the cost grows as ``(ν + D)/2 · log(1 + m/ν)``, the log of the
-distance. The Cloud picks ν by cross-validation together with the temperature
+distance. The Cloud picks ν by cross-validation, with the temperature and the duration spreads
 (:func:`teleseg.recognition.calibrate.calibrate_temperature`); ``dof = inf`` is the Gaussian.
+:meth:`LetterFilter.from_bank` builds the filter a bank's calibration asks for.
 
 Sensor noise
 ------------
@@ -106,7 +107,8 @@ class LetterFilter:
 
     Parameters
     ----------
-    params : HSMMParams with arrays (L, K, ...), e.g. ``bank.hsmm``
+    params : HSMMParams with arrays (L, K, ...), e.g. ``bank.recognition_hsmm()`` (or use
+        :meth:`from_bank`)
     prior : array (L,), prior over letters (default uniform)
     noise : SensorNoise, optional; added to every emission covariance
     temperature : float
@@ -308,6 +310,9 @@ class LetterFilter:
             col[col < FLUSH] = 0.0
             ring[n, :, j] = col
             sf[bad] = 1.0
+        # a state with no probability restarts at scale 1: its entries are zero (or were just
+        # folded), and a new inflow divided by an old extreme scale could underflow
+        np.copyto(s, 1.0, where=~alive)
 
     def result(self) -> RecognitionStep:
         lp = self.loglik / self.temperature + self._log_prior
@@ -339,16 +344,24 @@ def recognize_batch(params: hsmm.HSMMParams, x: np.ndarray, prior=None,
     """Run :class:`LetterFilter` over sequences ``x`` (..., T, D); row t is what the online
     filter reports after sample t (the same code path, so the same numbers)."""
     x = np.asarray(x, dtype=float)
+    if x.ndim < 2:
+        raise ValueError(f"sequences must have shape (..., T, D), got {x.shape}")
     batch, (T, D) = x.shape[:-2], x.shape[-2:]
-    flat = x.reshape((-1, T, D))
-    L = params.means.shape[0]
-    post = np.empty((len(flat), T, L))
+    n = int(np.prod(batch, dtype=int))
+    flat = x.reshape((n, T, D))
+    # one filter checks the arguments, whatever the batch (also an empty one)
+    f = LetterFilter(params, prior, noise, batch_shape=(min(n, BATCH_CHUNK),),
+                     temperature=temperature, dof=dof)
+    L = f.n_letters
+    post = np.empty((n, T, L))
     ll = np.empty_like(post)
-    st = np.empty((len(flat), T, L), dtype=np.intp)
-    for lo in range(0, len(flat), BATCH_CHUNK):
-        hi = min(lo + BATCH_CHUNK, len(flat))
-        f = LetterFilter(params, prior, noise, batch_shape=(hi - lo,), temperature=temperature,
-                         dof=dof)
+    st = np.empty((n, T, L), dtype=np.intp)
+    for lo in range(0, n, BATCH_CHUNK):
+        hi = min(lo + BATCH_CHUNK, n)
+        if hi - lo != f.batch_shape[0]:
+            f = LetterFilter(params, prior, noise, batch_shape=(hi - lo,),
+                             temperature=temperature, dof=dof)
+        f.reset()
         for t in range(T):
             r = f.update(flat[lo:hi, t, :])
             post[lo:hi, t], ll[lo:hi, t], st[lo:hi, t] = r.posterior, r.log_likelihood, r.state
