@@ -25,7 +25,7 @@ def drive(bank, proto, pos, delay, ctrl_hz=240.0, remote_kw=None, mangle=None):
     for t in range(len(pos)):
         msgs = remote.on_sample(t * dt, pos[t], vel[t])
         if t == len(pos) - 1:
-            msgs += remote.on_end(t * dt)
+            msgs += remote.on_end(t * dt, pos[t])
         for m in msgs:
             for arrive, mm in (mangle(t * dt + delay, m) if mangle else [(t * dt + delay, m)]):
                 events.append((arrive, k, mm))
@@ -70,6 +70,51 @@ def test_message_round_trip_and_schema_errors():
         Message.from_bytes(b'{"kind":"end","seq":1,"send_time":0,"teleport":1}')
     with pytest.raises(MessageError, match="not a JSON"):
         Message.from_bytes(b"\xff\x00")
+    e = Message("end", 9, 3.0, t_op=2.0, position=(1.5, -2.0))
+    assert Message.from_bytes(e.to_bytes()) == e
+    with pytest.raises(MessageError, match="end message needs t_op"):
+        Message("end", 9, 3.0)
+    with pytest.raises(MessageError, match="end position must be finite"):
+        Message("end", 9, 3.0, t_op=2.0, position=(float("nan"), 0.0))
+
+
+def test_lost_tail_samples_the_end_still_brings_the_robot_to_the_pen_up_pose(small_bank,
+                                                                           small_data):
+    """Direct following whose last 12 samples are lost: the end carries where the pen was
+    lifted, so the Edge follows to it and finishes there instead of waiting forever."""
+    pos = small_data["C"].pos[-1]
+    last = (len(pos) - 1) * small_bank.dt
+
+    def mangle(arrive, m):
+        if m.kind == "sample" and m.t_op > last - 12 * small_bank.dt:
+            return []
+        return [(arrive, m)]
+
+    _, edge, path, lag, _ = drive(small_bank, "direct", pos, delay=0.2, mangle=mangle)
+    assert lag is not None and lag < 0.5
+    np.testing.assert_allclose(path[-1], pos[-1], atol=1e-6)
+
+
+def test_the_remote_repeats_the_end_until_the_robot_gets_there(small_bank):
+    from teleseg.protocols import remote as remote_mod
+
+    r = PROTOCOLS["direct"](small_bank)
+    r.on_sample(2.0, (1.0, 2.0), (0.0, 0.0))
+    first = r.on_end(2.0, (1.0, 2.0))
+    assert [m.kind for m in first] == ["end"] and first[0].position == (1.0, 2.0)
+    assert r.on_tick(2.05) == []  # not yet: one repeat per END_REPEAT_S
+    again = r.on_tick(2.0 + remote_mod.END_REPEAT_S)
+    assert len(again) == 1 and again[0].send_time > first[0].send_time
+    assert again[0].t_op == 2.0 and again[0].seq > first[0].seq  # fresh, same end
+    r.on_state(Message("state", 1, 2.2, t_op=1.5, position=(0.0, 0.0), velocity=(0.0, 0.0)))
+    assert len(r.on_tick(2.3)) == 1  # the robot is not there yet
+    r.on_state(Message("state", 2, 2.4, t_op=2.0, position=(1.0, 2.0), velocity=(0.0, 0.0)))
+    assert r.on_tick(2.5) == []  # arrived: no more repeats
+    r2 = PROTOCOLS["direct"](small_bank)
+    # no sample streamed up to the end (as after a commit): the end carries no pose to guess
+    assert r2.on_end(0.0, (1.0, 2.0))[0].position is None
+    sent = sum(len(r2.on_tick(0.1 * k)) for k in range(1, 100))
+    assert sent == remote_mod.END_REPEATS  # never acknowledged: a bounded number of repeats
 
 
 def test_timeline_and_alpha():

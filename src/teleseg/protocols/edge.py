@@ -175,6 +175,13 @@ class Edge:
             return
         if msg.kind == "end":
             self.end_t_op = msg.t_op
+            last = self.samples[-1][0] if self.samples else -np.inf
+            if msg.position is not None and msg.t_op > last:
+                # the pen-up pose is the letter's last sample: followed like one, so a
+                # letter whose last samples were lost still ends where the operator's did
+                zero = np.zeros(len(msg.position))
+                self.samples.append((msg.t_op, np.array(msg.position), zero))
+                self._sample_t.append(msg.t_op)
             return
         if msg.seq <= self._last_cmd_seq:
             self.stats.duplicate += 1

@@ -17,7 +17,9 @@ segment    execute a letter autonomously up to the end of a segment: ``letter``,
 letter     the Remote commits: finish the whole letter autonomously; same fields as segment
 revision   the Remote changed its mind after a commit: the corrected letter and timeline;
            the Edge blends from its actual state onto the new plan
-end        the operator lifted the pen: the letter is over (``t_op``)
+end        the operator lifted the pen: the letter is over (``t_op``); ``position``: where the
+           pen was lifted (optional). Idempotent: the Remote repeats it, fresh, until the
+           robot's progress shows it arrived
 state      Edge to Remote: the robot's ``position``, ``velocity`` and progress ``t_op``
            (for the operator's display)
 ========== =================================================================================
@@ -79,6 +81,11 @@ class Message:
                     raise MessageError(f"a {self.kind} message needs {name}")
             if not np.all(np.isfinite(self.position + self.velocity)):
                 raise MessageError(f"{self.kind} position/velocity must be finite")
+        if self.kind == "end":
+            if self.t_op is None:
+                raise MessageError("an end message needs t_op")
+            if self.position is not None and not np.all(np.isfinite(self.position)):
+                raise MessageError("end position must be finite")
         if self.kind in _COMMAND_KINDS:
             if self.letter is None or self.entries is None or self.t_op is None:
                 raise MessageError(f"a {self.kind} message needs letter, entries and t_op")

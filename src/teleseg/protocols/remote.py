@@ -26,6 +26,11 @@ from ..recognition import CommitRule, LetterFilter, SensorNoise
 from .messages import Message
 from .timeline import entries_from_states
 
+END_REPEAT_S = 0.1
+"""Seconds between repeats of an unacknowledged end."""
+END_REPEATS = 30
+"""Most repeats of an end (3 s of them)."""
+
 
 class Remote:
     """Common part: the recognizer over all letters, the timeline of every letter, and
@@ -48,6 +53,8 @@ class Remote:
         self._times: list[float] = []
         self._states: list[np.ndarray] = []
         self.robot_state: Message | None = None
+        self._end: dict | None = None  # the end of the letter, while it is being repeated
+        self._last_sample_t: float | None = None  # operator time of the last sample sent
         self.sent = {"sample": 0, "segment": 0, "letter": 0, "revision": 0, "end": 0}
 
     # ---------------------------------------------------------------- helpers
@@ -72,6 +79,7 @@ class Remote:
                                          self.bank.n_states).tolist())
 
     def sample_message(self, t_op, position, velocity) -> Message:
+        self._last_sample_t = float(t_op)
         return self._msg("sample", t_op, t_op=float(t_op),
                          position=tuple(map(float, position)),
                          velocity=tuple(map(float, velocity)))
@@ -97,9 +105,31 @@ class Remote:
         if msg.kind == "state" and (self.robot_state is None or msg.seq > self.robot_state.seq):
             self.robot_state = msg
 
-    def on_end(self, t_op: float) -> list[Message]:
-        """The operator finished the letter (pen up)."""
-        return [self._msg("end", t_op, t_op=float(t_op))]
+    def on_end(self, t_op: float, position=None) -> list[Message]:
+        """The operator finished the letter (pen up) at ``position`` (optional).
+
+        The end carries the pen-up pose only while the Edge is being streamed samples up to
+        the end (direct following): it stands for the last sample, should that one be lost.
+        After a commit the Edge executes a plan, and a bare pose would be a guess."""
+        streamed = self._last_sample_t is not None and self._last_sample_t >= float(t_op) - 1e-9
+        pos = None if position is None or not streamed else tuple(map(float, position))
+        self._end = {"t_op": float(t_op), "position": pos, "sent_at": float(t_op), "repeats": 0}
+        return [self._msg("end", t_op, t_op=float(t_op), position=pos)]
+
+    def on_tick(self, now: float) -> list[Message]:
+        """Between samples and after the letter: repeat the end, fresh, every
+        :data:`END_REPEAT_S` until the robot's progress reaches it (the end is idempotent;
+        a lost or expired one would leave the Edge waiting for samples that never come), at
+        most :data:`END_REPEATS` times."""
+        e = self._end
+        if e is None or e["repeats"] >= END_REPEATS or now - e["sent_at"] < END_REPEAT_S - 1e-9:
+            return []
+        st = self.robot_state
+        if st is not None and st.t_op is not None and st.t_op >= e["t_op"] - 1e-9:
+            return []  # arrived: the Edge has followed or finished the whole letter
+        e["sent_at"] = float(now)
+        e["repeats"] += 1
+        return [self._msg("end", now, t_op=e["t_op"], position=e["position"])]
 
 
 class DirectRemote(Remote):

@@ -147,9 +147,12 @@ def run_session(bank, demo_pos: np.ndarray, letter: str, plant, config: SessionC
             return
         msgs = remote.on_sample(i * dt, pos[i], vel[i])
         if i == T - 1:
-            msgs = msgs + remote.on_end(i * dt)
+            msgs = msgs + remote.on_end(i * dt, pos[i])
         send(msgs)
         k["i"] = i + 1
+
+    def remote_tick():
+        send(remote.on_tick(sim.now))
 
     rec = {"t": [], "pos": [], "vel": [], "acc": [], "progress": [], "mode": [], "flags": []}
     seq = {"n": 0}
@@ -193,6 +196,7 @@ def run_session(bank, demo_pos: np.ndarray, letter: str, plant, config: SessionC
 
     horizon = op_end + config.tail_s + 2.5
     sim.every(dt, operator, start=0.0, until=op_end + 1e-9, priority=0)
+    tasks.append(sim.every(dt, remote_tick, start=op_end + dt, until=horizon, priority=1))
     tasks.append(sim.every(plant.dt, control, start=0.0, until=horizon, priority=2))
     tasks.append(sim.every(dt, report_back, start=dt / 2, until=horizon, priority=3))
     sim.run(until=horizon)
