@@ -426,15 +426,18 @@ def main(argv=None) -> int:
              summarize(runs, plants, delays), ""]
     scen_extra = [s for s in EXTRA if any(r["scenario"] == s for r in runs)]
     if scen_extra:
-        text += ["## Jittered and lossy links (integrator): mean lag / hidden latency (s)", "",
+        text += ["## Jittered and lossy links (integrator): mean lag / hidden latency (s), over "
+                 "the sessions that finished (finished / all)", "",
                  "| protocol | " + " | ".join(scen_extra) + " |",
                  "|---|" + "---:|" * len(scen_extra)]
         for proto in PROTOCOLS:
             cells = []
             for s in scen_extra:
                 rs = [r for r in runs if r["protocol"] == proto and r["scenario"] == s]
-                cells.append(f"{_mean([r['completion_lag_s'] for r in rs]):.2f} / "
-                             f"{_mean([r['hidden_latency_s'] for r in rs]):.2f}")
+                done = [r for r in rs if r["completion_lag_s"] is not None]
+                cells.append(f"{_mean([r['completion_lag_s'] for r in done]):.2f} / "
+                             f"{_mean([r['hidden_latency_s'] for r in done]):.2f} "
+                             f"({len(done)}/{len(rs)})")
             text.append(f"| {proto} | " + " | ".join(cells) + " |")
         text.append("")
     text += ["## Commit rules over all held-out demonstrations (Remote alone)", "",
