@@ -107,14 +107,18 @@ def test_the_remote_repeats_the_end_until_the_robot_gets_there(small_bank):
     assert len(again) == 1 and again[0].send_time > first[0].send_time
     assert again[0].t_op == 2.0 and again[0].seq > first[0].seq  # fresh, same end
     r.on_state(Message("state", 1, 2.2, t_op=1.5, position=(0.0, 0.0), velocity=(0.0, 0.0)))
+    assert r.on_tick(2.25) == []  # the next wait is twice as long
     assert len(r.on_tick(2.3)) == 1  # the robot is not there yet
     r.on_state(Message("state", 2, 2.4, t_op=2.0, position=(1.0, 2.0), velocity=(0.0, 0.0)))
-    assert r.on_tick(2.5) == []  # arrived: no more repeats
+    assert r.on_tick(2.8) == []  # arrived: no more repeats
     r2 = PROTOCOLS["direct"](small_bank)
     # no sample streamed up to the end (as after a commit): the end carries no pose to guess
     assert r2.on_end(0.0, (1.0, 2.0))[0].position is None
-    sent = sum(len(r2.on_tick(0.1 * k)) for k in range(1, 100))
-    assert sent == remote_mod.END_REPEATS  # never acknowledged: a bounded number of repeats
+    times = [0.05 * k for k in range(1, 400)]
+    sent = [t for t in times if r2.on_tick(t)]
+    assert len(sent) == remote_mod.END_REPEATS  # never acknowledged: a bounded number
+    gaps = np.diff([0.0] + sent)
+    assert np.all(np.diff(gaps) >= -1e-9) and gaps.max() <= remote_mod.END_REPEAT_MAX_S + 0.05
 
 
 def test_timeline_and_alpha():

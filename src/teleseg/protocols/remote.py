@@ -27,9 +27,11 @@ from .messages import Message
 from .timeline import entries_from_states
 
 END_REPEAT_S = 0.1
-"""Seconds between repeats of an unacknowledged end."""
-END_REPEATS = 30
-"""Most repeats of an end (3 s of them)."""
+"""Seconds before the first repeat of an unacknowledged end; each later wait doubles, up to
+:data:`END_REPEAT_MAX_S` (a long link is not flooded while its acknowledgement is on its way)."""
+END_REPEAT_MAX_S = 1.0
+END_REPEATS = 10
+"""Most repeats of an end (they span 7.5 s)."""
 
 
 class Remote:
@@ -117,12 +119,15 @@ class Remote:
         return [self._msg("end", t_op, t_op=float(t_op), position=pos)]
 
     def on_tick(self, now: float) -> list[Message]:
-        """Between samples and after the letter: repeat the end, fresh, every
-        :data:`END_REPEAT_S` until the robot's progress reaches it (the end is idempotent;
-        a lost or expired one would leave the Edge waiting for samples that never come), at
-        most :data:`END_REPEATS` times."""
+        """After the letter: repeat the end, fresh, until the robot's progress reaches it (the
+        end is idempotent; a lost or expired one would leave the Edge waiting for samples that
+        never come): after :data:`END_REPEAT_S`, then waits doubling up to
+        :data:`END_REPEAT_MAX_S`, at most :data:`END_REPEATS` times."""
         e = self._end
-        if e is None or e["repeats"] >= END_REPEATS or now - e["sent_at"] < END_REPEAT_S - 1e-9:
+        if e is None or e["repeats"] >= END_REPEATS:
+            return []
+        wait = min(END_REPEAT_S * 2.0 ** e["repeats"], END_REPEAT_MAX_S)
+        if now - e["sent_at"] < wait - 1e-9:
             return []
         st = self.robot_state
         if st is not None and st.t_op is not None and st.t_op >= e["t_op"] - 1e-9:
