@@ -20,7 +20,8 @@ The same cross-validation picks two more of the recognizer's settings, each with
    takes the sharpest factor tried (1/8), the noisy one 1/2.
 
 One after the other, not on the joint grid: that costs the sum of the grids' sizes, not their
-product (on 2Dletters the joint grid picks the same pair).
+product (on 2Dletters a joint grid of the three ν and the scales 1 to 1/4 picks the same
+pair for both sensors).
 """
 
 from __future__ import annotations
