@@ -55,17 +55,23 @@ def feature_names(kinds: Sequence[str], n_dims: int = 2) -> list[str]:
     return [prefix[k] + a for k in kinds for a in axes]
 
 
+def time_normalize(seg: np.ndarray, m: int) -> np.ndarray:
+    """Linearly time-normalise ``seg`` (..., L, n_dims) to ``m`` samples (endpoints kept)."""
+    seg = np.asarray(seg, dtype=float)
+    src = np.linspace(0.0, 1.0, seg.shape[-2])
+    dst = np.linspace(0.0, 1.0, m)
+    flat = seg.reshape((-1,) + seg.shape[-2:])
+    out = np.stack([np.column_stack([np.interp(dst, src, q[:, d]) for d in range(q.shape[1])])
+                    for q in flat])
+    return out.reshape(seg.shape[:-2] + (m, seg.shape[-1]))
+
+
 def retimed(pos: np.ndarray, tempo: float) -> np.ndarray:
     """Positions (..., T, d) drawn ``tempo`` times as fast and sampled at the same rate:
-    ``round(T / tempo)`` samples (at least 2), linear interpolation along time."""
-    pos = np.asarray(pos, dtype=float)
+    :func:`time_normalize` to ``round(T / tempo)`` samples (at least 2)."""
     if not (np.isfinite(tempo) and tempo > 0):
         raise ValueError(f"tempo must be a positive number, got {tempo}")
-    T = pos.shape[-2]
+    T = np.shape(pos)[-2]
     if T < 2:
         raise ValueError("need at least 2 samples to retime")
-    n = max(2, int(round(T / tempo)))
-    src = np.linspace(0.0, T - 1.0, n)
-    i = np.minimum(src.astype(int), T - 2)
-    w = (src - i)[:, None]
-    return pos[..., i, :] * (1.0 - w) + pos[..., i + 1, :] * w
+    return time_normalize(pos, max(2, int(round(T / tempo))))

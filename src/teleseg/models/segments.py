@@ -64,7 +64,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from teleseg.data.features import derivatives
+from teleseg.data.features import derivatives, time_normalize
 
 DEFAULT_THRESHOLD = 0.3
 """Default stationarity threshold on the median-normalised ``H`` (median ``H`` is about 3).
@@ -580,13 +580,6 @@ def fit_segments(pos, dt: float, n_clusters: int | None = None,
     return SegmentModel(waypoints=waypoints, boundaries=boundaries, nominal_boundaries=nominal,
                         durations=durations, templates=templates, dt=dt, n_samples=n_samples,
                         scale=scale, threshold=float(threshold), n_events=n_events)
-
-
-def time_normalize(seg: np.ndarray, m: int) -> np.ndarray:
-    """Linearly time-normalise ``seg`` (L, n_dims) to ``m`` samples (endpoints kept)."""
-    src = np.linspace(0.0, 1.0, seg.shape[0])
-    dst = np.linspace(0.0, 1.0, m)
-    return np.column_stack([np.interp(dst, src, seg[:, d]) for d in range(seg.shape[1])])
 
 
 def _templates(pos, boundaries, durations, kind: str) -> tuple[np.ndarray, ...]:

@@ -111,7 +111,7 @@ def calibrate_temperature(dataset: Dataset, config, folds: int = 2,
         pos = np.concatenate([test[L].pos for L in bank.labels])
         xs = []
         for s in tempos:
-            x = features(pos if s == 1.0 else retimed(pos, s), dataset.dt, bank.kinds)
+            x = features(retimed(pos, s), dataset.dt, bank.kinds)
             if noise is not None:
                 x = x + rng.uniform(-1, 1, x.shape) * noise.half_widths
             xs.append(x)

@@ -24,8 +24,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from teleseg.data.features import time_normalize
 from teleseg.models.hsmm import HSMMParams
-from teleseg.models.segments import time_normalize
 
 from .reference import (
     DEFAULT_R,
