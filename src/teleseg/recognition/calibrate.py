@@ -157,7 +157,9 @@ def calibrate_sensors(dataset: Dataset, config, sensor: SensorNoise, jobs: int =
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
-    with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("fork")) as ex:
+    # not "fork": a process that already ran an OpenMP pool (scikit-learn's k-means in
+    # train_bank) deadlocks its forked children in their first k-means
+    with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("forkserver")) as ex:
         futs = {k: ex.submit(calibrate_temperature, dataset, config, **kw)
                 for k, kw in args.items()}
         return {k: f.result() for k, f in futs.items()}
