@@ -93,11 +93,13 @@ class Bank:
         :meth:`teleseg.models.hsmm.DurationModel.sharpened`."""
         return float(self.calibration.get("duration_scale", 1.0))
 
-    def recognition_hsmm(self) -> HSMMParams:
-        """The HSMMs the recognizer filters: ``hsmm`` with the calibrated duration spreads."""
-        if self.duration_scale == 1.0:
+    def recognition_hsmm(self, duration_scale: float | None = None) -> HSMMParams:
+        """The HSMMs the recognizer filters: ``hsmm`` with the calibrated duration spreads (or
+        those of ``duration_scale``)."""
+        k = self.duration_scale if duration_scale is None else float(duration_scale)
+        if k == 1.0:
             return self.hsmm
-        return replace(self.hsmm, duration_pmf=self.durations.sharpened(self.duration_scale).pmf())
+        return replace(self.hsmm, duration_pmf=self.durations.sharpened(k).pmf())
 
     def with_calibration(self, calibration: dict) -> Bank:
         return replace(self, calibration=dict(calibration))

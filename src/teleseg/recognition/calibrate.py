@@ -124,7 +124,7 @@ def calibrate_temperature(dataset: Dataset, config, folds: int = 2,
         over the tempos)."""
         ll = [[] for _ in tempos]
         for bank, xs, _ in folds_data:
-            params = bank.with_calibration({"duration_scale": scale}).recognition_hsmm()
+            params = bank.recognition_hsmm(scale)
             for j, x in enumerate(xs):
                 r = recognize_batch(params, x, noise=noise, dof=dof)
                 ll[j].append(r.log_likelihood[:, int(start * x.shape[1]):])
