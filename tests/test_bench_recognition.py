@@ -101,6 +101,12 @@ def test_quick_2dletters(tmp_path, capsys):
         (t, k, f) for t in rb.QUICK_TEMPOS for k in scales for f in rb.TEMPO_FRACTIONS}
     assert all(0.0 <= r["recognition_error"] <= 1.0 for r in rec["tempo"])
     assert "| x1 (fitted) |" in text and "tempo x1.25" in text
+    # at the demonstrations' own speed the study is the main run's recognizer
+    main_err = {r["fraction"]: r["recognition_error"] for r in rec["records"]
+                if (r["method"], r["split"], r["condition"]) == ("teleseg", "heldout", "clean")}
+    for r in rec["tempo"]:
+        if r["tempo"] == 1.0 and r["duration_scale"] == rec["meta"]["duration_scales"]["clean"]:
+            assert r["recognition_error"] == pytest.approx(main_err[r["fraction"]], abs=1e-12)
     rows = list(csv.DictReader(open(tmp_path / "r.csv")))
     assert len(rows) == len(rec["records"])
     assert len(list(csv.DictReader(open(tmp_path / "r_commit.csv")))) == len(rec["commit"])

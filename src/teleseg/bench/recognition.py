@@ -199,7 +199,7 @@ SYNTH_TABLE_FRACTIONS = (0.3, 0.5, 0.7)
 TEMPOS = (0.8, 0.9, 1.0, 1.1, 1.25)
 """Speeds at which the tempo study replays the held-out clean demonstrations (1.25: a quarter
 faster, in 200 / 1.25 = 160 samples)."""
-QUICK_TEMPOS = (0.8, 1.25)
+QUICK_TEMPOS = (0.8, 1.0, 1.25)
 TEMPO_FRACTIONS = (0.3, 0.5, 0.7)
 
 SPLITS = ("heldout", "insample")
@@ -411,24 +411,21 @@ def _teleseg_task(key, lo, hi, noise_aware: bool, synth_n: int) -> Chunk:
 def _tempo_task(tempo: float, duration_scale: float) -> dict:
     """The clean calibrated recognizer (with ``duration_scale`` in place of the calibrated
     one) on the held-out demonstrations replayed at ``tempo``."""
-    from ..recognition.online import LetterFilter
+    from ..recognition.online import recognize_batch
 
     t0 = time.process_time()
     bank, ts = _G["bank"], _G["tests"]["heldout"]
-    cal = dict(_G["calibrations"]["clean"], duration_scale=duration_scale)
     x = features(retimed(ts.pos, tempo), bank.dt, bank.kinds)
     n, T = x.shape[:2]
-    want = {int(t): f for f, t in zip(TEMPO_FRACTIONS, prefix_lengths(TEMPO_FRACTIONS, T),
-                                      strict=True)}
-    f = LetterFilter.from_bank(bank.with_calibration(cal), batch_shape=(n,))
-    out = []
-    for t in range(T):
-        r = f.update(x[:, t])
-        if t + 1 in want:
-            out.append({"method": "teleseg", "split": "heldout", "condition": "clean",
-                        "tempo": tempo, "duration_scale": duration_scale,
-                        "fraction": want[t + 1], "prefix_samples": t + 1, "n_sequences": n,
-                        "recognition_error": float(np.mean(r.top != ts.y))})
+    dof = _G["calibrations"]["clean"]["dof"]
+    # the top letter: the argmax of the prefix log-likelihoods (uniform prior; the
+    # temperature changes no ranking)
+    ll = recognize_batch(bank.recognition_hsmm(duration_scale), x,
+                         dof=np.inf if dof is None else dof).log_likelihood
+    out = [{"method": "teleseg", "split": "heldout", "condition": "clean", "tempo": tempo,
+            "duration_scale": duration_scale, "fraction": f, "prefix_samples": int(t),
+            "n_sequences": n, "recognition_error": float(np.mean(ll[:, t - 1].argmax(-1) != ts.y))}
+           for f, t in zip(TEMPO_FRACTIONS, prefix_lengths(TEMPO_FRACTIONS, T), strict=True)]
     return {"records": out, "cpu_s": time.process_time() - t0}
 
 
@@ -1056,8 +1053,9 @@ def tempo_lines(res: dict) -> list[str]:
     if not recs:
         return []
     tempos = sorted({r["tempo"] for r in recs})
+    at = " / ".join(f"{f:.0%}" for f in sorted({r["fraction"] for r in recs}))
     lines = ["", "Tempo study (teleseg, held-out clean demonstrations replayed faster or "
-             "slower; recognition error at 30 / 50 / 70 % of the letter):", "",
+             f"slower; recognition error at {at} of the letter):", "",
              "| duration spreads | " + " | ".join(f"tempo x{t:g}" for t in tempos) + " |",
              "|---|" + "---:|" * len(tempos)]
     for k in sorted({r["duration_scale"] for r in recs}, reverse=True):
