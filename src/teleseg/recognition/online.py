@@ -276,6 +276,7 @@ class LetterFilter:
         m = lp.max(-1, keepdims=True)
         log_factor = np.minimum(ll - m, hsmm.LOG_FACTOR_CAP)
         alive = mass > 0.0
+        dead = ~alive
         factor = np.exp(log_factor)
         mass *= factor
         total = mass.sum(-1, keepdims=True)
@@ -291,7 +292,7 @@ class LetterFilter:
         # than exp(-GROWTH_CAP) of its letter's probability can need more (it stays at zero in
         # effect); a state with no probability keeps its scale (entries all zero)
         growth = np.minimum(factor / total, GROWTH_MAX)
-        np.copyto(growth, 1.0, where=~alive)
+        np.copyto(growth, 1.0, where=dead)
         s = self._scale
         s *= growth
         self.t += 1
@@ -301,7 +302,7 @@ class LetterFilter:
         # a state whose predicted mass underflowed to zero while it still holds entries may
         # hold subnormal ones: they are cleared with the folds (see FLUSH); a state whose
         # entries are all zero (its segments all ended) has nothing to clear
-        zombie = (colsum > 0.0) & ~alive
+        zombie = (colsum > 0.0) & dead
         if s.min() < SCALE_MIN or s.max() > SCALE_MAX or zombie.any():
             sf = s.reshape(-1)
             bad = np.flatnonzero((sf < SCALE_MIN) | (sf > SCALE_MAX) | zombie.reshape(-1))
@@ -312,7 +313,7 @@ class LetterFilter:
             sf[bad] = 1.0
         # a state with no probability restarts at scale 1: its entries are zero (or were just
         # folded), and a new inflow divided by an old extreme scale could underflow
-        np.copyto(s, 1.0, where=~alive)
+        np.copyto(s, 1.0, where=dead)
 
     def result(self) -> RecognitionStep:
         lp = self.loglik / self.temperature + self._log_prior
