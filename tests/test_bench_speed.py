@@ -29,13 +29,20 @@ def test_quick_speed_bench_writes_its_record(tmp_path, capsys):
 
 def test_speed_bench_measures_the_calibrated_recognizers():
     """Without --quick the bench calibrates both sensors and times what it calibrated."""
+    from teleseg.bench.recognition import paper_sensor
     from teleseg.bench.speed import measure
+    from teleseg.cloud.train import TrainConfig, train_bank
     from teleseg.data.generator import generate_dataset
-    from teleseg.recognition.calibrate import DURATION_SCALES
+    from teleseg.recognition.calibrate import DURATION_SCALES, calibrate_sensors
 
     ds = generate_dataset(letters="ABC", n_demos=10, n_samples=120, seed=2)
     rec = measure(ds, repeats=1, n_test_letters=1, synth_repeats=2)
+    train = ds.split(8)[0]
+    bank = train_bank(train, TrainConfig())
+    want = calibrate_sensors(train, TrainConfig(), paper_sensor(bank.kinds, bank.n_dims))
     for sensor in ("clean", "noisy"):
-        cal = rec["calibration"][sensor]
-        assert cal["duration_scale"] in DURATION_SCALES and cal["temperature"] > 0
+        cal, w = rec["calibration"][sensor], want[sensor]
+        assert cal == {"dof": w["dof"], "duration_scale": w["duration_scale"],
+                       "temperature": w["temperature"]}  # what the Cloud calibrated
+        assert cal["duration_scale"] in DURATION_SCALES
     assert rec["online_update_us_median"] > 0 and rec["online_update_noisy_us_median"] > 0
