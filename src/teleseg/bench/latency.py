@@ -51,7 +51,6 @@ DT = 1.0 / 60.0
 SPEEDUP = 2.0
 
 
-
 # ------------------------------------------------------------------------- set-up
 QUICK_CALIBRATION = {"dofs": (3.0, float("inf")), "duration_scales": (1.0, 0.25)}
 """``--quick``: the calibration's grids cut to two values each (same code path, half the
@@ -403,8 +402,7 @@ def main(argv=None) -> int:
     targets = check_targets(runs, commits)
     text = [f"data {spec} at 60 Hz, speed-up {SPEEDUP:g}, control {args.control_hz:g} Hz, "
             f"{len(runs)} sessions in {t_runs:.0f} s ({args.workers} workers); recognizer "
-            f"temperature {bank.temperature:.3g}, emission dof {bank.dof:g}, duration spreads "
-            f"x{bank.duration_scale:g}", "",
+            f"{bank.recognizer_summary()}", "",
             "## Protocol I: stationary-point segments of A (paper 63/43/81/12 steps)", "",
             "| segment | steps | tolerable steps | tolerable s | paper steps | paper s |",
             "|---|---:|---:|---:|---:|---:|"]

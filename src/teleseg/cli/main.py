@@ -77,7 +77,8 @@ def bank_summary(bank: Bank) -> str:
         f"data       {bank.data['name']} (fingerprint {bank.data['fingerprint'][:16]})",
         f"training   reg {cfg['reg']:g}, max_iter {cfg['max_iter']}, durations "
         f"{bank.durations.kind}; {tr['timings']['total_s']:.2f} s",
-        f"recognizer {_recognizer(bank)}" + ("" if bank.calibration else " (not calibrated)"),
+        f"recognizer {bank.recognizer_summary()}"
+        + ("" if bank.calibration else " (not calibrated)"),
         f"hash       {bank.content_hash}",
         "",
         "| label | demos | EM iter | conv | loglik/sample first -> last | mean state durations (s)"
@@ -117,16 +118,6 @@ def cmd_train(args) -> int:
     return 0
 
 
-def _recognizer(bank) -> str:
-    """The recognizer's calibrated settings, in words."""
-    dof = bank.dof
-    emissions = "Gaussian" if dof == float("inf") else f"Student-t, {dof:g} dof"
-    tempos = bank.calibration.get("tempos") or [1.0]
-    speeds = "" if tempos == [1.0] else ", for speeds " + ",".join(f"{v:g}" for v in tempos)
-    return (f"temperature {bank.temperature:.3g}, emissions {emissions}, duration spreads "
-            f"x{bank.duration_scale:g}{speeds}")
-
-
 def _calibrated(bank, ds, config, tempos=(1.0,)):
     import time
 
@@ -138,8 +129,9 @@ def _calibrated(bank, ds, config, tempos=(1.0,)):
     except ValueError as exc:
         print(f"calibration skipped: {exc}", file=sys.stderr)
         return bank
-    print(f"  calibrate  {_recognizer(bank.with_calibration(cal))} (2-fold cross-validation, "
-          f"{time.perf_counter() - t0:.1f} s)", file=sys.stderr)
+    summary = bank.with_calibration(cal).recognizer_summary()
+    print(f"  calibrate  {summary} (2-fold cross-validation, {time.perf_counter() - t0:.1f} s)",
+          file=sys.stderr)
     if cal["duration_scale"] < 1.0 and tuple(cal["tempos"]) == (1.0,):
         print("  note       the sharpened durations assume operators who draw at the "
               "demonstrations' speed; for others, train with --calibration-tempos 0.9,1,1.1",
@@ -214,7 +206,7 @@ def cmd_demo(args) -> int:
     bank = _calibrated(bank, train, config)
     digest = save_bank(bank, out / "bank.tsb")
     print(f"  {len(bank.labels)} letters, {bank.n_states} states, recognizer "
-          f"{_recognizer(bank)}; wrote {out / 'bank.tsb'} (sha256 {digest[:16]})")
+          f"{bank.recognizer_summary()}; wrote {out / 'bank.tsb'} (sha256 {digest[:16]})")
     letters = [L for L in args.letters if L in bank.labels]
     plant = _plant(args.plant)
     print(f"\nSession: operator draws held-out letters {' '.join(letters)}; link "

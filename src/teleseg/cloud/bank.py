@@ -101,6 +101,14 @@ class Bank:
             return self.hsmm
         return replace(self.hsmm, duration_pmf=self.durations.sharpened(k).pmf())
 
+    def recognizer_summary(self) -> str:
+        """The recognizer's calibrated settings, in words (for reports)."""
+        emissions = "Gaussian" if np.isinf(self.dof) else f"Student-t, {self.dof:g} dof"
+        tempos = self.calibration.get("tempos") or [1.0]
+        speeds = "" if tempos == [1.0] else ", for speeds " + ",".join(f"{v:g}" for v in tempos)
+        return (f"temperature {self.temperature:.3g}, emissions {emissions}, duration spreads "
+                f"x{self.duration_scale:g}{speeds}")
+
     def with_calibration(self, calibration: dict) -> Bank:
         return replace(self, calibration=dict(calibration))
 
@@ -232,10 +240,7 @@ class Bank:
                         kw[f.name] = need(key)
                 segs[lab] = SegmentModel(**kw)
             cal = meta.get("calibration", {})
-            def positive(v) -> bool:
-                return (isinstance(v, (int, float)) and not isinstance(v, bool)
-                        and bool(np.isfinite(v)) and v > 0)
-
+            positive = _positive_number
             for key in ("temperature", "dof", "duration_scale"):
                 # absent: not calibrated; dof null: Gaussian emissions
                 if key in cal and not (positive(cal[key]) or (key == "dof" and cal[key] is None)):
@@ -255,6 +260,12 @@ class Bank:
     @property
     def content_hash(self) -> str:
         return _hash_of(self.to_bytes())
+
+
+def _positive_number(v) -> bool:
+    """A finite positive JSON number (not a boolean)."""
+    return (isinstance(v, (int, float)) and not isinstance(v, bool) and bool(np.isfinite(v))
+            and v > 0)
 
 
 def _canonical(header: dict) -> bytes:
