@@ -10,6 +10,8 @@ import pytest
 
 from teleseg.cloud import bank as bank_mod
 from teleseg.cloud.bank import Bank, BankError, load_bank, save_bank
+from teleseg.data.features import features, retimed
+from teleseg.recognition.online import recognize_batch
 
 
 def test_round_trip_is_exact(small_bank, tmp_path):
@@ -115,6 +117,33 @@ def test_nan_wrong_shape_bad_pmf_and_version_are_refused(small_bank):
 def test_unknown_label_is_a_clear_error(small_bank):
     with pytest.raises(KeyError, match="no label 'Q'"):
         small_bank.letter_hsmm("Q")
+
+
+def test_recognition_hsmm_at_a_tempo_is_the_model_of_the_faster_motion(small_bank,
+                                                                         small_data):
+    b = small_bank
+    p = b.recognition_hsmm(0.5, tempo=1.25)
+    np.testing.assert_array_equal(p.duration_pmf,
+                                  b.durations.sharpened(0.5).retimed(1.25).pmf())
+    f = np.array([1.0, 1.0, 1.25, 1.25])  # positions, then velocities
+    np.testing.assert_allclose(p.means, b.hsmm.means * f)
+    np.testing.assert_allclose(p.covs, b.hsmm.covs * np.outer(f, f))
+    np.testing.assert_array_equal(b.recognition_hsmm(1.0, tempo=1.0).means, b.hsmm.means)
+    # every demonstration replayed a quarter faster is likelier under the model at 1.25
+    # than under the model at its own tempo, and the other way round
+    pos = small_data["P"].pos
+    i = b.index("P")
+    ll = {}
+    for speed in (1.0, 1.25):
+        x = features(retimed(pos, speed), small_data.dt, b.kinds)
+        for tempo in (1.0, 1.25):
+            q = b.recognition_hsmm(1.0, tempo=tempo)
+            ll[speed, tempo] = recognize_batch(q, x).log_likelihood[:, -1, i]
+    assert np.all(ll[1.25, 1.25] > ll[1.25, 1.0]) and np.all(ll[1.0, 1.0] > ll[1.0, 1.25])
+    assert b.expected_lengths.shape == (len(b.labels),)
+    np.testing.assert_allclose(b.expected_lengths, 120, rtol=0.02)  # the generator's length
+    with pytest.raises(ValueError, match="tempo must be a positive number"):
+        b.recognition_hsmm(tempo=0.0)
 
 
 def test_calibration_round_trips_and_bad_calibration_is_refused(small_bank):

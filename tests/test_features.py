@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from teleseg.data.features import features, retimed
+from teleseg.data.features import features, retimed, tempo_factors
 
 
 def test_retimed_replays_the_same_path_faster_or_slower():
@@ -26,3 +26,22 @@ def test_retimed_replays_the_same_path_faster_or_slower():
     for bad in (0.0, -1.0, np.nan):
         with pytest.raises(ValueError, match="tempo must be a positive number"):
             retimed(pos, bad)
+
+
+def test_tempo_factors_turn_features_into_those_of_the_retimed_motion():
+    t = np.linspace(0, 2 * np.pi, 401)
+    pos = np.stack([np.cos(t), np.sin(2 * t)], -1)[None] * 5.0
+    kinds = ("pos", "vel", "acc")
+    f = tempo_factors(kinds, 2, 1.25)
+    np.testing.assert_array_equal(f, [1, 1, 1.25, 1.25, 1.5625, 1.5625])
+    slow = features(pos, 0.01, kinds)[0]
+    fast = features(retimed(pos, 1.25), 0.01, kinds)[0]  # 321 samples: every 4th is slow's 5th
+    want = (slow[::5] * f)[2:-2]  # not the ends: one-sided differences there
+    err = np.abs(fast[::4][2:-2] - want).max(0) / np.abs(want).max(0)
+    assert np.all(err[:4] < 1e-3)  # positions and velocities
+    assert np.all(err[4:] < 0.05)  # accelerations: linear interpolation has kinks
+    for bad in (0.0, np.nan, -2.0):
+        with pytest.raises(ValueError, match="tempo must be a positive number"):
+            tempo_factors(kinds, 2, bad)
+    with pytest.raises(ValueError, match="feature kinds"):
+        tempo_factors(("jerk",), 2, 1.0)

@@ -201,6 +201,31 @@ def test_sharpened_durations_keep_their_centre_and_shrink_their_spread(kind):
             m.sharpened(bad)
 
 
+@pytest.mark.parametrize("kind", hsmm.DURATION_KINDS)
+@pytest.mark.parametrize("tempo", [0.8, 1.25])
+def test_retimed_durations_match_durations_fitted_on_a_faster_or_slower_motion(kind, tempo):
+    """The oracle: the model fitted on the same run lengths divided by the tempo."""
+    rng = np.random.default_rng(4)
+    samples = [rng.normal(20, 4, size=2000).clip(2), rng.normal(45, 8, 2000).clip(2)]
+    m = hsmm.fit_durations(samples, kind, max_duration=120)
+    fast = m.retimed(tempo)
+    oracle = hsmm.fit_durations([s / tempo for s in samples], kind,
+                                max_duration=fast.max_duration)
+    assert fast.max_duration == max(120, int(np.ceil(120 / tempo)))
+    np.testing.assert_allclose(fast.mu, oracle.mu, rtol=1e-9)
+    np.testing.assert_allclose(fast.sigma, oracle.sigma, rtol=1e-9)
+    np.testing.assert_allclose(fast.mean(), m.mean() / tempo, rtol=0.02)
+    assert m.retimed(1.0) is m
+    for bad in (0.0, -1.0, np.inf, np.nan):
+        with pytest.raises(ValueError, match="tempo must be a positive number"):
+            m.retimed(bad)
+
+
+def test_retimed_durations_keep_the_sharpening_floor():
+    m = hsmm.DurationModel("gaussian", np.array([10.0, 3.0]), np.array([2.0, 0.5]), 30)
+    np.testing.assert_array_equal(m.retimed(2.0).sigma, [1.0, 0.5])
+
+
 def test_fit_hsmm_on_synthetic_blocks_recovers_durations():
     rng = np.random.default_rng(15)
     durs = [30, 15, 45]

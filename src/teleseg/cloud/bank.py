@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__
+from ..data.features import tempo_factors
 from ..models.gaussian import CovarianceError, check_covariances
 from ..models.gmm import GMMParams
 from ..models.hsmm import DurationModel, HSMMParams
@@ -93,13 +94,32 @@ class Bank:
         :meth:`teleseg.models.hsmm.DurationModel.sharpened`."""
         return float(self.calibration.get("duration_scale", 1.0))
 
-    def recognition_hsmm(self, duration_scale: float | None = None) -> HSMMParams:
+    def recognition_hsmm(self, duration_scale: float | None = None,
+                         tempo: float = 1.0) -> HSMMParams:
         """The HSMMs the recognizer filters: ``hsmm`` with the calibrated duration spreads (or
-        those of ``duration_scale``)."""
+        those of ``duration_scale``), for an operator who draws ``tempo`` times as fast as the
+        demonstrations (:meth:`~teleseg.models.hsmm.DurationModel.retimed` durations, and
+        velocity and acceleration means and covariances scaled by
+        :func:`~teleseg.data.features.tempo_factors`)."""
         k = self.duration_scale if duration_scale is None else float(duration_scale)
-        if k == 1.0:
+        tempo = float(tempo)
+        if not (np.isfinite(tempo) and tempo > 0):
+            raise ValueError(f"tempo must be a positive number, got {tempo}")
+        if k == 1.0 and tempo == 1.0:
             return self.hsmm
-        return replace(self.hsmm, duration_pmf=self.durations.sharpened(k).pmf())
+        durations = self.durations.sharpened(k) if k != 1.0 else self.durations
+        p = replace(self.hsmm, duration_pmf=durations.retimed(tempo).pmf())
+        if tempo == 1.0:
+            return p
+        f = tempo_factors(self.kinds, self.n_dims, tempo)
+        return replace(p, means=p.means * f, covs=p.covs * np.outer(f, f))
+
+    @property
+    def expected_lengths(self) -> np.ndarray:
+        """Every label's expected length in samples at the demonstrations' tempo, shape (L,):
+        the sum of its states' fitted mean durations (for Gaussian durations, the mean
+        length of its training demonstrations)."""
+        return self.durations.untruncated_mean().sum(-1)
 
     def recognizer_summary(self) -> str:
         """The recognizer's calibrated settings, in words (for reports)."""

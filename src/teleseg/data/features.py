@@ -55,6 +55,21 @@ def feature_names(kinds: Sequence[str], n_dims: int = 2) -> list[str]:
     return [prefix[k] + a for k in kinds for a in axes]
 
 
+def tempo_factors(kinds: Sequence[str], n_dims: int, tempo: float) -> np.ndarray:
+    """Per-feature factors, shape (n_dims * len(kinds),), that turn the features of a motion
+    into those of the same motion drawn ``tempo`` times as fast: 1 on positions, ``tempo`` on
+    velocities, ``tempo²`` on accelerations (what :func:`retimed` does to :func:`features`,
+    up to the differentiation's error)."""
+    tempo = float(tempo)
+    if not (np.isfinite(tempo) and tempo > 0):
+        raise ValueError(f"tempo must be a positive number, got {tempo}")
+    kinds = tuple(kinds)
+    unknown = [k for k in kinds if k not in KINDS]
+    if unknown or not kinds:
+        raise ValueError(f"feature kinds must be a non-empty subset of {KINDS}, got {kinds}")
+    return np.repeat([tempo ** KINDS.index(k) for k in kinds], n_dims)
+
+
 def time_normalize(seg: np.ndarray, m: int) -> np.ndarray:
     """Linearly time-normalise ``seg`` (..., L, n_dims) to ``m`` samples (endpoints kept)."""
     seg = np.asarray(seg, dtype=float)

@@ -86,6 +86,15 @@ class DurationModel:
         """Mean duration in samples of the truncated pmf, shape (..., K)."""
         return self.pmf() @ np.arange(1, self.max_duration + 1)
 
+    def untruncated_mean(self) -> np.ndarray:
+        """Mean duration of the fitted distribution before truncation to ``1..max_duration``,
+        shape (..., K): for the Gaussian the mean of the run lengths it was fitted on. (The
+        truncated pmf's :meth:`mean` is larger where a wide spread is cut at 1.)"""
+        mu = np.asarray(self.mu, float)
+        if self.kind == "gaussian":
+            return mu
+        return np.exp(mu + 0.5 * np.asarray(self.sigma, float) ** 2)
+
     def sharpened(self, scale: float, min_sigma: float = SHARPEN_MIN_SIGMA) -> DurationModel:
         """The same model with every spread times ``scale``, floored at ``min_sigma`` samples
         (for the log-normal, at the matching spread of ``log d``).
@@ -108,6 +117,27 @@ class DurationModel:
         else:
             floor = np.log1p(min_sigma / np.exp(np.asarray(self.mu, float)))
         return DurationModel(self.kind, self.mu, np.maximum(sg, floor), self.max_duration)
+
+    def retimed(self, tempo: float, min_sigma: float = SHARPEN_MIN_SIGMA) -> DurationModel:
+        """The durations of the same motion drawn ``tempo`` times as fast (1.25: a quarter
+        faster, every state a fifth shorter), sampled at the same rate.
+
+        Gaussian: mean and spread divided by ``tempo``, the spread floored at ``min_sigma``
+        samples; log-normal: ``log tempo`` off the mean of ``log d``, spread unchanged.
+        ``max_duration`` stretches with a slower tempo (never shrinks: the longest
+        durations of a faster operator still fit).
+        """
+        tempo = float(tempo)
+        if not (np.isfinite(tempo) and tempo > 0):
+            raise ValueError(f"tempo must be a positive number, got {tempo}")
+        if tempo == 1.0:
+            return self
+        dmax = max(self.max_duration, int(np.ceil(self.max_duration / tempo)))
+        mu = np.asarray(self.mu, float)
+        sg = np.asarray(self.sigma, float)
+        if self.kind == "gaussian":
+            return DurationModel(self.kind, mu / tempo, np.maximum(sg / tempo, min_sigma), dmax)
+        return DurationModel(self.kind, mu - np.log(tempo), sg, dmax)
 
 
 def fit_durations(samples: list[np.ndarray], kind: str = "gaussian", max_duration: int = 100,

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..recognition import CommitRule, LetterFilter, SensorNoise
+from ..recognition import CommitRule, LetterFilter, SensorNoise, TempoTracker
 from .messages import Message
 from .timeline import entries_from_states
 
@@ -41,9 +41,13 @@ class Remote:
     protocol = "base"
 
     def __init__(self, bank, noise: SensorNoise | None = None, speedup: float = 2.0,
-                 ttl: float = 1.0, session: str = "default"):
+                 ttl: float = 1.0, session: str = "default", adapt_tempo: bool = True):
         self.bank = bank
+        self.noise = noise
         self.filter = LetterFilter.from_bank(bank, noise)
+        # the operator's tempo from the letters they finished; the next letter is recognized
+        # with the models of that tempo (teleseg.recognition.tempo)
+        self.tempo = TempoTracker(bank.expected_lengths) if adapt_tempo else None
         self.speedup = float(speedup)
         self.ttl = float(ttl)
         self.session = session
@@ -51,7 +55,11 @@ class Remote:
         self.reset()
 
     def reset(self) -> None:
+        """Before the next letter (of the same operator: the tempo estimate is kept)."""
+        if self.tempo is not None and self.tempo.tempo != self.filter.tempo:
+            self.filter = LetterFilter.from_bank(self.bank, self.noise, tempo=self.tempo.tempo)
         self.filter.reset()
+        self._top: int | None = None  # the top letter after the last sample
         self._times: list[float] = []
         self._states: list[np.ndarray] = []
         self.robot_state: Message | None = None
@@ -94,6 +102,7 @@ class Remote:
     def observe(self, t_op: float, position, velocity):
         """Update the recognizer with one sample; returns its RecognitionStep."""
         r = self.filter.update(self._features(position, velocity))
+        self._top = int(r.top)
         self._times.append(float(t_op))
         self._states.append(r.state)
         return r
@@ -113,6 +122,9 @@ class Remote:
         The end carries the pen-up pose only while the Edge is being streamed samples up to
         the end (direct following): it stands for the last sample, should that one be lost.
         After a commit the Edge executes a plan, and a bare pose would be a guess."""
+        if self.tempo is not None and self._top is not None:  # one measurement of the tempo
+            self.tempo.observe(self._top, len(self._times))
+            self._top = None  # once per letter, however often the end is reported
         streamed = self._last_sample_t is not None and self._last_sample_t >= float(t_op) - 1e-9
         pos = None if position is None or not streamed else tuple(map(float, position))
         self._end = {"t_op": float(t_op), "position": pos, "sent_at": float(t_op), "repeats": 0}

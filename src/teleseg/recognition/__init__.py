@@ -2,6 +2,7 @@
 
 from .commit import CommitRule, calibrated_rule
 from .online import LetterFilter, RecognitionStep, SensorNoise, recognize_batch
+from .tempo import TempoTracker
 
 __all__ = ["CommitRule", "LetterFilter", "RecognitionStep", "SensorNoise", "calibrated_rule",
-           "recognize_batch"]
+           "TempoTracker", "recognize_batch"]

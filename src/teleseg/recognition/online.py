@@ -176,16 +176,20 @@ class LetterFilter:
         self._pmf2 = np.ascontiguousarray(np.where(pmf2 < FLUSH, 0.0, pmf2))  # see FLUSH
         self._pi = params.initial_probs
         self._tmp = np.empty((self._n_seq, self._dmax, self._lk))  # the inflow of one step
+        self.tempo = 1.0  # the operator tempo the models are for (from_bank sets it)
         self.reset()
 
     @classmethod
     def from_bank(cls, bank, noise: SensorNoise | None = None,
-                  batch_shape: tuple[int, ...] = (), prior: np.ndarray | None = None
-                  ) -> LetterFilter:
+                  batch_shape: tuple[int, ...] = (), prior: np.ndarray | None = None,
+                  tempo: float = 1.0) -> LetterFilter:
         """The filter a bank's calibration asks for: its temperature, emission degrees of
-        freedom and duration spreads (``bank.recognition_hsmm()``)."""
-        return cls(bank.recognition_hsmm(), prior, noise, batch_shape=batch_shape,
-                   temperature=bank.temperature, dof=bank.dof)
+        freedom and duration spreads (``bank.recognition_hsmm()``), for an operator who draws
+        ``tempo`` times as fast as the demonstrations (see :mod:`teleseg.recognition.tempo`)."""
+        f = cls(bank.recognition_hsmm(tempo=tempo), prior, noise, batch_shape=batch_shape,
+                temperature=bank.temperature, dof=bank.dof)
+        f.tempo = float(tempo)
+        return f
 
     # ------------------------------------------------------------------ state
     def reset(self) -> None:
