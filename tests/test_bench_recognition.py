@@ -96,16 +96,24 @@ def test_quick_2dletters(tmp_path, capsys):
     _check_layout(rec, rb.QUICK_LETTERS)
     assert rec["meta"]["dataset"].startswith("2Dletters")
     # the tempo study: every quick tempo x duration scale x fraction, the table printed
-    scales = {1.0, rec["meta"]["duration_scales"]["clean"]}
-    assert {(r["tempo"], r["duration_scale"], r["fraction"]) for r in rec["tempo"]} == {
-        (t, k, f) for t in rb.QUICK_TEMPOS for k in scales for f in rb.TEMPO_FRACTIONS}
+    cal = rec["meta"]["duration_scales"]["clean"]
+    runs = {(1.0, "fixed"), (cal, "fixed"), (cal, "adapted")}
+    assert {(r["tempo"], r["duration_scale"], r["tempo_model"], r["fraction"])
+            for r in rec["tempo"]} == {
+        (t, k, m, f) for t in rb.QUICK_TEMPOS for k, m in runs for f in rb.TEMPO_FRACTIONS}
     assert all(0.0 <= r["recognition_error"] <= 1.0 for r in rec["tempo"])
     assert "| x1 (fitted) |" in text and "tempo x1.25" in text
+    assert "tempo from the letters before) |" in text
+    # the adaptation recognizes at the operator's speed: after the first letter, every
+    # letter drawn a quarter faster is recognized with the models of (about) 1.25
+    for r in rec["tempo"]:
+        want = 1.0 if r["tempo_model"] == "fixed" else r["tempo"]
+        assert r["tempo_estimate_median"] == pytest.approx(want, rel=0.02)
     # at the demonstrations' own speed the study is the main run's recognizer
     main_err = {r["fraction"]: r["recognition_error"] for r in rec["records"]
                 if (r["method"], r["split"], r["condition"]) == ("teleseg", "heldout", "clean")}
     for r in rec["tempo"]:
-        if r["tempo"] == 1.0 and r["duration_scale"] == rec["meta"]["duration_scales"]["clean"]:
+        if r["tempo"] == 1.0 and r["duration_scale"] == cal:  # adapted too: tempo 1 found
             assert r["recognition_error"] == pytest.approx(main_err[r["fraction"]], abs=1e-12)
     rows = list(csv.DictReader(open(tmp_path / "r.csv")))
     assert len(rows) == len(rec["records"])

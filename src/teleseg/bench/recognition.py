@@ -128,8 +128,10 @@ resamples of the test demonstrations, each with all of its noise draws; seeded b
 ``n_sequences``, ``wrong_commit_share``, ``no_commit_share``, ``wrong_among_commits``,
 ``median_commit_pct``, ``mean_commit_pct`` (null without commits).
 ``tempo`` keys: ``method``, ``split``, ``condition`` (``teleseg``, ``heldout``, ``clean``),
-``tempo``, ``duration_scale``, ``fraction``, ``prefix_samples``, ``n_sequences``,
-``recognition_error``.
+``tempo``, ``duration_scale``, ``tempo_model`` (``fixed``: the models of the demonstrations'
+tempo; ``adapted``: the Remote's tempo adaptation), ``tempo_estimate_median`` (the median over
+the letters of the tempo they were recognized at), ``fraction``, ``prefix_samples``,
+``n_sequences``, ``recognition_error``.
 
 **Tempo study.** The 2Dletters demonstrations are all resampled to 200 samples, so their timing
 is far more alike than a live operator's, and the calibration may sharpen the durations
@@ -138,7 +140,10 @@ is far more alike than a live operator's, and the calibration may sharpen the du
 samples) and recognized by the
 clean recognizer with its calibrated duration scale and with the fitted durations (scale 1), at
 :data:`TEMPO_FRACTIONS` of each replayed letter: what the sharper timing costs when an operator
-draws faster or slower than the demonstrations.
+draws faster or slower than the demonstrations. And what the Remote does about it
+(:mod:`teleseg.recognition.tempo`): the calibrated recognizer once more, now with the models of
+the tempo estimated from the letters drawn before (an operator who draws every held-out letter
+at that speed, in an order seeded by ``--seed``; the first letter at tempo 1).
 
 Targets (PASS/FAIL lines; the exit status is 1 if one fails, except with ``--quick``):
 teleseg's held-out recognition error at every length from 20 % no worse than the better of
@@ -408,24 +413,56 @@ def _teleseg_task(key, lo, hi, noise_aware: bool, synth_n: int) -> Chunk:
                  {"synth_failures": failures, "synth_s": t_synth})
 
 
-def _tempo_task(tempo: float, duration_scale: float) -> dict:
+def _tempo_task(tempo: float, duration_scale: float, adapt: bool = False,
+                seed: int = 0) -> dict:
     """The clean calibrated recognizer (with ``duration_scale`` in place of the calibrated
-    one) on the held-out demonstrations replayed at ``tempo``."""
+    one) on the held-out demonstrations replayed at ``tempo``; with ``adapt`` also the
+    Remote's tempo adaptation (:class:`teleseg.recognition.TempoTracker`): an operator draws
+    every demonstration at ``tempo``, one after the other in a seeded order, and each letter is
+    recognized with the models of the tempo estimated from the letters before it (the first at
+    tempo 1)."""
     from ..recognition.online import recognize_batch
+    from ..recognition.tempo import TempoTracker
 
     t0 = time.process_time()
     bank, ts = _G["bank"], _G["tests"]["heldout"]
     x = features(retimed(ts.pos, tempo), bank.dt, bank.kinds)
     n, T = x.shape[:2]
     dof = _G["calibrations"]["clean"]["dof"]
-    # the top letter: the argmax of the prefix log-likelihoods (uniform prior; the
-    # temperature changes no ranking)
-    ll = recognize_batch(bank.recognition_hsmm(duration_scale), x,
-                         dof=np.inf if dof is None else dof).log_likelihood
-    out = [{"method": "teleseg", "split": "heldout", "condition": "clean", "tempo": tempo,
-            "duration_scale": duration_scale, "fraction": f, "prefix_samples": int(t),
-            "n_sequences": n, "recognition_error": float(np.mean(ll[:, t - 1].argmax(-1) != ts.y))}
-           for f, t in zip(TEMPO_FRACTIONS, prefix_lengths(TEMPO_FRACTIONS, T), strict=True)]
+    cut = prefix_lengths(TEMPO_FRACTIONS, T)
+    at = [int(t) - 1 for t in cut] + [T - 1]  # the fractions, then the whole letter
+    tops = {}
+
+    def top(est: float) -> np.ndarray:
+        """(n, fractions + 1) the top letter at each cut under the models of tempo ``est``:
+        the argmax of the prefix log-likelihoods (uniform prior; the temperature changes no
+        ranking). Filtering is per sequence, so one batch per tempo gives every letter's."""
+        if est not in tops:
+            ll = recognize_batch(bank.recognition_hsmm(duration_scale, tempo=est), x,
+                                 dof=np.inf if dof is None else dof).log_likelihood
+            tops[est] = ll[:, at].argmax(-1)
+        return tops[est]
+
+    runs = {"fixed": top(1.0)[:, :-1]}
+    estimates = np.ones(n)
+    if adapt:
+        tracker = TempoTracker(bank.expected_lengths)
+        got = np.empty((n, len(cut)), dtype=int)
+        for j in np.random.default_rng(seed).permutation(n):
+            estimates[j] = tracker.tempo
+            row = top(tracker.tempo)[j]
+            got[j] = row[:-1]
+            tracker.observe(int(row[-1]), T)  # the letter as recognized at pen-up
+        runs["adapted"] = got
+    out = []
+    for model, pred in runs.items():
+        est = estimates if model == "adapted" else np.ones(n)
+        out += [{"method": "teleseg", "split": "heldout", "condition": "clean", "tempo": tempo,
+                 "duration_scale": duration_scale, "tempo_model": model,
+                 "tempo_estimate_median": float(np.median(est)),
+                 "fraction": f, "prefix_samples": int(t), "n_sequences": n,
+                 "recognition_error": float(np.mean(pred[:, i] != ts.y))}
+                for i, (f, t) in enumerate(zip(TEMPO_FRACTIONS, cut, strict=True))]
     return {"records": out, "cpu_s": time.process_time() - t0}
 
 
@@ -844,8 +881,9 @@ def run(train: Dataset, tests: dict[str, Dataset], quick: bool, seed: int, jobs:
                 args = (key, lo, hi) if fn is _dtw_task else (key, lo, hi, a, b)
                 futures.append(ex.submit(_timed_task, fn, *args))
         # the tempo study: the calibrated durations and the fitted ones, if they differ
+        # and the calibrated ones with the Remote's tempo adaptation
         scales = sorted({duration_scales["clean"], 1.0})
-        tempo_futs = [ex.submit(_tempo_task, tempo, k)
+        tempo_futs = [ex.submit(_tempo_task, tempo, k, k == duration_scales["clean"], seed)
                       for tempo in (QUICK_TEMPOS if quick else TEMPOS) for k in scales]
         hml_params = [f.result() for f in fit_futs]
         timings["hmmlearn_fit_done_s"] = time.perf_counter() - t1
@@ -1058,13 +1096,18 @@ def tempo_lines(res: dict) -> list[str]:
              f"slower; recognition error at {at} of the letter):", "",
              "| duration spreads | " + " | ".join(f"tempo x{t:g}" for t in tempos) + " |",
              "|---|" + "---:|" * len(tempos)]
-    for k in sorted({r["duration_scale"] for r in recs}, reverse=True):
+    rows = sorted({(r["duration_scale"], r.get("tempo_model", "fixed")) for r in recs},
+                  key=lambda km: (-km[0], km[1] != "fixed"))
+    for k, model in rows:
         cells = []
         for t in tempos:
             es = [r["recognition_error"] for r in recs
-                  if r["tempo"] == t and r["duration_scale"] == k]
+                  if r["tempo"] == t and r["duration_scale"] == k
+                  and r.get("tempo_model", "fixed") == model]
             cells.append(" / ".join(f"{e:.3f}" for e in es))
         tag = "fitted" if k == 1.0 else "calibrated"
+        if model == "adapted":
+            tag += ", tempo from the letters before"
         lines.append(f"| x{k:g} ({tag}) | " + " | ".join(cells) + " |")
     return lines
 
