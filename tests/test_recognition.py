@@ -64,6 +64,26 @@ def test_sharp_durations_and_noise_still_equal_the_pure_hsmm_filter(small_bank, 
     assert emptied_scaled > 0  # states did empty with a scale to forget
 
 
+def test_the_ring_never_holds_subnormal_numbers(small_bank, small_data):
+    """x86 arithmetic on subnormal numbers (below 2.2e-308) is about 100 times slower; the
+    filter's floors keep them out of its ring (before them, nearly every step had some)."""
+    tiny = np.finfo(float).tiny
+    noise = SensorNoise.uniform(small_bank.kinds, small_bank.n_dims, pos=2, vel=20)
+    rng = np.random.default_rng(6)
+    for scale, nz in ((0.125, None), (0.5, noise), (1.0, noise)):
+        p = small_bank.recognition_hsmm(scale)
+        f = LetterFilter(p, noise=nz, dof=3.0 if nz is None else np.inf)
+        for lab in ("A", "C", "P"):
+            x = features(small_data[lab].pos[0], small_data.dt)
+            if nz is not None:
+                x = x + rng.uniform(-1, 1, x.shape) * nz.half_widths
+            f.reset()
+            for t in range(len(x)):
+                f.update(x[t])
+                r = np.abs(f._ring)
+                assert not np.any((r > 0) & (r < tiny)), (scale, lab, t)
+
+
 def test_general_transitions_path_equals_oracle():
     """Random ergodic HSMMs (not left-to-right chains) use the general transition path."""
     rng = np.random.default_rng(0)

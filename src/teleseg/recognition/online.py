@@ -21,8 +21,10 @@ work per sample is one multiply-add (the segments that start now: every state's 
 its duration pmf, rotated to the ring's head) and one sum (the state masses), both running
 along contiguous rows of ``L·K`` states, which is what makes them cheap in numpy. Every stored
 entry is a true probability divided by its state's scale, so folding a scale that leaves a safe
-range back into the entries can never overflow. The numbers equal
-:func:`teleseg.models.hsmm.online_step`'s (tested).
+range back into the entries can never overflow. Floors on the duration probabilities and on a
+step's new segments keep subnormal numbers out of the ring (:data:`INFLOW_FLOOR`): on
+2Dletters they had made the update a quarter slower. The numbers equal
+:func:`teleseg.models.hsmm.online_step`'s for every letter that can still matter (tested).
 
 Robust emissions
 ----------------
@@ -78,15 +80,27 @@ class SensorNoise:
 GROWTH_CAP = 300.0
 """Largest log growth of a state's scale in one step (see :meth:`LetterFilter.update`)."""
 GROWTH_MAX = float(np.exp(GROWTH_CAP))
-SCALE_MIN, SCALE_MAX = 1e-250, 1e170
-"""Scales outside this range are folded into the stored entries."""
-
+SCALE_MIN, SCALE_MAX = 1e-250, 1e50
+"""A scale outside this range is folded into its state's stored entries, and with it every
+scale outside ``FOLD_MIN..FOLD_MAX``. Below: the next division (entries up to 1/scale) could
+overflow. Above: see :data:`INFLOW_FLOOR`."""
+FOLD_MIN, FOLD_MAX = 1e-30, 1e10
+"""The scales of unlikely states fall steadily, and each fold is one gather and scatter:
+folding the ones on their way together makes folds several times rarer (on 2Dletters from
+90 % of the noisy sensor's steps to 23 %)."""
 
 FLUSH = 1e-300
-"""Probabilities below this are stored as zero, never as subnormal numbers (below about
-2.2e-308), on which x86 arithmetic is many times slower: a duration of probability 1e-300,
-or a folded state's entry of 1e-300 of its letter's probability, changes no likelihood by a
-representable amount."""
+"""A folded entry below this (of its letter's probability) is stored as zero."""
+PMF_FLOOR = 1e-150
+INFLOW_FLOOR = 1e-150
+"""Duration probabilities below :data:`PMF_FLOOR`, and a step's new segments whose stored
+inflow (inflow / scale) is below this, are zero. Their products are then 0 or at least 1e-300,
+so the multiply-add over the whole ring never makes a subnormal number (below 2.2e-308), on
+which x86 arithmetic is about 100 times slower: without the floors 99 % of the steps on
+2Dletters held some, and the sum over the ring took 2.7 times as long. What they drop: a
+duration of probability below 1e-150, and new segments worth (scales being at most
+:data:`SCALE_MAX`) less than 1e-100 of their letter's probability, hundreds of nats below
+anything that can decide a letter."""
 
 
 class RecognitionStep(NamedTuple):
@@ -145,9 +159,13 @@ class LetterFilter:
                 raise ValueError(f"sensor noise has {v.shape} variances, the bank {D} features")
             covs = covs + np.diag(v)
         inv_chol, log_det = precision_cholesky(covs)
-        # y = W x - W mu with W = inv(L): one (L*K*D, D) matrix-vector product per sample
-        self._WT = np.ascontiguousarray(inv_chol.reshape(L * K * D, D).T)  # (D, L*K*D)
-        self._Wmu = np.einsum("lkij,lkj->lki", inv_chol, params.means).reshape(L * K * D)
+        # y = W x - W mu with W = c inv(L): one (L*K*D, D) matrix-vector product per sample;
+        # c folds in what the density does with the squared distance m = |y|² / c²
+        # (Gaussian: m / 2; Student-t: m / ν), one operation less per sample
+        c = np.sqrt(0.5) if self._gaussian else 1.0 / np.sqrt(self.dof)
+        W = c * inv_chol
+        self._WT = np.ascontiguousarray(W.reshape(L * K * D, D).T)  # (D, L*K*D)
+        self._Wmu = np.einsum("lkij,lkj->lki", W, params.means).reshape(L * K * D)
         if self._gaussian:
             self._const = -0.5 * (D * LOG_2PI + log_det)  # (L, K)
         else:
@@ -159,6 +177,8 @@ class LetterFilter:
             raise ValueError(f"prior must be a distribution over the {L} letters")
         with np.errstate(divide="ignore"):
             self._log_prior = np.log(prior)
+        # a uniform prior shifts every letter alike: the posterior does without it
+        self._uniform = bool(np.all(prior == prior[0]))
         A = params.transition_matrix
         self._A = A
         chain = np.eye(K, k=1)
@@ -173,7 +193,7 @@ class LetterFilter:
         self._n_seq = int(np.prod(self.batch_shape, dtype=int))
         self._ones_dmax = np.ones(self._dmax)
         pmf2 = np.concatenate([pmf, pmf], -1).reshape(L * K, 2 * self._dmax).T
-        self._pmf2 = np.ascontiguousarray(np.where(pmf2 < FLUSH, 0.0, pmf2))  # see FLUSH
+        self._pmf2 = np.ascontiguousarray(np.where(pmf2 < PMF_FLOOR, 0.0, pmf2))
         self._pi = params.initial_probs
         self._tmp = np.empty((self._n_seq, self._dmax, self._lk))  # the inflow of one step
         self.tempo = 1.0  # the operator tempo the models are for (from_bank sets it)
@@ -202,6 +222,7 @@ class LetterFilter:
         self._head = 0
         self._scale = np.ones(shape)
         self._mass = np.zeros(shape)
+        self._inflow = np.zeros(shape)  # the chain's inflow of one step (see _step)
         self.loglik = np.zeros(self.batch_shape + (self.n_letters,))
         self._any_dead = False  # the prior sums to one: some letter is alive until a step
         self.t = 0
@@ -221,12 +242,13 @@ class LetterFilter:
     def log_likelihoods(self, x: np.ndarray) -> np.ndarray:
         """Emission log-densities of a sample under every letter's states, (..., L, K)."""
         L, K, D = self.n_letters, self.n_states, self.n_features
-        y = x @ self._WT - self._Wmu  # (..., L*K*D): whitened distance to every state
+        y = x @ self._WT  # (..., L*K*D): whitened (and scaled) distance to every state
+        y -= self._Wmu
         y *= y
-        maha = (y.reshape(x.shape[:-1] + (L * K, D)) @ self._ones_d).reshape(x.shape[:-1] + (L, K))
-        if self._gaussian:
-            return self._const - 0.5 * maha
-        return self._const + self._t_power * np.log1p(maha / self.dof)
+        m = (y.reshape(x.shape[:-1] + (L * K, D)) @ self._ones_d).reshape(x.shape[:-1] + (L, K))
+        if self._gaussian:  # m is half the squared Mahalanobis distance
+            return self._const - m
+        return self._const + self._t_power * np.log1p(m)  # m = distance² / ν
 
     def update(self, x: np.ndarray) -> RecognitionStep:
         """Take one feature vector per sequence, shape ``batch_shape + (D,)``."""
@@ -234,11 +256,11 @@ class LetterFilter:
         if x.shape != self.batch_shape + (self.n_features,):
             raise ValueError(f"sample has shape {x.shape}, expected "
                              f"{self.batch_shape + (self.n_features,)}")
-        if not np.isfinite(x.sum()):
-            raise ValueError("sample contains NaN or inf")
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             ll = self.log_likelihoods(x)
             if not np.isfinite(ll.sum()):  # one reduction: finite iff every term is
+                if not np.isfinite(x.sum()):
+                    raise ValueError("sample contains NaN or inf")
                 raise ValueError(f"sample {x.tolist()} is so far from every state of every "
                                  f"letter that its likelihood underflows; refused, the filter "
                                  f"is unchanged")
@@ -259,13 +281,13 @@ class LetterFilter:
             h = (h + 1) % D
             self._head = h
             if self._chain:  # left-to-right: the next state, and the last re-enters itself
-                inflow = np.empty_like(ended)
+                inflow = self._inflow  # its first state's column stays 0
                 inflow[..., 1:] = ended[..., :-1]
-                inflow[..., 0] = 0.0
                 inflow[..., -1] += ended[..., -1]
             else:
                 inflow = np.einsum("...lk,lkj->...lj", ended, self._A)
             coef = inflow / self._scale
+            coef[coef < INFLOW_FLOOR] = 0.0  # see INFLOW_FLOOR
         # segments starting now, with their duration distributions: row i of the pmf block
         # (rotated to the head) times every state's inflow, one multiply-add along rows
         tmp = self._tmp
@@ -300,16 +322,20 @@ class LetterFilter:
         s = self._scale
         s *= growth
         self.t += 1
-        # keep scales where neither the next division (entries up to 1/scale) nor the next
-        # growth can overflow; stored entries are true probabilities (<= 1) / scale, so
-        # folding a scale into them cannot overflow either
+        # keep scales in SCALE_MIN..SCALE_MAX; stored entries are true probabilities (<= 1)
+        # / scale, so folding a scale into them cannot overflow
         # a state whose predicted mass underflowed to zero while it still holds entries may
         # hold subnormal ones: they are cleared with the folds (see FLUSH); a state whose
         # entries are all zero (its segments all ended) has nothing to clear
         zombie = (colsum > 0.0) & dead
         if s.min() < SCALE_MIN or s.max() > SCALE_MAX or zombie.any():
             sf = s.reshape(-1)
-            bad = np.flatnonzero((sf < SCALE_MIN) | (sf > SCALE_MAX) | zombie.reshape(-1))
+            z = zombie.reshape(self._n_seq, self._lk)
+            s2 = sf.reshape(self._n_seq, self._lk)
+            # the sequences where a fold is due (each sequence folds as it would alone, so
+            # side-by-side filtering gives the numbers of one at a time)
+            due = ((s2 < SCALE_MIN) | (s2 > SCALE_MAX) | z).any(-1, keepdims=True)
+            bad = np.flatnonzero(((s2 < FOLD_MIN) | (s2 > FOLD_MAX) | z) & due)
             n, j = np.divmod(bad, self._lk)
             col = ring[n, :, j] * sf[bad, None]  # true probabilities now, <= 1
             col[col < FLUSH] = 0.0
@@ -320,7 +346,9 @@ class LetterFilter:
         np.copyto(s, 1.0, where=dead)
 
     def result(self) -> RecognitionStep:
-        lp = self.loglik / self.temperature + self._log_prior
+        lp = self.loglik / self.temperature
+        if not self._uniform:
+            lp += self._log_prior
         best = lp.max(-1, keepdims=True)
         if self._any_dead:  # a sequence whose letters all died has best = -inf
             best = np.where(np.isfinite(best), best, 0.0)
