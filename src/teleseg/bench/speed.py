@@ -82,10 +82,14 @@ def measure(dataset, n_train: int = 8, repeats: int = 3, n_test_letters: int | N
         cals = {"clean": {"dof": 3.0}, "noisy": {"dof": None}}
     rng = np.random.default_rng(0)
 
-    def updates(cal, noise):
-        f = LetterFilter.from_bank(bank.with_calibration(cal), noise)
-        out = []
-        for lab in labels:
+    filters = {"clean": (LetterFilter.from_bank(bank.with_calibration(cals["clean"])), None),
+               "noisy": (LetterFilter.from_bank(bank.with_calibration(cals["noisy"]), sensor),
+                         sensor)}
+    upd_times = {k: [] for k in filters}
+    # letter by letter, the two sensors in turn (a machine that drifts in speed drifts for
+    # both), after one untimed letter through each
+    for n, lab in enumerate([labels[0]] + list(labels)):
+        for k, (f, noise) in filters.items():
             x = features(test[lab].pos[0], test.dt, bank.kinds)
             if noise is not None:
                 x = x + rng.uniform(-1.0, 1.0, x.shape) * noise.half_widths
@@ -93,11 +97,9 @@ def measure(dataset, n_train: int = 8, repeats: int = 3, n_test_letters: int | N
             for t in range(len(x)):
                 t0 = time.perf_counter()
                 f.update(x[t])
-                out.append(time.perf_counter() - t0)
-        return np.array(out)
-
-    upd_noisy = updates(cals["noisy"], sensor)
-    upd = updates(cals["clean"], None)
+                if n > 0:
+                    upd_times[k].append(time.perf_counter() - t0)
+    upd, upd_noisy = np.array(upd_times["clean"]), np.array(upd_times["noisy"])
     # the same step with the pure oracle, for scale
     x = features(test[labels[0]].pos[0], test.dt, bank.kinds)
     st = hsmm.online_init(p)
