@@ -211,3 +211,27 @@ def test_unknown_letter_or_segment_is_rejected_not_executed(small_bank):
                                      entries=(0.0,), speedup=2.0))
     assert edge.stats.rejected == 2 and edge.plan is None
     assert edge.reference(0.1).mode == "hold"
+
+
+def test_protocol_iii_releases_segments_only_after_the_top_letter_held_its_window(small_bank,
+                                                                                  small_data):
+    """A segment goes out only once the same letter has been on top for ``window`` samples
+    in a row (the run is the SegmentRemote's own, whatever else the Remote records)."""
+    dt = small_bank.dt
+    seen = 0
+    for lab in ("B", "P", "R"):
+        pos = small_data[lab].pos[0]
+        vel = np.gradient(pos, dt, axis=0)
+        remote = PROTOCOLS["III"](small_bank, window=10)
+        tops = []
+        for t in range(len(pos)):
+            msgs = remote.on_sample(t * dt, pos[t], vel[t])
+            tops.append(int(remote.filter.result().top))
+            for m in msgs:
+                if m.kind == "segment":
+                    seen += 1
+                    run = tops[::-1]
+                    held = next((i for i, v in enumerate(run) if v != run[0]), len(run))
+                    assert held >= 10, (lab, t, held)
+                    assert m.letter == small_bank.labels[tops[-1]]
+    assert seen > 0
