@@ -224,6 +224,11 @@ def test_retimed_durations_match_durations_fitted_on_a_faster_or_slower_motion(k
 def test_retimed_durations_keep_the_sharpening_floor():
     m = hsmm.DurationModel("gaussian", np.array([10.0, 3.0]), np.array([2.0, 0.5]), 30)
     np.testing.assert_array_equal(m.retimed(2.0).sigma, [1.0, 0.5])
+    # log-normal: the floor is half a sample at the new, shorter mean
+    ln = hsmm.DurationModel("lognormal", np.log([10.0, 3.0]), np.array([0.3, 0.01]), 30)
+    fast = ln.retimed(2.0)
+    np.testing.assert_allclose(fast.sigma, [0.3, np.log1p(0.5 / 1.5)])
+    assert fast.sigma[1] == ln.sharpened(1e-6).retimed(2.0).sigma[1]
 
 
 def test_fit_hsmm_on_synthetic_blocks_recovers_durations():

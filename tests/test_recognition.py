@@ -64,6 +64,41 @@ def test_sharp_durations_and_noise_still_equal_the_pure_hsmm_filter(small_bank, 
     assert emptied_scaled > 0  # states did empty with a scale to forget
 
 
+def test_one_state_letters_equal_the_pure_hsmm_filter():
+    """With one state the chain's only state is also its last: it re-enters itself."""
+    rng = np.random.default_rng(8)
+    L, D, dmax = 3, 2, 10
+    pmf = rng.uniform(0.1, 1.0, size=(L, 1, dmax))
+    p = hsmm.HSMMParams(np.ones((L, 1)), np.ones((L, 1, 1)), rng.normal(size=(L, 1, D)),
+                        np.tile(np.eye(D), (L, 1, 1, 1)), pmf / pmf.sum(-1, keepdims=True))
+    f = LetterFilter(p)
+    st = hsmm.online_init(p)
+    for x in rng.normal(size=(40, D)):
+        r = f.update(x)
+        st = hsmm.online_step(p, st, hsmm.log_mvn(x[None], p.means, p.covs)[..., 0, :])
+    np.testing.assert_allclose(r.log_likelihood, st.loglik, rtol=1e-10)
+
+
+@pytest.mark.parametrize("tempo", [0.8, 1.25])
+def test_an_operator_off_the_demonstrations_speed_still_gets_the_exact_filter(
+        small_bank, small_data, tempo):
+    """The sharpest durations and a letter drawn at another speed (no tempo adaptation):
+    the filter's floors drop nothing that a letter near the top needs."""
+    from teleseg.data.features import retimed
+
+    p = small_bank.recognition_hsmm(0.125)
+    for lab in ("B", "O", "R"):
+        x = features(retimed(small_data[lab].pos[1], tempo), small_data.dt)
+        f = LetterFilter(p)
+        st = hsmm.online_init(p)
+        for t in range(len(x)):
+            r = f.update(x[t])
+            st = hsmm.online_step(p, st, hsmm.log_mvn(x[t][None], p.means, p.covs)[..., 0, :])
+            near = st.loglik > st.loglik.max() - 50
+            np.testing.assert_allclose(r.log_likelihood[near], st.loglik[near], rtol=1e-10)
+            assert r.top == st.loglik.argmax()
+
+
 def test_the_ring_never_holds_subnormal_numbers(small_bank, small_data):
     """x86 arithmetic on subnormal numbers (below 2.2e-308) is about 100 times slower; the
     filter's floors keep them out of its ring (before them, nearly every step had some)."""

@@ -122,8 +122,9 @@ class DurationModel:
         """The durations of the same motion drawn ``tempo`` times as fast (1.25: a quarter
         faster, every state a fifth shorter), sampled at the same rate.
 
-        Gaussian: mean and spread divided by ``tempo``, the spread floored at ``min_sigma``
-        samples; log-normal: ``log tempo`` off the mean of ``log d``, spread unchanged.
+        Gaussian: mean and spread divided by ``tempo``; log-normal: ``log tempo`` off the mean
+        of ``log d``, its spread unchanged. The spread is floored at ``min_sigma`` samples (for
+        the log-normal, at the matching spread of ``log d``), as in :meth:`sharpened`.
         ``max_duration`` stretches with a slower tempo (never shrinks: the longest
         durations of a faster operator still fit).
         """
@@ -137,7 +138,9 @@ class DurationModel:
         sg = np.asarray(self.sigma, float)
         if self.kind == "gaussian":
             return DurationModel(self.kind, mu / tempo, np.maximum(sg / tempo, min_sigma), dmax)
-        return DurationModel(self.kind, mu - np.log(tempo), sg, dmax)
+        mu = mu - np.log(tempo)
+        return DurationModel(self.kind, mu, np.maximum(sg, np.log1p(min_sigma / np.exp(mu))),
+                             dmax)
 
 
 def fit_durations(samples: list[np.ndarray], kind: str = "gaussian", max_duration: int = 100,

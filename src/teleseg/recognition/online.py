@@ -24,7 +24,8 @@ entry is a true probability divided by its state's scale, so folding a scale tha
 range back into the entries can never overflow. Floors on the duration probabilities and on a
 step's new segments keep subnormal numbers out of the ring (:data:`INFLOW_FLOOR`): on
 2Dletters they had made the update a quarter slower. The numbers equal
-:func:`teleseg.models.hsmm.online_step`'s for every letter that can still matter (tested).
+:func:`teleseg.models.hsmm.online_step`'s for every letter that can still matter (tested; see
+:data:`INFLOW_FLOOR` for an operator far slower than the durations allow).
 
 Robust emissions
 ----------------
@@ -98,9 +99,15 @@ inflow (inflow / scale) is below this, are zero. Their products are then 0 or at
 so the multiply-add over the whole ring never makes a subnormal number (below 2.2e-308), on
 which x86 arithmetic is about 100 times slower: without the floors 99 % of the steps on
 2Dletters held some, and the sum over the ring took 2.7 times as long. What they drop: a
-duration of probability below 1e-150, and new segments worth (scales being at most
-:data:`SCALE_MAX`) less than 1e-100 of their letter's probability, hundreds of nats below
-anything that can decide a letter."""
+duration of probability below 1e-150 (the exact filter's floor is 1e-300), and new segments
+worth (scales being at most :data:`SCALE_MAX`) less than 1e-100 of their letter's
+probability. At the demonstrations' speed, and with an operator at 0.8x or 1.25x of it on the
+sharpest durations (tested), no likelihood of a letter near the top changes. It shows only
+where every path of a letter needs durations far out in their tails: an operator at 0.7x on
+durations sharpened to 1/8 (spreads of half a sample; before the tempo adaptation has seen a
+letter) got up to 0.19 nats off on the top letter in one measured case, its ranking unchanged;
+at 0.5x the exact likelihoods are themselves sums of terms below 1e-300, and every
+finite-precision variant tried (the one without floors too) is 100 nats or more off."""
 
 
 class RecognitionStep(NamedTuple):
@@ -194,7 +201,8 @@ class LetterFilter:
         self._ones_dmax = np.ones(self._dmax)
         pmf2 = np.concatenate([pmf, pmf], -1).reshape(L * K, 2 * self._dmax).T
         self._pmf2 = np.ascontiguousarray(np.where(pmf2 < PMF_FLOOR, 0.0, pmf2))
-        self._pi = params.initial_probs
+        pi = np.asarray(params.initial_probs, dtype=float)
+        self._pi = np.where(pi < INFLOW_FLOOR, 0.0, pi)  # the first step's inflow, floored
         self._tmp = np.empty((self._n_seq, self._dmax, self._lk))  # the inflow of one step
         self.tempo = 1.0  # the operator tempo the models are for (from_bank sets it)
         self.reset()
@@ -281,8 +289,9 @@ class LetterFilter:
             h = (h + 1) % D
             self._head = h
             if self._chain:  # left-to-right: the next state, and the last re-enters itself
-                inflow = self._inflow  # its first state's column stays 0
+                inflow = self._inflow
                 inflow[..., 1:] = ended[..., :-1]
+                inflow[..., 0] = 0.0  # (with one state, also the last one's column)
                 inflow[..., -1] += ended[..., -1]
             else:
                 inflow = np.einsum("...lk,lkj->...lj", ended, self._A)
