@@ -104,6 +104,13 @@ def test_quick_2dletters(tmp_path, capsys):
     assert all(0.0 <= r["recognition_error"] <= 1.0 for r in rec["tempo"])
     assert "| x1 (fitted) |" in text and "tempo x1.25" in text
     assert "tempo from the letters before) |" in text
+    assert {(c["tempo"], c["duration_scale"], c["tempo_model"]) for c in rec["tempo_commit"]} \
+        == {(t, k, m) for t in rb.QUICK_TEMPOS for k, m in runs}
+    for c in rec["tempo_commit"]:
+        assert 0.0 <= c["wrong_commit_share"] + c["no_commit_share"] <= 1.0
+        assert c["median_commit_pct"] is None or 0.0 < c["median_commit_pct"] <= 100.0
+        assert (c["window"], c["threshold"]) == (10, 0.99)
+    assert "The calibrated commit rule at each speed" in text
     # the adaptation recognizes at the operator's speed: after the first letter, every
     # letter drawn a quarter faster is recognized with the models of (about) 1.25
     for r in rec["tempo"]:

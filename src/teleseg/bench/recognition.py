@@ -114,6 +114,7 @@ time. ``--out DIR``: ``recognition_bench.md`` (tables + targets), ``recognition_
      "records": [...],       # one per method x split x condition x fraction
      "commit": [...],        # one per method x split x condition x rule
      "tempo": [...],         # one per tempo x duration scale x fraction (tempo study)
+     "tempo_commit": [...],  # one per tempo x duration scale x tempo model (tempo study)
      "targets": [...]}       # {"name", "passed", "value", "limit", "detail"}
 
 ``records`` keys: ``method``, ``split`` (``heldout``/``insample``), ``condition``
@@ -131,7 +132,11 @@ resamples of the test demonstrations, each with all of its noise draws; seeded b
 ``tempo``, ``duration_scale``, ``tempo_model`` (``fixed``: the models of the demonstrations'
 tempo; ``adapted``: the Remote's tempo adaptation), ``tempo_estimate_median`` (the median over
 the letters of the tempo they were recognized at), ``fraction``, ``prefix_samples``,
-``n_sequences``, ``recognition_error``.
+``n_sequences``, ``recognition_error``. ``tempo_commit`` keys: the same up to
+``tempo_estimate_median``, then ``window`` and ``threshold`` of the calibrated commit rule
+(:func:`teleseg.recognition.calibrated_rule`, with the clean sensor's calibrated temperature),
+``n_sequences``, ``wrong_commit_share``, ``no_commit_share``, ``median_commit_pct`` (null
+without commits).
 
 **Tempo study.** The 2Dletters demonstrations are all resampled to 200 samples, so their timing
 is far more alike than a live operator's, and the calibration may sharpen the durations
@@ -143,7 +148,8 @@ clean recognizer with its calibrated duration scale and with the fitted duration
 draws faster or slower than the demonstrations. And what the Remote does about it
 (:mod:`teleseg.recognition.tempo`): the calibrated recognizer once more, now with the models of
 the tempo estimated from the letters drawn before (an operator who draws every held-out letter
-at that speed, in an order seeded by ``--seed``; the first letter at tempo 1).
+at that speed, in an order seeded by ``--seed``; the first letter at tempo 1). For each, also
+what the protocols live on: the calibrated commit rule's wrong commits and commit point.
 
 Targets (PASS/FAIL lines; the exit status is 1 if one fails, except with ``--quick``):
 teleseg's held-out recognition error at every length from 20 % no worse than the better of
@@ -421,6 +427,7 @@ def _tempo_task(tempo: float, duration_scale: float, adapt: bool = False,
     every demonstration at ``tempo``, one after the other in a seeded order, and each letter is
     recognized with the models of the tempo estimated from the letters before it (the first at
     tempo 1)."""
+    from ..recognition.commit import calibrated_rule
     from ..recognition.online import recognize_batch
     from ..recognition.tempo import TempoTracker
 
@@ -431,39 +438,51 @@ def _tempo_task(tempo: float, duration_scale: float, adapt: bool = False,
     dof = _G["calibrations"]["clean"]["dof"]
     cut = prefix_lengths(TEMPO_FRACTIONS, T)
     at = [int(t) - 1 for t in cut] + [T - 1]  # the fractions, then the whole letter
-    tops = {}
+    tau = _G["calibrations"]["clean"]["temperature"]
+    rule = calibrated_rule()
+    runs_by_tempo = {}
 
-    def top(est: float) -> np.ndarray:
-        """(n, fractions + 1) the top letter at each cut under the models of tempo ``est``:
-        the argmax of the prefix log-likelihoods (uniform prior; the temperature changes no
-        ranking). Filtering is per sequence, so one batch per tempo gives every letter's."""
-        if est not in tops:
-            ll = recognize_batch(bank.recognition_hsmm(duration_scale, tempo=est), x,
-                                 dof=np.inf if dof is None else dof).log_likelihood
-            tops[est] = ll[:, at].argmax(-1)
-        return tops[est]
+    def run(est: float) -> np.ndarray:
+        """(n, fractions + 3) under the models of tempo ``est``: the top letter at each cut
+        (the argmax of the prefix log-likelihoods, uniform prior), at the whole letter, and
+        the calibrated commit rule's letter and commit sample. Filtering is per sequence, so
+        one batch per tempo gives every letter's."""
+        if est not in runs_by_tempo:
+            r = recognize_batch(bank.recognition_hsmm(duration_scale, tempo=est), x,
+                                temperature=tau, dof=np.inf if dof is None else dof)
+            top = r.log_likelihood.argmax(-1)
+            ptop = r.posterior.max(-1)
+            letter, when = commit_points(top, ptop, rule.window, rule.threshold)
+            runs_by_tempo[est] = np.column_stack([top[:, at], letter, when])
+        return runs_by_tempo[est]
 
-    runs = {"fixed": top(1.0)[:, :-1]}
+    runs = {"fixed": run(1.0)}
     estimates = np.ones(n)
     if adapt:
         tracker = TempoTracker(bank.expected_lengths)
-        got = np.empty((n, len(cut)), dtype=int)
+        got = np.empty_like(runs["fixed"])
         for j in np.random.default_rng(seed).permutation(n):
             estimates[j] = tracker.tempo
-            row = top(tracker.tempo)[j]
-            got[j] = row[:-1]
-            tracker.observe(int(row[-1]), T)  # the letter as recognized at pen-up
+            got[j] = run(tracker.tempo)[j]
+            tracker.observe(int(got[j, len(cut)]), T)  # the letter as recognized at pen-up
         runs["adapted"] = got
-    out = []
-    for model, pred in runs.items():
+    out, commits = [], []
+    for model, res in runs.items():
         est = estimates if model == "adapted" else np.ones(n)
-        out += [{"method": "teleseg", "split": "heldout", "condition": "clean", "tempo": tempo,
-                 "duration_scale": duration_scale, "tempo_model": model,
-                 "tempo_estimate_median": float(np.median(est)),
-                 "fraction": f, "prefix_samples": int(t), "n_sequences": n,
-                 "recognition_error": float(np.mean(pred[:, i] != ts.y))}
+        key = {"method": "teleseg", "split": "heldout", "condition": "clean", "tempo": tempo,
+               "duration_scale": duration_scale, "tempo_model": model,
+               "tempo_estimate_median": float(np.median(est))}
+        out += [dict(key, fraction=f, prefix_samples=int(t), n_sequences=n,
+                     recognition_error=float(np.mean(res[:, i] != ts.y)))
                 for i, (f, t) in enumerate(zip(TEMPO_FRACTIONS, cut, strict=True))]
-    return {"records": out, "cpu_s": time.process_time() - t0}
+        letter, when = res[:, -2], res[:, -1]
+        done = when > 0
+        commits.append(dict(key, window=rule.window, threshold=rule.threshold, n_sequences=n,
+                            wrong_commit_share=float(np.mean(done & (letter != ts.y))),
+                            no_commit_share=float(np.mean(~done)),
+                            median_commit_pct=float(np.median(100.0 * when[done] / T))
+                            if done.any() else None))
+    return {"records": out, "commits": commits, "cpu_s": time.process_time() - t0}
 
 
 def _hmmlearn_fit_task(m: int, n_iter: int, tol_per_sample: float, reg: float):
@@ -933,6 +952,7 @@ def run(train: Dataset, tests: dict[str, Dataset], quick: bool, seed: int, jobs:
                 commits += commit_records(method, split, cond, res["top"], res["ptop"], y)
     cpu["teleseg-tempo"] = sum(o["cpu_s"] for o in tempo_out)
     tempo_records = [r for o in tempo_out for r in o["records"]]
+    tempo_commits = [r for o in tempo_out for r in o["commits"]]
     timings["total_s"] = time.perf_counter() - t0
     meta = {
         "dataset": train.name, "labels": labels, "n_letters": L, "n_samples": int(T),
@@ -953,7 +973,8 @@ def run(train: Dataset, tests: dict[str, Dataset], quick: bool, seed: int, jobs:
     }
     groups = {(s, c): ts[s].demos(c) for s in SPLITS for c in CONDITIONS}
     return {"schema": SCHEMA, "meta": meta, "records": records, "commit": commits,
-            "tempo": tempo_records, "_raw": raw, "_groups": groups}
+            "tempo": tempo_records, "tempo_commit": tempo_commits, "_raw": raw,
+            "_groups": groups}
 
 
 # --------------------------------------------------------------------------------------------
@@ -1109,6 +1130,27 @@ def tempo_lines(res: dict) -> list[str]:
         if model == "adapted":
             tag += ", tempo from the letters before"
         lines.append(f"| x{k:g} ({tag}) | " + " | ".join(cells) + " |")
+    commits = res.get("tempo_commit") or []
+    if commits:
+        c0 = commits[0]
+        lines += ["", f"The calibrated commit rule at each speed (posterior >= {c0['threshold']:g} "
+                  f"for {c0['window']} samples): wrong commits / median commit point / no "
+                  "commit:", "",
+                  "| duration spreads | " + " | ".join(f"tempo x{t:g}" for t in tempos) + " |",
+                  "|---|" + "---:|" * len(tempos)]
+        for k, model in rows:
+            cells = []
+            for t in tempos:
+                c = next((c for c in commits if c["tempo"] == t and c["duration_scale"] == k
+                          and c["tempo_model"] == model), None)
+                cells.append("-" if c is None else
+                             f"{c['wrong_commit_share']:.1%} / "
+                             f"{_fmt(c['median_commit_pct'], '.0f')}% / "
+                             f"{c['no_commit_share']:.1%}")
+            tag = "fitted" if k == 1.0 else "calibrated"
+            if model == "adapted":
+                tag += ", tempo from the letters before"
+            lines.append(f"| x{k:g} ({tag}) | " + " | ".join(cells) + " |")
     return lines
 
 
