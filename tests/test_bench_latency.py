@@ -30,8 +30,23 @@ def test_quick_latency_bench(tmp_path, capsys, monkeypatch):
     direct = [r for r in runs if r["protocol"] == "direct" and r["scenario"] == "const-1"]
     assert all(abs(r["completion_lag_s"] - 1.0) < 0.05 for r in direct)
     assert len(rec["protocol_I"]) >= 1 and rec["commits"]
+    # item 5: one operator a quarter faster, every quick letter in a row through one Remote,
+    # with and without the tempo adaptation
+    op = rec["operator"]
+    assert {(r["tempo"], r["adapt_tempo"]) for r in op} == {(1.25, False), (1.25, True)}
+    for adapt in (False, True):
+        rs = sorted((r for r in op if r["adapt_tempo"] == adapt), key=lambda r: r["order"])
+        assert [r["order"] for r in rs] == list(range(3)) and {r["letter"] for r in rs} == {
+            "A", "B", "C"}
+        assert all(r["protocol"] == "II" and r["limit_violations"] == 0 for r in rs)
+        tempos = [r["remote_tempo"] for r in rs]
+        if adapt:  # the first letter at 1, the next ones at the operator's speed
+            assert tempos[0] == 1.0 and all(abs(t / 1.25 - 1) < 0.03 for t in tempos[1:])
+        else:
+            assert tempos == [1.0] * 3
     text = capsys.readouterr().out
     assert "Protocol I" in text and "Commit rules" in text
+    assert "One operator off the demonstrations' speed" in text
     verdicts = [ln for ln in text.splitlines() if ln.startswith(("PASS: ", "FAIL: "))]
     assert [ln.split(": ", 1)[1] for ln in verdicts] == [t["target"] for t in rec["targets"]]
     assert [ln.startswith("PASS") for ln in verdicts] == [t["pass"] for t in rec["targets"]]

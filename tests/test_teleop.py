@@ -114,3 +114,24 @@ def test_a_jitter_buffer_smooths_direct_teleoperation(small_bank, small_data):
     assert buffered.peak_error_cm < raw.peak_error_cm
     assert buffered.peak_jerk < raw.peak_jerk
     assert buffered.completion_lag_s > raw.completion_lag_s  # the price: a steadier delay
+
+
+def test_one_remote_draws_an_operators_letters_one_after_the_other(small_bank, small_data):
+    """The same Remote through several sessions: each letter starts afresh (reset), and the
+    tempo it measured on the letters before carries over."""
+    from teleseg.data.features import retimed
+    from teleseg.protocols import PROTOCOLS
+
+    remote = PROTOCOLS["II"](small_bank)
+    cfg = SessionConfig(protocol="II", scenario="const-0.4")
+    results = []
+    for lab in ("B", "P", "O"):
+        pos = retimed(small_data[lab].pos[0], 1.25)
+        results.append(run_session(small_bank, pos, lab, IntegratorPlant(dt=1 / 250), cfg,
+                                   links=const(0.4), remote=remote))
+    assert all(r.robot_finish_s is not None and r.limit_violations == 0 for r in results)
+    assert abs(remote.filter.tempo / 1.25 - 1) < 0.03 and len(remote.tempo.measurements) == 3
+    assert sum(results[-1].messages.values()) > 0  # counted afresh for the last letter
+    with pytest.raises(ValueError, match="the remote runs protocol II, the session III"):
+        run_session(small_bank, small_data["B"].pos[0], "B", IntegratorPlant(dt=1 / 250),
+                    SessionConfig(protocol="III"), links=const(0.4), remote=remote)

@@ -13,11 +13,18 @@ delays, jitter and loss on both plants.
 4. **Wrong commits**: over all held-out demonstrations, how often the paper's rule and the
    calibrated rule commit to a letter the operator is not drawing, and what a wrong commit
    costs (extra path, time to recover, peak error) in a full session.
+5. **An operator off the demonstrations' speed**: one operator at each of
+   :data:`OPERATOR_TEMPOS` draws every letter (its first held-out demonstration, retimed),
+   one after the other in a seeded order, through a single Protocol II Remote (calibrated
+   rule) over a 1 s link, with and without its tempo adaptation
+   (:mod:`teleseg.recognition.tempo`): full sessions, operator to plant.
 
 Output: a markdown table on stdout (and ``--out DIR/latency.md``), figures (lag vs delay per
 protocol and plant; operator and robot paths), ``--csv PATH`` and ``--json PATH``. The JSON
 is an object ``{"runs": [...], "protocol_I": [...], "protocol_II": [...], "commits": [...],
-"targets": [...]}``; each run record has at least ``protocol``, ``plant``, ``letter``,
+"operator": [...], "targets": [...]}`` (``operator``: the session records of item 5, with
+``tempo``, ``adapt_tempo``, ``order`` and ``remote_tempo``, the tempo the letter was recognized
+at); each run record has at least ``protocol``, ``plant``, ``letter``,
 ``scenario``, ``mean_delay_s``, ``completion_lag_s``, ``hidden_latency_s``,
 ``spatial_error_cm``, ``wrong_commit``, ``limit_violations`` (see
 :class:`teleseg.sim.teleop.SessionResult` for the rest).
@@ -49,6 +56,9 @@ PAPER_II = {"G": 153, "H": 107, "B": 83, "P": 61, "K": 127}
 PAPER_I_A = (63, 43, 81, 12)
 DT = 1.0 / 60.0
 SPEEDUP = 2.0
+OPERATOR_TEMPOS = (0.8, 1.25)
+"""Speeds of the operators of item 5, relative to the demonstrations."""
+OPERATOR_SCENARIO = "const-1"
 
 
 # ------------------------------------------------------------------------- set-up
@@ -138,6 +148,52 @@ def _run(job) -> dict:
                wall_s=time.perf_counter() - t0,
                bound_s=(1 - 1 / SPEEDUP) * (len(pos) - 1) * bank.dt)
     return rec
+
+
+def _run_operator(job) -> list[dict]:
+    """Item 5: one operator's letters, in order, through one Remote."""
+    from ..data.features import retimed
+    from ..protocols import CommitRemote
+    from ..sim.teleop import SessionConfig, run_session
+
+    tempo, adapt, letters, control_hz, seed = job
+    bank = _STATE["bank"]
+    remote = CommitRemote(bank, rule=calibrated_rule(), speedup=SPEEDUP, adapt_tempo=adapt)
+    cfg = SessionConfig(protocol="II", scenario=OPERATOR_SCENARIO, speedup=SPEEDUP)
+    out = []
+    for i, L in enumerate(np.random.default_rng(seed).permutation(letters)):
+        pos = retimed(_STATE["test"][L], tempo)
+        r = run_session(bank, pos, str(L), make_plant("integrator", control_hz), cfg,
+                        links=links_for(OPERATOR_SCENARIO), remote=remote)
+        rec = r.record()
+        rec.update(plant="integrator", scenario=OPERATOR_SCENARIO, rule="calibrated",
+                   tempo=tempo, adapt_tempo=adapt, order=i, remote_tempo=remote.filter.tempo)
+        out.append(rec)
+    return out
+
+
+def operator_lines(recs: list[dict]) -> list[str]:
+    if not recs:
+        return []
+    n = len({r["letter"] for r in recs})
+    lines = ["## One operator off the demonstrations' speed (Protocol II, calibrated rule, "
+             f"{OPERATOR_SCENARIO} link, integrator; {n} letters in a row through one Remote)",
+             "", "| operator tempo | tempo adaptation | wrong commits | mean commit s | mean "
+             "completion lag s | mean hidden latency s | tempo recognized at (median) |",
+             "|---:|---|---:|---:|---:|---:|---:|"]
+    for tempo in sorted({r["tempo"] for r in recs}):
+        for adapt in (False, True):
+            rs = [r for r in recs if r["tempo"] == tempo and r["adapt_tempo"] == adapt]
+            if not rs:
+                continue
+            wrong = sum(r["wrong_commit"] is True for r in rs)
+            lines.append(
+                f"| x{tempo:g} | {'on' if adapt else 'off'} | {wrong}/{len(rs)} | "
+                f"{_mean([r['commit_time_s'] for r in rs]):.2f} | "
+                f"{_mean([r['completion_lag_s'] for r in rs]):.2f} | "
+                f"{_mean([r['hidden_latency_s'] for r in rs]):.2f} | "
+                f"{np.median([r['remote_tempo'] for r in rs]):.3g} |")
+    return lines + [""]
 
 
 # ------------------------------------------------------------------------- section 7.2
@@ -374,6 +430,8 @@ def main(argv=None) -> int:
                 for sc in scen:
                     for L in letters:
                         jobs.append((plant, proto, L, sc, args.control_hz, rule))
+    op_jobs = [(tempo, adapt, letters, args.control_hz, 0)
+               for tempo in ((1.25,) if args.quick else OPERATOR_TEMPOS) for adapt in (False, True)]
     with tempfile.TemporaryDirectory() as tmp:
         bank_file = Path(tmp) / "bank.tsb"
         test_file = Path(tmp) / "test.npz"
@@ -387,9 +445,12 @@ def main(argv=None) -> int:
             ctx = mp.get_context("fork")
             with ctx.Pool(args.workers, _init_worker, (str(bank_file), str(test_file))) as pool:
                 runs = pool.map(_run, jobs, chunksize=4)
+                operator = pool.map(_run_operator, op_jobs, chunksize=1)
         else:
             _init_worker(str(bank_file), str(test_file))
             runs = [_run(j) for j in jobs]
+            operator = [_run_operator(j) for j in op_jobs]
+    operator = [r for rs in operator for r in rs]
     t_runs = time.perf_counter() - t_start
     test_all = {L: test[L].pos for L in bank.labels} if not args.quick else \
         {L: test[L].pos[:2] for L in letters}
@@ -438,6 +499,7 @@ def main(argv=None) -> int:
                              f"({len(done)}/{len(rs)})")
             text.append(f"| {proto} | " + " | ".join(cells) + " |")
         text.append("")
+    text += operator_lines(operator)
     text += ["## Commit rules over all held-out demonstrations (Remote alone)", "",
              "| rule | commits | wrong | no commit | median commit point |",
              "|---|---:|---:|---:|---:|"]
@@ -488,6 +550,7 @@ def main(argv=None) -> int:
     if args.json:
         Path(args.json).write_text(json.dumps(
             {"runs": runs, "protocol_I": p1, "protocol_II": p2, "commits": commits,
+             "operator": operator,
              "targets": [{"pass": ok, "target": m} for ok, m in targets]}, indent=1,
             default=float))
     if args.csv:

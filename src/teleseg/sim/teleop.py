@@ -99,7 +99,7 @@ class SessionResult:
 
 
 def run_session(bank, demo_pos: np.ndarray, letter: str, plant, config: SessionConfig,
-                links=None, keep_trace: bool = False) -> SessionResult:
+                links=None, keep_trace: bool = False, remote=None) -> SessionResult:
     """Simulate one letter drawn by the operator and executed by the robot.
 
     Parameters
@@ -110,6 +110,9 @@ def run_session(bank, demo_pos: np.ndarray, letter: str, plant, config: SessionC
     plant : IntegratorPlant or ArmPlant (its ``dt`` is the control period)
     config : SessionConfig
     links : (forward, backward) Link pair; default ``make_scenario(config.scenario, seed)``
+    remote : a Remote of ``config.protocol`` to draw this letter with (reset first), e.g. the
+        same one for every letter of an operator, which keeps its tempo estimate
+        (:mod:`teleseg.recognition.tempo`); default a new one (``config.remote_kw``)
     """
     dt = bank.dt
     pos = np.asarray(demo_pos, float)
@@ -122,7 +125,13 @@ def run_session(bank, demo_pos: np.ndarray, letter: str, plant, config: SessionC
     kw = dict(config.remote_kw)
     if config.protocol == "oracle":
         kw["letter"] = letter
-    remote = cls(bank, speedup=config.speedup, ttl=config.ttl, **kw)
+    if remote is None:
+        remote = cls(bank, speedup=config.speedup, ttl=config.ttl, **kw)
+    elif remote.protocol != cls.protocol:
+        raise ValueError(f"the remote runs protocol {remote.protocol}, the session "
+                         f"{config.protocol}")
+    else:
+        remote.reset()
     edge = Edge(bank, plant.limits.motion, jitter_buffer=config.jitter_buffer)
     edge.reset(pos[0])
     plant.reset(pos[0])
