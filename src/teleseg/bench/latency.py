@@ -299,7 +299,8 @@ def _lags(runs, delays) -> list[float]:
             for d in delays]
 
 
-def check_targets(runs, commits) -> list[tuple[bool, str]]:
+def check_targets(runs, commits, operator=()) -> list[tuple[bool, str]]:
+    """PASS/FAIL lines; ``operator`` (item 5's sessions) counts for the limits only."""
     out = []
     for proto in ("II", "III"):
         ok_runs = [r for r in runs if r["protocol"] == proto and not r["wrong_commit"]
@@ -318,8 +319,9 @@ def check_targets(runs, commits) -> list[tuple[bool, str]]:
     h3 = _mean([r["hidden_latency_s"] for r in runs if r["protocol"] == "III"
                 and r["rule"] == "paper"])
     out.append((h3 > h2, f"Protocol III hides more than II on average: {h3:.3f} s vs {h2:.3f} s"))
-    v = sum(r["limit_violations"] for r in runs)
-    out.append((v == 0, f"no limit violation in any run: {v} in {len(runs)} runs"))
+    every = list(runs) + list(operator)
+    v = sum(r["limit_violations"] for r in every)
+    out.append((v == 0, f"no limit violation in any run: {v} in {len(every)} runs"))
     cal = [c for c in commits if c["rule"] == "calibrated"]
     if cal:
         w = sum(c["wrong"] for c in cal) / len(cal)
@@ -460,9 +462,10 @@ def main(argv=None) -> int:
                                             "calibrated": calibrated_rule})
     p1 = protocol_i_table(bank)
     p2 = protocol_ii_table(bank, first) if not args.quick else []
-    targets = check_targets(runs, commits)
+    targets = check_targets(runs, commits, operator)
     text = [f"data {spec} at 60 Hz, speed-up {SPEEDUP:g}, control {args.control_hz:g} Hz, "
-            f"{len(runs)} sessions in {t_runs:.0f} s ({args.workers} workers); recognizer "
+            f"{len(runs)} sessions of the sweep and {len(operator)} of item 5 in "
+            f"{t_runs:.0f} s ({args.workers} workers); recognizer "
             f"{bank.recognizer_summary()}", "",
             "## Protocol I: stationary-point segments of A (paper 63/43/81/12 steps)", "",
             "| segment | steps | tolerable steps | tolerable s | paper steps | paper s |",
