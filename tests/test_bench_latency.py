@@ -39,6 +39,9 @@ def test_quick_latency_bench(tmp_path, capsys, monkeypatch):
         assert [r["order"] for r in rs] == list(range(3)) and {r["letter"] for r in rs} == {
             "A", "B", "C"}
         assert all(r["protocol"] == "II" and r["limit_violations"] == 0 for r in rs)
+        # every letter is finished: nothing the Remote sends expires on the 1 s link
+        assert all(r["completion_lag_s"] is not None and not r["dropped"].get("expired")
+                   for r in rs)
         tempos = [r["remote_tempo"] for r in rs]
         if adapt:  # the first letter at 1, the next ones at the operator's speed
             assert tempos[0] == 1.0 and all(abs(t / 1.25 - 1) < 0.03 for t in tempos[1:])

@@ -122,8 +122,8 @@ def test_one_remote_draws_an_operators_letters_one_after_the_other(small_bank, s
     from teleseg.data.features import retimed
     from teleseg.protocols import PROTOCOLS
 
-    remote = PROTOCOLS["II"](small_bank)
     cfg = SessionConfig(protocol="II", scenario="const-0.4")
+    remote = PROTOCOLS["II"](small_bank, ttl=cfg.ttl, speedup=cfg.speedup)
     results = []
     for lab in ("B", "P", "O"):
         pos = retimed(small_data[lab].pos[0], 1.25)
@@ -135,3 +135,7 @@ def test_one_remote_draws_an_operators_letters_one_after_the_other(small_bank, s
     with pytest.raises(ValueError, match="the remote runs protocol II, the session III"):
         run_session(small_bank, small_data["B"].pos[0], "B", IntegratorPlant(dt=1 / 250),
                     SessionConfig(protocol="III"), links=const(0.4), remote=remote)
+    # a Remote whose messages would expire sooner than the session's is refused, not used
+    with pytest.raises(ValueError, match="time-to-live 1 s"):
+        run_session(small_bank, small_data["B"].pos[0], "B", IntegratorPlant(dt=1 / 250), cfg,
+                    links=const(0.4), remote=PROTOCOLS["II"](small_bank, ttl=1.0))

@@ -158,8 +158,9 @@ def _run_operator(job) -> list[dict]:
 
     tempo, adapt, letters, control_hz, seed = job
     bank = _STATE["bank"]
-    remote = CommitRemote(bank, rule=calibrated_rule(), speedup=SPEEDUP, adapt_tempo=adapt)
     cfg = SessionConfig(protocol="II", scenario=OPERATOR_SCENARIO, speedup=SPEEDUP)
+    remote = CommitRemote(bank, rule=calibrated_rule(), speedup=cfg.speedup, ttl=cfg.ttl,
+                          adapt_tempo=adapt)
     out = []
     for i, L in enumerate(np.random.default_rng(seed).permutation(letters)):
         pos = retimed(_STATE["test"][L], tempo)
@@ -178,17 +179,19 @@ def operator_lines(recs: list[dict]) -> list[str]:
     n = len({r["letter"] for r in recs})
     lines = ["## One operator off the demonstrations' speed (Protocol II, calibrated rule, "
              f"{OPERATOR_SCENARIO} link, integrator; {n} letters in a row through one Remote)",
-             "", "| operator tempo | tempo adaptation | wrong commits | mean commit s | mean "
-             "completion lag s | mean hidden latency s | tempo recognized at (median) |",
-             "|---:|---|---:|---:|---:|---:|---:|"]
-    for tempo in sorted({r["tempo"] for r in recs}):
+             "", "| operator tempo | tempo adaptation | wrong commits | finished | mean commit s "
+             "| mean completion lag s | mean hidden latency s | tempo recognized at (median) |",
+             "|---:|---|---:|---:|---:|---:|---:|---:|"]
+    for tempo in sorted({r["tempo"] for r in recs}):  # means over the sessions that have one
         for adapt in (False, True):
             rs = [r for r in recs if r["tempo"] == tempo and r["adapt_tempo"] == adapt]
             if not rs:
                 continue
             wrong = sum(r["wrong_commit"] is True for r in rs)
+            done = sum(r["completion_lag_s"] is not None for r in rs)
             lines.append(
                 f"| x{tempo:g} | {'on' if adapt else 'off'} | {wrong}/{len(rs)} | "
+                f"{done}/{len(rs)} | "
                 f"{_mean([r['commit_time_s'] for r in rs]):.2f} | "
                 f"{_mean([r['completion_lag_s'] for r in rs]):.2f} | "
                 f"{_mean([r['hidden_latency_s'] for r in rs]):.2f} | "

@@ -110,9 +110,10 @@ def run_session(bank, demo_pos: np.ndarray, letter: str, plant, config: SessionC
     plant : IntegratorPlant or ArmPlant (its ``dt`` is the control period)
     config : SessionConfig
     links : (forward, backward) Link pair; default ``make_scenario(config.scenario, seed)``
-    remote : a Remote of ``config.protocol`` to draw this letter with (reset first), e.g. the
-        same one for every letter of an operator, which keeps its tempo estimate
-        (:mod:`teleseg.recognition.tempo`); default a new one (``config.remote_kw``)
+    remote : a Remote of ``config.protocol``, with its ``ttl`` and ``speedup``, to draw this
+        letter with (reset first), e.g. the same one for every letter of an operator, which
+        keeps its tempo estimate (:mod:`teleseg.recognition.tempo`); default a new one
+        (``config.remote_kw``)
     """
     dt = bank.dt
     pos = np.asarray(demo_pos, float)
@@ -130,6 +131,10 @@ def run_session(bank, demo_pos: np.ndarray, letter: str, plant, config: SessionC
     elif remote.protocol != cls.protocol:
         raise ValueError(f"the remote runs protocol {remote.protocol}, the session "
                          f"{config.protocol}")
+    elif (remote.ttl, remote.speedup) != (config.ttl, config.speedup):
+        raise ValueError(f"the remote sends with time-to-live {remote.ttl:g} s and speed-up "
+                         f"{remote.speedup:g}, the session is configured for {config.ttl:g} s "
+                         f"and {config.speedup:g}")
     else:
         remote.reset()
     edge = Edge(bank, plant.limits.motion, jitter_buffer=config.jitter_buffer)
