@@ -110,6 +110,9 @@ def test_quick_2dletters(tmp_path, capsys):
         assert 0.0 <= c["wrong_commit_share"] + c["no_commit_share"] <= 1.0
         assert c["median_commit_pct"] is None or 0.0 < c["median_commit_pct"] <= 100.0
         assert (c["window"], c["threshold"]) == (10, 0.99)
+        if c["wrong_among_commits"] is not None:
+            done = 1.0 - c["no_commit_share"]
+            assert c["wrong_among_commits"] * done == pytest.approx(c["wrong_commit_share"])
     assert "The calibrated commit rule at each speed" in text
     # the adaptation recognizes at the operator's speed: after the first letter, every
     # letter drawn a quarter faster is recognized with the models of (about) 1.25

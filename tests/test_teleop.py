@@ -135,6 +135,10 @@ def test_one_remote_draws_an_operators_letters_one_after_the_other(small_bank, s
     with pytest.raises(ValueError, match="the remote runs protocol II, the session III"):
         run_session(small_bank, small_data["B"].pos[0], "B", IntegratorPlant(dt=1 / 250),
                     SessionConfig(protocol="III"), links=const(0.4), remote=remote)
+    with pytest.raises(ValueError, match="the oracle remote was told P, the operator draws B"):
+        run_session(small_bank, small_data["B"].pos[0], "B", IntegratorPlant(dt=1 / 250),
+                    SessionConfig(protocol="oracle"), links=const(0.4),
+                    remote=PROTOCOLS["oracle"](small_bank, "P", ttl=2.5))
     # a Remote whose messages would expire sooner than the session's is refused, not used
     with pytest.raises(ValueError, match="time-to-live 1 s"):
         run_session(small_bank, small_data["B"].pos[0], "B", IntegratorPlant(dt=1 / 250), cfg,

@@ -134,9 +134,10 @@ tempo; ``adapted``: the Remote's tempo adaptation), ``tempo_estimate_median`` (t
 the letters of the tempo they were recognized at), ``fraction``, ``prefix_samples``,
 ``n_sequences``, ``recognition_error``. ``tempo_commit`` keys: the same up to
 ``tempo_estimate_median``, then ``window`` and ``threshold`` of the calibrated commit rule
-(:func:`teleseg.recognition.calibrated_rule`, with the clean sensor's calibrated temperature),
-``n_sequences``, ``wrong_commit_share``, ``no_commit_share``, ``median_commit_pct`` (null
-without commits).
+(:func:`teleseg.recognition.calibrated_rule`, with the clean sensor's calibrated temperature,
+which was calibrated with the calibrated durations: the fitted durations' row uses it too),
+``n_sequences``, ``wrong_commit_share`` (of all letters), ``no_commit_share``,
+``wrong_among_commits`` and ``median_commit_pct`` (null without commits).
 
 **Tempo study.** The 2Dletters demonstrations are all resampled to 200 samples, so their timing
 is far more alike than a live operator's, and the calibration may sharpen the durations
@@ -480,6 +481,8 @@ def _tempo_task(tempo: float, duration_scale: float, adapt: bool = False,
         commits.append(dict(key, window=rule.window, threshold=rule.threshold, n_sequences=n,
                             wrong_commit_share=float(np.mean(done & (letter != ts.y))),
                             no_commit_share=float(np.mean(~done)),
+                            wrong_among_commits=float(np.mean(letter[done] != ts.y[done]))
+                            if done.any() else None,
                             median_commit_pct=float(np.median(100.0 * when[done] / T))
                             if done.any() else None))
     return {"records": out, "commits": commits, "cpu_s": time.process_time() - t0}

@@ -131,6 +131,9 @@ def run_session(bank, demo_pos: np.ndarray, letter: str, plant, config: SessionC
     elif remote.protocol != cls.protocol:
         raise ValueError(f"the remote runs protocol {remote.protocol}, the session "
                          f"{config.protocol}")
+    elif config.protocol == "oracle" and remote.true_letter != bank.index(letter):
+        raise ValueError(f"the oracle remote was told {bank.labels[remote.true_letter]}, the "
+                         f"operator draws {letter}")
     elif (remote.ttl, remote.speedup) != (config.ttl, config.speedup):
         raise ValueError(f"the remote sends with time-to-live {remote.ttl:g} s and speed-up "
                          f"{remote.speedup:g}, the session is configured for {config.ttl:g} s "
