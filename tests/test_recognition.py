@@ -64,6 +64,30 @@ def test_sharp_durations_and_noise_still_equal_the_pure_hsmm_filter(small_bank, 
     assert emptied_scaled > 0  # states did empty with a scale to forget
 
 
+def test_a_letter_that_cannot_start_changes_nothing_for_the_others(small_bank, small_data):
+    """A letter with no initial probability is dead from the first sample: the step's
+    per-letter handling of it must not replace the per-state one of the living letters
+    (their empty states restart at scale 1, their numbers are those without it)."""
+    import dataclasses
+
+    p0 = small_bank.recognition_hsmm(0.125)
+    pi = p0.initial_probs.copy()
+    pi[0] = 0.0
+    p = dataclasses.replace(p0, initial_probs=pi)
+    noise = SensorNoise.uniform(small_bank.kinds, small_bank.n_dims, pos=2, vel=20)
+    rng = np.random.default_rng(5)
+    for lab in ("B", "O", "R"):
+        x = features(small_data[lab].pos[-1], small_data.dt)
+        x = x + rng.uniform(-1, 1, x.shape) * noise.half_widths
+        f, g = LetterFilter(p, noise=noise), LetterFilter(p0, noise=noise)
+        for t in range(len(x)):
+            r, q = f.update(x[t]), g.update(x[t])
+            assert r.log_likelihood[0] == -np.inf
+            np.testing.assert_allclose(r.log_likelihood[1:], q.log_likelihood[1:], rtol=1e-12)
+            empty = ~f._ring.any(1).reshape(f._scale.shape)
+            assert np.all(f._scale[empty] == 1.0)
+
+
 def test_one_state_letters_equal_the_pure_hsmm_filter():
     """With one state the chain's only state is also its last: it re-enters itself."""
     rng = np.random.default_rng(8)

@@ -317,9 +317,9 @@ class LetterFilter:
         total = mass.sum(-1, keepdims=True)
         if not total.min() > 0.0:  # a letter none of whose states can hold the sample
             self._any_dead = True
-            dead = ~(total > 0.0)
-            total = np.where(dead, 1.0, total)
-            m = np.where(dead, -np.inf, m)
+            gone = ~(total > 0.0)  # (..., L, 1): such letters
+            total = np.where(gone, 1.0, total)
+            m = np.where(gone, -np.inf, m)
         self._mass = mass / total
         log_total = np.log(total)
         self.loglik = self.loglik + (log_total + m)[..., 0]
