@@ -59,7 +59,6 @@ class Remote:
         if self.tempo is not None and self.tempo.tempo != self.filter.tempo:
             self.filter = LetterFilter.from_bank(self.bank, self.noise, tempo=self.tempo.tempo)
         self.filter.reset()
-        self._last_top: int | None = None  # the top letter after the last sample
         self._times: list[float] = []
         self._states: list[np.ndarray] = []
         self.robot_state: Message | None = None
@@ -102,7 +101,6 @@ class Remote:
     def observe(self, t_op: float, position, velocity):
         """Update the recognizer with one sample; returns its RecognitionStep."""
         r = self.filter.update(self._features(position, velocity))
-        self._last_top = int(r.top)
         self._times.append(float(t_op))
         self._states.append(r.state)
         return r
@@ -122,9 +120,10 @@ class Remote:
         The end carries the pen-up pose only while the Edge is being streamed samples up to
         the end (direct following): it stands for the last sample, should that one be lost.
         After a commit the Edge executes a plan, and a bare pose would be a guess."""
-        if self.tempo is not None and self._last_top is not None:  # a measurement of the tempo
-            self.tempo.observe(self._last_top, len(self._times))
-            self._last_top = None  # once per letter, however often the end is reported
+        if self.tempo is not None and self._end is None and self._times:
+            # one measurement of the tempo per letter, however often its end is reported: the
+            # letter on top at pen-up, and the samples it took
+            self.tempo.observe(int(self.filter.result().top), len(self._times))
         streamed = self._last_sample_t is not None and self._last_sample_t >= float(t_op) - 1e-9
         pos = None if position is None or not streamed else tuple(map(float, position))
         self._end = {"t_op": float(t_op), "position": pos, "sent_at": float(t_op), "repeats": 0}
