@@ -25,16 +25,12 @@ def _train_config(args):
 
 
 def _tempos(text: str) -> tuple[float, ...]:
-    try:
-        out = tuple(float(v) for v in text.split(","))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a list of speeds: {text!r}") from None
-    from ..recognition.calibrate import TEMPO_RANGE
+    from ..recognition.calibrate import check_tempos
 
-    lo, hi = TEMPO_RANGE
-    if not all(lo <= v <= hi for v in out):
-        raise argparse.ArgumentTypeError(f"speeds must be from {lo:g} to {hi:g}: {text!r}")
-    return out
+    try:
+        return check_tempos(float(v) for v in text.split(","))
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"not a list of speeds: {text!r} ({exc})") from None
 
 
 def _add_train_options(p):

@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__
-from ..data.features import tempo_factors
+from ..data.features import check_tempo, tempo_factors
 from ..models.gaussian import CovarianceError, check_covariances
 from ..models.gmm import GMMParams
 from ..models.hsmm import DurationModel, HSMMParams
@@ -102,9 +102,7 @@ class Bank:
         velocity and acceleration means and covariances scaled by
         :func:`~teleseg.data.features.tempo_factors`)."""
         k = self.duration_scale if duration_scale is None else float(duration_scale)
-        tempo = float(tempo)
-        if not (np.isfinite(tempo) and tempo > 0):
-            raise ValueError(f"tempo must be a positive number, got {tempo}")
+        tempo = check_tempo(tempo)
         if k == 1.0 and tempo == 1.0:
             return self.hsmm
         durations = self.durations.sharpened(k) if k != 1.0 else self.durations

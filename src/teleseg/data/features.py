@@ -26,6 +26,22 @@ def derivatives(pos: np.ndarray, dt: float, order: int = 2, axis: int = -2) -> l
     return out
 
 
+def check_kinds(kinds: Sequence[str]) -> tuple[str, ...]:
+    """``kinds`` as a tuple, or a ValueError unless it is a non-empty subset of :data:`KINDS`."""
+    kinds = tuple(kinds)
+    if not kinds or any(k not in KINDS for k in kinds):
+        raise ValueError(f"feature kinds must be a non-empty subset of {KINDS}, got {kinds}")
+    return kinds
+
+
+def check_tempo(tempo: float) -> float:
+    """``tempo`` as a float, or a ValueError unless it is a finite positive speed."""
+    tempo = float(tempo)
+    if not (np.isfinite(tempo) and tempo > 0):
+        raise ValueError(f"tempo must be a positive number, got {tempo}")
+    return tempo
+
+
 def features(pos: np.ndarray, dt: float, kinds: Sequence[str] = ("pos", "vel")) -> np.ndarray:
     """Stack the requested ``kinds`` of eq. (1) along the last axis.
 
@@ -39,10 +55,7 @@ def features(pos: np.ndarray, dt: float, kinds: Sequence[str] = ("pos", "vel")) 
     -------
     xi : array, shape (..., n_samples, n_dims * len(kinds))
     """
-    kinds = tuple(kinds)
-    unknown = [k for k in kinds if k not in KINDS]
-    if unknown or not kinds:
-        raise ValueError(f"feature kinds must be a non-empty subset of {KINDS}, got {kinds}")
+    kinds = check_kinds(kinds)
     order = max(KINDS.index(k) for k in kinds)
     ders = derivatives(pos, dt, order)
     return np.concatenate([ders[KINDS.index(k)] for k in kinds], axis=-1)
@@ -60,14 +73,8 @@ def tempo_factors(kinds: Sequence[str], n_dims: int, tempo: float) -> np.ndarray
     into those of the same motion drawn ``tempo`` times as fast: 1 on positions, ``tempo`` on
     velocities, ``tempo²`` on accelerations (what :func:`retimed` does to :func:`features`,
     up to the differentiation's error)."""
-    tempo = float(tempo)
-    if not (np.isfinite(tempo) and tempo > 0):
-        raise ValueError(f"tempo must be a positive number, got {tempo}")
-    kinds = tuple(kinds)
-    unknown = [k for k in kinds if k not in KINDS]
-    if unknown or not kinds:
-        raise ValueError(f"feature kinds must be a non-empty subset of {KINDS}, got {kinds}")
-    return np.repeat([tempo ** KINDS.index(k) for k in kinds], n_dims)
+    tempo = check_tempo(tempo)
+    return np.repeat([tempo ** KINDS.index(k) for k in check_kinds(kinds)], n_dims)
 
 
 def time_normalize(seg: np.ndarray, m: int) -> np.ndarray:
@@ -84,8 +91,7 @@ def time_normalize(seg: np.ndarray, m: int) -> np.ndarray:
 def retimed(pos: np.ndarray, tempo: float) -> np.ndarray:
     """Positions (..., T, d) drawn ``tempo`` times as fast and sampled at the same rate:
     :func:`time_normalize` to ``round(T / tempo)`` samples (at least 2)."""
-    if not (np.isfinite(tempo) and tempo > 0):
-        raise ValueError(f"tempo must be a positive number, got {tempo}")
+    tempo = check_tempo(tempo)
     T = np.shape(pos)[-2]
     if T < 2:
         raise ValueError("need at least 2 samples to retime")

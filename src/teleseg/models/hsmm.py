@@ -25,6 +25,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from ..data.features import check_tempo
 from .gaussian import log_mvn
 from .hmm import (
     CovariancePrior,
@@ -128,9 +129,7 @@ class DurationModel:
         ``max_duration`` stretches with a slower tempo (never shrinks: the longest
         durations of a faster operator still fit).
         """
-        tempo = float(tempo)
-        if not (np.isfinite(tempo) and tempo > 0):
-            raise ValueError(f"tempo must be a positive number, got {tempo}")
+        tempo = check_tempo(tempo)
         if tempo == 1.0:
             return self
         dmax = max(self.max_duration, int(np.ceil(self.max_duration / tempo)))

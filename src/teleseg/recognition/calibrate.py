@@ -42,6 +42,16 @@ TEMPO_RANGE = (0.25, 4.0)
 """Speeds the calibration accepts (a letter drawn 4x slower is 4x longer to filter)."""
 
 
+def check_tempos(tempos) -> tuple[float, ...]:
+    """``tempos`` as a tuple of floats, or a ValueError unless it is a non-empty list of speeds
+    within :data:`TEMPO_RANGE`."""
+    tempos = tuple(float(s) for s in tempos)
+    lo, hi = TEMPO_RANGE
+    if not tempos or not all(lo <= s <= hi for s in tempos):
+        raise ValueError(f"tempos must be speeds from {lo:g} to {hi:g}, got {tempos}")
+    return tempos
+
+
 def _nll(loglik: np.ndarray, y: np.ndarray, tau: float) -> float:
     z = loglik / tau
     z = z - z.max(-1, keepdims=True)
@@ -86,10 +96,7 @@ def calibrate_temperature(dataset: Dataset, config, folds: int = 2,
     dofs = tuple(float(v) for v in dofs)
     if not dofs or not all(v > 0 for v in dofs):
         raise ValueError(f"degrees of freedom must be positive (or inf), got {dofs}")
-    tempos = tuple(float(s) for s in tempos)
-    lo, hi = TEMPO_RANGE
-    if not tempos or not all(lo <= s <= hi for s in tempos):
-        raise ValueError(f"tempos must be speeds from {lo:g} to {hi:g}, got {tempos}")
+    tempos = check_tempos(tempos)
     duration_scales = tuple(float(k) for k in duration_scales)
     if 1.0 not in duration_scales or not all(0 < k < np.inf for k in duration_scales):
         raise ValueError(f"duration scales must be positive numbers and include 1 (the fitted "
