@@ -1110,50 +1110,47 @@ def _first_below(series, thr):
 
 
 def tempo_lines(res: dict) -> list[str]:
-    """The tempo study's table: error against replay speed, per duration scale."""
+    """The tempo study's tables: recognition error, then the calibrated commit rule, against
+    replay speed, one row per duration scale and tempo model."""
     recs = res.get("tempo") or []
     if not recs:
         return []
     tempos = sorted({r["tempo"] for r in recs})
-    at = " / ".join(f"{f:.0%}" for f in sorted({r["fraction"] for r in recs}))
-    lines = ["", "Tempo study (teleseg, held-out clean demonstrations replayed faster or "
-             f"slower; recognition error at {at} of the letter):", "",
-             "| duration spreads | " + " | ".join(f"tempo x{t:g}" for t in tempos) + " |",
-             "|---|" + "---:|" * len(tempos)]
-    rows = sorted({(r["duration_scale"], r.get("tempo_model", "fixed")) for r in recs},
+    rows = sorted({(r["duration_scale"], r["tempo_model"]) for r in recs},
                   key=lambda km: (-km[0], km[1] != "fixed"))
-    for k, model in rows:
-        cells = []
-        for t in tempos:
-            es = [r["recognition_error"] for r in recs
-                  if r["tempo"] == t and r["duration_scale"] == k
-                  and r.get("tempo_model", "fixed") == model]
-            cells.append(" / ".join(f"{e:.3f}" for e in es))
-        tag = "fitted" if k == 1.0 else "calibrated"
-        if model == "adapted":
-            tag += ", tempo from the letters before"
-        lines.append(f"| x{k:g} ({tag}) | " + " | ".join(cells) + " |")
+
+    def table(title: str, cell) -> list[str]:
+        out = ["", title, "",
+               "| duration spreads | " + " | ".join(f"tempo x{t:g}" for t in tempos) + " |",
+               "|---|" + "---:|" * len(tempos)]
+        for k, model in rows:
+            tag = ("fitted" if k == 1.0 else "calibrated") + (
+                ", tempo from the letters before" if model == "adapted" else "")
+            out.append(f"| x{k:g} ({tag}) | " + " | ".join(cell(t, k, model) for t in tempos)
+                       + " |")
+        return out
+
+    def same(r, t, k, model):
+        return (r["tempo"], r["duration_scale"], r["tempo_model"]) == (t, k, model)
+
+    at = " / ".join(f"{f:.0%}" for f in sorted({r["fraction"] for r in recs}))
+    lines = table("Tempo study (teleseg, held-out clean demonstrations replayed faster or "
+                  f"slower; recognition error at {at} of the letter):",
+                  lambda t, k, m: " / ".join(f"{r['recognition_error']:.3f}" for r in recs
+                                             if same(r, t, k, m)))
     commits = res.get("tempo_commit") or []
     if commits:
         c0 = commits[0]
-        lines += ["", f"The calibrated commit rule at each speed (posterior >= {c0['threshold']:g} "
-                  f"for {c0['window']} samples): wrong commits / median commit point / no "
-                  "commit:", "",
-                  "| duration spreads | " + " | ".join(f"tempo x{t:g}" for t in tempos) + " |",
-                  "|---|" + "---:|" * len(tempos)]
-        for k, model in rows:
-            cells = []
-            for t in tempos:
-                c = next((c for c in commits if c["tempo"] == t and c["duration_scale"] == k
-                          and c["tempo_model"] == model), None)
-                cells.append("-" if c is None else
-                             f"{c['wrong_commit_share']:.1%} / "
-                             f"{_fmt(c['median_commit_pct'], '.0f')}% / "
-                             f"{c['no_commit_share']:.1%}")
-            tag = "fitted" if k == 1.0 else "calibrated"
-            if model == "adapted":
-                tag += ", tempo from the letters before"
-            lines.append(f"| x{k:g} ({tag}) | " + " | ".join(cells) + " |")
+
+        def commit_cell(t, k, m):
+            c = next((c for c in commits if same(c, t, k, m)), None)
+            return "-" if c is None else (f"{c['wrong_commit_share']:.1%} / "
+                                          f"{_fmt(c['median_commit_pct'], '.0f')}% / "
+                                          f"{c['no_commit_share']:.1%}")
+
+        lines += table(f"The calibrated commit rule at each speed (posterior >= "
+                       f"{c0['threshold']:g} for {c0['window']} samples): wrong commits / "
+                       "median commit point / no commit:", commit_cell)
     return lines
 
 
