@@ -124,8 +124,9 @@ def test_an_operator_off_the_demonstrations_speed_still_gets_the_exact_filter(
 
 
 def test_the_ring_never_holds_subnormal_numbers(small_bank, small_data):
-    """x86 arithmetic on subnormal numbers (below 2.2e-308) is about 100 times slower; the
-    filter's floors keep them out of its ring (before them, nearly every step had some)."""
+    """Arithmetic on subnormal numbers (below 2.2e-308) is slow on x86 (the ring sum took 2.7
+    times as long on 2Dletters); the filter's floors keep them out of its ring (before them,
+    nearly every step had some)."""
     tiny = np.finfo(float).tiny
     noise = SensorNoise.uniform(small_bank.kinds, small_bank.n_dims, pos=2, vel=20)
     rng = np.random.default_rng(6)

@@ -131,7 +131,9 @@ def test_one_remote_draws_an_operators_letters_one_after_the_other(small_bank, s
                                    links=const(0.4), remote=remote))
     assert all(r.robot_finish_s is not None and r.limit_violations == 0 for r in results)
     assert abs(remote.filter.tempo / 1.25 - 1) < 0.03 and len(remote.tempo.measurements) == 3
-    assert sum(results[-1].messages.values()) > 0  # counted afresh for the last letter
+    # counted afresh for each letter: the last one's samples, not the three letters'
+    last = len(retimed(small_data["O"].pos[0], 1.25))
+    assert 0 < results[-1].messages["sample"] <= last
     with pytest.raises(ValueError, match="the remote runs protocol II, the session III"):
         run_session(small_bank, small_data["B"].pos[0], "B", IntegratorPlant(dt=1 / 250),
                     SessionConfig(protocol="III"), links=const(0.4), remote=remote)

@@ -97,8 +97,8 @@ INFLOW_FLOOR = 1e-150
 """Duration probabilities below :data:`PMF_FLOOR`, and a step's new segments whose stored
 inflow (inflow / scale) is below this, are zero. Their products are then 0 or at least 1e-300,
 so the multiply-add over the whole ring never makes a subnormal number (below 2.2e-308), on
-which x86 arithmetic is about 100 times slower: without the floors 99 % of the steps on
-2Dletters held some, and the sum over the ring took 2.7 times as long. What they drop: a
+which x86 arithmetic is slow: without the floors 99 % of the steps on 2Dletters held some,
+and the sum over the ring took 2.7 times as long as over the same ring flushed. What they drop: a
 duration of probability below 1e-150 (the exact filter's floor is 1e-300), and new segments
 worth (scales being at most :data:`SCALE_MAX`) less than 1e-100 of their letter's
 probability. At the demonstrations' speed, and with an operator at 0.8x or 1.25x of it on the
