@@ -443,7 +443,7 @@ def _tempo_task(tempo: float, duration_scale: float, adapt: bool = False,
     rule = calibrated_rule()
     runs_by_tempo = {}
 
-    def run(est: float) -> np.ndarray:
+    def at_tempo(est: float) -> np.ndarray:
         """(n, fractions + 3) under the models of tempo ``est``: the top letter at each cut
         (the argmax of the prefix log-likelihoods, uniform prior), at the whole letter, and
         the calibrated commit rule's letter and commit sample. Filtering is per sequence, so
@@ -457,14 +457,14 @@ def _tempo_task(tempo: float, duration_scale: float, adapt: bool = False,
             runs_by_tempo[est] = np.column_stack([top[:, at], letter, when])
         return runs_by_tempo[est]
 
-    runs = {"fixed": run(1.0)}
+    runs = {"fixed": at_tempo(1.0)}
     estimates = np.ones(n)
     if adapt:
         tracker = TempoTracker(bank.expected_lengths)
         got = np.empty_like(runs["fixed"])
         for j in np.random.default_rng(seed).permutation(n):
             estimates[j] = tracker.tempo
-            got[j] = run(tracker.tempo)[j]
+            got[j] = at_tempo(tracker.tempo)[j]
             tracker.observe(int(got[j, len(cut)]), T)  # the letter as recognized at pen-up
         runs["adapted"] = got
     out, commits = [], []
