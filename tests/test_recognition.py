@@ -1,13 +1,22 @@
-"""The Remote's online recognizer against the HSMM oracle, and the commit rule."""
+"""The Remote's online recognizer against the HSMM oracles (log space, brute force, the pure
+reference step), its two engines against each other, and the commit rule."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from teleseg.data.features import features
 from teleseg.models import hsmm
+from teleseg.models.gaussian import log_student_t
 from teleseg.recognition import CommitRule, LetterFilter, SensorNoise, recognize_batch
+from teleseg.recognition.engine import numba_available
+
+from .test_hsmm import brute_force
 
 
 def _stack(params_list):
@@ -16,155 +25,268 @@ def _stack(params_list):
                               "duration_pmf")))
 
 
-def test_equals_the_pure_hsmm_filter_on_real_letters(small_bank, small_data):
+ENGINES = ["numpy", pytest.param("numba", marks=pytest.mark.skipif(
+    not numba_available(), reason="numba not installed (the fast extra)"))]
+
+
+def _oracle(p, x, noise=None, dof=np.inf):
+    """Prefix log-likelihoods (T, L), filtered state probabilities (T, L, K) and the last
+    alpha of the log-space oracle, with the emissions the filter uses."""
+    covs = p.covs if noise is None else p.covs + np.diag(noise.variances)
+    ll = log_student_t(x[None], p.means, covs, dof)  # (L, T, K); dof inf: the Gaussian
+    r = hsmm.log_forward_filter(p, ll)
+    return r.prefix_loglik.T, np.swapaxes(r.filtered_probs, 0, 1), np.exp(r.log_alpha)
+
+
+def _check_against_oracle(f, x, p, noise=None, dof=np.inf, rtol=1e-9):
+    want_ll, want_probs, want_alpha = _oracle(p, x, noise, dof)
+    f.reset()
+    for t in range(len(x)):
+        r = f.update(x[t])
+        np.testing.assert_allclose(r.log_likelihood, want_ll[t], rtol=rtol, atol=0)
+        assert r.top == want_ll[t].argmax()
+        np.testing.assert_allclose(f.state_probs(), want_probs[t], atol=1e-9)
+    np.testing.assert_allclose(f.alpha(), want_alpha, atol=1e-9)
+    return r
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+def test_equals_the_oracles_on_real_letters(small_bank, small_data, engine):
+    """Every letter, every prefix: the log-space oracle; and the pure reference step (the
+    speed baseline) for the letters near the top (it works in linear space: for letters far
+    below, thousands of nats off; the engine is not)."""
     p = small_bank.hsmm
     for lab in ("A", "O", "R"):
         x = features(small_data[lab].pos[-1], small_data.dt)
-        f = LetterFilter(p)
+        f = LetterFilter(p, engine=engine)
+        r = _check_against_oracle(f, x, p)
+        assert small_bank.labels[r.top] == lab
+        f.reset()
         st = hsmm.online_init(p)
         for t in range(len(x)):
             r = f.update(x[t])
             st = hsmm.online_step(p, st, f.log_likelihoods(x[t]))
-            near = st.loglik > st.loglik.max() - 50  # letters that can still matter
-            np.testing.assert_allclose(r.log_likelihood[near], st.loglik[near], rtol=1e-10)
-            np.testing.assert_allclose(f.alpha()[near], st.alpha[near], atol=1e-10)
-            lp = st.loglik - st.loglik.max()
-            np.testing.assert_allclose(r.posterior, np.exp(lp) / np.exp(lp).sum(), atol=1e-10)
-            np.testing.assert_allclose(f.state_probs()[near], st.alpha.sum(-1)[near],
-                                       atol=1e-10)
-        assert small_bank.labels[r.top] == lab
+        near = st.loglik > st.loglik.max() - 50  # the others' terms underflow in it
+        np.testing.assert_allclose(r.log_likelihood[near], st.loglik[near], rtol=1e-10)
+        np.testing.assert_allclose(f.alpha()[near], st.alpha[near], atol=1e-10)
 
 
-def test_sharp_durations_and_noise_still_equal_the_pure_hsmm_filter(small_bank, small_data):
-    """Sharpened durations empty states' columns quickly and wide noisy emissions let far
-    states decay: the fold and restart paths of the ring, against the oracle on every letter
-    that can still matter. A state whose entries are all zero restarts at scale 1 (a new
-    inflow divided by an old extreme scale could underflow)."""
-    p = small_bank.with_calibration({"duration_scale": 0.125}).recognition_hsmm()
+@pytest.mark.parametrize("engine", ENGINES)
+@pytest.mark.parametrize("tempo", [0.5, 0.8, 1.25, 2.0])
+def test_any_operator_tempo_and_duration_sharpness_gets_the_exact_filter(
+        small_bank, small_data, engine, tempo):
+    """An operator at 0.5x..2x of the demonstrations, the models at the demonstrations'
+    tempo (before the tempo adaptation has seen a letter) or at the operator's, durations
+    from the fitted ones down to x1/16, a clean sensor (Student-t) and the noisy one
+    (Gaussian): every letter's log-likelihood equals the log-space oracle's."""
+    from teleseg.data.features import retimed
+
     noise = SensorNoise.uniform(small_bank.kinds, small_bank.n_dims, pos=2, vel=20)
-    covs = p.covs + np.diag(noise.variances)
     rng = np.random.default_rng(5)
-    emptied_scaled = 0
-    for lab in ("B", "O", "R"):
-        x = features(small_data[lab].pos[-1], small_data.dt)
-        x = x + rng.uniform(-1, 1, x.shape) * noise.half_widths
-        f = LetterFilter(p, noise=noise)
-        st = hsmm.online_init(p)
-        for t in range(len(x)):
-            before = f._scale.copy()
+    for scale in (1.0, 1 / 16):
+        for model_tempo in sorted({1.0, tempo}):
+            p = small_bank.recognition_hsmm(scale, tempo=model_tempo)
+            for lab, nz, dof in (("B", None, 3.0), ("R", noise, np.inf)):
+                x = features(retimed(small_data[lab].pos[1], tempo), small_data.dt)
+                if nz is not None:
+                    x = x + rng.uniform(-1, 1, x.shape) * nz.half_widths
+                _check_against_oracle(LetterFilter(p, noise=nz, dof=dof, engine=engine), x, p,
+                                      nz, dof)
+
+
+def test_real_letters_at_the_extreme_tempi_equal_the_log_space_oracle(letters2d):
+    """2Dletters, the regime the old filter was 100+ nats off in (operators at 0.5x and 2x,
+    durations x1/16, the noisy sensor's Gaussian emissions): every letter's log-likelihood
+    at every prefix equals the log-space oracle's, with both engines."""
+    from teleseg.bench.recognition import paper_sensor
+    from teleseg.cloud.train import TrainConfig, train_bank
+    from teleseg.data.dataset import Dataset
+    from teleseg.data.features import retimed
+
+    train, test = Dataset("2D", {k: letters2d[k] for k in "BMOWZ"}).split(8)
+    bank = train_bank(train, TrainConfig(max_iter=10))
+    sensor = paper_sensor(bank.kinds, bank.n_dims)
+    rng = np.random.default_rng(0)
+    engines = ["numpy"] + (["numba"] if numba_available() else [])
+    for tempo in (0.5, 2.0):
+        p = bank.recognition_hsmm(1 / 16)
+        for lab in "MW":
+            x = features(retimed(test[lab].pos[1], tempo), test.dt, bank.kinds)
+            xn = x + rng.uniform(-1, 1, x.shape) * sensor.half_widths
+            for engine in engines:
+                _check_against_oracle(LetterFilter(p, noise=sensor, engine=engine), xn, p,
+                                      sensor)
+                _check_against_oracle(LetterFilter(p, dof=3.0, engine=engine), x, p, None, 3.0)
+
+
+def _random_letters(rng, L, K, dmax, D=1, chain=True, spread=1.0):
+    """L random HSMMs: chains (the last state re-enters itself) or any transitions, pmfs
+    with zeros, initial probabilities with zeros, emissions ``spread`` apart."""
+    pmf = rng.dirichlet(np.ones(dmax), size=(L, K)) * (rng.random((L, K, dmax)) < 0.7)
+    pmf[..., rng.integers(dmax)] += 1e-3  # every state has some duration
+    pmf /= pmf.sum(-1, keepdims=True)
+    if chain:
+        A = np.tile(np.eye(K, k=1), (L, 1, 1))
+        A[:, -1, -1] = 1.0
+        pi = np.zeros((L, K))
+        pi[:, 0] = 1.0
+    else:
+        A = rng.dirichlet(np.ones(K), size=(L, K)) * (rng.random((L, K, K)) < 0.8)
+        A[..., 0] += 1e-3
+        A /= A.sum(-1, keepdims=True)
+        pi = rng.dirichlet(np.ones(K), size=L) * (rng.random((L, K)) < 0.7)
+        pi[:, -1] += 1e-3
+        pi /= pi.sum(-1, keepdims=True)
+    means = rng.normal(size=(L, K, D)) * spread
+    covs = np.tile(np.eye(D), (L, K, 1, 1)) * rng.uniform(0.05, 1.0, (L, K, 1, 1))
+    return hsmm.HSMMParams(pi, A, means, covs, pmf)
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 100_000), K=st.integers(1, 3), dmax=st.integers(1, 4),
+       T=st.integers(1, 5), chain=st.booleans())
+def test_property_equals_brute_force(seed, K, dmax, T, chain):
+    """Tiny random letter banks (one-state letters, letters that cannot start, any
+    transitions): every prefix's log-likelihood equals the enumeration of every path."""
+    rng = np.random.default_rng(seed)
+    p = _random_letters(rng, 3, K, dmax, chain=chain)
+    if rng.random() < 0.3:  # a letter that cannot start
+        p = dataclasses.replace(p, initial_probs=np.where(np.arange(3)[:, None] == 0, 0.0,
+                                                          p.initial_probs))
+    x = rng.normal(size=(T, 1)) * 2
+    ll = log_student_t(x[None], p.means, p.covs, np.inf)  # (L, T, K)
+    for engine in ["numpy"] + (["numba"] if numba_available() else []):
+        f = LetterFilter(p, engine=engine)
+        for t in range(T):
             r = f.update(x[t])
-            st = hsmm.online_step(p, st, hsmm.log_mvn(x[t][None], p.means, covs)[..., 0, :])
-            near = st.loglik > st.loglik.max() - 50
-            np.testing.assert_allclose(r.log_likelihood[near], st.loglik[near], rtol=1e-10)
-            np.testing.assert_allclose(f.alpha()[near], st.alpha[near], atol=1e-10)
-            empty = ~f._ring.any(1).reshape(f._scale.shape)
-            assert np.all(f._scale[empty] == 1.0)
-            emptied_scaled += int(np.sum(empty & (before != 1.0)))
-        assert small_bank.labels[r.top] == lab
-    assert emptied_scaled > 0  # states did empty with a scale to forget
+            for i in range(3):
+                want = brute_force(p[i], ll[i, :t + 1])[0] if p.initial_probs[i].sum() else -np.inf
+                if np.isfinite(want):
+                    np.testing.assert_allclose(r.log_likelihood[i], want, rtol=1e-9)
+                else:
+                    assert r.log_likelihood[i] == -np.inf
+
+
+@settings(max_examples=15, deadline=None)
+@given(seed=st.integers(0, 100_000), K=st.integers(1, 4), dmax=st.integers(2, 30),
+       T=st.integers(20, 80), spread=st.sampled_from([1.0, 10.0, 60.0]),
+       chain=st.booleans())
+def test_property_equals_the_log_space_oracle_where_doubles_underflow(seed, K, dmax, T,
+                                                                       spread, chain):
+    """Emissions hundreds of nats apart and long sequences on sharp and ragged durations:
+    every path's probability is far below the smallest double, and nothing may be lost."""
+    rng = np.random.default_rng(seed)
+    p = _random_letters(rng, 3, K, dmax, chain=chain, spread=spread)
+    x = rng.normal(size=(T, 1)) * spread
+    want, _, want_alpha = _oracle(p, x)
+    fs = [LetterFilter(p, engine=e) for e in ["numpy"] + (["numba"] if numba_available()
+                                                          else [])]
+    for t in range(T):
+        for f in fs:
+            r = f.update(x[t])
+            np.testing.assert_allclose(r.log_likelihood, want[t], rtol=1e-9)
+    for f in fs:
+        np.testing.assert_allclose(f.alpha(), want_alpha, atol=1e-9)
+
+
+@pytest.mark.skipif(not numba_available(), reason="numba not installed (the fast extra)")
+def test_the_two_engines_give_the_same_numbers(small_bank, small_data):
+    p = small_bank.recognition_hsmm(0.125)
+    noise = SensorNoise.uniform(small_bank.kinds, small_bank.n_dims, pos=2, vel=20)
+    x = features(small_data["P"].pos[:4], small_data.dt)
+    x = x + np.random.default_rng(1).uniform(-1, 1, x.shape) * noise.half_widths
+    a = recognize_batch(p, x, noise=noise, engine="numba")
+    b = recognize_batch(p, x, noise=noise, engine="numpy")
+    np.testing.assert_allclose(a.log_likelihood, b.log_likelihood, rtol=1e-12)
+    np.testing.assert_allclose(a.posterior, b.posterior, atol=1e-12)
+    np.testing.assert_array_equal(a.state, b.state)
+
+
+@pytest.mark.parametrize("engine", ENGINES)
+@pytest.mark.parametrize("tempo", [0.8, 1.25])
+def test_the_filter_hands_the_synthesizer_an_alpha_of_its_own_model(small_bank, small_data,
+                                                                     engine, tempo):
+    """At any tempo the filter's alpha fits ``bank.letter_hsmm(label, tempo=...)`` (the same
+    model as ``f.params[i]``), the synthesizer takes it, and it means what the oracle's
+    alpha means: the same predicted states."""
+    from teleseg.data.features import retimed
+    from teleseg.synthesis.reference import predict_state_marginals, synthesize
+
+    bank = small_bank.with_calibration({"duration_scale": 0.25, "dof": 3.0})
+    f = LetterFilter.from_bank(bank, tempo=tempo, engine=engine)
+    lab = "P"
+    i = bank.index(lab)
+    model = bank.letter_hsmm(lab, tempo=tempo, duration_scale=bank.duration_scale)
+    for name in ("initial_probs", "transition_matrix", "means", "covs", "duration_pmf"):
+        np.testing.assert_array_equal(getattr(model, name), getattr(f.params[i], name))
+    assert bank.letter_hsmm(lab).max_duration == small_bank.hsmm.max_duration
+    if tempo < 1:
+        assert model.max_duration > small_bank.hsmm.max_duration  # what did not fit before
+    x = features(retimed(small_data[lab].pos[0], tempo), small_data.dt)
+    n = len(x) // 2
+    for t in range(n):
+        f.update(x[t])
+    alpha = f.alpha()[i]
+    ll = log_student_t(x[None, :n], model.means, model.covs, 3.0)
+    want = np.exp(hsmm.log_forward_filter(model, ll[0]).log_alpha)
+    np.testing.assert_allclose(alpha, want, atol=1e-10)
+    np.testing.assert_allclose(predict_state_marginals(model, alpha, 60),
+                               hsmm.predict_states(model, want, 60), atol=1e-9)
+    tr = synthesize(model, alpha, 60, small_data[lab].pos[0, n - 1], small_data.dt)
+    assert np.all(np.isfinite(tr.positions))
 
 
 def test_a_letter_that_cannot_start_changes_nothing_for_the_others(small_bank, small_data):
-    """A letter with no initial probability is dead from the first sample: the step's
-    per-letter handling of it must not replace the per-state one of the living letters
-    (their empty states restart at scale 1, their numbers are those without it)."""
-    import dataclasses
-
     p0 = small_bank.recognition_hsmm(0.125)
     pi = p0.initial_probs.copy()
     pi[0] = 0.0
     p = dataclasses.replace(p0, initial_probs=pi)
     noise = SensorNoise.uniform(small_bank.kinds, small_bank.n_dims, pos=2, vel=20)
     rng = np.random.default_rng(5)
-    for lab in ("B", "O", "R"):
-        x = features(small_data[lab].pos[-1], small_data.dt)
-        x = x + rng.uniform(-1, 1, x.shape) * noise.half_widths
-        f, g = LetterFilter(p, noise=noise), LetterFilter(p0, noise=noise)
-        for t in range(len(x)):
-            r, q = f.update(x[t]), g.update(x[t])
-            assert r.log_likelihood[0] == -np.inf
-            np.testing.assert_allclose(r.log_likelihood[1:], q.log_likelihood[1:], rtol=1e-12)
-            empty = ~f._ring.any(1).reshape(f._scale.shape)
-            assert np.all(f._scale[empty] == 1.0)
-
-
-def test_one_state_letters_equal_the_pure_hsmm_filter():
-    """With one state the chain's only state is also its last: it re-enters itself."""
-    rng = np.random.default_rng(8)
-    L, D, dmax = 3, 2, 10
-    pmf = rng.uniform(0.1, 1.0, size=(L, 1, dmax))
-    p = hsmm.HSMMParams(np.ones((L, 1)), np.ones((L, 1, 1)), rng.normal(size=(L, 1, D)),
-                        np.tile(np.eye(D), (L, 1, 1, 1)), pmf / pmf.sum(-1, keepdims=True))
-    f = LetterFilter(p)
-    st = hsmm.online_init(p)
-    for x in rng.normal(size=(40, D)):
-        r = f.update(x)
-        st = hsmm.online_step(p, st, hsmm.log_mvn(x[None], p.means, p.covs)[..., 0, :])
-    np.testing.assert_allclose(r.log_likelihood, st.loglik, rtol=1e-10)
-
-
-@pytest.mark.parametrize("tempo", [0.8, 1.25])
-def test_an_operator_off_the_demonstrations_speed_still_gets_the_exact_filter(
-        small_bank, small_data, tempo):
-    """The sharpest durations and a letter drawn at another speed (no tempo adaptation):
-    the filter's floors drop nothing that a letter near the top needs."""
-    from teleseg.data.features import retimed
-
-    p = small_bank.recognition_hsmm(0.125)
-    for lab in ("B", "O", "R"):
-        x = features(retimed(small_data[lab].pos[1], tempo), small_data.dt)
-        f = LetterFilter(p)
-        st = hsmm.online_init(p)
-        for t in range(len(x)):
-            r = f.update(x[t])
-            st = hsmm.online_step(p, st, hsmm.log_mvn(x[t][None], p.means, p.covs)[..., 0, :])
-            near = st.loglik > st.loglik.max() - 50
-            np.testing.assert_allclose(r.log_likelihood[near], st.loglik[near], rtol=1e-10)
-            assert r.top == st.loglik.argmax()
-
-
-def test_the_ring_never_holds_subnormal_numbers(small_bank, small_data):
-    """Arithmetic on subnormal numbers (below 2.2e-308) is slow on x86 (the ring sum took 2.7
-    times as long on 2Dletters); the filter's floors keep them out of its ring (before them,
-    nearly every step had some)."""
-    tiny = np.finfo(float).tiny
-    noise = SensorNoise.uniform(small_bank.kinds, small_bank.n_dims, pos=2, vel=20)
-    rng = np.random.default_rng(6)
-    for scale, nz in ((0.125, None), (0.5, noise), (1.0, noise)):
-        p = small_bank.recognition_hsmm(scale)
-        f = LetterFilter(p, noise=nz, dof=3.0 if nz is None else np.inf)
-        for lab in ("A", "C", "P"):
-            x = features(small_data[lab].pos[0], small_data.dt)
-            if nz is not None:
-                x = x + rng.uniform(-1, 1, x.shape) * nz.half_widths
-            f.reset()
+    for engine in ["numpy"] + (["numba"] if numba_available() else []):
+        for lab in ("B", "R"):
+            x = features(small_data[lab].pos[-1], small_data.dt)
+            x = x + rng.uniform(-1, 1, x.shape) * noise.half_widths
+            f = LetterFilter(p, noise=noise, engine=engine)
+            g = LetterFilter(p0, noise=noise, engine=engine)
             for t in range(len(x)):
-                f.update(x[t])
-                r = np.abs(f._ring)
-                assert not np.any((r > 0) & (r < tiny)), (scale, lab, t)
+                r, q = f.update(x[t]), g.update(x[t])
+                assert r.log_likelihood[0] == -np.inf and r.posterior[0] == 0.0
+                np.testing.assert_allclose(r.log_likelihood[1:], q.log_likelihood[1:],
+                                           rtol=1e-12)
 
 
-def test_general_transitions_path_equals_oracle():
-    """Random ergodic HSMMs (not left-to-right chains) use the general transition path."""
-    rng = np.random.default_rng(0)
-    ps = []
-    for _ in range(3):
-        K, D = 3, 2
-        A = rng.dirichlet(np.ones(K), size=K) * (1 - np.eye(K))
-        A /= A.sum(1, keepdims=True)
-        a = rng.normal(size=(K, D, D))
-        ps.append(hsmm.HSMMParams(rng.dirichlet(np.ones(K)), A, rng.normal(size=(K, D)),
-                                  a @ a.transpose(0, 2, 1) + np.eye(D),
-                                  rng.dirichlet(np.ones(6), size=K)))
-    p = _stack(ps)
-    f = LetterFilter(p)
-    assert not f._chain
-    x = rng.normal(size=(40, 2))
-    want = hsmm.forward_filter(p, hsmm.log_mvn(x, p.means, p.covs))
-    for t in range(40):
-        r = f.update(x[t])
-    np.testing.assert_allclose(r.log_likelihood, want.marginal_loglik, rtol=1e-10)
-    np.testing.assert_allclose(f.alpha(), want.alpha, atol=1e-12)
+@pytest.mark.parametrize("engine", ENGINES)
+def test_sessions_reset_and_update_on_their_own(small_bank, small_data, engine):
+    """A server's batch: sessions start letters at different times and get samples at
+    different ticks; each session's numbers are those of its own filter."""
+    p = small_bank.recognition_hsmm(0.25)
+    xs = [features(small_data[lab].pos[0], small_data.dt) for lab in ("A", "O", "R")]
+    f = LetterFilter(p, batch_shape=(3,), dof=3.0, engine=engine)
+    alone = [LetterFilter(p, dof=3.0, engine=engine) for _ in range(3)]
+    pos = [0, 0, 0]
+    rng = np.random.default_rng(2)
+    for tick in range(150):
+        if tick == 40:  # session 1 starts a new letter
+            f.reset([1])
+            alone[1].reset()
+            pos[1] = 0
+        active = np.flatnonzero(rng.random(3) < 0.7)
+        if not active.size:
+            continue
+        r = f.update(np.stack([xs[s][pos[s] % len(xs[s])] for s in active]), sessions=active)
+        for row, s in enumerate(active):
+            want = alone[s].update(xs[s][pos[s] % len(xs[s])])
+            np.testing.assert_allclose(r.log_likelihood[row], want.log_likelihood, rtol=1e-12)
+            np.testing.assert_allclose(r.posterior[row], want.posterior, atol=1e-12)
+            pos[s] += 1
+    np.testing.assert_array_equal(f.t, [a.t for a in alone])
+    with pytest.raises(ValueError, match="once"):
+        f.update(np.zeros((2, 4)), sessions=[0, 0])
+    with pytest.raises(ValueError, match="below 3"):
+        f.reset([3])
+    with pytest.raises(ValueError, match="1-d batch"):
+        LetterFilter(p, engine=engine).reset([0])
 
 
 def test_batch_api_gives_the_online_numbers(small_bank, small_data):

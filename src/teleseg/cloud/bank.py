@@ -144,8 +144,16 @@ class Bank:
         except ValueError:
             raise KeyError(f"bank has no label {label!r}; it has {''.join(self.labels)}") from None
 
-    def letter_hsmm(self, label: str) -> HSMMParams:
-        return self.hsmm[self.index(label)]
+    def letter_hsmm(self, label: str, tempo: float = 1.0,
+                    duration_scale: float = 1.0) -> HSMMParams:
+        """One letter's HSMM for synthesis: the fitted durations by default; with ``tempo``
+        (and ``duration_scale``) the model of :meth:`recognition_hsmm` with them, the one a
+        :class:`~teleseg.recognition.LetterFilter` at that tempo filters, so that its
+        ``alpha()`` fits (the same ``Dmax``) and means what the synthesizer reads in it."""
+        i = self.index(label)
+        if tempo == 1.0 and duration_scale == 1.0:
+            return self.hsmm[i]
+        return self.recognition_hsmm(duration_scale, tempo=tempo)[i]
 
     def letter_gmm(self, label: str) -> GMMParams:
         return self.gmm[self.index(label)]

@@ -331,6 +331,54 @@ def online_step(params: HSMMParams, state: OnlineState, log_lik: np.ndarray) -> 
     return OnlineState(alpha, state.loglik + norm, state.t + 1)
 
 
+class HSMMLogFilterResult(NamedTuple):
+    prefix_loglik: np.ndarray
+    """(..., T) log p(x_1..t) for every prefix."""
+    filtered_probs: np.ndarray
+    """(..., T, K) p(z_t | x_1..t)."""
+    log_alpha: np.ndarray
+    """(..., K, Dmax) log of the normalized forward variable at the last sample."""
+
+
+def log_forward_filter(params: HSMMParams, log_likelihoods: np.ndarray) -> HSMMLogFilterResult:
+    """:func:`forward_filter` with every quantity kept as a logarithm: nothing underflows,
+    whatever the durations ask of a path (an operator at half the models' tempo on sharp
+    durations: every path's probability is far below the smallest double). Slow (a
+    ``logaddexp`` per entry and sample); the oracle of the recognition engine."""
+    T = log_likelihoods.shape[-2]
+    with np.errstate(divide="ignore"):
+        log_a = np.log(params.transition_matrix)
+        log_pmf = np.log(params.duration_pmf)
+        la = np.log(params.initial_probs)[..., None] + log_pmf
+    batch = np.broadcast_shapes(log_likelihoods.shape[:-2], la.shape[:-2])
+    prefix = np.empty(batch + (T,))
+    filtered = np.empty(batch + (T, params.n_states))
+    total = np.zeros(batch)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for t in range(T):
+            if t:
+                ended = la[..., 0]
+                inflow = _logsumexp(ended[..., :, None] + log_a, -2)
+                new = inflow[..., None] + log_pmf
+                new[..., :-1] = np.logaddexp(new[..., :-1], la[..., 1:])
+                la = new
+            la = la + log_likelihoods[..., t, :, None]
+            norm = _logsumexp(_logsumexp(la, -1), -1)
+            la = la - norm[..., None, None]
+            total = total + norm
+            prefix[..., t] = total
+            filtered[..., t, :] = np.exp(_logsumexp(la, -1))
+    return HSMMLogFilterResult(prefix, filtered, la)
+
+
+def _logsumexp(a: np.ndarray, axis: int) -> np.ndarray:
+    """log Σ exp(a) along ``axis``; -inf where every term is -inf."""
+    m = np.max(a, axis=axis, keepdims=True)
+    m = np.where(np.isfinite(m), m, 0.0)
+    with np.errstate(divide="ignore"):
+        return np.log(np.sum(np.exp(a - m), axis=axis)) + np.squeeze(m, axis)
+
+
 def forward_backward(params: HSMMParams, log_likelihoods: np.ndarray) -> HSMMPosteriorResult:
     """Smoothed state probabilities p(z_t | x_1..T) (right-censored end)."""
     T = log_likelihoods.shape[-2]

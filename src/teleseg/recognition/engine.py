@@ -1,0 +1,273 @@
+"""The online HSMM engine behind :class:`teleseg.recognition.LetterFilter`: every letter's
+forward variable over (state, *elapsed* duration), for many sessions at once.
+
+The form
+--------
+``β_t(k, e) = p(z_t = k, the segment of k has lasted e samples, x_1..t)``. One step: every
+segment either goes on, with probability ``S(e+1) / S(e)`` (``S(e) = P(d >= e)``, the
+survival of the state's duration), or ends, with the hazard ``p(e) / S(e)``; the mass that
+ends enters the next states (the transition matrix) at ``e = 1``; the sample's emission
+multiplies every entry of a state alike. It is the remaining-duration recursion of
+:mod:`teleseg.models.hsmm` regrouped: ``α(k, r) = Σ_e β(k, e) p(e + r - 1) / S(e)``
+(:func:`alpha_from_log_beta`). Its gain: a duration's probability is paid one step at a time,
+as the segment lives it, instead of being multiplied into a new segment for its whole
+future when it starts. An operator at half the models' tempo on sharp durations needs
+durations whose probabilities are far below the smallest double; the remaining-duration
+form stored them at once and lost them, the elapsed form multiplies ratios of survivals
+(computed from log-survival differences, :func:`duration_tables`) that stay in range.
+
+Why some entries are kept as logarithms
+---------------------------------------
+Measured on 2Dletters (operators at 0.5x and 2x, durations x1/16, the noisy sensor's
+Gaussian emissions): within one state the entries' ratios span far more than a double's
+range (a segment that has outlived its duration's mean by many spreads against one that has
+just started), and the entry that is smallest now can be the one every later path needs. A
+linear-space filter that drops what underflows (each letter renormalized every step, or each
+state) was up to 117 nats off on the *top* letter, and the top letter changed. So nothing is
+dropped: each state has its own log scale (the emission is an addition to it), its entries
+are plain doubles relative to it, and an entry below ``TINY`` of that scale is stored as its
+logarithm instead (a negative number; linear entries are positive; zero is empty). A sum over
+a state's entries (its mass, the mass that ends) leaves out only terms below ``1e-290`` of
+the sum, so it is exact to double precision, and every entry stays for the steps to come.
+
+Two implementations give the same numbers (tested against each other and against the
+log-space and brute-force oracles of :mod:`teleseg.models.hsmm`):
+
+* :class:`NumpyEngine`: the same recursion with every entry a logarithm, whole arrays at a
+  time; needs nothing but numpy; the reference and the fallback.
+* :class:`NumbaEngine` (the ``fast`` extra, ``pip install teleseg[fast]``): the scheme above,
+  compiled, visiting only the entries a state holds (with sharp durations a few per state),
+  one session after another. :func:`default_engine` picks it when numba imports.
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+from ..models import hsmm
+
+TINY = 1e-300
+"""An entry below this (relative to its state's scale) is stored as its logarithm."""
+LOG_TINY = float(np.log(TINY))
+RENORM_LO, RENORM_HI = 1e-20, 1e20
+"""A state whose mass (relative to its scale) leaves this range is rescaled; inside it the
+logarithmic entries are negligible in the state's sums (below 1e-270 of them)."""
+SUM_SAFE = 1e-200
+"""A linear sum of at least this needs no logarithmic terms (they are below 1e-290)."""
+
+
+def duration_tables(duration_pmf: np.ndarray) -> dict[str, np.ndarray]:
+    """Per state and elapsed duration ``e = 1..Dmax`` (index ``e - 1``): ``log_go`` =
+    log S(e+1) - log S(e) (the segment goes on), ``log_end`` = log p(e) - log S(e) (it ends),
+    their exponentials ``go`` and ``end``, and ``log_surv`` = log S(e). ``S`` is summed from
+    the tail in log space, so a survival far below the smallest double keeps its digits.
+    Elapsed durations the pmf cannot reach (S = 0) get -inf (0)."""
+    p = np.asarray(duration_pmf, dtype=float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        lp = np.log(p)
+        ls = np.logaddexp.accumulate(lp[..., ::-1], -1)[..., ::-1]
+        nxt = np.concatenate([ls[..., 1:], np.full(ls.shape[:-1] + (1,), -np.inf)], -1)
+        reach = np.isfinite(ls)
+        log_go = np.where(reach, nxt - ls, -np.inf)
+        log_end = np.where(reach, lp - ls, -np.inf)
+    log_go = np.minimum(log_go, 0.0)  # rounding: a ratio of survivals is at most 1
+    log_end = np.minimum(log_end, 0.0)
+    return {"log_go": log_go, "log_end": log_end, "go": np.exp(log_go), "end": np.exp(log_end),
+            "log_surv": ls}
+
+
+def _logsumexp(a: np.ndarray, axis) -> np.ndarray:
+    m = np.max(a, axis=axis, keepdims=True)
+    m = np.where(np.isfinite(m), m, 0.0)
+    with np.errstate(divide="ignore"):
+        return np.log(np.sum(np.exp(a - m), axis=axis)) + np.squeeze(m, axis)
+
+
+class NumpyEngine:
+    """Log-space elapsed-duration filter over ``n`` sessions, numpy only (see the module
+    docstring). ``log_beta`` (n, L, K, Dmax), index ``e - 1``, normalized per letter."""
+
+    name = "numpy"
+
+    def __init__(self, params: hsmm.HSMMParams, n_sessions: int):
+        tab = duration_tables(params.duration_pmf)
+        self._log_go, self._log_end = tab["log_go"], tab["log_end"]
+        with np.errstate(divide="ignore"):
+            self._log_pi = np.log(np.asarray(params.initial_probs, dtype=float))
+            self._log_a = np.log(np.asarray(params.transition_matrix, dtype=float))
+        L, K, D = params.duration_pmf.shape
+        self.shape = (L, K, D)
+        self.n = int(n_sessions)
+        self.log_beta = np.full((self.n, L, K, D), -np.inf)
+        self.loglik = np.zeros((self.n, L))
+        self.probs = np.zeros((self.n, L, K))
+        self.t = np.zeros(self.n, dtype=np.int64)
+
+    def reset(self, idx) -> None:
+        self.log_beta[idx] = -np.inf
+        self.loglik[idx] = 0.0
+        self.probs[idx] = 0.0
+        self.t[idx] = 0
+
+    def step(self, ll: np.ndarray, idx) -> None:
+        """One sample for sessions ``idx`` (an index array), ``ll`` (len(idx), L, K)."""
+        lb = self.log_beta[idx]
+        first = self.t[idx] == 0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ended = _logsumexp(lb + self._log_end, -1)  # (m, L, K)
+            new = np.full_like(lb, -np.inf)
+            new[..., 1:] = lb[..., :-1] + self._log_go[..., :-1]
+            new[..., 0] = _logsumexp(ended[..., :, None] + self._log_a, -2)
+            new[first] = -np.inf
+            new[first, ..., 0] = self._log_pi
+            new += ll[..., None]
+            norm = _logsumexp(_logsumexp(new, -1), -1)  # (m, L)
+            alive = np.isfinite(norm)
+            new = np.where(alive[..., None, None], new - norm[..., None, None], -np.inf)
+            probs = np.exp(_logsumexp(new, -1))
+        self.log_beta[idx] = new
+        self.loglik[idx] += np.where(alive, norm, -np.inf)
+        self.probs[idx] = probs
+        self.t[idx] += 1
+
+
+def alpha_from_log_beta(log_beta: np.ndarray, duration_pmf: np.ndarray) -> np.ndarray:
+    """The remaining-duration forward variable of :mod:`teleseg.models.hsmm` (``[..., r - 1]``,
+    remaining duration r) from the elapsed one: ``α(k, r) = Σ_e β(k, e) p(e + r - 1) / S(e)``,
+    normalized per letter. ``log_beta`` (..., L, K, Dmax), ``duration_pmf`` (L, K, Dmax)."""
+    p = np.asarray(duration_pmf, dtype=float)
+    D = p.shape[-1]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        lp = np.log(p)
+        ls = np.logaddexp.accumulate(lp[..., ::-1], -1)[..., ::-1]
+        m = log_beta.max((-1, -2), keepdims=True)
+        m = np.where(np.isfinite(m), m, 0.0)
+        w = np.exp(log_beta - m)  # (..., L, K, D), relative to each letter's largest entry
+    out = np.zeros(w.shape)
+    for e in range(1, D + 1):  # entries that have lasted e samples: p(e + r - 1 | d >= e)
+        we = w[..., e - 1]
+        if not we.any():
+            continue
+        with np.errstate(invalid="ignore"):
+            cond = np.exp(lp[..., e - 1:] - ls[..., e - 1:e])  # (L, K, D - e + 1)
+        cond = np.where(np.isfinite(ls[..., e - 1:e]), cond, 0.0)
+        out[..., :D - e + 1] += we[..., None] * cond
+    total = out.sum((-1, -2), keepdims=True)
+    return out / np.where(total > 0, total, 1.0)
+
+
+# --------------------------------------------------------------------------------------------
+# compiled engine
+# --------------------------------------------------------------------------------------------
+try:  # the ``fast`` extra
+    import numba
+except ImportError:  # pragma: no cover - exercised where numba is absent
+    numba = None
+
+
+def numba_available() -> bool:
+    return numba is not None
+
+
+def default_engine() -> str:
+    """``numba`` where it imports, else ``numpy``; ``TELESEG_ENGINE`` overrides."""
+    want = os.environ.get("TELESEG_ENGINE", "").strip().lower()
+    if want in ("numpy", "numba"):
+        if want == "numba" and numba is None:
+            raise RuntimeError("TELESEG_ENGINE=numba, but numba is not installed "
+                               "(pip install teleseg[fast])")
+        return want
+    if want:
+        raise ValueError(f"TELESEG_ENGINE must be numpy or numba, got {want!r}")
+    return "numba" if numba is not None else "numpy"
+
+
+if numba is not None:
+    from . import _kernel  # noqa: E402
+
+
+class NumbaEngine:
+    """The compiled engine (see the module docstring): per session ``ring`` (L·K, Dmax), by
+    the sample at which each segment started (counting up is no copy), ``scale`` (L·K) the
+    states' log scales, ``lo``/``hi`` the elapsed durations a state holds."""
+
+    name = "numba"
+
+    def __init__(self, params: hsmm.HSMMParams, n_sessions: int):
+        if numba is None:
+            raise RuntimeError("the numba engine needs numba (pip install teleseg[fast])")
+        tab = duration_tables(params.duration_pmf)
+        L, K, D = params.duration_pmf.shape
+        self.shape = (L, K, D)
+        lk = L * K
+        # linear factors only where they are normal numbers well above TINY (a product with a
+        # subnormal factor has lost its digits); below, the kernel works with the logs
+        self.go = np.ascontiguousarray(
+            np.where(tab["log_go"] >= LOG_TINY, tab["go"], 0.0).reshape(lk, D))
+        self.end = np.ascontiguousarray(
+            np.where(tab["log_end"] >= LOG_TINY, tab["end"], 0.0).reshape(lk, D))
+        self.log_go = np.ascontiguousarray(tab["log_go"].reshape(lk, D))
+        self.log_end = np.ascontiguousarray(tab["log_end"].reshape(lk, D))
+        with np.errstate(divide="ignore"):
+            self.log_pi = np.log(np.asarray(params.initial_probs, dtype=float)).reshape(lk)
+            log_a = np.log(np.asarray(params.transition_matrix, dtype=float))  # (L, K, K)
+        # predecessors of every state, as (state, log A) lists padded to the most any has
+        n_pred = np.isfinite(log_a).sum(-2)  # (L, K) entries into state j
+        P = max(int(n_pred.max()), 1)
+        self.pred = np.full((lk, P), -1, dtype=np.int64)
+        self.pred_w = np.full((lk, P), -np.inf)
+        for l in range(L):
+            for j in range(K):
+                src = np.flatnonzero(np.isfinite(log_a[l, :, j]))
+                self.pred[l * K + j, :len(src)] = l * K + src
+                self.pred_w[l * K + j, :len(src)] = log_a[l, src, j]
+        self.n = int(n_sessions)
+        self.ring = np.zeros((self.n, lk, D))
+        self.scale = np.full((self.n, lk), -np.inf)
+        self.mass = np.zeros((self.n, lk))
+        self.lo = np.ones((self.n, lk), dtype=np.int64)
+        self.hi = np.zeros((self.n, lk), dtype=np.int64)
+        self.loglik = np.zeros((self.n, L))
+        self.probs = np.zeros((self.n, L, K))
+        self.t = np.zeros(self.n, dtype=np.int64)
+        self._ended = np.empty(lk)
+        self._inflow = np.empty(lk)
+
+    def reset(self, idx) -> None:
+        # nothing outside a state's lo..hi is ever read: emptying the ranges clears it
+        self.hi[idx] = 0
+        self.lo[idx] = 1
+        self.scale[idx] = -np.inf
+        self.mass[idx] = 0.0
+        self.loglik[idx] = 0.0
+        self.probs[idx] = 0.0
+        self.t[idx] = 0
+
+    def step(self, ll: np.ndarray, idx) -> None:
+        _kernel.steps(np.ascontiguousarray(ll.reshape(len(idx), -1)),
+                      np.ascontiguousarray(idx, dtype=np.int64), self.shape[0], self.shape[1],
+                      self.ring, self.scale, self.mass, self.lo, self.hi, self.loglik,
+                      self.probs.reshape(self.n, -1), self.t, self.go, self.end, self.log_go,
+                      self.log_end, self.log_pi, self.pred, self.pred_w, self._ended,
+                      self._inflow)
+
+    @property
+    def log_beta(self) -> np.ndarray:
+        """(n, L, K, Dmax) log β normalized per letter, index ``e - 1`` (for alpha())."""
+        L, K, D = self.shape
+        out = np.full((self.n, L * K, D), -np.inf)
+        e = np.arange(1, D + 1)
+        for n in range(self.n):
+            t = int(self.t[n]) - 1  # the last sample's index
+            if t < 0:
+                continue
+            slots = (t - e + 1) % D
+            x = self.ring[n][:, slots]  # (L*K, D) by elapsed duration
+            inside = (e >= self.lo[n][:, None]) & (e <= self.hi[n][:, None])
+            with np.errstate(divide="ignore"):
+                v = np.where(x > 0, np.log(np.where(x > 0, x, 1.0)), x)
+            v = np.where(inside & (x != 0), v + self.scale[n][:, None], -np.inf)
+            out[n] = v
+        return out.reshape(self.n, L, K, D)
