@@ -47,15 +47,8 @@ import os
 import numpy as np
 
 from ..models import hsmm
-
-TINY = 1e-300
-"""An entry below this (relative to its state's scale) is stored as its logarithm."""
-LOG_TINY = float(np.log(TINY))
-RENORM_LO, RENORM_HI = 1e-20, 1e20
-"""A state whose mass (relative to its scale) leaves this range is rescaled; inside it the
-logarithmic entries are negligible in the state's sums (below 1e-270 of them)."""
-SUM_SAFE = 1e-200
-"""A linear sum of at least this needs no logarithmic terms (they are below 1e-290)."""
+from . import _kernel
+from ._kernel import LOG_TINY, numba  # numba: None without the fast extra
 
 
 def duration_tables(duration_pmf: np.ndarray) -> dict[str, np.ndarray]:
@@ -161,12 +154,6 @@ def alpha_from_log_beta(log_beta: np.ndarray, duration_pmf: np.ndarray) -> np.nd
 # --------------------------------------------------------------------------------------------
 # compiled engine
 # --------------------------------------------------------------------------------------------
-try:  # the ``fast`` extra
-    import numba
-except ImportError:  # pragma: no cover - exercised where numba is absent
-    numba = None
-
-
 def numba_available() -> bool:
     return numba is not None
 
@@ -184,14 +171,9 @@ def default_engine() -> str:
     return "numba" if numba is not None else "numpy"
 
 
-if numba is not None:
-    from . import _kernel  # noqa: E402
-
-
 class NumbaEngine:
-    """The compiled engine (see the module docstring): per session ``ring`` (L·K, Dmax), by
-    the sample at which each segment started (counting up is no copy), ``scale`` (L·K) the
-    states' log scales, ``lo``/``hi`` the elapsed durations a state holds."""
+    """The compiled engine (see the module docstring and :mod:`._kernel`): the emissions,
+    the step and what the caller reads, in one call per update of any set of sessions."""
 
     name = "numba"
 
@@ -202,72 +184,86 @@ class NumbaEngine:
         L, K, D = params.duration_pmf.shape
         self.shape = (L, K, D)
         lk = L * K
-        # linear factors only where they are normal numbers well above TINY (a product with a
-        # subnormal factor has lost its digits); below, the kernel works with the logs
-        self.go = np.ascontiguousarray(
-            np.where(tab["log_go"] >= LOG_TINY, tab["go"], 0.0).reshape(lk, D))
-        self.end = np.ascontiguousarray(
-            np.where(tab["log_end"] >= LOG_TINY, tab["end"], 0.0).reshape(lk, D))
+
+        def doubled_reversed(a):
+            # a[j, e - 1] read as a[j, slot + off] along a band's slots (see _kernel)
+            r = a.reshape(lk, D)[:, ::-1]
+            return np.ascontiguousarray(np.concatenate([r, r], -1))
+
+        # linear factors only where they are normal numbers well above TINY (a product with
+        # a subnormal factor has lost its digits); below, the kernel works with the logs
+        self.go2 = doubled_reversed(np.where(tab["log_go"] >= LOG_TINY, tab["go"], 0.0))
+        self.end2 = doubled_reversed(np.where(tab["log_end"] >= LOG_TINY, tab["end"], 0.0))
         self.log_go = np.ascontiguousarray(tab["log_go"].reshape(lk, D))
         self.log_end = np.ascontiguousarray(tab["log_end"].reshape(lk, D))
+        self.log_surv = np.ascontiguousarray(tab["log_surv"].reshape(lk, D))
         with np.errstate(divide="ignore"):
             self.log_pi = np.log(np.asarray(params.initial_probs, dtype=float)).reshape(lk)
-            log_a = np.log(np.asarray(params.transition_matrix, dtype=float))  # (L, K, K)
-        # predecessors of every state, as (state, log A) lists padded to the most any has
-        n_pred = np.isfinite(log_a).sum(-2)  # (L, K) entries into state j
+            A = np.asarray(params.transition_matrix, dtype=float)  # (L, K, K)
+        # predecessors of every state, as (state, A, log A) lists padded to the most any has
+        n_pred = (A > 0).sum(-2)  # (L, K) entries into state j
         P = max(int(n_pred.max()), 1)
         self.pred = np.full((lk, P), -1, dtype=np.int64)
-        self.pred_w = np.full((lk, P), -np.inf)
+        self.pred_a = np.zeros((lk, P))
         for l in range(L):
             for j in range(K):
-                src = np.flatnonzero(np.isfinite(log_a[l, :, j]))
+                src = np.flatnonzero(A[l, :, j] > 0)
                 self.pred[l * K + j, :len(src)] = l * K + src
-                self.pred_w[l * K + j, :len(src)] = log_a[l, src, j]
+                self.pred_a[l * K + j, :len(src)] = A[l, src, j]
+        with np.errstate(divide="ignore"):
+            self.pred_w = np.log(self.pred_a)
         self.n = int(n_sessions)
-        self.ring = np.zeros((self.n, lk, D))
+        self.lin = np.zeros((self.n, lk, D))
+        self.side = np.full((self.n, lk, D), -np.inf)
+        self.band = np.zeros((self.n, lk, 4), dtype=np.int64)
         self.scale = np.full((self.n, lk), -np.inf)
+        self.weight = np.zeros((self.n, lk))
         self.mass = np.zeros((self.n, lk))
-        self.lo = np.ones((self.n, lk), dtype=np.int64)
-        self.hi = np.zeros((self.n, lk), dtype=np.int64)
         self.loglik = np.zeros((self.n, L))
         self.probs = np.zeros((self.n, L, K))
         self.t = np.zeros(self.n, dtype=np.int64)
+        self._ll = np.empty((self.n, lk))
         self._ended = np.empty(lk)
-        self._inflow = np.empty(lk)
+        self._elog = np.empty(lk)
+        self.stats = np.zeros(8, dtype=np.int64)  # counts of the kernel's paths (diagnostics)
+        self._in_acc = np.empty(lk)
+        self._in_log = np.empty(lk)
+        self._tmp = np.empty(D)
 
     def reset(self, idx) -> None:
-        # nothing outside a state's lo..hi is ever read: emptying the ranges clears it
-        self.hi[idx] = 0
-        self.lo[idx] = 1
+        # nothing outside a state's bands is ever read: emptying them clears it
+        self.band[idx] = (1, 0, 1, 0)
         self.scale[idx] = -np.inf
+        self.weight[idx] = 0.0
         self.mass[idx] = 0.0
         self.loglik[idx] = 0.0
         self.probs[idx] = 0.0
         self.t[idx] = 0
 
-    def step(self, ll: np.ndarray, idx) -> None:
-        _kernel.steps(np.ascontiguousarray(ll.reshape(len(idx), -1)),
-                      np.ascontiguousarray(idx, dtype=np.int64), self.shape[0], self.shape[1],
-                      self.ring, self.scale, self.mass, self.lo, self.hi, self.loglik,
-                      self.probs.reshape(self.n, -1), self.t, self.go, self.end, self.log_go,
-                      self.log_end, self.log_pi, self.pred, self.pred_w, self._ended,
-                      self._inflow)
+    def update(self, x: np.ndarray, idx: np.ndarray, emission: tuple, temperature: float,
+               log_prior: np.ndarray, uniform: bool):
+        """Emissions and one step for sessions ``idx``; None if an emission is not finite
+        (nothing changed), else (posterior, log-likelihoods, top, states) of those sessions."""
+        m = idx.shape[0]
+        L, K, _ = self.shape
+        post = np.empty((m, L))
+        ll = np.empty((m, L))
+        top = np.empty(m, dtype=np.int64)
+        state = np.empty((m, L), dtype=np.int64)
+        ok = _kernel.update(x, idx, L, K, *emission, self.lin, self.side, self.band,
+                            self.scale, self.weight, self.mass, self.loglik,
+                            self.probs.reshape(self.n, L * K), self.t, self.go2, self.end2,
+                            self.log_go, self.log_end, self.log_surv, self.log_pi, self.pred,
+                            self.pred_w, self.pred_a, temperature, log_prior, uniform,
+                            self._ll, self._ended, self._elog, self._in_acc, self._in_log,
+                            self._tmp, post, ll, top, state, self.stats)
+        return (post, ll, top, state) if ok else None
 
     @property
     def log_beta(self) -> np.ndarray:
         """(n, L, K, Dmax) log β normalized per letter, index ``e - 1`` (for alpha())."""
         L, K, D = self.shape
-        out = np.full((self.n, L * K, D), -np.inf)
-        e = np.arange(1, D + 1)
-        for n in range(self.n):
-            t = int(self.t[n]) - 1  # the last sample's index
-            if t < 0:
-                continue
-            slots = (t - e + 1) % D
-            x = self.ring[n][:, slots]  # (L*K, D) by elapsed duration
-            inside = (e >= self.lo[n][:, None]) & (e <= self.hi[n][:, None])
-            with np.errstate(divide="ignore"):
-                v = np.where(x > 0, np.log(np.where(x > 0, x, 1.0)), x)
-            v = np.where(inside & (x != 0), v + self.scale[n][:, None], -np.inf)
-            out[n] = v
+        out = np.empty((self.n, L * K, D))
+        _kernel.log_beta(self.lin, self.side, self.band, self.scale, self.t, self.log_surv,
+                         L, K, out)
         return out.reshape(self.n, L, K, D)

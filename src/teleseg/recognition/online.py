@@ -51,10 +51,7 @@ import numpy as np
 
 from ..models import hsmm
 from ..models.gaussian import LOG_2PI, precision_cholesky, student_t_constant
-from .engine import NumbaEngine, NumpyEngine, alpha_from_log_beta, default_engine, numba_available
-
-if numba_available():
-    from . import _kernel
+from .engine import NumbaEngine, NumpyEngine, alpha_from_log_beta, default_engine
 
 
 @dataclass(frozen=True)
@@ -143,7 +140,7 @@ class LetterFilter:
         # y = W x - W mu with W = c inv(L); c folds in what the density does with the squared
         # distance m = |y|² / c² (Gaussian: m / 2; Student-t: m / ν)
         c = np.sqrt(0.5) if self._gaussian else 1.0 / np.sqrt(self.dof)
-        W = c * inv_chol
+        W = np.tril(c * inv_chol)  # inv(L) is lower-triangular (solve leaves round-off above)
         self._W = np.ascontiguousarray(W.reshape(L * K, D, D))
         self._WT = np.ascontiguousarray(W.reshape(L * K * D, D).T)  # (D, L*K*D)
         Wmu = np.einsum("lkij,lkj->lki", W, params.means)
@@ -155,7 +152,8 @@ class LetterFilter:
         else:
             self._const = student_t_constant(self.dof, D, log_det)
             self._t_power = -0.5 * (self.dof + D)
-        self._const_flat = np.ascontiguousarray(self._const.reshape(L * K))
+        self._emission = (self._W, self._Wmu2, np.ascontiguousarray(self._const.reshape(L * K)),
+                          self._gaussian, float(self._t_power))
         self._ones_d = np.ones(D)
         prior = np.full(L, 1.0 / L) if prior is None else np.asarray(prior, dtype=float)
         if prior.shape != (L,) or np.any(prior < 0) or not np.isclose(prior.sum(), 1.0):
@@ -215,7 +213,6 @@ class LetterFilter:
         is the first of a new one."""
         idx = self._sessions(sessions)
         self._engine.reset(idx)
-        self.loglik = self._engine.loglik[:, :].reshape(self.batch_shape + (self.n_letters,)).copy()
         self._any_dead = bool(np.any(np.isneginf(self._engine.loglik)))
 
     @property
@@ -260,28 +257,44 @@ class LetterFilter:
         want = (self.batch_shape if sessions is None else (idx.size,)) + (self.n_features,)
         if x.shape != want:
             raise ValueError(f"sample has shape {x.shape}, expected {want}")
-        flat = x.reshape(idx.size, self.n_features)
-        ll = self._ll[:idx.size]
+        flat = np.ascontiguousarray(x.reshape(idx.size, self.n_features))
         if self.engine == "numba":
-            ok = _kernel.emissions(np.ascontiguousarray(flat), self._W, self._Wmu2,
-                                   self._const_flat, self._gaussian, self._t_power, ll)
-        else:
-            with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-                ll[:] = self.log_likelihoods(flat).reshape(idx.size, -1)
-            ok = bool(np.isfinite(ll.sum()))
-        if not ok:  # refused before any state changes
-            if not np.isfinite(flat.sum()):
-                raise ValueError("sample contains NaN or inf")
-            raise ValueError(f"sample {x.tolist()} is so far from every state of every "
-                             f"letter that its likelihood underflows; refused, the filter "
-                             f"is unchanged")
+            out = self._engine.update(flat, idx, self._emission, self.temperature,
+                                      self._log_prior, self._uniform)
+            if out is None:
+                self._refuse(x, flat)
+            self._any_dead = self._any_dead or bool(np.isneginf(out[1]).any())
+            post, ll, top, state = out
+            if sessions is None:
+                shape = self.batch_shape
+                return RecognitionStep(post.reshape(shape + (-1,)), ll.reshape(shape + (-1,)),
+                                       top.reshape(shape), state.reshape(shape + (-1,)))
+            return RecognitionStep(post, ll, top, state)
+        ll = self._ll[:idx.size]
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            ll[:] = self.log_likelihoods(flat).reshape(idx.size, -1)
+        if not np.isfinite(ll.sum()):
+            self._refuse(x, flat)
         self._engine.step(ll.reshape(idx.size, self.n_letters, self.n_states), idx)
         eng = self._engine.loglik
-        self.loglik = eng.reshape(self.batch_shape + (self.n_letters,)).copy()
         self._any_dead = bool(np.any(np.isneginf(eng)))
         if sessions is None:
             return self.result()
         return self._result(eng[idx], self._engine.probs[idx])
+
+    @staticmethod
+    def _refuse(x, flat):
+        """A sample is refused before any state changes."""
+        if not np.isfinite(flat.sum()):
+            raise ValueError("sample contains NaN or inf")
+        raise ValueError(f"sample {x.tolist()} is so far from every state of every "
+                         f"letter that its likelihood underflows; refused, the filter "
+                         f"is unchanged")
+
+    @property
+    def loglik(self) -> np.ndarray:
+        """log p(ξ_1..t | letter), shape (..., L)."""
+        return self._engine.loglik.reshape(self.batch_shape + (self.n_letters,)).copy()
 
     def result(self, sessions=None) -> RecognitionStep:
         """What the filter knows now (of every session, or of ``sessions``)."""
