@@ -35,7 +35,7 @@ except ImportError:  # pragma: no cover - exercised where numba is absent
 TINY = 1e-300
 """An entry below this (relative to its state's scale) is stored as its logarithm."""
 LOG_TINY = float(np.log(TINY))
-RENORM_LO, RENORM_HI = 1e-100, 1e100
+RENORM_LO, RENORM_HI = 1e-200, 1e100
 """A state whose mass (relative to its scale) leaves this range is rescaled; inside it the
 logarithmic entries (each below TINY) are negligible in the state's mass (below 1e-197)."""
 SUM_SAFE = 1e-284
@@ -86,6 +86,13 @@ def emissions(X, W, Wmu, const, gaussian, t_power, out):
 
 
 @njit(cache=True, inline="always")
+def _slot(s, t, tm, D):
+    """``s % D`` for a start sample ``t - D <= s <= t`` (``tm = t % D``): no division."""
+    r = tm - (t - s)
+    return r + D if r < 0 else r
+
+
+@njit(cache=True, inline="always")
 def _extend_lin(lin, lb0, lb1, s, D):
     """The linear band of a state grows to hold start sample ``s`` (the newest)."""
     if lb1 < lb0:
@@ -121,7 +128,7 @@ def _lse_add(m, acc, v):
 
 
 @njit(cache=True)
-def _log_ended(lin, side, lb0, lb1, sb0, sb1, t, D, log_go, log_end, log_surv):
+def _log_ended(lin, side, so, lb0, lb1, sb0, sb1, t, D, log_go, log_end, log_surv):
     """log Σ_e x_e p(e) / S(e) over every entry as it was before this step's count-up
     (linear entries hold ``x S(e+1) / S(e)`` now), in log space; ``e = t - s``."""
     m = NEG_INF
@@ -135,15 +142,16 @@ def _log_ended(lin, side, lb0, lb1, sb0, sb1, t, D, log_go, log_end, log_surv):
         u = side[s % D]
         e = t - s
         if u > NEG_INF and e >= 1:
-            m, acc = _lse_add(m, acc, u + log_surv[e - 1] + log_end[e - 1])
+            m, acc = _lse_add(m, acc, u + so + log_surv[e - 1] + log_end[e - 1])
     return m + math.log(acc) if m > NEG_INF else NEG_INF
 
 
 @njit(cache=True)
-def _rebase(lin, side, lb0, lb1, sb0, sb1, t, D, log_surv, shift_in, vals):
+def _rebase(lin, side, so, lb0, lb1, sb0, sb1, t, D, log_surv, shift_in, vals):
     """Every entry relative to ``scale + shift``, re-sorted into linear and logarithmic
-    (``shift_in`` NaN: the log of the total, so that the state's mass is 1). Entries have
-    elapsed ``e = t - s + 1``. Returns (shift, mass, lb0, lb1, sb0, sb1)."""
+    (``shift_in`` NaN: the log of the total, so that the state's mass is 1), the logarithmic
+    ones rewritten with side offset 0. Entries have elapsed ``e = t - s + 1``. Returns
+    (shift, mass, lb0, lb1, sb0, sb1)."""
     lo = lb0 if lb1 >= lb0 else sb0
     hi = lb1 if lb1 >= lb0 else sb1
     if sb1 >= sb0:
@@ -154,21 +162,21 @@ def _rebase(lin, side, lb0, lb1, sb0, sb1, t, D, log_surv, shift_in, vals):
     if shift != shift:  # the log of the total
         m = NEG_INF
         for s in range(lo, hi + 1):
-            v = _entry_log(lin, side, lb0, lb1, sb0, sb1, s, t, D, log_surv)
+            v = _entry_log(lin, side, so, lb0, lb1, sb0, sb1, s, t, D, log_surv)
             if v > m:
                 m = v
         if m == NEG_INF:
             return NEG_INF, 0.0, 1, 0, 1, 0
         acc = 0.0
         for s in range(lo, hi + 1):
-            v = _entry_log(lin, side, lb0, lb1, sb0, sb1, s, t, D, log_surv)
+            v = _entry_log(lin, side, so, lb0, lb1, sb0, sb1, s, t, D, log_surv)
             if v > NEG_INF:
                 acc += math.exp(v - m)
         shift = m + math.log(acc)
     # values first (the two arrays are rewritten over lo..hi, so read all before writing)
     n = hi - lo + 1
     for i in range(n):
-        vals[i] = _entry_log(lin, side, lb0, lb1, sb0, sb1, lo + i, t, D, log_surv) - shift
+        vals[i] = _entry_log(lin, side, so, lb0, lb1, sb0, sb1, lo + i, t, D, log_surv) - shift
     mass = 0.0
     nl0, nl1, ns0, ns1 = 1, 0, 1, 0
     for i in range(n):
@@ -195,8 +203,35 @@ def _rebase(lin, side, lb0, lb1, sb0, sb1, t, D, log_surv, shift_in, vals):
     return shift, mass, nl0, nl1, ns0, ns1
 
 
+@njit(cache=True)
+def _shift_down(lin, side, so_new, lb0, lb1, sb0, sb1, t, D, log_surv, d):
+    """The linear entries relative to ``scale + d`` (d > 0; the logarithmic ones follow
+    through their offset, ``so_new``): multiplied by exp(-d), those below TINY moved to the
+    logarithmic side. Entries have elapsed ``e = t - s + 1``. Returns (mass, bands)."""
+    f = math.exp(-d)
+    mass = 0.0
+    for s in range(lb0, lb1 + 1):
+        slot = s % D
+        x = lin[slot]
+        if x == 0.0:
+            continue
+        v = x * f
+        if v >= TINY:
+            lin[slot] = v
+            mass += v
+        else:
+            lin[slot] = 0.0
+            sb0, sb1 = _extend_side(side, sb0, sb1, s, D)
+            side[slot] = math.log(x) - d - log_surv[t - s] - so_new
+    while lb0 <= lb1 and lin[lb0 % D] == 0.0:
+        lb0 += 1
+    while lb1 >= lb0 and lin[lb1 % D] == 0.0:
+        lb1 -= 1
+    return mass, lb0, lb1, sb0, sb1
+
+
 @njit(cache=True, inline="always")
-def _entry_log(lin, side, lb0, lb1, sb0, sb1, s, t, D, log_surv):
+def _entry_log(lin, side, so, lb0, lb1, sb0, sb1, s, t, D, log_surv):
     """log of the entry that started at ``s`` (elapsed ``t - s + 1``), relative to the scale."""
     slot = s % D
     if lb0 <= s <= lb1:
@@ -206,12 +241,35 @@ def _entry_log(lin, side, lb0, lb1, sb0, sb1, s, t, D, log_surv):
     if sb0 <= s <= sb1:
         u = side[slot]
         if u > NEG_INF:
-            return u + log_surv[t - s]
+            return u + so + log_surv[t - s]
     return NEG_INF
 
 
+@njit(cache=True, fastmath={"reassoc", "contract"})
+def _count_up(Lj, g2, h2, a0, a1, off):
+    """Slots ``a0..a1-1`` of a linear band go on (x S(e+1)/S(e)); returns what ends (x p(e) /
+    S(e), summed), the new mass, and the sum of the entries that fell below TINY (flagged in
+    place as -x). Branch-free over local views, so that it vectorizes (reassociated: sums of
+    non-negative terms in another order)."""
+    elin = 0.0
+    mlin = 0.0
+    bad = 0.0
+    x_ = Lj[a0:a1]
+    g_ = g2[a0 + off:a1 + off]
+    h_ = h2[a0 + off:a1 + off]
+    for i in range(a1 - a0):
+        x = x_[i]
+        v = x * g_[i]
+        elin += x * h_[i]
+        ok = v >= TINY
+        x_[i] = v if ok else -x
+        mlin += v if ok else 0.0
+        bad += 0.0 if ok else x
+    return elin, mlin, bad
+
+
 @njit(cache=True)
-def update(X, idx, L, K, W, Wmu, const, gaussian, t_power, lin, side, band, scale, weight,
+def update(X, idx, L, K, W, Wmu, const, gaussian, t_power, lin, side, soff, band, scale, weight,
            mass, loglik, probs, tcount, go2, end2, log_go, log_end, log_surv, log_pi, pred,
            pred_w, pred_a, temperature, log_prior, uniform, ll, ended, elog, in_acc, in_log, tmp,
            out_post, out_ll, out_top, out_state, stats):
@@ -229,9 +287,11 @@ def update(X, idx, L, K, W, Wmu, const, gaussian, t_power, lin, side, band, scal
         SIDE = side[n]
         B = band[n]  # (L*K, 4): lb0, lb1, sb0, sb1
         sg = scale[n]
+        SO = soff[n]
         Wt = weight[n]
         M = mass[n]
-        off = D - 1 - (t - 1) % D  # go2[j, slot + off] = go[j, e - 1], e = t - s
+        tm = t % D
+        off = D - 1 - (tm - 1 if tm > 0 else D - 1)  # go2[j, slot + off] = go[j, e - 1]
         for l in range(L):
             base = l * K
             if t > 0 and loglik[n, l] == NEG_INF:
@@ -241,6 +301,7 @@ def update(X, idx, L, K, W, Wmu, const, gaussian, t_power, lin, side, band, scal
                     j = base + k
                     B[j, 2] = 1
                     B[j, 3] = 0
+                    SO[j] = 0.0
                     if log_pi[j] > NEG_INF:
                         sg[j] = log_pi[j]
                         LIN[j, 0] = 1.0
@@ -257,7 +318,6 @@ def update(X, idx, L, K, W, Wmu, const, gaussian, t_power, lin, side, band, scal
                 for k in range(K):
                     j = base + k
                     lb0, lb1, sb0, sb1 = B[j, 0], B[j, 1], B[j, 2], B[j, 3]
-                    nside = 0
                     if sb0 < t - D:  # logarithmic entries past Dmax are gone
                         sb0 = t - D
                     if lb1 < lb0 and sb1 < sb0:
@@ -269,50 +329,44 @@ def update(X, idx, L, K, W, Wmu, const, gaussian, t_power, lin, side, band, scal
                     m_prev = M[j]
                     elin = 0.0
                     mlin = 0.0
-                    nbad = 0
-                    f_lo = 1 << 62  # the start samples of the entries flagged in the loop
-                    f_hi = -1
+                    bad = 0.0
+                    fin = 0.0  # entries that ended for sure (hazard 1), gone from the arrays
                     Lj = LIN[j]
                     g2 = go2[j]
                     h2 = end2[j]
                     if lb1 >= lb0:
-                        s0 = lb0 % D
+                        s0 = _slot(lb0, t, tm, D)
                         n1 = min(lb1 - lb0 + 1, D - s0)
                         for run in range(2):
                             a0 = s0 if run == 0 else 0
                             a1 = s0 + n1 if run == 0 else lb1 - lb0 + 1 - n1
-                            sbase = lb0 - s0 if run == 0 else lb0 + n1
-                            for slot in range(a0, a1):
-                                x = Lj[slot]
-                                v = x * g2[slot + off]
-                                elin += x * h2[slot + off]
-                                ok = v >= TINY
-                                Lj[slot] = v if ok else -x
-                                mlin += v if ok else 0.0
-                                bad = (x > 0.0) and not ok
-                                nbad += 1 if bad else 0
-                                f_lo = min(f_lo, sbase + slot if bad else 1 << 62)
-                                f_hi = max(f_hi, sbase + slot if bad else -1)
-                    fin = 0.0  # entries that ended for sure (hazard 1), gone from the arrays
-                    stats[0] += 1
-                    stats[5] += lb1 - lb0 + 1 if lb1 >= lb0 else 0
-                    if nbad > 0:  # entries that fell below TINY: to the logarithmic side
-                        stats[2] += 1
-                        for s in range(f_lo, f_hi + 1):
-                            slot = s % D
-                            x = -Lj[slot]
-                            if x > 0.0:
-                                Lj[slot] = 0.0
-                                e = t - s
-                                lg = log_go[j, e - 1]
-                                if lg == NEG_INF:
-                                    fin += x
-                                else:
-                                    sb0, sb1 = _extend_side(SIDE[j], sb0, sb1, s, D)
-                                    SIDE[j, slot] = math.log(x) - log_surv[j, e - 1]
-                    while lb0 <= lb1 and Lj[lb0 % D] == 0.0:
+                            if a1 > a0:
+                                e1, m1, b1 = _count_up(Lj, g2, h2, a0, a1, off)
+                                elin += e1
+                                mlin += m1
+                                bad += b1
+                        if bad > 0.0:  # entries that fell below TINY: to the logarithmic side
+                            stats[2] += 1
+                            for run in range(2):
+                                a0 = s0 if run == 0 else 0
+                                a1 = s0 + n1 if run == 0 else lb1 - lb0 + 1 - n1
+                                sbase = lb0 - s0 if run == 0 else lb0 + n1
+                                for slot in range(a0, a1):
+                                    x = -Lj[slot]
+                                    if x > 0.0:
+                                        Lj[slot] = 0.0
+                                        s = sbase + slot
+                                        e = t - s
+                                        lg = log_go[j, e - 1]
+                                        if lg == NEG_INF:
+                                            fin += x
+                                        else:
+                                            sb0, sb1 = _extend_side(SIDE[j], sb0, sb1, s, D)
+                                            SIDE[j, slot] = math.log(x) - log_surv[j, e - 1] \
+                                                - SO[j]
+                    while lb0 <= lb1 and Lj[_slot(lb0, t, tm, D)] == 0.0:
                         lb0 += 1
-                    while lb1 >= lb0 and Lj[lb1 % D] == 0.0:
+                    while lb1 >= lb0 and Lj[_slot(lb1, t, tm, D)] == 0.0:
                         lb1 -= 1
                     nside = sb1 - sb0 + 1 if sb1 >= sb0 else 0
                     if elin >= SUM_SAFE * (m_prev + nside + 1.0):
@@ -322,7 +376,7 @@ def update(X, idx, L, K, W, Wmu, const, gaussian, t_power, lin, side, band, scal
                         # the terms left out (logarithmic entries, hazards or products below
                         # TINY) may be all there is: every term again, in log space
                         stats[1] += 1
-                        le = _log_ended(Lj, SIDE[j], lb0, lb1, sb0, sb1, t, D, log_go[j],
+                        le = _log_ended(Lj, SIDE[j], SO[j], lb0, lb1, sb0, sb1, t, D, log_go[j],
                                         log_end[j], log_surv[j])
                         if fin > 0.0:
                             le = _logaddexp(le, math.log(fin))
@@ -333,7 +387,7 @@ def update(X, idx, L, K, W, Wmu, const, gaussian, t_power, lin, side, band, scal
                         sb0 = t - D + 1
                     B[j, 0], B[j, 1], B[j, 2], B[j, 3] = lb0, lb1, sb0, sb1
                 # what ended enters the next states, at elapsed 1 (start sample t)
-                slot = t % D
+                slot = tm
                 for k in range(K):  # all inflows first: they read the scales of t - 1
                     j = base + k
                     empty = (B[j, 1] < B[j, 0] and B[j, 3] < B[j, 2]) or sg[j] == NEG_INF
@@ -370,6 +424,7 @@ def update(X, idx, L, K, W, Wmu, const, gaussian, t_power, lin, side, band, scal
                             d = math.log(acc)
                     elif empty:
                         sg[j] = alog
+                        SO[j] = 0.0
                         d = 0.0
                     else:
                         d = alog - sg[j]
@@ -379,10 +434,10 @@ def update(X, idx, L, K, W, Wmu, const, gaussian, t_power, lin, side, band, scal
                         stats[6] += 1
                     if d > LOG_RENORM_HI:  # the new segments outweigh the state's others
                         stats[4] += 1
-                        _, m2, lb0, lb1, sb0, sb1 = _rebase(LIN[j], SIDE[j], lb0, lb1, sb0, sb1,
-                                                            t, D, log_surv[j], d, tmp)
+                        M[j], lb0, lb1, sb0, sb1 = _shift_down(LIN[j], SIDE[j], SO[j] - d, lb0,
+                                                               lb1, sb0, sb1, t, D, log_surv[j], d)
                         sg[j] += d
-                        M[j] = m2
+                        SO[j] -= d
                         d = 0.0
                     if d >= LOG_TINY:
                         v = math.exp(d)
@@ -392,12 +447,20 @@ def update(X, idx, L, K, W, Wmu, const, gaussian, t_power, lin, side, band, scal
                         M[j] += v
                     elif d > NEG_INF:
                         sb0, sb1 = _extend_side(SIDE[j], sb0, sb1, t, D)
-                        SIDE[j, slot] = d  # log S(1) = 0
-                    if (lb1 >= lb0 or sb1 >= sb0) and not (RENORM_LO <= M[j] <= RENORM_HI):
+                        SIDE[j, slot] = d - SO[j]  # log S(1) = 0
+                    if M[j] > RENORM_HI:  # entries shrink: no logarithmic one can grow
+                        sh = math.log(M[j])
+                        M[j], lb0, lb1, sb0, sb1 = _shift_down(LIN[j], SIDE[j], SO[j] - sh, lb0,
+                                                               lb1, sb0, sb1, t, D, log_surv[j], sh)
+                        sg[j] += sh
+                        SO[j] -= sh
+                    elif (lb1 >= lb0 or sb1 >= sb0) and M[j] < RENORM_LO:
+                        # every entry grows: logarithmic ones may come back into range
                         stats[3] += 1
-                        sh = math.log(M[j]) if M[j] >= SUM_SAFE else np.nan
-                        sh, m2, lb0, lb1, sb0, sb1 = _rebase(LIN[j], SIDE[j], lb0, lb1, sb0,
-                                                             sb1, t, D, log_surv[j], sh, tmp)
+                        sh, m2, lb0, lb1, sb0, sb1 = _rebase(LIN[j], SIDE[j], SO[j], lb0, lb1,
+                                                             sb0, sb1, t, D, log_surv[j], np.nan,
+                                                             tmp)
+                        SO[j] = 0.0
                         if sh == NEG_INF:
                             sg[j] = NEG_INF
                             M[j] = 0.0
@@ -476,7 +539,7 @@ def update(X, idx, L, K, W, Wmu, const, gaussian, t_power, lin, side, band, scal
 
 
 @njit(cache=True)
-def log_beta(lin, side, band, scale, tcount, log_surv, L, K, out):
+def log_beta(lin, side, soff, band, scale, tcount, log_surv, L, K, out):
     """``out[n, j, e - 1]`` = log β of every session's entries (normalized per letter)."""
     N = lin.shape[0]
     D = lin.shape[2]
@@ -489,6 +552,7 @@ def log_beta(lin, side, band, scale, tcount, log_surv, L, K, out):
                 continue
             lb0, lb1, sb0, sb1 = band[n, j, 0], band[n, j, 1], band[n, j, 2], band[n, j, 3]
             for s in range(max(min(lb0, sb0), t - D + 1), max(lb1, sb1) + 1):
-                v = _entry_log(lin[n, j], side[n, j], lb0, lb1, sb0, sb1, s, t, D, log_surv[j])
+                v = _entry_log(lin[n, j], side[n, j], soff[n, j], lb0, lb1, sb0, sb1, s, t, D,
+                               log_surv[j])
                 if v > NEG_INF:
                     out[n, j, t - s] = v + scale[n, j]

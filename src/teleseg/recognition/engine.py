@@ -215,6 +215,7 @@ class NumbaEngine:
         self.n = int(n_sessions)
         self.lin = np.zeros((self.n, lk, D))
         self.side = np.full((self.n, lk, D), -np.inf)
+        self.soff = np.zeros((self.n, lk))  # log offset of each state's logarithmic entries
         self.band = np.zeros((self.n, lk, 4), dtype=np.int64)
         self.scale = np.full((self.n, lk), -np.inf)
         self.weight = np.zeros((self.n, lk))
@@ -250,7 +251,7 @@ class NumbaEngine:
         ll = np.empty((m, L))
         top = np.empty(m, dtype=np.int64)
         state = np.empty((m, L), dtype=np.int64)
-        ok = _kernel.update(x, idx, L, K, *emission, self.lin, self.side, self.band,
+        ok = _kernel.update(x, idx, L, K, *emission, self.lin, self.side, self.soff, self.band,
                             self.scale, self.weight, self.mass, self.loglik,
                             self.probs.reshape(self.n, L * K), self.t, self.go2, self.end2,
                             self.log_go, self.log_end, self.log_surv, self.log_pi, self.pred,
@@ -264,6 +265,7 @@ class NumbaEngine:
         """(n, L, K, Dmax) log β normalized per letter, index ``e - 1`` (for alpha())."""
         L, K, D = self.shape
         out = np.empty((self.n, L * K, D))
-        _kernel.log_beta(self.lin, self.side, self.band, self.scale, self.t, self.log_surv,
+        _kernel.log_beta(self.lin, self.side, self.soff, self.band, self.scale, self.t,
+                         self.log_surv,
                          L, K, out)
         return out.reshape(self.n, L, K, D)
