@@ -21,7 +21,23 @@ key                            meaning
 ``rescore_ratio``              ``hmmlearn_rescore_us_median / online_update_us_median``
 ``oracle_step_us_median``      the pure reference step :func:`teleseg.models.hsmm.online_step`
                                with its log-likelihoods, at mid-letter, on the same bank (µs):
-                               the baseline the filter is tested against
+                               the speed baseline (the exactness oracles are
+                               :func:`teleseg.models.hsmm.log_forward_filter` and brute force)
+``oracle_ratio``,              ``oracle_step_us_median`` over the update's median, clean and
+``oracle_ratio_noisy``         noisy sensor (measured in the same run: machines differ)
+``engine``                     the recognition engine measured (numba, else numpy)
+``letters_us``                 one update of synthetic banks of 26, 260 and 2,600 letters
+                               (the bank's letters repeated, means shifted), clean sensor's
+                               recognizer, µs (median); ``letters_linearity``: the per-letter
+                               cost at 2,600 over that at 26
+``sessions_us_per_update``     ``n_sessions`` operators updated in one call per tick (each
+                               session at its own place in its own letter, resets on their
+                               own), µs per operator-update (median over ticks), and
+                               ``sessions_at_60hz``: operators one core serves at 60 Hz
+``numpy_update_us_median``     the numpy engine's update (same numbers, the fallback)
+``jit``                        numba: first update in a new process with an empty cache
+                               (``cold_s``: compiling) and with the cache it left (``warm_s``),
+                               and the installed size of numba + llvmlite (``install_mb``)
 ``synthesis_ms_median``        one 200-step synthesis, prediction (eq. 14–15) + LQT (eq. 16),
                                from the start of a letter (ms, median)
 ``train_bank_s``               training the whole bank (s, median of ``repeats`` runs)
@@ -54,13 +70,140 @@ def _timed(fn, n: int) -> np.ndarray:
     return out
 
 
+def tiled_hsmm(p, n_letters: int, seed: int = 0):
+    """A synthetic bank of ``n_letters`` motions: the letters of ``p`` repeated, each copy's
+    means shifted a little (so that no two letters are the same)."""
+    from ..models.hsmm import HSMMParams
+
+    L = p.means.shape[0]
+    idx = np.arange(n_letters) % L
+    shift = np.random.default_rng(seed).normal(scale=0.5, size=(n_letters, 1, p.means.shape[-1]))
+    shift[:L] = 0.0  # the first copy is the bank itself
+    return HSMMParams(p.initial_probs[idx], p.transition_matrix[idx], p.means[idx] + shift,
+                      p.covs[idx], p.duration_pmf[idx])
+
+
+def _letter_updates(f, xs, noise=None, rng=None, skip_first: bool = True) -> np.ndarray:
+    """Seconds per update, every sample of every sequence in ``xs`` (the first untimed)."""
+    out = []
+    for n, x in enumerate(([xs[0]] if skip_first else []) + list(xs)):
+        if noise is not None:
+            x = x + rng.uniform(-1.0, 1.0, x.shape) * noise.half_widths
+        f.reset()
+        for t in range(len(x)):
+            t0 = time.perf_counter()
+            f.update(x[t])
+            dt = time.perf_counter() - t0
+            if n > 0 or not skip_first:
+                out.append(dt)
+    return np.array(out)
+
+
+def measure_letters(params, xs, sizes=(26, 260, 2600), temperature=1.0, dof=np.inf,
+                    max_samples: int = 60) -> dict:
+    """One update against the number of letters (synthetic banks, see :func:`tiled_hsmm`)."""
+    from ..recognition import LetterFilter
+
+    out = {}
+    for n in sizes:
+        f = LetterFilter(tiled_hsmm(params, n), temperature=temperature, dof=dof)
+        x = xs[0][:max_samples]
+        f.update(x[0])  # compiled, and the first sample's special step
+        f.reset()
+        times = []
+        for t in range(len(x)):
+            t0 = time.perf_counter()
+            f.update(x[t])
+            times.append(time.perf_counter() - t0)
+        out[str(n)] = float(np.median(times) * 1e6)
+    return out
+
+
+def measure_sessions(params, xs, n_sessions: int = 1000, n_ticks: int = 60,
+                     temperature=1.0, dof=np.inf, seed: int = 0) -> dict:
+    """Many operators, one call per tick: every session draws its own letter from its own
+    point in it; a session whose letter ends starts the next one (``reset(sessions)``)."""
+    from ..recognition import LetterFilter
+
+    rng = np.random.default_rng(seed)
+    f = LetterFilter(params, batch_shape=(n_sessions,), temperature=temperature, dof=dof)
+    which = rng.integers(len(xs), size=n_sessions)
+    pos = rng.integers(0, min(len(x) for x in xs) // 2, size=n_sessions)
+    D = xs[0].shape[-1]
+    times = []
+    for tick in range(n_ticks + 5):
+        x = np.empty((n_sessions, D))
+        done = []
+        for s in range(n_sessions):
+            seq = xs[which[s]]
+            if pos[s] >= len(seq):
+                done.append(s)
+                which[s] = rng.integers(len(xs))
+                pos[s] = 0
+                seq = xs[which[s]]
+            x[s] = seq[pos[s]]
+            pos[s] += 1
+        if done:
+            f.reset(done)
+        t0 = time.perf_counter()
+        f.update(x)
+        if tick >= 5:  # the first ticks compile and start every letter
+            times.append(time.perf_counter() - t0)
+    per = float(np.median(times) / n_sessions * 1e6)
+    return {"n_sessions": n_sessions, "us_per_update": per,
+            "at_60hz": int(1e6 / (60.0 * per))}
+
+
+def measure_jit() -> dict:
+    """numba's start-up: the first update of a new process with an empty cache (compiling)
+    and with the cache that left (loading), and what numba + llvmlite take on disk."""
+    import subprocess
+    import tempfile
+
+    from ..recognition.engine import numba_available
+
+    if not numba_available():
+        return {"available": False}
+    import llvmlite
+    import numba
+
+    def size_mb(mod) -> float:
+        root = os.path.dirname(mod.__file__)
+        total = 0
+        for d, _, files in os.walk(root):
+            total += sum(os.path.getsize(os.path.join(d, f)) for f in files)
+        return total / 1e6
+
+    code = ("import time, numpy as np\n"
+            "t0 = time.perf_counter()\n"
+            "from teleseg.data.generator import generate_dataset\n"
+            "from teleseg.cloud.train import TrainConfig, train_bank\n"
+            "from teleseg.recognition import LetterFilter\n"
+            "b = train_bank(generate_dataset(letters='AB', n_demos=3, n_samples=60, seed=0),"
+            " TrainConfig(n_states=3, max_iter=2))\n"
+            "f = LetterFilter(b.hsmm, dof=3.0)\n"
+            "t1 = time.perf_counter()\n"
+            "f.update(np.zeros(b.n_features)); f.update(np.zeros(b.n_features))\n"
+            "print(time.perf_counter() - t1)\n")
+    out = {"available": True, "install_mb": round(size_mb(numba) + size_mb(llvmlite), 1)}
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache, TELESEG_ENGINE="numba")
+        for key in ("cold_s", "warm_s"):
+            r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                               text=True, check=True)
+            out[key] = float(r.stdout.strip().splitlines()[-1])
+    return out
+
+
 def measure(dataset, n_train: int = 8, repeats: int = 3, n_test_letters: int | None = None,
-            synth_repeats: int = 200, calibrate: bool = True) -> dict:
+            synth_repeats: int = 200, calibrate: bool = True, letter_sizes=(26, 260, 2600),
+            n_sessions: int = 1000, n_ticks: int = 60, jit: bool = True) -> dict:
     from ..cloud.train import TrainConfig, train_bank
     from ..data.features import features
     from ..models import hsmm
     from ..recognition import LetterFilter
     from ..recognition.calibrate import calibrate_sensors
+    from ..recognition.engine import default_engine
     from ..synthesis.reference import synthesize
     from .recognition import paper_sensor
 
@@ -72,6 +215,7 @@ def measure(dataset, n_train: int = 8, repeats: int = 3, n_test_letters: int | N
         times.append(time.perf_counter() - t0)
     p = bank.hsmm
     labels = bank.labels[:n_test_letters] if n_test_letters else bank.labels
+    xs = [features(test[lab].pos[0], test.dt, bank.kinds) for lab in labels]
 
     # the Remote: one update of all letters, over every sample of one test demo per letter,
     # with each sensor's recognizer as the Cloud calibrated it
@@ -81,33 +225,30 @@ def measure(dataset, n_train: int = 8, repeats: int = 3, n_test_letters: int | N
     else:
         cals = {"clean": {"dof": 3.0}, "noisy": {"dof": None}}
     rng = np.random.default_rng(0)
-
-    filters = {"clean": (LetterFilter.from_bank(bank.with_calibration(cals["clean"])), None),
+    clean = bank.with_calibration(cals["clean"])
+    filters = {"clean": (LetterFilter.from_bank(clean), None),
                "noisy": (LetterFilter.from_bank(bank.with_calibration(cals["noisy"]), sensor),
                          sensor)}
     upd_times = {k: [] for k in filters}
     # letter by letter, the two sensors in turn (a machine that drifts in speed drifts for
     # both), after one untimed letter through each
-    for n, lab in enumerate([labels[0]] + list(labels)):
+    for n, x in enumerate([xs[0]] + xs):
         for k, (f, noise) in filters.items():
-            x = features(test[lab].pos[0], test.dt, bank.kinds)
-            if noise is not None:
-                x = x + rng.uniform(-1.0, 1.0, x.shape) * noise.half_widths
-            f.reset()
-            for t in range(len(x)):
-                t0 = time.perf_counter()
-                f.update(x[t])
-                if n > 0:
-                    upd_times[k].append(time.perf_counter() - t0)
+            u = _letter_updates(f, [x], noise, rng, skip_first=False)
+            if n > 0:
+                upd_times[k].extend(u)
     upd, upd_noisy = np.array(upd_times["clean"]), np.array(upd_times["noisy"])
     # the same step with the pure oracle, for scale
-    x = features(test[labels[0]].pos[0], test.dt, bank.kinds)
+    x = xs[0]
     st = hsmm.online_init(p)
     for t in range(len(x) // 2):
         st = hsmm.online_step(p, st, hsmm.log_mvn(x[t][None], p.means, p.covs)[..., 0, :])
     xt = x[len(x) // 2][None]
     oracle = _timed(lambda: hsmm.online_step(p, st, hsmm.log_mvn(xt, p.means, p.covs)[..., 0, :]),
                     200)
+    # the numpy engine (the fallback without numba), a few letters
+    fnp = LetterFilter.from_bank(clean, engine="numpy")
+    upd_np = _letter_updates(fnp, xs[:2])
 
     # hmmlearn re-scoring the 50 % prefix under every letter
     from .baselines import hmmlearn_models
@@ -130,14 +271,34 @@ def measure(dataset, n_train: int = 8, repeats: int = 3, n_test_letters: int | N
     x0 = test[lab].pos[0, 0]
     synth = _timed(lambda: synthesize(p[i], alpha, 200, x0, bank.dt, kinds=bank.kinds),
                    synth_repeats)
+
+    # scale: letters and sessions, with the clean sensor's recognizer
+    cp = clean.recognition_hsmm()
+    letters = measure_letters(cp, xs, letter_sizes, clean.temperature, clean.dof)
+    sessions = measure_sessions(cp, xs, n_sessions, n_ticks, clean.temperature, clean.dof)
     med = float(np.median(upd) * 1e6)
+    med_noisy = float(np.median(upd_noisy) * 1e6)
+    oracle_us = float(np.median(oracle) * 1e6)
+    sizes = sorted(int(n) for n in letters)
     return {
+        "engine": default_engine(),
         "online_update_us_median": med,
         "online_update_us_p99": float(np.percentile(upd, 99) * 1e6),
-        "online_update_noisy_us_median": float(np.median(upd_noisy) * 1e6),
+        "online_update_noisy_us_median": med_noisy,
+        "numpy_update_us_median": float(np.median(upd_np) * 1e6),
         "hmmlearn_rescore_us_median": float(np.median(rescore) * 1e6),
         "rescore_ratio": float(np.median(rescore) * 1e6 / med),
-        "oracle_step_us_median": float(np.median(oracle) * 1e6),
+        "oracle_step_us_median": oracle_us,
+        "oracle_ratio": oracle_us / med,
+        "oracle_ratio_noisy": oracle_us / med_noisy,
+        "letters_us": letters,
+        "letters_us_260": letters.get("260", float("nan")),
+        "letters_linearity": (letters[str(sizes[-1])] / sizes[-1]) / (letters[str(sizes[0])]
+                                                                       / sizes[0]),
+        "sessions": sessions,
+        "sessions_us_per_update": sessions["us_per_update"],
+        "sessions_at_60hz": sessions["at_60hz"],
+        "jit": measure_jit() if jit else {"available": None},
         "synthesis_ms_median": float(np.median(synth) * 1e3),
         "train_bank_s": float(np.median(times)),
         "n_letters": len(bank.labels),
@@ -154,10 +315,29 @@ TARGETS = (
     ("online_update_noisy_us_median", "<=", 100.0,
      "online update median <= 100 us, the noisy sensor's recognizer"),
     ("online_update_us_p99", "<=", 500.0, "online update p99 <= 500 us"),
+    ("oracle_ratio", ">=", 12.0,
+     "online update >= 12x faster than the pure reference step (issue 12)"),
+    ("oracle_ratio_noisy", ">=", 12.0,
+     "the same, the noisy sensor's recognizer (issue 12)"),
+    ("letters_us_260", "<=", 500.0, "one update of 260 letters <= 0.5 ms (issue 12)"),
+    ("letters_linearity", "<=", 1.5,
+     "cost linear in the letters: per letter at 2,600 <= 1.5x that at 26 (issue 12)"),
+    ("sessions_at_60hz", ">=", 1000,
+     ">= 1,000 operators at 60 Hz on one core, 26 letters (issue 12)"),
     ("rescore_ratio", ">=", 50.0, "online update >= 50x faster than hmmlearn re-scoring"),
     ("synthesis_ms_median", "<=", 2.0, "200-step synthesis <= 2 ms"),
     ("train_bank_s", "<=", 5.0, "whole bank <= 5 s"),
 )
+
+
+def failed_targets(r: dict) -> list[str]:
+    """The targets ``r`` misses (their texts)."""
+    out = []
+    for key, op, bound, text in TARGETS:
+        ok = r[key] <= bound if op == "<=" else r[key] >= bound
+        if not ok:
+            out.append(text)
+    return out
 
 
 def _desc(r: dict, sensor: str) -> str:
@@ -167,9 +347,10 @@ def _desc(r: dict, sensor: str) -> str:
 
 
 def report(r: dict) -> str:
+    jit = r.get("jit") or {}
     lines = [
         f"data {r['data']}: {r['n_letters']} letters, {r['n_states']} states, "
-        f"Dmax {r['max_duration']}",
+        f"Dmax {r['max_duration']}; engine {r['engine']}",
         "",
         "| what | median | p99 | baseline (same run) | ratio |",
         "|---|---:|---:|---:|---:|",
@@ -178,17 +359,33 @@ def report(r: dict) -> str:
         f"{r['online_update_us_p99']:.1f} us | hmmlearn re-score 50 %: "
         f"{r['hmmlearn_rescore_us_median']:.0f} us | {r['rescore_ratio']:.0f}x faster |",
         f"| Remote: the same, noisy sensor ({_desc(r, 'noisy')}) | "
-        f"{r['online_update_noisy_us_median']:.1f} us | | | |",
-        f"| Remote: pure oracle step (hsmm.online_step) | {r['oracle_step_us_median']:.1f} us | "
-        f"| | filter {r['oracle_step_us_median'] / r['online_update_us_median']:.1f}x faster |",
+        f"{r['online_update_noisy_us_median']:.1f} us | | pure step: "
+        f"{r['oracle_step_us_median']:.0f} us | {r['oracle_ratio_noisy']:.1f}x faster |",
+        f"| Remote: pure reference step (hsmm.online_step) | {r['oracle_step_us_median']:.1f} us "
+        f"| | | filter {r['oracle_ratio']:.1f}x faster |",
+        f"| Remote: numpy engine (the fallback), clean sensor | "
+        f"{r['numpy_update_us_median']:.1f} us | | | |",
+    ]
+    for n, us in r["letters_us"].items():
+        lines.append(f"| Remote: one update, synthetic bank of {n} letters | {us:.1f} us | | | "
+                     f"{us / int(n):.2f} us per letter |")
+    s = r["sessions"]
+    lines += [
+        f"| Cloud/Remote: {s['n_sessions']} sessions in one call per tick | "
+        f"{s['us_per_update']:.2f} us per operator-update | | | {s['at_60hz']} operators at "
+        f"60 Hz |",
         f"| Edge: 200-step synthesis (prediction + LQT) | {r['synthesis_ms_median']:.2f} ms | "
         f"| | |",
         f"| Cloud: train the whole bank | {r['train_bank_s']:.2f} s | | | |",
         "",
     ]
-    for key, op, bound, text in TARGETS:
-        ok = r[key] <= bound if op == "<=" else r[key] >= bound
-        lines.append(f"{'PASS' if ok else 'FAIL'}: {text} ({r[key]:.3g})")
+    if jit.get("available"):
+        lines += [f"numba: {jit['install_mb']:.0f} MB installed (numba + llvmlite); first update "
+                  f"of a new process {jit['cold_s']:.1f} s compiling (empty cache), "
+                  f"{jit['warm_s']:.2f} s from the cache", ""]
+    failed = failed_targets(r)
+    for key, _, _, text in TARGETS:
+        lines.append(f"{'FAIL' if text in failed else 'PASS'}: {text} ({r[key]:.3g})")
     return "\n".join(lines)
 
 
@@ -204,13 +401,16 @@ def main(argv=None) -> int:
     spec = args.data or default_spec()
     ds = load_dataset(spec)
     if args.quick:
-        r = measure(ds, repeats=1, n_test_letters=3, synth_repeats=20, calibrate=False)
+        r = measure(ds, repeats=1, n_test_letters=3, synth_repeats=20, calibrate=False,
+                    letter_sizes=(26, 52), n_sessions=20, n_ticks=5, jit=False)
     else:
         r = measure(ds)
     print(report(r))
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(r, fh, indent=2)
+    if not args.quick and failed_targets(r):  # a full run fails when a target does
+        return 1
     return 0
 
 

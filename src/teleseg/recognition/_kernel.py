@@ -93,26 +93,27 @@ def _slot(s, t, tm, D):
 
 
 @njit(cache=True, inline="always")
-def _extend_lin(lin, lb0, lb1, s, D):
-    """The linear band of a state grows to hold start sample ``s`` (the newest)."""
-    if lb1 < lb0:
-        return s, s
-    for r in range(lb1 + 1, s):
-        lin[r % D] = 0.0
-    return lb0, s
+def _fill(a, j, s0, s1, D, value):
+    """``a[j, s % D] = value`` for start samples ``s0 <= s < s1`` (fewer than D of them)."""
+    r = s0 % D
+    for _ in range(s1 - s0):
+        a[j, r] = value
+        r += 1
+        if r == D:
+            r = 0
 
 
 @njit(cache=True, inline="always")
-def _extend_side(side, sb0, sb1, s, D):
+def _extend_side(side, j, sb0, sb1, s, D):
     if sb1 < sb0:
         return s, s
     if s < sb0:
-        for r in range(s + 1, sb0):
-            side[r % D] = NEG_INF
+        if sb0 - s > 1:
+            _fill(side, j, s + 1, sb0, D, NEG_INF)
         return s, sb1
     if s > sb1:
-        for r in range(sb1 + 1, s):
-            side[r % D] = NEG_INF
+        if s - sb1 > 1:
+            _fill(side, j, sb1 + 1, s, D, NEG_INF)
         return sb0, s
     return sb0, sb1
 
@@ -128,26 +129,26 @@ def _lse_add(m, acc, v):
 
 
 @njit(cache=True)
-def _log_ended(lin, side, so, lb0, lb1, sb0, sb1, t, D, log_go, log_end, log_surv):
+def _log_ended(lin, side, j, so, lb0, lb1, sb0, sb1, t, D, log_go, log_end, log_surv):
     """log Σ_e x_e p(e) / S(e) over every entry as it was before this step's count-up
     (linear entries hold ``x S(e+1) / S(e)`` now), in log space; ``e = t - s``."""
     m = NEG_INF
     acc = 0.0
     for s in range(lb0, lb1 + 1):
-        x = lin[s % D]
+        x = lin[j, s % D]
         if x > 0.0:
             e = t - s
-            m, acc = _lse_add(m, acc, math.log(x) - log_go[e - 1] + log_end[e - 1])
+            m, acc = _lse_add(m, acc, math.log(x) - log_go[j, e - 1] + log_end[j, e - 1])
     for s in range(max(sb0, t - D), sb1 + 1):
-        u = side[s % D]
+        u = side[j, s % D]
         e = t - s
         if u > NEG_INF and e >= 1:
-            m, acc = _lse_add(m, acc, u + so + log_surv[e - 1] + log_end[e - 1])
+            m, acc = _lse_add(m, acc, u + so + log_surv[j, e - 1] + log_end[j, e - 1])
     return m + math.log(acc) if m > NEG_INF else NEG_INF
 
 
 @njit(cache=True)
-def _rebase(lin, side, so, lb0, lb1, sb0, sb1, t, D, log_surv, shift_in, vals):
+def _rebase(lin, side, j, so, lb0, lb1, sb0, sb1, t, D, log_surv, shift_in, vals):
     """Every entry relative to ``scale + shift``, re-sorted into linear and logarithmic
     (``shift_in`` NaN: the log of the total, so that the state's mass is 1), the logarithmic
     ones rewritten with side offset 0. Entries have elapsed ``e = t - s + 1``. Returns
@@ -162,21 +163,21 @@ def _rebase(lin, side, so, lb0, lb1, sb0, sb1, t, D, log_surv, shift_in, vals):
     if shift != shift:  # the log of the total
         m = NEG_INF
         for s in range(lo, hi + 1):
-            v = _entry_log(lin, side, so, lb0, lb1, sb0, sb1, s, t, D, log_surv)
+            v = _entry_log(lin, side, j, so, lb0, lb1, sb0, sb1, s, t, D, log_surv)
             if v > m:
                 m = v
         if m == NEG_INF:
             return NEG_INF, 0.0, 1, 0, 1, 0
         acc = 0.0
         for s in range(lo, hi + 1):
-            v = _entry_log(lin, side, so, lb0, lb1, sb0, sb1, s, t, D, log_surv)
+            v = _entry_log(lin, side, j, so, lb0, lb1, sb0, sb1, s, t, D, log_surv)
             if v > NEG_INF:
                 acc += math.exp(v - m)
         shift = m + math.log(acc)
     # values first (the two arrays are rewritten over lo..hi, so read all before writing)
     n = hi - lo + 1
     for i in range(n):
-        vals[i] = _entry_log(lin, side, so, lb0, lb1, sb0, sb1, lo + i, t, D, log_surv) - shift
+        vals[i] = _entry_log(lin, side, j, so, lb0, lb1, sb0, sb1, lo + i, t, D, log_surv) - shift
     mass = 0.0
     nl0, nl1, ns0, ns1 = 1, 0, 1, 0
     for i in range(n):
@@ -185,26 +186,26 @@ def _rebase(lin, side, so, lb0, lb1, sb0, sb1, t, D, log_surv, shift_in, vals):
         v = vals[i]
         if v >= LOG_TINY:
             x = math.exp(v)
-            lin[slot] = x
-            side[slot] = NEG_INF
+            lin[j, slot] = x
+            side[j, slot] = NEG_INF
             mass += x
             if nl1 < nl0:
                 nl0 = s
             nl1 = s
         else:
-            lin[slot] = 0.0
+            lin[j, slot] = 0.0
             if v > NEG_INF:
-                side[slot] = v - log_surv[t - s]
+                side[j, slot] = v - log_surv[j, t - s]
                 if ns1 < ns0:
                     ns0 = s
                 ns1 = s
             else:
-                side[slot] = NEG_INF
+                side[j, slot] = NEG_INF
     return shift, mass, nl0, nl1, ns0, ns1
 
 
 @njit(cache=True)
-def _shift_down(lin, side, so_new, lb0, lb1, sb0, sb1, t, D, log_surv, d):
+def _shift_down(lin, side, j, so_new, lb0, lb1, sb0, sb1, t, D, log_surv, d):
     """The linear entries relative to ``scale + d`` (d > 0; the logarithmic ones follow
     through their offset, ``so_new``): multiplied by exp(-d), those below TINY moved to the
     logarithmic side. Entries have elapsed ``e = t - s + 1``. Returns (mass, bands)."""
@@ -212,60 +213,37 @@ def _shift_down(lin, side, so_new, lb0, lb1, sb0, sb1, t, D, log_surv, d):
     mass = 0.0
     for s in range(lb0, lb1 + 1):
         slot = s % D
-        x = lin[slot]
+        x = lin[j, slot]
         if x == 0.0:
             continue
         v = x * f
         if v >= TINY:
-            lin[slot] = v
+            lin[j, slot] = v
             mass += v
         else:
-            lin[slot] = 0.0
-            sb0, sb1 = _extend_side(side, sb0, sb1, s, D)
-            side[slot] = math.log(x) - d - log_surv[t - s] - so_new
-    while lb0 <= lb1 and lin[lb0 % D] == 0.0:
+            lin[j, slot] = 0.0
+            sb0, sb1 = _extend_side(side, j, sb0, sb1, s, D)
+            side[j, slot] = math.log(x) - d - log_surv[j, t - s] - so_new
+    while lb0 <= lb1 and lin[j, lb0 % D] == 0.0:
         lb0 += 1
-    while lb1 >= lb0 and lin[lb1 % D] == 0.0:
+    while lb1 >= lb0 and lin[j, lb1 % D] == 0.0:
         lb1 -= 1
     return mass, lb0, lb1, sb0, sb1
 
 
 @njit(cache=True, inline="always")
-def _entry_log(lin, side, so, lb0, lb1, sb0, sb1, s, t, D, log_surv):
+def _entry_log(lin, side, j, so, lb0, lb1, sb0, sb1, s, t, D, log_surv):
     """log of the entry that started at ``s`` (elapsed ``t - s + 1``), relative to the scale."""
     slot = s % D
     if lb0 <= s <= lb1:
-        x = lin[slot]
+        x = lin[j, slot]
         if x > 0.0:
             return math.log(x)
     if sb0 <= s <= sb1:
-        u = side[slot]
+        u = side[j, slot]
         if u > NEG_INF:
-            return u + so + log_surv[t - s]
+            return u + so + log_surv[j, t - s]
     return NEG_INF
-
-
-@njit(cache=True, fastmath={"reassoc", "contract"})
-def _count_up(Lj, g2, h2, a0, a1, off):
-    """Slots ``a0..a1-1`` of a linear band go on (x S(e+1)/S(e)); returns what ends (x p(e) /
-    S(e), summed), the new mass, and the sum of the entries that fell below TINY (flagged in
-    place as -x). Branch-free over local views, so that it vectorizes (reassociated: sums of
-    non-negative terms in another order)."""
-    elin = 0.0
-    mlin = 0.0
-    bad = 0.0
-    x_ = Lj[a0:a1]
-    g_ = g2[a0 + off:a1 + off]
-    h_ = h2[a0 + off:a1 + off]
-    for i in range(a1 - a0):
-        x = x_[i]
-        v = x * g_[i]
-        elin += x * h_[i]
-        ok = v >= TINY
-        x_[i] = v if ok else -x
-        mlin += v if ok else 0.0
-        bad += 0.0 if ok else x
-    return elin, mlin, bad
 
 
 @njit(cache=True)
@@ -325,67 +303,82 @@ def update(X, idx, L, K, W, Wmu, const, gaussian, t_power, lin, side, soff, band
                         elog[j] = NEG_INF
                         M[j] = 0.0
                         B[j, 0], B[j, 1], B[j, 2], B[j, 3] = 1, 0, 1, 0
-                        continue
-                    m_prev = M[j]
-                    elin = 0.0
-                    mlin = 0.0
-                    bad = 0.0
-                    fin = 0.0  # entries that ended for sure (hazard 1), gone from the arrays
-                    Lj = LIN[j]
-                    g2 = go2[j]
-                    h2 = end2[j]
-                    if lb1 >= lb0:
-                        s0 = _slot(lb0, t, tm, D)
-                        n1 = min(lb1 - lb0 + 1, D - s0)
-                        for run in range(2):
-                            a0 = s0 if run == 0 else 0
-                            a1 = s0 + n1 if run == 0 else lb1 - lb0 + 1 - n1
-                            if a1 > a0:
-                                e1, m1, b1 = _count_up(Lj, g2, h2, a0, a1, off)
-                                elin += e1
-                                mlin += m1
-                                bad += b1
-                        if bad > 0.0:  # entries that fell below TINY: to the logarithmic side
-                            stats[2] += 1
+                    else:
+                        m_prev = M[j]
+                        elin = 0.0
+                        mlin = 0.0
+                        bad = 0.0
+                        fin = 0.0  # entries that ended for sure (hazard 1), gone from the arrays
+                        if lb1 >= lb0:
+                            s0 = _slot(lb0, t, tm, D)
+                            n1 = min(lb1 - lb0 + 1, D - s0)
                             for run in range(2):
                                 a0 = s0 if run == 0 else 0
                                 a1 = s0 + n1 if run == 0 else lb1 - lb0 + 1 - n1
-                                sbase = lb0 - s0 if run == 0 else lb0 + n1
-                                for slot in range(a0, a1):
-                                    x = -Lj[slot]
-                                    if x > 0.0:
-                                        Lj[slot] = 0.0
-                                        s = sbase + slot
-                                        e = t - s
-                                        lg = log_go[j, e - 1]
-                                        if lg == NEG_INF:
-                                            fin += x
-                                        else:
-                                            sb0, sb1 = _extend_side(SIDE[j], sb0, sb1, s, D)
-                                            SIDE[j, slot] = math.log(x) - log_surv[j, e - 1] \
-                                                - SO[j]
-                    while lb0 <= lb1 and Lj[_slot(lb0, t, tm, D)] == 0.0:
-                        lb0 += 1
-                    while lb1 >= lb0 and Lj[_slot(lb1, t, tm, D)] == 0.0:
-                        lb1 -= 1
-                    nside = sb1 - sb0 + 1 if sb1 >= sb0 else 0
-                    if elin >= SUM_SAFE * (m_prev + nside + 1.0):
-                        ended[j] = elin
-                        elog[j] = NEG_INF
-                    else:
-                        # the terms left out (logarithmic entries, hazards or products below
-                        # TINY) may be all there is: every term again, in log space
-                        stats[1] += 1
-                        le = _log_ended(Lj, SIDE[j], SO[j], lb0, lb1, sb0, sb1, t, D, log_go[j],
-                                        log_end[j], log_surv[j])
-                        if fin > 0.0:
-                            le = _logaddexp(le, math.log(fin))
-                        ended[j] = 0.0
-                        elog[j] = le
-                    M[j] = mlin
-                    if sb0 < t - D + 1:  # those at Dmax have just ended
-                        sb0 = t - D + 1
-                    B[j, 0], B[j, 1], B[j, 2], B[j, 3] = lb0, lb1, sb0, sb1
+                                if a1 > a0:
+                                    for slot in range(a0, a1):  # (written out: no views)
+                                        x = LIN[j, slot]
+                                        v = x * go2[j, slot + off]
+                                        elin += x * end2[j, slot + off]
+                                        ok = v >= TINY
+                                        LIN[j, slot] = v if ok else -x
+                                        mlin += v if ok else 0.0
+                                        bad += 0.0 if ok else x
+                            if bad > 0.0:  # entries that fell below TINY: to the logarithmic side
+                                stats[2] += 1
+                                for run in range(2):
+                                    a0 = s0 if run == 0 else 0
+                                    a1 = s0 + n1 if run == 0 else lb1 - lb0 + 1 - n1
+                                    sbase = lb0 - s0 if run == 0 else lb0 + n1
+                                    for slot in range(a0, a1):
+                                        x = -LIN[j, slot]
+                                        if x > 0.0:
+                                            LIN[j, slot] = 0.0
+                                            s = sbase + slot
+                                            e = t - s
+                                            lg = log_go[j, e - 1]
+                                            if lg == NEG_INF:
+                                                fin += x
+                                            else:
+                                                if sb1 < sb0:
+                                                    sb0 = s
+                                                    sb1 = s
+                                                elif s > sb1:
+                                                    r = _slot(sb1 + 1, t, tm, D)
+                                                    for _ in range(s - sb1 - 1):
+                                                        SIDE[j, r] = NEG_INF
+                                                        r = r + 1 if r + 1 < D else 0
+                                                    sb1 = s
+                                                elif s < sb0:
+                                                    r = _slot(s + 1, t, tm, D)
+                                                    for _ in range(sb0 - s - 1):
+                                                        SIDE[j, r] = NEG_INF
+                                                        r = r + 1 if r + 1 < D else 0
+                                                    sb0 = s
+                                                SIDE[j, slot] = math.log(x) - log_surv[j, e - 1] \
+                                                    - SO[j]
+                        while lb0 <= lb1 and LIN[j, _slot(lb0, t, tm, D)] == 0.0:
+                            lb0 += 1
+                        while lb1 >= lb0 and LIN[j, _slot(lb1, t, tm, D)] == 0.0:
+                            lb1 -= 1
+                        nside = sb1 - sb0 + 1 if sb1 >= sb0 else 0
+                        if elin >= SUM_SAFE * (m_prev + nside + 1.0):
+                            ended[j] = elin
+                            elog[j] = NEG_INF
+                        else:
+                            # the terms left out (logarithmic entries, hazards or products below
+                            # TINY) may be all there is: every term again, in log space
+                            stats[1] += 1
+                            le = _log_ended(LIN, SIDE, j, SO[j], lb0, lb1, sb0, sb1, t, D, log_go,
+                                            log_end, log_surv)
+                            if fin > 0.0:
+                                le = _logaddexp(le, math.log(fin))
+                            ended[j] = 0.0
+                            elog[j] = le
+                        M[j] = mlin
+                        if sb0 < t - D + 1:  # those at Dmax have just ended
+                            sb0 = t - D + 1
+                        B[j, 0], B[j, 1], B[j, 2], B[j, 3] = lb0, lb1, sb0, sb1
                 # what ended enters the next states, at elapsed 1 (start sample t)
                 slot = tm
                 for k in range(K):  # all inflows first: they read the scales of t - 1
@@ -434,31 +427,45 @@ def update(X, idx, L, K, W, Wmu, const, gaussian, t_power, lin, side, soff, band
                         stats[6] += 1
                     if d > LOG_RENORM_HI:  # the new segments outweigh the state's others
                         stats[4] += 1
-                        M[j], lb0, lb1, sb0, sb1 = _shift_down(LIN[j], SIDE[j], SO[j] - d, lb0,
-                                                               lb1, sb0, sb1, t, D, log_surv[j], d)
+                        M[j], lb0, lb1, sb0, sb1 = _shift_down(LIN, SIDE, j, SO[j] - d, lb0,
+                                                               lb1, sb0, sb1, t, D, log_surv, d)
                         sg[j] += d
                         SO[j] -= d
                         d = 0.0
                     if d >= LOG_TINY:
                         v = math.exp(d)
                     if v > 0.0:
-                        lb0, lb1 = _extend_lin(LIN[j], lb0, lb1, t, D)
+                        if lb1 < lb0:
+                            lb0 = t
+                        else:  # clear the slots between the band and the new entry
+                            r = _slot(lb1 + 1, t, tm, D)
+                            for _ in range(t - lb1 - 1):
+                                LIN[j, r] = 0.0
+                                r = r + 1 if r + 1 < D else 0
+                        lb1 = t
                         LIN[j, slot] = v
                         M[j] += v
                     elif d > NEG_INF:
-                        sb0, sb1 = _extend_side(SIDE[j], sb0, sb1, t, D)
+                        if sb1 < sb0:
+                            sb0 = t
+                        else:
+                            r = _slot(sb1 + 1, t, tm, D)
+                            for _ in range(t - sb1 - 1):
+                                SIDE[j, r] = NEG_INF
+                                r = r + 1 if r + 1 < D else 0
+                        sb1 = t
                         SIDE[j, slot] = d - SO[j]  # log S(1) = 0
                     if M[j] > RENORM_HI:  # entries shrink: no logarithmic one can grow
                         sh = math.log(M[j])
-                        M[j], lb0, lb1, sb0, sb1 = _shift_down(LIN[j], SIDE[j], SO[j] - sh, lb0,
-                                                               lb1, sb0, sb1, t, D, log_surv[j], sh)
+                        M[j], lb0, lb1, sb0, sb1 = _shift_down(LIN, SIDE, j, SO[j] - sh, lb0,
+                                                               lb1, sb0, sb1, t, D, log_surv, sh)
                         sg[j] += sh
                         SO[j] -= sh
                     elif (lb1 >= lb0 or sb1 >= sb0) and M[j] < RENORM_LO:
                         # every entry grows: logarithmic ones may come back into range
                         stats[3] += 1
-                        sh, m2, lb0, lb1, sb0, sb1 = _rebase(LIN[j], SIDE[j], SO[j], lb0, lb1,
-                                                             sb0, sb1, t, D, log_surv[j], np.nan,
+                        sh, m2, lb0, lb1, sb0, sb1 = _rebase(LIN, SIDE, j, SO[j], lb0, lb1,
+                                                             sb0, sb1, t, D, log_surv, np.nan,
                                                              tmp)
                         SO[j] = 0.0
                         if sh == NEG_INF:
@@ -488,7 +495,7 @@ def update(X, idx, L, K, W, Wmu, const, gaussian, t_power, lin, side, soff, band
             tot = 0.0
             for k in range(K):
                 j = base + k
-                if sg[j] > NEG_INF:
+                if sg[j] > smax - 745.0:
                     ew = math.exp(sg[j] - smax)
                     Wt[j] = ew
                     w = ew * M[j]
@@ -505,7 +512,10 @@ def update(X, idx, L, K, W, Wmu, const, gaussian, t_power, lin, side, soff, band
                     sg[j] -= norm
                     # exp(sg): a ratio of normal numbers, or (where exp(sg - smax) has lost
                     # digits below the normal range) an exponential of its own
-                    Wt[j] = Wt[j] / tot if Wt[j] >= 1e-300 else math.exp(sg[j])
+                    if Wt[j] >= 1e-300:
+                        Wt[j] = Wt[j] / tot
+                    else:
+                        Wt[j] = math.exp(sg[j]) if sg[j] > -745.0 else 0.0
             loglik[n, l] += norm
         tcount[n] = t + 1
         # what the caller reads: posterior over letters, top letter, states
@@ -552,7 +562,7 @@ def log_beta(lin, side, soff, band, scale, tcount, log_surv, L, K, out):
                 continue
             lb0, lb1, sb0, sb1 = band[n, j, 0], band[n, j, 1], band[n, j, 2], band[n, j, 3]
             for s in range(max(min(lb0, sb0), t - D + 1), max(lb1, sb1) + 1):
-                v = _entry_log(lin[n, j], side[n, j], soff[n, j], lb0, lb1, sb0, sb1, s, t, D,
-                               log_surv[j])
+                v = _entry_log(lin[n], side[n], j, soff[n, j], lb0, lb1, sb0, sb1, s, t, D,
+                               log_surv)
                 if v > NEG_INF:
                     out[n, j, t - s] = v + scale[n, j]
