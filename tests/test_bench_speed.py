@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import json
 
-from teleseg.bench.speed import TARGETS
+from teleseg.bench.speed import TARGETS, exit_code
 from teleseg.cli.main import main
 
 KEYS = ("online_update_us_median", "online_update_us_p99", "hmmlearn_rescore_us_median",
         "synthesis_ms_median", "train_bank_s", "rescore_ratio", "oracle_step_us_median",
-        "online_update_noisy_us_median")
+        "online_update_noisy_us_median", "oracle_ratio", "oracle_ratio_noisy",
+        "numpy_update_us_median", "letters_linearity", "sessions_us_per_update",
+        "sessions_at_60hz")
 
 
 def test_quick_speed_bench_writes_its_record(tmp_path, capsys):
@@ -25,6 +27,12 @@ def test_quick_speed_bench_writes_its_record(tmp_path, capsys):
     assert len(verdicts) == len(TARGETS)  # one verdict per target, each naming it
     for (_, _, _, what), line in zip(TARGETS, verdicts, strict=True):
         assert what in line
+    assert set(rec["letters_us"]) == {"26", "52"} and rec["sessions"]["n_sessions"] == 20
+    # a full run with this record would fail (one update of 260 letters was not measured);
+    # --quick never does
+    assert exit_code(rec, quick=False) == 1 and exit_code(rec, quick=True) == 0
+    passing = dict(rec, **{key: bound for key, _, bound, _ in TARGETS})
+    assert exit_code(passing, quick=False) == 0
 
 
 def test_speed_bench_measures_the_calibrated_recognizers():
@@ -36,7 +44,8 @@ def test_speed_bench_measures_the_calibrated_recognizers():
     from teleseg.recognition.calibrate import DURATION_SCALES, calibrate_sensors
 
     ds = generate_dataset(letters="ABC", n_demos=10, n_samples=120, seed=2)
-    rec = measure(ds, repeats=1, n_test_letters=1, synth_repeats=2)
+    rec = measure(ds, repeats=1, n_test_letters=1, synth_repeats=2, letter_sizes=(3, 6),
+                  n_sessions=4, n_ticks=3, jit=False)
     train = ds.split(8)[0]
     bank = train_bank(train, TrainConfig())
     want = calibrate_sensors(train, TrainConfig(), paper_sensor(bank.kinds, bank.n_dims))
@@ -46,3 +55,4 @@ def test_speed_bench_measures_the_calibrated_recognizers():
                        "temperature": w["temperature"]}  # what the Cloud calibrated
         assert cal["duration_scale"] in DURATION_SCALES
     assert rec["online_update_us_median"] > 0 and rec["online_update_noisy_us_median"] > 0
+    assert set(rec["letters_us"]) == {"3", "6"} and rec["sessions_at_60hz"] > 0

@@ -409,9 +409,12 @@ def main(argv=None) -> int:
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(r, fh, indent=2)
-    if not args.quick and failed_targets(r):  # a full run fails when a target does
-        return 1
-    return 0
+    return exit_code(r, args.quick)
+
+
+def exit_code(r: dict, quick: bool) -> int:
+    """1 when a full run misses a target; ``--quick`` (CI) never fails on them."""
+    return 1 if not quick and failed_targets(r) else 0
 
 
 if __name__ == "__main__":
