@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from teleseg.protocols import PROTOCOLS, Edge, Message, MessageError
+from teleseg.protocols import PROTOCOLS, SCHEMA_VERSION, Edge, Message, MessageError
 from teleseg.protocols.timeline import alpha_at, entries_from_states, state_at
 from teleseg.synthesis.trajectory import Limits
 
@@ -65,7 +65,8 @@ def test_message_round_trip_and_schema_errors():
     with pytest.raises(MessageError, match="entries"):
         Message("letter", 1, 0.0, t_op=0.0, letter="A", entries=(0.5, 0.1), speedup=2.0)
     with pytest.raises(MessageError, match="version"):
-        Message.from_bytes(m.to_bytes().replace(b'"version":1', b'"version":7'))
+        ours = f'"version":{SCHEMA_VERSION}'.encode()
+        Message.from_bytes(m.to_bytes().replace(ours, b'"version":7'))
     with pytest.raises(MessageError, match="unknown fields"):
         Message.from_bytes(b'{"kind":"end","seq":1,"send_time":0,"teleport":1}')
     with pytest.raises(MessageError, match="not a JSON"):
@@ -235,3 +236,133 @@ def test_protocol_iii_releases_segments_only_after_the_top_letter_held_its_windo
                     assert held >= 10, (lab, t, held)
                     assert m.letter == small_bank.labels[tops[-1]]
     assert seen > 0
+
+
+# ------------------------------------------------------------------------------------------
+# the Edge's control tick: one declared update, an output that only reads the state
+# ------------------------------------------------------------------------------------------
+class DeferredPlanner:
+    """Computes each job for real, but only when the Edge collects: a planner off the
+    control thread whose result comes one control tick after the request."""
+
+    def __init__(self, bank, limits):
+        self.bank, self.limits, self.jobs = bank, limits, []
+
+    def submit(self, job):
+        self.jobs.append(job)
+
+    def collect(self):
+        out = [(j, j.compute(self.bank, self.limits)) for j in self.jobs]
+        self.jobs = []
+        return out
+
+
+def _sample_msgs(bank, pos, upto=None):
+    dt = bank.dt
+    vel = np.gradient(pos, dt, axis=0)
+    return [Message("sample", i, i * dt, ttl=2.5, t_op=i * dt, position=tuple(pos[i]),
+                    velocity=tuple(vel[i])) for i in range(len(pos) if upto is None else upto)]
+
+
+def test_output_only_reads_the_state(small_bank, small_data):
+    pos = small_data["B"].pos[0]
+    remote = PROTOCOLS["II"](small_bank)
+    edge = Edge(small_bank, Limits(300.0, 1e4))
+    edge.reset(pos[0])
+    dt = small_bank.dt
+    vel = np.gradient(pos, dt, axis=0)
+    for t in range(60):
+        for m in remote.on_sample(t * dt, pos[t], vel[t]):
+            edge.on_message(t * dt + 0.1, m)
+    assert remote.committed is not None and edge.plan is not None
+    now = edge.plan.t_start + 0.05
+    edge.update(now)
+    before = (edge.progress, edge.mode, edge.plan.t_start, edge.letter_done)
+    a, b = edge.output(now), edge.output(now)
+    assert (edge.progress, edge.mode, edge.plan.t_start, edge.letter_done) == before
+    np.testing.assert_array_equal(a.position, b.position)
+    assert a.mode == "plan"
+
+
+def test_a_plan_computed_off_the_control_tick_swaps_in_where_it_was_requested(small_bank,
+                                                                             small_data):
+    """With a planner that delivers one control tick later, the Edge keeps following until
+    the plan is in, and the letter ends as with the synthesis inside on_message."""
+    pos = small_data["P"].pos[-1]
+    _, inline, p_inline, lag_inline, _ = drive(small_bank, "II", pos, delay=0.3)
+    import teleseg.protocols.edge as edge_mod
+
+    made = []
+
+    class Deferring(edge_mod.Edge):
+        def __init__(self, bank, limits, **kw):
+            super().__init__(bank, limits, planner=DeferredPlanner(bank, limits), **kw)
+            made.append(self)
+
+    orig = edge_mod.Edge
+    try:
+        globals()["Edge"] = Deferring
+        _, deferred, p_def, lag_def, modes = drive(small_bank, "II", pos, delay=0.3)
+    finally:
+        globals()["Edge"] = orig
+    assert made and deferred.stats.plans == inline.stats.plans == 1
+    assert deferred.executed_at[0] == inline.executed_at[0]  # the plan starts at the request
+    assert lag_def == pytest.approx(lag_inline, abs=2 / 240)
+    assert np.abs(p_def[-1] - p_inline[-1]).max() < 0.05
+    assert deferred.stats.replans == 0
+
+
+def test_deadman_brakes_and_nothing_resumes_with_a_jump(small_bank, small_data):
+    from teleseg.protocols.edge import Liveness
+
+    pos = small_data["C"].pos[0]
+    edge = Edge(small_bank, Limits(300.0, 1e4), liveness=Liveness(deadman_s=0.1))
+    edge.reset(pos[0])
+    msgs = _sample_msgs(small_bank, pos)
+    for m in msgs[:40]:
+        edge.on_message(m.send_time + 0.05, m)
+        r = edge.step(m.send_time + 0.05)
+        edge.observe(m.send_time + 0.05, r.position, r.velocity)
+    assert r.mode == "follow"
+    t = msgs[39].send_time + 0.05
+    assert edge.step(t + 0.09).mode != "brake"  # within the deadman time
+    assert edge.step(t + 0.11).mode == "brake" and "deadman" in edge.stats.stops[0][1]
+    for m in msgs[40:60]:  # the stream comes back: not followed (it would jump)
+        edge.on_message(m.send_time + 0.5, m)
+    assert edge.step(msgs[59].send_time + 0.5).mode == "brake"
+    assert edge.stats.after_stop == 20
+    # a fresh command is planned from where the robot actually is
+    here = edge.pos.copy()
+    cmd = Message("letter", 100, msgs[59].send_time, ttl=2.5, t_op=msgs[59].t_op, letter="C",
+                  entries=(0.0, 0.3), speedup=2.0)
+    edge.on_message(msgs[59].send_time + 0.5, cmd)
+    assert edge.stopped is None and edge.plan is not None
+    np.testing.assert_allclose(edge.plan.traj.positions[0], here)
+    assert 100 in edge.drain_acks() and edge.drain_acks() == []
+
+
+def test_a_plan_goes_on_only_while_the_remote_is_heard_within_its_ttl(small_bank, small_data):
+    from teleseg.protocols.edge import Liveness
+
+    pos = small_data["O"].pos[0]
+    for beats in (False, True):
+        edge = Edge(small_bank, Limits(300.0, 1e4), liveness=Liveness(deadman_s=0.1))
+        edge.reset(pos[0])
+        cmd = Message("letter", 1, 0.0, ttl=0.3, t_op=0.0, letter="O", entries=(0.0,),
+                      speedup=0.5)  # a slow plan, longer than the ttl
+        edge.on_message(0.01, cmd)
+        assert edge.plan is not None and edge.drain_acks() == [1]
+        modes = []
+        for k in range(1, 200):
+            t = k / 250
+            if beats and k % 25 == 0:
+                edge.on_message(t, Message("beat", 1 + k, t, ttl=0.3))
+            r = edge.step(t)
+            edge.observe(t, r.position, r.velocity)
+            modes.append(r.mode)
+        if beats:
+            assert "brake" not in modes
+        else:
+            assert modes[-1] == "brake" and "time-to-live" in edge.stats.stops[0][1]
+            # the first tick past send_time + ttl of the newest message (0 + 0.3 s)
+            assert (modes.index("brake") + 1) / 250 == pytest.approx(0.3, abs=0.005)

@@ -249,3 +249,38 @@ def test_bench_quick(capsys, tmp_path):
     rec = json.loads(out.read_text())
     assert rec["schema"] == "teleseg.sim_bench/1" and rec["speedup"] > 0
     assert rec["commands_sent"] == 121 and rec["events"] > 1000
+
+
+def test_pacer_ticks_keep_to_the_grid_and_count_missed_deadlines():
+    from teleseg.sim.clock import Pacer
+
+    clock = ManualClock(50.0)
+    pacer = Pacer(clock, clock.sleep, tolerance=0.004)
+    pacer.start(0.0)
+    started = []
+    for k, s in pacer.ticks(0.004, stop=lambda: len(started) >= 30):
+        started.append((k, s, clock.now()))
+        clock.advance(0.001 if k != 10 else 0.0145)  # tick 10 overruns into slot 13
+    ks = [k for k, _, _ in started]
+    assert ks[:11] == list(range(11)) and ks[11] == 13  # slots 11 and 12 were gone: skipped
+    assert pacer.missed == 2
+    for k, s, wall in started:
+        assert s == pytest.approx(0.004 * k)
+        if k != 13:  # (13 starts late, inside its own slot)
+            # deadlines from the start, never from when a sleep returned: no drift
+            assert wall == pytest.approx(50.0 + 0.004 * k, abs=1e-9)
+    assert pacer.resyncs == 0
+
+
+def test_pacer_resyncs_beyond_max_lag():
+    from teleseg.sim.clock import Pacer
+
+    clock = ManualClock(0.0)
+    pacer = Pacer(clock, clock.sleep, max_lag=0.05, tolerance=0.01)
+    pacer.start(0.0)
+    assert pacer.wait(0.1) == 0.0 and clock.now() == pytest.approx(0.1)
+    clock.advance(0.5)  # a stall
+    assert pacer.wait(0.2) == pytest.approx(0.4)
+    assert pacer.resyncs == 1 and pacer.missed == 1
+    pacer.wait(0.3)  # now due 0.1 s after the stall ended
+    assert clock.now() == pytest.approx(0.7)

@@ -4,7 +4,9 @@ lags the clock since the last synchronisation, and re-synchronise (drop the back
 when the two drift apart by more than ``max_lag``, instead of ``sleep(dt)`` pacing that drifts.
 
 The clock is a parameter: ``time.perf_counter`` live, any callable returning seconds under a
-virtual clock (benchmarks, tests), so the same loop runs both ways (STYLE 6, 8).
+virtual clock (benchmarks, tests), so the same loop runs both ways (STYLE 6, 8). The pacing is
+:class:`~teleseg.sim.clock.Pacer`'s (plant time is its schedule time), the one pacer of the
+simulator's real-time mode and of the live nodes.
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 
+from ..sim.clock import Pacer
 from .base import PlantState, Setpoint
 
 __all__ = ["RealtimeLoop"]
@@ -47,13 +50,16 @@ class RealtimeLoop:
         self.clock = time.perf_counter if clock is None else clock
         self.max_lag = float(max_lag)
         self.max_steps = int(max_steps)
-        self.n_resyncs = 0
-        self._sync_wall: float | None = None
-        self._sync_sim = 0.0
+        self._pacer = Pacer(_CallableClock(self.clock))
+        self._synced = False
+
+    @property
+    def n_resyncs(self) -> int:
+        return self._pacer.resyncs
 
     def resync(self) -> None:
-        self._sync_wall = self.clock()
-        self._sync_sim = self.plant.time
+        self._pacer.start(self.plant.time)
+        self._synced = True
 
     def advance(self, setpoint: Callable[[float], Setpoint | None]) -> list[PlantState]:
         """Step the plant until its time catches up with the clock.
@@ -61,18 +67,24 @@ class RealtimeLoop:
         ``setpoint(t)`` gives the setpoint for the tick starting at plant time ``t`` (None when
         no fresh command is available: the plant brakes and holds).
         """
-        now = self.clock()
-        if self._sync_wall is None:
+        if not self._synced:
             self.resync()
             return []
-        lag = (now - self._sync_wall) - (self.plant.time - self._sync_sim)
+        pacer = self._pacer
+        lag = pacer.lag(self.plant.time)
         if lag > self.max_lag or lag < -self.max_lag:
-            self.n_resyncs += 1
             self.resync()
+            pacer.resyncs += 1
             return []
         out = []
         dt = self.plant.dt
-        while (self.plant.time + dt - self._sync_sim <= now - self._sync_wall + 1e-12
-               and len(out) < self.max_steps):
+        while pacer.lag(self.plant.time + dt) >= -1e-12 and len(out) < self.max_steps:
             out.append(self.plant.step(setpoint(self.plant.time)))
         return out
+
+
+class _CallableClock:
+    __slots__ = ("now",)
+
+    def __init__(self, fn: Callable[[], float]):
+        self.now = fn

@@ -1,9 +1,20 @@
 """The Edge's side of every protocol: messages in, a reference for the robot's controller out.
 
-The Edge is a block with two inputs (``on_message(now, msg)``, ``observe(now, pos, vel)``:
-the plant's actual state) and one output (``reference(now)``: position, velocity and
-acceleration for the controller, and the robot's *progress*, the operator time it has
-reached in the letter). It knows neither the clock nor the transport.
+The Edge is a block with inputs (``on_message(now, msg)``; ``observe(now, pos, vel)``: the
+plant's actual state; ``stop(now, reason)``: the node lost the Remote), one declared update
+(``update(now)``, once per control tick: it ends plans, pauses them at their limit, starts
+replays, takes the next followed sample, swaps in plans that were computed elsewhere, trips the
+deadman) and one output that only reads the state (``output(now)``: position, velocity and
+acceleration for the controller, and the robot's *progress*, the operator time it has reached
+in the letter). ``step(now)`` is the control tick: ``update(now)`` then ``output(now)``; the
+simulator and the live Edge call exactly that. It knows neither the clock nor the transport.
+
+Synthesis may run off the control thread: with a ``planner`` (see :class:`PlanJob`), a command
+that needs a new plan submits a job and the Edge keeps doing what it did (following, holding,
+waiting at a limit) until :meth:`update` collects the finished trajectory; the plan then starts
+at the time it was requested, and is swapped in only if the robot is where the plan says it
+would be by now (else it is planned again from the robot's actual state). Without a planner
+(the simulator) the job is computed at once, inside ``on_message``.
 
 At any time the Edge does one of three things:
 
@@ -14,9 +25,18 @@ At any time the Edge does one of three things:
 ``hold``    stay where it is: a plan ended and the samples have not caught up (Protocol I's
             *wait*), or nothing has arrived yet.
 
+``brake``   stop within the robot's limits (the controller gets no setpoint: the plant's
+            safety filter brakes): the sample stream went silent longer than the deadman
+            time, the node lost the Remote (:meth:`Edge.stop`), or an autonomous plan
+            outlived the time-to-live of everything the Remote said (:class:`Liveness`).
+
 Commands that are older than their time-to-live, duplicated or out of order (by sequence
 number) are dropped and counted, never executed late. A revision re-plans from the robot's
-actual state, so the corrected motion starts where the robot is, with its velocity.
+actual state, so the corrected motion starts where the robot is, with its velocity. After a
+brake nothing resumes where it left off: samples are no longer followed in this letter (the
+newest one may be far from where the robot stopped), and a fresh command is planned from the
+robot's actual state. Every accepted command and end is acknowledged by its ``seq``
+(:meth:`Edge.drain_acks`).
 """
 
 from __future__ import annotations
@@ -99,6 +119,49 @@ class Plan:
         return float(lo + int(d.argmin()))
 
 
+@dataclass(frozen=True)
+class Liveness:
+    """When the Edge stops on its own (off in the simulator's latency studies: ``None``).
+
+    ``deadman_s``: while following samples of a letter under way (not yet ended), no message
+    from the Remote for this long brakes the robot. ``plans_expire``: an autonomous plan
+    continues only while something the Remote sent is still within its time-to-live
+    (``send_time + ttl`` of the newest fresh message, heartbeats included)."""
+
+    deadman_s: float = 0.1
+    plans_expire: bool = True
+
+    def __post_init__(self):
+        if not (np.isfinite(self.deadman_s) and self.deadman_s > 0):
+            raise ValueError(f"Liveness.deadman_s must be a positive number of seconds, got "
+                             f"{self.deadman_s!r}")
+
+
+@dataclass
+class PlanJob:
+    """One synthesis the Edge asked for: everything :meth:`compute` needs, and what the Edge
+    does with the result. ``request_time`` is when the robot was at ``x0``; the plan starts
+    then. Later commands of the same letter while the job runs are folded in (``final``,
+    ``segment``)."""
+
+    id: int
+    msg: Message
+    request_time: float
+    start: float  # progress (operator time) at x0
+    x0: np.ndarray
+    final: bool
+    segment: int | None
+    record: bool
+    compute_s: float | None = None  # filled by a planner that times it
+
+    def compute(self, bank, limits) -> Trajectory:
+        """The synthesis itself: pure, may run in any thread."""
+        params = bank.letter_hsmm(self.msg.letter)
+        alpha = alpha_at(params, self.msg.entries, self.start, bank.dt)
+        return synthesize_fast(params, alpha, self.x0, bank.dt, speedup=self.msg.speedup,
+                               limits=limits, kinds=bank.kinds, on_infeasible="fastest")
+
+
 @dataclass
 class EdgeStats:
     received: int = 0
@@ -109,6 +172,10 @@ class EdgeStats:
     revisions: int = 0
     rejected: int = 0  # commands naming a letter or segment the bank does not have
     speedups: list = field(default_factory=list)
+    stops: list = field(default_factory=list)  # (time, reason) of every brake
+    after_stop: int = 0  # samples not followed because the Edge had braked
+    replans: int = 0  # finished plans discarded because the robot was elsewhere by then
+    plan_compute_s: list = field(default_factory=list)  # per job, when the planner timed it
 
 
 class Edge:
@@ -120,12 +187,23 @@ class Edge:
     limits : the robot's velocity and acceleration bounds (the plant enforces them too)
     jitter_buffer : seconds of extra play-out delay for followed samples (0: follow the
         newest sample at once)
+    liveness : when to brake on silence (:class:`Liveness`); None: never on its own
+    planner : None (synthesize inside ``on_message``), or an object with ``submit(job)`` and
+        ``collect() -> [(job, trajectory)]`` that computes :class:`PlanJob` elsewhere
+    swap_tolerance_cm : how far the robot may be from where a plan computed elsewhere says it
+        would be by the swap, before the plan is computed again from the actual state
     """
 
-    def __init__(self, bank, limits: Limits | None = None, jitter_buffer: float = 0.0):
+    def __init__(self, bank, limits: Limits | None = None, jitter_buffer: float = 0.0,
+                 liveness: Liveness | None = None, planner=None,
+                 swap_tolerance_cm: float = 0.25):
         self.bank = bank
         self.limits = limits
         self.jitter_buffer = float(jitter_buffer)
+        self.liveness = liveness
+        self.planner = planner
+        self.swap_tolerance_cm = float(swap_tolerance_cm)
+        self._job_id = 0
         self.reset(np.zeros(bank.n_dims))
 
     def reset(self, position) -> None:
@@ -150,22 +228,56 @@ class Edge:
         self.committed_letter: str | None = None  # the letter being finished now
         self.executed: list[str] = []  # the letter of every autonomous motion it started
         self.executed_at: list[float] = []  # and when it started it
+        self.job: PlanJob | None = None  # a plan being computed by the planner
+        self.stopped: str | None = None  # why the Edge braked, while it is stopped
+        self.mode = "hold"  # what output() does, set by update()
+        self._heard: float | None = None  # arrival time of the newest fresh message
+        self._valid_until = -np.inf  # newest send_time + ttl of a fresh message
+        self._acks: list[int] = []
 
     # ---------------------------------------------------------------- inputs
     def observe(self, now: float, position, velocity) -> None:
         self.pos = np.asarray(position, float)
         self.vel = np.asarray(velocity, float)
 
+    def stop(self, now: float, reason: str) -> None:
+        """Brake to a stop now (the node lost the Remote, or the deadman tripped): the plan,
+        any plan being computed and any waiting replay are dropped; see the module docstring
+        for what may resume."""
+        if self.stopped is not None:
+            return
+        self.progress = self.actual_progress(now)
+        self.plan = None
+        self.job = None
+        self.pending = []
+        self._follow = None
+        self._hold = (self.pos.copy(), np.zeros(self.bank.n_dims))
+        self.stopped = reason
+        self.mode = "brake"
+        self.stats.stops.append((float(now), reason))
+
+    def drain_acks(self) -> list[int]:
+        """The ``seq`` of every command and end accepted since the last call."""
+        out, self._acks = self._acks, []
+        return out
+
     def on_message(self, now: float, msg: Message) -> None:
         self.stats.received += 1
         if msg.expired(now):
             self.stats.expired += 1
+            return
+        self._heard = now
+        self._valid_until = max(self._valid_until, msg.send_time + msg.ttl)
+        if msg.kind == "beat":
             return
         if msg.kind == "sample":
             if msg.seq <= self._last_sample_seq:
                 self.stats.duplicate += 1
                 return
             self._last_sample_seq = msg.seq
+            if self.stopped is not None:
+                self.stats.after_stop += 1
+                return
             self._min_delay = min(self._min_delay, now - msg.t_op)
             if self.samples and msg.t_op <= self.samples[-1][0]:
                 self.stats.stale += 1  # out of order: older than what was followed
@@ -174,7 +286,10 @@ class Edge:
             self._sample_t.append(msg.t_op)
             return
         if msg.kind == "end":
+            self._acks.append(msg.seq)
             self.end_t_op = msg.t_op
+            if self.stopped is not None:
+                return
             last = self.samples[-1][0] if self.samples else -np.inf
             if msg.position is not None and msg.t_op > last:
                 # the pen-up pose is the letter's last sample: followed like one, so a
@@ -190,6 +305,10 @@ class Edge:
         if not self._valid(msg):
             self.stats.rejected += 1  # never guess what an unknown command meant
             return
+        self._acks.append(msg.seq)
+        if self.stopped is not None:
+            self.stopped = None  # a fresh command: planned from the actual state
+            self.mode = "hold"
         if msg.kind == "segment" and msg.waypoints is not None:
             self.pending.append(msg)  # replayed when the robot reaches the segment's start
             return
@@ -212,8 +331,18 @@ class Edge:
 
     # ---------------------------------------------------------------- planning
     def _command(self, now: float, msg: Message) -> None:
+        job = self.job
+        if job is not None and msg.kind != "revision" and job.msg.letter == msg.letter:
+            # the plan of this letter is being computed: fold the command into its job
+            job.final = job.final or msg.kind == "letter"
+            if not job.final:
+                job.segment = max(job.segment, int(msg.segment))
+            if msg.kind == "letter" and job.record:
+                self.committed_letter = msg.letter
+            return
         plan = self.plan
-        same = plan is not None and plan.kind == "letter" and plan.letter == msg.letter
+        same = (job is None and plan is not None and plan.kind == "letter"
+                and plan.letter == msg.letter)
         if msg.kind == "revision" or not same:
             self._start_plan(now, msg)
             return
@@ -233,22 +362,46 @@ class Edge:
             plan.limit = limit
 
     def _start_plan(self, now: float, msg: Message, record: bool = True) -> None:
-        bank = self.bank
-        params = bank.letter_hsmm(msg.letter)
         start = self.actual_progress(now)
         if not np.isfinite(start):
             start = msg.entries[0] if msg.entries else 0.0
-        alpha = alpha_at(params, msg.entries, start, bank.dt)
-        x0 = np.concatenate([self.pos, self.vel])
-        traj = synthesize_fast(params, alpha, x0, bank.dt, speedup=msg.speedup,
-                               limits=self.limits, kinds=bank.kinds, on_infeasible="fastest")
-        nominal = traj.n_steps * traj.speedup * bank.dt
         final = msg.kind in ("letter", "revision")
-        plan = Plan(traj, now, start, start + nominal, "letter", msg.letter, final=final)
-        plan.limit = np.inf if final else plan.state_limit(int(msg.segment))
+        self._job_id += 1
+        job = PlanJob(self._job_id, msg, now, start, np.concatenate([self.pos, self.vel]),
+                      final, None if final else int(msg.segment), record)
         if final and record:
             self.committed_letter = msg.letter
+        if self.planner is None:
+            self._swap(now, job, job.compute(self.bank, self.limits))
+        else:
+            self.job = job  # the Edge goes on as it was until update() collects the plan
+            self.planner.submit(job)
+
+    def _swap(self, now: float, job: PlanJob, traj: Trajectory) -> None:
+        """Execute the synthesized ``traj`` of ``job`` from the time it was requested."""
+        nominal = traj.n_steps * traj.speedup * self.bank.dt
+        plan = Plan(traj, job.request_time, job.start, job.start + nominal, "letter",
+                    job.msg.letter, final=job.final)
+        plan.limit = np.inf if job.final else plan.state_limit(job.segment)
+        if job.compute_s is not None:
+            self.stats.plan_compute_s.append(job.compute_s)
+        if job.request_time < now:
+            # computed elsewhere: the robot kept following or holding meanwhile; the plan is
+            # taken only if it is where the plan would have brought it by now
+            u = min((now - plan.t_start) / traj.dt, plan.u_of(plan.limit))
+            where = plan.sample(u)[0]
+            if np.linalg.norm(where - self.pos) > self.swap_tolerance_cm:
+                self.stats.replans += 1
+                self._start_plan(now, job.msg, record=False)
+                self.job.final, self.job.segment = job.final, job.segment
+                return
         self._begin(now, plan)
+
+    def _collect(self, now: float) -> None:
+        for job, traj in self.planner.collect():
+            if self.job is not None and job.id == self.job.id:
+                self.job = None
+                self._swap(now, job, traj)
 
     def _start_replay(self, now: float, msg: Message) -> None:
         seg = self.bank.segments[msg.letter]
@@ -264,7 +417,7 @@ class Edge:
         self.plan = plan
         self._paused = False
         self.executed.append(plan.letter)
-        self.executed_at.append(now)
+        self.executed_at.append(plan.t_start)
         self.stats.plans += 1
         self.stats.speedups.append(plan.traj.speedup)
 
@@ -296,8 +449,18 @@ class Edge:
             return (due, (1 - w) * a[1] + w * b[1], (1 - w) * a[2] + w * b[2])
         return self.samples[j]
 
-    def reference(self, now: float) -> Reference:
-        zero = np.zeros(self.bank.n_dims)
+    # ---------------------------------------------------------------- the control tick
+    def update(self, now: float) -> None:
+        """The Edge's one periodic update, once per control tick before :meth:`output`:
+        collect plans computed elsewhere, trip the deadman, end or pause the plan, start a
+        waiting replay, take the newest followed sample."""
+        if self.planner is not None:
+            self._collect(now)
+        if self.liveness is not None and self.stopped is None:
+            self._check_liveness(now)
+        if self.stopped is not None:
+            self.mode = "brake"
+            return
         plan = self.plan
         if plan is not None:
             n = plan.traj.n_steps
@@ -309,24 +472,27 @@ class Edge:
                     self.letter_done = True
                     if self.finish_time is None:
                         self.finish_time = plan.t_start + n * plan.traj.dt
-                self._hold = (plan.traj.positions[-1], zero)
+                self._hold = (plan.traj.positions[-1], np.zeros(self.bank.n_dims))
                 self._follow = None
                 self.plan = None
-                return Reference(self._hold[0], zero, zero, self.progress, "hold")
+                self.mode = "hold"
+                return
             if u >= u_lim:  # wait at the limit for the next released segment
                 self._paused = True
                 self.progress = plan.progress_of(u_lim)
-                pos, _, _ = plan.sample(u_lim)
                 plan.t_start = now - u_lim * plan.traj.dt  # the plan waits with the robot
-                return Reference(pos, zero, zero, self.progress, "hold")
-            pos, vel, acc = plan.sample(u)
+                self.mode = "pause"
+                return
             self.progress = plan.progress_of(u)
-            return Reference(pos, vel, acc, self.progress, "plan")
+            self.mode = "plan"
+            return
         if self.letter_done:
-            return Reference(self._hold[0], zero, zero, self.progress, "hold")
+            self.mode = "hold"
+            return
         if self.pending and self.progress >= self.pending[0].t_op - 1e-9:
             self._start_replay(now, self.pending.pop(0))
-            return self.reference(now)
+            self.update(now)
+            return
         s = self._playout(now)
         if s is not None and s[0] > self.progress:
             self.progress = s[0]
@@ -335,11 +501,51 @@ class Edge:
                 and self.finish_time is None:
             self.finish_time = now  # followed the operator's last sample (end may come later)
         if self._follow is not None:
-            # between samples, dead-reckon the last one for at most one sample period
-            t0, p, v = self._follow
-            dt = min(now - t0, self.bank.dt)
-            if self.end_t_op is not None and self.progress >= self.end_t_op - 1e-9:
-                v = zero
-            self._hold = (p + v * dt, zero)
-            return Reference(p + v * dt, v, zero, self.progress, "follow")
+            self._hold = (self._dead_reckoned(now)[0], np.zeros(self.bank.n_dims))
+            self.mode = "follow"
+        else:
+            self.mode = "hold"
+
+    def _check_liveness(self, now: float) -> None:
+        lv = self.liveness
+        if self.plan is not None:
+            if lv.plans_expire and now > self._valid_until:
+                self.stop(now, "plan outlived the time-to-live of the Remote's messages")
+            return
+        following = (self.job is None and not self.letter_done and self.end_t_op is None
+                     and self.samples)
+        if following and self._heard is not None and now - self._heard > lv.deadman_s:
+            self.stop(now, f"deadman: no message for {now - self._heard:.3f} s while "
+                           f"following")
+
+    def _dead_reckoned(self, now: float):
+        """Between samples, the last one dead-reckoned for at most one sample period."""
+        t0, p, v = self._follow
+        dt = min(now - t0, self.bank.dt)
+        if self.end_t_op is not None and self.progress >= self.end_t_op - 1e-9:
+            v = np.zeros(self.bank.n_dims)
+        return p + v * dt, v
+
+    def output(self, now: float) -> Reference:
+        """The reference for the controller at ``now``: reads the state, changes nothing."""
+        zero = np.zeros(self.bank.n_dims)
+        plan, mode = self.plan, self.mode
+        if mode == "plan" and plan is not None:
+            pos, vel, acc = plan.sample((now - plan.t_start) / plan.traj.dt)
+            return Reference(pos, vel, acc, self.progress, "plan")
+        if mode == "pause" and plan is not None:
+            pos, _, _ = plan.sample(plan.u_of(plan.limit))
+            return Reference(pos, zero, zero, self.progress, "hold")
+        if mode == "follow" and self._follow is not None:
+            pos, vel = self._dead_reckoned(now)
+            return Reference(pos, vel, zero, self.progress, "follow")
+        if mode == "brake":
+            return Reference(self.pos, zero, zero, self.progress, "brake")
         return Reference(self._hold[0], zero, zero, self.progress, "hold")
+
+    def step(self, now: float) -> Reference:
+        """One control tick: :meth:`update`, then :meth:`output`."""
+        self.update(now)
+        return self.output(now)
+
+    reference = step  # the name before the update was split out (kept for callers)

@@ -21,12 +21,23 @@ end        the operator lifted the pen: the letter is over (``t_op``); ``positio
            pen was lifted (optional). Idempotent: the Remote repeats it, fresh, until the
            robot's progress shows it arrived
 state      Edge to Remote: the robot's ``position``, ``velocity`` and progress ``t_op``
-           (for the operator's display)
+           (for the operator's display); live also ``stroke`` (the letter it is on) and
+           ``phase`` (one of :data:`PHASES`)
+start      Remote to Edge, live: a new letter (``stroke``) begins at ``position``; the Edge
+           brings the robot there, at rest, and reports ``phase`` "ready"
+beat       Remote to Edge, live: the Remote is alive (keeps an autonomous plan valid)
+ack        Edge to Remote: ``acked``, the ``seq`` of every command and end it accepted since
+           its last ack (a dropped or refused command is never acknowledged)
+clock      a node's reply to a clock query: its clock at ``send_time``
 ========== =================================================================================
 
-Common fields: ``seq`` (per sender, strictly increasing), ``send_time`` (sender clock, s),
-``ttl`` (s; the Edge drops a message older than this on arrival and never executes it late),
-``session``.
+Common fields: ``seq`` (per sender, strictly increasing), ``send_time`` (s; in the session's
+time base, the Remote's clock: an Edge stamps with its estimate of that clock), ``ttl`` (s;
+the Edge drops a message older than this on arrival and never executes it late),
+``session``; live, ``stroke`` on everything the Remote sends for one letter.
+
+Version 2 added ``start``, ``beat``, ``ack``, ``clock`` and the fields ``stroke``, ``phase``,
+``acked``. :data:`MAX_BYTES` is the largest message a node accepts off the wire.
 """
 
 from __future__ import annotations
@@ -36,9 +47,13 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-SCHEMA_VERSION = 1
-KINDS = ("sample", "segment", "letter", "revision", "end", "state")
+SCHEMA_VERSION = 2
+KINDS = ("sample", "segment", "letter", "revision", "end", "state", "start", "beat", "ack",
+         "clock")
 _COMMAND_KINDS = ("segment", "letter", "revision")
+PHASES = ("idle", "homing", "ready", "drawing", "done", "stopped")
+MAX_BYTES = 64 * 1024
+"""Largest message (bytes) a node accepts; a waypoint segment is about 0.5 KiB."""
 
 
 class MessageError(ValueError):
@@ -60,6 +75,9 @@ class Message:
     entries: tuple[float, ...] | None = None
     waypoints: tuple[tuple[float, ...], ...] | None = None
     speedup: float | None = None
+    stroke: int | None = None
+    phase: str | None = None
+    acked: tuple[int, ...] | None = None
     version: int = field(default=SCHEMA_VERSION)
 
     def __post_init__(self):
@@ -95,6 +113,18 @@ class Message:
                 raise MessageError("entries must be finite and non-decreasing")
         if self.kind == "segment" and self.segment is None:
             raise MessageError("a segment message needs segment")
+        if self.stroke is not None and (not isinstance(self.stroke, int) or self.stroke < 0):
+            raise MessageError(f"stroke must be a non-negative integer, got {self.stroke!r}")
+        if self.kind == "start":
+            if self.stroke is None or self.position is None:
+                raise MessageError("a start message needs stroke and position")
+            if not np.all(np.isfinite(self.position)):
+                raise MessageError("start position must be finite")
+        if self.phase is not None and self.phase not in PHASES:
+            raise MessageError(f"phase must be one of {PHASES}, got {self.phase!r}")
+        if self.kind == "ack":
+            if not self.acked or not all(isinstance(a, int) and a >= 0 for a in self.acked):
+                raise MessageError("an ack message needs acked, non-negative integer seqs")
 
     def is_command(self) -> bool:
         return self.kind in _COMMAND_KINDS
@@ -104,6 +134,9 @@ class Message:
 
     @classmethod
     def from_bytes(cls, blob: bytes) -> Message:
+        if len(blob) > MAX_BYTES:
+            raise MessageError(f"message of {len(blob)} bytes, more than the {MAX_BYTES} "
+                               f"accepted")
         try:
             d = json.loads(blob.decode())
         except (UnicodeDecodeError, json.JSONDecodeError) as exc:
@@ -113,15 +146,22 @@ class Message:
         unknown = set(d) - set(cls.__dataclass_fields__)
         if unknown:
             raise MessageError(f"unknown fields {sorted(unknown)}")
-        for name in ("position", "velocity", "entries"):
-            if d.get(name) is not None:
-                d[name] = tuple(float(v) for v in d[name])
-        if d.get("waypoints") is not None:
-            d["waypoints"] = tuple(tuple(float(v) for v in w) for w in d["waypoints"])
+        if d.get("version") != SCHEMA_VERSION:
+            raise MessageError(f"schema version {d.get('version')!r}; this teleseg speaks "
+                               f"{SCHEMA_VERSION}")
         try:
+            for name in ("position", "velocity", "entries"):
+                if d.get(name) is not None:
+                    d[name] = tuple(float(v) for v in d[name])
+            if d.get("waypoints") is not None:
+                d["waypoints"] = tuple(tuple(float(v) for v in w) for w in d["waypoints"])
+            if d.get("acked") is not None:
+                d["acked"] = tuple(d["acked"])
             return cls(**d)
-        except TypeError as exc:
-            raise MessageError(str(exc)) from None
+        except (TypeError, ValueError) as exc:
+            if isinstance(exc, MessageError):
+                raise
+            raise MessageError(f"malformed field ({exc})") from None
 
     def age(self, now: float) -> float:
         return now - self.send_time

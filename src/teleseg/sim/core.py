@@ -20,7 +20,7 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from .clock import Clock, VirtualClock, WallClock
+from .clock import Clock, Pacer, VirtualClock
 
 __all__ = ["Simulator", "Event", "PeriodicTask"]
 
@@ -237,30 +237,27 @@ class Simulator:
         Virtual time ``t`` maps to wall time ``origin + (t - t0) / speed``. If the callbacks
         fall more than ``max_lag`` seconds (wall) behind, the mapping is re-synced to the
         present instead of racing to catch up (``self.resyncs`` counts these). ``clock`` and
-        ``sleep`` are injectable for tests (default: :class:`WallClock`, ``time.sleep``).
+        ``sleep`` are injectable for tests (default: :class:`WallClock`, ``time.sleep``). The
+        pacing is :class:`~teleseg.sim.clock.Pacer`'s, the one the live nodes use.
         """
         if not speed > 0.0:
             raise ValueError(f"Simulator.run_realtime: speed must be > 0, got {speed!r}")
-        clock = WallClock() if clock is None else clock
-        t0, origin = self._now, clock.now()
+        pacer = Pacer(clock, sleep, speed=speed, max_lag=max_lag)
+        pacer.start(self._now)
         n = 0
-        while True:
-            t_next = self.peek()
-            if t_next is None or t_next > until:
-                break
-            due = origin + (t_next - t0) / speed
-            lag = clock.now() - due
-            if lag < 0.0:
-                sleep(-lag)
-            elif lag > max_lag:
-                origin += lag
-                self.resyncs += 1
-            self.step()
-            n += 1
-        end_due = origin + (until - t0) / speed
-        wait = end_due - clock.now()
-        if wait > 0.0:
-            sleep(wait)
+        try:
+            while True:
+                t_next = self.peek()
+                if t_next is None or t_next > until:
+                    break
+                pacer.wait(t_next)
+                self.step()
+                n += 1
+            wait = -pacer.lag(until)
+            if wait > 0.0:
+                sleep(wait)
+        finally:
+            self.resyncs += pacer.resyncs
         if until > self._now:
             self._now = until
         return n

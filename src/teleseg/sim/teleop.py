@@ -28,11 +28,18 @@ Metrics of a session (:class:`SessionResult`):
                         replayed segment) was of a letter the operator is not drawing; None when
                         the Edge only followed samples (``executed_letter`` is the first such
                         letter, ``final_letter`` the one finished after any revision)
+
+The pieces are small blocks that the live nodes (:mod:`teleseg.live`) reuse, so a live session
+is measured by the same code as a simulated one: :class:`ReplayStroke` (the operator replaying
+a demonstration), :class:`Recorder` (what the Edge records per control tick, and when the robot
+finished), :class:`SessionTrace` (everything a session leaves behind; JSON on the wire) and
+:func:`evaluate` (the metrics, a pure function of a trace).
 """
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+import itertools
+from dataclasses import asdict, dataclass, field, fields
 
 import numpy as np
 
@@ -98,8 +105,181 @@ class SessionResult:
         return d
 
 
+class ReplayStroke:
+    """The operator drawing one letter: a demonstration replayed at its sample rate.
+
+    An operator is a source of strokes; what the Remote needs of one is its ``label`` (the
+    letter drawn, when known: for the wrong-commit check), where it starts (``start``), and
+    ``samples()``: ``(t, position, velocity)`` in stroke time (0 at the first sample). A replay
+    knows them all in advance; a live source (the browser console) yields them as they come,
+    with their own times.
+
+    Parameters
+    ----------
+    positions : array (T, n_dims), cm, at ``dt``
+    dt : sample period (s)
+    label : the letter drawn, or None
+    """
+
+    def __init__(self, positions, dt: float, label: str | None = None):
+        self.positions = np.asarray(positions, float)
+        if self.positions.ndim != 2 or len(self.positions) < 2:
+            raise ValueError(f"ReplayStroke: positions must be (T >= 2, n_dims), got "
+                             f"{self.positions.shape}")
+        self.dt = float(dt)
+        self.label = label
+        self.velocities = np.gradient(self.positions, self.dt, axis=0)
+
+    @property
+    def start(self) -> np.ndarray:
+        return self.positions[0]
+
+    @property
+    def n_samples(self) -> int:
+        return len(self.positions)
+
+    @property
+    def end_time(self) -> float:
+        """Stroke time of the last sample (the operator's finish)."""
+        return (self.n_samples - 1) * self.dt
+
+    def sample(self, i: int):
+        return i * self.dt, self.positions[i], self.velocities[i]
+
+    def samples(self):
+        for i in range(self.n_samples):
+            yield self.sample(i)
+
+
+def setpoint_of(ref) -> Setpoint | None:
+    """The plant's setpoint for an Edge reference (None: brake)."""
+    if ref.mode == "brake":
+        return None
+    return Setpoint(ref.position, ref.velocity, ref.acceleration)
+
+
+class Recorder:
+    """What the Edge records per control tick of one letter, and when the robot finished.
+
+    The robot has finished when the Edge's progress reached the end of the letter (its last
+    plan ended, or it followed the operator's last sample) and the pen settled within
+    ``settle_cm`` of where the Edge holds (a done Edge) or of ``goal`` (the operator's last
+    point); a revision re-opens the letter. ``finished(now)``: ``linger`` seconds after that.
+    """
+
+    def __init__(self, goal, settle_cm: float = 0.5, linger: float = 0.25):
+        self.goal = np.asarray(goal, float)
+        self.settle_cm = float(settle_cm)
+        self.linger = float(linger)
+        self.finish: float | None = None
+        self._revisions = 0
+        self.t: list[float] = []
+        self.pos: list[np.ndarray] = []
+        self.vel: list[np.ndarray] = []
+        self.acc: list[np.ndarray] = []
+        self.progress: list[float] = []
+        self.mode: list[str] = []
+        self.flags: list[int] = []
+
+    def record(self, now: float, ref, st, edge) -> None:
+        if edge.stats.revisions != self._revisions:  # a revision re-opens the letter
+            self.finish, self._revisions = None, edge.stats.revisions
+        if self.finish is None and edge.finish_time is not None and now >= edge.finish_time:
+            goal = ref.position if edge.letter_done else self.goal  # a done Edge holds there
+            if np.linalg.norm(st.pos - goal) <= self.settle_cm:
+                self.finish = now
+        self.t.append(now)
+        self.pos.append(st.pos)
+        self.vel.append(st.vel)
+        self.acc.append(st.acc)
+        self.progress.append(ref.progress)
+        self.mode.append(ref.mode)
+        self.flags.append(int(st.flags))
+
+    def finished(self, now: float) -> bool:
+        return self.finish is not None and now > self.finish + self.linger
+
+    def trace(self, edge, delays) -> SessionTrace:
+        """The session's trace with what ``edge`` did and the forward one-way ``delays``."""
+        d = self.goal.shape[0]
+        return SessionTrace(
+            t=np.array(self.t), pos=np.array(self.pos).reshape(-1, d),
+            vel=np.array(self.vel).reshape(-1, d), acc=np.array(self.acc).reshape(-1, d),
+            progress=np.array(self.progress, dtype=float), mode=np.array(self.mode),
+            flags=np.array(self.flags, dtype=int), robot_finish=self.finish,
+            delays=[float(x) for x in delays], executed=list(edge.executed),
+            executed_at=[float(x) for x in edge.executed_at],
+            committed_letter=edge.committed_letter, revisions=edge.stats.revisions,
+            speedups=[float(v) for v in edge.stats.speedups],
+            dropped={"expired": edge.stats.expired, "duplicate": edge.stats.duplicate,
+                     "stale": edge.stats.stale})
+
+
+_ARRAYS = ("t", "pos", "vel", "acc", "progress", "mode", "flags")
+
+
+@dataclass
+class SessionTrace:
+    """Everything :func:`evaluate` reads of a session's Edge side, in the stroke's time (the
+    operator's first sample at 0): per control tick ``t``, the pen's ``pos``, ``vel``, ``acc``,
+    the reference's ``progress`` and ``mode``, the safety filter's ``flags``; the robot's
+    finish; the one-way delays of the forward messages; what the Edge executed and dropped."""
+
+    t: np.ndarray
+    pos: np.ndarray
+    vel: np.ndarray
+    acc: np.ndarray
+    progress: np.ndarray
+    mode: np.ndarray
+    flags: np.ndarray
+    robot_finish: float | None
+    delays: list
+    executed: list
+    executed_at: list
+    committed_letter: str | None
+    revisions: int
+    speedups: list
+    dropped: dict
+
+    def shifted(self, dt: float) -> SessionTrace:
+        """The same trace with every time moved by ``dt`` (a live Edge records in the
+        session's clock; :func:`evaluate` wants the stroke's time)."""
+        return SessionTrace(
+            **{f.name: getattr(self, f.name) for f in fields(self)
+               if f.name not in ("t", "progress", "robot_finish", "executed_at")},
+            t=self.t + dt, progress=self.progress + dt,
+            robot_finish=None if self.robot_finish is None else self.robot_finish + dt,
+            executed_at=[x + dt for x in self.executed_at])
+
+    def to_json(self) -> dict:
+        d = {f.name: getattr(self, f.name) for f in fields(self)}
+        for name in _ARRAYS:
+            a = d[name]
+            d[name] = [None if isinstance(v, float) and not np.isfinite(v) else v
+                       for v in a.tolist()] if name == "progress" else a.tolist()
+        return d
+
+    @classmethod
+    def from_json(cls, d: dict) -> SessionTrace:
+        d = dict(d)
+        for name in _ARRAYS:
+            if name == "progress":
+                d[name] = np.array([-np.inf if v is None else v for v in d[name]], float)
+            elif name == "mode":
+                d[name] = np.array(d[name], dtype=str)
+            elif name == "flags":
+                d[name] = np.array(d[name], dtype=int)
+            else:
+                d[name] = np.array(d[name], float)
+        n_dims = len(d["pos"][0]) if len(d["pos"]) else 2
+        for name in ("pos", "vel", "acc"):
+            d[name] = d[name].reshape(-1, n_dims)
+        return cls(**d)
+
+
 def run_session(bank, demo_pos: np.ndarray, letter: str, plant, config: SessionConfig,
-                links=None, keep_trace: bool = False, remote=None) -> SessionResult:
+                links=None, keep_trace: bool = False, remote=None,
+                liveness=None) -> SessionResult:
     """Simulate one letter drawn by the operator and executed by the robot.
 
     Parameters
@@ -114,33 +294,19 @@ def run_session(bank, demo_pos: np.ndarray, letter: str, plant, config: SessionC
         letter with (reset first), e.g. the same one for every letter of an operator, which
         keeps its tempo estimate (:mod:`teleseg.recognition.tempo`); default a new one
         (``config.remote_kw``)
+    liveness : the Edge's :class:`~teleseg.protocols.edge.Liveness` (default None: the Edge
+        never brakes on its own; the live Edge's setting for sim-to-live comparisons)
     """
     dt = bank.dt
-    pos = np.asarray(demo_pos, float)
-    vel = np.gradient(pos, dt, axis=0)
-    T = len(pos)
-    op_end = (T - 1) * dt
+    stroke = ReplayStroke(demo_pos, dt, letter)
+    pos = stroke.positions
+    T = stroke.n_samples
+    op_end = stroke.end_time
     sim = Simulator()
     fwd, back = links or make_scenario(config.scenario, seed=config.seed, **config.scenario_kw)
-    cls = PROTOCOLS[config.protocol]
-    kw = dict(config.remote_kw)
-    if config.protocol == "oracle":
-        kw["letter"] = letter
-    if remote is None:
-        remote = cls(bank, speedup=config.speedup, ttl=config.ttl, **kw)
-    elif remote.protocol != cls.protocol:
-        raise ValueError(f"the remote runs protocol {remote.protocol}, the session "
-                         f"{config.protocol}")
-    elif config.protocol == "oracle" and remote.true_letter != bank.index(letter):
-        raise ValueError(f"the oracle remote was told {bank.labels[remote.true_letter]}, the "
-                         f"operator draws {letter}")
-    elif (remote.ttl, remote.speedup) != (config.ttl, config.speedup):
-        raise ValueError(f"the remote sends with time-to-live {remote.ttl:g} s and speed-up "
-                         f"{remote.speedup:g}, the session is configured for {config.ttl:g} s "
-                         f"and {config.speedup:g}")
-    else:
-        remote.reset()
-    edge = Edge(bank, plant.limits.motion, jitter_buffer=config.jitter_buffer)
+    remote = _session_remote(bank, letter, config, remote)
+    edge = Edge(bank, plant.limits.motion, jitter_buffer=config.jitter_buffer,
+                liveness=liveness)
     edge.reset(pos[0])
     plant.reset(pos[0])
     delays: list[float] = []  # what this session's forward messages really took
@@ -156,81 +322,94 @@ def run_session(bank, demo_pos: np.ndarray, letter: str, plant, config: SessionC
         for m in msgs:
             to_edge.send(m)
 
-    k = {"i": 0}
+    samples = stroke.samples()
 
     def operator():
-        i = k["i"]
-        if i >= T:
-            return
-        msgs = remote.on_sample(i * dt, pos[i], vel[i])
-        if i == T - 1:
-            msgs = msgs + remote.on_end(i * dt, pos[i])
+        t_op, p, v = next(samples)
+        msgs = remote.on_sample(t_op, p, v)
+        if t_op >= op_end - 1e-12:
+            msgs = msgs + remote.on_end(t_op, p)
         send(msgs)
-        k["i"] = i + 1
 
     def remote_tick():
         send(remote.on_tick(sim.now))
 
-    rec = {"t": [], "pos": [], "vel": [], "acc": [], "progress": [], "mode": [], "flags": []}
-    seq = {"n": 0}
-    finish = {"t": None, "revisions": 0}
+    rec = Recorder(pos[-1], config.settle_cm)
+    state_seq = itertools.count(1)
     tasks = []
 
     def control():
         now = sim.now
-        r = edge.reference(now)
-        st = plant.step(Setpoint(r.position, r.velocity, r.acceleration))
+        r = edge.step(now)
+        st = plant.step(setpoint_of(r))
         edge.observe(now, st.pos, st.vel)
-        if edge.stats.revisions != finish["revisions"]:  # a revision re-opens the letter
-            finish.update(t=None, revisions=edge.stats.revisions)
-        if finish["t"] is None and edge.finish_time is not None and now >= edge.finish_time:
-            goal = r.position if edge.letter_done else pos[-1]  # a done Edge holds there
-            if np.linalg.norm(st.pos - goal) <= config.settle_cm:
-                finish["t"] = now
-        if finish["t"] is not None and now > finish["t"] + 0.25:
+        rec.record(now, r, st, edge)
+        if rec.finished(now):
             for task in tasks:
                 task.cancel()
-        rec["t"].append(now)
-        rec["pos"].append(st.pos)
-        rec["vel"].append(st.vel)
-        rec["acc"].append(st.acc)
-        rec["progress"].append(r.progress)
-        rec["mode"].append(r.mode)
-        rec["flags"].append(int(st.flags))
 
     def report_back():
-        seq["n"] += 1
-        p = rec["progress"][-1] if rec["progress"] else 0.0
-        to_remote.send(Message("state", seq["n"], sim.now, t_op=float(max(p, 0.0)),
-                               position=tuple(map(float, plant_pos())),
-                               velocity=tuple(map(float, plant_vel()))))
-
-    def plant_pos():
-        return rec["pos"][-1] if rec["pos"] else pos[0]
-
-    def plant_vel():
-        return rec["vel"][-1] if rec["vel"] else np.zeros(2)
+        p = rec.progress[-1] if rec.progress else 0.0
+        at = rec.pos[-1] if rec.pos else pos[0]
+        v = rec.vel[-1] if rec.vel else np.zeros(2)
+        to_remote.send(Message("state", next(state_seq), sim.now, t_op=float(max(p, 0.0)),
+                               position=tuple(map(float, at)),
+                               velocity=tuple(map(float, v))))
 
     horizon = op_end + config.tail_s + 2.5
-    sim.every(dt, operator, start=0.0, until=op_end + 1e-9, priority=0)
+    sim.every(dt, operator, start=0.0, until=(T - 1) * dt + 1e-9, priority=0)
     tasks.append(sim.every(dt, remote_tick, start=op_end + dt, until=horizon, priority=1))
     tasks.append(sim.every(plant.dt, control, start=0.0, until=horizon, priority=2))
     tasks.append(sim.every(dt, report_back, start=dt / 2, until=horizon, priority=3))
     sim.run(until=horizon)
-    mean_delay = float(np.mean(delays)) if delays else float("nan")
-    return _evaluate(bank, config, letter, pos, op_end, remote, edge, rec, mean_delay, plant,
-                     finish["t"], keep_trace)
+    return evaluate(rec.trace(edge, delays), pos, dt, letter, config, plant.limits, plant.dt,
+                    remote.sent, getattr(remote, "commit_t", None), keep_trace)
 
 
-def _evaluate(bank, config, letter, pos, op_end, remote, edge, rec, mean_delay, plant,
-              robot_finish, keep_trace) -> SessionResult:
-    t = np.array(rec["t"])
-    p = np.array(rec["pos"])
-    v = np.array(rec["vel"])
-    a = np.array(rec["acc"])
-    prog = np.array(rec["progress"], dtype=float)
-    modes = np.array(rec["mode"])
-    dt = bank.dt
+def _session_remote(bank, letter, config, remote):
+    """The Remote that draws ``letter``: ``remote`` (checked against the session, reset) or a
+    new one of ``config.protocol``."""
+    cls = PROTOCOLS[config.protocol]
+    kw = dict(config.remote_kw)
+    if config.protocol == "oracle":
+        kw["letter"] = letter
+    if remote is None:
+        return cls(bank, speedup=config.speedup, ttl=config.ttl, **kw)
+    if remote.protocol != cls.protocol:
+        raise ValueError(f"the remote runs protocol {remote.protocol}, the session "
+                         f"{config.protocol}")
+    if config.protocol == "oracle" and remote.true_letter != bank.index(letter):
+        raise ValueError(f"the oracle remote was told {bank.labels[remote.true_letter]}, the "
+                         f"operator draws {letter}")
+    if (remote.ttl, remote.speedup) != (config.ttl, config.speedup):
+        raise ValueError(f"the remote sends with time-to-live {remote.ttl:g} s and speed-up "
+                         f"{remote.speedup:g}, the session is configured for {config.ttl:g} s "
+                         f"and {config.speedup:g}")
+    remote.reset()
+    return remote
+
+
+def evaluate(trace: SessionTrace, operator: np.ndarray, dt: float, letter: str,
+             config: SessionConfig, limits, control_dt: float, sent: dict,
+             commit_time: float | None, keep_trace: bool = False) -> SessionResult:
+    """The metrics of one session (module docstring), from its trace alone.
+
+    Parameters
+    ----------
+    trace : SessionTrace, in stroke time
+    operator : array (T, n_dims), the operator's positions at ``dt`` (s)
+    letter : what the operator drew
+    config : the session's protocol, scenario and ``recovered_cm``
+    limits : the plant's RobotLimits; ``control_dt``: its control period
+    sent : messages the Remote sent, per kind; ``commit_time``: its commit (stroke time)
+    """
+    pos = np.asarray(operator, float)
+    op_end = (len(pos) - 1) * dt
+    t, p, v, a = trace.t, trace.pos, trace.vel, trace.acc
+    prog = trace.progress
+    modes = trace.mode
+    robot_finish = trace.robot_finish
+    mean_delay = float(np.mean(trace.delays)) if trace.delays else float("nan")
     # finish (found during the run): the Edge reached the end of the letter (its last plan
     # ended, or it followed the operator's last sample) and the pen settled there
     lag = None if robot_finish is None else robot_finish - op_end
@@ -249,8 +428,8 @@ def _evaluate(bank, config, letter, pos, op_end, remote, edge, rec, mean_delay, 
     holding = (modes == "hold") & (t >= first_move) & drawing
     speed = np.linalg.norm(v, axis=-1)
     acc_n = np.linalg.norm(a, axis=-1)
-    jerk = np.linalg.norm(np.diff(a, axis=0), axis=-1) / plant.dt if len(a) > 1 else np.zeros(1)
-    lim = plant.limits
+    jerk = np.linalg.norm(np.diff(a, axis=0), axis=-1) / control_dt if len(a) > 1 else np.zeros(1)
+    lim = limits
     viol = ((speed > lim.v_max * (1 + 1e-6)) | (acc_n > lim.a_max * (1 + 1e-6))
             | ~np.all((p >= lim.lo) & (p <= lim.hi), axis=-1) | ~np.all(np.isfinite(p), -1))
     lag_path = (t - prog)[drawing & (t <= op_end + mean_delay + 5)]
@@ -258,13 +437,14 @@ def _evaluate(bank, config, letter, pos, op_end, remote, edge, rec, mean_delay, 
     extra = float(np.linalg.norm(np.diff(path, axis=0), axis=-1).sum()
                   - np.linalg.norm(np.diff(pos, axis=0), axis=-1).sum()) if len(path) > 1 else 0.0
     recovery = None
-    wrong_at = [tw for e, tw in zip(edge.executed, edge.executed_at, strict=True) if e != letter]
+    wrong_at = [tw for e, tw in zip(trace.executed, trace.executed_at, strict=True)
+                if e != letter]
     if wrong_at:  # over the whole run: the pen may get back onto the letter at its end
         recovery = _recovery_time(t[seen], err_seen, wrong_at[0], config.recovered_cm,
                                   hold=0.2)
-    executed = edge.executed[0] if edge.executed else None  # first autonomous motion's letter
+    executed = trace.executed[0] if trace.executed else None  # first autonomous motion's one
     # wrong: some autonomous motion was of another letter; None: the Edge only followed
-    wrong = None if not edge.executed else any(e != letter for e in edge.executed)
+    wrong = None if not trace.executed else any(e != letter for e in trace.executed)
     res = SessionResult(
         protocol=config.protocol, letter=letter, scenario=config.scenario,
         mean_delay_s=mean_delay, operator_finish_s=op_end, robot_finish_s=robot_finish,
@@ -272,17 +452,14 @@ def _evaluate(bank, config, letter, pos, op_end, remote, edge, rec, mean_delay, 
         path_lag_mean_s=float(lag_path.mean()) if lag_path.size else float("nan"),
         path_lag_max_s=float(lag_path.max()) if lag_path.size else float("nan"),
         spatial_error_cm=float(err.mean()), peak_error_cm=float(err.max()),
-        wait_s=float(holding.sum() * plant.dt), peak_speed=float(speed.max()),
+        wait_s=float(holding.sum() * control_dt), peak_speed=float(speed.max()),
         peak_acc=float(acc_n.max()), peak_jerk=float(jerk.max()),
-        limit_violations=int(viol.sum()), interventions=int(np.count_nonzero(rec["flags"])),
+        limit_violations=int(viol.sum()), interventions=int(np.count_nonzero(trace.flags)),
         extra_path_cm=extra, recovery_s=recovery,
         wrong_commit=wrong, executed_letter=executed,
-        final_letter=edge.committed_letter,
-        revisions=edge.stats.revisions, speedups=[float(v) for v in edge.stats.speedups],
-        commit_time_s=getattr(remote, "commit_t", None),
-        messages=dict(remote.sent),
-        dropped={"expired": edge.stats.expired, "duplicate": edge.stats.duplicate,
-                 "stale": edge.stats.stale},
+        final_letter=trace.committed_letter,
+        revisions=trace.revisions, speedups=list(trace.speedups),
+        commit_time_s=commit_time, messages=dict(sent), dropped=dict(trace.dropped),
     )
     if keep_trace:
         res.trace = {"t": t, "pos": p, "progress": prog, "mode": modes, "operator": pos}
