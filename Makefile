@@ -1,5 +1,6 @@
-# The two set-up commands of the README: `make demo` and `make test`. Each creates the virtual
-# environment .venv on first use and installs teleseg into it; nothing else is needed.
+# The two set-up commands of the README: `make demo` (the live system: Cloud, Edge and Remote as
+# processes over Zenoh) and `make test`. Each creates the virtual environment .venv on first use
+# and installs teleseg into it; nothing else is needed.
 PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
@@ -13,15 +14,15 @@ $(BIN)/activate:
 	$(BIN)/python -m pip install --quiet --upgrade pip
 
 $(VENV)/.installed: pyproject.toml | $(BIN)/activate
-	$(BIN)/python -m pip install --quiet -e ".[arm]"
+	$(BIN)/python -m pip install --quiet -e ".[arm,live]"
 	touch $@
 
 $(VENV)/.installed-test: pyproject.toml | $(BIN)/activate
-	$(BIN)/python -m pip install --quiet -e ".[test,arm]"
+	$(BIN)/python -m pip install --quiet -e ".[test,arm,live]"
 	touch $@
 
 demo: $(VENV)/.installed
-	$(BIN)/teleseg demo
+	$(BIN)/teleseg live
 
 test: $(VENV)/.installed-test lint
 	$(BIN)/python -m pytest -q

@@ -183,26 +183,38 @@ def cmd_data(args) -> int:
     return 0
 
 
-def cmd_demo(args) -> int:
-    """A teleoperation session in the simulator: the Cloud trains, then a few held-out
-    letters are drawn over a jittery link with direct teleoperation and Protocols I-III."""
+def train_demo_bank(spec: str | None, n_train: int, out: Path, file=None):
+    """The demo's bank: trained on ``spec`` (default: 2Dletters where present, else the
+    embedded generator) at 60 Hz on the first ``n_train`` demonstrations of each letter,
+    calibrated, written to ``out/bank.tsb``; returns it and the held-out demonstrations.
+    Progress lines go to ``file`` (default stdout)."""
     from ..cloud.train import TrainConfig, train_bank
     from ..data.sources import default_spec, load_dataset
-    from ..sim.teleop import SessionConfig, run_session
 
-    out = Path(args.out)
-    spec = args.data or default_spec()
+    spec = spec or default_spec()
     ds = load_dataset(spec, dt=1.0 / 60.0)  # the paper's timing: samples at 60 Hz
-    train, test = ds.split(args.n_train)
-    print(f"Cloud: training the model bank on {ds.name} ({len(ds)} letters, {args.n_train} "
-          f"demonstrations each, 60 Hz)")
+    train, test = ds.split(n_train)
+    print(f"Cloud: training the model bank on {ds.name} ({len(ds)} letters, {n_train} "
+          f"demonstrations each, 60 Hz)", file=file)
     config = TrainConfig()
     bank = train_bank(train, config)
     bank.data["spec"] = spec
     bank = _calibrated(bank, train, config)
     digest = save_bank(bank, out / "bank.tsb")
     print(f"  {len(bank.labels)} letters, {bank.n_states} states, recognizer "
-          f"{bank.recognizer_summary()}; wrote {out / 'bank.tsb'} (sha256 {digest[:16]})")
+          f"{bank.recognizer_summary()}; wrote {out / 'bank.tsb'} (sha256 {digest[:16]})",
+          file=file)
+    return bank, test
+
+
+def cmd_demo(args) -> int:
+    """A teleoperation session in the simulator (the live system's reproducible twin): the
+    Cloud trains, then a few held-out letters are drawn over a jittery link with direct
+    teleoperation and Protocols I-III."""
+    from ..sim.teleop import SessionConfig, run_session
+
+    out = Path(args.out)
+    bank, test = train_demo_bank(args.data, args.n_train, out)
     letters = [L for L in args.letters if L in bank.labels]
     plant = _plant(args.plant)
     print(f"\nSession: operator draws held-out letters {' '.join(letters)}; link "
@@ -212,9 +224,7 @@ def cmd_demo(args) -> int:
 
     print("Protocols II and III commit with the calibrated rule (tempered posterior >= 0.99 "
           "for 10 samples).\n")
-    print("| letter | protocol | lag s | hidden s | spatial err cm | peak err cm | executed "
-          "| violations |")
-    print("|---|---|---:|---:|---:|---:|---|---:|")
+    print(TABLE_HEAD)
     traces = {}
     for L in letters:
         for proto in ("direct", "I", "II", "III"):
@@ -223,34 +233,43 @@ def cmd_demo(args) -> int:
                             SessionConfig(protocol=proto, scenario=args.scenario, seed=7,
                                           remote_kw=kw), keep_trace=True)
             traces[(L, proto)] = r.trace
-            lag = "-" if r.completion_lag_s is None else f"{r.completion_lag_s:+.2f}"
-            hid = "-" if r.hidden_latency_s is None else f"{r.hidden_latency_s:.2f}"
-            print(f"| {L} | {proto} | {lag} | {hid} | {r.spatial_error_cm:.2f} | "
-                  f"{r.peak_error_cm:.2f} | {_executed(r)} | "
-                  f"{r.limit_violations} |")
+            print(table_row(r.record()))
     fig = _demo_figure(traces, letters, out / "teleop_paths.png", args.scenario)
     print(f"\nwrote {fig}")
     return 0
 
 
-def _executed(r) -> str:
-    if r.executed_letter is None:
+TABLE_HEAD = ("| letter | protocol | lag s | hidden s | spatial err cm | peak err cm | executed "
+              "| violations |\n|---|---|---:|---:|---:|---:|---|---:|")
+
+
+def table_row(r: dict) -> str:
+    """One row of the session table, from a session record (SessionResult.record(), live or
+    simulated)."""
+    if "completion_lag_s" not in r:  # a live stroke that never ran to a report
+        return (f"| {r['letter']} | {r['protocol']} | - | - | - | - | ({r.get('how')}) "
+                f"| - |")
+    lag = "-" if r["completion_lag_s"] is None else f"{r['completion_lag_s']:+.2f}"
+    hid = "-" if r["hidden_latency_s"] is None else f"{r['hidden_latency_s']:.2f}"
+    return (f"| {r['letter']} | {r['protocol']} | {lag} | {hid} | {r['spatial_error_cm']:.2f} "
+            f"| {r['peak_error_cm']:.2f} | {_executed(r)} | {r['limit_violations']} |")
+
+
+def _executed(r: dict) -> str:
+    executed, final = r["executed_letter"], r["final_letter"]
+    if executed is None:
         return "(followed)"
-    if r.final_letter is None:  # Protocol I replays segments, it never commits a letter
-        return f"{r.executed_letter} (segments)"
-    if r.final_letter != r.executed_letter:
-        return f"{r.executed_letter} -> {r.final_letter} (revised)"
-    return r.executed_letter
+    if final is None:  # Protocol I replays segments, it never commits a letter
+        return f"{executed} (segments)"
+    if final != executed:
+        return f"{executed} -> {final} (revised)"
+    return executed
 
 
 def _plant(kind: str):
-    if kind == "arm":
-        from ..plants.arm import ArmConfig, ArmPlant
+    from ..plants import make_plant
 
-        return ArmPlant(config=ArmConfig(control_dt=1 / 250))
-    from ..plants.integrator import IntegratorPlant
-
-    return IntegratorPlant(dt=1 / 250)
+    return make_plant(kind, 250.0)
 
 
 def _demo_figure(traces, letters, path: Path, scenario: str) -> Path:
@@ -309,7 +328,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--version", action="version", version=f"teleseg {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
 
-    d = sub.add_parser("demo", help="a simulated teleoperation session, direct vs I, II, III")
+    d = sub.add_parser("demo", help="the simulated twin of `teleseg live`: a teleoperation "
+                                    "session in the simulator, direct vs I, II, III")
     d.add_argument("--data", default=None,
                    help="data spec (default: 2dletters where present, else the embedded "
                         "generator)")
@@ -354,6 +374,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     da.add_argument("--base-url", default=DEFAULT_BASE_URL, help=argparse.SUPPRESS)
     da.set_defaults(func=cmd_data)
+    from .live import add_parsers
+
+    add_parsers(sub)
     return p
 
 

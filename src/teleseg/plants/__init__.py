@@ -41,9 +41,22 @@ __all__ = [
     "DEFAULT_CONTROL_DT", "DEFAULT_WORKSPACE", "Intervention", "IntegratorPlant", "PlantRun",
     "PlantState", "RealtimeLoop", "RobotLimits", "SafeCommand", "SafetyFilter", "Setpoint",
     "TrackingError", "TrackingGains", "brake_command", "circle", "figure_eight", "in_safe_set",
+    "make_plant",
     "run_plant", "safe_acceleration", "setpoints", "stopping_distance", "tracking_acceleration",
     "tracking_error",
 ]
+
+
+def make_plant(kind: str, control_hz: float = 250.0):
+    """A plant by name: ``integrator`` (the double integrator) or ``arm`` (the MuJoCo arm,
+    extra ``arm``), stepped at ``control_hz``."""
+    if kind == "integrator":
+        return IntegratorPlant(dt=1.0 / control_hz)
+    if kind == "arm":
+        from .arm import ArmConfig, ArmPlant
+
+        return ArmPlant(config=ArmConfig(control_dt=1.0 / control_hz))
+    raise ValueError(f"plant must be 'integrator' or 'arm', got {kind!r}")
 
 
 def __getattr__(name: str):

@@ -401,7 +401,8 @@ class Edge:
         for job, traj in self.planner.collect():
             if self.job is not None and job.id == self.job.id:
                 self.job = None
-                self._swap(now, job, traj)
+                if traj is not None:  # (a failed synthesis: the Edge goes on as it was)
+                    self._swap(now, job, traj)
 
     def _start_replay(self, now: float, msg: Message) -> None:
         seg = self.bank.segments[msg.letter]

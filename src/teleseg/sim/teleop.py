@@ -164,11 +164,13 @@ class Recorder:
     The robot has finished when the Edge's progress reached the end of the letter (its last
     plan ended, or it followed the operator's last sample) and the pen settled within
     ``settle_cm`` of where the Edge holds (a done Edge) or of ``goal`` (the operator's last
-    point); a revision re-opens the letter. ``finished(now)``: ``linger`` seconds after that.
+    point; None: the last sample the Edge followed, which is that point when the Edge knows
+    no more, as live); a revision re-opens the letter. ``finished(now)``: ``linger`` seconds
+    after that.
     """
 
-    def __init__(self, goal, settle_cm: float = 0.5, linger: float = 0.25):
-        self.goal = np.asarray(goal, float)
+    def __init__(self, goal=None, settle_cm: float = 0.5, linger: float = 0.25):
+        self.goal = None if goal is None else np.asarray(goal, float)
         self.settle_cm = float(settle_cm)
         self.linger = float(linger)
         self.finish: float | None = None
@@ -186,6 +188,8 @@ class Recorder:
             self.finish, self._revisions = None, edge.stats.revisions
         if self.finish is None and edge.finish_time is not None and now >= edge.finish_time:
             goal = ref.position if edge.letter_done else self.goal  # a done Edge holds there
+            if goal is None:
+                goal = edge.samples[-1][1] if edge.samples else ref.position
             if np.linalg.norm(st.pos - goal) <= self.settle_cm:
                 self.finish = now
         self.t.append(now)
@@ -201,7 +205,7 @@ class Recorder:
 
     def trace(self, edge, delays) -> SessionTrace:
         """The session's trace with what ``edge`` did and the forward one-way ``delays``."""
-        d = self.goal.shape[0]
+        d = edge.bank.n_dims
         return SessionTrace(
             t=np.array(self.t), pos=np.array(self.pos).reshape(-1, d),
             vel=np.array(self.vel).reshape(-1, d), acc=np.array(self.acc).reshape(-1, d),

@@ -1,0 +1,276 @@
+"""The live commands: ``teleseg cloud``, ``teleseg edge``, ``teleseg remote`` (one node each, a
+process that runs until SIGTERM or Ctrl-C) and ``teleseg live`` (all three, a few letters with
+every protocol, the session table measured on the wall clock)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import signal
+import sys
+import threading
+from pathlib import Path
+
+from ..cloud.bank import BankError
+
+
+def _stop_on_signals() -> threading.Event:
+    stop = threading.Event()
+
+    def handler(signum, frame):
+        stop.set()
+
+    signal.signal(signal.SIGTERM, handler)
+    signal.signal(signal.SIGINT, handler)
+    return stop
+
+
+def _logging(args) -> None:
+    logging.basicConfig(level=getattr(logging, args.log_level.upper()), stream=sys.stderr,
+                        format="%(asctime)s %(name)s %(levelname)s %(message)s")
+
+
+def _node(args, mode: str, name: str):
+    from ..live.edge import wall_clock
+    from ..net.zenoh_transport import Node, make_config
+
+    endpoint = args.listen if mode == "router" else args.connect
+    conf = make_config(mode, endpoint, args.zenoh_config)
+    return Node(conf, wall_clock(getattr(args, "clock_offset", 0.0)), name)
+
+
+def _add_zenoh_options(p, router: bool = False) -> None:
+    from ..net.zenoh_transport import DEFAULT_ENDPOINT
+
+    if router:
+        p.add_argument("--listen", default=DEFAULT_ENDPOINT,
+                       help=f"the embedded router's endpoint ({DEFAULT_ENDPOINT})")
+    else:
+        p.add_argument("--connect", default=DEFAULT_ENDPOINT,
+                       help=f"the router to connect to ({DEFAULT_ENDPOINT})")
+    p.add_argument("--zenoh-config", default=None, metavar="FILE",
+                   help="a Zenoh JSON5 configuration (router, peer or client) instead of "
+                        "the defaults")
+    p.add_argument("--log-level", default="info", choices=("debug", "info", "warning"))
+
+
+def _add_node_options(p) -> None:
+    _add_zenoh_options(p)
+    p.add_argument("--session", default="default", help="session name (default)")
+    p.add_argument("--bank-hash", default=None,
+                   help="SHA-256 of the bank to fetch (default: the one the Cloud announces)")
+    p.add_argument("--scenario", default=None,
+                   help="link model applied on receipt (teleseg.net scenarios; default: the "
+                        "transport only)")
+    p.add_argument("--seed", type=int, default=0, help="the link model's seed")
+    p.add_argument("--clock-offset", type=float, default=0.0, help=argparse.SUPPRESS)
+
+
+# ------------------------------------------------------------------------------------ cloud
+def cmd_cloud(args) -> int:
+    from ..cloud.bank import load_bank
+    from ..live.cloud import serve_bank
+
+    _logging(args)
+    if args.bank:
+        bank = load_bank(args.bank)
+    else:
+        from .main import train_demo_bank
+
+        bank, _ = train_demo_bank(args.data, args.n_train, Path(args.out), file=sys.stderr)
+    stop = _stop_on_signals()
+    mode = "router" if args.zenoh_config is None else None
+    with _node(args, mode or "router", "cloud") as node:
+        sha = serve_bank(node, bank)
+        print(f"cloud: serving bank {sha} on {args.listen}", flush=True)
+        stop.wait()
+    return 0
+
+
+# ------------------------------------------------------------------------------------- edge
+def cmd_edge(args) -> int:
+    from ..live.cloud import fetch_bank
+    from ..live.edge import EdgeConfig, EdgeNode
+
+    _logging(args)
+    stop = _stop_on_signals()
+    cfg = EdgeConfig(session=args.session, plant=args.plant, scenario=args.scenario,
+                     seed=args.seed, deadman_s=args.deadman, clock_offset=args.clock_offset)
+    with _node(args, "client", "edge") as node:
+        bank = fetch_bank(node, args.bank_hash, stop=stop)
+        e = EdgeNode(node, bank, cfg)
+        print(f"edge: session {args.session}, {args.plant} at {cfg.control_hz:g} Hz, bank "
+              f"{bank.content_hash[:16]}", flush=True)
+        e.run(stop)
+    return 0
+
+
+# ----------------------------------------------------------------------------------- remote
+def cmd_remote(args) -> int:
+    from ..live.cloud import fetch_bank
+    from ..live.remote import RemoteConfig, RemoteNode, parse_operator
+    from .main import TABLE_HEAD, table_row
+
+    _logging(args)
+    stop = _stop_on_signals()
+    protocols = tuple(args.protocols.split(","))
+    from ..protocols import PROTOCOLS
+
+    bad = [p for p in protocols if p not in PROTOCOLS]
+    if bad:
+        print(f"teleseg: error: unknown protocol(s) {bad}; known: {sorted(PROTOCOLS)}",
+              file=sys.stderr)
+        return 2
+    cfg = RemoteConfig(session=args.session, protocols=protocols, scenario=args.scenario,
+                       seed=args.seed, clock_offset=args.clock_offset,
+                       keep_paths=args.keep_paths)
+    out = open(args.json, "w") if args.json else None
+    try:
+        with _node(args, "client", "remote") as node:
+            bank = fetch_bank(node, args.bank_hash, stop=stop)
+            operator = parse_operator(args.operator, bank, args.letters, args.demo)
+            r = RemoteNode(node, bank, cfg)
+            print(TABLE_HEAD, flush=True)
+
+            def emit(rec):
+                print(table_row(rec), flush=True)
+                if out is not None:
+                    out.write(json.dumps(rec) + "\n")
+                    out.flush()
+
+            r.run(operator, stop, emit)
+    except ValueError as exc:
+        print(f"teleseg: error: {exc}", file=sys.stderr)
+        return 2
+    finally:
+        if out is not None:
+            out.close()
+    return 0
+
+
+# ------------------------------------------------------------------------------------- live
+def cmd_live(args) -> int:
+    from ..live.run import NodeDied, run_live
+    from ..protocols import PROTOCOLS
+    from .main import TABLE_HEAD, _demo_figure, table_row
+
+    protocols = tuple(args.protocols.split(","))
+    bad = [p for p in protocols if p not in PROTOCOLS]
+    if bad:
+        print(f"teleseg: error: unknown protocol(s) {bad}; known: {sorted(PROTOCOLS)}",
+              file=sys.stderr)
+        return 2
+    if args.scenario not in (None, "none"):
+        from ..net.scenarios import get_scenario
+
+        try:
+            get_scenario(args.scenario)
+        except ValueError as exc:
+            print(f"teleseg: error: {exc}", file=sys.stderr)
+            return 2
+    scenario = None if args.scenario in (None, "none") else args.scenario
+    out = Path(args.out)
+    print(f"Live: Cloud, Edge and Remote as processes over Zenoh on this machine; the operator "
+          f"replays held-out letters {' '.join(args.letters)} in real time; link "
+          f"{scenario or '(the transport only)'} both ways; Edge at 250 Hz on the "
+          f"{args.plant}; logs in {out}/", flush=True)
+    if not args.bank:
+        print("Cloud: training the model bank first (as teleseg demo does)", flush=True)
+    try:
+        recs = run_live(args.letters, protocols, scenario, args.plant, args.bank,
+                        args.data, out, args.seed, args.deadman, keep_paths=True)
+    except (NodeDied, TimeoutError) as exc:
+        print(f"teleseg: error: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("stopped: every node process was stopped", file=sys.stderr)
+        return 130
+    print()
+    print(TABLE_HEAD)
+    for r in recs:
+        print(table_row(r))
+    missed = sum(r.get("missed_deadlines", 0) for r in recs)
+    ticks = sum(r.get("ticks", 0) for r in recs)
+    plans = [t for r in recs for t in r.get("plan_compute_s", [])]
+    print(f"\nmeasured on the wall clock: {missed} of {ticks} control deadlines missed; "
+          + (f"plan synthesis median {1e3 * _median(plans):.1f} ms, max "
+             f"{1e3 * max(plans):.1f} ms (control period 4 ms, computed off the control "
+             f"loop); " if plans else "")
+          + f"clock offset error <= {1e3 * max(r.get('clock_error_s', 0) for r in recs):.2f} "
+            f"ms")
+    traces = {(r["letter"], r["protocol"]): {k: _arr(v) for k, v in r["paths"].items()}
+              for r in recs if "paths" in r}
+    letters = [L for L in args.letters if all((L, p) in traces for p in protocols)]
+    if letters and set(protocols) == {"direct", "I", "II", "III"}:
+        fig = _demo_figure(traces, letters, out / "teleop_paths.png",
+                           scenario or "the transport")
+        print(f"wrote {fig}")
+    print(f"records: {out / 'sessions.json'}")
+    return 0
+
+
+def _median(v):
+    import numpy as np
+
+    return float(np.median(v))
+
+
+def _arr(v):
+    import numpy as np
+
+    return np.asarray(v)
+
+
+def add_parsers(sub) -> None:
+    c = sub.add_parser("cloud", help="serve the model bank by its hash (and be the router)")
+    src = c.add_mutually_exclusive_group()
+    src.add_argument("--bank", default=None, help="a bank file to serve")
+    src.add_argument("--data", default=None,
+                     help="train on this data spec first (default: 2dletters where present, "
+                          "else the embedded generator)")
+    c.add_argument("--n-train", type=int, default=8)
+    c.add_argument("--out", default="out/live", help="where a trained bank is written")
+    _add_zenoh_options(c, router=True)
+    c.set_defaults(func=cmd_cloud)
+
+    e = sub.add_parser("edge", help="the Edge: the robot's side at 250 Hz on the wall clock")
+    _add_node_options(e)
+    e.add_argument("--plant", choices=("integrator", "arm"), default="integrator")
+    e.add_argument("--deadman", type=float, default=0.1,
+                   help="seconds without a message while following before the robot brakes "
+                        "(0.1: six samples at 60 Hz)")
+    e.set_defaults(func=cmd_edge)
+
+    r = sub.add_parser("remote", help="the Remote: the operator's side")
+    _add_node_options(r)
+    r.add_argument("--operator", default="replay:",
+                   help="replay:SPEC, held-out demonstrations of SPEC (default: the bank's "
+                        "own data) replayed in real time")
+    r.add_argument("--letters", nargs="+", default=["B", "G", "K", "P"])
+    r.add_argument("--demo", type=int, default=0,
+                   help="which held-out demonstration of each letter (0: the first)")
+    r.add_argument("--protocols", default="direct,I,II,III")
+    r.add_argument("--json", default=None, help="write one record per session (JSON lines)")
+    r.add_argument("--keep-paths", action="store_true", help=argparse.SUPPRESS)
+    r.set_defaults(func=cmd_remote)
+
+    lv = sub.add_parser("live", help="Cloud, Edge and Remote as processes: the protocols side "
+                                     "by side on the wall clock (the README's main job)")
+    lv.add_argument("--scenario", default="jittery-300",
+                    help="link model on both receipts (default jittery-300, as the demo; "
+                         "'none': the transport only)")
+    lv.add_argument("--protocols", default="direct,I,II,III")
+    lv.add_argument("--plant", choices=("integrator", "arm"), default="integrator")
+    lv.add_argument("--letters", nargs="+", default=["B", "G", "K", "P"])
+    lv.add_argument("--bank", default=None, help="serve this bank (default: train one)")
+    lv.add_argument("--data", default=None, help="data spec to train on (as teleseg demo)")
+    lv.add_argument("--seed", type=int, default=7)
+    lv.add_argument("--deadman", type=float, default=None,
+                    help="the Edge's deadman time (default 0.1 s plus the link's jitter "
+                         "spread)")
+    lv.add_argument("--out", default="out/live")
+    lv.set_defaults(func=cmd_live)
+
+
+__all__ = ["add_parsers", "cmd_cloud", "cmd_edge", "cmd_live", "cmd_remote", "BankError"]

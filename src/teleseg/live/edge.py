@@ -1,0 +1,377 @@
+"""``teleseg edge``: the Edge node, the robot's side, on the wall clock.
+
+One control loop (a :class:`~teleseg.sim.clock.Pacer` at the plant's rate, 250 Hz; deadlines
+``start + k * period``, missed ones counted) runs everything that touches the robot, in this
+order each tick:
+
+1. the tick's time in the session's time base (:class:`~.clocksync.SessionClock`);
+2. messages that came in (Zenoh callbacks only queue them) go through the forward link model
+   (:class:`~teleseg.net.delayline.DelayLine`, keyed on their send time) and, once due, to the
+   Edge block (``on_message`` at their due time, as the simulator delivers them);
+3. ``Edge.step(now)``, the plant's step through its safety filter, ``Edge.observe``, and the
+   session :class:`~teleseg.sim.teleop.Recorder`: the simulator's code, unchanged;
+4. acknowledgements of accepted commands, and the robot's state at 60 Hz.
+
+Synthesis runs on a worker thread (:class:`~.planner.ThreadPlanner`); the loop keeps following
+or holding until the plan is in.
+
+A letter (a *stroke*) goes: ``start`` (the Remote says where it begins) → ``homing`` (a
+minimum-jerk move there, within the limits) → ``ready`` (at rest; reported in the state) →
+``drawing`` (the protocol) → ``done`` or ``stopped``, and then the Edge publishes the stroke's
+report (:mod:`.report`) and holds. The robot brakes to a stop (the plant's safety filter) when
+the Remote's liveliness token goes, when the sample stream stays silent longer than the
+deadman time, and when an autonomous plan outlives the time-to-live of everything the Remote
+said (:class:`~teleseg.protocols.edge.Liveness`; the Remote sends a heartbeat).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import queue
+import sys
+import threading
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..net import keys
+from ..net.delayline import DelayLine
+from ..plants import make_plant
+from ..plants.base import Setpoint
+from ..protocols.edge import Edge, Liveness
+from ..protocols.messages import Message
+from ..sim.clock import Pacer, WallClock
+from ..sim.teleop import Recorder, setpoint_of
+from .clocksync import OffsetEstimator, SessionClock
+from .planner import ThreadPlanner
+from .report import edge_report
+
+__all__ = ["EdgeConfig", "EdgeNode", "min_jerk"]
+
+log = logging.getLogger("teleseg.edge")
+
+FORWARD_KINDS = ("sample", "segment", "letter", "revision", "end")
+"""What goes through the forward link model and counts as a forward one-way delay (what the
+simulator sends); start and beat are the live nodes' own and are not delayed."""
+
+
+@dataclass
+class EdgeConfig:
+    session: str = "default"
+    plant: str = "integrator"
+    control_hz: float = 250.0
+    state_hz: float = 60.0
+    scenario: str | None = None  # link model on receipt (None: the real transport only)
+    seed: int = 0
+    deadman_s: float = 0.1
+    settle_cm: float = 0.5
+    tail_s: float = 4.0  # as SessionConfig: how long after the operator's end a letter may go
+    stop_settle_s: float = 0.25  # a braked robot at rest this long ends the stroke
+    max_stroke_s: float = 60.0
+    clock_offset: float = 0.0  # injected skew of this node's clock (tests)
+    probe_period_s: float = 0.25
+
+
+def min_jerk(p0, p1, limits, t: float):
+    """Position, velocity and acceleration of a minimum-jerk move from ``p0`` to ``p1`` at
+    time ``t``, and the move's duration: as short as half of ``limits`` (v_max, a_max) allow,
+    at least 0.25 s (a straight line: inside the workspace box when both ends are)."""
+    p0, p1 = np.asarray(p0, float), np.asarray(p1, float)
+    d = float(np.linalg.norm(p1 - p0))
+    T = max(0.25, 1.875 * d / (0.5 * limits.v_max), math.sqrt(5.7735 * d / (0.5 * limits.a_max)))
+    tau = min(max(t / T, 0.0), 1.0)
+    s = 10 * tau**3 - 15 * tau**4 + 6 * tau**5
+    ds = (30 * tau**2 - 60 * tau**3 + 30 * tau**4) / T
+    dds = (60 * tau - 180 * tau**2 + 120 * tau**3) / T**2
+    u = p1 - p0
+    return p0 + s * u, ds * u, dds * u, T
+
+
+class EdgeNode:
+    """The Edge process: Zenoh in and out, the control loop, the stroke's phases.
+
+    ``node``: a :class:`~teleseg.net.zenoh_transport.Node` (its clock is this node's clock);
+    ``bank``: the verified bank."""
+
+    def __init__(self, node, bank, config: EdgeConfig):
+        from ..net.scenarios import make_scenario
+
+        self.node = node
+        self.bank = bank
+        self.cfg = config
+        self.local = node.clock
+        self.plant = make_plant(config.plant, config.control_hz)
+        self.limits = self.plant.limits
+        self.planner = ThreadPlanner(bank, self.limits.motion)
+        self.edge = Edge(bank, self.limits.motion, liveness=Liveness(config.deadman_s),
+                         planner=self.planner)
+        self.estimator = OffsetEstimator()
+        self.clock = SessionClock(self.local, self.estimator)
+        fwd = None
+        if config.scenario:
+            fwd, _ = make_scenario(config.scenario, seed=config.seed)
+        self.delay = DelayLine(fwd)
+        self.inbox: queue.SimpleQueue = queue.SimpleQueue()
+        self.pacer = Pacer(self.local, tolerance=1.0 / config.control_hz)
+        self._stop = threading.Event()
+        self._seq = 0
+        self.phase = "idle"
+        self.stroke: int | None = None
+        self.done_strokes: set[int] = set()
+        self.remote_alive = False
+        self.hold = self.plant.reset(np.zeros(bank.n_dims)).pos
+        self.state = None
+        self.progress = -np.inf
+        self._home = None
+        self._rec = None
+        self._received: list = []
+        self._delays: list = []
+        self._stroke_missed0 = 0
+        self._still_since = None
+        self._braking = False
+        self.reports = 0
+        s = config.session
+        self.send_state = node.sender(keys.session_key(s, "state"))
+        self.send_ack = node.sender(keys.session_key(s, "ack"))
+        self.put_report = node.publisher(keys.session_key(s, "report"))
+        node.subscribe_messages(keys.session_key(s, "cmd"), self._on_wire)
+        node.watch(keys.alive(s, "remote"), self._on_remote)
+        node.token(keys.alive(s, "edge"))
+
+    # ---------------------------------------------------------------- zenoh threads
+    def _on_wire(self, msg: Message, t_recv: float) -> None:
+        self.inbox.put(("msg", msg, t_recv))
+
+    def _on_remote(self, key: str, alive: bool) -> None:
+        self.inbox.put(("remote", alive, self.local.now()))
+
+    def _probe_clock(self) -> None:
+        """NTP-style probes of the Remote's clock: fast at first, then every probe period."""
+        key = keys.session_key(self.cfg.session, "clock")
+        n = 0
+        while not self._stop.is_set():
+            t1 = self.local.now()
+            try:
+                replies = self.node.get(key, timeout=0.5)
+            except Exception:  # the router is away: try again
+                replies = []
+            t4 = self.local.now()
+            for blob in replies[:1]:
+                try:
+                    m = Message.from_bytes(blob)
+                    if m.kind == "clock":
+                        self.estimator.add(t1, m.send_time, t4)
+                        n += 1
+                except ValueError as exc:
+                    log.warning("refused a clock reply: %s", exc)
+            self._stop.wait(0.02 if n < 8 else self.cfg.probe_period_s)
+
+    # ---------------------------------------------------------------- control loop
+    def run(self, stop: threading.Event | None = None) -> None:
+        """Run until ``stop`` (or :meth:`close`) is set."""
+        if stop is not None:
+            self._stop = stop
+        sys.setswitchinterval(5e-4)  # the planner thread must not hold the loop for 5 ms
+        prober = threading.Thread(target=self._probe_clock, name="clock", daemon=True)
+        prober.start()
+        period = self.plant.dt
+        self.pacer.start(self.local.now())
+        next_state = self.pacer.s0
+        try:
+            for _, s in self.pacer.ticks(period, stop=self._stop.is_set):
+                self._tick(s)
+                if s >= next_state:
+                    self._publish_state()
+                    next_state += 1.0 / self.cfg.state_hz
+        finally:
+            self._stop.set()
+            self.planner.close()
+            prober.join(timeout=2.0)
+
+    def close(self) -> None:
+        self._stop.set()
+
+    def _tick(self, s_local: float) -> None:
+        synced = self.estimator.ready
+        now = self.clock.at(s_local) if synced else None
+        self._drain(s_local, now)
+        if now is None:
+            self.state = self.plant.step(None)
+            return
+        for t_due, msg in self.delay.pop_due(now):
+            self._deliver(t_due, msg)
+        if self.phase == "homing":
+            self._homing_tick(now)
+        elif self.phase in ("ready", "drawing"):
+            self._drawing_tick(now)
+        else:
+            self.state = self.plant.step(None)  # idle, done, stopped: brake and hold
+        acks = self.edge.drain_acks()
+        if acks:
+            self.send_ack(self._msg("ack", now, acked=tuple(acks)))
+
+    def _drain(self, s_local, now) -> None:
+        while True:
+            try:
+                what, a, t = self.inbox.get_nowait()
+            except queue.Empty:
+                return
+            if what == "remote":
+                self._remote_changed(a, now)
+                continue
+            msg = a
+            if now is None:  # not synchronised yet: nothing can be timed; refuse
+                log.info("dropped %s %d: no clock estimate yet (the Remote repeats it)",
+                         msg.kind, msg.seq)
+                continue
+            t_recv = min(t + self.estimator.offset, now)  # receipt, in the session's time
+            if msg.kind == "start":
+                self._start(msg, now)
+            elif msg.kind in FORWARD_KINDS:
+                self._received.append((msg.kind, msg.seq, msg.send_time, t,
+                                       self.estimator.offset, self.estimator.error))
+                self.delay.push(msg, msg.send_time, t_recv)
+            elif msg.kind == "beat":
+                if msg.stroke == self.stroke and self.phase in ("ready", "drawing"):
+                    self.edge.on_message(t_recv, msg)
+            else:
+                log.warning("ignored a %s message on the command key", msg.kind)
+
+    def _remote_changed(self, alive: bool, now) -> None:
+        self.remote_alive = alive
+        log.info("the Remote's liveliness token %s", "appeared" if alive else "disappeared")
+        if alive or now is None:
+            return
+        if self.phase == "drawing" or self.phase == "ready":
+            self.edge.stop(now, "the Remote's liveliness token disappeared")
+        elif self.phase == "homing":
+            self._finish(now, "stopped", "the Remote's liveliness token disappeared")
+
+    def _deliver(self, t_due: float, msg: Message) -> None:
+        if msg.stroke != self.stroke or self.phase not in ("ready", "drawing"):
+            return  # another letter's, or no letter under way: never executed
+        self._delays.append(t_due - msg.send_time)
+        self.edge.on_message(t_due, msg)
+        if self.phase == "ready":
+            self.phase = "drawing"
+
+    # ---------------------------------------------------------------- strokes
+    def _start(self, msg: Message, now: float) -> None:
+        if msg.stroke == self.stroke and self.phase in ("homing", "ready", "drawing"):
+            return  # a repeated start
+        if msg.stroke in self.done_strokes:
+            return
+        if self.phase in ("ready", "drawing", "homing"):
+            self._finish(now, "superseded", f"stroke {msg.stroke} started")
+        target = np.asarray(msg.position, float)
+        lo, hi = self.limits.lo, self.limits.hi
+        if not np.all((target >= lo) & (target <= hi)):
+            log.warning("refused stroke %d: its start %s is outside the workspace",
+                        msg.stroke, target.tolist())
+            return
+        self.stroke = msg.stroke
+        st = self.state
+        here = st.pos if st is not None else self.hold
+        self._home = (np.asarray(here, float).copy(), target, now)
+        self._braking = True  # a robot still moving first brakes; the move starts at rest
+        self.phase = "homing"
+        self._stroke_missed0 = self.pacer.missed
+        log.info("stroke %d: homing to %s", msg.stroke, np.round(target, 2).tolist())
+
+    def _homing_tick(self, now: float) -> None:
+        p0, p1, t0 = self._home
+        st = self.state
+        if self._braking:
+            if st is not None and np.linalg.norm(st.vel) > 0.05:
+                self.state = self.plant.step(None)
+                return
+            self._braking = False
+            p0 = st.pos.copy() if st is not None else p0
+            self._home = (p0, p1, now)
+            t0 = now
+        pos, vel, acc, T = min_jerk(p0, p1, self.limits, now - t0)
+        self.state = self.plant.step(Setpoint(pos, vel, acc))
+        if now - t0 >= T and np.linalg.norm(self.state.pos - p1) < 0.02 \
+                and np.linalg.norm(self.state.vel) < 0.05:
+            self.edge.reset(p1)
+            self.edge.observe(now, self.state.pos, self.state.vel)
+            self._rec = Recorder(None, self.cfg.settle_cm)
+            self._received, self._delays = [], []
+            self.phase = "ready"
+            log.info("stroke %d: ready", self.stroke)
+        elif now - t0 > T + 2.0:
+            self._finish(now, "stopped", "the robot did not settle at the stroke's start")
+
+    def _drawing_tick(self, now: float) -> None:
+        edge = self.edge
+        r = edge.step(now)
+        self.state = st = self.plant.step(setpoint_of(r))
+        edge.observe(now, st.pos, st.vel)
+        self.progress = r.progress
+        self._rec.record(now, r, st, edge)
+        end = edge.end_t_op
+        if self._rec.finished(now):
+            self._finish(now, "done", "finished")
+        elif end is not None and now > end + self.cfg.tail_s + 2.5:
+            self._finish(now, "done", "the letter's time ran out")
+        elif edge.stopped is not None:
+            if np.linalg.norm(st.vel) > 1e-3:
+                self._still_since = None
+            elif self._still_since is None:
+                self._still_since = now
+            elif now - self._still_since >= self.cfg.stop_settle_s:
+                self._finish(now, "stopped", edge.stopped)
+        elif now - self._home[2] > self.cfg.max_stroke_s:
+            self._finish(now, "stopped", "the letter took too long")
+
+    def _finish(self, now: float, how: str, why: str) -> None:
+        stroke = self.stroke
+        if self._rec is not None and self.phase in ("ready", "drawing"):
+            rep = edge_report(self, how, why)
+            self.put_report(rep)
+            self.reports += 1
+        log.info("stroke %s: %s (%s)", stroke, how, why)
+        self.done_strokes.add(stroke)
+        self.phase = "done" if how == "done" else "stopped"
+        self._rec = None
+        self._still_since = None
+        self.hold = self.state.pos if self.state is not None else self.hold
+
+    # ---------------------------------------------------------------- out
+    def _msg(self, kind: str, now: float, **kw) -> Message:
+        self._seq += 1
+        return Message(kind, self._seq, float(now), session=self.cfg.session, **kw)
+
+    def _publish_state(self) -> None:
+        if not self.estimator.ready or self.state is None:
+            return
+        st = self.state
+        p = self.progress if self.phase in ("ready", "drawing") else 0.0
+        self.send_state(self._msg(
+            "state", self.clock.now(), t_op=float(max(p, 0.0)),
+            position=tuple(map(float, st.pos)), velocity=tuple(map(float, st.vel)),
+            stroke=self.stroke, phase=self.phase))
+
+
+def serve(node, bank, config: EdgeConfig, stop: threading.Event) -> EdgeNode:
+    """Run an Edge until ``stop``."""
+    e = EdgeNode(node, bank, config)
+    log.info("edge: session %s, %s at %g Hz, link %s", config.session, config.plant,
+             config.control_hz, config.scenario or "(the transport only)")
+    e.run(stop)
+    return e
+
+
+def wall_clock(offset: float = 0.0):
+    """This node's clock: the machine's monotonic clock (shared by the processes of one
+    machine, so tests can tell true delays), skewed by ``offset`` (tests inject +-5 s)."""
+    from ..sim.clock import OffsetClock
+
+    base = WallClock(origin=0.0)
+    return OffsetClock(base, offset) if offset else base
+
+
+def _now() -> float:  # pragma: no cover - for logging
+    return time.monotonic()

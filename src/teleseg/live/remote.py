@@ -1,0 +1,325 @@
+"""``teleseg remote``: the Remote node, the operator's side, on the wall clock.
+
+The operator is a pluggable source of strokes (:class:`Operator`): ``replay:SPEC`` replays
+held-out demonstrations of a data set in real time at their sample rate (the browser console
+plugs in here next, with strokes whose samples come as they are drawn). For every stroke and
+protocol the node
+
+1. sends ``start`` (where the letter begins) until the Edge's state says it is ``ready`` there;
+2. feeds each sample to a Remote block of the protocol when it is due (a
+   :class:`~teleseg.sim.clock.Pacer` at the sample rate: the k-th sample at ``t0 + k dt``,
+   never later than it is drawn), then ticks it as the simulator does after the pen-up
+   (repeated ends), and sends a heartbeat every :data:`BEAT_S`;
+3. passes the robot's state through the return link model (keyed on its send time) to the
+   Remote block, counts the Edge's acknowledgements;
+4. evaluates the Edge's report of the stroke with the simulator's
+   :func:`~teleseg.sim.teleop.evaluate`: the live row is computed by the same code.
+
+The Remote's clock is the session's time base: it answers the Edge's clock probes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import queue
+import threading
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..net import keys
+from ..net.delayline import DelayLine
+from ..protocols import PROTOCOLS
+from ..protocols.messages import Message
+from ..sim.clock import Pacer
+from ..sim.teleop import ReplayStroke, SessionConfig, evaluate
+from .report import MAX_REPORT_BYTES, limits_of, stroke_trace
+
+__all__ = ["BEAT_S", "Operator", "RemoteConfig", "RemoteNode", "ReplayOperator",
+           "parse_operator"]
+
+log = logging.getLogger("teleseg.remote")
+BEAT_S = 0.1
+
+
+class Operator:
+    """A source of strokes: ``strokes()`` yields objects with ``label`` (or None), ``start``,
+    ``dt`` and ``samples()`` -> ``(t, position, velocity)`` in stroke time, like
+    :class:`~teleseg.sim.teleop.ReplayStroke`. A live source yields samples as they come;
+    the node sends each when its time is due (at once, for one already late)."""
+
+    def strokes(self):  # pragma: no cover - interface
+        raise NotImplementedError
+
+
+class ReplayOperator(Operator):
+    """Held-out demonstrations of ``spec``, one per letter (the ``demo``-th after those the
+    bank was trained on), replayed at the bank's sample rate."""
+
+    def __init__(self, bank, spec: str, letters, demo: int = 0):
+        from ..data.sources import load_dataset
+
+        ds = load_dataset(spec, dt=bank.dt)
+        self.strokes_ = []
+        for L in letters:
+            if L not in bank.labels or L not in ds.labels:
+                raise ValueError(f"letter {L!r} is not in both the bank and {spec}")
+            n = int(bank.data["n_demos"][L])
+            d = ds[L]
+            if n + demo >= d.n_demos:
+                raise ValueError(f"{spec} has {d.n_demos} demonstrations of {L}: none held "
+                                 f"out at index {demo} beyond the {n} the bank was trained on")
+            self.strokes_.append(ReplayStroke(d.pos[n + demo], bank.dt, L))
+        n_train = set(int(v) for v in bank.data["n_demos"].values())
+        if len(n_train) == 1 and ds.split(n_train.pop())[0].fingerprint() != \
+                bank.data["fingerprint"]:
+            log.warning("%s is not the bank's training data (fingerprint differs): the "
+                        "replayed letters may not be held out", spec)
+
+    def strokes(self):
+        return iter(self.strokes_)
+
+
+def parse_operator(text: str, bank, letters, demo: int = 0) -> Operator:
+    """``replay:SPEC`` (SPEC a data spec, default the bank's own)."""
+    kind, _, rest = text.partition(":")
+    if kind != "replay":
+        raise ValueError(f"operator {text!r}: only replay:SPEC is available (the browser "
+                         f"console will be another)")
+    spec = rest or bank.data.get("spec")
+    if not spec:
+        raise ValueError("the bank does not say which data it was trained on: replay:SPEC")
+    return ReplayOperator(bank, spec, letters, demo)
+
+
+@dataclass
+class RemoteConfig:
+    session: str = "default"
+    protocols: tuple = ("direct", "I", "II", "III")
+    scenario: str | None = None  # the return link's model on receipt
+    seed: int = 0
+    speedup: float = 2.0
+    ttl: float = 2.5
+    tail_s: float = 4.0
+    ready_timeout_s: float = 20.0
+    clock_offset: float = 0.0
+    keep_paths: bool = False
+
+
+class RemoteNode:
+    def __init__(self, node, bank, config: RemoteConfig):
+        from ..net.scenarios import make_scenario
+
+        self.node = node
+        self.bank = bank
+        self.cfg = config
+        self.clock = node.clock
+        back = None
+        if config.scenario:
+            _, back = make_scenario(config.scenario, seed=config.seed)
+        self.delay = DelayLine(back)
+        self.states: queue.SimpleQueue = queue.SimpleQueue()
+        self.reports: dict[int, dict] = {}
+        self._report_ready = threading.Condition()
+        self.edge_alive = threading.Event()
+        self.edge_lost = threading.Event()
+        self.latest_state: Message | None = None
+        self._state_delays: list = []
+        self._acked: set[int] = set()
+        self._ack_lock = threading.Lock()
+        self._clock_seq = 0
+        self._seq = 0
+        self._stroke_n = 0
+        s = config.session
+        self.send = node.sender(keys.session_key(s, "cmd"))
+        node.queryable(keys.session_key(s, "clock"), self._clock_reply)
+        node.subscribe_messages(keys.session_key(s, "state"), self._on_state)
+        node.subscribe_messages(keys.session_key(s, "ack"), self._on_ack)
+        node.subscribe_json(keys.session_key(s, "report"), self._on_report, MAX_REPORT_BYTES)
+        node.watch(keys.alive(s, "edge"), self._on_edge)
+        node.token(keys.alive(s, "remote"))
+
+    # ---------------------------------------------------------------- zenoh threads
+    def _clock_reply(self) -> bytes:
+        self._clock_seq += 1
+        return Message("clock", self._clock_seq, self.clock.now()).to_bytes()
+
+    def _on_state(self, msg: Message, t_recv: float) -> None:
+        if msg.kind == "state":
+            self.states.put((msg, t_recv))
+            self.latest_state = msg
+
+    def _on_ack(self, msg: Message, t_recv: float) -> None:
+        if msg.kind == "ack":
+            with self._ack_lock:
+                self._acked.update(msg.acked)
+
+    def _on_report(self, rec: dict, t_recv: float) -> None:
+        try:
+            stroke = int(rec["stroke"])
+        except (KeyError, TypeError, ValueError):
+            log.warning("refused a report without a stroke number")
+            return
+        with self._report_ready:
+            self.reports[stroke] = rec
+            self._report_ready.notify_all()
+
+    def _on_edge(self, key: str, alive: bool) -> None:
+        if alive:
+            self.edge_lost.clear()
+            self.edge_alive.set()
+        else:
+            self.edge_alive.clear()
+            self.edge_lost.set()
+        log.info("the Edge's liveliness token %s", "appeared" if alive else "disappeared")
+
+    # ---------------------------------------------------------------- one stroke
+    def _wire(self, m: Message, stroke: int) -> Message:
+        self._seq += 1
+        return dataclasses.replace(m, seq=self._seq, stroke=stroke, session=self.cfg.session)
+
+    def _ready(self, stroke: int, start, stop: threading.Event) -> bool:
+        """Send ``start`` until the Edge reports it is ready at the stroke's start."""
+        deadline = self.clock.now() + self.cfg.ready_timeout_s
+        while not stop.is_set() and self.clock.now() < deadline:
+            if not self.edge_alive.wait(timeout=0.5):
+                continue
+            self.send(self._wire(Message("start", 0, self.clock.now(), ttl=self.cfg.ttl,
+                                         position=tuple(map(float, start)), stroke=stroke),
+                                 stroke))
+            for _ in range(25):
+                st = self.latest_state
+                if st is not None and st.stroke == stroke and st.phase == "ready":
+                    return True
+                if stop.wait(0.02):
+                    return False
+        return False
+
+    def run_stroke(self, stroke_obj, protocol: str, stop: threading.Event) -> dict | None:
+        """Draw one stroke with ``protocol``; its record (None: stopped before it began)."""
+        from ..recognition import calibrated_rule
+
+        cfg = self.cfg
+        self._stroke_n += 1
+        n = self._stroke_n
+        kw = {"rule": calibrated_rule()} if protocol in ("II", "III") else {}
+        if protocol == "oracle":
+            kw["letter"] = stroke_obj.label
+        remote = PROTOCOLS[protocol](self.bank, speedup=cfg.speedup, ttl=cfg.ttl,
+                                     session=cfg.session, **kw)
+        if not self._ready(n, stroke_obj.start, stop):
+            log.warning("stroke %d: the Edge never got ready", n)
+            return None
+        dt = stroke_obj.dt
+        pacer = Pacer(self.clock)
+        t0 = self.clock.now() + 0.02
+        pacer.start(0.0, origin=t0)
+        samples = iter(stroke_obj.samples())
+        nxt = next(samples, None)
+        end_s = k_end = None  # stroke time and loop count of the pen-up, once it came
+        commands: dict[int, str] = {}
+        self._state_delays = []
+        beat_every = max(1, round(BEAT_S / dt))
+        k = 0
+        how = None
+        while not stop.is_set():
+            msgs = []
+            if nxt is not None:  # drawing: each sample when it is due
+                ts, p, v = nxt
+                pacer.wait(ts)
+                now = t0 + ts
+                self._drain_states(now, remote)
+                msgs = remote.on_sample(now, p, v)
+                nxt = next(samples, None)
+                if nxt is None:  # the last sample: the pen goes up with it
+                    msgs = msgs + remote.on_end(now, p)
+                    end_s, k_end = ts, k
+            else:  # after the pen-up, ticks at the sample rate as the simulator's
+                s = end_s + (k - k_end) * dt
+                pacer.wait(s)
+                now = t0 + s
+                self._drain_states(now, remote)
+                if s >= end_s + dt - 1e-9:
+                    msgs = remote.on_tick(now)
+            if k % beat_every == 0:
+                msgs = msgs + [Message("beat", 0, now, ttl=cfg.ttl)]
+            for m in msgs:
+                w = self._wire(m, n)
+                if m.is_command() or m.kind == "end":
+                    commands[w.seq] = m.kind
+                self.send(w)
+            if n in self.reports:
+                how = "report"
+                break
+            if self.edge_lost.is_set():
+                how = "the Edge was lost"
+                break
+            if end_s is not None and now > t0 + end_s + cfg.tail_s + 2.5 + 3.0:
+                how = "no report from the Edge"
+                break
+            k += 1
+        with self._ack_lock:
+            unacked = sorted(s for s in commands if s not in self._acked)
+        rec = self.reports.get(n)
+        if rec is None:
+            log.warning("stroke %d (%s, %s): %s", n, stroke_obj.label, protocol, how)
+            return {"stroke": n, "protocol": protocol, "letter": stroke_obj.label,
+                    "how": how or "stopped", "unacked": len(unacked)}
+        return self._evaluate(rec, stroke_obj, protocol, remote, t0, unacked, pacer)
+
+    def _drain_states(self, now: float, remote) -> None:
+        while True:
+            try:
+                msg, t_recv = self.states.get_nowait()
+            except queue.Empty:
+                break
+            self.delay.push(msg, msg.send_time, t_recv)
+        for t_due, msg in self.delay.pop_due(now):
+            self._state_delays.append(t_due - msg.send_time)
+            remote.on_state(msg)
+
+    def _evaluate(self, rep, stroke_obj, protocol, remote, t0, unacked, pacer) -> dict:
+        cfg = self.cfg
+        trace = stroke_trace(rep, t0)
+        config = SessionConfig(protocol=protocol, scenario=cfg.scenario or "none",
+                               speedup=cfg.speedup, ttl=cfg.ttl)
+        commit = getattr(remote, "commit_t", None)
+        res = evaluate(trace, stroke_obj.positions, stroke_obj.dt, stroke_obj.label, config,
+                       limits_of(rep), rep["control_dt"], remote.sent,
+                       None if commit is None else commit - t0, keep_trace=cfg.keep_paths)
+        recv = np.array([r[2:] for r in rep["received"]], float).reshape(-1, 4)
+        hop = (recv[:, 1] + recv[:, 2]) - recv[:, 0]  # receipt (session clock) - send time
+        out = res.record()
+        out.update(
+            stroke=rep["stroke"], how=rep["how"], why=rep["why"], plant=rep["plant"],
+            missed_deadlines=rep["missed_deadlines"], ticks=rep["ticks"],
+            plan_compute_s=rep["plan_compute_s"], control_dt=rep["control_dt"],
+            stops=rep["stops"], replans=rep["replans"], unacked=len(unacked),
+            clock_offset_s=rep["clock"]["offset"], clock_error_s=rep["clock"]["error"],
+            hop_delay_ms_median=float(np.median(hop) * 1e3) if hop.size else None,
+            hop_delay_ms_p99=float(np.quantile(hop, 0.99) * 1e3) if hop.size else None,
+            state_delay_s_mean=float(np.mean(self._state_delays)) if self._state_delays
+            else None, remote_missed=pacer.missed, refused=rep["refused"],
+            received=rep["received"], t0=t0)
+        if cfg.keep_paths:
+            out["paths"] = {"pos": res.trace["pos"].tolist(), "mode": res.trace["mode"].tolist(),
+                            "operator": stroke_obj.positions.tolist()}
+        return out
+
+    def run(self, operator: Operator, stop: threading.Event, on_record=None) -> list[dict]:
+        """Every stroke of ``operator`` with every protocol (letter by letter)."""
+        out = []
+        for st in operator.strokes():
+            for proto in self.cfg.protocols:
+                if stop.is_set():
+                    return out
+                rec = self.run_stroke(st, proto, stop)
+                if rec is None:
+                    continue
+                out.append(rec)
+                if on_record is not None:
+                    on_record(rec)
+                if self.edge_lost.is_set():
+                    self.edge_alive.wait(timeout=self.cfg.ready_timeout_s)
+        return out

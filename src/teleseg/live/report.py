@@ -1,0 +1,84 @@
+"""What the Edge sends back after each letter (key ``teleseg/<s>/report``), and how the Remote
+turns it into the session's row: the simulator's :func:`~teleseg.sim.teleop.evaluate` on the
+trace, so a live table is computed by the same code as a simulated one.
+
+A report is one JSON object, :data:`REPORT_VERSION`, at most :data:`MAX_REPORT_BYTES`:
+
+``stroke``, ``how`` (done, stopped, superseded), ``why``
+``trace``             :class:`~teleseg.sim.teleop.SessionTrace` in the session's clock
+``limits``            the plant's RobotLimits; ``control_dt``, ``plant``
+``missed_deadlines``  control ticks of this letter that started more than a period late or
+                      were skipped; ``ticks``; ``worst_lateness_s`` (since the Edge started)
+``plan_compute_s``    wall time of every synthesis of this letter (worker thread)
+``stops``             (time, reason) of every brake; ``replans``, ``after_stop``
+``clock``             the offset estimate when the letter ended: ``offset``, ``error``, ``rtt``
+``received``          per forward message: kind, seq, send_time (session clock), receipt
+                      (Edge's own clock), offset and error of the estimate then; the wire
+                      record a session logger writes out
+``delay_line``        counters of the link model on receipt; ``refused``: payloads refused
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+from ..plants.limits import RobotLimits
+from ..sim.teleop import SessionTrace
+
+__all__ = ["MAX_REPORT_BYTES", "REPORT_VERSION", "edge_report", "limits_of", "stroke_trace"]
+
+REPORT_VERSION = 1
+MAX_REPORT_BYTES = 16 * 1024 * 1024
+
+
+def edge_report(node, how: str, why: str) -> bytes:
+    edge, plant, lim = node.edge, node.plant, node.limits
+    trace = node._rec.trace(edge, node._delays)
+    est = node.estimator
+    rec = {
+        "report_version": REPORT_VERSION, "session": node.cfg.session, "stroke": node.stroke,
+        "how": how, "why": why, "trace": trace.to_json(),
+        "limits": {"v_max": lim.v_max, "a_max": lim.a_max,
+                   "workspace": [list(map(float, w)) for w in lim.workspace],
+                   "joint_torque": None if lim.joint_torque is None
+                   else list(map(float, lim.joint_torque))},
+        "control_dt": plant.dt, "plant": node.cfg.plant,
+        "missed_deadlines": node.pacer.missed - node._stroke_missed0,
+        "ticks": len(trace.t), "worst_lateness_s": node.pacer.worst_lateness,
+        "plan_compute_s": list(edge.stats.plan_compute_s),
+        "stops": [list(s) for s in edge.stats.stops], "replans": edge.stats.replans,
+        "after_stop": edge.stats.after_stop,
+        "clock": {"offset": est.offset, "error": est.error, "rtt": est.rtt,
+                  "n_probes": est.n_probes},
+        "received": [list(r) for r in node._received],
+        "delay_line": {"n_in": node.delay.n_in, "n_out": node.delay.n_out,
+                       "n_lost": node.delay.n_lost, "n_clamped": node.delay.n_clamped},
+        "refused": dict(node.node.refused),
+    }
+    return json.dumps(rec, allow_nan=False, default=_plain).encode()
+
+
+def _plain(v):
+    if isinstance(v, np.generic):
+        return v.item()
+    raise TypeError(f"not JSON: {type(v).__name__}")
+
+
+def limits_of(report: dict) -> RobotLimits:
+    lim = report["limits"]
+    jt = lim.get("joint_torque")
+    return RobotLimits(v_max=lim["v_max"], a_max=lim["a_max"],
+                       workspace=tuple(tuple(w) for w in lim["workspace"]),
+                       joint_torque=None if jt is None else tuple(jt))
+
+
+def stroke_trace(report: dict, t0: float) -> SessionTrace:
+    """The report's trace in stroke time (``t0``: the session-clock time of the operator's
+    first sample), from the operator's first sample on, as the simulator records it."""
+    tr = SessionTrace.from_json(report["trace"]).shifted(-t0)
+    keep = tr.t >= -1e-9
+    for name in ("t", "pos", "vel", "acc", "progress", "mode", "flags"):
+        setattr(tr, name, getattr(tr, name)[keep])
+    return tr

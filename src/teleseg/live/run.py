@@ -1,0 +1,183 @@
+"""``teleseg live``: Cloud, Edge and Remote as separate processes on this machine, over Zenoh.
+
+:class:`Processes` starts the nodes (``python -m teleseg.cli.main cloud|edge|remote ...``, each
+in its own process group, its log in ``OUT/<node>.log``) and stops every one it started: at the
+end, on Ctrl-C, and when one of them dies (:meth:`Processes.check` raises
+:class:`NodeDied`). :func:`run_live` draws the letters with every protocol and returns the
+Remote's records (the simulator's metrics on the live traces, plus what only a live run has:
+missed control deadlines, plan compute times, the clock estimate, hop delays).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+__all__ = ["NodeDied", "Processes", "free_port", "run_live"]
+
+
+class NodeDied(RuntimeError):
+    """A node process exited while the others needed it."""
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Processes:
+    """The node processes of one live run; a context manager that stops them all."""
+
+    def __init__(self, out: Path, env: dict | None = None):
+        self.out = Path(out)
+        self.out.mkdir(parents=True, exist_ok=True)
+        self.procs: dict[str, subprocess.Popen] = {}
+        self._logs = {}
+        self.env = dict(os.environ if env is None else env)
+        self.env.setdefault("OPENBLAS_NUM_THREADS", "1")
+        self.env.setdefault("MPLBACKEND", "Agg")
+
+    def start(self, name: str, *args: str) -> subprocess.Popen:
+        """``teleseg <args>`` as the process ``name`` (its stdout and stderr in the log)."""
+        if name in self.procs and self.procs[name].poll() is None:
+            raise RuntimeError(f"{name} is already running")
+        log = open(self.out / f"{name}.log", "ab")
+        self._logs[name] = log
+        p = subprocess.Popen([sys.executable, "-m", "teleseg.cli.main", *args], stdout=log,
+                             stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=self.env,
+                             start_new_session=True)
+        self.procs[name] = p
+        return p
+
+    def kill(self, name: str, sig: int = signal.SIGKILL) -> None:
+        p = self.procs[name]
+        if p.poll() is None:
+            os.killpg(p.pid, sig)
+            p.wait(timeout=10)
+
+    def check(self, *names: str) -> None:
+        """NodeDied if any of ``names`` (default all) has exited."""
+        for name in names or tuple(self.procs):
+            p = self.procs.get(name)
+            if p is not None and p.poll() is not None:
+                raise NodeDied(f"the {name} exited with status {p.returncode}; its log: "
+                               f"{self.out / (name + '.log')}")
+
+    def log_text(self, name: str) -> str:
+        try:
+            return (self.out / f"{name}.log").read_text(errors="replace")
+        except OSError:
+            return ""
+
+    def stop_all(self, grace: float = 3.0) -> None:
+        """SIGTERM to every process group still running, SIGKILL after ``grace`` seconds."""
+        alive = [p for p in self.procs.values() if p.poll() is None]
+        for p in alive:
+            try:
+                os.killpg(p.pid, signal.SIGTERM)
+            except ProcessLookupError:
+                pass
+        end = time.monotonic() + grace
+        for p in alive:
+            try:
+                p.wait(timeout=max(0.05, end - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                try:
+                    os.killpg(p.pid, signal.SIGKILL)
+                except ProcessLookupError:
+                    pass
+                p.wait(timeout=5)
+        for f in self._logs.values():
+            f.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.stop_all()
+
+
+def wait_for(predicate, timeout: float, procs: Processes | None = None, what: str = "",
+             poll: float = 0.1):
+    """Poll ``predicate()`` until it is truthy (returned); TimeoutError after ``timeout``;
+    NodeDied as soon as a node exits."""
+    end = time.monotonic() + timeout
+    while True:
+        v = predicate()
+        if v:
+            return v
+        if procs is not None:
+            procs.check()
+        if time.monotonic() > end:
+            raise TimeoutError(f"waited {timeout:g} s for {what}")
+        time.sleep(poll)
+
+
+def cloud_hash(procs: Processes) -> str | None:
+    """The bank hash the Cloud printed on its ready line ("cloud: serving bank <sha> ...")."""
+    for line in procs.log_text("cloud").splitlines():
+        if line.startswith("cloud: serving bank "):
+            return line.split()[3]
+    return None
+
+
+def run_live(letters, protocols=("direct", "I", "II", "III"), scenario: str | None = None,
+             plant: str = "integrator", bank: str | None = None, data: str | None = None,
+             out: str | Path = "out/live", seed: int = 0, deadman_s: float | None = None,
+             session: str = "live", timeout: float = 600.0, keep_paths: bool = False,
+             edge_args: tuple = (), remote_args: tuple = (), procs: Processes | None = None,
+             on_started=None) -> list[dict]:
+    """Start Cloud, Edge and Remote, draw ``letters`` with each of ``protocols``, return the
+    Remote's records; every process is stopped before it returns or raises.
+
+    ``bank``: a bank file for the Cloud to serve; else it trains on ``data`` (default: the
+    demo's). ``scenario``: the link models on both receipts (None: the transport only).
+    ``deadman_s``: default a few sample periods plus the link's jitter spread (a jittery link
+    must not trip it). ``on_started(procs)``: called once every node is up (tests kill nodes).
+    """
+    from ..net.scenarios import get_scenario
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    if deadman_s is None:
+        jitter = get_scenario(scenario).default_jitter if scenario else 0.0
+        deadman_s = 0.1 + 2.0 * jitter
+    records_path = out / "sessions.json"
+    if records_path.exists():
+        records_path.unlink()
+    own = procs is None
+    procs = procs or Processes(out)
+    try:
+        cloud = ["cloud", "--listen", endpoint]
+        cloud += ["--bank", str(bank)] if bank else (["--data", data] if data else [])
+        procs.start("cloud", *cloud)
+        sha = wait_for(lambda: cloud_hash(procs), timeout, procs, "the Cloud's bank")
+        common = ["--connect", endpoint, "--session", session, "--bank-hash", sha]
+        link = ["--scenario", scenario, "--seed", str(seed)] if scenario else []
+        procs.start("edge", "edge", *common, "--plant", plant, "--deadman", str(deadman_s),
+                    *link, *edge_args)
+        procs.start("remote", "remote", *common, "--letters", *letters, "--protocols",
+                    ",".join(protocols), "--json", str(records_path), *link,
+                    *(["--keep-paths"] if keep_paths else []), *remote_args)
+        if on_started is not None:
+            on_started(procs)
+        # a node that dies stops the run (unless a test kills and restarts nodes itself)
+        wait_for(lambda: procs.procs["remote"].poll() is not None, timeout,
+                 procs if on_started is None else None, "the Remote to draw every letter",
+                 poll=0.2)
+        if procs.procs["remote"].returncode != 0:
+            raise NodeDied(f"the remote exited with status {procs.procs['remote'].returncode}"
+                           f"; its log: {out / 'remote.log'}")
+        return [json.loads(line) for line in records_path.read_text().splitlines() if line]
+    finally:
+        if own:
+            procs.stop_all()

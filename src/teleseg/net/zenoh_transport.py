@@ -1,0 +1,227 @@
+"""The thin adapter between teleseg's bytes and Eclipse Zenoh (extra ``live``).
+
+Everything above it speaks :class:`~teleseg.protocols.Message` (``to_bytes``/``from_bytes``)
+and the keys of :mod:`teleseg.net.keys`; this module turns them into Zenoh puts, subscribers,
+queryables and liveliness tokens, and is the only one that imports ``zenoh``.
+
+Configuration (:func:`make_config`): a JSON5 file (``--zenoh-config``, any of Zenoh's router,
+peer or client settings), or defaults that work on one machine with no file at all: the Cloud
+process embeds a router (``mode: "router"``) listening on :data:`DEFAULT_ENDPOINT`, the other
+nodes are clients that connect to it; multicast scouting is off, and the link lease is
+:data:`LEASE_MS` (a hung peer's liveliness token disappears within about that long; Zenoh's
+default is 10 s).
+
+Off the wire, a payload larger than :data:`teleseg.protocols.messages.MAX_BYTES`, not JSON,
+or of another schema version is refused with a logged reason, counted, and the node goes on
+(:meth:`Node.subscribe_messages`).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import threading
+from collections.abc import Callable
+from pathlib import Path
+
+from ..protocols.messages import MAX_BYTES, Message, MessageError
+
+try:
+    import zenoh
+except ImportError:  # pragma: no cover - the extra is missing
+    zenoh = None
+
+__all__ = ["DEFAULT_ENDPOINT", "LEASE_MS", "Node", "make_config", "require_zenoh"]
+
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+LEASE_MS = 1000
+log = logging.getLogger("teleseg.net")
+
+
+def require_zenoh():
+    if zenoh is None:
+        raise RuntimeError("the live nodes need Eclipse Zenoh: pip install 'teleseg[live]'")
+    return zenoh
+
+
+def make_config(mode: str = "client", endpoint: str = DEFAULT_ENDPOINT,
+                file: str | Path | None = None, lease_ms: int | None = LEASE_MS):
+    """A Zenoh configuration: from ``file`` (JSON5) if given, else ``mode`` (router: listen
+    on ``endpoint``; client or peer: connect to it), multicast scouting off."""
+    z = require_zenoh()
+    if file is not None:
+        try:
+            return z.Config.from_file(str(file))
+        except Exception as exc:  # zenoh raises its own ZError
+            raise ValueError(f"Zenoh config {file}: {exc}") from None
+    if mode not in ("router", "peer", "client"):
+        raise ValueError(f"Zenoh mode must be router, peer or client, got {mode!r}")
+    c = z.Config()
+    c.insert_json5("mode", json.dumps(mode))
+    where = "listen/endpoints" if mode == "router" else "connect/endpoints"
+    c.insert_json5(where, json.dumps([endpoint]))
+    c.insert_json5("scouting/multicast/enabled", "false")
+    if mode == "router":
+        # a client that lost its router keeps retrying; the router itself listens only
+        c.insert_json5("listen/exit_on_failure", "true")
+    else:
+        c.insert_json5("connect/timeout_ms", "-1")  # wait for a router that is not up yet
+        c.insert_json5("connect/exit_on_failure", "false")
+    if lease_ms is not None:
+        c.insert_json5("transport/link/tx/lease", str(int(lease_ms)))
+    return c
+
+
+class Node:
+    """One Zenoh session of a teleseg node, with the clock it stamps receipts with.
+
+    ``refused`` counts payloads refused off the wire, per reason; ``log`` has them too.
+    """
+
+    def __init__(self, config, clock, name: str = "node"):
+        z = require_zenoh()
+        self.name = name
+        self.clock = clock
+        self.session = z.open(config)
+        self._keep = []  # declared entities live as long as the node
+        self.refused: dict[str, int] = {}
+        self._lock = threading.Lock()
+        self.log = logging.getLogger(f"teleseg.{name}")
+        try:
+            self._keep.append(self.session.info.declare_transport_events_listener(
+                self._transport_event, history=False))
+        except Exception:  # pragma: no cover - older zenoh without transport events
+            pass
+
+    def _transport_event(self, ev) -> None:
+        self.log.info("zenoh transport %s: %s", getattr(ev, "kind", "?"),
+                      getattr(getattr(ev, "transport", None), "zid", "?"))
+
+    def close(self) -> None:
+        for e in self._keep:
+            try:
+                e.undeclare()
+            except Exception:
+                pass
+        self._keep.clear()
+        try:
+            self.session.close()
+        except Exception:
+            pass
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    # ---------------------------------------------------------------- publishing
+    def publisher(self, key: str) -> Callable[[bytes], None]:
+        pub = self.session.declare_publisher(key)
+        self._keep.append(pub)
+        return pub.put
+
+    def sender(self, key: str) -> Callable[[Message], None]:
+        """``send(message)``: puts the message's bytes on ``key``."""
+        put = self.publisher(key)
+
+        def send(msg: Message) -> None:
+            put(msg.to_bytes())
+        return send
+
+    def put(self, key: str, payload: bytes) -> None:
+        self.session.put(key, payload)
+
+    # ---------------------------------------------------------------- receiving
+    def _refuse(self, key: str, reason: str) -> None:
+        with self._lock:
+            self.refused[reason.split(" (")[0]] = self.refused.get(reason.split(" (")[0], 0) + 1
+        self.log.warning("refused a payload on %s: %s", key, reason)
+
+    def subscribe_messages(self, key: str, on_message: Callable[[Message, float], None],
+                           max_bytes: int = MAX_BYTES) -> None:
+        """``on_message(msg, t_recv)`` for every valid message on ``key`` (``t_recv``: this
+        node's clock at receipt); anything else is refused, logged and counted."""
+        def cb(sample):
+            t = self.clock.now()
+            blob = sample.payload.to_bytes()
+            if len(blob) > max_bytes:
+                self._refuse(key, f"too large ({len(blob)} bytes > {max_bytes})")
+                return
+            try:
+                msg = Message.from_bytes(blob)
+            except MessageError as exc:
+                self._refuse(key, f"bad message ({exc})")
+                return
+            try:
+                on_message(msg, t)
+            except Exception:  # a handler bug must not kill the subscriber
+                self.log.exception("handler of %s failed", key)
+
+        self._keep.append(self.session.declare_subscriber(key, cb))
+
+    def subscribe_json(self, key: str, on_record: Callable[[dict, float], None],
+                       max_bytes: int) -> None:
+        """Like :meth:`subscribe_messages` for JSON records (reports)."""
+        def cb(sample):
+            t = self.clock.now()
+            blob = sample.payload.to_bytes()
+            if len(blob) > max_bytes:
+                self._refuse(key, f"too large ({len(blob)} bytes > {max_bytes})")
+                return
+            try:
+                rec = json.loads(blob.decode())
+                if not isinstance(rec, dict):
+                    raise ValueError("not a JSON object")
+            except (UnicodeDecodeError, ValueError) as exc:
+                self._refuse(key, f"bad record ({exc})")
+                return
+            try:
+                on_record(rec, t)
+            except Exception:
+                self.log.exception("handler of %s failed", key)
+
+        self._keep.append(self.session.declare_subscriber(key, cb))
+
+    # ---------------------------------------------------------------- queries
+    def queryable(self, key: str, answer: Callable[[], bytes]) -> None:
+        """Answer every query on ``key`` with ``answer()``."""
+        def cb(query):
+            try:
+                query.reply(query.key_expr, answer())
+            except Exception:
+                self.log.exception("queryable %s failed", key)
+
+        self._keep.append(self.session.declare_queryable(key, cb))
+
+    def get(self, key: str, timeout: float = 2.0) -> list[bytes]:
+        """Payloads of the replies to a query on ``key`` (empty: nobody answered)."""
+        out = []
+        for reply in self.session.get(key, timeout=timeout):
+            if reply.ok is not None:
+                out.append(reply.ok.payload.to_bytes())
+        return out
+
+    # ---------------------------------------------------------------- liveliness
+    def token(self, key: str) -> None:
+        self._keep.append(self.session.liveliness().declare_token(key))
+
+    def alive(self, key_expr: str, timeout: float = 1.0) -> list[str]:
+        """Keys of the liveliness tokens alive now that match ``key_expr``."""
+        keys = []
+        for reply in self.session.liveliness().get(key_expr, timeout=timeout):
+            if reply.ok is not None:
+                keys.append(str(reply.ok.key_expr))
+        return keys
+
+    def watch(self, key_expr: str, on_change: Callable[[str, bool], None]) -> None:
+        """``on_change(key, alive)`` whenever a matching token appears or disappears (those
+        alive already are reported at once). A node that loses its router sees every token
+        disappear: for a safety decision both mean the same, the peer cannot be heard."""
+        z = require_zenoh()
+
+        def cb(sample):
+            on_change(str(sample.key_expr), sample.kind == z.SampleKind.PUT)
+
+        self._keep.append(self.session.liveliness().declare_subscriber(key_expr, cb,
+                                                                       history=True))
