@@ -47,6 +47,7 @@ from ..sim.teleop import Recorder, setpoint_of
 from .clocksync import OffsetEstimator, SessionClock
 from .planner import ThreadPlanner
 from .report import edge_report
+from .wirelog import WireLog
 
 __all__ = ["EdgeConfig", "EdgeNode", "min_jerk"]
 
@@ -109,10 +110,10 @@ class EdgeNode:
                          planner=self.planner)
         self.estimator = OffsetEstimator()
         self.clock = SessionClock(self.local, self.estimator)
-        fwd = None
+        self._fwd = None
         if config.scenario:
-            fwd, _ = make_scenario(config.scenario, seed=config.seed)
-        self.delay = DelayLine(fwd)
+            self._fwd, _ = make_scenario(config.scenario, seed=config.seed)
+        self.delay = DelayLine(self._fwd)
         self.inbox: queue.SimpleQueue = queue.SimpleQueue()
         self.pacer = Pacer(self.local, tolerance=1.0 / config.control_hz)
         self._stop = threading.Event()
@@ -127,13 +128,15 @@ class EdgeNode:
         self._home = None
         self._rec = None
         self._received: list = []
+        self.wire = WireLog()
         self._delays: list = []
         self._stroke_missed0 = 0
         self._still_since = None
         self._braking = False
         self.reports = 0
         s = config.session
-        self.send_state = node.sender(keys.session_key(s, "state"))
+        # the state stream never blocks the control loop: under congestion a state is dropped
+        self.send_state = node.sender(keys.session_key(s, "state"), latest_only=True)
         self.send_ack = node.sender(keys.session_key(s, "ack"))
         self.put_report = node.publisher(keys.session_key(s, "report"))
         node.subscribe_messages(keys.session_key(s, "cmd"), self._on_wire)
@@ -179,12 +182,18 @@ class EdgeNode:
         period = self.plant.dt
         self.pacer.start(self.local.now())
         next_state = self.pacer.s0
+        missed, logged = 0, -math.inf
         try:
             for _, s in self.pacer.ticks(period, stop=self._stop.is_set):
                 self._tick(s)
                 if s >= next_state:
                     self._publish_state()
                     next_state += 1.0 / self.cfg.state_hz
+                if self.pacer.missed != missed and s - logged >= 1.0:  # at most once a second
+                    log.warning("%d control deadline(s) missed (%d in all; worst lateness "
+                                "%.1f ms)", self.pacer.missed - missed, self.pacer.missed,
+                                1e3 * self.pacer.worst_lateness)
+                    missed, logged = self.pacer.missed, s
         finally:
             self._stop.set()
             self.planner.close()
@@ -210,7 +219,7 @@ class EdgeNode:
             self.state = self.plant.step(None)  # idle, done, stopped: brake and hold
         acks = self.edge.drain_acks()
         if acks:
-            self.send_ack(self._msg("ack", now, acked=tuple(acks)))
+            self._out("ack", self.send_ack, self._msg("ack", now, acked=tuple(acks)))
 
     def _drain(self, s_local, now) -> None:
         while True:
@@ -227,6 +236,8 @@ class EdgeNode:
                          msg.kind, msg.seq)
                 continue
             t_recv = min(t + self.estimator.offset, now)  # receipt, in the session's time
+            if self.estimator.ready:
+                self.wire.add("in", "cmd", msg, t, self.estimator.offset, self.estimator.error)
             if msg.kind == "start":
                 self._start(msg, now)
             elif msg.kind in FORWARD_KINDS:
@@ -299,6 +310,9 @@ class EdgeNode:
             self.edge.observe(now, self.state.pos, self.state.vel)
             self._rec = Recorder(None, self.cfg.settle_cm)
             self._received, self._delays = [], []
+            if self._fwd is not None:  # every letter meets the link as a fresh session does
+                self._fwd.reset()
+                self.delay = DelayLine(self._fwd)
             self.phase = "ready"
             log.info("stroke %d: ready", self.stroke)
         elif now - t0 > T + 2.0:
@@ -332,7 +346,8 @@ class EdgeNode:
             rep = edge_report(self, how, why)
             self.put_report(rep)
             self.reports += 1
-        log.info("stroke %s: %s (%s)", stroke, how, why)
+        log.info("stroke %s: %s (%s); %d control deadline(s) missed in it", stroke, how, why,
+                 self.pacer.missed - self._stroke_missed0)
         self.done_strokes.add(stroke)
         self.phase = "done" if how == "done" else "stopped"
         self._rec = None
@@ -344,12 +359,17 @@ class EdgeNode:
         self._seq += 1
         return Message(kind, self._seq, float(now), session=self.cfg.session, **kw)
 
+    def _out(self, stream: str, send, msg: Message) -> None:
+        send(msg)
+        est = self.estimator
+        self.wire.add("out", stream, msg, self.local.now(), est.offset, est.error)
+
     def _publish_state(self) -> None:
         if not self.estimator.ready or self.state is None:
             return
         st = self.state
         p = self.progress if self.phase in ("ready", "drawing") else 0.0
-        self.send_state(self._msg(
+        self._out("state", self.send_state, self._msg(
             "state", self.clock.now(), t_op=float(max(p, 0.0)),
             position=tuple(map(float, st.pos)), velocity=tuple(map(float, st.vel)),
             stroke=self.stroke, phase=self.phase))

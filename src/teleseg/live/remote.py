@@ -35,6 +35,7 @@ from ..protocols.messages import Message
 from ..sim.clock import Pacer
 from ..sim.teleop import ReplayStroke, SessionConfig, evaluate
 from .report import MAX_REPORT_BYTES, limits_of, stroke_trace
+from .wirelog import WireLog
 
 __all__ = ["BEAT_S", "Operator", "RemoteConfig", "RemoteNode", "ReplayOperator",
            "parse_operator"]
@@ -71,8 +72,11 @@ class ReplayOperator(Operator):
                 raise ValueError(f"{spec} has {d.n_demos} demonstrations of {L}: none held "
                                  f"out at index {demo} beyond the {n} the bank was trained on")
             self.strokes_.append(ReplayStroke(d.pos[n + demo], bank.dt, L))
+        from ..data.dataset import Dataset
+
         n_train = set(int(v) for v in bank.data["n_demos"].values())
-        if len(n_train) == 1 and ds.split(n_train.pop())[0].fingerprint() != \
+        mine = Dataset(ds.name, {L: ds[L] for L in bank.labels if L in ds.labels})
+        if len(n_train) == 1 and mine.split(n_train.pop())[0].fingerprint() != \
                 bank.data["fingerprint"]:
             log.warning("%s is not the bank's training data (fingerprint differs): the "
                         "replayed letters may not be held out", spec)
@@ -115,10 +119,10 @@ class RemoteNode:
         self.bank = bank
         self.cfg = config
         self.clock = node.clock
-        back = None
+        self._back = None
         if config.scenario:
-            _, back = make_scenario(config.scenario, seed=config.seed)
-        self.delay = DelayLine(back)
+            _, self._back = make_scenario(config.scenario, seed=config.seed)
+        self.delay = DelayLine(self._back)
         self.states: queue.SimpleQueue = queue.SimpleQueue()
         self.reports: dict[int, dict] = {}
         self._report_ready = threading.Condition()
@@ -131,6 +135,8 @@ class RemoteNode:
         self._clock_seq = 0
         self._seq = 0
         self._stroke_n = 0
+        self._stroke_t0 = (0, float("inf"))
+        self.wire = WireLog()  # the session's clock is this node's: offset 0
         s = config.session
         self.send = node.sender(keys.session_key(s, "cmd"))
         node.queryable(keys.session_key(s, "clock"), self._clock_reply)
@@ -146,11 +152,13 @@ class RemoteNode:
         return Message("clock", self._clock_seq, self.clock.now()).to_bytes()
 
     def _on_state(self, msg: Message, t_recv: float) -> None:
+        self.wire.add("in", "state", msg, t_recv)
         if msg.kind == "state":
             self.states.put((msg, t_recv))
             self.latest_state = msg
 
     def _on_ack(self, msg: Message, t_recv: float) -> None:
+        self.wire.add("in", "ack", msg, t_recv)
         if msg.kind == "ack":
             with self._ack_lock:
                 self._acked.update(msg.acked)
@@ -179,15 +187,19 @@ class RemoteNode:
         self._seq += 1
         return dataclasses.replace(m, seq=self._seq, stroke=stroke, session=self.cfg.session)
 
+    def _send(self, m: Message) -> None:
+        self.send(m)
+        self.wire.add("out", "cmd", m, self.clock.now())
+
     def _ready(self, stroke: int, start, stop: threading.Event) -> bool:
         """Send ``start`` until the Edge reports it is ready at the stroke's start."""
         deadline = self.clock.now() + self.cfg.ready_timeout_s
         while not stop.is_set() and self.clock.now() < deadline:
             if not self.edge_alive.wait(timeout=0.5):
                 continue
-            self.send(self._wire(Message("start", 0, self.clock.now(), ttl=self.cfg.ttl,
-                                         position=tuple(map(float, start)), stroke=stroke),
-                                 stroke))
+            self._send(self._wire(Message("start", 0, self.clock.now(), ttl=self.cfg.ttl,
+                                          position=tuple(map(float, start)), stroke=stroke),
+                                  stroke))
             for _ in range(25):
                 st = self.latest_state
                 if st is not None and st.stroke == stroke and st.phase == "ready":
@@ -215,6 +227,10 @@ class RemoteNode:
         pacer = Pacer(self.clock)
         t0 = self.clock.now() + 0.02
         pacer.start(0.0, origin=t0)
+        if self._back is not None:  # every letter meets the link as a fresh session does
+            self._back.reset()
+        self.delay = DelayLine(self._back)
+        self._stroke_t0 = (n, t0)
         samples = iter(stroke_obj.samples())
         nxt = next(samples, None)
         end_s = k_end = None  # stroke time and loop count of the pen-up, once it came
@@ -248,7 +264,7 @@ class RemoteNode:
                 w = self._wire(m, n)
                 if m.is_command() or m.kind == "end":
                     commands[w.seq] = m.kind
-                self.send(w)
+                self._send(w)
             if n in self.reports:
                 how = "report"
                 break
@@ -274,7 +290,9 @@ class RemoteNode:
                 msg, t_recv = self.states.get_nowait()
             except queue.Empty:
                 break
-            self.delay.push(msg, msg.send_time, t_recv)
+            n, t0 = self._stroke_t0
+            if msg.stroke == n and msg.send_time >= t0:  # this letter's, once it began
+                self.delay.push(msg, msg.send_time, t_recv)
         for t_due, msg in self.delay.pop_due(now):
             self._state_delays.append(t_due - msg.send_time)
             remote.on_state(msg)

@@ -128,56 +128,69 @@ def cloud_hash(procs: Processes) -> str | None:
     return None
 
 
+def start_nodes(procs: Processes, endpoint: str, letters, protocols, records: Path, *,
+                bank: str | None = None, data: str | None = None, session: str = "live",
+                plant: str = "integrator", deadman_s: float = 0.1,
+                scenario: str | None = None, seed: int = 0, keep_paths: bool = False,
+                edge_args=(), remote_args=(), cloud: bool = True, remote: bool = True) -> None:
+    """Start the Cloud (the router, on ``endpoint``), the Edge and the Remote at once (the
+    clients wait for the router; they learn the bank's hash from the Cloud's token)."""
+    if cloud:
+        procs.start("cloud", *cloud_args(endpoint, bank, data))
+    common = ["--connect", endpoint, "--session", session]
+    link = ["--scenario", scenario, "--seed", str(seed)] if scenario else []
+    procs.start("edge", "edge", *common, "--plant", plant, "--deadman", str(deadman_s), *link,
+                *edge_args)
+    if remote:
+        procs.start("remote", "remote", *common, "--letters", *letters, "--protocols",
+                    ",".join(protocols), "--json", str(records), *link,
+                    *(["--keep-paths"] if keep_paths else []), *remote_args)
+
+
+def cloud_args(endpoint: str, bank: str | None = None, data: str | None = None) -> list[str]:
+    return ["cloud", "--listen", endpoint, *(["--bank", str(bank)] if bank else
+                                             (["--data", data] if data else []))]
+
+
+def read_records(path: Path) -> list[dict]:
+    if not Path(path).exists():
+        return []
+    return [json.loads(line) for line in Path(path).read_text().splitlines() if line]
+
+
 def run_live(letters, protocols=("direct", "I", "II", "III"), scenario: str | None = None,
              plant: str = "integrator", bank: str | None = None, data: str | None = None,
              out: str | Path = "out/live", seed: int = 0, deadman_s: float | None = None,
-             session: str = "live", timeout: float = 600.0, keep_paths: bool = False,
-             edge_args: tuple = (), remote_args: tuple = (), procs: Processes | None = None,
-             on_started=None) -> list[dict]:
+             session: str = "live", timeout: float = 900.0, keep_paths: bool = False,
+             edge_args: tuple = (), remote_args: tuple = ()) -> list[dict]:
     """Start Cloud, Edge and Remote, draw ``letters`` with each of ``protocols``, return the
-    Remote's records; every process is stopped before it returns or raises.
+    Remote's records; every process is stopped before it returns or raises (NodeDied when a
+    node dies on the way).
 
     ``bank``: a bank file for the Cloud to serve; else it trains on ``data`` (default: the
     demo's). ``scenario``: the link models on both receipts (None: the transport only).
     ``deadman_s``: default a few sample periods plus the link's jitter spread (a jittery link
-    must not trip it). ``on_started(procs)``: called once every node is up (tests kill nodes).
+    must not trip it).
     """
     from ..net.scenarios import get_scenario
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    port = free_port()
-    endpoint = f"tcp/127.0.0.1:{port}"
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
     if deadman_s is None:
         jitter = get_scenario(scenario).default_jitter if scenario else 0.0
         deadman_s = 0.1 + 2.0 * jitter
-    records_path = out / "sessions.json"
-    if records_path.exists():
-        records_path.unlink()
-    own = procs is None
-    procs = procs or Processes(out)
-    try:
-        cloud = ["cloud", "--listen", endpoint]
-        cloud += ["--bank", str(bank)] if bank else (["--data", data] if data else [])
-        procs.start("cloud", *cloud)
-        sha = wait_for(lambda: cloud_hash(procs), timeout, procs, "the Cloud's bank")
-        common = ["--connect", endpoint, "--session", session, "--bank-hash", sha]
-        link = ["--scenario", scenario, "--seed", str(seed)] if scenario else []
-        procs.start("edge", "edge", *common, "--plant", plant, "--deadman", str(deadman_s),
-                    *link, *edge_args)
-        procs.start("remote", "remote", *common, "--letters", *letters, "--protocols",
-                    ",".join(protocols), "--json", str(records_path), *link,
-                    *(["--keep-paths"] if keep_paths else []), *remote_args)
-        if on_started is not None:
-            on_started(procs)
-        # a node that dies stops the run (unless a test kills and restarts nodes itself)
-        wait_for(lambda: procs.procs["remote"].poll() is not None, timeout,
-                 procs if on_started is None else None, "the Remote to draw every letter",
-                 poll=0.2)
+    records = out / "sessions.json"
+    if records.exists():
+        records.unlink()
+    with Processes(out) as procs:
+        start_nodes(procs, endpoint, letters, protocols, records, bank=bank, data=data,
+                    session=session, plant=plant, deadman_s=deadman_s, scenario=scenario,
+                    seed=seed, keep_paths=keep_paths, edge_args=edge_args,
+                    remote_args=remote_args)
+        wait_for(lambda: procs.procs["remote"].poll() is not None, timeout, procs,
+                 "the Remote to draw every letter", poll=0.2)
         if procs.procs["remote"].returncode != 0:
             raise NodeDied(f"the remote exited with status {procs.procs['remote'].returncode}"
                            f"; its log: {out / 'remote.log'}")
-        return [json.loads(line) for line in records_path.read_text().splitlines() if line]
-    finally:
-        if own:
-            procs.stop_all()
+        return read_records(records)

@@ -116,14 +116,19 @@ class Node:
         self.close()
 
     # ---------------------------------------------------------------- publishing
-    def publisher(self, key: str) -> Callable[[bytes], None]:
-        pub = self.session.declare_publisher(key)
+    def publisher(self, key: str, latest_only: bool = False) -> Callable[[bytes], None]:
+        """``put(payload)`` on ``key``: sent at once (express), and, unless ``latest_only``
+        (a state stream where only the newest matters), never dropped by a full queue
+        (congestion control ``BLOCK``: Zenoh's default would drop it silently)."""
+        z = require_zenoh()
+        cc = z.CongestionControl.DROP if latest_only else z.CongestionControl.BLOCK
+        pub = self.session.declare_publisher(key, congestion_control=cc, express=True)
         self._keep.append(pub)
         return pub.put
 
-    def sender(self, key: str) -> Callable[[Message], None]:
+    def sender(self, key: str, latest_only: bool = False) -> Callable[[Message], None]:
         """``send(message)``: puts the message's bytes on ``key``."""
-        put = self.publisher(key)
+        put = self.publisher(key, latest_only)
 
         def send(msg: Message) -> None:
             put(msg.to_bytes())
