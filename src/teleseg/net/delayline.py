@@ -3,8 +3,9 @@
 A live node receives a message over the real transport, then holds it until the link model
 says it arrives: at the link's arrival time for the message's send time (in the session's time
 base, so the receiver's clock offset must already be corrected), but never before the message
-really came. With a ``stream`` link messages leave in send order (like TCP), with a
-``datagram`` link independently. Pure: the caller passes the times.
+really came. With a ``stream`` link messages leave in send order (like TCP: one that really
+came late holds up those behind it), with a ``datagram`` link independently. Pure: the caller
+passes the times.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ class DelayLine:
         self._heap: list = []
         self._n = 0
         self._last_send = float("-inf")
+        self._last_due = float("-inf")
         self.n_in = self.n_out = self.n_lost = self.n_clamped = 0
 
     def push(self, message, t_send: float, t_recv: float) -> None:
@@ -42,9 +44,13 @@ class DelayLine:
             arrivals = self.link.send(t_send, message)
             if not arrivals:
                 self.n_lost += 1
+        in_order = self.link is not None and self.link.mode == "stream"
         for t_arrive, m in arrivals:
+            due = max(t_arrive, t_recv)
+            if in_order:  # head-of-line: nothing overtakes a message that came late
+                due = self._last_due = max(due, self._last_due)
             self._n += 1
-            heapq.heappush(self._heap, (max(t_arrive, t_recv), self._n, m))
+            heapq.heappush(self._heap, (due, self._n, m))
 
     def pop_due(self, now: float) -> list:
         """``(due_time, message)`` of every message due by ``now``, in due order."""
