@@ -313,3 +313,62 @@ def test_bad_input_on_the_wire_is_refused_and_the_nodes_keep_running(cluster):
         log = cluster.procs.log_text(node)
         assert "refused a payload" in log and "not a JSON message" in log, node
         assert "schema version 1" in log and "too large" in log, node
+
+
+def _children(pid: int) -> list[int]:
+    out = []
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                status = (d / "status").read_text()
+            except OSError:
+                continue
+            ppid = next((int(line.split()[1]) for line in status.splitlines()
+                         if line.startswith("PPid:")), None)
+            if ppid == pid:
+                out.append(int(d.name))
+    return out
+
+
+def _gone(pid: int) -> bool:
+    try:
+        state = next(line for line in Path(f"/proc/{pid}/status").read_text().splitlines()
+                     if line.startswith("State:"))
+    except (OSError, StopIteration):
+        return True
+    return " Z " in state  # a zombie is dead, waiting to be reaped
+
+
+@pytest.mark.parametrize("how", ["ctrl-c", "crash"])
+def test_teleseg_live_stops_every_process_it_started(tmp_path, bank_file, how):
+    """``teleseg live`` on Ctrl-C (SIGINT), and when one of its nodes dies (SIGKILL of the
+    Edge): it exits, and none of the processes it started is left."""
+    import subprocess
+    import sys
+
+    live = subprocess.Popen([sys.executable, "-m", "teleseg.cli.main", "live", "--bank",
+                             str(bank_file), "--letters", "C", "O", "--protocols", "direct",
+                             "--scenario", "none", "--out", str(tmp_path)],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            start_new_session=True)
+    try:
+        kids = wait_for(lambda: len(_children(live.pid)) == 3 and _children(live.pid), 60,
+                        None, "three node processes")
+        time.sleep(1.0)
+        if how == "ctrl-c":
+            live.send_signal(signal.SIGINT)
+            expect = 130
+        else:
+            edge = next(k for k in kids if "edge" in Path(f"/proc/{k}/cmdline").read_text())
+            os.kill(edge, signal.SIGKILL)
+            expect = 1
+        out, _ = live.communicate(timeout=30)
+        print(out.decode()[-600:])
+        assert live.returncode == expect
+        assert all(_gone(k) for k in kids)
+        if how == "crash":
+            assert b"the edge exited" in out
+    finally:
+        if live.poll() is None:
+            os.killpg(live.pid, signal.SIGKILL)
+            live.wait()

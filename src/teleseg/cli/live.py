@@ -40,6 +40,30 @@ def _node(args, mode: str, name: str):
     return Node(conf, wall_clock(getattr(args, "clock_offset", 0.0)), name)
 
 
+def _protocols(text: str) -> tuple[str, ...]:
+    from ..protocols import PROTOCOLS
+
+    names = tuple(v.strip() for v in text.split(","))
+    bad = [p for p in names if p not in PROTOCOLS]
+    if bad or not names:
+        raise argparse.ArgumentTypeError(f"unknown protocol(s) {bad} in {text!r}; known: "
+                                         f"{', '.join(sorted(PROTOCOLS))}")
+    return names
+
+
+def _scenario(text: str) -> str | None:
+    """A scenario name of teleseg.net, or 'none' (None: the transport only)."""
+    if text == "none":
+        return None
+    from ..net.scenarios import get_scenario
+
+    try:
+        get_scenario(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text
+
+
 def _add_zenoh_options(p, router: bool = False) -> None:
     from ..net.zenoh_transport import DEFAULT_ENDPOINT
 
@@ -60,7 +84,7 @@ def _add_node_options(p) -> None:
     p.add_argument("--session", default="default", help="session name (default)")
     p.add_argument("--bank-hash", default=None,
                    help="SHA-256 of the bank to fetch (default: the one the Cloud announces)")
-    p.add_argument("--scenario", default=None,
+    p.add_argument("--scenario", type=_scenario, default=None,
                    help="link model applied on receipt (teleseg.net scenarios; default: the "
                         "transport only)")
     p.add_argument("--seed", type=int, default=0, help="the link model's seed")
@@ -114,15 +138,7 @@ def cmd_remote(args) -> int:
 
     _logging(args)
     stop = _stop_on_signals()
-    protocols = tuple(args.protocols.split(","))
-    from ..protocols import PROTOCOLS
-
-    bad = [p for p in protocols if p not in PROTOCOLS]
-    if bad:
-        print(f"teleseg: error: unknown protocol(s) {bad}; known: {sorted(PROTOCOLS)}",
-              file=sys.stderr)
-        return 2
-    cfg = RemoteConfig(session=args.session, protocols=protocols, scenario=args.scenario,
+    cfg = RemoteConfig(session=args.session, protocols=args.protocols, scenario=args.scenario,
                        seed=args.seed, clock_offset=args.clock_offset,
                        keep_paths=args.keep_paths)
     out = open(args.json, "w") if args.json else None
@@ -152,24 +168,10 @@ def cmd_remote(args) -> int:
 # ------------------------------------------------------------------------------------- live
 def cmd_live(args) -> int:
     from ..live.run import NodeDied, run_live
-    from ..protocols import PROTOCOLS
     from .main import TABLE_HEAD, _demo_figure, table_row
 
-    protocols = tuple(args.protocols.split(","))
-    bad = [p for p in protocols if p not in PROTOCOLS]
-    if bad:
-        print(f"teleseg: error: unknown protocol(s) {bad}; known: {sorted(PROTOCOLS)}",
-              file=sys.stderr)
-        return 2
-    if args.scenario not in (None, "none"):
-        from ..net.scenarios import get_scenario
-
-        try:
-            get_scenario(args.scenario)
-        except ValueError as exc:
-            print(f"teleseg: error: {exc}", file=sys.stderr)
-            return 2
-    scenario = None if args.scenario in (None, "none") else args.scenario
+    protocols = args.protocols
+    scenario = args.scenario
     out = Path(args.out)
     print(f"Live: Cloud, Edge and Remote as processes over Zenoh on this machine; the operator "
           f"replays held-out letters {' '.join(args.letters)} in real time; link "
@@ -250,17 +252,17 @@ def add_parsers(sub) -> None:
     r.add_argument("--letters", nargs="+", default=["B", "G", "K", "P"])
     r.add_argument("--demo", type=int, default=0,
                    help="which held-out demonstration of each letter (0: the first)")
-    r.add_argument("--protocols", default="direct,I,II,III")
+    r.add_argument("--protocols", type=_protocols, default=("direct", "I", "II", "III"))
     r.add_argument("--json", default=None, help="write one record per session (JSON lines)")
     r.add_argument("--keep-paths", action="store_true", help=argparse.SUPPRESS)
     r.set_defaults(func=cmd_remote)
 
     lv = sub.add_parser("live", help="Cloud, Edge and Remote as processes: the protocols side "
                                      "by side on the wall clock (the README's main job)")
-    lv.add_argument("--scenario", default="jittery-300",
+    lv.add_argument("--scenario", type=_scenario, default="jittery-300",
                     help="link model on both receipts (default jittery-300, as the demo; "
                          "'none': the transport only)")
-    lv.add_argument("--protocols", default="direct,I,II,III")
+    lv.add_argument("--protocols", type=_protocols, default=("direct", "I", "II", "III"))
     lv.add_argument("--plant", choices=("integrator", "arm"), default="integrator")
     lv.add_argument("--letters", nargs="+", default=["B", "G", "K", "P"])
     lv.add_argument("--bank", default=None, help="serve this bank (default: train one)")

@@ -24,7 +24,7 @@ import threading
 from collections.abc import Callable
 from pathlib import Path
 
-from ..protocols.messages import MAX_BYTES, Message, MessageError
+from ..protocols.messages import MAX_BYTES, Message
 
 try:
     import zenoh
@@ -143,10 +143,9 @@ class Node:
             self.refused[reason.split(" (")[0]] = self.refused.get(reason.split(" (")[0], 0) + 1
         self.log.warning("refused a payload on %s: %s", key, reason)
 
-    def subscribe_messages(self, key: str, on_message: Callable[[Message, float], None],
-                           max_bytes: int = MAX_BYTES) -> None:
-        """``on_message(msg, t_recv)`` for every valid message on ``key`` (``t_recv``: this
-        node's clock at receipt); anything else is refused, logged and counted."""
+    def _subscribe(self, key: str, decode, handler, max_bytes: int) -> None:
+        """``handler(decode(payload), t_recv)`` for every payload on ``key`` that is at most
+        ``max_bytes`` long and that ``decode`` accepts (ValueError: refused)."""
         def cb(sample):
             t = self.clock.now()
             blob = sample.payload.to_bytes()
@@ -154,39 +153,27 @@ class Node:
                 self._refuse(key, f"too large ({len(blob)} bytes > {max_bytes})")
                 return
             try:
-                msg = Message.from_bytes(blob)
-            except MessageError as exc:
-                self._refuse(key, f"bad message ({exc})")
+                item = decode(blob)
+            except ValueError as exc:
+                self._refuse(key, f"bad payload ({exc})")
                 return
             try:
-                on_message(msg, t)
+                handler(item, t)
             except Exception:  # a handler bug must not kill the subscriber
                 self.log.exception("handler of %s failed", key)
 
         self._keep.append(self.session.declare_subscriber(key, cb))
 
+    def subscribe_messages(self, key: str, on_message: Callable[[Message, float], None],
+                           max_bytes: int = MAX_BYTES) -> None:
+        """``on_message(msg, t_recv)`` for every valid message on ``key`` (``t_recv``: this
+        node's clock at receipt); anything else is refused, logged and counted."""
+        self._subscribe(key, Message.from_bytes, on_message, max_bytes)
+
     def subscribe_json(self, key: str, on_record: Callable[[dict, float], None],
                        max_bytes: int) -> None:
         """Like :meth:`subscribe_messages` for JSON records (reports)."""
-        def cb(sample):
-            t = self.clock.now()
-            blob = sample.payload.to_bytes()
-            if len(blob) > max_bytes:
-                self._refuse(key, f"too large ({len(blob)} bytes > {max_bytes})")
-                return
-            try:
-                rec = json.loads(blob.decode())
-                if not isinstance(rec, dict):
-                    raise ValueError("not a JSON object")
-            except (UnicodeDecodeError, ValueError) as exc:
-                self._refuse(key, f"bad record ({exc})")
-                return
-            try:
-                on_record(rec, t)
-            except Exception:
-                self.log.exception("handler of %s failed", key)
-
-        self._keep.append(self.session.declare_subscriber(key, cb))
+        self._subscribe(key, _json_object, on_record, max_bytes)
 
     # ---------------------------------------------------------------- queries
     def queryable(self, key: str, answer: Callable[[], bytes]) -> None:
@@ -230,3 +217,13 @@ class Node:
 
         self._keep.append(self.session.liveliness().declare_subscriber(key_expr, cb,
                                                                        history=True))
+
+
+def _json_object(blob: bytes) -> dict:
+    try:
+        rec = json.loads(blob.decode())
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"not UTF-8 ({exc})") from None
+    if not isinstance(rec, dict):
+        raise ValueError("not a JSON object")
+    return rec
