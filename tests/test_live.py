@@ -162,43 +162,37 @@ def test_live_sessions_agree_with_the_simulator(tmp_path, bank_file):
         assert abs(r["mean_delay_s"] - r["sim_mean_delay_s"]) < 0.01
 
 
-def test_clock_skew_of_the_edge_is_estimated_and_corrected(cluster):
-    """The Edge's clock is 5 s ahead, then 5 s behind: every command the Remote sends is
+@pytest.mark.parametrize("skew", [5.0, -5.0])
+def test_clock_skew_of_the_edge_is_estimated_and_corrected(cluster, skew):
+    """The Edge's clock is 5 s ahead, or 5 s behind: every command the Remote sends is
     executed (none looks stale), a command 3 s old (ttl 2.5 s) injected mid-letter is not, and
     each measured one-way delay is within the offset estimate's reported error of the true
     one (both processes read the machine's monotonic clock; the skew is injected)."""
-    for skew in (5.0, -5.0):
-        cluster.states.clear()
-        cluster.start(("C",), ("II",), edge_args=("--clock-offset", str(skew)),
-                      deadman_s=0.5)
-        probe = cluster.connect() if cluster.probe is None else cluster.probe
-        cluster.wait_phase("drawing", stroke=1)
-        send = probe.sender(keys.session_key(SESSION, "cmd"))
-        stale = Message("letter", 10**6, time.monotonic() - 3.0, ttl=2.5, session=SESSION,
-                        t_op=time.monotonic() - 3.0, letter="O", entries=(0.0,), speedup=2.0,
-                        stroke=1)
-        send(stale)
-        recs = cluster.wait_remote()
-        assert len(recs) == 1 and recs[0]["how"] == "done", recs
-        r = recs[0]
-        assert r["unacked"] == 0  # every fresh command and end was accepted
-        assert r["dropped"]["expired"] == 1  # the stale one, and only it
-        assert stale.seq not in cluster.acked
-        assert r["executed_letter"] != "O"
-        est = np.array([[m[2], m[3], m[4], m[5]] for m in r["received"]])
-        send_t, recv_local, offset, err = est.T
-        measured = recv_local + offset - send_t
-        true = (recv_local - skew) - send_t
-        print(f"skew {skew:+g} s: offset estimate {r['clock_offset_s']:+.6f} s, error "
-              f"{1e3 * r['clock_error_s']:.3f} ms; worst |measured - true| "
-              f"{1e3 * np.abs(measured - true).max():.3f} ms")
-        assert np.all(np.abs(measured - true) <= err + 1e-6)
-        assert abs(r["clock_offset_s"] + skew) <= r["clock_error_s"] + 1e-6
-        assert r["clock_error_s"] < 0.05
-        cluster.procs.stop_all()
-        cluster.procs = Processes(cluster.out)
-        cluster.records.unlink()
-        cluster.acked.clear()
+    cluster.start(("C",), ("II",), edge_args=("--clock-offset", str(skew)), deadman_s=0.5)
+    probe = cluster.connect()
+    cluster.wait_phase("drawing", stroke=1)
+    send = probe.sender(keys.session_key(SESSION, "cmd"))
+    stale = Message("letter", 10**6, time.monotonic() - 3.0, ttl=2.5, session=SESSION,
+                    t_op=time.monotonic() - 3.0, letter="O", entries=(0.0,), speedup=2.0,
+                    stroke=1)
+    send(stale)
+    recs = cluster.wait_remote()
+    assert len(recs) == 1 and recs[0]["how"] == "done", recs
+    r = recs[0]
+    assert r["unacked"] == 0  # every fresh command and end was accepted
+    assert r["dropped"]["expired"] == 1  # the stale one, and only it
+    assert stale.seq not in cluster.acked
+    assert r["executed_letter"] != "O"
+    est = np.array([[m[2], m[3], m[4], m[5]] for m in r["received"]])
+    send_t, recv_local, offset, err = est.T
+    measured = recv_local + offset - send_t
+    true = (recv_local - skew) - send_t
+    print(f"skew {skew:+g} s: offset estimate {r['clock_offset_s']:+.6f} s, error "
+          f"{1e3 * r['clock_error_s']:.3f} ms; worst |measured - true| "
+          f"{1e3 * np.abs(measured - true).max():.3f} ms")
+    assert np.all(np.abs(measured - true) <= err + 1e-6)
+    assert abs(r["clock_offset_s"] + skew) <= r["clock_error_s"] + 1e-6
+    assert r["clock_error_s"] < 0.05
 
 
 def test_kill_9_of_the_remote_mid_letter_stops_the_robot_within_limits(cluster):

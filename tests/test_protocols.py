@@ -242,18 +242,22 @@ def test_protocol_iii_releases_segments_only_after_the_top_letter_held_its_windo
 # the Edge's control tick: one declared update, an output that only reads the state
 # ------------------------------------------------------------------------------------------
 class DeferredPlanner:
-    """Computes each job for real, but only when the Edge collects: a planner off the
-    control thread whose result comes one control tick after the request."""
+    """Computes each job for real, but hands it over only ``ticks`` collects after it was
+    submitted: a planner off the control thread that takes that many control ticks."""
 
-    def __init__(self, bank, limits):
-        self.bank, self.limits, self.jobs = bank, limits, []
+    def __init__(self, bank, limits, ticks=1):
+        self.bank, self.limits, self.ticks, self.jobs = bank, limits, ticks, []
 
     def submit(self, job):
-        self.jobs.append(job)
+        self.jobs.append([job, self.ticks])
 
     def collect(self):
-        out = [(j, j.compute(self.bank, self.limits)) for j in self.jobs]
-        self.jobs = []
+        out = []
+        for entry in self.jobs:
+            entry[1] -= 1
+            if entry[1] <= 0:
+                out.append((entry[0], entry[0].compute(self.bank, self.limits)))
+        self.jobs = [e for e in self.jobs if e[1] > 0]
         return out
 
 
@@ -284,10 +288,12 @@ def test_output_only_reads_the_state(small_bank, small_data):
     assert a.mode == "plan"
 
 
-def test_a_plan_computed_off_the_control_tick_swaps_in_where_it_was_requested(small_bank,
-                                                                             small_data):
-    """With a planner that delivers one control tick later, the Edge keeps following until
-    the plan is in, and the letter ends as with the synthesis inside on_message."""
+@pytest.mark.parametrize("ticks", [1, 12])
+def test_a_plan_computed_off_the_control_tick_swaps_in_where_the_robot_is(small_bank,
+                                                                         small_data, ticks):
+    """With a planner that delivers 1 or 12 control ticks (50 ms) later, the Edge keeps
+    following until the plan is in, takes it up at the point nearest to the robot, and the
+    letter ends as with the synthesis inside on_message."""
     pos = small_data["P"].pos[-1]
     _, inline, p_inline, lag_inline, _ = drive(small_bank, "II", pos, delay=0.3)
     import teleseg.protocols.edge as edge_mod
@@ -296,7 +302,7 @@ def test_a_plan_computed_off_the_control_tick_swaps_in_where_it_was_requested(sm
 
     class Deferring(edge_mod.Edge):
         def __init__(self, bank, limits, **kw):
-            super().__init__(bank, limits, planner=DeferredPlanner(bank, limits), **kw)
+            super().__init__(bank, limits, planner=DeferredPlanner(bank, limits, ticks), **kw)
             made.append(self)
 
     orig = edge_mod.Edge
@@ -306,10 +312,12 @@ def test_a_plan_computed_off_the_control_tick_swaps_in_where_it_was_requested(sm
     finally:
         globals()["Edge"] = orig
     assert made and deferred.stats.plans == inline.stats.plans == 1
-    assert deferred.executed_at[0] == inline.executed_at[0]  # the plan starts at the request
-    assert lag_def == pytest.approx(lag_inline, abs=2 / 240)
-    assert np.abs(p_def[-1] - p_inline[-1]).max() < 0.05
     assert deferred.stats.replans == 0
+    assert "follow" in modes[:modes.index("plan")]  # it followed while the plan was computed
+    assert lag_def == pytest.approx(lag_inline, abs=(ticks + 2) / 240)
+    assert np.abs(p_def[-1] - p_inline[-1]).max() < 0.05
+    step = np.linalg.norm(np.diff(p_def, axis=0), axis=-1)
+    assert step.max() < 300.0 / 240.0  # no jump at the swap
 
 
 def test_deadman_brakes_and_nothing_resumes_with_a_jump(small_bank, small_data):

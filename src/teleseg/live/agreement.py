@@ -58,10 +58,15 @@ def run_agreement(bank_path: str | Path, letters, protocols=("direct", "I", "II"
         deadman_s = 0.1 + 2.0 * get_scenario(scenario).default_jitter
     live = run_live(letters, protocols, scenario, plant, str(bank_path), out=out, seed=seed,
                     deadman_s=deadman_s, **live_kw)
-    bank = load_bank(bank_path)
+    return compare(load_bank(bank_path), live, scenario, seed, plant, deadman_s)
+
+
+def compare(bank, live: list[dict], scenario: str, seed: int, plant: str, deadman_s: float,
+            spec: str | None = None) -> list[dict]:
+    """Each live record beside its simulated twin (see :func:`run_agreement`)."""
     out_recs = []
     for rec in live:
-        row = {k: rec.get(k) for k in ("letter", "protocol", "scenario", "how", "stroke",
+        row = {k: rec.get(k) for k in ("letter", "protocol", "how", "stroke",
                                        "missed_deadlines", "ticks", "plan_compute_s",
                                        "hop_delay_ms_median", "hop_delay_ms_p99",
                                        "clock_error_s", "executed_letter", "final_letter")}
@@ -69,7 +74,7 @@ def run_agreement(bank_path: str | Path, letters, protocols=("direct", "I", "II"
         if "completion_lag_s" not in rec:
             out_recs.append(row)
             continue
-        sim = simulate_like(bank, rec, scenario, seed, plant, deadman_s).record()
+        sim = simulate_like(bank, rec, scenario, seed, plant, deadman_s, spec).record()
         for f in FIELDS:
             a, b = rec.get(f), sim.get(f)
             row[f], row[f"sim_{f}"] = a, b

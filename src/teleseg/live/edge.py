@@ -133,6 +133,7 @@ class EdgeNode:
         self._stroke_missed0 = 0
         self._still_since = None
         self._braking = False
+        self._acks: list[int] = []
         self.reports = 0
         s = config.session
         # the state stream never blocks the control loop: under congestion a state is dropped
@@ -217,7 +218,8 @@ class EdgeNode:
             self._drawing_tick(now)
         else:
             self.state = self.plant.step(None)  # idle, done, stopped: brake and hold
-        acks = self.edge.drain_acks()
+        acks = self._acks + self.edge.drain_acks()
+        self._acks = []
         if acks:
             self._out("ack", self.send_ack, self._msg("ack", now, acked=tuple(acks)))
 
@@ -261,6 +263,10 @@ class EdgeNode:
             self._finish(now, "stopped", "the Remote's liveliness token disappeared")
 
     def _deliver(self, t_due: float, msg: Message) -> None:
+        if msg.stroke == self.stroke and self.phase == "done" and msg.kind == "end" \
+                and not msg.expired(t_due):
+            self._acks.append(msg.seq)  # the letter is done already: its end changes nothing
+            return
         if msg.stroke != self.stroke or self.phase not in ("ready", "drawing"):
             return  # another letter's, or no letter under way: never executed
         self._delays.append(t_due - msg.send_time)

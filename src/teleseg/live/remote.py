@@ -265,7 +265,7 @@ class RemoteNode:
                 if m.is_command() or m.kind == "end":
                     commands[w.seq] = m.kind
                 self._send(w)
-            if n in self.reports:
+            if n in self.reports and nxt is None:  # the robot is done and so is the operator
                 how = "report"
                 break
             if self.edge_lost.is_set():
@@ -275,8 +275,12 @@ class RemoteNode:
                 how = "no report from the Edge"
                 break
             k += 1
-        with self._ack_lock:
-            unacked = sorted(s for s in commands if s not in self._acked)
+        end = self.clock.now() + 1.0  # acknowledgements still on their way
+        while True:
+            with self._ack_lock:
+                unacked = sorted(s for s in commands if s not in self._acked)
+            if not unacked or self.clock.now() > end or stop.wait(0.01):
+                break
         rec = self.reports.get(n)
         if rec is None:
             log.warning("stroke %d (%s, %s): %s", n, stroke_obj.label, protocol, how)

@@ -136,7 +136,7 @@ def start_nodes(procs: Processes, endpoint: str, letters, protocols, records: Pa
     """Start the Cloud (the router, on ``endpoint``), the Edge and the Remote at once (the
     clients wait for the router; they learn the bank's hash from the Cloud's token)."""
     if cloud:
-        procs.start("cloud", *cloud_args(endpoint, bank, data))
+        procs.start("cloud", *cloud_args(endpoint, bank, data, procs.out))
     common = ["--connect", endpoint, "--session", session]
     link = ["--scenario", scenario, "--seed", str(seed)] if scenario else []
     procs.start("edge", "edge", *common, "--plant", plant, "--deadman", str(deadman_s), *link,
@@ -147,9 +147,14 @@ def start_nodes(procs: Processes, endpoint: str, letters, protocols, records: Pa
                     *(["--keep-paths"] if keep_paths else []), *remote_args)
 
 
-def cloud_args(endpoint: str, bank: str | None = None, data: str | None = None) -> list[str]:
-    return ["cloud", "--listen", endpoint, *(["--bank", str(bank)] if bank else
-                                             (["--data", data] if data else []))]
+def cloud_args(endpoint: str, bank: str | None = None, data: str | None = None,
+               out: Path | None = None) -> list[str]:
+    """The Cloud's command line: serve ``bank``, or train on ``data`` (the bank goes to
+    ``out``)."""
+    args = ["cloud", "--listen", endpoint]
+    if bank:
+        return args + ["--bank", str(bank)]
+    return args + (["--data", data] if data else []) + (["--out", str(out)] if out else [])
 
 
 def read_records(path: Path) -> list[dict]:

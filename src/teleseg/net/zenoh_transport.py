@@ -67,6 +67,11 @@ def make_config(mode: str = "client", endpoint: str = DEFAULT_ENDPOINT,
     else:
         c.insert_json5("connect/timeout_ms", "-1")  # wait for a router that is not up yet
         c.insert_json5("connect/exit_on_failure", "false")
+        # retry every 0.1 s at first, at most every second (Zenoh: 1 s, doubling up to 4 s):
+        # a node started beside its router, or whose router restarted, is back within ~1 s
+        c.insert_json5("connect/retry", json.dumps({"period_init_ms": 100,
+                                                    "period_max_ms": 1000,
+                                                    "period_increase_factor": 1.5}))
     if lease_ms is not None:
         c.insert_json5("transport/link/tx/lease", str(int(lease_ms)))
     return c

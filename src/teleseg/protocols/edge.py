@@ -12,11 +12,12 @@ simulator and the live Edge call exactly that. It knows neither the clock nor th
 Synthesis may run off the control thread: with a ``planner`` (see :class:`PlanJob`), a command
 that needs a new plan submits a job and the Edge keeps doing what it did (following, holding,
 waiting at a limit) until :meth:`update` collects the finished trajectory; the plan then starts
-at the time it was requested, and is swapped in only if the robot is where the plan says it
-would be by now (else it is planned again from the robot's actual state). Without a planner
-(the simulator) the job is computed at once, inside ``on_message``.
+from the robot's state when it was requested and is swapped in at its point nearest to where
+the robot actually is by then (its clock moved to that point), if that is within
+``swap_tolerance_cm``; else it is planned again from the actual state. Without a planner (the
+simulator) the job is computed at once, inside ``on_message``.
 
-At any time the Edge does one of three things:
+At any time the Edge does one of four things:
 
 ``follow``  track the operator's samples as they arrive (direct teleoperation; with an
             optional jitter buffer that plays them out at a steady delay);
@@ -118,13 +119,31 @@ class Plan:
         d = np.linalg.norm(self.traj.positions[lo:hi] - position, axis=-1)
         return float(lo + int(d.argmin()))
 
+    def nearest_point(self, position, u0: float) -> float:
+        """The continuous ``u`` nearest to ``position`` on the two pieces of the plan around
+        sample ``u0`` (the plan interpolates linearly between samples)."""
+        P = self.traj.positions
+        j = int(u0)
+        best, best_d = float(j), np.linalg.norm(P[j] - position)
+        for a in (j - 1, j):
+            if a < 0 or a + 1 >= len(P):
+                continue
+            seg = P[a + 1] - P[a]
+            n2 = float(seg @ seg)
+            w = 0.0 if n2 == 0 else min(max(float((position - P[a]) @ seg) / n2, 0.0), 1.0)
+            d = np.linalg.norm(P[a] + w * seg - position)
+            if d < best_d:
+                best, best_d = a + w, d
+        return best
+
 
 @dataclass(frozen=True)
 class Liveness:
     """When the Edge stops on its own (off in the simulator's latency studies: ``None``).
 
-    ``deadman_s``: while following samples of a letter under way (not yet ended), no message
-    from the Remote for this long brakes the robot. ``plans_expire``: an autonomous plan
+    ``deadman_s``: while following samples of a letter under way (not yet ended), no sample
+    or command from the Remote for this long brakes the robot (heartbeats do not count: the
+    stream itself must flow). ``plans_expire``: an autonomous plan
     continues only while something the Remote sent is still within its time-to-live
     (``send_time + ttl`` of the newest fresh message, heartbeats included)."""
 
@@ -266,10 +285,10 @@ class Edge:
         if msg.expired(now):
             self.stats.expired += 1
             return
-        self._heard = now
         self._valid_until = max(self._valid_until, msg.send_time + msg.ttl)
-        if msg.kind == "beat":
+        if msg.kind == "beat":  # keeps a plan valid; the deadman listens to the stream only
             return
+        self._heard = now
         if msg.kind == "sample":
             if msg.seq <= self._last_sample_seq:
                 self.stats.duplicate += 1
@@ -386,15 +405,18 @@ class Edge:
         if job.compute_s is not None:
             self.stats.plan_compute_s.append(job.compute_s)
         if job.request_time < now:
-            # computed elsewhere: the robot kept following or holding meanwhile; the plan is
-            # taken only if it is where the plan would have brought it by now
-            u = min((now - plan.t_start) / traj.dt, plan.u_of(plan.limit))
-            where = plan.sample(u)[0]
-            if np.linalg.norm(where - self.pos) > self.swap_tolerance_cm:
+            # computed elsewhere: the robot kept following or holding meanwhile. The plan is
+            # taken from its point nearest to the robot (its clock moved to that point), if
+            # that is within the tolerance; else it is planned again from the actual state
+            u_clock = min((now - plan.t_start) / traj.dt, plan.u_of(plan.limit))
+            u = plan.nearest_point(self.pos, plan.nearest_u(self.pos, u_clock, back=u_clock,
+                                                            ahead=u_clock + 8))
+            if np.linalg.norm(plan.sample(u)[0] - self.pos) > self.swap_tolerance_cm:
                 self.stats.replans += 1
                 self._start_plan(now, job.msg, record=False)
                 self.job.final, self.job.segment = job.final, job.segment
                 return
+            plan.t_start = now - u * traj.dt
         self._begin(now, plan)
 
     def _collect(self, now: float) -> None:
