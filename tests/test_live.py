@@ -8,7 +8,6 @@ checks and prints what it measured.
 
 from __future__ import annotations
 
-import json
 import os
 import signal
 import threading
@@ -141,27 +140,6 @@ def _check_limits(report):
 
 
 # ------------------------------------------------------------------------------------------
-def test_live_sessions_agree_with_the_simulator(tmp_path, bank_file):
-    """Two protocols over dallas-tokyo, live and simulated with the same letter and seed: the
-    live table row comes from the same evaluation, within limits, close to the simulator."""
-    from teleseg.live.agreement import run_agreement, summarize
-
-    rows = run_agreement(bank_file, ["C"], ("direct", "II"), scenario="dallas-tokyo", seed=3,
-                         out=tmp_path, session=SESSION)
-    print(json.dumps([{k: r.get(k) for k in ("protocol", "completion_lag_s",
-                                             "sim_completion_lag_s", "hidden_latency_s",
-                                             "sim_hidden_latency_s", "missed_deadlines")}
-                      for r in rows], indent=1))
-    assert [r["how"] for r in rows] == ["done", "done"]
-    assert all(r["diff_completion_lag_s"] is not None for r in rows)
-    lag = summarize(rows)
-    print("completion lag live - sim:", lag, "hidden:", summarize(rows, "hidden_latency_s"))
-    # the goal is 20 ms at the median; a shared machine's stalls get a margin
-    assert lag["median_abs"] < 0.06
-    for r in rows:  # the link model's delay is reproduced: 71.5 +- 2 ms one way
-        assert abs(r["mean_delay_s"] - r["sim_mean_delay_s"]) < 0.01
-
-
 @pytest.mark.parametrize("skew", [5.0, -5.0])
 def test_clock_skew_of_the_edge_is_estimated_and_corrected(cluster, skew):
     """The Edge's clock is 5 s ahead, or 5 s behind: every command the Remote sends is
@@ -366,3 +344,33 @@ def test_teleseg_live_stops_every_process_it_started(tmp_path, bank_file, how):
         if live.poll() is None:
             os.killpg(live.pid, signal.SIGKILL)
             live.wait()
+
+
+def test_teleseg_live_prints_the_table_and_agrees_with_the_simulator(tmp_path, bank_file,
+                                                                    capsys):
+    """``teleseg live`` over dallas-tokyo, two protocols: the table measured on the wall
+    clock, within limits; and the same sessions simulated (same letter, seed, deadman): the
+    completion lags close, the link model's delays reproduced."""
+    from teleseg.cli.main import main
+    from teleseg.cloud.bank import load_bank
+    from teleseg.live.agreement import compare, summarize
+
+    rc = main(["live", "--bank", str(bank_file), "--letters", "C", "--protocols", "direct,II",
+               "--scenario", "dallas-tokyo", "--seed", "3", "--out", str(tmp_path)])
+    out = capsys.readouterr().out
+    print(out)
+    assert rc == 0
+    rows = [line for line in out.splitlines() if line.startswith("| C |")]
+    assert [r.split("|")[2].strip() for r in rows] == ["direct", "II"]
+    assert all(r.rstrip(" |").endswith("0") for r in rows)  # no limit violation
+    assert "deadlines missed" in out and "synthesis, protocol II" in out
+    recs = read_records(tmp_path / "sessions.json")
+    assert [r["how"] for r in recs] == ["done", "done"]
+    deadman = 0.1 + 2 * 0.002  # teleseg live's default for dallas-tokyo
+    pairs = compare(load_bank(bank_file), recs, "dallas-tokyo", 3, "integrator", deadman)
+    lag = summarize(pairs)
+    print("completion lag live - sim:", lag, "hidden:", summarize(pairs, "hidden_latency_s"))
+    # the goal is 20 ms at the median; a shared machine's stalls get a margin
+    assert lag["n"] == 2 and lag["median_abs"] < 0.06
+    for r in pairs:  # the link model's delay is reproduced: 71.5 +- 2 ms one way
+        assert abs(r["mean_delay_s"] - r["sim_mean_delay_s"]) < 0.01

@@ -192,30 +192,48 @@ def cmd_live(args) -> int:
     print(TABLE_HEAD)
     for r in recs:
         print(table_row(r))
-    missed = sum(r.get("missed_deadlines", 0) for r in recs)
-    ticks = sum(r.get("ticks", 0) for r in recs)
-    plans = [t for r in recs for t in r.get("plan_compute_s", [])]
-    print(f"\nmeasured on the wall clock: {missed} of {ticks} control deadlines missed; "
-          + (f"plan synthesis median {1e3 * _median(plans):.1f} ms, max "
-             f"{1e3 * max(plans):.1f} ms (control period 4 ms, computed off the control "
-             f"loop); " if plans else "")
-          + f"clock offset error <= {1e3 * max(r.get('clock_error_s', 0) for r in recs):.2f} "
-            f"ms")
+    print()
+    for line in live_summary(recs):
+        print(line)
     traces = {(r["letter"], r["protocol"]): {k: _arr(v) for k, v in r["paths"].items()}
               for r in recs if "paths" in r}
     letters = [L for L in args.letters if all((L, p) in traces for p in protocols)]
     if letters and set(protocols) == {"direct", "I", "II", "III"}:
         fig = _demo_figure(traces, letters, out / "teleop_paths.png",
-                           scenario or "the transport")
+                           f"{scenario or 'the transport'}, live on the wall clock")
         print(f"wrote {fig}")
     print(f"records: {out / 'sessions.json'}")
     return 0
 
 
-def _median(v):
+def live_summary(recs: list[dict]) -> list[str]:
+    """What only a live run measures: missed control deadlines, synthesis times against the
+    control period per protocol, the clock estimate, the transport's hop delays."""
     import numpy as np
 
-    return float(np.median(v))
+    done = [r for r in recs if "ticks" in r]
+    if not done:
+        return ["no letter ran to its end"]
+    missed = sum(r["missed_deadlines"] for r in done)
+    ticks = sum(r["ticks"] for r in done)
+    period = done[0]["control_dt"]
+    out = [f"control loop: {missed} of {ticks} deadlines missed ({100 * missed / ticks:.2f} %) "
+           f"at {1 / period:.0f} Hz"]
+    for proto in dict.fromkeys(r["protocol"] for r in done):
+        t = np.array([x for r in done if r["protocol"] == proto for x in r["plan_compute_s"]])
+        if t.size:
+            out.append(f"synthesis, protocol {proto}: {t.size} plans, median "
+                       f"{1e3 * np.median(t):.1f} ms, max {1e3 * t.max():.1f} ms; "
+                       f"{np.mean(t > period) * 100:.0f} % "
+                       f"longer than the {1e3 * period:.0f} ms control period (on a worker "
+                       f"thread: the loop went on)")
+    hop = [r["hop_delay_ms_median"] for r in done if r.get("hop_delay_ms_median") is not None]
+    p99 = [r["hop_delay_ms_p99"] for r in done if r.get("hop_delay_ms_p99") is not None]
+    err = max(r["clock_error_s"] for r in done)
+    out.append(f"transport Remote -> Edge (before the link model): median {np.median(hop):.2f} "
+               f"ms, p99 up to {max(p99):.2f} ms; clock offset estimate within "
+               f"{1e3 * err:.2f} ms")
+    return out
 
 
 def _arr(v):

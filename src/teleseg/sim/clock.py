@@ -97,6 +97,8 @@ class Pacer:
     behind re-synchronises (moves the origin to the present instead of racing to catch up;
     ``resyncs`` counts these), the way MuJoCo's viewer re-syncs simulated and wall time.
 
+    ``worst_lateness`` is the largest lateness seen (wall s), skipped ticks included.
+
     Users: :meth:`teleseg.sim.core.Simulator.run_realtime` (events at their virtual times),
     :class:`teleseg.plants.loop.RealtimeLoop` (a plant stepped to the clock, polled with
     :meth:`lag`) and the live nodes' loops (:meth:`ticks`).
@@ -184,6 +186,7 @@ class Pacer:
             s = self.s0 + k * period
             lag = self.lag(s)
             if lag >= period:  # this tick's slot is gone: skip to the current one
+                self.worst_lateness = max(self.worst_lateness, lag)
                 skipped = int(lag // period)
                 self.missed += skipped
                 k += skipped
