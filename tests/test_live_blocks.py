@@ -179,3 +179,37 @@ def test_the_messages_of_the_live_nodes():
                            b'"velocity":[0,0],"t_op":0,"version":2}')
     with pytest.raises(MessageError, match="schema version"):
         Message.from_bytes(b'{"kind":"beat","seq":1,"send_time":0}')
+
+
+def test_a_zenoh_json5_file_configures_a_node(tmp_path):
+    """--zenoh-config: a JSON5 file (comments, trailing commas) instead of the defaults; a
+    client and a router from files talk; a broken file is refused naming it."""
+    pytest.importorskip("zenoh")
+    from teleseg.live.run import free_port
+    from teleseg.net.zenoh_transport import Node, make_config
+    from teleseg.sim.clock import WallClock
+
+    port = free_port()
+    router = tmp_path / "router.json5"
+    router.write_text('{ mode: "router", // the Cloud\n listen: { endpoints: '
+                      f'["tcp/127.0.0.1:{port}"], }}, scouting: {{ multicast: '
+                      '{ enabled: false } } }')
+    client = tmp_path / "client.json5"
+    client.write_text(f'{{ mode: "client", connect: {{ endpoints: ["tcp/127.0.0.1:{port}"] }},'
+                      ' scouting: { multicast: { enabled: false } } }')
+    got = []
+    with Node(make_config(file=router), WallClock(), "r") as r, \
+            Node(make_config(file=client), WallClock(), "c") as c:
+        c.subscribe_messages("teleseg/x/cmd", lambda m, t: got.append(m))
+        time.sleep(0.3)
+        send = r.sender("teleseg/x/cmd")
+        for i in range(50):
+            send(Message("beat", i, 0.0))
+            if got:
+                break
+            time.sleep(0.05)
+    assert got and got[0].kind == "beat"
+    bad = tmp_path / "bad.json5"
+    bad.write_text("{ mode: ")
+    with pytest.raises(ValueError, match="bad.json5"):
+        make_config(file=bad)

@@ -104,10 +104,10 @@ def cmd_cloud(args) -> int:
 
         bank, _ = train_demo_bank(args.data, args.n_train, Path(args.out), file=sys.stderr)
     stop = _stop_on_signals()
-    mode = "router" if args.zenoh_config is None else None
-    with _node(args, mode or "router", "cloud") as node:
+    with _node(args, "router", "cloud") as node:  # (a --zenoh-config file sets its own mode)
         sha = serve_bank(node, bank)
-        print(f"cloud: serving bank {sha} on {args.listen}", flush=True)
+        where = args.listen if args.zenoh_config is None else f"the {args.zenoh_config} setup"
+        print(f"cloud: serving bank {sha} on {where}", flush=True)
         stop.wait()
     return 0
 
