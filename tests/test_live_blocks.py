@@ -213,3 +213,33 @@ def test_a_zenoh_json5_file_configures_a_node(tmp_path):
     bad.write_text("{ mode: ")
     with pytest.raises(ValueError, match="bad.json5"):
         make_config(file=bad)
+
+
+def test_the_bank_is_fetched_by_its_hash_and_anything_else_refused(small_bank):
+    """A Cloud serves the bank by hash; a node fetches and verifies it, and refuses a bank
+    answered under another bank's hash, or bytes that are not a bank."""
+    pytest.importorskip("zenoh")
+    from teleseg.cloud.bank import BankError
+    from teleseg.live.cloud import fetch_bank, serve_bank
+    from teleseg.live.run import free_port
+    from teleseg.net.zenoh_transport import Node, make_config
+    from teleseg.sim.clock import WallClock
+
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    with Node(make_config("router", ep), WallClock(), "cloud") as cloud, \
+            Node(make_config("client", ep), WallClock(), "edge") as edge:
+        sha = serve_bank(cloud, small_bank)
+        got = fetch_bank(edge, timeout=10)  # the hash from the Cloud's token
+        assert got.content_hash == sha and got.labels == small_bank.labels
+        assert fetch_bank(edge, sha, timeout=10).content_hash == sha
+        other = small_bank.with_calibration({"temperature": 3.0})
+        liar = "0" * 64
+        cloud.queryable(keys.bank(liar), lambda: other.to_bytes())  # another bank
+        with pytest.raises(BankError, match="refused"):
+            fetch_bank(edge, liar, timeout=2)
+        junk = "1" * 64
+        cloud.queryable(keys.bank(junk), lambda: b"not a bank")
+        with pytest.raises(BankError, match="refused"):
+            fetch_bank(edge, junk, timeout=2)
+        with pytest.raises(BankError, match="no Cloud served"):
+            fetch_bank(edge, "2" * 64, timeout=0.5)

@@ -46,9 +46,11 @@ BEAT_S = 0.1
 
 class Operator:
     """A source of strokes: ``strokes()`` yields objects with ``label`` (or None), ``start``,
-    ``dt`` and ``samples()`` -> ``(t, position, velocity)`` in stroke time, like
-    :class:`~teleseg.sim.teleop.ReplayStroke`. A live source yields samples as they come;
-    the node sends each when its time is due (at once, for one already late)."""
+    ``dt``, ``samples()`` -> ``(t, position, velocity)`` in stroke time, and, once the stroke
+    is drawn, ``positions`` (T, n_dims) at ``dt`` (what the evaluation compares the robot
+    with), like :class:`~teleseg.sim.teleop.ReplayStroke`. A live source yields samples as
+    they come, the last one at the pen-up; the node sends each when its time is due (at once,
+    for one already late)."""
 
     def strokes(self):  # pragma: no cover - interface
         raise NotImplementedError
