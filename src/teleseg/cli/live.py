@@ -217,8 +217,11 @@ def live_summary(recs: list[dict]) -> list[str]:
     missed = sum(r["missed_deadlines"] for r in done)
     ticks = sum(r["ticks"] for r in done)
     period = done[0]["control_dt"]
+    work = [r["tick_work_s"] for r in done if r.get("tick_work_s")]
     out = [f"control loop: {missed} of {ticks} deadlines missed ({100 * missed / ticks:.2f} %) "
-           f"at {1 / period:.0f} Hz"]
+           f"at {1 / period:.0f} Hz" + (
+               f"; a tick's work {1e3 * np.median([w['median'] for w in work]):.2f} ms at the "
+               f"median, p99 up to {1e3 * max(w['p99'] for w in work):.2f} ms" if work else "")]
     for proto in dict.fromkeys(r["protocol"] for r in done):
         t = np.array([x for r in done if r["protocol"] == proto for x in r["plan_compute_s"]])
         if t.size:

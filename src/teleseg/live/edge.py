@@ -134,6 +134,7 @@ class EdgeNode:
         self._still_since = None
         self._braking = False
         self._acks: list[int] = []
+        self._tick_s: list[float] = []  # wall time of each control tick's work, this letter
         self.reports = 0
         s = config.session
         # the state stream never blocks the control loop: under congestion a state is dropped
@@ -186,7 +187,9 @@ class EdgeNode:
         missed, logged = 0, -math.inf
         try:
             for _, s in self.pacer.ticks(period, stop=self._stop.is_set):
+                t_work = time.perf_counter()
                 self._tick(s)
+                self._tick_s.append(time.perf_counter() - t_work)
                 if s >= next_state:
                     self._publish_state()
                     next_state += 1.0 / self.cfg.state_hz
@@ -315,7 +318,7 @@ class EdgeNode:
             self.edge.reset(p1)
             self.edge.observe(now, self.state.pos, self.state.vel)
             self._rec = Recorder(None, self.cfg.settle_cm)
-            self._received, self._delays = [], []
+            self._received, self._delays, self._tick_s = [], [], []
             if self._fwd is not None:  # every letter meets the link as a fresh session does
                 self._fwd.reset()
                 self.delay = DelayLine(self._fwd)
@@ -399,5 +402,3 @@ def wall_clock(offset: float = 0.0):
     return OffsetClock(base, offset) if offset else base
 
 
-def _now() -> float:  # pragma: no cover - for logging
-    return time.monotonic()

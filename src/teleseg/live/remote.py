@@ -318,6 +318,7 @@ class RemoteNode:
         out.update(
             stroke=rep["stroke"], how=rep["how"], why=rep["why"], plant=rep["plant"],
             missed_deadlines=rep["missed_deadlines"], ticks=rep["ticks"],
+            tick_work_s=rep["tick_work_s"],
             plan_compute_s=rep["plan_compute_s"], control_dt=rep["control_dt"],
             stops=rep["stops"], replans=rep["replans"], unacked=len(unacked),
             clock_offset_s=rep["clock"]["offset"], clock_error_s=rep["clock"]["error"],

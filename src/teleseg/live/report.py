@@ -8,7 +8,9 @@ A report is one JSON object, :data:`REPORT_VERSION`, at most :data:`MAX_REPORT_B
 ``trace``             :class:`~teleseg.sim.teleop.SessionTrace` in the session's clock
 ``limits``            the plant's RobotLimits; ``control_dt``, ``plant``
 ``missed_deadlines``  control ticks of this letter that started more than a period late or
-                      were skipped; ``ticks``; ``worst_lateness_s`` (since the Edge started)
+                      were skipped; ``ticks``; ``worst_lateness_s`` (since the Edge started);
+                      ``tick_work_s``: median, p99, max wall time of a tick's work (the Edge
+                      block, replays of Protocol I included, the plant, the puts)
 ``plan_compute_s``    wall time of every synthesis of this letter (worker thread)
 ``stops``             (time, reason) of every brake; ``replans``, ``after_stop``
 ``clock``             the offset estimate when the letter ended: ``offset``, ``error``, ``rtt``
@@ -47,6 +49,7 @@ def edge_report(node, how: str, why: str) -> bytes:
         "control_dt": plant.dt, "plant": node.cfg.plant,
         "missed_deadlines": node.pacer.missed - node._stroke_missed0,
         "ticks": len(trace.t), "worst_lateness_s": node.pacer.worst_lateness,
+        "tick_work_s": _quantiles(node._tick_s),
         "plan_compute_s": list(edge.stats.plan_compute_s),
         "stops": [list(s) for s in edge.stats.stops], "replans": edge.stats.replans,
         "after_stop": edge.stats.after_stop,
@@ -58,6 +61,14 @@ def edge_report(node, how: str, why: str) -> bytes:
         "refused": dict(node.node.refused),
     }
     return json.dumps(rec, allow_nan=False, default=_plain).encode()
+
+
+def _quantiles(v) -> dict | None:
+    if not v:
+        return None
+    a = np.asarray(v)
+    return {"median": float(np.median(a)), "p99": float(np.quantile(a, 0.99)),
+            "max": float(a.max())}
 
 
 def _plain(v):

@@ -4,9 +4,9 @@ The Remote (:mod:`.remote`) turns operator samples into messages (:mod:`.message
 (:mod:`.edge`) turns messages and the robot's state into a reference for the controller.
 """
 
-from .edge import Edge, Reference
+from .edge import Edge, Liveness, PlanJob, Reference
 from .messages import SCHEMA_VERSION, Message, MessageError
 from .remote import PROTOCOLS, CommitRemote, DirectRemote, SegmentRemote, WaypointRemote
 
-__all__ = ["PROTOCOLS", "SCHEMA_VERSION", "CommitRemote", "DirectRemote", "Edge", "Message",
-           "MessageError", "Reference", "SegmentRemote", "WaypointRemote"]
+__all__ = ["PROTOCOLS", "SCHEMA_VERSION", "CommitRemote", "DirectRemote", "Edge", "Liveness",
+           "Message", "MessageError", "PlanJob", "Reference", "SegmentRemote", "WaypointRemote"]
