@@ -29,7 +29,7 @@ from teleseg.live.run import (  # noqa: E402
 )
 from teleseg.net import keys  # noqa: E402
 from teleseg.net.zenoh_transport import Node, make_config  # noqa: E402
-from teleseg.protocols.messages import Message  # noqa: E402
+from teleseg.protocols.messages import SCHEMA_VERSION, Message  # noqa: E402
 from teleseg.sim.clock import WallClock  # noqa: E402
 
 pytestmark = pytest.mark.live
@@ -274,7 +274,9 @@ def test_bad_input_on_the_wire_is_refused_and_the_nodes_keep_running(cluster):
     probe = cluster.connect()
     cluster.wait_phase("drawing", stroke=1)
     good = Message("beat", 1, 0.0, session=SESSION, stroke=1).to_bytes()
-    bad = [b"\xff not json", good.replace(b'"version":2', b'"version":1'),
+    ours = f'"version":{SCHEMA_VERSION}'.encode()
+    assert ours in good
+    bad = [b"\xff not json", good.replace(ours, b'"version":999'),
            b'{"kind": "beat", "seq": 1, "send_time": 0, ' + b' ' * 70000 + b'"version": 2}']
     for key in (keys.session_key(SESSION, "cmd"), keys.session_key(SESSION, "state")):
         for blob in bad:
@@ -284,7 +286,7 @@ def test_bad_input_on_the_wire_is_refused_and_the_nodes_keep_running(cluster):
     for node in ("edge", "remote"):
         log = cluster.procs.log_text(node)
         assert "refused a payload" in log and "not a JSON message" in log, node
-        assert "schema version 1" in log and "too large" in log, node
+        assert "schema version 999" in log and "too large" in log, node
 
 
 def _children(pid: int) -> list[int]:
