@@ -120,7 +120,7 @@ def cmd_edge(args) -> int:
     _logging(args)
     stop = _stop_on_signals()
     cfg = EdgeConfig(session=args.session, plant=args.plant, scenario=args.scenario,
-                     seed=args.seed, deadman_s=args.deadman, clock_offset=args.clock_offset)
+                     seed=args.seed, deadman_s=args.deadman)
     with _node(args, "client", "edge") as node:
         bank = fetch_bank(node, args.bank_hash, stop=stop)
         e = EdgeNode(node, bank, cfg)
@@ -139,8 +139,7 @@ def cmd_remote(args) -> int:
     _logging(args)
     stop = _stop_on_signals()
     cfg = RemoteConfig(session=args.session, protocols=args.protocols, scenario=args.scenario,
-                       seed=args.seed, clock_offset=args.clock_offset,
-                       keep_paths=args.keep_paths)
+                       seed=args.seed, keep_paths=args.keep_paths)
     out = open(args.json, "w") if args.json else None
     try:
         with _node(args, "client", "remote") as node:

@@ -49,7 +49,7 @@ from .planner import ThreadPlanner
 from .report import edge_report
 from .wirelog import WireLog
 
-__all__ = ["EdgeConfig", "EdgeNode", "min_jerk"]
+__all__ = ["EdgeConfig", "EdgeNode", "min_jerk", "wall_clock"]
 
 log = logging.getLogger("teleseg.edge")
 
@@ -71,7 +71,6 @@ class EdgeConfig:
     tail_s: float = 4.0  # as SessionConfig: how long after the operator's end a letter may go
     stop_settle_s: float = 0.25  # a braked robot at rest this long ends the stroke
     max_stroke_s: float = 60.0
-    clock_offset: float = 0.0  # injected skew of this node's clock (tests)
     probe_period_s: float = 0.25
 
 
@@ -382,15 +381,6 @@ class EdgeNode:
             "state", self.clock.now(), t_op=float(max(p, 0.0)),
             position=tuple(map(float, st.pos)), velocity=tuple(map(float, st.vel)),
             stroke=self.stroke, phase=self.phase))
-
-
-def serve(node, bank, config: EdgeConfig, stop: threading.Event) -> EdgeNode:
-    """Run an Edge until ``stop``."""
-    e = EdgeNode(node, bank, config)
-    log.info("edge: session %s, %s at %g Hz, link %s", config.session, config.plant,
-             config.control_hz, config.scenario or "(the transport only)")
-    e.run(stop)
-    return e
 
 
 def wall_clock(offset: float = 0.0):

@@ -109,7 +109,6 @@ class RemoteConfig:
     ttl: float = 2.5
     tail_s: float = 4.0
     ready_timeout_s: float = 20.0
-    clock_offset: float = 0.0
     keep_paths: bool = False
 
 

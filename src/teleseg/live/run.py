@@ -120,14 +120,6 @@ def wait_for(predicate, timeout: float, procs: Processes | None = None, what: st
         time.sleep(poll)
 
 
-def cloud_hash(procs: Processes) -> str | None:
-    """The bank hash the Cloud printed on its ready line ("cloud: serving bank <sha> ...")."""
-    for line in procs.log_text("cloud").splitlines():
-        if line.startswith("cloud: serving bank "):
-            return line.split()[3]
-    return None
-
-
 def start_nodes(procs: Processes, endpoint: str, letters, protocols, records: Path, *,
                 bank: str | None = None, data: str | None = None, session: str = "live",
                 plant: str = "integrator", deadman_s: float = 0.1,
