@@ -347,6 +347,9 @@ def test_deadman_brakes_and_nothing_resumes_with_a_jump(small_bank, small_data):
     assert edge.stopped is None and edge.plan is not None
     np.testing.assert_allclose(edge.plan.traj.positions[0], here)
     assert 100 in edge.drain_acks() and edge.drain_acks() == []
+    for m in msgs[60:70]:  # nor, after that command, are the samples followed again
+        edge.on_message(m.send_time + 0.5, m)
+    assert edge.stats.after_stop == 30 and len(edge.samples) == 40
 
 
 def test_a_plan_goes_on_only_while_the_remote_is_heard_within_its_ttl(small_bank, small_data):

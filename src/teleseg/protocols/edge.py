@@ -249,6 +249,7 @@ class Edge:
         self.executed_at: list[float] = []  # and when it started it
         self.job: PlanJob | None = None  # a plan being computed by the planner
         self.stopped: str | None = None  # why the Edge braked, while it is stopped
+        self._braked = False  # it braked in this letter: samples are not followed again
         self.mode = "hold"  # what output() does, set by update()
         self._heard: float | None = None  # arrival time of the newest fresh message
         self._valid_until = -np.inf  # newest send_time + ttl of a fresh message
@@ -272,6 +273,7 @@ class Edge:
         self._follow = None
         self._hold = (self.pos.copy(), np.zeros(self.bank.n_dims))
         self.stopped = reason
+        self._braked = True
         self.mode = "brake"
         self.stats.stops.append((float(now), reason))
 
@@ -294,7 +296,7 @@ class Edge:
                 self.stats.duplicate += 1
                 return
             self._last_sample_seq = msg.seq
-            if self.stopped is not None:
+            if self._braked:
                 self.stats.after_stop += 1
                 return
             self._min_delay = min(self._min_delay, now - msg.t_op)
