@@ -195,6 +195,12 @@ def test_kill_9_of_the_remote_mid_letter_stops_the_robot_within_limits(cluster):
     rep = wait_for(lambda: cluster.reports.get(1), 5.0, None, "the stroke's report")
     assert rep["how"] == "stopped" and "liveliness" in rep["why"]
     _check_limits(rep)
+    # a Remote started again numbers its letters from 1: the Edge takes them
+    cluster.records.unlink(missing_ok=True)
+    start_nodes(cluster.procs, cluster.endpoint, ("O",), ("direct",), cluster.records,
+                session=SESSION, cloud=False, edge=False)
+    recs = cluster.wait_remote()
+    assert [(r["stroke"], r["how"]) for r in recs] == [(1, "done")]
 
 
 def test_a_hung_remote_trips_the_deadman_and_its_backlog_is_not_followed(cluster):

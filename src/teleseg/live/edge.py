@@ -257,7 +257,12 @@ class EdgeNode:
     def _remote_changed(self, alive: bool, now) -> None:
         self.remote_alive = alive
         log.info("the Remote's liveliness token %s", "appeared" if alive else "disappeared")
-        if alive or now is None:
+        if alive:
+            # a Remote (back) on the session may number its letters afresh; it never starts
+            # a letter again that it has seen through
+            self.done_strokes.clear()
+            return
+        if now is None:
             return
         if self.phase == "drawing" or self.phase == "ready":
             self.edge.stop(now, "the Remote's liveliness token disappeared")

@@ -124,15 +124,18 @@ def start_nodes(procs: Processes, endpoint: str, letters, protocols, records: Pa
                 bank: str | None = None, data: str | None = None, session: str = "live",
                 plant: str = "integrator", deadman_s: float = 0.1,
                 scenario: str | None = None, seed: int = 0, keep_paths: bool = False,
-                edge_args=(), remote_args=(), cloud: bool = True, remote: bool = True) -> None:
+                edge_args=(), remote_args=(), cloud: bool = True, edge: bool = True,
+                remote: bool = True) -> None:
     """Start the Cloud (the router, on ``endpoint``), the Edge and the Remote at once (the
-    clients wait for the router; they learn the bank's hash from the Cloud's token)."""
+    clients wait for the router; they learn the bank's hash from the Cloud's token); ``cloud``,
+    ``edge``, ``remote``: which of them."""
     if cloud:
         procs.start("cloud", *cloud_args(endpoint, bank, data, procs.out))
     common = ["--connect", endpoint, "--session", session]
     link = ["--scenario", scenario, "--seed", str(seed)] if scenario else []
-    procs.start("edge", "edge", *common, "--plant", plant, "--deadman", str(deadman_s), *link,
-                *edge_args)
+    if edge:
+        procs.start("edge", "edge", *common, "--plant", plant, "--deadman", str(deadman_s),
+                    *link, *edge_args)
     if remote:
         procs.start("remote", "remote", *common, "--letters", *letters, "--protocols",
                     ",".join(protocols), "--json", str(records), *link,
