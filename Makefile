@@ -14,7 +14,7 @@ $(BIN)/activate:
 	$(BIN)/python -m pip install --quiet --upgrade pip
 
 $(VENV)/.installed: pyproject.toml | $(BIN)/activate
-	$(BIN)/python -m pip install --quiet -e ".[arm,live]"
+	$(BIN)/python -m pip install --quiet -e ".[arm,live,fast]"
 	touch $@
 
 $(VENV)/.installed-test: pyproject.toml | $(BIN)/activate

@@ -260,6 +260,16 @@ class NumbaEngine:
                             self._tmp, post, ll, top, state, self.stats)
         return (post, ll, top, state) if ok else None
 
+    def warm(self, emission: tuple, n_features: int) -> None:
+        """Compile, or load from numba's cache, the kernel now (0.3 s from the cache, about
+        9 s compiling), not at the first sample of a stream: one update of session 0, undone."""
+        if self.n:
+            idx = np.zeros(1, dtype=np.int64)
+            self.update(np.zeros((1, n_features)), idx, emission, 1.0, np.zeros(self.shape[0]),
+                        True)
+            self.reset(idx)
+            self.stats[:] = 0
+
     @property
     def log_beta(self) -> np.ndarray:
         """(n, L, K, Dmax) log β normalized per letter, index ``e - 1`` (for alpha())."""

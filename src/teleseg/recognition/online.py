@@ -167,6 +167,7 @@ class LetterFilter:
         self.engine = default_engine() if engine is None else engine
         if self.engine == "numba":
             self._engine = NumbaEngine(params, self._n_seq)
+            self._engine.warm(self._emission, D)
         elif self.engine == "numpy":
             self._engine = NumpyEngine(params, self._n_seq)
         else:
