@@ -17,12 +17,13 @@ speed, 500 Hz control), it reports:
 * **interventions**: steps the safety filter changed the command; **clipped**: ticks with a joint
   torque at its limit (arm only); peak speed / acceleration of the reference.
 
-``--quick``: one repeat (default 5). Exits 0; the numbers are for reading, not targets.
+Targets (:mod:`teleseg.bench.targets`, a PASS/FAIL line each, with its source): every plant
+tracks every reference within 0.1 cm RMS, and one control step's p99 stays within the 2 ms
+control period. A full run exits 1 when one fails; ``--quick`` (one repeat, default 5) exits 0.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import platform
@@ -33,6 +34,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
+from teleseg.bench.targets import ARM_RMS_CM, ARM_STEP_P99_US, exit_status  # noqa: E402
 from teleseg.plants import (  # noqa: E402
     IntegratorPlant,
     circle,
@@ -86,10 +88,13 @@ def bench_one(plant, traj, repeats: int) -> dict:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    from teleseg.cli import checks
+
+    ap = checks.Parser(prog="arm_bench.py", description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="one repeat")
-    ap.add_argument("--repeats", type=int, default=None)
-    ap.add_argument("--json", default=None, help="write the results here")
+    ap.add_argument("--repeats", type=checks.positive_int, default=None)
+    ap.add_argument("--json", type=checks.writable_file, default=None,
+                    help="write the results here")
     args = ap.parse_args(argv)
     repeats = args.repeats or (1 if args.quick else 5)
     plants, mj_version = make_plants()
@@ -116,12 +121,18 @@ def main(argv=None) -> int:
               f"{r['step_p99_us']:>9.1f}{r['rms_cm']:>10.4f}{r['max_cm']:>10.4f}"
               f"{r['interventions']:>9d}{r['torque_clipped']:>9d}{r['peak_speed']:>8.1f}"
               f"{r['peak_acc']:>8.0f}")
+    verdicts = []
+    for t in (ARM_RMS_CM, ARM_STEP_P99_US):
+        worst = max(r[t.key] for r in rows)
+        verdicts.append({"target": t.text, "source": t.source, "value": worst,
+                         "pass": t.passed(worst)})
+        print(t.line(worst))
     if args.json:
         with open(args.json, "w") as f:
             json.dump({"schema": "teleseg.arm_bench/1", "quick": args.quick, "repeats": repeats,
                        "mujoco": mj_version, "python": platform.python_version(),
-                       "numpy": np.__version__, "rows": rows}, f, indent=2)
-    return 0
+                       "numpy": np.__version__, "rows": rows, "targets": verdicts}, f, indent=2)
+    return exit_status([v["pass"] for v in verdicts], args.quick)
 
 
 if __name__ == "__main__":

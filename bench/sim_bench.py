@@ -31,10 +31,11 @@ import sys
 import time
 from pathlib import Path
 
+from teleseg.bench.targets import SIM_SPEEDUP
 from teleseg.net import LinkStats, make_scenario
 from teleseg.sim import Channel, Clock, Simulator
 
-TARGET_SPEEDUP = 100.0
+TARGET_SPEEDUP = SIM_SPEEDUP.bound
 OPERATOR_HZ = 60.0
 CONTROL_HZ = 500.0
 STATE_HZ = 60.0
@@ -154,7 +155,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  edge: {best['commands_ignored']} late commands ignored, "
           f"{best['control_cycles_stale']} control cycles holding on a stale command")
     print(f"speed-up vs real time: {best['speedup']:.0f}x")
-    print(f"{'PASS' if ok else 'FAIL'}: speed-up >= {TARGET_SPEEDUP:g}x")
+    print(SIM_SPEEDUP.line(best["speedup"]))
     if args.json is not None:
         rec = {k: v for k, v in best.items() if not k.startswith("_")}
         rec.update(schema="teleseg.sim_bench/1", quick=args.quick, scenario=args.scenario,

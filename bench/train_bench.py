@@ -93,6 +93,7 @@ from pathlib import Path
 import numpy as np
 
 from teleseg.bench import baselines
+from teleseg.bench.targets import TRAIN_BANK_S
 from teleseg.cloud.train import TrainConfig, train_bank
 from teleseg.data.dataset import DataError, Dataset
 from teleseg.data.features import features
@@ -113,7 +114,7 @@ except ImportError:  # pragma: no cover - optional
     hmmlearn = None
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
-BANK_TARGET_S = 5.0
+BANK_TARGET_S = TRAIN_BANK_S.bound  # teleseg.bench.targets: every target once
 SCHEMA = "teleseg.train_bench/1"
 N_TRAIN = 8
 QUICK_LETTERS = "ABC"
@@ -414,7 +415,8 @@ def report_lines(rec: dict) -> list[str]:
     lines.append("")
     t = rec["targets"]
     lines.append(f"{'PASS' if t['bank_total_ok'] else 'FAIL'}: whole bank "
-                 f"{rec['bank_total_s']:.3f} s <= {t['bank_total_max_s']:g} s")
+                 f"{rec['bank_total_s']:.3f} s <= {t['bank_total_max_s']:g} s "
+                 f"[{TRAIN_BANK_S.source}]")
     if t["per_model_ok"] is None:
         lines.append("SKIP: per-model target (hmmlearn not installed)")
     else:
@@ -422,7 +424,8 @@ def report_lines(rec: dict) -> list[str]:
         ref = meth[t["per_model_reference"]]["per_model_s"]
         lines.append(f"{'PASS' if t['per_model_ok'] else 'FAIL'}: teleseg per-model HMM "
                      f"{ours * 1e3:.1f} ms <= hmmlearn {ref * 1e3:.1f} ms "
-                     f"({t['per_model_reference']}, the faster hmmlearn implementation)")
+                     f"({t['per_model_reference']}, the faster hmmlearn implementation) "
+                     f"[our goal]")
         dflt = meth["hmmlearn_log"]["per_model_s"]
         lines.append(f"info: vs hmmlearn default implementation (log) {dflt * 1e3:.1f} ms: "
                      f"{ours / dflt:.2f}x")

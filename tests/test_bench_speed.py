@@ -25,13 +25,13 @@ def test_quick_speed_bench_writes_its_record(tmp_path, capsys):
     text = capsys.readouterr().out
     verdicts = [ln for ln in text.splitlines() if ln.startswith(("PASS: ", "FAIL: "))]
     assert len(verdicts) == len(TARGETS)  # one verdict per target, each naming it
-    for (_, _, _, what), line in zip(TARGETS, verdicts, strict=True):
-        assert what in line
+    for t, line in zip(TARGETS, verdicts, strict=True):
+        assert t.text in line and f"[{t.source}]" in line  # each target names its source
     assert set(rec["letters_us"]) == {"26", "52"} and rec["sessions"]["n_sessions"] == 20
     # a full run with this record would fail (one update of 260 letters was not measured);
     # --quick never does
     assert exit_code(rec, quick=False) == 1 and exit_code(rec, quick=True) == 0
-    passing = dict(rec, **{key: bound for key, _, bound, _ in TARGETS})
+    passing = dict(rec, **{t.key: t.bound for t in TARGETS})
     assert exit_code(passing, quick=False) == 0
 
 

@@ -29,7 +29,9 @@ def test_train_then_inspect(tmp_path, capsys):
 
 
 def test_bad_data_and_bad_bank_exit_2_with_a_message(tmp_path, capsys):
-    assert main(["train", "--data", str(tmp_path / "nope"), "--out", str(tmp_path / "x")]) == 2
+    with pytest.raises(SystemExit) as exc:  # checked by the argument parser, before any work
+        main(["train", "--data", str(tmp_path / "nope"), "--out", str(tmp_path / "x")])
+    assert exc.value.code == 2
     assert "no such folder" in capsys.readouterr().err
     (tmp_path / "bad.tsb").write_bytes(b"garbage")
     assert main(["inspect", str(tmp_path / "bad.tsb")]) == 2

@@ -37,7 +37,6 @@ import os
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-import argparse  # noqa: E402
 import csv  # noqa: E402
 import json  # noqa: E402
 import sys  # noqa: E402
@@ -392,17 +391,21 @@ def path_traces(bank, test, letters, control_hz) -> dict:
 
 # ------------------------------------------------------------------------- main
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="teleseg bench latency",
-                                 description=__doc__.splitlines()[0])
-    ap.add_argument("--data", default=None, help="data spec (default: 2dletters if present)")
-    ap.add_argument("--bank", default=None, help="a bank trained at 60 Hz (default: train)")
+    from ..cli import checks
+
+    ap = checks.Parser(prog="teleseg bench latency", description=__doc__.splitlines()[0])
+    ap.add_argument("--data", type=checks.data_spec, default=None,
+                    help="data spec (default: 2dletters if present)")
+    ap.add_argument("--bank", type=checks.existing_file, default=None,
+                    help="a bank trained at 60 Hz (default: train)")
     ap.add_argument("--quick", action="store_true",
                     help="3 letters, 2 delays, one plant, calibration grids of two values")
-    ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--control-hz", type=float, default=250.0)
-    ap.add_argument("--plants", default=None, help="integrator,arm (default: both if MuJoCo)")
-    ap.add_argument("--json", default=None)
-    ap.add_argument("--csv", default=None)
+    ap.add_argument("--workers", type=checks.positive_int, default=2)
+    ap.add_argument("--control-hz", type=checks.positive_float, default=250.0)
+    ap.add_argument("--plants", type=checks.plants, default=None,
+                    help="integrator,arm (default: both if MuJoCo)")
+    ap.add_argument("--json", type=checks.writable_file, default=None)
+    ap.add_argument("--csv", type=checks.writable_file, default=None)
     ap.add_argument("--out", default=None, help="folder for the table and figures")
     args = ap.parse_args(argv)
     t_start = time.perf_counter()
@@ -410,7 +413,7 @@ def main(argv=None) -> int:
     letters = list(bank.labels[:3]) if args.quick else list(bank.labels)
     delays = (0.0, 1.0) if args.quick else DELAYS
     if args.plants:
-        plants = args.plants.split(",")
+        plants = list(args.plants)
     else:
         plants = ["integrator"]
         if not args.quick:
@@ -565,7 +568,9 @@ def main(argv=None) -> int:
             w = csv.DictWriter(fh, fieldnames=keys, extrasaction="ignore")
             w.writeheader()
             w.writerows(runs)
-    return 0
+    from .targets import exit_status
+
+    return exit_status([ok for ok, _ in targets], args.quick)
 
 
 if __name__ == "__main__":

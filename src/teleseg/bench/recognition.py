@@ -173,7 +173,6 @@ import os
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")  # before numpy; main() also applies threadpool_limits(1)
 
-import argparse
 import contextlib
 import csv
 import json
@@ -1344,21 +1343,25 @@ def write_figures(res: dict, out: Path) -> list[Path]:
 # Entry point
 # --------------------------------------------------------------------------------------------
 def parse_args(argv):
-    p = argparse.ArgumentParser(prog="teleseg bench recognition",
-                                description=__doc__.split("\n")[0])
-    p.add_argument("--data", default=None,
+    from ..cli import checks
+
+    p = checks.Parser(prog="teleseg bench recognition", description=__doc__.split("\n")[0])
+    p.add_argument("--data", type=checks.existing_dir, default=None,
                    help="2Dletters folder or CSV folder (default $TELESEG_DATA, else "
                         "../shared/data/2Dletters, else the fetch cache); split 8 / rest")
-    p.add_argument("--train", default=None, help="CSV folder of training demonstrations")
-    p.add_argument("--test", default=None, help="CSV folder of held-out test demonstrations")
-    p.add_argument("--json", type=Path, default=None, help="write the JSON record here")
-    p.add_argument("--csv", type=Path, default=None,
+    p.add_argument("--train", type=checks.existing_dir, default=None,
+                   help="CSV folder of training demonstrations")
+    p.add_argument("--test", type=checks.existing_dir, default=None,
+                   help="CSV folder of held-out test demonstrations")
+    p.add_argument("--json", type=checks.writable_path, default=None,
+                   help="write the JSON record here")
+    p.add_argument("--csv", type=checks.writable_path, default=None,
                    help="write the length records here (commit records beside, *_commit.csv)")
     p.add_argument("--out", type=Path, default=None, help="figures, markdown, CSV and JSON")
     p.add_argument("--quick", action="store_true",
                    help="5 letters, 7 lengths, small baselines (< 20 s); never fails on targets")
     p.add_argument("--seed", type=int, default=0, help="seed of the noise draws (0)")
-    p.add_argument("--jobs", type=int, default=None,
+    p.add_argument("--jobs", type=checks.positive_int, default=None,
                    help="worker processes (default min(2, CPUs))")
     p.add_argument("--synth-draws", type=int, default=SYNTH_DRAWS, choices=range(N_DRAWS + 1),
                    metavar=f"0..{N_DRAWS}",

@@ -53,12 +53,13 @@ import os
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-import argparse  # noqa: E402
 import json  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 
 import numpy as np  # noqa: E402
+
+from .targets import SPEED, exit_status  # noqa: E402
 
 
 def _timed(fn, n: int) -> np.ndarray:
@@ -310,34 +311,12 @@ def measure(dataset, n_train: int = 8, repeats: int = 3, n_test_letters: int | N
     }
 
 
-TARGETS = (
-    ("online_update_us_median", "<=", 100.0, "online update median <= 100 us"),
-    ("online_update_noisy_us_median", "<=", 100.0,
-     "online update median <= 100 us, the noisy sensor's recognizer"),
-    ("online_update_us_p99", "<=", 500.0, "online update p99 <= 500 us"),
-    ("oracle_ratio", ">=", 12.0,
-     "online update >= 12x faster than the pure reference step (issue 12)"),
-    ("oracle_ratio_noisy", ">=", 12.0,
-     "the same, the noisy sensor's recognizer (issue 12)"),
-    ("letters_us_260", "<=", 500.0, "one update of 260 letters <= 0.5 ms (issue 12)"),
-    ("letters_linearity", "<=", 1.5,
-     "cost linear in the letters: per letter at 2,600 <= 1.5x that at 26 (issue 12)"),
-    ("sessions_at_60hz", ">=", 1000,
-     ">= 1,000 operators at 60 Hz on one core, 26 letters (issue 12)"),
-    ("rescore_ratio", ">=", 50.0, "online update >= 50x faster than hmmlearn re-scoring"),
-    ("synthesis_ms_median", "<=", 2.0, "200-step synthesis <= 2 ms"),
-    ("train_bank_s", "<=", 5.0, "whole bank <= 5 s"),
-)
+TARGETS = SPEED  # every target once, with its source: teleseg.bench.targets
 
 
 def failed_targets(r: dict) -> list[str]:
     """The targets ``r`` misses (their texts)."""
-    out = []
-    for key, op, bound, text in TARGETS:
-        ok = r[key] <= bound if op == "<=" else r[key] >= bound
-        if not ok:
-            out.append(text)
-    return out
+    return [t.text for t in TARGETS if not t.passed(r[t.key])]
 
 
 def _desc(r: dict, sensor: str) -> str:
@@ -383,20 +362,22 @@ def report(r: dict) -> str:
         lines += [f"numba: {jit['install_mb']:.0f} MB installed (numba + llvmlite); first update "
                   f"of a new process {jit['cold_s']:.1f} s compiling (empty cache), "
                   f"{jit['warm_s']:.2f} s from the cache", ""]
-    failed = failed_targets(r)
-    for key, _, _, text in TARGETS:
-        lines.append(f"{'FAIL' if text in failed else 'PASS'}: {text} ({r[key]:.3g})")
+    for t in TARGETS:
+        lines.append(t.line(r[t.key]))
     return "\n".join(lines)
 
 
 def main(argv=None) -> int:
+    from ..cli import checks
     from ..data.sources import default_spec, load_dataset
 
-    ap = argparse.ArgumentParser(prog="teleseg bench speed", description=__doc__.splitlines()[0])
-    ap.add_argument("--data", default=None, help="data spec (default: 2dletters if present)")
+    ap = checks.Parser(prog="teleseg bench speed", description=__doc__.splitlines()[0])
+    ap.add_argument("--data", type=checks.data_spec, default=None,
+                    help="data spec (default: 2dletters if present)")
     ap.add_argument("--quick", action="store_true",
                     help="fewer repeats and letters, no calibration (CI)")
-    ap.add_argument("--json", default=None, help="write the numbers as one JSON record")
+    ap.add_argument("--json", type=checks.writable_file, default=None,
+                    help="write the numbers as one JSON record")
     args = ap.parse_args(argv)
     spec = args.data or default_spec()
     ds = load_dataset(spec)
@@ -414,7 +395,7 @@ def main(argv=None) -> int:
 
 def exit_code(r: dict, quick: bool) -> int:
     """1 when a full run misses a target; ``--quick`` (CI) never fails on them."""
-    return 1 if not quick and failed_targets(r) else 0
+    return exit_status([t.passed(r[t.key]) for t in TARGETS], quick)
 
 
 if __name__ == "__main__":

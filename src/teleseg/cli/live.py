@@ -13,6 +13,7 @@ import threading
 from pathlib import Path
 
 from ..cloud.bank import BankError
+from . import checks
 
 
 def _stop_on_signals() -> threading.Event:
@@ -172,6 +173,8 @@ def cmd_live(args) -> int:
     protocols = args.protocols
     scenario = args.scenario
     out = Path(args.out)
+    checks.check_letters(args.letters, _labels(args.bank, args.data),
+                         f"the bank {args.bank}" if args.bank else "the data")
     print(f"Live: Cloud, Edge and Remote as processes over Zenoh on this machine; the operator "
           f"replays held-out letters {' '.join(args.letters)} in real time; link "
           f"{scenario or '(the transport only)'} both ways; Edge at 250 Hz on the "
@@ -203,6 +206,17 @@ def cmd_live(args) -> int:
         print(f"wrote {fig}")
     print(f"records: {out / 'sessions.json'}")
     return 0
+
+
+def _labels(bank: str | None, data: str | None) -> tuple[str, ...]:
+    """The labels the live system will have: the bank's, or the training data's."""
+    if bank:
+        from ..cloud.bank import load_bank
+
+        return tuple(load_bank(bank).labels)
+    from ..data.sources import default_spec, load_dataset
+
+    return tuple(load_dataset(data or default_spec()).labels)
 
 
 def live_summary(recs: list[dict]) -> list[str]:
@@ -247,11 +261,12 @@ def _arr(v):
 def add_parsers(sub) -> None:
     c = sub.add_parser("cloud", help="serve the model bank by its hash (and be the router)")
     src = c.add_mutually_exclusive_group()
-    src.add_argument("--bank", default=None, help="a bank file to serve")
-    src.add_argument("--data", default=None,
+    src.add_argument("--bank", type=checks.existing_file, default=None,
+                     help="a bank file to serve")
+    src.add_argument("--data", type=checks.data_spec, default=None,
                      help="train on this data spec first (default: 2dletters where present, "
                           "else the embedded generator)")
-    c.add_argument("--n-train", type=int, default=8)
+    c.add_argument("--n-train", type=checks.positive_int, default=8)
     c.add_argument("--out", default="out/live", help="where a trained bank is written")
     _add_zenoh_options(c, router=True)
     c.set_defaults(func=cmd_cloud)
@@ -259,7 +274,7 @@ def add_parsers(sub) -> None:
     e = sub.add_parser("edge", help="the Edge: the robot's side at 250 Hz on the wall clock")
     _add_node_options(e)
     e.add_argument("--plant", choices=("integrator", "arm"), default="integrator")
-    e.add_argument("--deadman", type=float, default=0.1,
+    e.add_argument("--deadman", type=checks.positive_float, default=0.1,
                    help="seconds without a message while following before the robot brakes "
                         "(0.1: six samples at 60 Hz)")
     e.set_defaults(func=cmd_edge)
@@ -270,10 +285,11 @@ def add_parsers(sub) -> None:
                    help="replay:SPEC, held-out demonstrations of SPEC (default: the bank's "
                         "own data) replayed in real time")
     r.add_argument("--letters", nargs="+", default=["B", "G", "K", "P"])
-    r.add_argument("--demo", type=int, default=0,
+    r.add_argument("--demo", type=checks.nonnegative_int, default=0,
                    help="which held-out demonstration of each letter (0: the first)")
     r.add_argument("--protocols", type=_protocols, default=("direct", "I", "II", "III"))
-    r.add_argument("--json", default=None, help="write one record per session (JSON lines)")
+    r.add_argument("--json", type=checks.writable_file, default=None,
+                   help="write one record per session (JSON lines)")
     r.add_argument("--keep-paths", action="store_true", help=argparse.SUPPRESS)
     r.set_defaults(func=cmd_remote)
 
@@ -285,10 +301,12 @@ def add_parsers(sub) -> None:
     lv.add_argument("--protocols", type=_protocols, default=("direct", "I", "II", "III"))
     lv.add_argument("--plant", choices=("integrator", "arm"), default="integrator")
     lv.add_argument("--letters", nargs="+", default=["B", "G", "K", "P"])
-    lv.add_argument("--bank", default=None, help="serve this bank (default: train one)")
-    lv.add_argument("--data", default=None, help="data spec to train on (as teleseg demo)")
+    lv.add_argument("--bank", type=checks.existing_file, default=None,
+                    help="serve this bank (default: train one)")
+    lv.add_argument("--data", type=checks.data_spec, default=None,
+                    help="data spec to train on (as teleseg demo)")
     lv.add_argument("--seed", type=int, default=7)
-    lv.add_argument("--deadman", type=float, default=None,
+    lv.add_argument("--deadman", type=checks.positive_float, default=None,
                     help="the Edge's deadman time (default 0.1 s plus the link's jitter "
                          "spread)")
     lv.add_argument("--out", default="out/live")

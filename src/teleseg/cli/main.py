@@ -14,6 +14,8 @@ import numpy as np
 
 from ..cloud.bank import Bank, BankError, load_bank, save_bank
 from ..data.dataset import DataError
+from . import checks
+from .checks import ArgError
 
 
 def _train_config(args):
@@ -21,7 +23,7 @@ def _train_config(args):
 
     return TrainConfig(n_states=args.n_states, max_iter=args.max_iter, reg=args.reg,
                        duration_kind=args.duration_kind,
-                       kinds=tuple(args.features.split(",")))
+                       kinds=tuple(args.features))
 
 
 def _tempos(text: str) -> tuple[float, ...]:
@@ -34,15 +36,18 @@ def _tempos(text: str) -> tuple[float, ...]:
 
 
 def _add_train_options(p):
-    p.add_argument("--n-states", type=int, default=10, help="HSMM states per letter (10)")
-    p.add_argument("--max-iter", type=int, default=50, help="EM iteration cap (50)")
-    p.add_argument("--reg", type=float, default=1e-2,
+    p.add_argument("--n-states", type=checks.positive_int, default=10,
+                   help="HSMM states per letter (10)")
+    p.add_argument("--max-iter", type=checks.positive_int, default=50,
+                   help="EM iteration cap (50)")
+    p.add_argument("--reg", type=checks.positive_float, default=1e-2,
                    help="covariance regularization relative to data variance (1e-2)")
     p.add_argument("--duration-kind", choices=("gaussian", "lognormal"), default="gaussian")
-    p.add_argument("--features", default="pos,vel", help="features of eq. 1 (pos,vel)")
-    p.add_argument("--n-train", type=int, default=None,
+    p.add_argument("--features", type=checks.features, default=("pos", "vel"),
+                   help="features of eq. 1 (pos,vel)")
+    p.add_argument("--n-train", type=checks.positive_int, default=None,
                    help="train on the first N demonstrations of each label (the paper: 8)")
-    p.add_argument("--dt", type=float, default=None,
+    p.add_argument("--dt", type=checks.positive_float, default=None,
                    help="time step in s (default: the data's; the paper's timing is 1/60)")
     p.add_argument("--no-calibrate", action="store_true",
                    help="skip the cross-validated calibration of the recognizer (temperature, "
@@ -156,6 +161,8 @@ def _figures(bank: Bank, spec: str | None, n_train: int | None, out: Path,
 
 def cmd_plot(args) -> int:
     bank = load_bank(args.bank)
+    if args.letters is not None:
+        checks.check_letters(args.letters, bank.labels, f"the bank {args.bank}")
     paths = _figures(bank, args.data, args.n_train, Path(args.out),
                      None if args.letters is None else tuple(args.letters))
     for p in paths:
@@ -183,17 +190,20 @@ def cmd_data(args) -> int:
     return 0
 
 
-def train_demo_bank(spec: str | None, n_train: int, out: Path, file=None):
+def train_demo_bank(spec: str | None, n_train: int, out: Path, file=None, letters=None):
     """The demo's bank: trained on ``spec`` (default: 2Dletters where present, else the
     embedded generator) at 60 Hz on the first ``n_train`` demonstrations of each letter,
     calibrated, written to ``out/bank.tsb``; returns it and the held-out demonstrations.
-    Progress lines go to ``file`` (default stdout)."""
+    Progress lines go to ``file`` (default stdout). ``letters``, when given, are checked
+    against the data's labels before training (an :class:`ArgError` names those missing)."""
     from ..cloud.train import TrainConfig, train_bank
     from ..data.sources import default_spec, load_dataset
 
     spec = spec or default_spec()
     ds = load_dataset(spec, dt=1.0 / 60.0)  # the paper's timing: samples at 60 Hz
     train, test = ds.split(n_train)
+    if letters is not None:
+        checks.check_letters(letters, ds.labels, f"the data {spec!r}")
     print(f"Cloud: training the model bank on {ds.name} ({len(ds)} letters, {n_train} "
           f"demonstrations each, 60 Hz)", file=file)
     config = TrainConfig()
@@ -214,12 +224,12 @@ def cmd_demo(args) -> int:
     from ..sim.teleop import SessionConfig, run_session
 
     out = Path(args.out)
-    bank, test = train_demo_bank(args.data, args.n_train, out)
-    letters = [L for L in args.letters if L in bank.labels]
+    bank, test = train_demo_bank(args.data, args.n_train, out, letters=args.letters)
+    letters = list(args.letters)
     plant = _plant(args.plant)
     print(f"\nSession: operator draws held-out letters {' '.join(letters)}; link "
           f"{args.scenario} both ways; Edge at {1 / plant.dt:.0f} Hz on the {args.plant}; "
-          f"speed-up 2x\n")
+          f"speed-up {args.speedup:g}x\n")
     from ..recognition import calibrated_rule
 
     print("Protocols II and III commit with the calibrated rule (tempered posterior >= 0.99 "
@@ -231,7 +241,8 @@ def cmd_demo(args) -> int:
             kw = {"rule": calibrated_rule()} if proto in ("II", "III") else {}
             r = run_session(bank, test[L].pos[0], L, _plant(args.plant),
                             SessionConfig(protocol=proto, scenario=args.scenario, seed=7,
-                                          remote_kw=kw), keep_trace=True)
+                                          speedup=args.speedup, remote_kw=kw),
+                            keep_trace=True)
             traces[(L, proto)] = r.trace
             print(table_row(r.record()))
     fig = _demo_figure(traces, letters, out / "teleop_paths.png", args.scenario)
@@ -324,37 +335,41 @@ def cmd_bench(args) -> int:
 def build_parser() -> argparse.ArgumentParser:
     from .. import __version__
 
-    p = argparse.ArgumentParser(prog="teleseg", description=__doc__.splitlines()[0])
+    p = checks.Parser(prog="teleseg", description=__doc__.splitlines()[0])
     p.add_argument("--version", action="version", version=f"teleseg {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
 
     d = sub.add_parser("demo", help="the simulated twin of `teleseg live`: a teleoperation "
                                     "session in the simulator, direct vs I, II, III")
-    d.add_argument("--data", default=None,
+    d.add_argument("--data", type=checks.data_spec, default=None,
                    help="data spec (default: 2dletters where present, else the embedded "
                         "generator)")
-    d.add_argument("--n-train", type=int, default=8)
+    d.add_argument("--n-train", type=checks.positive_int, default=8)
     d.add_argument("--letters", nargs="+", default=["B", "G", "K", "P"])
-    d.add_argument("--scenario", default="jittery-300", help="link (default 300 +- 100 ms)")
+    d.add_argument("--scenario", type=checks.scenario, default="jittery-300",
+                   help="link (default 300 +- 100 ms)")
+    d.add_argument("--speedup", type=checks.speedup, default=2.0,
+                   help="how much faster than the operator the robot finishes a letter (2)")
     d.add_argument("--plant", choices=("integrator", "arm"), default="integrator")
     d.add_argument("--out", default="out/demo", help="output folder (out/demo)")
     d.set_defaults(func=cmd_demo)
 
     t = sub.add_parser("train", help="learn the model bank from demonstrations")
-    t.add_argument("--data", required=True,
+    t.add_argument("--data", type=checks.data_spec, required=True,
                    help="data spec: generated[:SEED], 2dletters, or a folder")
-    t.add_argument("--out", required=True, help="bank file to write")
+    t.add_argument("--out", type=checks.writable_file, required=True, help="bank file to write")
     _add_train_options(t)
     t.set_defaults(func=cmd_train)
 
     i = sub.add_parser("inspect", help="summary table of a bank")
-    i.add_argument("bank")
+    i.add_argument("bank", type=checks.existing_file)
     i.set_defaults(func=cmd_inspect)
 
     pl = sub.add_parser("plot", help="figures of a bank (paper Fig. 4, Fig. 5 I-II)")
-    pl.add_argument("bank")
-    pl.add_argument("--data", default=None, help="data spec (default: the bank's own)")
-    pl.add_argument("--n-train", type=int, default=None)
+    pl.add_argument("bank", type=checks.existing_file)
+    pl.add_argument("--data", type=checks.data_spec, default=None,
+                    help="data spec (default: the bank's own)")
+    pl.add_argument("--n-train", type=checks.positive_int, default=None)
     pl.add_argument("--out", default="out/figures")
     pl.add_argument("--letters", nargs="+", default=None,
                     help="letters for Fig. 5 and the segmentation (default: those of "
@@ -384,8 +399,8 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except (DataError, BankError) as exc:
-        print(f"teleseg: error: {exc}", file=sys.stderr)
+    except (DataError, BankError, ArgError) as exc:
+        print(f"teleseg {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         return 130
