@@ -7,7 +7,7 @@ import importlib
 
 import pytest
 
-MODULES = ("teleseg.cli.checks", "teleseg.bench.targets")
+MODULES = ("teleseg.api", "teleseg.cli.checks", "teleseg.bench.targets")
 
 
 @pytest.mark.parametrize("name", MODULES)

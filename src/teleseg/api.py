@@ -1,0 +1,300 @@
+"""teleseg as a library: train a bank, recognize a stream of positions, finish a letter.
+
+Everything a user needs is on the top-level package (``import teleseg``):
+
+>>> import teleseg
+>>> bank = teleseg.train("generated", letters="CLO", n_train=6)   # doctest: +SKIP
+>>> bank = teleseg.train("2dletters")  # the paper's set-up, calibrated    # doctest: +SKIP
+
+A :class:`Recognizer` takes the operator's pen positions as they come, ``update(x, y, t)``,
+differentiates them itself, and says which letter is being drawn, how sure it is, and which
+segment (HSMM state) of that letter the operator is in. A :class:`Synthesizer` finishes the
+letter from wherever the robot is, faster than the operator, within the robot's limits:
+
+>>> bank = _example_bank()
+>>> demo = _example_demo("L")          # a held-out L: (T, 2) positions, cm, every bank.dt
+>>> rec = teleseg.Recognizer(bank)
+>>> for k, (x, y) in enumerate(demo[:60]):
+...     r = rec.update(x, y, k * bank.dt)
+>>> r.letter, r.posterior > 0.9, 0 <= r.segment < bank.n_states
+('L', True, True)
+>>> plan = teleseg.Synthesizer(bank).finish(rec, position=demo[59])
+>>> plan.speedup, plan.positions.shape[1]
+(2.0, 2)
+
+Names: :func:`train` (a data spec or a :class:`~teleseg.data.Dataset` -> a calibrated
+:class:`~teleseg.cloud.bank.Bank`), :func:`load` and :func:`save` (the bank file),
+:class:`Recognizer` and its :class:`Recognition`, :class:`Synthesizer` (its plans are
+:class:`~teleseg.synthesis.Trajectory`), :class:`~teleseg.synthesis.Limits`.
+"""
+
+from __future__ import annotations
+
+import sys
+import warnings
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+
+from .cloud.bank import Bank, load_bank, save_bank
+from .data.dataset import Dataset
+from .synthesis.trajectory import Limits, Trajectory
+
+__all__ = ["Limits", "Recognition", "Recognizer", "Synthesizer", "Trajectory", "load", "save",
+           "train"]
+
+
+# --------------------------------------------------------------------------------- training
+def train(data: str | Dataset = "2dletters", *, n_train: int | None = 8, letters=None,
+          calibrate: bool = True, dt: float | None = None, n_states: int = 10,
+          calibration_tempos=(1.0,), verbose: bool = False) -> Bank:
+    """Learn a model bank: every letter's GMM, HSMM and segments, and (by default) the
+    recognizer's calibration by cross-validation on the training demonstrations.
+
+    Parameters
+    ----------
+    data : a data spec (``"2dletters"``, ``"generated[:SEED]"``, a folder: see
+        :mod:`teleseg.data.sources`) or a :class:`~teleseg.data.Dataset`. ``"2dletters"``
+        where its files are not on this machine (``teleseg data fetch``) falls back to the
+        embedded letter generator, with a warning.
+    n_train : train on the first ``n_train`` demonstrations of each letter (the paper: 8;
+        None: all of them)
+    letters : only these labels (e.g. ``"ABC"``), default all
+    calibrate : cross-validate the temperature, emission tails and duration spreads
+        (:func:`teleseg.recognition.calibrate.calibrate_temperature`); False gives the raw,
+        overconfident bank
+    dt : time step in seconds (default: the data's)
+    n_states : HSMM states per letter
+    calibration_tempos : operator speeds to calibrate for (default: the demonstrations' own)
+    verbose : progress lines on stderr
+
+    Returns
+    -------
+    Bank
+    """
+    from .cloud.train import TrainConfig, train_bank
+    from .data import letters2d
+    from .data.sources import load_dataset
+
+    if isinstance(data, Dataset):
+        ds = data if dt is None else data.with_dt(dt)
+        spec = data.name
+    else:
+        spec = str(data)
+        if spec.strip().lower() == "2dletters" and not letters2d.available():
+            warnings.warn("2Dletters is not on this machine (teleseg data fetch): training on "
+                          "the embedded letter generator instead", stacklevel=2)
+            spec = "generated"
+        ds = load_dataset(spec, dt=dt)
+    if letters is not None:
+        missing = [L for L in letters if L not in ds.labels]
+        if missing:
+            raise ValueError(f"letters {' '.join(missing)} are not in {ds.name}")
+        ds = Dataset(ds.name, {L: ds[L] for L in letters})
+    if n_train is not None:
+        ds = ds.split(n_train)[0]
+    config = TrainConfig(n_states=n_states)
+    bank = train_bank(ds, config)
+    bank.data["spec"] = spec
+    if not calibrate:
+        return bank
+    from .recognition.calibrate import calibrate_temperature
+
+    cal = calibrate_temperature(ds, config, tempos=tuple(calibration_tempos))
+    bank = bank.with_calibration(cal)
+    if verbose:
+        print(f"trained {len(bank.labels)} letters on {ds.name}; recognizer "
+              f"{bank.recognizer_summary()}", file=sys.stderr)
+    return bank
+
+
+def load(path: str | Path) -> Bank:
+    """A bank file written by :func:`save` or ``teleseg train`` (checked: hash, shapes)."""
+    return load_bank(path)
+
+
+def save(bank: Bank, path: str | Path) -> str:
+    """Write ``bank`` to ``path``; returns its SHA-256 (what the live nodes fetch it by)."""
+    return save_bank(bank, path)
+
+
+# ------------------------------------------------------------------------------ recognition
+class Recognition(NamedTuple):
+    """What the recognizer knows after one sample."""
+
+    letter: str
+    """The most likely letter."""
+    posterior: float
+    """Its (calibrated) probability given the samples so far."""
+    segment: int
+    """The segment of that letter being drawn: its most likely HSMM state, 0-based."""
+    t: float
+    """The time of the sample this is about."""
+    index: int
+    """That sample's index in the letter (0: the first)."""
+    posteriors: dict
+    """Every letter's probability."""
+
+
+class Recognizer:
+    """Online recognition of one operator's letters from pen positions.
+
+    ``update(x, y, t)`` takes one position (cm) and its time (s). The models see position
+    and velocity (eq. 1); the velocity of a sample is the central difference over its two
+    neighbours (as in training), so each update reports on the sample *before* the one just
+    given: the first update of a letter returns None, :meth:`end` reports on the last sample.
+    Samples are expected at the bank's rate (``bank.dt``; the durations are counted in
+    samples). Call :meth:`reset` (or :meth:`end`) between letters.
+
+    Parameters
+    ----------
+    bank : a trained (and, for sensible posteriors, calibrated) :class:`Bank`
+    noise_cm : half-width of the position sensor's uniform noise, if known (added to the
+        models' spreads; the velocity noise follows from differentiating it)
+    tempo : how much faster than the demonstrations the operator draws (1: the same)
+    """
+
+    def __init__(self, bank: Bank, noise_cm: float = 0.0, tempo: float = 1.0):
+        from .recognition import LetterFilter, SensorNoise
+
+        if "acc" in bank.kinds:
+            raise ValueError("this recognizer feeds position and velocity; the bank was "
+                             "trained with acceleration features")
+        if not (np.isfinite(noise_cm) and noise_cm >= 0):
+            raise ValueError(f"noise_cm must be >= 0, got {noise_cm}")
+        self.bank = bank
+        noise = None
+        if noise_cm > 0:  # U(-a, a) on positions; central differences: a / (sqrt(2) dt)
+            noise = SensorNoise.uniform(bank.kinds, bank.n_dims, pos=noise_cm,
+                                        vel=noise_cm / (np.sqrt(2.0) * bank.dt))
+        self.filter = LetterFilter.from_bank(bank, noise, tempo=tempo)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the current letter; the next sample starts a new one."""
+        self.filter.reset()
+        self._p: list[np.ndarray] = []
+        self._t: list[float] = []
+        self.last: Recognition | None = None
+
+    def update(self, x: float, y: float, t: float) -> Recognition | None:
+        """One pen position ``(x, y)`` in cm at time ``t`` in s; returns what is known about
+        the sample before it (None on a letter's first sample)."""
+        p = np.array([x, y], dtype=float)
+        t = float(t)
+        if p.shape != (self.bank.n_dims,) or not np.all(np.isfinite(p)) or not np.isfinite(t):
+            raise ValueError(f"a sample is a finite ({self.bank.n_dims}-d position, time), got "
+                             f"{(x, y, t)}")
+        if self._t and t <= self._t[-1]:
+            raise ValueError(f"sample times must increase: {t} after {self._t[-1]}")
+        self._p.append(p)
+        self._t.append(t)
+        n = len(self._p)
+        if n == 1:
+            return None
+        p0, p1 = self._p[-2], self._p[-1]
+        t0, t1 = self._t[-2], self._t[-1]
+        if n == 2:  # the first sample: one-sided, as np.gradient
+            v = (p1 - p0) / (t1 - t0)
+        else:  # central, on uneven spacing too (np.gradient's second-order formula)
+            pm, tm = self._p[-3], self._t[-3]
+            h1, h2 = t0 - tm, t1 - t0
+            v = (h1 ** 2 * p1 - h2 ** 2 * pm + (h2 ** 2 - h1 ** 2) * p0) / (h1 * h2 * (h1 + h2))
+        # keep only what the next difference needs
+        if n > 3:
+            del self._p[0], self._t[0]
+        return self._feed(p0, v, t0)
+
+    def end(self) -> Recognition | None:
+        """The pen is up: report on the letter's last sample (one-sided difference); the next
+        :meth:`update` starts a new letter."""
+        if len(self._p) < 2:
+            out = self.last
+        else:
+            v = (self._p[-1] - self._p[-2]) / (self._t[-1] - self._t[-2])
+            out = self._feed(self._p[-1], v, self._t[-1])
+        self._p, self._t = [], []
+        self.filter.reset()
+        return out
+
+    def _feed(self, p, v, t) -> Recognition:
+        parts = {"pos": p, "vel": v}
+        r = self.filter.update(np.concatenate([parts[k] for k in self.bank.kinds]))
+        top = int(r.top)
+        labels = self.bank.labels
+        self.last = Recognition(labels[top], float(r.posterior[top]), int(r.state[top]), t,
+                                int(self.filter.t) - 1,
+                                {L: float(q) for L, q in zip(labels, r.posterior, strict=True)})
+        return self.last
+
+
+# -------------------------------------------------------------------------------- synthesis
+class Synthesizer:
+    """The Edge's synthesis: the rest of a letter from the robot's state, ``speedup`` times
+    faster than demonstrated, within ``limits`` (the fastest feasible speed-up if the
+    requested one is not).
+
+    Parameters
+    ----------
+    bank : Bank
+    speedup : float >= 1
+    limits : Limits, optional (velocity in cm/s, acceleration in cm/s^2); None: unbounded
+    """
+
+    def __init__(self, bank: Bank, speedup: float = 2.0, limits: Limits | None = None):
+        if not (np.isfinite(speedup) and speedup >= 1.0):
+            raise ValueError(f"speedup must be a number >= 1, got {speedup}")
+        self.bank = bank
+        self.speedup = float(speedup)
+        self.limits = limits
+
+    def finish(self, recognizer: Recognizer | None = None, position=None, velocity=None,
+               letter: str | None = None) -> Trajectory:
+        """The rest of ``letter`` (default: the recognizer's), from the robot at
+        ``position`` (cm; default the letter's start) moving at ``velocity`` (cm/s, default
+        at rest), from where ``recognizer`` believes the operator is in it (default: the
+        letter's beginning)."""
+        from .models.hsmm import initial_alpha
+        from .synthesis.retime import synthesize_fast
+
+        bank = self.bank
+        if letter is None:
+            if recognizer is None or recognizer.last is None:
+                raise ValueError("say which letter, or give a recognizer that has seen samples")
+            letter = recognizer.last.letter
+        i = bank.index(letter)
+        if recognizer is not None and recognizer.last is not None:
+            f = recognizer.filter  # its state belongs to its own models (tempo, durations)
+            params, alpha = f.params[i], f.alpha()[i]
+        else:
+            params = bank.letter_hsmm(letter)
+            alpha = initial_alpha(params.initial_probs, params.duration_pmf)
+        d = bank.n_dims
+        pos = params.means[0, :d] if position is None else np.asarray(position, float)
+        vel = np.zeros(d) if velocity is None else np.asarray(velocity, float)
+        if pos.shape != (d,) or vel.shape != (d,):
+            raise ValueError(f"position and velocity are {d}-d, got {pos.shape}, {vel.shape}")
+        return synthesize_fast(params, alpha, np.concatenate([pos, vel]), bank.dt,
+                               speedup=self.speedup, limits=self.limits, kinds=bank.kinds,
+                               on_infeasible="fastest")
+
+
+# ------------------------------------------------------------- the docstring's small examples
+_EXAMPLE: dict = {}
+
+
+def _example_bank() -> Bank:
+    """A small calibrated bank of generated C, L and O (for the examples above)."""
+    if "bank" not in _EXAMPLE:
+        from .data.generator import generate_dataset
+
+        ds = generate_dataset(letters="CLO", n_demos=8, n_samples=120, seed=3, dt=1 / 60)
+        _EXAMPLE["data"] = ds
+        _EXAMPLE["bank"] = train(ds, n_train=6, n_states=6)
+    return _EXAMPLE["bank"]
+
+
+def _example_demo(letter: str) -> np.ndarray:
+    _example_bank()
+    return _EXAMPLE["data"][letter].pos[6]
