@@ -154,6 +154,16 @@ def test_quick_folder(tmp_path):
     # the tempo study on the user's own data, too (--jobs 1: inline)
     assert {r["tempo"] for r in rec["tempo"]} == set(rb.QUICK_TEMPOS)
     assert all(r["n_sequences"] == 6 for r in rec["tempo"])
+    # worker processes started by spawn (nothing inherited from the parent) give the same
+    # records as the inline run
+    out2 = tmp_path / "r2.json"
+    assert rb.main(["--quick", "--jobs", "2", "--start-method", "spawn", "--seed", "3",
+                    "--train", str(tmp_path / "train"), "--test", str(tmp_path / "test"),
+                    "--json", str(out2)]) == 0
+    rec2 = json.loads(out2.read_text())
+    assert rec2["meta"]["jobs"] == 2
+    for key in ("records", "commit", "tempo", "tempo_commit", "targets"):
+        assert rec2[key] == rec[key], key
 
 
 def test_bad_arguments(capsys):
@@ -161,8 +171,10 @@ def test_bad_arguments(capsys):
         rb.main(["--train", "x"])
     with pytest.raises(SystemExit):
         rb.main(["--data", "x", "--train", "a", "--test", "b"])
-    assert rb.main(["--data", "/nonexistent/folder"]) == 2
-    assert "error" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exc:  # checked before any work
+        rb.main(["--data", "/nonexistent/folder"])
+    assert exc.value.code == 2
+    assert "no such folder" in capsys.readouterr().err
 
 
 def test_commit_points_equal_commit_rule():
