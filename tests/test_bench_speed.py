@@ -53,6 +53,7 @@ def test_speed_bench_measures_the_calibrated_recognizers():
         cal, w = rec["calibration"][sensor], want[sensor]
         assert cal == {"dof": w["dof"], "duration_scale": w["duration_scale"],
                        "temperature": w["temperature"]}  # what the Cloud calibrated
-        assert cal["duration_scale"] in DURATION_SCALES
+        assert cal["duration_scale"] in DURATION_SCALES or cal["duration_scale"] < min(
+            DURATION_SCALES)  # the grid grows past its sharpest end when that one wins
     assert rec["online_update_us_median"] > 0 and rec["online_update_noisy_us_median"] > 0
     assert set(rec["letters_us"]) == {"3", "6"} and rec["sessions_at_60hz"] > 0

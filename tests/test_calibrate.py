@@ -105,7 +105,8 @@ def test_heavy_tails_outvote_a_burst_of_stray_samples(small_bank, small_data):
 
 def test_calibration_picks_from_its_grids_by_held_out_nll(small_data):
     cfg = TrainConfig(n_states=6, max_iter=15)
-    cal = calibrate_temperature(small_data, cfg, dofs=(3.0, np.inf), duration_scales=(1.0, 0.3))
+    cal = calibrate_temperature(small_data, cfg, dofs=(3.0, np.inf), duration_scales=(1.0, 0.3),
+                                extend=False)  # the grid as given (test_calibrate_grid: grown)
     assert cal["temperature"] in TEMPERATURES
     assert cal["dof"] in (3.0, None)
     assert cal["duration_scale"] in (1.0, 0.3)
@@ -124,13 +125,14 @@ def test_calibration_picks_from_its_grids_by_held_out_nll(small_data):
     assert Bank.from_bytes(bank.to_bytes()).duration_scale == cal["duration_scale"]
     assert cal["tempos"] == [1.0]
     # the NLL is the mean over the tempos: the same tempo twice changes nothing
-    one = calibrate_temperature(small_data, cfg, dofs=(3.0,), duration_scales=(1.0,))
+    one = calibrate_temperature(small_data, cfg, dofs=(3.0,), duration_scales=(1.0,),
+                                extend=False)
     twice = calibrate_temperature(small_data, cfg, dofs=(3.0,), duration_scales=(1.0,),
-                                  tempos=(1.0, 1.0))
+                                  tempos=(1.0, 1.0), extend=False)
     np.testing.assert_allclose(list(twice["nll"].values()), list(one["nll"].values()),
                                rtol=1e-12)
     spread = calibrate_temperature(small_data, cfg, dofs=(3.0,), duration_scales=(1.0,),
-                                   tempos=(0.8, 1.25))
+                                   tempos=(0.8, 1.25), extend=False)
     assert spread["tempos"] == [0.8, 1.25] and spread["nll"] != one["nll"]
     for bad in ((0.0,), (1.0, 10.0), ()):
         with pytest.raises(ValueError, match="tempos must be speeds from 0.25 to 4"):

@@ -16,8 +16,9 @@ The same cross-validation picks two more of the recognizer's settings, each with
    state);
 2. then, with that ``ν``, a factor on every state's duration spread
    (:meth:`teleseg.models.hsmm.DurationModel.sharpened`): independently fitted durations make
-   the time at which a motion reaches a state too uncertain. On 2Dletters the clean sensor
-   takes the sharpest factor tried (1/8), the noisy one 1/2.
+   the time at which a motion reaches a state too uncertain. When the sharpest factor of the
+   grid wins, the grid is extended by halving until a sharper one does no better, so the
+   choice is always inside the grid. On 2Dletters the noisy sensor takes 1/2.
 
 One after the other, not on the joint grid: that costs the sum of the grids' sizes, not their
 product (on 2Dletters a joint grid of the three ν and the scales 1 to 1/4 picks the same
@@ -38,6 +39,8 @@ DOFS = (3.0, 10.0, float("inf"))
 DURATION_SCALES = (1.0, 0.5, 0.25, 0.125)
 """Factors on the duration spreads tried; 1 is the fitted model. Below 1/8 the floor of
 :data:`teleseg.models.hsmm.SHARPEN_MIN_SIGMA` holds most states on 2Dletters."""
+MIN_DURATION_SCALE = 1.0 / 64.0
+"""The sharpest factor the calibration extends its grid to (see ``extend``)."""
 TEMPO_RANGE = (0.25, 4.0)
 """Speeds the calibration accepts (a letter drawn 4x slower is 4x longer to filter)."""
 
@@ -63,7 +66,7 @@ def calibrate_temperature(dataset: Dataset, config, folds: int = 2,
                           noise: SensorNoise | None = None, start: float = 0.1,
                           temperatures=TEMPERATURES, rng_seed: int = 0,
                           dofs=DOFS, duration_scales=DURATION_SCALES,
-                          tempos=(1.0,)) -> dict:
+                          tempos=(1.0,), extend: bool = True) -> dict:
     """Cross-validated temperature, emission degrees of freedom and duration scale for banks
     trained with ``config`` on ``dataset``.
 
@@ -76,6 +79,10 @@ def calibrate_temperature(dataset: Dataset, config, folds: int = 2,
     noise : SensorNoise to add to the held-out features (and to the filter), optional
     dofs : degrees of freedom to try (``inf``: Gaussian emissions)
     duration_scales : factors on the duration spreads to try, with the chosen ``dof``
+    extend : when the sharpest of ``duration_scales`` wins, try half of it, and so on, until a
+        sharper one does no better (or no spread changes any more: the same model, the same
+        NLL): the chosen scale then has a tried neighbour on each side
+        (``nll_by_duration_scale`` lists every one tried)
     tempos : the held-out demonstrations are recognized replayed at each of these speeds
         (:func:`teleseg.data.features.retimed`; 1.1: a tenth faster) and the NLL is the mean
         over them. The default, their own speed only, calibrates for operators who draw like
@@ -141,7 +148,23 @@ def calibrate_temperature(dataset: Dataset, config, folds: int = 2,
     by_dof = {v: held_out_nll(v, 1.0) for v in dofs}
     dof = min(by_dof, key=lambda v: min(by_dof[v].values()))
     by_scale = {k: by_dof[dof] if k == 1.0 else held_out_nll(dof, k) for k in duration_scales}
-    scale = min(by_scale, key=lambda k: min(by_scale[k].values()))
+
+    def best_nll(k):
+        return min(by_scale[k].values())
+
+    scale = min(by_scale, key=best_nll)
+    # the sharpest scale tried won: halve it until a sharper one is no better (or changes no
+    # state's spread any more, all at their floor), so the choice lies inside the grid
+    while extend and scale == min(by_scale) and scale / 2 >= MIN_DURATION_SCALE:
+        k = scale / 2
+        if all(np.array_equal(b.durations.sharpened(k).sigma, b.durations.sharpened(scale).sigma)
+               for b, _, _ in folds_data):
+            by_scale[k] = by_scale[scale]  # every spread at its floor: the same model
+            break
+        by_scale[k] = held_out_nll(dof, k)
+        if best_nll(k) >= best_nll(scale):
+            break
+        scale = k
     nll = by_scale[scale]
     best = min(nll, key=nll.get)
     return {"temperature": best, "dof": None if np.isinf(dof) else dof,

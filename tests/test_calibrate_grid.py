@@ -1,0 +1,23 @@
+"""The duration-sharpness grid of the calibration is extended until its choice lies inside it
+(issue 12, section 2)."""
+
+from __future__ import annotations
+
+from teleseg.cloud.train import TrainConfig
+from teleseg.data.generator import generate_dataset
+from teleseg.recognition.calibrate import calibrate_temperature
+
+
+def test_the_grid_grows_past_a_winning_edge():
+    ds = generate_dataset(letters="CGOS", n_demos=6, n_samples=100, seed=4)
+    cfg = TrainConfig(n_states=6, max_iter=10)
+    grid = calibrate_temperature(ds, cfg, duration_scales=(1.0,), dofs=(3.0,), extend=False)
+    assert list(grid["nll_by_duration_scale"]) == ["1"] and grid["duration_scale"] == 1.0
+    cal = calibrate_temperature(ds, cfg, duration_scales=(1.0,), dofs=(3.0,))
+    tried = {float(k): v for k, v in cal["nll_by_duration_scale"].items()}
+    chosen = cal["duration_scale"]
+    assert len(tried) >= 2 and chosen < 1.0  # the fitted spreads were not the best
+    assert min(tried) < chosen  # a sharper one was tried, and did no better (at the floor of
+    assert tried[min(tried)] >= tried[chosen]  # every spread it is the same model: equal)
+    assert tried[chosen] == min(tried.values())
+    assert all(k == chosen or tried[k] >= tried[chosen] for k in tried)
