@@ -20,6 +20,10 @@ RECORD_KEYS = {
     "synthesis_error_wrong", "n_correct", "n_wrong", "recognition_error_ci_lo",
     "recognition_error_ci_hi",
 }
+RANDOM_KEYS = {
+    "method", "split", "condition", "fraction", "prefix_samples", "n_splits",
+    "recognition_error", "ci_low", "ci_high", "recognition_error_by_split",
+}
 COMMIT_KEYS = {
     "method", "split", "condition", "rule", "window", "threshold", "n_sequences",
     "wrong_commit_share", "no_commit_share", "wrong_among_commits", "median_commit_pct",
@@ -38,6 +42,13 @@ def _check_layout(rec: dict, n_letters: int) -> None:
     assert {"teleseg", "teleseg-noiseaware-on-clean", "dtw"} <= methods
     seen = set()
     for r in rec["records"]:
+        if r["split"] == "random":  # the mean over the random splits: checked on its own
+            assert set(r) == RANDOM_KEYS
+            assert r["ci_low"] - 1e-12 <= r["recognition_error"] <= r["ci_high"] + 1e-12
+            assert len(r["recognition_error_by_split"]) == r["n_splits"] >= 2
+            assert r["recognition_error"] == pytest.approx(np.mean(
+                r["recognition_error_by_split"]))
+            continue
         assert set(r) == RECORD_KEYS
         assert r["split"] in rb.SPLITS and r["condition"] in rb.CONDITIONS
         assert 0.0 <= r["fraction"] <= 1.0
@@ -57,7 +68,7 @@ def _check_layout(rec: dict, n_letters: int) -> None:
         if r["method"] == "teleseg-noiseaware-on-clean" or r["method"] == "hmmlearn-noiseaware":
             assert r["condition"] == ("clean" if "clean" in r["method"] else "noisy")
         seen.add((r["method"], r["split"], r["condition"], r["fraction"]))
-    assert len(seen) == len(rec["records"])  # one record per method x split x condition x f
+    assert len(seen) == sum(r["split"] != "random" for r in rec["records"])  # one each
     for m in ("teleseg", "dtw"):
         for s in rb.SPLITS:
             for c in rb.CONDITIONS:
@@ -74,7 +85,7 @@ def _check_layout(rec: dict, n_letters: int) -> None:
     assert len(by["teleseg"]) == n_rules * 4
     assert len(by["dtw"]) == len(rb.WINDOWS) * 4  # no posterior, no threshold rules
     for t in rec["targets"]:
-        assert {"name", "passed", "value", "limit", "detail"} <= set(t)
+        assert {"name", "source", "passed", "value", "limit", "detail"} <= set(t)
         assert isinstance(t["passed"], bool)
     if meta["checks"]["hmmlearn_prefix_vs_score_max_abs"] is not None:
         assert meta["checks"]["hmmlearn_prefix_vs_score_max_abs"] < 1e-6
@@ -95,6 +106,15 @@ def test_quick_2dletters(tmp_path, capsys):
     assert all(t["name"] in ln for t, ln in zip(rec["targets"], verdicts, strict=True))
     _check_layout(rec, rb.QUICK_LETTERS)
     assert rec["meta"]["dataset"].startswith("2Dletters")
+    # seeded random splits beside the paper's: the mean over them for every method the
+    # targets compare, both conditions, every fraction; the targets count over them
+    rnd = {(r["method"], r["condition"], r["fraction"]) for r in rec["records"]
+           if r["split"] == "random"}
+    assert rnd == {(m, c, f) for m in ("teleseg", "hmmlearn", "dtw") for c in rb.CONDITIONS
+                   for f in rb.QUICK_FRACTIONS}
+    assert rec["meta"]["random_splits"]["n_splits"] == rb.QUICK_RANDOM_SPLITS
+    assert any("mean over random splits" in t["name"] for t in rec["targets"])
+    assert "Random splits (2 seeded splits" in text
     # the tempo study: every quick tempo x duration scale x fraction, the table printed
     cal = rec["meta"]["duration_scales"]["clean"]
     runs = {(1.0, "fixed"), (cal, "fixed"), (cal, "adapted")}

@@ -7,7 +7,8 @@ import importlib
 
 import pytest
 
-MODULES = ("teleseg.api", "teleseg.cli.checks", "teleseg.bench.targets")
+MODULES = ("teleseg.api", "teleseg.cli.checks", "teleseg.bench.targets",
+           "teleseg.bench.recbench.random_splits")
 
 
 @pytest.mark.parametrize("name", MODULES)

@@ -208,6 +208,15 @@ from .recbench.methods import (
     dtw_prefix_costs,
     hmmlearn_prefix_loglik,
 )
+from .recbench.random_splits import (
+    N_RANDOM_SPLITS,
+    QUICK_RANDOM_SPLITS,
+    can_split,
+    random_split,
+    random_splits,
+    split_records,
+    union,
+)
 from .recbench.report import (
     SCHEMA,
     TARGET_MEDIAN_COMMIT_PCT,
@@ -239,7 +248,9 @@ from .recbench.stats import N_BOOTSTRAP, _paired_interval, bootstrap_ci, length_
 from .recbench.tempo import QUICK_TEMPOS, TEMPO_FRACTIONS, TEMPOS, tempo_lines
 
 __all__ = [
-    "CONDITIONS", "Chunk", "Context", "DTW_STRIDE", "FRACTIONS", "METHODS", "N_BOOTSTRAP",
+    "N_RANDOM_SPLITS", "QUICK_RANDOM_SPLITS", "can_split", "random_split", "random_splits",
+    "split_records", "union", "CONDITIONS", "Chunk", "Context", "DTW_STRIDE", "FRACTIONS",
+    "METHODS", "N_BOOTSTRAP",
     "N_DRAWS", "N_TRAIN", "NOISE_HALF_WIDTH", "QUICK_DTW_STRIDE", "QUICK_FRACTIONS",
     "QUICK_LETTERS", "QUICK_TEMPOS", "SCHEMA", "SPLITS", "START_METHOD", "SYNTH_DRAWS",
     "TARGET_MEDIAN_COMMIT_PCT", "TARGET_NOISY", "TARGET_SYNTH", "TARGET_WRONG_COMMITS",
@@ -277,6 +288,10 @@ def parse_args(argv):
                    metavar=f"0..{N_DRAWS}",
                    help=f"noise draws per demo with synthesis in the noisy condition "
                         f"({SYNTH_DRAWS}; recognition always uses all {N_DRAWS})")
+    p.add_argument("--random-splits", type=checks.nonnegative_int, default=None,
+                   metavar="N", help=f"seeded random splits beside the paper's "
+                                     f"({N_RANDOM_SPLITS}; {QUICK_RANDOM_SPLITS} with --quick; "
+                                     f"not with --train/--test)")
     p.add_argument("--start-method", choices=("forkserver", "spawn", "fork"),
                    default=START_METHOD,
                    help=f"how the worker processes start ({START_METHOD}); the same records")
@@ -309,6 +324,18 @@ def main(argv=None) -> int:
         try:
             res = run(train, tests, a.quick, a.seed, jobs, a.synth_draws,
                       start_method=a.start_method)
+            n_random = (QUICK_RANDOM_SPLITS if a.quick else N_RANDOM_SPLITS) \
+                if a.random_splits is None else a.random_splits
+            full = union(train, tests["heldout"]) if a.train is None else None
+            if full is not None and n_random and can_split(full):
+                recs, rmeta = random_splits(full, n_random, a.quick, a.seed, jobs,
+                                            a.start_method)
+                res["records"] += recs
+                res["meta"]["random_splits"] = rmeta
+            elif n_random:
+                why = ("your own --train/--test split" if a.train is not None
+                       else "too few demonstrations per letter")
+                print(f"note: no random splits ({why})", file=sys.stderr)
         except DataError as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 2

@@ -41,6 +41,10 @@ key                            meaning
 ``synthesis_ms_median``        one 200-step synthesis, prediction (eq. 14–15) + LQT (eq. 16),
                                from the start of a letter (ms, median)
 ``train_bank_s``               training the whole bank (s, median of ``repeats`` runs)
+``calibrate_s``                calibrating the clean sensor's recognizer, as ``teleseg train``
+                               does (s; null with ``--quick``)
+``train_command_s``            ``teleseg train`` on the data, in a new process (s; null with
+                               ``--quick``)
 ``n_letters``, ``n_states``,   the bank that was measured
 ``max_duration``, ``data``
 =============================  ===========================================================
@@ -196,14 +200,29 @@ def measure_jit() -> dict:
     return out
 
 
+def time_train_command(spec: str, n_train: int = 8) -> float:
+    """Wall time of ``teleseg train --data spec --n-train n_train`` in a new process, as a user
+    runs it: start-up, loading, training and calibration, writing the bank (s)."""
+    import subprocess
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, "-m", "teleseg.cli.main", "train", "--data", spec,
+                        "--n-train", str(n_train), "--out", f"{tmp}/bank.tsb"], check=True,
+                       stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        return time.perf_counter() - t0
+
+
 def measure(dataset, n_train: int = 8, repeats: int = 3, n_test_letters: int | None = None,
             synth_repeats: int = 200, calibrate: bool = True, letter_sizes=(26, 260, 2600),
-            n_sessions: int = 1000, n_ticks: int = 60, jit: bool = True) -> dict:
+            n_sessions: int = 1000, n_ticks: int = 60, jit: bool = True,
+            train_command_spec: str | None = None) -> dict:
     from ..cloud.train import TrainConfig, train_bank
     from ..data.features import features
     from ..models import hsmm
     from ..recognition import LetterFilter
-    from ..recognition.calibrate import calibrate_sensors
+    from ..recognition.calibrate import calibrate_temperature
     from ..recognition.engine import default_engine
     from ..synthesis.reference import synthesize
     from .recognition import paper_sensor
@@ -221,8 +240,12 @@ def measure(dataset, n_train: int = 8, repeats: int = 3, n_test_letters: int | N
     # the Remote: one update of all letters, over every sample of one test demo per letter,
     # with each sensor's recognizer as the Cloud calibrated it
     sensor = paper_sensor(bank.kinds, bank.n_dims)
-    if calibrate:
-        cals = calibrate_sensors(train, TrainConfig(), sensor)
+    calibrate_s = None
+    if calibrate:  # as calibrate_sensors does, one after the other: the clean one timed
+        t0 = time.perf_counter()
+        cals = {"clean": calibrate_temperature(train, TrainConfig())}
+        calibrate_s = time.perf_counter() - t0
+        cals["noisy"] = calibrate_temperature(train, TrainConfig(), noise=sensor, rng_seed=0)
     else:
         cals = {"clean": {"dof": 3.0}, "noisy": {"dof": None}}
     rng = np.random.default_rng(0)
@@ -302,6 +325,9 @@ def measure(dataset, n_train: int = 8, repeats: int = 3, n_test_letters: int | N
         "jit": measure_jit() if jit else {"available": None},
         "synthesis_ms_median": float(np.median(synth) * 1e3),
         "train_bank_s": float(np.median(times)),
+        "calibrate_s": calibrate_s,
+        "train_command_s": None if train_command_spec is None else
+        time_train_command(train_command_spec, n_train),
         "n_letters": len(bank.labels),
         "n_states": bank.n_states,
         "max_duration": bank.durations.max_duration,
@@ -317,6 +343,10 @@ TARGETS = SPEED  # every target once, with its source: teleseg.bench.targets
 def failed_targets(r: dict) -> list[str]:
     """The targets ``r`` misses (their texts)."""
     return [t.text for t in TARGETS if not t.passed(r[t.key])]
+
+
+def _fmt(v, spec: str) -> str:
+    return "-" if v is None else format(v, spec)
 
 
 def _desc(r: dict, sensor: str) -> str:
@@ -356,6 +386,10 @@ def report(r: dict) -> str:
         f"| Edge: 200-step synthesis (prediction + LQT) | {r['synthesis_ms_median']:.2f} ms | "
         f"| | |",
         f"| Cloud: train the whole bank | {r['train_bank_s']:.2f} s | | | |",
+        f"| Cloud: calibrate the recognizer (clean sensor, 2-fold CV) | "
+        f"{_fmt(r.get('calibrate_s'), '.1f')} s | | | |",
+        f"| `teleseg train` (a new process: start-up, training, calibration) | "
+        f"{_fmt(r.get('train_command_s'), '.1f')} s | | | |",
         "",
     ]
     if jit.get("available"):
@@ -385,7 +419,7 @@ def main(argv=None) -> int:
         r = measure(ds, repeats=1, n_test_letters=3, synth_repeats=20, calibrate=False,
                     letter_sizes=(26, 52), n_sessions=20, n_ticks=5, jit=False)
     else:
-        r = measure(ds)
+        r = measure(ds, train_command_spec=spec)
     print(report(r))
     if args.json:
         with open(args.json, "w") as fh:

@@ -74,6 +74,7 @@ SPEED = (
            "our goal"),
     Target("synthesis_ms_median", "<=", 2.0, "200-step synthesis <= 2 ms", "our goal"),
     TRAIN_BANK_S,
+    TRAIN_COMMAND_S,
 )
 
 # ------------------------------------------------------------------------------ arm bench

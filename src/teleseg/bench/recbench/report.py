@@ -17,7 +17,9 @@ from .tempo import _fmt, tempo_lines
 SCHEMA = "teleseg.recognition_bench/1"
 TABLE_FRACTIONS = (0.2, 0.3, 0.5, 0.7, 1.0)
 SYNTH_TABLE_FRACTIONS = (0.3, 0.5, 0.7)
-TARGET_NOISY = {0.3: 0.10, 0.5: 0.03, 1.0: 0.005}
+TARGET_NOISY = {0.3: 0.10, 0.5: 0.02, 1.0: 0.0}
+"""Noisy sensor, the mean over the random splits (issue 12; on the paper's split alone issue 3
+asked 0.10 / 0.03 / 0.005, and 0.111 at 30 % stands for that split)."""
 TARGET_SYNTH = {0.3: 1.56, 0.5: 1.33, 0.7: 0.93}
 TARGET_MEDIAN_COMMIT_PCT = 45.0
 
@@ -35,25 +37,44 @@ def _series(records, method, split, cond):
                    == (method, split, cond)), key=lambda r: r["fraction"])
 
 
+def _random(records, method, cond) -> dict:
+    return {r["fraction"]: r for r in records if r["split"] == "random"
+            and (r["method"], r["condition"]) == (method, cond)}
+
+
 def evaluate_targets(res: dict) -> list[dict]:
+    """The targets, each with its ``source``. Recognition counts over the seeded random splits
+    where they ran (the paper's split alone is one draw: issue 12), else over the paper's."""
     recs = res["records"]
     out = []
+    over_random = any(r["split"] == "random" for r in recs)
+    where = "mean over random splits" if over_random else "heldout"
     for cond in CONDITIONS:
-        ours = {r["fraction"]: r["recognition_error"] for r in
-                _series(recs, "teleseg", "heldout", cond) if r["fraction"] >= 0.2 - 1e-9}
-        base = {}
-        for m in ("hmmlearn", "dtw"):
-            for r in _series(recs, m, "heldout", cond):
-                if r["fraction"] in ours:
-                    base[r["fraction"]] = min(base.get(r["fraction"], np.inf),
-                                              r["recognition_error"])
+        if over_random:
+            ours = {f: r["recognition_error"] for f, r in _random(recs, "teleseg", cond).items()
+                    if f >= 0.2 - 1e-9}
+            base = {}
+            for m in ("hmmlearn", "dtw"):
+                for f, r in _random(recs, m, cond).items():
+                    if f in ours:
+                        base[f] = min(base.get(f, np.inf), r["recognition_error"])
+        else:
+            ours = {r["fraction"]: r["recognition_error"] for r in
+                    _series(recs, "teleseg", "heldout", cond) if r["fraction"] >= 0.2 - 1e-9}
+            base = {}
+            for m in ("hmmlearn", "dtw"):
+                for r in _series(recs, m, "heldout", cond):
+                    if r["fraction"] in ours:
+                        base[r["fraction"]] = min(base.get(r["fraction"], np.inf),
+                                                  r["recognition_error"])
         if not base:
             continue
         worst = max(ours, key=lambda f: ours[f] - base.get(f, np.inf))
         margin = ours[worst] - base[worst]
         bad = [f for f in ours if ours[f] > base[f] + 1e-12]
-        paired = _paired_interval(res, cond, worst) if margin > 0 else None
-        out.append({"name": f"teleseg <= best baseline, heldout {cond}, every length >= 20%",
+        paired = _paired_interval(res, cond, worst) if margin > 0 and not over_random else None
+        out.append({"name": f"teleseg <= best baseline, {where} {cond}, every length >= 20%",
+                    "source": "our goal, issue 12",
                     "passed": not bad, "value": margin, "limit": 0.0,
                     "detail": (f"worst margin {margin:+.4f} at {worst:.0%} (teleseg "
                                f"{ours[worst]:.4f} vs {base[worst]:.4f})"
@@ -62,20 +83,27 @@ def evaluate_targets(res: dict) -> list[dict]:
                                + (f"; paired 95 % bootstrap interval of the difference at "
                                   f"{worst:.0%}: {paired[0]:+.3f} to {paired[1]:+.3f}"
                                   if paired is not None else ""))})
+    noisy = _random(recs, "teleseg", "noisy") if over_random else {}
     for f, lim in TARGET_NOISY.items():
-        r = _rec(recs, "teleseg", "heldout", "noisy", f)
+        r = noisy.get(f) if over_random else _rec(recs, "teleseg", "heldout", "noisy", f)
         if r is None:
             continue
         v = r["recognition_error"]
-        ci = (r["recognition_error_ci_lo"], r["recognition_error_ci_hi"]) \
-            if "recognition_error_ci_lo" in r else None
-        out.append({"name": f"teleseg heldout noisy recognition error at {f:.0%}",
+        if over_random:
+            ci = (r["ci_low"], r["ci_high"])
+            how = f"95 % interval over {r['n_splits']} splits"
+        else:
+            ci = (r["recognition_error_ci_lo"], r["recognition_error_ci_hi"]) \
+                if "recognition_error_ci_lo" in r else None
+            how = "95 % bootstrap interval over demonstrations"
+        out.append({"name": f"teleseg {where} noisy recognition error at {f:.0%}",
+                    "source": "our goal, issue 12",
                     "passed": v <= lim, "value": v, "limit": lim,
-                    "detail": f"{v:.4f} <= {lim}" + (
-                        f" (95 % bootstrap interval over demonstrations {ci[0]:.3f}-{ci[1]:.3f})"
-                        if ci else "")})
+                    "detail": f"{v:.4f} <= {lim}" + (f" ({how} {ci[0]:.3f}-{ci[1]:.3f})"
+                                                     if ci else "")})
     crs = [c for c in res["commit"] if (c["method"], c["split"], c["condition"])
            == ("teleseg", "heldout", "noisy")]
+    name = "commit rule: <=1% wrong, median commit <= 45% (heldout noisy)"
     if crs:
         b = best_rule(crs)
         if b is None:
@@ -84,12 +112,12 @@ def evaluate_targets(res: dict) -> list[dict]:
             lowest = "" if low is None else (
                 f" (lowest: {low['wrong_among_commits']:.2%} with {_rule_name(low)}, median "
                 f"commit at {low['median_commit_pct']:.1f}%)")
-            out.append({"name": "commit rule: <=1% wrong, median commit <= 45% (heldout noisy)",
+            out.append({"name": name, "source": "our goal",
                         "passed": False, "value": None, "limit": TARGET_MEDIAN_COMMIT_PCT,
                         "detail": "no rule has <= 1% wrong commits among commits" + lowest})
         else:
             v = b["median_commit_pct"]
-            out.append({"name": "commit rule: <=1% wrong, median commit <= 45% (heldout noisy)",
+            out.append({"name": name, "source": "our goal",
                         "passed": v <= TARGET_MEDIAN_COMMIT_PCT, "value": v,
                         "limit": TARGET_MEDIAN_COMMIT_PCT,
                         "detail": f"best rule {_rule_name(b)}: wrong {b['wrong_among_commits']:.2%}"
@@ -101,6 +129,7 @@ def evaluate_targets(res: dict) -> list[dict]:
             continue
         v = r["synthesis_error_correct"]
         out.append({"name": f"synthesis error, correct letter, heldout clean, at {f:.0%}",
+                    "source": "measured anchor",
                     "passed": v <= lim, "value": v, "limit": lim,
                     "detail": f"{v:.3f} cm <= {lim} cm"})
     return out
@@ -117,6 +146,30 @@ def _first_below(series, thr):
         if r["recognition_error"] < thr:
             return f"{r['fraction']:.0%}"
     return "never"
+
+
+def random_lines(res: dict, fractions) -> list[str]:
+    """The table of the random splits: mean error over the splits [95 % interval]."""
+    rnd = [r for r in res["records"] if r["split"] == "random"]
+    if not rnd:
+        return []
+    m = res["meta"].get("random_splits", {})
+    lines = ["", f"Random splits ({rnd[0]['n_splits']} seeded splits, {m.get('n_train', '?')} "
+             f"training demonstrations per letter, each trained and calibrated on its own; "
+             f"{m.get('total_s', float('nan')):.0f} s): held-out recognition error, mean over "
+             f"the splits [95 % interval]", "",
+             "| method | condition | " + " | ".join(f"err@{f:.0%}" for f in fractions) + " |",
+             "|---|---|" + "---:|" * len(fractions)]
+    for method in METHODS:
+        for cond in CONDITIONS:
+            by = {r["fraction"]: r for r in rnd if (r["method"], r["condition"]) ==
+                  (method, cond)}
+            if not by:
+                continue
+            cells = [f"{by[f]['recognition_error']:.3f} [{by[f]['ci_low']:.3f}, "
+                     f"{by[f]['ci_high']:.3f}]" if f in by else "-" for f in fractions]
+            lines.append(f"| {method} | {cond} | " + " | ".join(cells) + " |")
+    return lines
 
 
 def report_lines(res: dict) -> list[str]:
@@ -150,6 +203,7 @@ def report_lines(res: dict) -> list[str]:
                 row += [_first_below(ser, 0.10), _first_below(ser, 0.01)]
                 row += [_fmt(_rec(recs, m, s, c, f)["synthesis_error_correct"]) for f in sf]
                 lines.append("| " + " | ".join(row) + " |")
+    lines += random_lines(res, tf)
     lines += ["", "Commit rules (wrong = share of sequences with a wrong commit; median commit "
               "point over the sequences that committed):", "",
               "| method | split | condition | rule | wrong | wrong/commits | no commit | "
@@ -186,14 +240,16 @@ def report_lines(res: dict) -> list[str]:
               f"{_fmt(ch['hmmlearn_prefix_vs_score_max_abs'], '.2e')} nats; DTW vs dtw-python "
               f"max rel diff {_fmt(ch['dtw_vs_dtw_python_max_abs'], '.2e')}; synthesis failures "
               f"{meta['synthesis_failures']}",
-              f"time: train bank {meta['timings']['train_bank_s']:.1f} s, evaluate "
+              f"time: train bank {meta['timings']['train_bank_s']:.1f} s, calibrate both "
+              f"sensors {meta['timings']['calibrate_s']:.1f} s, evaluate "
               f"{meta['timings']['evaluate_s']:.1f} s ({meta['jobs']} processes; CPU s: "
               + ", ".join(f"{k} {v:.1f}" for k, v in meta["cpu_s_by_method"].items())
               + f", of which synthesis {meta['synthesis_cpu_s']:.1f}), total "
               f"{meta['timings']['total_s']:.1f} s",
               ""]
     for t in res["targets"]:
-        lines.append(f"{'PASS' if t['passed'] else 'FAIL'}: {t['name']}: {t['detail']}")
+        lines.append(f"{'PASS' if t['passed'] else 'FAIL'}: {t['name']}: {t['detail']} "
+                     f"[{t['source']}]")
     return lines
 
 
@@ -203,10 +259,13 @@ def write_csv(path: Path, rows: list[dict]) -> None:
         path.write_text("")
         return
     with open(path, "w", newline="", encoding="utf-8") as f:
-        w = csv.DictWriter(f, fieldnames=list(rows[0]), lineterminator="\n")
+        keys = list(dict.fromkeys(k for r in rows for k, v in r.items()  # random splits
+                                  if not isinstance(v, list)))  # add their keys
+        w = csv.DictWriter(f, fieldnames=keys, lineterminator="\n")
         w.writeheader()
         for r in rows:
-            w.writerow({k: "" if v is None else v for k, v in r.items()})
+            w.writerow({k: "" if v is None else v for k, v in r.items()
+                        if not isinstance(v, list)})
 
 
 def commit_csv_path(path: Path) -> Path:

@@ -73,11 +73,14 @@ class _Inline:
 
 
 def run(train: Dataset, tests: dict[str, Dataset], quick: bool, seed: int, jobs: int,
-        synth_draws: int = 1, log=print, start_method: str = START_METHOD) -> dict:
+        synth_draws: int = 1, log=print, start_method: str = START_METHOD,
+        lean: bool = False) -> dict:
     """The whole benchmark on ``train`` and the test sets of each split (``tests``: split ->
     Dataset); the records, commit and tempo records and their meta data (see
     :mod:`teleseg.bench.recognition`). ``start_method``: of the worker processes (``jobs > 1``),
-    ``fork``, ``forkserver`` or ``spawn``; the records do not depend on it."""
+    ``fork``, ``forkserver`` or ``spawn``; the records do not depend on it. ``lean``: the
+    held-out recognition errors only (no in-sample split, synthesis, noise-aware variants,
+    tempo study or checks; what a random split needs, ``tests`` with ``heldout`` only)."""
     from ...cloud.train import TrainConfig, train_bank
 
     timings = {}
@@ -101,11 +104,12 @@ def run(train: Dataset, tests: dict[str, Dataset], quick: bool, seed: int, jobs:
         f"x{duration_scales['clean']:g} clean, x{duration_scales['noisy']:g} noisy")
     labels = list(bank.labels)
     L = len(labels)
+    splits = ("heldout",) if lean else SPLITS
     seqs = np.random.SeedSequence(seed).spawn(len(SPLITS))
     ts = {s: make_test_set(s, tests[s], labels, bank.kinds, np.random.default_rng(seqs[i]))
-          for i, s in enumerate(SPLITS)}
+          for i, s in enumerate(splits)}
     T = ts["heldout"].x_clean.shape[1]
-    if ts["insample"].x_clean.shape[1] != T:
+    if not lean and ts["insample"].x_clean.shape[1] != T:
         raise DataError("training and test demonstrations have different numbers of samples")
     fractions = QUICK_FRACTIONS if quick else FRACTIONS
     tl = prefix_lengths(fractions, T)
@@ -150,13 +154,14 @@ def run(train: Dataset, tests: dict[str, Dataset], quick: bool, seed: int, jobs:
             fit_futs = [ex.submit(_hmmlearn_fit_task, m, n_iter, cfg.tol, cfg.reg)
                         for m in range(L)]
         work = []
-        for split in SPLITS:
+        for split in splits:
             for cond in CONDITIONS:
                 n = ts[split].n(cond)
-                n_syn = len(ts[split].y) * (1 if cond == "clean" else synth_draws)
+                n_syn = 0 if lean else len(ts[split].y) * (1 if cond == "clean" else
+                                                           synth_draws)
                 work.append((n + n_syn, n, _teleseg_task, ("teleseg", split, cond),
                              cond == "noisy", n_syn, TELESEG_CHUNK))
-                if cond == "clean":
+                if cond == "clean" and not lean:
                     work.append((n, n, _teleseg_task,
                                  ("teleseg-noiseaware-on-clean", split, cond), True, 0,
                                  TELESEG_CHUNK))
@@ -169,15 +174,17 @@ def run(train: Dataset, tests: dict[str, Dataset], quick: bool, seed: int, jobs:
         # the tempo study: the calibrated durations and the fitted ones, if they differ
         # and the calibrated ones with the Remote's tempo adaptation
         scales = sorted({duration_scales["clean"], 1.0})
-        tempo_futs = [ex.submit(_tempo_task, tempo, k, k == duration_scales["clean"], seed)
-                      for tempo in (QUICK_TEMPOS if quick else TEMPOS) for k in scales]
+        tempo_futs = [] if lean else [
+            ex.submit(_tempo_task, tempo, k, k == duration_scales["clean"], seed)
+            for tempo in (QUICK_TEMPOS if quick else TEMPOS) for k in scales]
         hml_params = [f.result() for f in fit_futs]
         timings["hmmlearn_fit_done_s"] = time.perf_counter() - t1
         if have_hmmlearn:
-            for split in SPLITS:
+            for split in splits:
                 for cond in CONDITIONS:
                     variants = [("hmmlearn", False)] + ([("hmmlearn-noiseaware", True)]
-                                                        if cond == "noisy" else [])
+                                                        if cond == "noisy" and not lean
+                                                        else [])
                     for name, na in variants:
                         for lo, hi in _chunks(ts[split].n(cond), HMMLEARN_CHUNK):
                             futures.append(ex.submit(_timed_task, _hmmlearn_task,
@@ -185,7 +192,7 @@ def run(train: Dataset, tests: dict[str, Dataset], quick: bool, seed: int, jobs:
                                                      na))
         chunks = [f.result() for f in futures]
         tempo_out = [f.result() for f in tempo_futs]
-        dtw_diff = dtw_check()
+        dtw_diff = None if lean else dtw_check()
     finally:
         ex.shutdown(wait=True)
     timings["evaluate_s"] = time.perf_counter() - t1
@@ -199,7 +206,7 @@ def run(train: Dataset, tests: dict[str, Dataset], quick: bool, seed: int, jobs:
     synth_fail = 0
     cpu: dict[str, float] = {}
     for method in METHODS:
-        for split in SPLITS:
+        for split in splits:
             for cond in CONDITIONS:
                 key = (method, split, cond)
                 if key not in by_key:
@@ -224,7 +231,7 @@ def run(train: Dataset, tests: dict[str, Dataset], quick: bool, seed: int, jobs:
     meta = {
         "dataset": train.name, "labels": labels, "n_letters": L, "n_samples": int(T),
         "dt": float(train.dt), "n_train_demos": {Lb: train[Lb].n_demos for Lb in labels},
-        "n_test_demos": {s: int(len(ts[s].y)) for s in SPLITS},
+        "n_test_demos": {s: int(len(ts[s].y)) for s in splits},
         "n_draws": N_DRAWS, "noise_half_width": NOISE_HALF_WIDTH, "seed": seed,
         "quick": quick, "fractions": list(fractions), "prefix_samples": [int(t) for t in tl],
         "n_states": bank.n_states, "max_duration": int(bank.hsmm.duration_pmf.shape[-1]),
@@ -238,7 +245,7 @@ def run(train: Dataset, tests: dict[str, Dataset], quick: bool, seed: int, jobs:
                    else None, "dtw_vs_dtw_python_max_abs": dtw_diff},
         "hmmlearn_em_iters": [p[4] for p in hml_params],
     }
-    groups = {(s, c): ts[s].demos(c) for s in SPLITS for c in CONDITIONS}
+    groups = {(s, c): ts[s].demos(c) for s in splits for c in CONDITIONS}
     return {"schema": SCHEMA, "meta": meta, "records": records, "commit": commits,
             "tempo": tempo_records, "tempo_commit": tempo_commits, "_raw": raw,
             "_groups": groups}
