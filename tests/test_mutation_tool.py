@@ -1,0 +1,47 @@
+"""bench/mutation.py makes the mutants it names (the mutation run itself is a benchmark)."""
+
+from __future__ import annotations
+
+import ast
+import importlib.util
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _tool():
+    spec = importlib.util.spec_from_file_location("mutation", ROOT / "bench" / "mutation.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_the_named_mutants_are_among_those_made():
+    m = _tool()
+    src = (ROOT / "src/teleseg/protocols/remote.py").read_text()
+    tree = ast.parse(src)
+    funcs = ["SegmentRemote._release", "WaypointRemote.on_sample"]
+    sites = m._sites(tree, funcs)
+    descs = [d for _, _, d in sites]
+    assert any(d.startswith("SegmentRemote._release") and "min -> max" in d for d in descs)
+    assert sum(d.startswith("WaypointRemote.on_sample") and "Lt -> LtE" in d
+               for d in descs) >= 2  # both sides of last_waypoint < i < n - 1
+    codes = [m._mutate(tree, k, funcs)[0] for k, d in enumerate(descs) if "min -> max" in d]
+    assert any("max((self.shared[top, c] for c in others))" in c for c in codes)
+    for code in codes:
+        assert code != ast.unparse(tree)
+        compile(code, "remote.py", "exec")
+    # nothing outside the named functions is touched
+    assert all(d.split(":")[0] in funcs for d in descs)
+
+
+def test_every_mutant_compiles_and_differs():
+    m = _tool()
+    tree = ast.parse((ROOT / "src/teleseg/recognition/commit.py").read_text())
+    base = ast.unparse(tree)
+    n = len(m._sites(tree, None))
+    assert n > 10
+    codes = {m._mutate(tree, i, None)[0] for i in range(n)}
+    assert base not in codes
+    for c in codes:
+        compile(c, "commit.py", "exec")
