@@ -33,11 +33,23 @@ def _logging(args) -> None:
 
 def _node(args, mode: str, name: str):
     from ..live.edge import wall_clock
-    from ..net.zenoh_transport import Node, make_config
+    from ..net.zenoh_transport import DEFAULT_ENDPOINT, Node, make_config
+    from .security import secure_parts
 
     endpoint = args.listen if mode == "router" else args.connect
-    conf = make_config(mode, endpoint, args.zenoh_config)
-    return Node(conf, wall_clock(getattr(args, "clock_offset", 0.0)), name)
+    secure = secure_parts(args, mode, endpoint)  # None without --pki
+    if secure is None:
+        conf, env = make_config(mode, endpoint or DEFAULT_ENDPOINT, args.zenoh_config), None
+    else:
+        conf, env, _ = secure
+    return Node(conf, wall_clock(getattr(args, "clock_offset", 0.0)), name, envelope=env)
+
+
+def node_endpoint(args) -> str:
+    from ..net.zenoh_transport import DEFAULT_ENDPOINT
+    from .security import SECURE_ENDPOINT
+
+    return SECURE_ENDPOINT if getattr(args, "pki", None) else DEFAULT_ENDPOINT
 
 
 def _protocols(text: str) -> tuple[str, ...]:
@@ -64,23 +76,27 @@ def _scenario(text: str) -> str | None:
     return text
 
 
-def _add_zenoh_options(p, router: bool = False) -> None:
+def _add_zenoh_options(p, router: bool = False, role: str = "") -> None:
     from ..net.zenoh_transport import DEFAULT_ENDPOINT
+    from .security import SECURE_ENDPOINT, add_security_options
 
     if router:
-        p.add_argument("--listen", default=DEFAULT_ENDPOINT,
-                       help=f"the embedded router's endpoint ({DEFAULT_ENDPOINT})")
+        p.add_argument("--listen", default=None,
+                       help=f"the embedded router's endpoint ({DEFAULT_ENDPOINT}; with --pki "
+                            f"{SECURE_ENDPOINT})")
     else:
-        p.add_argument("--connect", default=DEFAULT_ENDPOINT,
-                       help=f"the router to connect to ({DEFAULT_ENDPOINT})")
+        p.add_argument("--connect", default=None,
+                       help=f"the router to connect to ({DEFAULT_ENDPOINT}; with --pki "
+                            f"{SECURE_ENDPOINT})")
     p.add_argument("--zenoh-config", default=None, metavar="FILE",
                    help="a Zenoh JSON5 configuration (router, peer or client) instead of "
                         "the defaults")
     p.add_argument("--log-level", default="info", choices=("debug", "info", "warning"))
+    add_security_options(p, role)
 
 
-def _add_node_options(p) -> None:
-    _add_zenoh_options(p)
+def _add_node_options(p, role: str) -> None:
+    _add_zenoh_options(p, role=role)
     p.add_argument("--session", default="default", help="session name (default)")
     p.add_argument("--bank-hash", default=None,
                    help="SHA-256 of the bank to fetch (default: the one the Cloud announces)")
@@ -95,6 +111,8 @@ def _add_node_options(p) -> None:
 def cmd_cloud(args) -> int:
     from ..cloud.bank import load_bank
     from ..live.cloud import serve_bank
+    from ..net.zenoh_transport import zenoh_log
+    from .security import bank_signature
 
     _logging(args)
     if args.bank:
@@ -103,10 +121,15 @@ def cmd_cloud(args) -> int:
         from .main import train_demo_bank
 
         bank, _ = train_demo_bank(args.data, args.n_train, Path(args.out), file=sys.stderr)
+    signature = bank_signature(args, bank)  # None unless --pki
+    if args.pki:
+        zenoh_log()  # TLS and access-control refusals, with their reasons, in this log
     stop = _stop_on_signals()
     with _node(args, "router", "cloud") as node:  # (a --zenoh-config file sets its own mode)
-        sha = serve_bank(node, bank)
+        sha = serve_bank(node, bank, signature)
         where = args.listen if args.zenoh_config is None else f"the {args.zenoh_config} setup"
+        where = f"{where or node_endpoint(args)}" + (f" (secure: {args.auth}, access "
+                                                     f"control on)" if args.pki else "")
         print(f"cloud: serving bank {sha} on {where}", flush=True)
         stop.wait()
     return 0
@@ -116,13 +139,14 @@ def cmd_cloud(args) -> int:
 def cmd_edge(args) -> int:
     from ..live.cloud import fetch_bank
     from ..live.edge import EdgeConfig, EdgeNode
+    from .security import bank_verifier
 
     _logging(args)
     stop = _stop_on_signals()
     cfg = EdgeConfig(session=args.session, plant=args.plant, scenario=args.scenario,
                      seed=args.seed, deadman_s=args.deadman)
     with _node(args, "client", "edge") as node:
-        bank = fetch_bank(node, args.bank_hash, stop=stop)
+        bank = fetch_bank(node, args.bank_hash, stop=stop, verify=bank_verifier(args))
         e = EdgeNode(node, bank, cfg)
         print(f"edge: session {args.session}, {args.plant} at {cfg.control_hz:g} Hz, bank "
               f"{bank.content_hash[:16]}", flush=True)
@@ -135,6 +159,7 @@ def cmd_remote(args) -> int:
     from ..live.cloud import fetch_bank
     from ..live.remote import RemoteConfig, RemoteNode, parse_operator
     from .main import TABLE_HEAD, table_row
+    from .security import bank_verifier
 
     _logging(args)
     stop = _stop_on_signals()
@@ -143,7 +168,7 @@ def cmd_remote(args) -> int:
     out = open(args.json, "w") if args.json else None
     try:
         with _node(args, "client", "remote") as node:
-            bank = fetch_bank(node, args.bank_hash, stop=stop)
+            bank = fetch_bank(node, args.bank_hash, stop=stop, verify=bank_verifier(args))
             operator = parse_operator(args.operator, bank, args.letters, args.demo)
             r = RemoteNode(node, bank, cfg)
             print(TABLE_HEAD, flush=True)
@@ -253,11 +278,14 @@ def add_parsers(sub) -> None:
                           "else the embedded generator)")
     c.add_argument("--n-train", type=int, default=8)
     c.add_argument("--out", default="out/live", help="where a trained bank is written")
-    _add_zenoh_options(c, router=True)
+    c.add_argument("--bank-sig", default=None, metavar="FILE",
+                   help="with --pki: serve this signature of the bank (teleseg bank sign) "
+                        "instead of signing it with the PKI folder's bank.key")
+    _add_zenoh_options(c, router=True, role="router")
     c.set_defaults(func=cmd_cloud)
 
     e = sub.add_parser("edge", help="the Edge: the robot's side at 250 Hz on the wall clock")
-    _add_node_options(e)
+    _add_node_options(e, "edge")
     e.add_argument("--plant", choices=("integrator", "arm"), default="integrator")
     e.add_argument("--deadman", type=float, default=0.1,
                    help="seconds without a message while following before the robot brakes "
@@ -265,7 +293,7 @@ def add_parsers(sub) -> None:
     e.set_defaults(func=cmd_edge)
 
     r = sub.add_parser("remote", help="the Remote: the operator's side")
-    _add_node_options(r)
+    _add_node_options(r, "remote")
     r.add_argument("--operator", default="replay:",
                    help="replay:SPEC, held-out demonstrations of SPEC (default: the bank's "
                         "own data) replayed in real time")

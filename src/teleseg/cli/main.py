@@ -377,14 +377,19 @@ def build_parser() -> argparse.ArgumentParser:
     from .live import add_parsers
 
     add_parsers(sub)
+    from .security import add_parsers as add_security_parsers
+
+    add_security_parsers(sub)
     return p
 
 
 def main(argv=None) -> int:
+    from .security import SecureSetupError
+
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except (DataError, BankError) as exc:
+    except (DataError, BankError, SecureSetupError) as exc:
         print(f"teleseg: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

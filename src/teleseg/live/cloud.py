@@ -5,7 +5,9 @@ The bank's bytes are the bank file (:mod:`teleseg.cloud.bank`), answered on
 ``teleseg/bank/<sha256>``; a liveliness token ``teleseg/alive/cloud/<sha256>`` announces it.
 Another node fetches a bank by hash (:func:`fetch_bank`): it refuses anything whose content
 hash is not the one it asked for, or that does not load (the bank's own checks: magic,
-version, SHA-256 of header and arrays, shapes, positive definite covariances).
+version, SHA-256 of header and arrays, shapes, positive definite covariances). A secure node
+also refuses a bank whose Ed25519 signature (``teleseg/bank/<sha256>/sig``) does not verify
+against the key it pins (``verify``: :func:`teleseg.security.banksig.verify_bank`).
 """
 
 from __future__ import annotations
@@ -22,22 +24,26 @@ __all__ = ["fetch_bank", "serve_bank"]
 log = logging.getLogger("teleseg.cloud")
 
 
-def serve_bank(node, bank: Bank) -> str:
-    """Answer queries for ``bank`` and announce it; returns its hash."""
+def serve_bank(node, bank: Bank, signature: bytes | None = None) -> str:
+    """Answer queries for ``bank`` (and its ``signature`` record) and announce it; returns its
+    hash."""
     blob = bank.to_bytes()
     sha = bank.content_hash
     node.queryable(keys.bank(sha), lambda: blob)
+    if signature is not None:
+        node.queryable(keys.bank_sig(sha), lambda: signature)
     node.token(keys.cloud_alive(sha))
     log.info("serving bank %s (%d bytes)", sha, len(blob))
     return sha
 
 
 def fetch_bank(node, sha: str | None = None, timeout: float = 60.0,
-               stop: threading.Event | None = None) -> Bank:
+               stop: threading.Event | None = None, verify=None) -> Bank:
     """The bank with content hash ``sha`` (None: the one the Cloud announces), verified.
 
     Waits up to ``timeout`` seconds for a Cloud; BankError if none answers with a bank that
-    is exactly the one asked for."""
+    is exactly the one asked for. ``verify(blob, signature record or None)`` (secure nodes)
+    raises ValueError for a bank that is not signed by the pinned key: refused."""
     deadline = time.monotonic() + timeout
     while True:
         if stop is not None and stop.is_set():
@@ -53,7 +59,14 @@ def fetch_bank(node, sha: str | None = None, timeout: float = 60.0,
             want = hashes[0] if hashes else None
         if want is not None:
             blobs = node.get(keys.bank(want), timeout=5.0)
+            sigs = node.get(keys.bank_sig(want), timeout=5.0) if verify and blobs else []
             for blob in blobs:
+                if verify is not None:
+                    try:
+                        verify(blob, sigs[0] if sigs else None)
+                    except ValueError as exc:
+                        log.warning("refused a bank: %s", exc)
+                        continue
                 try:
                     bank = Bank.from_bytes(blob, f"bank {want[:12]} from the Cloud")
                 except BankError as exc:

@@ -19,6 +19,8 @@ key                                who → whom       what
                                                     (``remote``, ``edge``)
 ``teleseg/bank/<sha256>``          queryable,       the bank file whose content hash is
                                    on the Cloud     ``<sha256>`` (:mod:`teleseg.cloud.bank`)
+``teleseg/bank/<sha256>/sig``      queryable,       the bank's Ed25519 signature (secure nodes,
+                                   on the Cloud     :mod:`teleseg.security.banksig`)
 ``teleseg/alive/cloud/<sha256>``   liveliness       the Cloud is up and serves that bank: how the
                                                     other nodes learn the hash
 =================================  ===============  ============================================
@@ -33,8 +35,8 @@ NODES = ("remote", "edge")
 _SESSION = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 _SHA = re.compile(r"^[0-9a-f]{64}$")
 
-__all__ = ["NODES", "ROOT", "alive", "alive_any", "bank", "cloud_alive", "cloud_alive_any",
-           "session_key", "check_session", "sha_of_cloud_key"]
+__all__ = ["NODES", "ROOT", "alive", "alive_any", "bank", "bank_sig", "cloud_alive",
+           "cloud_alive_any", "session_key", "check_session", "sha_of_cloud_key"]
 
 
 def check_session(session: str) -> str:
@@ -70,6 +72,10 @@ def _check_sha(sha256: str) -> str:
 
 def bank(sha256: str) -> str:
     return f"{ROOT}/bank/{_check_sha(sha256)}"
+
+
+def bank_sig(sha256: str) -> str:
+    return f"{ROOT}/bank/{_check_sha(sha256)}/sig"
 
 
 def cloud_alive(sha256: str) -> str:

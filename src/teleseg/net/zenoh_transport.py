@@ -14,6 +14,11 @@ default is 10 s).
 Off the wire, a payload larger than :data:`teleseg.protocols.messages.MAX_BYTES`, not JSON,
 or of another schema version is refused with a logged reason, counted, and the node goes on
 (:meth:`Node.subscribe_messages`).
+
+A secure node (``--pki DIR``, :mod:`teleseg.security`) opens a generated configuration
+(:func:`config_from_dict`: TLS, mutual authentication, access control) and passes an
+``envelope`` to :class:`Node`: what it puts on the session's signed keys is signed and numbered,
+what it receives there is checked (a bad signature or a replay is refused like a bad payload).
 """
 
 from __future__ import annotations
@@ -31,7 +36,8 @@ try:
 except ImportError:  # pragma: no cover - the extra is missing
     zenoh = None
 
-__all__ = ["DEFAULT_ENDPOINT", "LEASE_MS", "Node", "make_config", "require_zenoh"]
+__all__ = ["DEFAULT_ENDPOINT", "LEASE_MS", "Node", "config_from_dict", "make_config",
+           "require_zenoh", "zenoh_log"]
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 LEASE_MS = 1000
@@ -77,16 +83,38 @@ def make_config(mode: str = "client", endpoint: str = DEFAULT_ENDPOINT,
     return c
 
 
+ZENOH_LOG = "warn,zenoh::net::routing::interceptor::access_control=info"
+"""What a secure router logs of Zenoh's own (``RUST_LOG`` overrides it): refused TLS
+handshakes and authentications (warnings), and clients that match no access-control subject."""
+
+
+def zenoh_log(spec: str = ZENOH_LOG) -> None:
+    """Zenoh's own log to stderr (``RUST_LOG`` if set, else ``spec``)."""
+    require_zenoh().init_log_from_env_or(spec)
+
+
+def config_from_dict(conf: dict):
+    """A Zenoh configuration from a dict of its JSON5 settings (a generated one)."""
+    z = require_zenoh()
+    try:
+        return z.Config.from_json5(json.dumps(conf))
+    except Exception as exc:  # zenoh raises its own ZError
+        raise ValueError(f"Zenoh refused the generated configuration: {exc}") from None
+
+
 class Node:
     """One Zenoh session of a teleseg node, with the clock it stamps receipts with.
 
     ``refused`` counts payloads refused off the wire, per reason; ``log`` has them too.
+    ``envelope`` (secure nodes: :class:`teleseg.security.envelope.Envelope`): signs what is
+    put, and checks what is received, on the keys it ``covers``.
     """
 
-    def __init__(self, config, clock, name: str = "node"):
+    def __init__(self, config, clock, name: str = "node", envelope=None):
         z = require_zenoh()
         self.name = name
         self.clock = clock
+        self.envelope = envelope
         self.session = z.open(config)
         self._keep = []  # declared entities live as long as the node
         self.refused: dict[str, int] = {}
@@ -129,6 +157,9 @@ class Node:
         cc = z.CongestionControl.DROP if latest_only else z.CongestionControl.BLOCK
         pub = self.session.declare_publisher(key, congestion_control=cc, express=True)
         self._keep.append(pub)
+        env = self.envelope
+        if env is not None and env.covers(key):
+            return lambda payload: pub.put(env.seal(key, payload))
         return pub.put
 
     def sender(self, key: str, latest_only: bool = False) -> Callable[[Message], None]:
@@ -151,11 +182,20 @@ class Node:
     def _subscribe(self, key: str, decode, handler, max_bytes: int) -> None:
         """``handler(decode(payload), t_recv)`` for every payload on ``key`` that is at most
         ``max_bytes`` long and that ``decode`` accepts (ValueError: refused)."""
+        env = self.envelope if self.envelope is not None and self.envelope.covers(key) \
+            else None
+
         def cb(sample):
             t = self.clock.now()
             blob = sample.payload.to_bytes()
-            if len(blob) > max_bytes:
+            if len(blob) > max_bytes + (1024 if env is not None else 0):
                 self._refuse(key, f"too large ({len(blob)} bytes > {max_bytes})")
+                return
+            try:
+                if env is not None:
+                    blob = env.open(key, blob)
+            except ValueError as exc:
+                self._refuse(key, str(exc))
                 return
             try:
                 item = decode(blob)
