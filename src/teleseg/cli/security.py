@@ -94,6 +94,27 @@ def bank_signature(args, bank) -> bytes | None:
         raise SecureSetupError(str(exc)) from None
 
 
+def live_pki(args, tmp: str):
+    """``teleseg live``'s PKI folder and a line saying how it runs: ``--pki DIR``; none with
+    ``--insecure``; else a development PKI made in ``tmp`` (deleted after the run)."""
+    if getattr(args, "insecure", False):
+        return None, "Security: off (--insecure): plain TCP, no access control, nothing signed"
+    if getattr(args, "pki", None):
+        from ..security.pki import PKIError, load_pki
+
+        try:
+            load_pki(args.pki, "router")
+        except PKIError as exc:
+            raise SecureSetupError(str(exc)) from None
+        return args.pki, f"Security: mutual TLS, access control and signatures from {args.pki}"
+    from ..security.pki import init_pki
+
+    d = init_pki(Path(tmp) / "pki")
+    return d, ("Security: mutual TLS, access control (default deny), signed commands and bank "
+               "from a development PKI made for this run (--pki DIR for your own, --insecure "
+               "for none)")
+
+
 # ------------------------------------------------------------------------------- commands
 def cmd_pki(args) -> int:
     from ..security.pki import PKIError, init_pki, issue
@@ -177,4 +198,4 @@ def add_parsers(sub) -> None:
 
 
 __all__ = ["SECURE_ENDPOINT", "SecureSetupError", "add_parsers", "add_security_options",
-           "bank_signature", "bank_verifier", "secure_parts"]
+           "bank_signature", "bank_verifier", "live_pki", "secure_parts"]

@@ -282,6 +282,12 @@ class RemoteNode:
                 unacked = sorted(s for s in commands if s not in self._acked)
             if not unacked or self.clock.now() > end or stop.wait(0.01):
                 break
+        if unacked:  # Zenoh drops what access control denies silently: say it here
+            log.warning("stroke %d (%s, %s): %d command(s) never acknowledged by the Edge "
+                        "(seq %s): lost, refused by the Edge, or dropped by the router's "
+                        "access control", n, stroke_obj.label, protocol, len(unacked),
+                        ", ".join(map(str, unacked[:12])) + (" ..." if len(unacked) > 12
+                                                             else ""))
         rec = self.reports.get(n)
         if rec is None:
             log.warning("stroke %d (%s, %s): %s", n, stroke_obj.label, protocol, how)
