@@ -203,3 +203,16 @@ def test_cli_bank_sign_and_verify(tmp_path, pki_dir, capsys):
     init_pki(other)
     rc, out, err = _cli(capsys, "bank", "verify", str(path), "--pki", str(other))
     assert rc == 2 and "bad signature" in err and err.count("\n") == 1
+
+
+def test_secure_node_options_that_do_not_fit_are_one_line_errors(tmp_path, pki_dir, capsys):
+    for args, says in [(["edge", "--pki", str(pki_dir), "--connect", "tcp/127.0.0.1:9"],
+                        "tls/HOST:PORT"),
+                       (["edge", "--pki", str(tmp_path / "none")], "does not exist"),
+                       (["remote", "--pki", str(pki_dir), "--identity", "nobody"],
+                        "has no nobody.crt"),
+                       (["remote", "--pki", str(pki_dir), "--zenoh-config", "z.json5"],
+                        "not both"),
+                       (["live", "--pki", str(tmp_path / "none")], "does not exist")]:
+        rc, out, err = _cli(capsys, *args)
+        assert rc == 2 and says in err and err.count("\n") == 1, (args, err)

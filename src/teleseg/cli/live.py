@@ -203,15 +203,22 @@ def cmd_live(args) -> int:
           f"{args.plant}; logs in {out}/", flush=True)
     if not args.bank:
         print("Cloud: training the model bank first (as teleseg demo does)", flush=True)
-    try:
-        recs = run_live(args.letters, protocols, scenario, args.plant, args.bank,
-                        args.data, out, args.seed, args.deadman, keep_paths=True)
-    except (NodeDied, TimeoutError) as exc:
-        print(f"teleseg: error: {exc}", file=sys.stderr)
-        return 1
-    except KeyboardInterrupt:
-        print("stopped: every node process was stopped", file=sys.stderr)
-        return 130
+    import tempfile
+
+    from .security import live_pki
+
+    with tempfile.TemporaryDirectory(prefix="teleseg-pki-") as tmp:
+        pki, how = live_pki(args, tmp)
+        print(how, flush=True)
+        try:
+            recs = run_live(args.letters, protocols, scenario, args.plant, args.bank,
+                            args.data, out, args.seed, args.deadman, keep_paths=True, pki=pki)
+        except (NodeDied, TimeoutError) as exc:
+            print(f"teleseg: error: {exc}", file=sys.stderr)
+            return 1
+        except KeyboardInterrupt:
+            print("stopped: every node process was stopped", file=sys.stderr)
+            return 130
     print()
     print(TABLE_HEAD)
     for r in recs:
@@ -320,6 +327,12 @@ def add_parsers(sub) -> None:
                     help="the Edge's deadman time (default 0.1 s plus the link's jitter "
                          "spread)")
     lv.add_argument("--out", default="out/live")
+    sg = lv.add_mutually_exclusive_group()
+    sg.add_argument("--pki", default=None, metavar="DIR",
+                    help="run secure from this PKI folder (default: a temporary development "
+                         "PKI, made for this run and deleted after it)")
+    sg.add_argument("--insecure", action="store_true",
+                    help="plain TCP, no access control, nothing signed (as before issue 11)")
     lv.set_defaults(func=cmd_live)
 
 
