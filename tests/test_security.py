@@ -253,6 +253,21 @@ def test_a_replayed_command_is_refused_and_the_robot_stays(secure):
     w.wait(lambda m: m.phase == "stopped", 10, "stopped", procs)
 
 
+def test_a_stale_start_is_refused(secure):
+    """A start older than its time-to-live (what a replay after an Edge restart would be:
+    the Edge no longer knows the sequence numbers it saw) does not move the robot."""
+    w, procs = secure["watcher"], secure["procs"]
+    w.alive(True)
+    t0 = w.clock.now()
+    m = Message("start", 0, w.clock.now() - 10.0, ttl=2.5, session=S, position=(2.0, 2.0),
+                stroke=7)
+    w.put_cmd(w.env.seal(keys.session_key(S, "cmd"), m.to_bytes()))
+    time.sleep(1.0)
+    _still(w.since(t0))
+    _log_has(procs, "edge", "refused stroke 7: its start is stale")
+    w.alive(False)
+
+
 def test_a_bank_with_a_bad_signature_is_refused_and_the_edge_never_runs(secure, tmp_path):
     """Someone with the Cloud's credentials (or a compromised router) serves a bank of its
     own, signed by a key that is not the pinned one: the Edge refuses it, says why, and exits

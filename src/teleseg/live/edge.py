@@ -287,6 +287,10 @@ class EdgeNode:
             return  # a repeated start
         if msg.stroke in self.done_strokes:
             return
+        if msg.expired(now):  # a start re-sent late (a replay after a restart): never moves
+            log.warning("refused stroke %d: its start is stale (%.1f s old, ttl %.1f s)",
+                        msg.stroke, msg.age(now), msg.ttl)
+            return
         if self.phase in ("ready", "drawing", "homing"):
             self._finish(now, "superseded", f"stroke {msg.stroke} started")
         target = np.asarray(msg.position, float)
