@@ -25,6 +25,7 @@ demo: $(VENV)/.installed
 	$(BIN)/teleseg live
 
 test: $(VENV)/.installed-test lint
+	bash .ci/install-toxiproxy
 	$(BIN)/python -m pytest -q
 
 lint: $(VENV)/.installed-test
