@@ -174,7 +174,7 @@ def test_the_messages_of_the_live_nodes():
         Message("beat", 1, 0.0, phase="dancing")
     with pytest.raises(MessageError, match="more than"):
         Message.from_bytes(b" " * (MAX_BYTES + 1))
-    with pytest.raises(MessageError, match="malformed"):
+    with pytest.raises(MessageError, match="position must be a list of numbers"):
         Message.from_bytes(b'{"kind":"sample","seq":1,"send_time":0,"position":"ab",'
                            b'"velocity":[0,0],"t_op":0,"version":2}')
     with pytest.raises(MessageError, match="schema version"):

@@ -311,6 +311,7 @@ BENCHES = {
     "speed": "teleseg.bench.speed",
     "recognition": "teleseg.bench.recognition",
     "latency": "teleseg.bench.latency",
+    "fuzz": "teleseg.bench.fuzz",
 }
 
 
@@ -361,7 +362,8 @@ def build_parser() -> argparse.ArgumentParser:
                          "teleseg.viz.DEFAULT_LETTERS that the bank has)")
     pl.set_defaults(func=cmd_plot)
 
-    b = sub.add_parser("bench", help="benchmarks: speed, recognition (Fig. 7), latency (7.2)",
+    b = sub.add_parser("bench", help="benchmarks: speed, recognition (Fig. 7), latency (7.2), "
+                                     "fuzz (hostile input to a live Edge)",
                        add_help=False)
     b.add_argument("which", choices=sorted(BENCHES))
     b.add_argument("rest", nargs=argparse.REMAINDER, help="the benchmark's own options")

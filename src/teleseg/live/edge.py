@@ -45,6 +45,7 @@ from ..protocols.messages import Message
 from ..sim.clock import Pacer, WallClock
 from ..sim.teleop import Recorder, setpoint_of
 from .clocksync import OffsetEstimator, SessionClock
+from .guard import screen
 from .planner import ThreadPlanner
 from .report import edge_report
 from .wirelog import WireLog
@@ -240,6 +241,10 @@ class EdgeNode:
                          msg.kind, msg.seq)
                 continue
             t_recv = min(t + self.estimator.offset, now)  # receipt, in the session's time
+            why = screen(msg, t_recv, self.estimator.error, self.bank.n_dims)
+            if why is not None:  # what the schema cannot know (teleseg.live.guard)
+                self.node.refuse(keys.session_key(self.cfg.session, "cmd"), why)
+                continue
             if self.estimator.ready:
                 self.wire.add("in", "cmd", msg, t, self.estimator.offset, self.estimator.error)
             if msg.kind == "start":

@@ -148,6 +148,11 @@ class Node:
             self.refused[reason.split(" (")[0]] = self.refused.get(reason.split(" (")[0], 0) + 1
         self.log.warning("refused a payload on %s: %s", key, reason)
 
+    def refuse(self, key: str, reason: str) -> None:
+        """Count (by ``reason`` up to `` (``) and log a payload on ``key`` that the node
+        refused after decoding it."""
+        self._refuse(key, reason)
+
     def _subscribe(self, key: str, decode, handler, max_bytes: int) -> None:
         """``handler(decode(payload), t_recv)`` for every payload on ``key`` that is at most
         ``max_bytes`` long and that ``decode`` accepts (ValueError: refused)."""

@@ -53,6 +53,9 @@ from ..synthesis.trajectory import Limits, Trajectory
 from .messages import Message
 from .timeline import alpha_at
 
+SPEEDUP_RANGE = (0.1, 10.0)
+"""Speed-ups an Edge executes; a command asking for another is rejected, never clipped."""
+
 
 @dataclass(frozen=True)
 class Reference:
@@ -344,6 +347,9 @@ class Edge:
     def _valid(self, msg: Message) -> bool:
         if msg.letter not in self.bank.labels:
             return False
+        lo, hi = SPEEDUP_RANGE
+        if not lo <= msg.speedup <= hi or len(msg.entries) > self.bank.n_states:
+            return False  # the synthesis could not take it (found by teleseg bench fuzz)
         if msg.segment is None:
             return True
         n = (self.bank.segments[msg.letter].n_segments if msg.waypoints is not None

@@ -146,6 +146,7 @@ class Message:
         unknown = set(d) - set(cls.__dataclass_fields__)
         if unknown:
             raise MessageError(f"unknown fields {sorted(unknown)}")
+        _wire_types(d)
         if d.get("version") != SCHEMA_VERSION:
             raise MessageError(f"schema version {d.get('version')!r}; this teleseg speaks "
                                f"{SCHEMA_VERSION}")
@@ -168,3 +169,45 @@ class Message:
 
     def expired(self, now: float) -> bool:
         return self.age(now) > self.ttl
+
+
+_NUMBERS = ("send_time", "ttl", "t_op", "speedup")
+_INTEGERS = ("seq", "segment", "stroke")
+_TEXTS = ("kind", "session", "letter", "phase")
+_VECTORS = ("position", "velocity", "entries")
+
+
+def _short(v) -> str:
+    r = repr(v)
+    return r if len(r) <= 40 else r[:37] + "..."
+
+
+def _number(v) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool)
+
+
+def _wire_types(d: dict) -> None:
+    """Off the wire every field has its JSON type (a number where a number is meant, not text
+    or a boolean; a list where a list is meant): MessageError naming the field otherwise."""
+    for name in _NUMBERS:
+        if d.get(name) is not None and not _number(d[name]):
+            raise MessageError(f"{name} must be a number, got {_short(d[name])}")
+    for name in _INTEGERS:
+        v = d.get(name)
+        if v is not None and (not isinstance(v, int) or isinstance(v, bool)):
+            raise MessageError(f"{name} must be an integer, got {_short(v)}")
+    for name in _TEXTS:
+        if d.get(name) is not None and not isinstance(d[name], str):
+            raise MessageError(f"{name} must be text, got {_short(d[name])}")
+    for name in _VECTORS:
+        v = d.get(name)
+        if v is not None and not (isinstance(v, list) and all(map(_number, v))):
+            raise MessageError(f"{name} must be a list of numbers, got {_short(v)}")
+    w = d.get("waypoints")
+    if w is not None and not (isinstance(w, list) and all(
+            isinstance(p, list) and all(map(_number, p)) for p in w)):
+        raise MessageError(f"waypoints must be a list of lists of numbers, got {_short(w)}")
+    a = d.get("acked")
+    if a is not None and not (isinstance(a, list) and all(
+            isinstance(x, int) and not isinstance(x, bool) for x in a)):
+        raise MessageError(f"acked must be a list of integers, got {_short(a)}")

@@ -216,7 +216,7 @@ class Recorder:
             committed_letter=edge.committed_letter, revisions=edge.stats.revisions,
             speedups=[float(v) for v in edge.stats.speedups],
             dropped={"expired": edge.stats.expired, "duplicate": edge.stats.duplicate,
-                     "stale": edge.stats.stale})
+                     "stale": edge.stats.stale, "rejected": edge.stats.rejected})
 
 
 _ARRAYS = ("t", "pos", "vel", "acc", "progress", "mode", "flags")

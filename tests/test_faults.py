@@ -1,0 +1,36 @@
+"""Hostile input and real network faults on the live system: real Cloud and Edge processes over
+a real Zenoh router; the fault bench also a real Remote and a real toxiproxy between it and
+the router (skipped, saying why, without toxiproxy). Marked ``live``."""
+
+from __future__ import annotations
+
+import pytest
+
+pytest.importorskip("zenoh")
+pytest.importorskip("hypothesis")
+
+from teleseg.bench import fuzz  # noqa: E402
+
+pytestmark = pytest.mark.live
+
+
+@pytest.fixture(scope="module")
+def bank_file(tmp_path_factory):
+    return fuzz.small_bank(tmp_path_factory.mktemp("bank") / "bank.tsb")
+
+
+def test_a_small_fuzz_of_the_live_edge(tmp_path, bank_file):
+    """200 adversarial payloads (seed 0) to a live Edge drawing a letter: it does not crash,
+    nothing outside the limits reaches the plant, and the payloads are refused by reason."""
+    res = fuzz.run_fuzz(200, seed=0, out=tmp_path, bank=bank_file, rate=200.0,
+                        baseline_s=1.0)
+    print("\n".join(fuzz.fuzz_lines(res)))
+    assert res["n"] == 200 and sum(res["sent"].values()) == 200
+    assert all(res["sent"][c] > 0 for c in ("bytes", "truncated", "oversized", "seq"))
+    assert res["crashes"] == 0 and res["edge_alive"]
+    assert res["limit_violations"] == 0 and res["ticks_checked"] > 100
+    assert res["letters_fuzzed"] >= 1
+    r = res["refused"]
+    assert r["wire: not a JSON message"] > 0 and r["wire: too large"] > 0
+    assert sum(v for k, v in r.items() if k.startswith("wire: ")) > 100
+    assert all(ok for ok, _ in fuzz.check_targets(res))
