@@ -34,3 +34,25 @@ def test_a_small_fuzz_of_the_live_edge(tmp_path, bank_file):
     assert r["wire: not a JSON message"] > 0 and r["wire: too large"] > 0
     assert sum(v for k, v in r.items() if k.startswith("wire: ")) > 100
     assert all(ok for ok, _ in fuzz.check_targets(res))
+
+
+def test_a_stall_mid_letter_with_protocol_ii(tmp_path, bank_file):
+    """``teleseg bench faults --quick``'s fault: toxiproxy between a real Remote and the
+    router, SIGSTOP for 0.8 s mid-letter then SIGCONT (the backlog arrives late, in a burst):
+    nothing stale executed, no limit violation, the link resumes, the next letter is drawn."""
+    from teleseg.bench import faults
+    from teleseg.net.toxiproxy import find_server
+
+    if find_server() is None:
+        pytest.skip("no toxiproxy server (.ci/install-toxiproxy builds it where Go is "
+                    "installed)")
+    rows = faults.run_faults(("stall",), ("II",), tmp_path, bank_file)
+    print("\n".join(faults.table(rows)))
+    assert len(rows) == 1 and "error" not in rows[0], rows
+    r = rows[0]
+    assert r["fault"] == "stall" and r["protocol"] == "II"
+    assert r["stale_executed"] == 0 and r["limit_violations"] == 0
+    assert r["resume_s"] is not None and r["resume_s"] < faults.RESUME_MAX_S
+    assert r["next_ok"]
+    targets = faults.check_targets(rows)
+    assert all(ok for ok, _ in targets), targets

@@ -312,6 +312,7 @@ BENCHES = {
     "recognition": "teleseg.bench.recognition",
     "latency": "teleseg.bench.latency",
     "fuzz": "teleseg.bench.fuzz",
+    "faults": "teleseg.bench.faults",
 }
 
 
@@ -363,7 +364,7 @@ def build_parser() -> argparse.ArgumentParser:
     pl.set_defaults(func=cmd_plot)
 
     b = sub.add_parser("bench", help="benchmarks: speed, recognition (Fig. 7), latency (7.2), "
-                                     "fuzz (hostile input to a live Edge)",
+                                     "fuzz (hostile input to a live Edge), faults (toxiproxy)",
                        add_help=False)
     b.add_argument("which", choices=sorted(BENCHES))
     b.add_argument("rest", nargs=argparse.REMAINDER, help="the benchmark's own options")
