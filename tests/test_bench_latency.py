@@ -49,6 +49,8 @@ def test_quick_latency_bench(tmp_path, capsys, monkeypatch):
             assert tempos == [1.0] * 3
     text = capsys.readouterr().out
     assert "Protocol I" in text and "Commit rules" in text
+    assert "Safety filter: control ticks at which it changed" in text
+    assert all(r["ticks"] > 0 and 0 <= r["interventions"] <= r["ticks"] for r in runs)
     assert "One operator off the demonstrations' speed" in text
     verdicts = [ln for ln in text.splitlines() if ln.startswith(("PASS: ", "FAIL: "))]
     assert [ln.split(": ", 1)[1] for ln in verdicts] == [t["target"] for t in rec["targets"]]

@@ -372,6 +372,7 @@ def test_teleseg_live_prints_the_table_and_agrees_with_the_simulator(tmp_path, b
     assert [r.split("|")[2].strip() for r in rows] == ["direct", "II"]
     assert all(r.rstrip(" |").endswith("0") for r in rows)  # no limit violation
     assert "deadlines missed" in out and "synthesis, protocol II" in out
+    assert "safety filter: changed the Edge's command at" in out
     recs = read_records(tmp_path / "sessions.json")
     assert [r["how"] for r in recs] == ["done", "done"]
     deadman = 0.1 + 2 * 0.002  # teleseg live's default for dallas-tokyo

@@ -212,22 +212,21 @@ def _one_protocol(procs, probe, inj, endpoint_proxy, bank, protocol, faults, out
     procs.start(name, "remote", "--connect", endpoint_proxy, "--session", SESSION,
                 "--letters", *letters, "--protocols", protocol, "--json", str(records))
     rows = []
-    target = 3
     try:
-        for fault in faults:
-            row = {"fault": fault, "protocol": protocol}
+        for i, fault in enumerate(faults):
+            n = 3 + 2 * i  # the Remote numbers every letter it tries: its list's order
+            row = {"fault": fault, "protocol": protocol, "stroke": n}
             rows.append(row)
-            def drawing(t=target):
+
+            def drawing(k=n):
                 m = probe.latest()
-                ok = m is not None and m.stroke is not None and m.stroke >= t
-                return m if ok and m.phase == "drawing" else None
+                return m is not None and m.stroke is not None and (
+                    m.stroke > k or (m.stroke == k and m.phase == "drawing")) and m
             st = _wait(drawing, 90, procs)
-            if not st:
-                row["error"] = "the letter to fault never started"
-                break
-            n = st.stroke
-            t_draw = time.monotonic()
-            time.sleep(max(0.0, FAULT_AT_S - (time.monotonic() - t_draw)))
+            if not st or st.stroke != n:
+                row["error"] = f"letter {n} was never drawn"
+                continue
+            time.sleep(FAULT_AT_S)
             t_fault = time.monotonic()
             dur = inj.apply(fault)
             try:
@@ -238,29 +237,26 @@ def _one_protocol(procs, probe, inj, endpoint_proxy, bank, protocol, faults, out
             say(f"  {protocol}, letter {n}: {fault} for {dur:g} s")
             # the faulted letter's report, and the next letter's
             rep = _wait(lambda k=n: probe.reports.get(k), 60, procs)
-            nxt = _wait(lambda k=n: next((r for s, r in sorted(probe.reports.items())
-                                          if s > k), None), 90, procs)
+            nxt = _wait(lambda k=n + 1: probe.reports.get(k), 90, procs)
             with probe._lock:
-                states = list(probe.states)
+                states = [m for _, m in probe.states if m.stroke in (n, n + 1)]
                 cmds = list(probe.cmds)
                 acked = set(probe.acked)
             ttl_of = {m.seq: m.ttl for _, m in cmds}
-            rest = [m.send_time - t_fault for t, m in states if m.stroke == n
+            rest = [m.send_time - t_fault for m in states if m.stroke == n
                     and m.send_time >= t_fault and np.linalg.norm(m.velocity) < 0.05]
             fresh = [t - t_heal for t, m in cmds if m.send_time >= t_heal]
             from .fuzz import trace_violations
 
             viol = sum(trace_violations(r) for r in (rep, nxt) if r)
-            viol += sum(1 for _, m in states if np.linalg.norm(m.velocity)
+            viol += sum(1 for m in states if np.linalg.norm(m.velocity)
                         > limits.v_max * (1 + 1e-6) or not limits.contains(m.position, 1e-9))
             row.update(
-                stroke=n, stop_s=rest[0] if rest else None,
+                stop_s=rest[0] if rest else None,
                 how=rep["how"] if rep else None, why=rep["why"] if rep else None,
                 stale_executed=sum(stale_executed(r, acked, ttl_of) for r in (rep, nxt) if r),
                 limit_violations=int(viol), resume_s=fresh[0] if fresh else None,
                 fault_s=t_heal - t_fault)
-            row["_next"] = nxt["stroke"] if nxt else None
-            target = (row["_next"] or n) + 1
         _wait(lambda: procs.procs[name].poll() is not None, 120, procs, poll=0.1)
     finally:
         if procs.procs[name].poll() is None:
@@ -269,10 +265,10 @@ def _one_protocol(procs, probe, inj, endpoint_proxy, bank, protocol, faults, out
     base_ok = _letter_ok(recs.get(2), LETTERS[0])
     for row in rows:
         row["baseline_ok"] = base_ok
-        if "stroke" not in row:
+        if "error" in row:
             continue
         row["letter_ok"] = _letter_ok(recs.get(row["stroke"]), LETTERS[0])
-        row["next_ok"] = _letter_ok(recs.get(row.pop("_next")), LETTERS[1])
+        row["next_ok"] = _letter_ok(recs.get(row["stroke"] + 1), LETTERS[1])
         rec = recs.get(row["stroke"]) or {}
         row["remote_how"] = rec.get("how")
         row["spatial_error_cm"] = rec.get("spatial_error_cm")
@@ -360,6 +356,16 @@ def check_targets(rows: list[dict]) -> list[tuple[bool, str]]:
     return t
 
 
+def _stop_on_sigterm() -> None:
+    """SIGTERM ends the run as Ctrl-C does: every process it started is stopped."""
+    import signal
+
+    def handler(signum, frame):
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, handler)
+
+
 def main(argv=None) -> int:
     from ..net.toxiproxy import find_server
     from . import fuzz
@@ -378,6 +384,7 @@ def main(argv=None) -> int:
     p.add_argument("--out", default="out/faults")
     p.add_argument("--json", default=None, metavar="PATH")
     args = p.parse_args(argv)
+    _stop_on_sigterm()
     faults = tuple(args.faults.split(",")) if args.faults else (
         ("stall",) if args.quick else FAULTS)
     protocols = tuple(args.protocols.split(",")) if args.protocols else (

@@ -594,6 +594,16 @@ def fuzz_lines(res: dict) -> list[str]:
     return out
 
 
+def _stop_on_sigterm() -> None:
+    """SIGTERM ends the run as Ctrl-C does: every process it started is stopped."""
+    import signal
+
+    def handler(signum, frame):
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, handler)
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="teleseg bench fuzz", description=__doc__.splitlines()[0])
     p.add_argument("--n", type=int, default=10_000, help="payloads to send (10000)")
@@ -605,6 +615,7 @@ def main(argv=None) -> int:
     p.add_argument("--out", default="out/fuzz")
     p.add_argument("--json", default=None, metavar="PATH")
     args = p.parse_args(argv)
+    _stop_on_sigterm()
     if args.n < 1 or not (args.rate > 0):
         p.error("--n and --rate must be positive")
     if args.bank and not Path(args.bank).is_file():

@@ -19,6 +19,9 @@ delays, jitter and loss on both plants.
    rule) over a 1 s link, with and without its tempo adaptation
    (:mod:`teleseg.recognition.tempo`): full sessions, operator to plant.
 
+Beside the sweep: how often the plant's safety filter changed the Edge's command, per plant
+and protocol and reason (``interventions``, ``ticks``, ``filter_counts`` of each run).
+
 Output: a markdown table on stdout (and ``--out DIR/latency.md``), figures (lag vs delay per
 protocol and plant; operator and robot paths), ``--csv PATH`` and ``--json PATH``. The JSON
 is an object ``{"runs": [...], "protocol_I": [...], "protocol_II": [...], "commits": [...],
@@ -292,6 +295,26 @@ def summarize(runs, plants, delays) -> str:
     return "\n".join(lines)
 
 
+def filter_lines(runs, plants) -> list[str]:
+    """The safety filter's interventions: how often it changed what the Edge asked for (a
+    limit violation of 0 means little when the filter clips every tick)."""
+    reasons = ("ACCELERATION", "SPEED", "WORKSPACE", "NONFINITE")
+    out = ["## Safety filter: control ticks at which it changed the Edge's command", "",
+           "| plant | protocol | ticks | changed | " + " | ".join(r.lower() for r in reasons)
+           + " |", "|---|---|---:|---:|" + "---:|" * len(reasons)]
+    for plant in plants:
+        for proto in PROTOCOLS:
+            rs = [r for r in runs if r["plant"] == plant and r["protocol"] == proto]
+            ticks = sum(r.get("ticks", 0) for r in rs)
+            if not ticks:
+                continue
+            n = sum(r["interventions"] for r in rs)
+            by = [sum(r.get("filter_counts", {}).get(k, 0) for r in rs) for k in reasons]
+            out.append(f"| {plant} | {proto} | {ticks} | {n} ({n / ticks:.2%}) | "
+                       + " | ".join(f"{b / ticks:.2%}" for b in by) + " |")
+    return out + [""]
+
+
 def _scen(d: float) -> str:
     return f"const-{d:g}"
 
@@ -489,6 +512,7 @@ def main(argv=None) -> int:
                         f"{r['paper_steps']} | {r['paper_hidden_s']:.2f} |")
     text += ["", "## Sweep: mean completion lag (s) per constant delay", "",
              summarize(runs, plants, delays), ""]
+    text += filter_lines(runs, plants)
     scen_extra = [s for s in EXTRA if any(r["scenario"] == s for r in runs)]
     if scen_extra:
         text += ["## Jittered and lossy links (integrator): mean lag / hidden latency (s), over "

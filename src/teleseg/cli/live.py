@@ -207,7 +207,8 @@ def cmd_live(args) -> int:
 
 def live_summary(recs: list[dict]) -> list[str]:
     """What only a live run measures: missed control deadlines, synthesis times against the
-    control period per protocol, the clock estimate, the transport's hop delays."""
+    control period per protocol, the safety filter's interventions, the clock estimate, the
+    transport's hop delays."""
     import numpy as np
 
     done = [r for r in recs if "ticks" in r]
@@ -229,6 +230,16 @@ def live_summary(recs: list[dict]) -> list[str]:
                        f"{np.mean(t > period) * 100:.0f} % "
                        f"longer than the {1e3 * period:.0f} ms control period (on a worker "
                        f"thread: the loop went on)")
+    ticks = sum(r.get("ticks", 0) for r in done)
+    if ticks:
+        n = sum(r.get("interventions", 0) for r in done)
+        by = {}
+        for r in done:
+            for k, v in (r.get("filter_counts") or {}).items():
+                by[k] = by.get(k, 0) + v
+        out.append(f"safety filter: changed the Edge's command at {n} of {ticks} ticks "
+                   f"({100 * n / ticks:.2f} %)" + (": " + ", ".join(
+                       f"{k.lower()} {v}" for k, v in by.items() if v) if n else ""))
     hop = [r["hop_delay_ms_median"] for r in done if r.get("hop_delay_ms_median") is not None]
     p99 = [r["hop_delay_ms_p99"] for r in done if r.get("hop_delay_ms_p99") is not None]
     err = max(r["clock_error_s"] for r in done)

@@ -20,6 +20,8 @@ Metrics of a session (:class:`SessionResult`):
 ``peak_speed``, ``peak_acc``, ``peak_jerk``  of the pen (cm/s, cm/s², cm/s³)
 ``limit_violations``    control ticks at which the pen's speed, acceleration or position left
                         the robot's limits (must be 0)
+``interventions``       control ticks at which the plant's safety filter changed the Edge's
+                        command (``filter_counts``: per reason; a hold is none), of ``ticks``
 ``extra_path_cm``       pen path length − operator path length while drawing
 ``recovery_s``          after a wrong autonomous motion: from its start until the pen is back
                         within ``recovered_cm`` of the operator's letter (None: no wrong motion,
@@ -45,6 +47,7 @@ import numpy as np
 
 from ..net.scenarios import make_scenario
 from ..plants.base import Setpoint
+from ..plants.limits import Intervention
 from ..protocols import PROTOCOLS, Edge
 from ..protocols.messages import Message
 from .channel import Channel
@@ -86,6 +89,7 @@ class SessionResult:
     peak_jerk: float
     limit_violations: int
     interventions: int
+    """control ticks at which the safety filter changed the Edge's command (holds excluded)"""
     extra_path_cm: float
     recovery_s: float | None
     wrong_commit: bool | None
@@ -97,6 +101,11 @@ class SessionResult:
     commit_time_s: float | None
     messages: dict
     dropped: dict
+    ticks: int = 0
+    """control ticks of the trace"""
+    filter_counts: dict = field(default_factory=dict)
+    """ticks per reason the filter changed the command (NONFINITE, ACCELERATION, SPEED,
+    WORKSPACE; one tick may have several)"""
     trace: dict = field(default_factory=dict, repr=False)
 
     def record(self) -> dict:
@@ -436,6 +445,10 @@ def evaluate(trace: SessionTrace, operator: np.ndarray, dt: float, letter: str,
     lim = limits
     viol = ((speed > lim.v_max * (1 + 1e-6)) | (acc_n > lim.a_max * (1 + 1e-6))
             | ~np.all((p >= lim.lo) & (p <= lim.hi), axis=-1) | ~np.all(np.isfinite(p), -1))
+    flags = np.asarray(trace.flags, dtype=int)
+    changed = flags & ~int(Intervention.HOLD)  # a hold (no command: brake) is no intervention
+    counts = {f.name: int(np.count_nonzero(flags & int(f))) for f in Intervention
+              if f and f != Intervention.HOLD}
     lag_path = (t - prog)[drawing & (t <= op_end + mean_delay + 5)]
     path = p[drawing]
     extra = float(np.linalg.norm(np.diff(path, axis=0), axis=-1).sum()
@@ -458,7 +471,8 @@ def evaluate(trace: SessionTrace, operator: np.ndarray, dt: float, letter: str,
         spatial_error_cm=float(err.mean()), peak_error_cm=float(err.max()),
         wait_s=float(holding.sum() * control_dt), peak_speed=float(speed.max()),
         peak_acc=float(acc_n.max()), peak_jerk=float(jerk.max()),
-        limit_violations=int(viol.sum()), interventions=int(np.count_nonzero(trace.flags)),
+        limit_violations=int(viol.sum()), interventions=int(np.count_nonzero(changed)),
+        ticks=int(len(t)), filter_counts=counts,
         extra_path_cm=extra, recovery_s=recovery,
         wrong_commit=wrong, executed_letter=executed,
         final_letter=trace.committed_letter,
