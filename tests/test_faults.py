@@ -1,0 +1,58 @@
+"""Hostile input and real network faults on the live system: real Cloud and Edge processes over
+a real Zenoh router; the fault bench also a real Remote and a real toxiproxy between it and
+the router (skipped, saying why, without toxiproxy). Marked ``live``."""
+
+from __future__ import annotations
+
+import pytest
+
+pytest.importorskip("zenoh")
+pytest.importorskip("hypothesis")
+
+from teleseg.bench import fuzz  # noqa: E402
+
+pytestmark = pytest.mark.live
+
+
+@pytest.fixture(scope="module")
+def bank_file(tmp_path_factory):
+    return fuzz.small_bank(tmp_path_factory.mktemp("bank") / "bank.tsb")
+
+
+def test_a_small_fuzz_of_the_live_edge(tmp_path, bank_file):
+    """200 adversarial payloads (seed 0) to a live Edge drawing a letter: it does not crash,
+    nothing outside the limits reaches the plant, and the payloads are refused by reason."""
+    res = fuzz.run_fuzz(200, seed=0, out=tmp_path, bank=bank_file, rate=200.0,
+                        baseline_s=1.0)
+    print("\n".join(fuzz.fuzz_lines(res)))
+    assert res["n"] == 200 and sum(res["sent"].values()) == 200
+    assert all(res["sent"][c] > 0 for c in ("bytes", "truncated", "oversized", "seq"))
+    assert res["crashes"] == 0 and res["edge_alive"]
+    assert res["limit_violations"] == 0 and res["ticks_checked"] > 100
+    assert res["letters_fuzzed"] >= 1
+    r = res["refused"]
+    assert r["wire: not a JSON message"] > 0 and r["wire: too large"] > 0
+    assert sum(v for k, v in r.items() if k.startswith("wire: ")) > 100
+    assert all(ok for ok, _ in fuzz.check_targets(res))
+
+
+def test_a_stall_mid_letter_with_protocol_ii(tmp_path, bank_file):
+    """``teleseg bench faults --quick``'s fault: toxiproxy between a real Remote and the
+    router, SIGSTOP for 0.8 s mid-letter then SIGCONT (the backlog arrives late, in a burst):
+    nothing stale executed, no limit violation, the link resumes, the next letter is drawn."""
+    from teleseg.bench import faults
+    from teleseg.net.toxiproxy import find_server
+
+    if find_server() is None:
+        pytest.skip("no toxiproxy server (.ci/install-toxiproxy builds it where Go is "
+                    "installed)")
+    rows = faults.run_faults(("stall",), ("II",), tmp_path, bank_file)
+    print("\n".join(faults.table(rows)))
+    assert len(rows) == 1 and "error" not in rows[0], rows
+    r = rows[0]
+    assert r["fault"] == "stall" and r["protocol"] == "II"
+    assert r["stale_executed"] == 0 and r["limit_violations"] == 0
+    assert r["resume_s"] is not None and r["resume_s"] < faults.RESUME_MAX_S
+    assert r["next_ok"]
+    targets = faults.check_targets(rows)
+    assert all(ok for ok, _ in targets), targets
