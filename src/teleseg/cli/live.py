@@ -40,6 +40,22 @@ def _node(args, mode: str, name: str):
     return Node(conf, wall_clock(getattr(args, "clock_offset", 0.0)), name)
 
 
+def _session_log(args, name: str, live_node=None, clock=None):
+    """The node's session log in ``--log-dir`` (None without one)."""
+    if not getattr(args, "log_dir", None):
+        return None
+    from ..live.sessionlog import SessionLog, log_path
+
+    session = getattr(args, "session", None)
+    slog = SessionLog(log_path(args.log_dir, name, session), name, session,
+                      clock or live_node.node.clock).capture_logging()
+    if name == "edge":
+        slog.attach_edge(live_node)
+    elif name == "remote":
+        slog.attach_remote(live_node)
+    return slog
+
+
 def _protocols(text: str) -> tuple[str, ...]:
     from ..protocols import PROTOCOLS
 
@@ -77,6 +93,8 @@ def _add_zenoh_options(p, router: bool = False) -> None:
                    help="a Zenoh JSON5 configuration (router, peer or client) instead of "
                         "the defaults")
     p.add_argument("--log-level", default="info", choices=("debug", "info", "warning"))
+    p.add_argument("--log-dir", default=None, metavar="DIR",
+                   help="write this node's session log (MCAP) into DIR")
 
 
 def _add_node_options(p) -> None:
@@ -105,10 +123,16 @@ def cmd_cloud(args) -> int:
         bank, _ = train_demo_bank(args.data, args.n_train, Path(args.out), file=sys.stderr)
     stop = _stop_on_signals()
     with _node(args, "router", "cloud") as node:  # (a --zenoh-config file sets its own mode)
-        sha = serve_bank(node, bank)
-        where = args.listen if args.zenoh_config is None else f"the {args.zenoh_config} setup"
-        print(f"cloud: serving bank {sha} on {where}", flush=True)
-        stop.wait()
+        slog = _session_log(args, "cloud", clock=node.clock)
+        try:
+            sha = serve_bank(node, bank)
+            where = args.listen if args.zenoh_config is None else \
+                f"the {args.zenoh_config} setup"
+            print(f"cloud: serving bank {sha} on {where}", flush=True)
+            stop.wait()
+        finally:
+            if slog is not None:
+                slog.close()
     return 0
 
 
@@ -126,7 +150,12 @@ def cmd_edge(args) -> int:
         e = EdgeNode(node, bank, cfg)
         print(f"edge: session {args.session}, {args.plant} at {cfg.control_hz:g} Hz, bank "
               f"{bank.content_hash[:16]}", flush=True)
-        e.run(stop)
+        slog = _session_log(args, "edge", e)
+        try:
+            e.run(stop)
+        finally:
+            if slog is not None:
+                slog.close()
     return 0
 
 
@@ -146,6 +175,7 @@ def cmd_remote(args) -> int:
             bank = fetch_bank(node, args.bank_hash, stop=stop)
             operator = parse_operator(args.operator, bank, args.letters, args.demo)
             r = RemoteNode(node, bank, cfg)
+            slog = _session_log(args, "remote", r)
             print(TABLE_HEAD, flush=True)
 
             def emit(rec):
@@ -154,7 +184,11 @@ def cmd_remote(args) -> int:
                     out.write(json.dumps(rec) + "\n")
                     out.flush()
 
-            r.run(operator, stop, emit)
+            try:
+                r.run(operator, stop, emit)
+            finally:
+                if slog is not None:
+                    slog.close()
     except ValueError as exc:
         print(f"teleseg: error: {exc}", file=sys.stderr)
         return 2
@@ -180,7 +214,8 @@ def cmd_live(args) -> int:
         print("Cloud: training the model bank first (as teleseg demo does)", flush=True)
     try:
         recs = run_live(args.letters, protocols, scenario, args.plant, args.bank,
-                        args.data, out, args.seed, args.deadman, keep_paths=True)
+                        args.data, out, args.seed, args.deadman, keep_paths=True,
+                        log_dir=None if args.log_dir == "none" else args.log_dir or out)
     except (NodeDied, TimeoutError) as exc:
         print(f"teleseg: error: {exc}", file=sys.stderr)
         return 1
@@ -202,6 +237,9 @@ def cmd_live(args) -> int:
                            f"{scenario or 'the transport'}, live on the wall clock")
         print(f"wrote {fig}")
     print(f"records: {out / 'sessions.json'}")
+    if args.log_dir != "none":
+        print(f"session logs (MCAP): {Path(args.log_dir or out)}/*.mcap; the table again from "
+              f"them: teleseg log summary {Path(args.log_dir or out)}/remote-live.mcap")
     return 0
 
 
@@ -235,6 +273,10 @@ def live_summary(recs: list[dict]) -> list[str]:
     out.append(f"transport Remote -> Edge (before the link model): median {np.median(hop):.2f} "
                f"ms, p99 up to {max(p99):.2f} ms; clock offset estimate within "
                f"{1e3 * err:.2f} ms")
+    fwd = sum(r.get("lost_cmd") or 0 for r in done)
+    back = sum(r.get("lost_back") or 0 for r in done)
+    out.append(f"lost on the transport (gaps in the sequence numbers the receiver saw): "
+               f"{fwd} Remote -> Edge, {back} Edge -> Remote")
     return out
 
 
@@ -292,6 +334,9 @@ def add_parsers(sub) -> None:
                     help="the Edge's deadman time (default 0.1 s plus the link's jitter "
                          "spread)")
     lv.add_argument("--out", default="out/live")
+    lv.add_argument("--log-dir", default=None, metavar="DIR",
+                    help="where every node writes its session log, MCAP (default: --out; "
+                         "'none': no logs)")
     lv.set_defaults(func=cmd_live)
 
 

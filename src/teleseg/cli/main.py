@@ -377,6 +377,9 @@ def build_parser() -> argparse.ArgumentParser:
     from .live import add_parsers
 
     add_parsers(sub)
+    from .logcmd import add_parsers as add_log_parsers
+
+    add_log_parsers(sub)
     return p
 
 

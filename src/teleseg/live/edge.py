@@ -127,7 +127,9 @@ class EdgeNode:
         self._home = None
         self._rec = None
         self._received: list = []
+        self._seqs: list[int] = []  # seq of every message on the command key, this letter
         self.wire = WireLog()
+        self.slog = None  # the session log (.sessionlog.SessionLog), if one is written
         self._delays: list = []
         self._stroke_missed0 = 0
         self._still_since = None
@@ -235,6 +237,7 @@ class EdgeNode:
                 self._remote_changed(a, now)
                 continue
             msg = a
+            self._seqs.append(msg.seq)
             if now is None:  # not synchronised yet: nothing can be timed; refuse
                 log.info("dropped %s %d: no clock estimate yet (the Remote repeats it)",
                          msg.kind, msg.seq)
@@ -322,7 +325,7 @@ class EdgeNode:
             self.edge.reset(p1)
             self.edge.observe(now, self.state.pos, self.state.vel)
             self._rec = Recorder(None, self.cfg.settle_cm)
-            self._received, self._delays, self._tick_s = [], [], []
+            self._received, self._delays, self._tick_s, self._seqs = [], [], [], []
             if self._fwd is not None:  # every letter meets the link as a fresh session does
                 self._fwd.reset()
                 self.delay = DelayLine(self._fwd)
@@ -358,6 +361,8 @@ class EdgeNode:
         if self._rec is not None and self.phase in ("ready", "drawing"):
             rep = edge_report(self, how, why)
             self.put_report(rep)
+            if self.slog is not None:
+                self.slog.report(rep)
             self.reports += 1
         log.info("stroke %s: %s (%s); %d control deadline(s) missed in it", stroke, how, why,
                  self.pacer.missed - self._stroke_missed0)

@@ -26,16 +26,17 @@ import queue
 import threading
 from dataclasses import dataclass
 
-import numpy as np
+import numpy as np  # noqa: F401  (the module used it; other branches may still)
 
 from ..net import keys
 from ..net.delayline import DelayLine
 from ..protocols import PROTOCOLS
 from ..protocols.messages import Message
 from ..sim.clock import Pacer
-from ..sim.teleop import ReplayStroke, SessionConfig, evaluate
-from .report import MAX_REPORT_BYTES, limits_of, stroke_trace
-from .wirelog import WireLog
+from ..sim.teleop import ReplayStroke
+from .records import stroke_inputs, stroke_record
+from .report import MAX_REPORT_BYTES
+from .wirelog import WireLog, seq_gaps
 
 __all__ = ["BEAT_S", "Operator", "RemoteConfig", "RemoteNode", "ReplayOperator",
            "parse_operator"]
@@ -138,6 +139,8 @@ class RemoteNode:
         self._stroke_n = 0
         self._stroke_t0 = (0, float("inf"))
         self.wire = WireLog()  # the session's clock is this node's: offset 0
+        self._back_seqs: list[int] = []  # seq of every state and ack of the Edge, this letter
+        self.slog = None  # the session log (.sessionlog.SessionLog), if one is written
         s = config.session
         self.send = node.sender(keys.session_key(s, "cmd"))
         node.queryable(keys.session_key(s, "clock"), self._clock_reply)
@@ -154,12 +157,14 @@ class RemoteNode:
 
     def _on_state(self, msg: Message, t_recv: float) -> None:
         self.wire.add("in", "state", msg, t_recv)
+        self._back_seqs.append(msg.seq)
         if msg.kind == "state":
             self.states.put((msg, t_recv))
             self.latest_state = msg
 
     def _on_ack(self, msg: Message, t_recv: float) -> None:
         self.wire.add("in", "ack", msg, t_recv)
+        self._back_seqs.append(msg.seq)
         if msg.kind == "ack":
             with self._ack_lock:
                 self._acked.update(msg.acked)
@@ -173,6 +178,8 @@ class RemoteNode:
         with self._report_ready:
             self.reports[stroke] = rec
             self._report_ready.notify_all()
+        if self.slog is not None:
+            self.slog.report(rec)
 
     def _on_edge(self, key: str, alive: bool) -> None:
         if alive:
@@ -232,6 +239,7 @@ class RemoteNode:
             self._back.reset()
         self.delay = DelayLine(self._back)
         self._stroke_t0 = (n, t0)
+        self._back_seqs = []
         samples = iter(stroke_obj.samples())
         nxt = next(samples, None)
         end_s = k_end = None  # stroke time and loop count of the pen-up, once it came
@@ -248,6 +256,8 @@ class RemoteNode:
                 now = t0 + ts
                 self._drain_states(now, remote)
                 msgs = remote.on_sample(now, p, v)
+                if self.slog is not None:
+                    self.slog.posterior(n, protocol, remote, now, p)
                 nxt = next(samples, None)
                 if nxt is None:  # the last sample: the pen goes up with it
                     msgs = msgs + remote.on_end(now, p)
@@ -283,11 +293,14 @@ class RemoteNode:
             if not unacked or self.clock.now() > end or stop.wait(0.01):
                 break
         rec = self.reports.get(n)
+        inputs = stroke_inputs(cfg, n, protocol, stroke_obj, remote, t0, how, len(unacked),
+                               pacer.missed, self._state_delays, seq_gaps(self._back_seqs),
+                               rec is not None)
+        if self.slog is not None:
+            self.slog.stroke(inputs)
         if rec is None:
             log.warning("stroke %d (%s, %s): %s", n, stroke_obj.label, protocol, how)
-            return {"stroke": n, "protocol": protocol, "letter": stroke_obj.label,
-                    "how": how or "stopped", "unacked": len(unacked)}
-        return self._evaluate(rec, stroke_obj, protocol, remote, t0, unacked, pacer)
+        return stroke_record(rec, inputs)
 
     def _drain_states(self, now: float, remote) -> None:
         while True:
@@ -301,35 +314,6 @@ class RemoteNode:
         for t_due, msg in self.delay.pop_due(now):
             self._state_delays.append(t_due - msg.send_time)
             remote.on_state(msg)
-
-    def _evaluate(self, rep, stroke_obj, protocol, remote, t0, unacked, pacer) -> dict:
-        cfg = self.cfg
-        trace = stroke_trace(rep, t0)
-        config = SessionConfig(protocol=protocol, scenario=cfg.scenario or "none",
-                               speedup=cfg.speedup, ttl=cfg.ttl)
-        commit = getattr(remote, "commit_t", None)
-        res = evaluate(trace, stroke_obj.positions, stroke_obj.dt, stroke_obj.label, config,
-                       limits_of(rep), rep["control_dt"], remote.sent,
-                       None if commit is None else commit - t0, keep_trace=cfg.keep_paths)
-        recv = np.array([r[2:] for r in rep["received"]], float).reshape(-1, 4)
-        hop = (recv[:, 1] + recv[:, 2]) - recv[:, 0]  # receipt (session clock) - send time
-        out = res.record()
-        out.update(
-            stroke=rep["stroke"], how=rep["how"], why=rep["why"], plant=rep["plant"],
-            missed_deadlines=rep["missed_deadlines"], ticks=rep["ticks"],
-            tick_work_s=rep["tick_work_s"],
-            plan_compute_s=rep["plan_compute_s"], control_dt=rep["control_dt"],
-            stops=rep["stops"], replans=rep["replans"], unacked=len(unacked),
-            clock_offset_s=rep["clock"]["offset"], clock_error_s=rep["clock"]["error"],
-            hop_delay_ms_median=float(np.median(hop) * 1e3) if hop.size else None,
-            hop_delay_ms_p99=float(np.quantile(hop, 0.99) * 1e3) if hop.size else None,
-            state_delay_s_mean=float(np.mean(self._state_delays)) if self._state_delays
-            else None, remote_missed=pacer.missed, refused=rep["refused"],
-            received=rep["received"], t0=t0)
-        if cfg.keep_paths:
-            out["paths"] = {"pos": res.trace["pos"].tolist(), "mode": res.trace["mode"].tolist(),
-                            "operator": stroke_obj.positions.tolist()}
-        return out
 
     def run(self, operator: Operator, stop: threading.Event, on_record=None) -> list[dict]:
         """Every stroke of ``operator`` with every protocol (letter by letter)."""

@@ -18,6 +18,9 @@ A report is one JSON object, :data:`REPORT_VERSION`, at most :data:`MAX_REPORT_B
                       (Edge's own clock), offset and error of the estimate then; the wire
                       record a session logger writes out
 ``delay_line``        counters of the link model on receipt; ``refused``: payloads refused
+``lost``              messages of the Remote lost on the way here in this letter: the gaps in
+                      the sequence numbers received on the command key (before the link
+                      model, whose own losses are in ``delay_line``)
 """
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ import numpy as np
 
 from ..plants.limits import RobotLimits
 from ..sim.teleop import SessionTrace
+from .wirelog import seq_gaps
 
 __all__ = ["MAX_REPORT_BYTES", "REPORT_VERSION", "edge_report", "limits_of", "stroke_trace"]
 
@@ -59,6 +63,7 @@ def edge_report(node, how: str, why: str) -> bytes:
         "delay_line": {"n_in": node.delay.n_in, "n_out": node.delay.n_out,
                        "n_lost": node.delay.n_lost, "n_clamped": node.delay.n_clamped},
         "refused": dict(node.node.refused),
+        "lost": seq_gaps(node._seqs),
     }
     return json.dumps(rec, allow_nan=False, default=_plain).encode()
 

@@ -125,13 +125,14 @@ def start_nodes(procs: Processes, endpoint: str, letters, protocols, records: Pa
                 plant: str = "integrator", deadman_s: float = 0.1,
                 scenario: str | None = None, seed: int = 0, keep_paths: bool = False,
                 edge_args=(), remote_args=(), cloud: bool = True, edge: bool = True,
-                remote: bool = True) -> None:
+                remote: bool = True, log_dir: str | Path | None = None) -> None:
     """Start the Cloud (the router, on ``endpoint``), the Edge and the Remote at once (the
     clients wait for the router; they learn the bank's hash from the Cloud's token); ``cloud``,
-    ``edge``, ``remote``: which of them."""
+    ``edge``, ``remote``: which of them; ``log_dir``: where each writes its session log."""
+    logs = ["--log-dir", str(log_dir)] if log_dir else []
     if cloud:
-        procs.start("cloud", *cloud_args(endpoint, bank, data, procs.out))
-    common = ["--connect", endpoint, "--session", session]
+        procs.start("cloud", *cloud_args(endpoint, bank, data, procs.out), *logs)
+    common = ["--connect", endpoint, "--session", session, *logs]
     link = ["--scenario", scenario, "--seed", str(seed)] if scenario else []
     if edge:
         procs.start("edge", "edge", *common, "--plant", plant, "--deadman", str(deadman_s),
@@ -162,7 +163,8 @@ def run_live(letters, protocols=("direct", "I", "II", "III"), scenario: str | No
              plant: str = "integrator", bank: str | None = None, data: str | None = None,
              out: str | Path = "out/live", seed: int = 0, deadman_s: float | None = None,
              session: str = "live", timeout: float = 900.0, keep_paths: bool = False,
-             edge_args: tuple = (), remote_args: tuple = ()) -> list[dict]:
+             edge_args: tuple = (), remote_args: tuple = (),
+             log_dir: str | Path | None = None) -> list[dict]:
     """Start Cloud, Edge and Remote, draw ``letters`` with each of ``protocols``, return the
     Remote's records; every process is stopped before it returns or raises (NodeDied when a
     node dies on the way).
@@ -170,7 +172,7 @@ def run_live(letters, protocols=("direct", "I", "II", "III"), scenario: str | No
     ``bank``: a bank file for the Cloud to serve; else it trains on ``data`` (default: the
     demo's). ``scenario``: the link models on both receipts (None: the transport only).
     ``deadman_s``: default a few sample periods plus the link's jitter spread (a jittery link
-    must not trip it).
+    must not trip it). ``log_dir``: every node writes its session log (MCAP) there.
     """
     from ..net.scenarios import get_scenario
 
@@ -183,11 +185,15 @@ def run_live(letters, protocols=("direct", "I", "II", "III"), scenario: str | No
     records = out / "sessions.json"
     if records.exists():
         records.unlink()
+    if log_dir:  # the previous run's session logs (a node started again adds -1, -2, ...)
+        for old in Path(log_dir).glob("*.mcap"):
+            if old.name.split("-")[0].removesuffix(".mcap") in ("cloud", "edge", "remote"):
+                old.unlink()
     with Processes(out) as procs:
         start_nodes(procs, endpoint, letters, protocols, records, bank=bank, data=data,
                     session=session, plant=plant, deadman_s=deadman_s, scenario=scenario,
                     seed=seed, keep_paths=keep_paths, edge_args=edge_args,
-                    remote_args=remote_args)
+                    remote_args=remote_args, log_dir=log_dir)
         wait_for(lambda: procs.procs["remote"].poll() is not None, timeout, procs,
                  "the Remote to draw every letter", poll=0.2)
         if procs.procs["remote"].returncode != 0:
