@@ -1,0 +1,157 @@
+"""One process of ``teleseg bench live`` that hosts several live sessions' Edges, or their
+Remotes: ``python -m teleseg.bench.livehost edge|remote --sessions s0,s1 ...``.
+
+Each session's node is the real one (:class:`~teleseg.live.edge.EdgeNode`,
+:class:`~teleseg.live.remote.RemoteNode`) on its own threads (an Edge's control loop at
+250 Hz, its clock prober and planner; a Remote's operator at 60 Hz); the sessions of one
+process share its Zenoh client session. Running 50 Remote-Edge pairs as 100 Python
+processes would cost about 100 x 100 MB of memory and 100 interpreters' start-up on two
+cores; a few sessions per process measure the same nodes with less overhead (the GIL is
+shared by a process's sessions: see :data:`teleseg.bench.live.PER_HOST`).
+
+The process writes JSON lines to ``--json``: one ``{"type": "record", ...}`` per letter (a
+Remote host: the session's record, as ``teleseg remote`` writes it), and at the end one
+``{"type": "host", ...}``: its CPU time and wall time from when its nodes were up, and per
+session the one-way delays of the Edge's messages as the Remote received them (a Remote
+host) or the control loop's missed deadlines over the whole run (an Edge host).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import signal
+import sys
+import threading
+import time
+
+import numpy as np
+
+
+def _stop_on_signals() -> threading.Event:
+    stop = threading.Event()
+
+    def handler(signum, frame):
+        stop.set()
+
+    signal.signal(signal.SIGTERM, handler)
+    signal.signal(signal.SIGINT, handler)
+    return stop
+
+
+def _quantiles_ms(v) -> dict | None:
+    if not len(v):
+        return None
+    a = 1e3 * np.asarray(v, float)
+    return {"median": float(np.median(a)), "p99": float(np.quantile(a, 0.99)),
+            "n": int(a.size)}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m teleseg.bench.livehost")
+    ap.add_argument("role", choices=("edge", "remote"))
+    ap.add_argument("--connect", required=True)
+    ap.add_argument("--sessions", required=True, help="session names, comma-separated")
+    ap.add_argument("--protocols", default="II",
+                    help="one per session (comma-separated; a Remote host)")
+    ap.add_argument("--letters", nargs="+", default=["C"])
+    ap.add_argument("--n-letters", type=int, default=1,
+                    help="letters per session, from its own rotation of --letters")
+    ap.add_argument("--scenario", default=None)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--deadman", type=float, default=0.1)
+    ap.add_argument("--stagger", type=float, default=0.1,
+                    help="seconds between the starts of this host's sessions (a Remote host)")
+    ap.add_argument("--json", required=True)
+    args = ap.parse_args(argv)
+    logging.basicConfig(level=logging.WARNING, stream=sys.stderr,
+                        format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    from ..live.cloud import fetch_bank
+    from ..live.edge import wall_clock
+    from ..net.zenoh_transport import Node, make_config
+
+    stop = _stop_on_signals()
+    sessions = args.sessions.split(",")
+    out = open(args.json, "w")
+    lock = threading.Lock()
+
+    def write(rec: dict) -> None:
+        with lock:
+            out.write(json.dumps(rec) + "\n")
+            out.flush()
+
+    with Node(make_config("client", args.connect), wall_clock(), f"bench-{args.role}") as node:
+        bank = fetch_bank(node, stop=stop)
+        if args.role == "edge":
+            nodes, threads = _edges(node, bank, sessions, args, stop)
+        else:
+            nodes, threads = _remotes(node, bank, sessions, args, write, stop)
+        cpu0, wall0 = time.process_time(), time.monotonic()
+        print(f"{args.role} host: {len(sessions)} sessions up", file=sys.stderr, flush=True)
+        for t in threads:
+            t.start()
+            if args.role == "remote":
+                time.sleep(args.stagger)
+        if args.role == "edge":
+            stop.wait()
+        for t in threads:
+            t.join()
+        host = {"type": "host", "role": args.role, "sessions": sessions,
+                "cpu_s": time.process_time() - cpu0, "wall_s": time.monotonic() - wall0,
+                "per_session": {}}
+        for s, n in zip(sessions, nodes, strict=True):
+            if args.role == "edge":
+                host["per_session"][s] = {"missed": n.pacer.missed,
+                                          "worst_lateness_s": n.pacer.worst_lateness}
+            else:
+                back = [e.session - e.send_time for e in list(n.wire.entries)
+                        if e.direction == "in" and e.stream == "state"]
+                host["per_session"][s] = {"back_hop_ms": _quantiles_ms(back)}
+        write(host)
+    out.close()
+    return 0
+
+
+def _edges(node, bank, sessions, args, stop):
+    from ..live.edge import EdgeConfig, EdgeNode
+
+    edges = [EdgeNode(node, bank, EdgeConfig(session=s, scenario=args.scenario,
+                                             seed=args.seed, deadman_s=args.deadman))
+             for s in sessions]
+    # one stop for all: the process's (an Edge loop that fails sets it too: the host ends)
+    threads = [threading.Thread(target=e.run, args=(stop,), name=f"edge-{s}", daemon=True)
+               for e, s in zip(edges, sessions, strict=True)]
+    return edges, threads
+
+
+def _remotes(node, bank, sessions, args, write, stop):
+    from ..live.remote import Operator, RemoteConfig, RemoteNode, ReplayOperator
+
+    class Strokes(Operator):
+        def __init__(self, strokes):
+            self.strokes_ = strokes
+
+        def strokes(self):
+            return iter(self.strokes_)
+
+    protos = args.protocols.split(",")
+    base = ReplayOperator(bank, bank.data.get("spec") or "generated", args.letters).strokes_
+    remotes, threads = [], []
+    for i, s in enumerate(sessions):
+        k = i % len(base)  # each session its own order of the letters (replays: stateless)
+        op = Strokes((base[k:] + base[:k])[:args.n_letters])
+        r = RemoteNode(node, bank, RemoteConfig(session=s, protocols=(protos[i],),
+                                                scenario=args.scenario, seed=args.seed))
+
+        def run(r=r, op=op, s=s):
+            def emit(rec):
+                write({"type": "record", "session": s, **rec})
+            r.run(op, stop, emit)
+        remotes.append(r)
+        threads.append(threading.Thread(target=run, name=f"remote-{s}", daemon=True))
+    return remotes, threads
+
+
+if __name__ == "__main__":
+    sys.exit(main())
