@@ -30,7 +30,7 @@ def test_bench_live_quick_writes_the_records_and_the_table(tmp_path, capsys):
     assert rec["scenario"] == "dallas-tokyo" and rec["how"] == "done"
     assert rec["lost"] == rec["lost_cmd"] + rec["lost_back"] and rec["lost_cmd"] == 0
     assert 0 < rec["hop_delay_ms_median"] <= rec["hop_delay_ms_p99"]
-    assert 0 <= rec["missed_deadlines"] <= rec["ticks"]
+    assert 0 <= rec["missed_deadlines"] <= rec["deadlines"] and rec["ticks"] <= rec["deadlines"]
     assert rec["limit_violations"] == 0
     # the simulated twin of the letter ran: both lags are there (the link's 71.5 ms apart
     # from a stalled machine; the bound is loose, the agreement test has the tight one)

@@ -5,6 +5,8 @@ from the logs alone."""
 from __future__ import annotations
 
 import json
+import re
+import threading
 import time
 
 import numpy as np
@@ -97,13 +99,28 @@ def test_teleseg_live_writes_session_logs_and_log_summary_prints_the_same_table(
     from teleseg.live.sessionlog import read_log
 
     bank = _bank(tmp_path)
+    run = tmp_path / "run"
     t = time.monotonic()
-    rc = main(["live", "--bank", str(bank), "--letters", "C", "--protocols", "direct,II",
-               "--scenario", "none", "--out", str(tmp_path / "run")])
+    result = {}
+
+    def live():
+        try:
+            result["rc"] = main(["live", "--bank", str(bank), "--letters", "C", "--protocols",
+                                 "direct,II", "--scenario", "none", "--out", str(run),
+                                 # a loaded machine stalls the Remote for 0.1 s at times:
+                                 # this test is about the logs, not the deadman
+                                 "--deadman", "0.5"])
+        except BaseException as exc:  # noqa: BLE001 - reported by the test
+            result["exc"] = exc
+    th = threading.Thread(target=live)
+    th.start()
+    try:
+        injected = _inject_bad_input(run, th)
+    finally:
+        th.join(timeout=300)
     live_out = capsys.readouterr().out
     took = time.monotonic() - t
-    assert rc == 0, live_out
-    run = tmp_path / "run"
+    assert "exc" not in result and result.get("rc") == 0, (result, live_out)
     assert sorted(p.name for p in run.glob("*.mcap")) == ["cloud.mcap", "edge-live.mcap",
                                                          "remote-live.mcap"]
     rc = main(["log", "summary", str(run / "remote-live.mcap"), str(run / "edge-live.mcap")])
@@ -158,6 +175,61 @@ def test_teleseg_live_writes_session_logs_and_log_summary_prints_the_same_table(
     assert commits[0]["letter"] == recs[1]["executed_letter"]
     log = [o["message"] for t, _, o in edge if t == "/log"]
     assert any("stroke 1: ready" in m for m in log)
+    # the bad input injected mid-letter was refused with a logged reason, in the session logs
+    # too, and both nodes went on (both letters above ran to their ends)
+    assert injected
+    assert [r["how"] for r in recs] == ["done", "done"]
+    rlog = [o["message"] for t, _, o in remote if t == "/log"]
+    for lines in (log, rlog):
+        assert any("refused a payload" in m and "not a JSON message" in m for m in lines)
+        assert any("schema version 999" in m for m in lines)
+        assert any("too large" in m for m in lines)
+    assert any("refused a report" in m and "report version 999" in m for m in rlog)
+    assert any("refused a payload" in m and "not a JSON object" in m for m in rlog)
+
+
+def _inject_bad_input(run, live_thread) -> bool:
+    """While ``teleseg live`` draws its first letter: payloads that are not JSON, of another
+    schema version, too large, on the Edge's command key and on the Remote's state and ack
+    keys; a report of another version and one that is not an object on the report key."""
+    from teleseg.live.run import wait_for
+    from teleseg.net import keys
+    from teleseg.net.zenoh_transport import Node, make_config
+    from teleseg.protocols.messages import SCHEMA_VERSION, Message
+    from teleseg.sim.clock import WallClock
+
+    def endpoint():
+        if not live_thread.is_alive():
+            raise RuntimeError("teleseg live ended before its Cloud was up")
+        try:
+            m = re.search(r"serving bank \w+ on (tcp/\S+)", (run / "cloud.log").read_text())
+        except OSError:
+            return None
+        return m and m.group(1)
+    ep = wait_for(endpoint, 120, None, "the Cloud's endpoint", poll=0.1)
+    probe = Node(make_config("client", ep), WallClock(origin=0.0), "test")
+    try:
+        phases = []
+        probe.subscribe_messages(keys.session_key("live", "state"),
+                                 lambda m, t: phases.append((m.stroke, m.phase)))
+        wait_for(lambda: (1, "drawing") in phases, 120, None, "the first letter drawn",
+                 poll=0.01)
+        good = Message("beat", 1, 0.0, session="live", stroke=1).to_bytes()
+        ours = f'"version":{SCHEMA_VERSION}'.encode()
+        bad = [b"\xff not json", good.replace(ours, b'"version":999'),
+               b'{"kind": "beat", "seq": 1, "send_time": 0, ' + b" " * 70000 + b'"version": 2}']
+        for stream in ("cmd", "state", "ack"):
+            for blob in bad:
+                probe.put(keys.session_key("live", stream), blob)
+        report = keys.session_key("live", "report")
+        probe.put(report, json.dumps({"report_version": 999, "stroke": 1}).encode())
+        probe.put(report, b"[1, 2, 3]")
+        # the puts must leave before the probe's session closes
+        wait_for(lambda: (run / "remote.log").read_text().count("refused") >= 8, 30, None,
+                 "the Remote's refusals", poll=0.05)
+        return True
+    finally:
+        probe.close()
 
 
 def _bank(tmp_path):

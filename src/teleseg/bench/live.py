@@ -20,7 +20,7 @@ Measured, per letter (one JSON record each, ``--json``):
 ``lost``                  messages lost on the transport, both hops (gaps in the sequence
                           numbers each receiver saw; ``lost_cmd``, ``lost_back``)
 ``missed_deadlines``      the Edge's control ticks in the letter more than a period late or
-                          skipped (``ticks``: all of them)
+                          skipped (``deadlines``: all that were due, ``ticks``: those run)
 ``completion_lag_s``,     the session table's figures, measured live
 ``hidden_latency_s``
 ``sim_completion_lag_s``  the same letter, protocol, scenario and seed in the simulator
@@ -59,7 +59,7 @@ PER_HOST = 5
 TARGET_SESSIONS, TARGET_P99_MS, TARGET_MISSED = 10, 5.0, 0.001
 RECORD_FIELDS = ("protocol", "scenario", "sessions", "session", "letter", "how",
                  "hop_delay_ms_median", "hop_delay_ms_p99", "lost", "lost_cmd", "lost_back",
-                 "missed_deadlines", "ticks", "completion_lag_s", "hidden_latency_s",
+                 "missed_deadlines", "deadlines", "ticks", "completion_lag_s", "hidden_latency_s",
                  "sim_completion_lag_s", "limit_violations")
 
 
@@ -133,13 +133,14 @@ def run_level(n: int, bank_path: Path, out: Path, letters, protocols, scenario, 
         cpu0, t0 = _cpu_s(cloud_pid), time.monotonic()
 
         def remotes_done():
+            procs.check("cloud", *(f"edge{g}" for g in range(len(groups))))
             for r in remotes:
                 p = procs.procs[r]
                 if p.poll() is not None and p.returncode != 0:
                     raise NodeDied(f"{r} exited with status {p.returncode}; its log: "
                                    f"{out / (r + '.log')}")
             return all(procs.procs[r].poll() is not None for r in remotes)
-        wait_for(remotes_done, timeout, procs, f"{n} sessions to draw their letters", poll=0.2)
+        wait_for(remotes_done, timeout, None, f"{n} sessions to draw their letters", poll=0.2)
         cpu1, t1 = _cpu_s(cloud_pid), time.monotonic()
         procs.stop_all(grace=10.0)
     hosts, recs = [], []
@@ -158,7 +159,7 @@ def summarize_level(n, recs, hosts, router_cpu_pct, n_groups, scenario, expected
     hop = np.concatenate([np.array([(x[3] + x[4]) - x[2] for x in r["received"]], float)
                           for r in done] or [np.zeros(0)]) * 1e3
     missed = sum(r["missed_deadlines"] for r in done)
-    ticks = sum(r["ticks"] for r in done)
+    ticks = sum(r["deadlines"] for r in done)  # due: the ticks run and those skipped
     back = [h["per_session"][s]["back_hop_ms"] for h in hosts if h["role"] == "remote"
             for s in h["per_session"] if h["per_session"][s]["back_hop_ms"]]
     cores = sum(h["cpu_s"] / h["wall_s"] for h in hosts if h["wall_s"] > 0)
@@ -339,8 +340,12 @@ def main(argv=None) -> int:
           flush=True)
     levels, records = [], []
     for n in levels_n:
-        res = run_level(n, bank_path, out / f"sessions{n}", letters, protocols, scenario,
-                        args.seed, n_letters, args.per_host)
+        try:
+            res = run_level(n, bank_path, out / f"sessions{n}", letters, protocols, scenario,
+                            args.seed, n_letters, args.per_host)
+        except (RuntimeError, TimeoutError) as exc:  # NodeDied: a process died on the way
+            print(f"teleseg bench live: {n} session(s) failed: {exc}", file=sys.stderr)
+            return 1
         lv = res["level"]
         recs = with_sim(bank, res["records"], n, scenario, args.seed, deadman)
         d = np.array([r["completion_lag_s"] - r["sim_completion_lag_s"] for r in recs

@@ -65,7 +65,7 @@ def main(argv=None) -> int:
                     help="seconds between the starts of this host's sessions (a Remote host)")
     ap.add_argument("--json", required=True)
     args = ap.parse_args(argv)
-    logging.basicConfig(level=logging.WARNING, stream=sys.stderr,
+    logging.basicConfig(level=logging.INFO, stream=sys.stderr,
                         format="%(asctime)s %(name)s %(levelname)s %(message)s")
     from ..live.cloud import fetch_bank
     from ..live.edge import wall_clock

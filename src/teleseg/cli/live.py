@@ -252,7 +252,7 @@ def live_summary(recs: list[dict]) -> list[str]:
     if not done:
         return ["no letter ran to its end"]
     missed = sum(r["missed_deadlines"] for r in done)
-    ticks = sum(r["ticks"] for r in done)
+    ticks = sum(r.get("deadlines", r["ticks"]) for r in done)  # due: run or skipped
     period = done[0]["control_dt"]
     work = [r["tick_work_s"] for r in done if r.get("tick_work_s")]
     out = [f"control loop: {missed} of {ticks} deadlines missed ({100 * missed / ticks:.2f} %) "

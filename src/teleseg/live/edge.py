@@ -326,6 +326,7 @@ class EdgeNode:
             self.edge.observe(now, self.state.pos, self.state.vel)
             self._rec = Recorder(None, self.cfg.settle_cm)
             self._received, self._delays, self._tick_s, self._seqs = [], [], [], []
+            self._stroke_missed0 = self.pacer.missed  # the letter's deadlines: from ready
             if self._fwd is not None:  # every letter meets the link as a fresh session does
                 self._fwd.reset()
                 self.delay = DelayLine(self._fwd)

@@ -57,10 +57,15 @@ def stroke_record(rep: dict | None, inp: dict) -> dict:
     recv = np.array([r[2:] for r in rep["received"]], float).reshape(-1, 4)
     hop = (recv[:, 1] + recv[:, 2]) - recv[:, 0]  # receipt (session clock) - send time
     lost_fwd = rep.get("lost")
+    t_all = rep["trace"].get("t") or [0.0]
+    # control deadlines due in the letter: its ticks and those the pacer skipped (a stalled
+    # loop catches up by skipping; a skipped tick counts as missed)
+    deadlines = int(round((t_all[-1] - t_all[0]) / rep["control_dt"])) + 1
     out = res.record()
     out.update(
         stroke=rep["stroke"], how=rep["how"], why=rep["why"], plant=rep["plant"],
         missed_deadlines=rep["missed_deadlines"], ticks=rep["ticks"],
+        deadlines=max(deadlines, rep["ticks"]),
         tick_work_s=rep["tick_work_s"],
         plan_compute_s=rep["plan_compute_s"], control_dt=rep["control_dt"],
         stops=rep["stops"], replans=rep["replans"], unacked=inp["unacked"],

@@ -35,7 +35,7 @@ from ..protocols.messages import Message
 from ..sim.clock import Pacer
 from ..sim.teleop import ReplayStroke
 from .records import stroke_inputs, stroke_record
-from .report import MAX_REPORT_BYTES
+from .report import MAX_REPORT_BYTES, check_report
 from .wirelog import WireLog, seq_gaps
 
 __all__ = ["BEAT_S", "Operator", "RemoteConfig", "RemoteNode", "ReplayOperator",
@@ -171,9 +171,9 @@ class RemoteNode:
 
     def _on_report(self, rec: dict, t_recv: float) -> None:
         try:
-            stroke = int(rec["stroke"])
-        except (KeyError, TypeError, ValueError):
-            log.warning("refused a report without a stroke number")
+            stroke = int(check_report(rec)["stroke"])
+        except ValueError as exc:
+            log.warning("refused a report: %s", exc)
             return
         with self._report_ready:
             self.reports[stroke] = rec

@@ -33,7 +33,8 @@ from ..plants.limits import RobotLimits
 from ..sim.teleop import SessionTrace
 from .wirelog import seq_gaps
 
-__all__ = ["MAX_REPORT_BYTES", "REPORT_VERSION", "edge_report", "limits_of", "stroke_trace"]
+__all__ = ["MAX_REPORT_BYTES", "REPORT_VERSION", "check_report", "edge_report", "limits_of",
+           "stroke_trace"]
 
 REPORT_VERSION = 1
 MAX_REPORT_BYTES = 16 * 1024 * 1024
@@ -66,6 +67,25 @@ def edge_report(node, how: str, why: str) -> bytes:
         "lost": seq_gaps(node._seqs),
     }
     return json.dumps(rec, allow_nan=False, default=_plain).encode()
+
+
+REQUIRED = ("session", "stroke", "how", "why", "trace", "limits", "control_dt", "plant",
+            "missed_deadlines", "ticks", "tick_work_s", "plan_compute_s", "stops", "replans",
+            "clock", "received", "refused")
+
+
+def check_report(rec: dict) -> dict:
+    """``rec`` if it is a report of this version with every field the Remote reads, else
+    ValueError naming what is wrong (a report off the wire is input like any other)."""
+    if rec.get("report_version") != REPORT_VERSION:
+        raise ValueError(f"report version {rec.get('report_version')!r}; this teleseg speaks "
+                         f"{REPORT_VERSION}")
+    missing = [k for k in REQUIRED if k not in rec]
+    if missing:
+        raise ValueError(f"a report without {', '.join(missing)}")
+    if not isinstance(rec["stroke"], int) or not isinstance(rec["trace"], dict):
+        raise ValueError("a report's stroke is an integer and its trace an object")
+    return rec
 
 
 def _quantiles(v) -> dict | None:
