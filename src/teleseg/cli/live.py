@@ -53,6 +53,22 @@ def node_endpoint(args) -> str:
     return SECURE_ENDPOINT if getattr(args, "pki", None) else DEFAULT_ENDPOINT
 
 
+def _session_log(args, name: str, live_node=None, clock=None):
+    """The node's session log in ``--log-dir`` (None without one)."""
+    if not getattr(args, "log_dir", None):
+        return None
+    from ..live.sessionlog import SessionLog, log_path
+
+    session = getattr(args, "session", None)
+    slog = SessionLog(log_path(args.log_dir, name, session), name, session,
+                      clock or live_node.node.clock).capture_logging()
+    if name == "edge":
+        slog.attach_edge(live_node)
+    elif name == "remote":
+        slog.attach_remote(live_node)
+    return slog
+
+
 def _protocols(text: str) -> tuple[str, ...]:
     from ..protocols import PROTOCOLS
 
@@ -94,6 +110,8 @@ def _add_zenoh_options(p, router: bool = False, role: str = "") -> None:
                         "the defaults")
     p.add_argument("--log-level", default="info", choices=("debug", "info", "warning"))
     add_security_options(p, role)
+    p.add_argument("--log-dir", default=None, metavar="DIR",
+                   help="write this node's session log (MCAP) into DIR")
 
 
 def _add_node_options(p, role: str) -> None:
@@ -127,12 +145,18 @@ def cmd_cloud(args) -> int:
         zenoh_log()  # TLS and access-control refusals, with their reasons, in this log
     stop = _stop_on_signals()
     with _node(args, "router", "cloud") as node:  # (a --zenoh-config file sets its own mode)
-        sha = serve_bank(node, bank, signature)
-        where = args.listen if args.zenoh_config is None else f"the {args.zenoh_config} setup"
-        where = f"{where or node_endpoint(args)}" + (f" (secure: {args.auth}, access "
-                                                     f"control on)" if args.pki else "")
-        print(f"cloud: serving bank {sha} on {where}", flush=True)
-        stop.wait()
+        slog = _session_log(args, "cloud", clock=node.clock)
+        try:
+            sha = serve_bank(node, bank, signature)
+            where = args.listen if args.zenoh_config is None else \
+                f"the {args.zenoh_config} setup"
+            where = f"{where or node_endpoint(args)}" + (f" (secure: {args.auth}, access "
+                                                         f"control on)" if args.pki else "")
+            print(f"cloud: serving bank {sha} on {where}", flush=True)
+            stop.wait()
+        finally:
+            if slog is not None:
+                slog.close()
     return 0
 
 
@@ -151,7 +175,12 @@ def cmd_edge(args) -> int:
         e = EdgeNode(node, bank, cfg)
         print(f"edge: session {args.session}, {args.plant} at {cfg.control_hz:g} Hz, bank "
               f"{bank.content_hash[:16]}", flush=True)
-        e.run(stop)
+        slog = _session_log(args, "edge", e)
+        try:
+            e.run(stop)
+        finally:
+            if slog is not None:
+                slog.close()
     return 0
 
 
@@ -172,6 +201,7 @@ def cmd_remote(args) -> int:
             bank = fetch_bank(node, args.bank_hash, stop=stop, verify=bank_verifier(args))
             operator = parse_operator(args.operator, bank, args.letters, args.demo)
             r = RemoteNode(node, bank, cfg)
+            slog = _session_log(args, "remote", r)
             print(TABLE_HEAD, flush=True)
 
             def emit(rec):
@@ -180,7 +210,11 @@ def cmd_remote(args) -> int:
                     out.write(json.dumps(rec) + "\n")
                     out.flush()
 
-            r.run(operator, stop, emit)
+            try:
+                r.run(operator, stop, emit)
+            finally:
+                if slog is not None:
+                    slog.close()
     except ValueError as exc:
         print(f"teleseg: error: {exc}", file=sys.stderr)
         return 2
@@ -215,7 +249,8 @@ def cmd_live(args) -> int:
         print(how, flush=True)
         try:
             recs = run_live(args.letters, protocols, scenario, args.plant, args.bank,
-                            args.data, out, args.seed, args.deadman, keep_paths=True, pki=pki)
+                            args.data, out, args.seed, args.deadman, keep_paths=True, pki=pki,
+                            log_dir=None if args.log_dir == "none" else args.log_dir or out)
         except (NodeDied, TimeoutError) as exc:
             print(f"teleseg: error: {exc}", file=sys.stderr)
             return 1
@@ -237,6 +272,9 @@ def cmd_live(args) -> int:
                            f"{scenario or 'the transport'}, live on the wall clock")
         print(f"wrote {fig}")
     print(f"records: {out / 'sessions.json'}")
+    if args.log_dir != "none":
+        print(f"session logs (MCAP): {Path(args.log_dir or out)}/*.mcap; the table again from "
+              f"them: teleseg log summary {Path(args.log_dir or out)}/remote-live.mcap")
     return 0
 
 
@@ -261,7 +299,7 @@ def live_summary(recs: list[dict]) -> list[str]:
     if not done:
         return ["no letter ran to its end"]
     missed = sum(r["missed_deadlines"] for r in done)
-    ticks = sum(r["ticks"] for r in done)
+    ticks = sum(r.get("deadlines", r["ticks"]) for r in done)  # due: run or skipped
     period = done[0]["control_dt"]
     work = [r["tick_work_s"] for r in done if r.get("tick_work_s")]
     out = [f"control loop: {missed} of {ticks} deadlines missed ({100 * missed / ticks:.2f} %) "
@@ -292,6 +330,10 @@ def live_summary(recs: list[dict]) -> list[str]:
     out.append(f"transport Remote -> Edge (before the link model): median {np.median(hop):.2f} "
                f"ms, p99 up to {max(p99):.2f} ms; clock offset estimate within "
                f"{1e3 * err:.2f} ms")
+    fwd = sum(r.get("lost_cmd") or 0 for r in done)
+    back = sum(r.get("lost_back") or 0 for r in done)
+    out.append(f"lost on the transport (gaps in the sequence numbers the receiver saw): "
+               f"{fwd} Remote -> Edge, {back} Edge -> Remote")
     return out
 
 
@@ -362,6 +404,9 @@ def add_parsers(sub) -> None:
                          "PKI, made for this run and deleted after it)")
     sg.add_argument("--insecure", action="store_true",
                     help="plain TCP, no access control, nothing signed (as before issue 11)")
+    lv.add_argument("--log-dir", default=None, metavar="DIR",
+                    help="where every node writes its session log, MCAP (default: --out; "
+                         "'none': no logs)")
     lv.set_defaults(func=cmd_live)
 
 

@@ -324,6 +324,7 @@ BENCHES = {
     "latency": "teleseg.bench.latency",
     "fuzz": "teleseg.bench.fuzz",
     "faults": "teleseg.bench.faults",
+    "live": "teleseg.bench.live",
 }
 
 
@@ -398,6 +399,9 @@ def build_parser() -> argparse.ArgumentParser:
     from .security import add_parsers as add_security_parsers
 
     add_security_parsers(sub)
+    from .logcmd import add_parsers as add_log_parsers
+
+    add_log_parsers(sub)
     return p
 
 
