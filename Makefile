@@ -7,7 +7,7 @@ BIN    := $(VENV)/bin
 export OPENBLAS_NUM_THREADS ?= 1
 export TELESEG_DATA ?= $(abspath ../shared/data/2Dletters)
 
-.PHONY: demo test lint bench clean
+.PHONY: demo console test lint bench clean
 
 $(BIN)/activate:
 	$(PYTHON) -m venv $(VENV)
@@ -18,11 +18,19 @@ $(VENV)/.installed: pyproject.toml | $(BIN)/activate
 	touch $@
 
 $(VENV)/.installed-test: pyproject.toml | $(BIN)/activate
-	$(BIN)/python -m pip install --quiet -e ".[test,arm,live]"
+	$(BIN)/python -m pip install --quiet -e ".[test,arm,live,console]"
 	touch $@
 
 demo: $(VENV)/.installed
 	$(BIN)/teleseg live
+
+$(VENV)/.installed-console: pyproject.toml | $(BIN)/activate
+	$(BIN)/python -m pip install --quiet -e ".[arm,live,fast,console]"
+	touch $@
+
+# the operator's console in the browser, with a local Cloud and Edge (prints the address)
+console: $(VENV)/.installed-console
+	$(BIN)/teleseg console --with-robot
 
 test: $(VENV)/.installed-test lint
 	$(BIN)/python -m pytest -q

@@ -377,6 +377,9 @@ def build_parser() -> argparse.ArgumentParser:
     from .live import add_parsers
 
     add_parsers(sub)
+    from ..console.cli import add_parsers as add_console  # teleseg console
+
+    add_console(sub)
     return p
 
 

@@ -138,6 +138,7 @@ class RemoteNode:
         self._stroke_n = 0
         self._stroke_t0 = (0, float("inf"))
         self.wire = WireLog()  # the session's clock is this node's: offset 0
+        self.observer = None  # observer(stroke, t0, now, remote block, messages): the console
         s = config.session
         self.send = node.sender(keys.session_key(s, "cmd"))
         node.queryable(keys.session_key(s, "clock"), self._clock_reply)
@@ -266,6 +267,8 @@ class RemoteNode:
                 if m.is_command() or m.kind == "end":
                     commands[w.seq] = m.kind
                 self._send(w)
+            if self.observer is not None:
+                self.observer(n, t0, now, remote, msgs)
             if n in self.reports and nxt is None:  # the robot is done and so is the operator
                 how = "report"
                 break
