@@ -63,10 +63,12 @@ def bank_file(letters60, tmp_path_factory):
     from teleseg.data.dataset import Dataset
     from teleseg.recognition.calibrate import calibrate_temperature
 
+    from .conftest import letters_root
+
     train = Dataset(letters60.name, {L: letters60[L] for L in LETTERS}).split(N_TRAIN)[0]
     cfg = TrainConfig(n_states=8, max_iter=15)
     bank = train_bank(train, cfg)
-    bank.data["spec"] = str(letters60.name)
+    bank.data["spec"] = str(letters_root())
     cal = calibrate_temperature(train, cfg, dofs=(float("inf"),), duration_scales=(1.0,))
     bank = bank.with_calibration(cal)
     path = tmp_path_factory.mktemp("bank") / "bank.tsb"
@@ -106,6 +108,7 @@ class ConsoleProc:
             time.sleep(0.1)
         self.url = m.group(1)
         self.endpoint = re.search(r"router (tcp/\S+)\)", self.procs.log_text("console")).group(1)
+        self.first_bank = self.status()["bank"]
 
     def status(self) -> dict:
         with urllib.request.urlopen(self.url + "status", timeout=5) as r:
@@ -299,3 +302,59 @@ def test_closing_the_tab_stops_the_robot(console, browser, letters60):
     teleoperation): nothing more is sent, the Edge's deadman brakes the robot; it is at rest,
     in the phase 'stopped', within a bound; a new page can draw again."""
     browser.run(_close_tab, console, letters60)
+
+
+async def _teach(browser, console, letters60):
+    from teleseg.data.folder import read_csv_demo
+
+    page, errors = await open_page(browser, console.url)
+    await page.check("#recmode")
+    await page.fill("#reclabel", "B")
+    d = letters60["B"]  # not in the bank: a new motion
+    # a click is not a take
+    await draw(page, d.pos[0][:1].repeat(2, 0), letters60.dt)
+    await page.wait_for_function("window.teleseg.rec.last && !window.teleseg.rec.last.ok")
+    assert "single point" in (await page.evaluate("window.teleseg.rec.last.text"))
+    for i in range(4):
+        await draw(page, d.pos[i], letters60.dt)
+        await page.wait_for_function(f"window.teleseg.rec.n === {i + 1}", timeout=20000)
+    saved_before = list((console.out / "rec").glob("B/*.csv"))
+    assert saved_before == []  # nothing saved before the send
+    await page.click("#recsend")
+    await page.wait_for_function("window.teleseg.rec.teach && "
+                                 "['done', 'error'].includes(window.teleseg.rec.teach.state)",
+                                 timeout=180000)
+    teach = await page.evaluate("window.teleseg.rec.teach")
+    print("teach:", teach)
+    assert teach["state"] == "done", teach
+    files = sorted((console.out / "rec").glob("B/*.csv"))
+    assert len(files) == 4
+    for f in files:
+        raw = read_csv_demo(f)
+        assert raw.t is not None and raw.pen is not None and len(raw.pos) > 100
+    labels = await page.evaluate("window.teleseg.hello.labels")
+    assert sorted(labels) == sorted(LETTERS + "B")
+    s = console.status()
+    assert s["bank"] != console.first_bank
+    # drawn again (a demonstration none of the takes was), recognized and executed
+    await page.uncheck("#recmode")
+    await set_next(page, "II", "none", "B")
+    await page.wait_for_function("!window.teleseg.busy", timeout=20000)
+    await draw(page, d.pos[N_TRAIN], letters60.dt)
+    n = await page.evaluate("window.teleseg.records.length")
+    await page.wait_for_function(f"window.teleseg.records.length > {n - 1} && "
+                                 "window.teleseg.records.at(-1).letter === 'B'", timeout=30000)
+    rec = await page.evaluate("window.teleseg.records.at(-1)")
+    print("taught B, II:", rec)
+    assert rec["executed_letter"] == "B" and rec["how"] == "done"
+    assert "now using bank" in (console.out / "nodes" / "edge.log").read_text()
+    assert errors == [], errors
+    await page.close()
+
+
+def test_record_a_new_label_retrain_recognize(console, browser, letters60):
+    """Record mode: a click is refused, four takes of a new label (held-out 2Dletters B, not
+    in the bank) are drawn, saved in the folder format only on send, the Cloud retrains and
+    serves a new bank, the Edge and the console switch to it (hash checked), and a fifth B is
+    recognized and executed."""
+    browser.run(_teach, console, letters60)

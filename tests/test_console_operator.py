@@ -134,3 +134,48 @@ def test_forward_link_holds_commands_not_starts():
     (t_start, _), (t_sample, m) = got
     assert t_start - t < 0.1
     assert 0.19 < t_sample - t < 0.35 and m.send_time == t
+
+
+def test_takes_checked_with_a_clear_message(small_bank, tmp_path):
+    """Record mode: a single point, a too-fast or too-slow take, a short path, too few
+    takes, a label of the bank or a bad name are refused saying so; good takes are written in
+    the folder format and read back by its loader."""
+    from teleseg.console.teach import (
+        MIN_TAKES,
+        TakeError,
+        check_label,
+        check_take,
+        check_takes,
+        save_takes,
+    )
+    from teleseg.data.folder import load_folder, read_csv_demo
+
+    pace = (small_bank.data["n_samples"] - 1) * small_bank.dt
+    t = np.linspace(0, pace, 150)
+    good = np.column_stack([t, curve(t)])
+    with pytest.raises(TakeError, match="single point"):
+        check_take([[0, 1, 1], [0.5, 1, 1]], small_bank)
+    with pytest.raises(TakeError, match="single point"):
+        check_take([[0, 1, 1]], small_bank)
+    with pytest.raises(TakeError, match="too short"):
+        check_take(good * [0.3, 1, 1], small_bank)
+    with pytest.raises(TakeError, match="too slow"):
+        check_take(good * [3, 1, 1], small_bank)
+    with pytest.raises(TakeError, match="path"):
+        check_take(np.column_stack([t, 0.001 * curve(t)]), small_bank)
+    with pytest.raises(TakeError, match="finite"):
+        check_take([[0, float("nan"), 1], [1, 2, 2]], small_bank)
+    with pytest.raises(TakeError, match="in the bank"):
+        check_label(small_bank.labels[0], small_bank)
+    with pytest.raises(TakeError, match="letters, digits"):
+        check_label("../x", small_bank)
+    takes = [check_take(good + [0, 0.1 * i, 0], small_bank) for i in range(MIN_TAKES)]
+    with pytest.raises(TakeError, match="too few"):
+        check_takes(takes[:-1], small_bank)
+    check_takes(takes, small_bank)
+    files = save_takes(tmp_path, "7", takes)
+    assert len(files) == MIN_TAKES
+    raw = read_csv_demo(tmp_path / "7" / next(iter(files)))
+    assert raw.pen.all() and np.allclose(raw.t, t, atol=1e-4)
+    ds = load_folder(tmp_path, n_samples=50)
+    assert ds.labels == ["7"] and ds["7"].n_demos == MIN_TAKES

@@ -106,6 +106,10 @@ def cmd_cloud(args) -> int:
     stop = _stop_on_signals()
     with _node(args, "router", "cloud") as node:  # (a --zenoh-config file sets its own mode)
         sha = serve_bank(node, bank)
+        if args.teach:  # the console's record mode: retrain on taught labels, serve anew
+            from ..console.teach import CloudTeacher
+
+            CloudTeacher(node, bank, Path(args.out) / "taught")
         where = args.listen if args.zenoh_config is None else f"the {args.zenoh_config} setup"
         print(f"cloud: serving bank {sha} on {where}", flush=True)
         stop.wait()
@@ -253,6 +257,9 @@ def add_parsers(sub) -> None:
                           "else the embedded generator)")
     c.add_argument("--n-train", type=int, default=8)
     c.add_argument("--out", default="out/live", help="where a trained bank is written")
+    c.add_argument("--teach", action="store_true",
+                   help="retrain on labels taught from the console and serve the new banks "
+                        "(kept in OUT/taught/<label>/*.csv)")
     _add_zenoh_options(c, router=True)
     c.set_defaults(func=cmd_cloud)
 

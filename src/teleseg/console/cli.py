@@ -16,7 +16,7 @@ def cmd_console(args) -> int:
     from ..cli.live import _logging, _node, _stop_on_signals
     from ..cloud.bank import BankError
     from ..live.cloud import fetch_bank
-    from ..live.run import NodeDied, Processes, free_port, start_nodes
+    from ..live.run import NodeDied, Processes, cloud_args, free_port, start_nodes
     from .server import Console, max_jitter
 
     try:
@@ -42,9 +42,10 @@ def cmd_console(args) -> int:
             procs = Processes(out)
             args.connect = f"tcp/127.0.0.1:{free_port()}"
             deadman = 0.1 + 2.0 * max_jitter()
-            start_nodes(procs, args.connect, (), (), out / "unused.json", bank=args.bank,
-                        data=args.data, session=args.session, plant=args.plant,
-                        deadman_s=deadman, remote=False)
+            procs.start("cloud", *cloud_args(args.connect, args.bank, args.data, out),
+                        "--out", str(out), "--teach")  # taught labels in OUT/taught
+            start_nodes(procs, args.connect, (), (), out / "unused.json", session=args.session,
+                        plant=args.plant, deadman_s=deadman, cloud=False, remote=False)
             print(f"console: started a Cloud (router {args.connect}) and an Edge ({args.plant},"
                   f" deadman {deadman:g} s); their logs in {out}/", flush=True)
             if not args.bank:

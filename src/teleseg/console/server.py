@@ -38,9 +38,19 @@ from pathlib import Path
 
 import numpy as np
 
+from ..live.bankswitch import BankRequest
 from ..live.remote import RemoteConfig, RemoteNode
 from ..net.delayline import DelayLine
 from .operator import BrowserOperator, OperatorGone, StrokeRefused, bank_frame
+from .teach import (
+    MIN_TAKES,
+    TakeError,
+    TeachClient,
+    check_label,
+    check_take,
+    check_takes,
+    save_takes,
+)
 
 __all__ = ["PAGE_PROTOCOLS", "PAGE_SCENARIOS", "Console", "ForwardLink", "max_jitter"]
 
@@ -193,6 +203,12 @@ class Console:
         self._server = None
         self.url = None
         self._threads: list[threading.Thread] = []
+        # record mode: takes per label, the Cloud's teaching, the bank switch between letters
+        self.takes: dict[str, list] = {}
+        self.teacher = TeachClient(node)
+        self.bank_request = BankRequest(node, session)
+        self._new_bank = None
+        self._wake = threading.Event()  # set on stop and when a new bank is to be taken up
 
     # ------------------------------------------------------------------ settings
     def _set(self, protocol: str, scenario: str) -> None:
@@ -218,12 +234,15 @@ class Console:
     # ------------------------------------------------------------------ the Remote's thread
     def run_remote(self) -> None:
         while not self.stop.is_set():
+            if self._new_bank is not None:
+                self._switch_bank()
             with self._lock:
                 self.busy = False
             self.hub.send({"type": "idle"})
-            st = self.operator.next_stroke(self.stop)
+            st = self.operator.next_stroke(self._wake)
             if st is None:
-                return
+                self._wake.clear()
+                continue
             proto, scen = self.settings["protocol"], self.settings["scenario"]
             self._apply_scenario(scen)
             n = self.remote._stroke_n + 1
@@ -250,6 +269,26 @@ class Console:
             row = {k: _finite(rec.get(k)) for k in ROW_KEYS}
             row["letter"] = st.label
             self.hub.send({"type": "record", "row": row})
+
+    def _switch_bank(self) -> None:
+        """Between letters: the Edge takes up the new bank (it says so), then this Remote."""
+        bank, self._new_bank = self._new_bank, None
+        with self._lock:
+            self.busy = True
+        sha = bank.content_hash
+        self.hub.send({"type": "teach", "state": "switching",
+                       "text": f"the Edge takes up bank {sha[:12]}"})
+        if not self.bank_request.switch(sha, timeout=60.0, stop=self.stop):
+            self.hub.send({"type": "teach", "state": "error", "text": "the Edge did not take "
+                           f"up bank {sha[:12]}: the console keeps bank "
+                           f"{self.bank.content_hash[:12]}"})
+            return
+        self.bank = self.remote.bank = bank
+        self.frame = self.operator.frame = bank_frame(bank)
+        log.info("now using bank %s (%d labels)", sha[:16], len(bank.labels))
+        self.hub.send(self.hello())
+        self.hub.send({"type": "teach", "state": "done", "text": f"bank {sha[:12]} in use on "
+                       f"both sides: {len(bank.labels)} labels ({' '.join(bank.labels)})"})
 
     def _observe(self, n, t0, now, remote, msgs) -> None:
         """The Remote's hook, once per sample period of a letter."""
@@ -302,7 +341,9 @@ class Console:
                 "scenarios": list(PAGE_SCENARIOS), "settings": self.settings,
                 "bank": self.bank.content_hash, "session": self.session,
                 "letter_s": float(np.median(self.bank.expected_lengths) * self.bank.dt),
-                "busy": self.busy, "record": False}
+                "busy": self.busy, "record": self.record_root is not None,
+                "min_takes": MIN_TAKES,
+                "taught": list(self.bank.data.get("taught", []))}
 
     def on_page(self, conn, text: str) -> None:
         try:
@@ -322,6 +363,8 @@ class Console:
                 if self._drawing is not None and self._owner is conn:
                     self._drawing.pen_up(float(m["t"]), float(m["x"]), float(m["y"]))
                     self._drawing = None
+            elif kind in ("take", "discard", "teach"):
+                self._record(conn, kind, m)
             elif kind == "settings":
                 self._set(str(m["protocol"]), str(m["scenario"]))
                 self.hub.send({"type": "settings", "settings": self.settings})
@@ -329,6 +372,55 @@ class Console:
                 raise ValueError(f"unknown message type {kind!r}")
         except (ValueError, KeyError, TypeError, IndexError) as exc:
             self.hub.send({"type": "error", "text": f"{kind}: {exc}"}, to=conn)
+
+    def _record(self, conn, kind: str, m: dict) -> None:
+        """Record mode: a take of a label, discard a label's takes, teach the Cloud."""
+        if self.record_root is None:
+            raise ValueError("record mode is off in this console")
+        label = m.get("label")
+        try:
+            label = check_label(label, self.bank)
+            if kind == "take":
+                a = check_take(m.get("pts"), self.bank)
+                self.takes.setdefault(label, []).append(a)
+                n = len(self.takes[label])
+                self.hub.send({"type": "take", "ok": True, "label": label, "n": n,
+                               "dur": float(a[-1, 0] - a[0, 0])}, to=conn)
+            elif kind == "discard":
+                self.takes.pop(label, None)
+                self.hub.send({"type": "take", "ok": True, "label": label, "n": 0,
+                               "text": "takes discarded"}, to=conn)
+            else:
+                takes = self.takes.get(label, [])
+                check_takes(takes, self.bank)
+                files = save_takes(self.record_root, label, takes)
+                del self.takes[label]
+                threading.Thread(target=self._teach, args=(label, files), name="teach",
+                                 daemon=True).start()
+        except TakeError as exc:
+            self.hub.send({"type": "take", "ok": False, "label": label, "text": str(exc),
+                           "n": len(self.takes.get(label, [])) if isinstance(label, str)
+                           else 0}, to=conn)
+
+    def _teach(self, label: str, files: dict) -> None:
+        from ..live.cloud import fetch_bank
+
+        where = self.record_root / label
+        self.hub.send({"type": "teach", "state": "training", "label": label,
+                       "text": f"{len(files)} takes of {label} saved in {where}; the Cloud "
+                               f"retrains the bank"})
+        try:
+            sha = self.teacher.teach(label, files)
+            bank = fetch_bank(self.node, sha, timeout=60.0)
+        except Exception as exc:  # TakeError, BankError: the page says why
+            self.hub.send({"type": "teach", "state": "error", "label": label,
+                           "text": str(exc)})
+            return
+        self.hub.send({"type": "teach", "state": "fetched", "label": label,
+                       "text": f"new bank {sha[:12]} ({len(bank.labels)} labels): taken up "
+                               f"after the letter under way"})
+        self._new_bank = bank
+        self._wake.set()
 
     def _down(self, conn, m) -> None:
         with self._lock:
@@ -415,6 +507,7 @@ class Console:
 
     def close(self) -> None:
         self.stop.set()
+        self._wake.set()
         if self._drawing is not None:
             self._drawing.abandon()
         if self._server is not None:

@@ -44,6 +44,7 @@ from ..protocols.edge import Edge, Liveness
 from ..protocols.messages import Message
 from ..sim.clock import Pacer, WallClock
 from ..sim.teleop import Recorder, setpoint_of
+from .bankswitch import BankSwitch
 from .clocksync import OffsetEstimator, SessionClock
 from .planner import ThreadPlanner
 from .report import edge_report
@@ -143,6 +144,7 @@ class EdgeNode:
         node.subscribe_messages(keys.session_key(s, "cmd"), self._on_wire)
         node.watch(keys.alive(s, "remote"), self._on_remote)
         node.token(keys.alive(s, "edge"))
+        self.banks = BankSwitch(node, s, bank.content_hash)  # a new bank, between letters
 
     # ---------------------------------------------------------------- zenoh threads
     def _on_wire(self, msg: Message, t_recv: float) -> None:
@@ -220,6 +222,9 @@ class EdgeNode:
             self._drawing_tick(now)
         else:
             self.state = self.plant.step(None)  # idle, done, stopped: brake and hold
+            new = self.banks.take()
+            if new is not None:
+                self._use_bank(new)
         acks = self._acks + self.edge.drain_acks()
         self._acks = []
         if acks:
@@ -366,6 +371,15 @@ class EdgeNode:
         self._rec = None
         self._still_since = None
         self.hold = self.state.pos if self.state is not None else self.hold
+
+    def _use_bank(self, bank) -> None:
+        """Between letters: ``bank`` (fetched by its hash and verified) from now on."""
+        self.planner.close()
+        self.bank = bank
+        self.planner = ThreadPlanner(bank, self.limits.motion)
+        self.edge = Edge(bank, self.limits.motion, liveness=Liveness(self.cfg.deadman_s),
+                         planner=self.planner)
+        log.info("now using bank %s (%d labels)", bank.content_hash[:16], len(bank.labels))
 
     # ---------------------------------------------------------------- out
     def _msg(self, kind: str, now: float, **kw) -> Message:

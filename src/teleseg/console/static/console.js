@@ -16,7 +16,7 @@
     delay: null,       // measured one-way delay (s)
     penUpT: null,      // s since pen-down of the pen-up
     n: 0, committed: null, events: [], records: [], errors: [],
-    rec: { on: false, takes: [] },
+    rec: { on: false, n: 0, teach: null, last: null },
   };
   window.teleseg = S;  // for the tests and the curious
 
@@ -85,6 +85,9 @@
         `the letter, pen up ends it. Where and how large you draw is not adapted to yet: ` +
         `stay inside the box.`;
       $("recordbox").style.display = m.record ? "" : "none";
+      $("recinfo").textContent = S.rec.teach ? S.rec.teach.text :
+        `Name a new label, draw it at least ${m.min_takes} times at about the pace above, ` +
+        `then send: the Cloud retrains and both sides switch to the new bank.`;
       if (!m.busy) status("ready: draw a letter in the box", "ok");
     },
     idle() {
@@ -131,6 +134,29 @@
     busy(m) { status(m.text, "warn"); },
     error(m) { S.errors.push(m.text); status(`the console refused a message: ${m.text}`, "err"); },
     robot(m) { if (m.position) S.robotNow = m.position; },
+    take(m) {
+      const min = S.hello ? S.hello.min_takes : 4;
+      S.rec.n = m.n; S.rec.last = m;
+      if (m.ok) {
+        $("recinfo").textContent = m.text ? `${m.label}: ${m.text}` :
+          `take ${m.n} of ${m.label} kept (${m.dur.toFixed(1)} s); ` +
+          (m.n >= min ? "send it, or draw more" : `${min - m.n} more to go`);
+        $("recinfo").className = "hint";
+      } else {
+        $("recinfo").textContent = `not kept: ${m.text}`;
+        $("recinfo").className = "hint bad-text";
+        status(`record mode: ${m.text}`, "warn");
+      }
+      $("recsend").disabled = m.n < min;
+      $("recclear").disabled = m.n === 0;
+    },
+    teach(m) {
+      S.rec.teach = m;
+      $("recinfo").textContent = m.text;
+      $("recinfo").className = m.state === "error" ? "hint bad-text" : "hint";
+      status(`teaching: ${m.text}`, m.state === "error" ? "err" : (m.state === "done" ? "ok" : "info"));
+      if (m.state === "error") $("recsend").disabled = S.rec.n < (S.hello ? S.hello.min_takes : 4);
+    },
   };
   function on(m) { const h = handlers[m.type]; if (h) h(m); }
 
@@ -189,10 +215,18 @@
   pad.addEventListener("pointerdown", (ev) => {
     if (S.down || ev.button !== 0) return;
     if (!S.connected) { status("not connected to the console", "err"); return; }
-    if (S.busy) { status("wait: the robot is still on the last letter", "warn"); return; }
+    const rec = S.rec.on;
+    if (rec && !$("reclabel").value.trim()) { status("record mode: name the label first", "warn"); return; }
+    if (S.busy && !rec) { status("wait: the robot is still on the last letter", "warn"); return; }
     ev.preventDefault();
     pad.setPointerCapture(ev.pointerId);
     const [x, y] = eventCm(ev);
+    if (rec) {  // a take: drawn here, sent whole at the pen-up; the robot does not move
+      S.down = { id: ev.pointerId, t0: ev.timeStamp, last: ev.timeStamp,
+                 off: performance.now() - ev.timeStamp, rec: true };
+      S.own = [[0, x, y]]; S.robot = []; S.penUpT = null; S.delay = null;
+      return;
+    }
     // event time stamps of injected (automated) input may run on another origin than
     // performance.now(): the repeats and the ghost use the events' own time base
     S.down = { id: ev.pointerId, t0: ev.timeStamp, last: ev.timeStamp,
@@ -208,7 +242,8 @@
       const t = (e.timeStamp - d.t0) / 1e3;
       if (t <= S.own[S.own.length - 1][0]) continue;
       const [x, y] = eventCm(e);
-      S.own.push([t, x, y]); batch.push([t, x, y]);
+      S.own.push([t, x, y]);
+      if (!d.rec) batch.push([t, x, y]);
       d.last = e.timeStamp;
     }
     flush();
@@ -218,9 +253,13 @@
     if (!d || ev.pointerId !== d.id) return;
     const [x, y] = eventCm(ev);
     const t = Math.max((ev.timeStamp - d.t0) / 1e3, S.own[S.own.length - 1][0]);
+    S.own.push([t, x, y]); S.penUpT = t; S.down = null;
+    if (d.rec) {
+      send({ type: "take", label: $("reclabel").value.trim(), pts: S.own });
+      return;
+    }
     flush();
     send({ type: "up", t, x, y });
-    S.own.push([t, x, y]); S.penUpT = t; S.down = null;
   }
   pad.addEventListener("pointerup", penUp);
   pad.addEventListener("pointercancel", penUp);
@@ -232,9 +271,24 @@
     if (now - d.last < 40) return;
     const [, x, y] = S.own[S.own.length - 1];
     const t = (now - d.t0) / 1e3;
-    S.own.push([t, x, y]); batch.push([t, x, y]); d.last = now;
-    flush();
+    S.own.push([t, x, y]); d.last = now;
+    if (!d.rec) { batch.push([t, x, y]); flush(); }
   }, 50);
+
+  // ------------------------------------------------------------------ record mode
+  function recState() {
+    S.rec.on = $("recmode").checked;
+    $("reclabel").disabled = false;
+    status(S.rec.on ? "record mode: name a label and draw it (the robot does not move)"
+                    : (S.busy ? "the robot is busy" : "ready: draw a letter"), S.rec.on ? "info" : "ok");
+  }
+  $("recmode").addEventListener("change", recState);
+  $("recsend").addEventListener("click", () => {
+    send({ type: "teach", label: $("reclabel").value.trim() });
+    $("recsend").disabled = true;
+  });
+  $("recclear").addEventListener("click", () => send({ type: "discard", label: $("reclabel").value.trim() }));
+
 
   // ------------------------------------------------------------------ drawing
   function ghostAt(s) {  // the operator's position at stroke time s (seconds since pen-down)
