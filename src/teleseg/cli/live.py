@@ -148,6 +148,10 @@ def cmd_cloud(args) -> int:
         slog = _session_log(args, "cloud", clock=node.clock)
         try:
             sha = serve_bank(node, bank, signature)
+            if args.teach:  # the console's record mode: retrain on taught labels, serve anew
+                from ..console.teach import CloudTeacher
+
+                CloudTeacher(node, bank, Path(args.out) / "taught")
             where = args.listen if args.zenoh_config is None else \
                 f"the {args.zenoh_config} setup"
             where = f"{where or node_endpoint(args)}" + (f" (secure: {args.auth}, access "
@@ -356,6 +360,9 @@ def add_parsers(sub) -> None:
     c.add_argument("--bank-sig", default=None, metavar="FILE",
                    help="with --pki: serve this signature of the bank (teleseg bank sign) "
                         "instead of signing it with the PKI folder's bank.key")
+    c.add_argument("--teach", action="store_true",
+                   help="retrain on labels taught from the console and serve the new banks "
+                        "(kept in OUT/taught/<label>/*.csv)")
     _add_zenoh_options(c, router=True, role="router")
     c.set_defaults(func=cmd_cloud)
 

@@ -402,6 +402,9 @@ def build_parser() -> argparse.ArgumentParser:
     from .logcmd import add_parsers as add_log_parsers
 
     add_log_parsers(sub)
+    from ..console.cli import add_parsers as add_console  # teleseg console
+
+    add_console(sub)
     return p
 
 

@@ -141,6 +141,7 @@ class RemoteNode:
         self.wire = WireLog()  # the session's clock is this node's: offset 0
         self._back_seqs: list[int] = []  # seq of every state and ack of the Edge, this letter
         self.slog = None  # the session log (.sessionlog.SessionLog), if one is written
+        self.observer = None  # observer(stroke, t0, now, remote block, messages): the console
         s = config.session
         self.send = node.sender(keys.session_key(s, "cmd"))
         node.queryable(keys.session_key(s, "clock"), self._clock_reply)
@@ -276,6 +277,8 @@ class RemoteNode:
                 if m.is_command() or m.kind == "end":
                     commands[w.seq] = m.kind
                 self._send(w)
+            if self.observer is not None:
+                self.observer(n, t0, now, remote, msgs)
             if n in self.reports and nxt is None:  # the robot is done and so is the operator
                 how = "report"
                 break
