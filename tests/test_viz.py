@@ -43,7 +43,7 @@ def test_write_figures(small, tmp_path):
     paths = write_figures(bank, ds, tmp_path / "figs")
     names = sorted(p.name for p in paths)
     # default letters A G H B P K, filtered to the bank's labels in that order
-    assert names == sorted(["fig4_gmm_alphabet.png", "training.png",
+    assert names == sorted(["fig4_gmm_alphabet.png", "training.png", "motion_tree.png",
                             *(f"fig5_hsmm_{L}.png" for L in "AGB"),
                             *(f"segments_{L}.png" for L in "AGB")])
     for p in paths:
@@ -56,7 +56,7 @@ def test_explicit_letters(small, tmp_path):
     bank, ds = small
     paths = write_figures(bank, ds, tmp_path, letters=["C"])
     assert {p.name for p in paths} == {"fig4_gmm_alphabet.png", "fig5_hsmm_C.png",
-                                       "segments_C.png", "training.png"}
+                                       "segments_C.png", "training.png", "motion_tree.png"}
     with pytest.raises(ValueError, match="not in the bank"):
         write_figures(bank, ds, tmp_path, letters=["A", "Z"])
 

@@ -108,6 +108,7 @@ def cmd_train(args) -> int:
     bank.data["spec"] = args.data
     if not args.no_calibrate:
         bank = _calibrated(bank, ds, config, args.calibration_tempos)
+    bank = bank.with_tree()  # the motion tree of shared beginnings (teleseg.cloud.tree)
     digest = save_bank(bank, args.out)
     print(bank_summary(bank))
     print(f"\nwrote {args.out} (sha256 {digest})")
@@ -199,7 +200,7 @@ def train_demo_bank(spec: str | None, n_train: int, out: Path, file=None):
     config = TrainConfig()
     bank = train_bank(train, config)
     bank.data["spec"] = spec
-    bank = _calibrated(bank, train, config)
+    bank = _calibrated(bank, train, config).with_tree()
     digest = save_bank(bank, out / "bank.tsb")
     print(f"  {len(bank.labels)} letters, {bank.n_states} states, recognizer "
           f"{bank.recognizer_summary()}; wrote {out / 'bank.tsb'} (sha256 {digest[:16]})",

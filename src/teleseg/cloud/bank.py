@@ -61,6 +61,8 @@ class Bank:
     data : dict, JSON: data set name, fingerprint, demonstrations per label
     calibration : dict, JSON: the recognizer's cross-validated ``temperature``, emission
         ``dof`` (null: Gaussian) and ``duration_scale`` (empty: none)
+    tree : the motion tree of shared beginnings (:class:`teleseg.cloud.tree.MotionTree`;
+        None in a bank trained before it existed)
     """
 
     labels: tuple[str, ...]
@@ -74,6 +76,7 @@ class Bank:
     training: dict
     data: dict
     calibration: dict = field(default_factory=dict)
+    tree: object = None
 
     @property
     def temperature(self) -> float:
@@ -129,6 +132,15 @@ class Bank:
 
     def with_calibration(self, calibration: dict) -> Bank:
         return replace(self, calibration=dict(calibration))
+
+    def with_tree(self, tree=None) -> Bank:
+        """The bank with its motion tree (default: computed from its models,
+        :func:`teleseg.cloud.tree.build_tree`)."""
+        if tree is None:
+            from .tree import build_tree
+
+            tree = build_tree(self)
+        return replace(self, tree=tree)
 
     @property
     def n_states(self) -> int:
@@ -199,6 +211,9 @@ class Bank:
             "calibration": self.calibration,
             "teleseg_version": __version__,
         }
+        if self.tree is not None:
+            meta["tree"], tree_arrays = self.tree.to_parts()
+            arrays.update(tree_arrays)
         return arrays, meta
 
     def to_bytes(self) -> bytes:
@@ -276,8 +291,13 @@ class Bank:
             if not (isinstance(tempos, list) and tempos and all(map(positive, tempos))):
                 raise BankError(f"{source}: calibration tempos must be a list of positive "
                                 f"numbers, got {tempos!r}")
+            tree = None
+            if meta.get("tree") is not None:
+                from .tree import MotionTree
+
+                tree = MotionTree.from_parts(meta["tree"], arrays, L, D)
             return cls(labels, float(meta["dt"]), tuple(meta["kinds"]), int(meta["n_dims"]), hs,
-                       dur, gm, segs, meta["training"], meta["data"], cal)
+                       dur, gm, segs, meta["training"], meta["data"], cal, tree)
         except BankError:
             raise
         except (KeyError, TypeError, ValueError) as exc:

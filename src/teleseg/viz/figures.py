@@ -511,7 +511,7 @@ def write_figures(bank: Bank, dataset: Dataset, outdir: str | os.PathLike,
     """Write every figure as PNG into ``outdir``.
 
     Files: ``fig4_gmm_alphabet.png``, ``fig5_hsmm_<L>.png`` and ``segments_<L>.png`` for each
-    of ``letters``, and ``training.png``.
+    of ``letters``, ``training.png`` and ``motion_tree.png`` (:mod:`teleseg.viz.tree`).
 
     Parameters
     ----------
@@ -551,4 +551,7 @@ def write_figures(bank: Bank, dataset: Dataset, outdir: str | os.PathLike,
         paths.append(plot_hsmm_letter(bank, dataset, L, out / f"fig5_hsmm_{L}.png"))
         paths.append(plot_segments(bank, dataset, L, out / f"segments_{L}.png"))
     paths.append(plot_training(bank, out / "training.png"))
+    from .tree import plot_motion_tree
+
+    paths.append(plot_motion_tree(bank, out / "motion_tree.png"))  # Fig. 8 right
     return paths
