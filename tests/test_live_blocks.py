@@ -15,7 +15,7 @@ from teleseg.live.clocksync import OffsetEstimator, SessionClock
 from teleseg.net import keys
 from teleseg.net.delayline import DelayLine
 from teleseg.net.links import Link, UniformJitter
-from teleseg.protocols.messages import MAX_BYTES, Message, MessageError
+from teleseg.protocols.messages import MAX_BYTES, SCHEMA_VERSION, Message, MessageError
 from teleseg.sim.clock import ManualClock
 
 
@@ -176,7 +176,7 @@ def test_the_messages_of_the_live_nodes():
         Message.from_bytes(b" " * (MAX_BYTES + 1))
     with pytest.raises(MessageError, match="malformed"):
         Message.from_bytes(b'{"kind":"sample","seq":1,"send_time":0,"position":"ab",'
-                           b'"velocity":[0,0],"t_op":0,"version":2}')
+                           b'"velocity":[0,0],"t_op":0,"version":%d}' % SCHEMA_VERSION)
     with pytest.raises(MessageError, match="schema version"):
         Message.from_bytes(b'{"kind":"beat","seq":1,"send_time":0}')
 

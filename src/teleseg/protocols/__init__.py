@@ -7,6 +7,10 @@ The Remote (:mod:`.remote`) turns operator samples into messages (:mod:`.message
 from .edge import Edge, Liveness, PlanJob, Reference
 from .messages import SCHEMA_VERSION, Message, MessageError
 from .remote import PROTOCOLS, CommitRemote, DirectRemote, SegmentRemote, WaypointRemote
+from .tree import TreeRemote
+
+PROTOCOLS["tree"] = TreeRemote  # the hierarchy of shared motions (teleseg.cloud.tree)
 
 __all__ = ["PROTOCOLS", "SCHEMA_VERSION", "CommitRemote", "DirectRemote", "Edge", "Liveness",
-           "Message", "MessageError", "PlanJob", "Reference", "SegmentRemote", "WaypointRemote"]
+           "Message", "MessageError", "PlanJob", "Reference", "SegmentRemote", "TreeRemote",
+           "WaypointRemote"]

@@ -172,13 +172,39 @@ class PlanJob:
     segment: int | None
     record: bool
     compute_s: float | None = None  # filled by a planner that times it
+    speedup_mode: str = "fixed"
+    fit_margin_s: float = 0.2
 
     def compute(self, bank, limits) -> Trajectory:
         """The synthesis itself: pure, may run in any thread."""
-        params = bank.letter_hsmm(self.msg.letter)
+        from .speedup import fit_speedup
+
+        params = plan_model(bank, self.msg.letter, self.msg.tempo)
         alpha = alpha_at(params, self.msg.entries, self.start, bank.dt)
-        return synthesize_fast(params, alpha, self.x0, bank.dt, speedup=self.msg.speedup,
+        s = self.msg.speedup
+        if self.speedup_mode == "fit":
+            # the operator's time now: the command's operator time plus its age
+            op_now = self.msg.t_op + (self.request_time - self.msg.send_time)
+            s = fit_speedup(bank, self.msg, params, alpha, self.start, op_now - self.start,
+                            s_max=s, margin_s=self.fit_margin_s)
+        return synthesize_fast(params, alpha, self.x0, bank.dt, speedup=s,
                                limits=limits, kinds=bank.kinds, on_infeasible="fastest")
+
+
+def plan_model(bank, name: str, tempo: float | None = None):
+    """The HSMM a plan of ``name`` is synthesized from: a letter's (at the operator's
+    ``tempo``; None: the demonstrations'), or a super-node's meta-segment
+    (:mod:`teleseg.cloud.tree`)."""
+    from ..cloud.tree import meta_segment, node_members, tree_of
+
+    tempo = 1.0 if tempo is None else float(tempo)
+    if node_members(name) is None:
+        return bank.letter_hsmm(name, tempo=tempo)
+    node = tree_of(bank).node(name)
+    if tempo == 1.0:
+        return node.model
+    return meta_segment(bank.letter_hsmm(bank.labels[node.medoid], tempo=tempo),
+                        node.last_state)
 
 
 @dataclass
@@ -211,11 +237,22 @@ class Edge:
         ``collect() -> [(job, trajectory)]`` that computes :class:`PlanJob` elsewhere
     swap_tolerance_cm : how far the robot may be from where a plan computed elsewhere says it
         would be by the swap, before the plan is computed again from the actual state
+    speedup_mode : ``"fixed"`` (every plan at the command's speed-up) or ``"fit"`` (the least
+        speed-up, never above the command's, that finishes ``fit_margin_s`` before the
+        operator: :func:`teleseg.protocols.speedup.fit_speedup`)
     """
 
     def __init__(self, bank, limits: Limits | None = None, jitter_buffer: float = 0.0,
                  liveness: Liveness | None = None, planner=None,
-                 swap_tolerance_cm: float = 0.25):
+                 swap_tolerance_cm: float = 0.25, speedup_mode: str = "fixed",
+                 fit_margin_s: float = 0.2):
+        if speedup_mode not in ("fixed", "fit"):
+            raise ValueError(f"speedup_mode must be fixed or fit, got {speedup_mode!r}")
+        if not (np.isfinite(fit_margin_s) and fit_margin_s >= 0):
+            raise ValueError(f"fit_margin_s must be a non-negative number of seconds, got "
+                             f"{fit_margin_s!r}")
+        self.speedup_mode = speedup_mode
+        self.fit_margin_s = float(fit_margin_s)
         self.bank = bank
         self.limits = limits
         self.jitter_buffer = float(jitter_buffer)
@@ -343,7 +380,14 @@ class Edge:
 
     def _valid(self, msg: Message) -> bool:
         if msg.letter not in self.bank.labels:
-            return False
+            # a super-node of the motion tree: its meta-segment, never a stored replay
+            from ..cloud.tree import node_members, tree_of
+
+            if node_members(msg.letter) is None or msg.waypoints is not None \
+                    or msg.kind != "segment":
+                return False
+            model = tree_of(self.bank).model(msg.letter)
+            return model is not None and 0 <= msg.segment < model.n_states
         if msg.segment is None:
             return True
         n = (self.bank.segments[msg.letter].n_segments if msg.waypoints is not None
@@ -364,6 +408,9 @@ class Edge:
         plan = self.plan
         same = (job is None and plan is not None and plan.kind == "letter"
                 and plan.letter == msg.letter)
+        if not same and msg.letter not in self.bank.labels \
+                and self.actual_progress(now) >= self._node_end(msg) - self.bank.dt:
+            return  # a meta-segment the robot is already past: nothing to execute
         if msg.kind == "revision" or not same:
             self._start_plan(now, msg)
             return
@@ -382,6 +429,15 @@ class Edge:
         else:
             plan.limit = limit
 
+    def _node_end(self, msg: Message) -> float:
+        """Operator time at which a super-node's meta-segment ends (expected)."""
+        model = plan_model(self.bank, msg.letter, msg.tempo)
+        e = list(msg.entries)
+        mean = model.duration_pmf @ np.arange(1, model.max_duration + 1)
+        k = min(len(e), model.n_states) - 1
+        return float(e[k] + mean[k:].sum() * self.bank.dt) if k >= 0 else \
+            float(mean.sum() * self.bank.dt)
+
     def _start_plan(self, now: float, msg: Message, record: bool = True) -> None:
         start = self.actual_progress(now)
         if not np.isfinite(start):
@@ -389,7 +445,8 @@ class Edge:
         final = msg.kind in ("letter", "revision")
         self._job_id += 1
         job = PlanJob(self._job_id, msg, now, start, np.concatenate([self.pos, self.vel]),
-                      final, None if final else int(msg.segment), record)
+                      final, None if final else int(msg.segment), record,
+                      speedup_mode=self.speedup_mode, fit_margin_s=self.fit_margin_s)
         if final and record:
             self.committed_letter = msg.letter
         if self.planner is None:

@@ -13,7 +13,11 @@ sample     one operator sample for direct following: ``position`` (cm), ``veloci
 segment    execute a letter autonomously up to the end of a segment: ``letter``, ``segment``
            (last HSMM state, or stationary-point segment, to execute), ``entries`` (operator
            times at which the letter's segments began so far), ``speedup``, ``t_op``;
-           ``waypoints`` for stationary-point segments (Protocol I)
+           ``waypoints`` for stationary-point segments (Protocol I); ``letter`` may name a
+           super-node of the bank's motion tree (``{B,P}``: its meta-segment, the tree
+           protocol); ``tempo``: the operator's measured tempo relative to the
+           demonstrations (optional, 1 if absent): the Edge synthesizes the models of that
+           tempo, so ``speedup`` is relative to this operator
 letter     the Remote commits: finish the whole letter autonomously; same fields as segment
 revision   the Remote changed its mind after a commit: the corrected letter and timeline;
            the Edge blends from its actual state onto the new plan
@@ -37,7 +41,8 @@ the Edge drops a message older than this on arrival and never executes it late),
 ``session``; live, ``stroke`` on everything the Remote sends for one letter.
 
 Version 2 added ``start``, ``beat``, ``ack``, ``clock`` and the fields ``stroke``, ``phase``,
-``acked``. :data:`MAX_BYTES` is the largest message a node accepts off the wire.
+``acked``; version 3 the field ``tempo``. :data:`MAX_BYTES` is the largest message a node
+accepts off the wire.
 """
 
 from __future__ import annotations
@@ -47,7 +52,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
 KINDS = ("sample", "segment", "letter", "revision", "end", "state", "start", "beat", "ack",
          "clock")
 _COMMAND_KINDS = ("segment", "letter", "revision")
@@ -78,6 +83,7 @@ class Message:
     stroke: int | None = None
     phase: str | None = None
     acked: tuple[int, ...] | None = None
+    tempo: float | None = None
     version: int = field(default=SCHEMA_VERSION)
 
     def __post_init__(self):
@@ -111,6 +117,8 @@ class Message:
                 raise MessageError(f"a {self.kind} message needs a positive speedup")
             if any(np.diff(self.entries) < 0) or not np.all(np.isfinite(self.entries)):
                 raise MessageError("entries must be finite and non-decreasing")
+        if self.tempo is not None and not (np.isfinite(self.tempo) and self.tempo > 0):
+            raise MessageError(f"tempo must be a positive number, got {self.tempo!r}")
         if self.kind == "segment" and self.segment is None:
             raise MessageError("a segment message needs segment")
         if self.stroke is not None and (not isinstance(self.stroke, int) or self.stroke < 0):

@@ -94,8 +94,12 @@ class Remote:
                          velocity=tuple(map(float, velocity)))
 
     def command(self, kind: str, t_op: float, letter: int, **kw) -> Message:
+        # the tempo the letter is recognized at: the Edge synthesizes those models, so the
+        # speed-up is relative to this operator (absent at the demonstrations' tempo)
+        tempo = None if self.filter.tempo == 1.0 else float(self.filter.tempo)
         return self._msg(kind, t_op, t_op=float(t_op), letter=self.bank.labels[letter],
-                         entries=self.entries(letter), speedup=self.speedup, **kw)
+                         entries=self.entries(letter), speedup=self.speedup, tempo=tempo,
+                         **kw)
 
     # ---------------------------------------------------------------- input
     def observe(self, t_op: float, position, velocity):

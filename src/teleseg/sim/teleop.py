@@ -25,7 +25,8 @@ Metrics of a session (:class:`SessionResult`):
                         within ``recovered_cm`` of the operator's letter (None: no wrong motion,
                         or never back)
 ``wrong_commit``        some autonomous motion (a finished letter, a released segment, a
-                        replayed segment) was of a letter the operator is not drawing; None when
+                        replayed segment, a super-node's meta-segment) was of a letter (a
+                        node without the letter) the operator is not drawing; None when
                         the Edge only followed samples (``executed_letter`` is the first such
                         letter, ``final_letter`` the one finished after any revision)
 
@@ -43,6 +44,7 @@ from dataclasses import asdict, dataclass, field, fields
 
 import numpy as np
 
+from ..cloud.tree import covers
 from ..net.scenarios import make_scenario
 from ..plants.base import Setpoint
 from ..protocols import PROTOCOLS, Edge
@@ -57,6 +59,7 @@ class SessionConfig:
     scenario: str = "paper-0.5"
     seed: int = 0
     speedup: float = 2.0
+    speedup_mode: str = "fixed"  # or "fit": the least speed-up that hides the delay
     jitter_buffer: float = 0.0
     ttl: float = 2.5
     settle_cm: float = 0.5
@@ -310,7 +313,7 @@ def run_session(bank, demo_pos: np.ndarray, letter: str, plant, config: SessionC
     fwd, back = links or make_scenario(config.scenario, seed=config.seed, **config.scenario_kw)
     remote = _session_remote(bank, letter, config, remote)
     edge = Edge(bank, plant.limits.motion, jitter_buffer=config.jitter_buffer,
-                liveness=liveness)
+                liveness=liveness, speedup_mode=config.speedup_mode)
     edge.reset(pos[0])
     plant.reset(pos[0])
     delays: list[float] = []  # what this session's forward messages really took
@@ -441,14 +444,15 @@ def evaluate(trace: SessionTrace, operator: np.ndarray, dt: float, letter: str,
     extra = float(np.linalg.norm(np.diff(path, axis=0), axis=-1).sum()
                   - np.linalg.norm(np.diff(pos, axis=0), axis=-1).sum()) if len(path) > 1 else 0.0
     recovery = None
+    # an executed super-node's meta-segment ({B,P}) is right when it holds the letter
     wrong_at = [tw for e, tw in zip(trace.executed, trace.executed_at, strict=True)
-                if e != letter]
+                if not covers(e, letter)]
     if wrong_at:  # over the whole run: the pen may get back onto the letter at its end
         recovery = _recovery_time(t[seen], err_seen, wrong_at[0], config.recovered_cm,
                                   hold=0.2)
     executed = trace.executed[0] if trace.executed else None  # first autonomous motion's one
     # wrong: some autonomous motion was of another letter; None: the Edge only followed
-    wrong = None if not trace.executed else any(e != letter for e in trace.executed)
+    wrong = None if not trace.executed else any(not covers(e, letter) for e in trace.executed)
     res = SessionResult(
         protocol=config.protocol, letter=letter, scenario=config.scenario,
         mean_delay_s=mean_delay, operator_finish_s=op_end, robot_finish_s=robot_finish,

@@ -1,0 +1,60 @@
+"""The speed-up on demand: the least speed-up that hides the delay the Edge measures.
+
+A fixed speed-up (the paper's 2x) runs every autonomous motion as fast as allowed, whatever
+the delay: at 0.25 s one way, a letter's last two seconds at twice the operator's speed hide
+a whole second where a quarter was needed, at four times the accelerations and eight times
+the jerk of the operator's motion (a motion ``s`` times faster has ``s^2`` times the
+accelerations and ``s^3`` the jerk). With ``speedup_mode="fit"`` the Edge asks, when it plans:
+
+- the robot is at progress ``p`` (operator time along the letter) and the operator, by the
+  command's operator time plus its age, at ``p + lag``: ``lag`` is the delay measured on this
+  very command (and what the robot lost waiting or following);
+- the rest of the letter lasts ``N`` at the operator's tempo (the model's expected remaining
+  duration from ``p``; for a super-node's meta-segment, the shortest of its letters');
+- at speed-up ``s`` the robot is done ``N / s`` from now, the operator ``N - lag`` from now;
+  the least ``s`` with the robot done ``margin_s`` earlier is
+  ``N / (N - lag - margin_s)``, clipped to ``[1, s_max]`` (``s_max``: the command's speed-up,
+  the configured maximum; the synthesizer may still lower it to what the robot's limits
+  allow). When the delay cannot be hidden (``N <= lag + margin_s``) it is ``s_max``.
+
+The speed-up is relative to the operator's tempo: the plan is synthesized from the models of
+that tempo (the command's ``tempo``), so 1 is the operator's own speed.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..synthesis.reference import expected_remaining_steps
+from .timeline import alpha_at
+
+
+def least_speedup(remaining_s: float, lag_s: float, s_max: float,
+                  margin_s: float = 0.2) -> float:
+    """``N / (N - lag - margin)`` clipped to ``[1, s_max]`` (``s_max`` when nothing smaller
+    hides the lag)."""
+    if not (np.isfinite(s_max) and s_max > 0):
+        raise ValueError(f"s_max must be a positive number, got {s_max!r}")
+    hi = max(float(s_max), 1.0)
+    free = remaining_s - lag_s - margin_s
+    if not np.isfinite(free) or free <= 0:
+        return float(s_max)
+    return float(min(max(remaining_s / free, 1.0), hi))
+
+
+def fit_speedup(bank, msg, params, alpha, start: float, lag_s: float, s_max: float,
+                margin_s: float = 0.2) -> float:
+    """The speed-up of one plan in ``fit`` mode (module docstring): ``params``/``alpha`` the
+    plan's model and state at progress ``start``; ``lag_s`` how far the operator is ahead."""
+    from ..cloud.tree import node_members
+
+    members = node_members(msg.letter)
+    if members is None:
+        n = expected_remaining_steps(params, alpha)
+    else:  # a meta-segment: the rest of its shortest letter
+        from .edge import plan_model
+
+        n = min(expected_remaining_steps(
+            p, alpha_at(p, msg.entries, start, bank.dt))
+            for p in (plan_model(bank, m, msg.tempo) for m in members))
+    return least_speedup(float(n) * bank.dt, float(lag_s), s_max, margin_s)
