@@ -138,6 +138,8 @@ def train_bank(dataset: Dataset, config: TrainConfig = TrainConfig(), progress=N
         "fingerprint": dataset.fingerprint(),
         "n_demos": {L: dataset[L].n_demos for L in labels},
         "n_samples": T,
+        # mean first sample per label: where its letters start (teleseg.recognition.adapt)
+        "starts": {L: dataset[L].pos[:, 0].mean(0).tolist() for L in labels},
     }
     return Bank(tuple(labels), float(dt), tuple(config.kinds), dataset[labels[0]].n_dims,
                 fit.params, fit.durations, gmm, segs, training, data_meta)

@@ -23,6 +23,8 @@ from __future__ import annotations
 import numpy as np
 
 from ..recognition import CommitRule, LetterFilter, SensorNoise, TempoTracker
+from ..recognition.adapt import SpaceTracker
+from ..recognition.novelty import NoveltyGate
 from .messages import Message
 from .timeline import entries_from_states
 
@@ -41,10 +43,17 @@ class Remote:
     protocol = "base"
 
     def __init__(self, bank, noise: SensorNoise | None = None, speedup: float = 2.0,
-                 ttl: float = 1.0, session: str = "default", adapt_tempo: bool = True):
+                 ttl: float = 1.0, session: str = "default", adapt_tempo: bool = True,
+                 adapt_space: bool = False, novelty: dict | None = None):
         self.bank = bank
         self.noise = noise
-        self.filter = LetterFilter.from_bank(bank, noise)
+        # adapt_space: positions relative to the letter's start and the operator's shared
+        # affine map from the letters they finished (teleseg.recognition.adapt); novelty: a
+        # motion not in the bank commits nothing (teleseg.recognition.novelty)
+        self.space = SpaceTracker(bank) if adapt_space else None
+        self.gate = NoveltyGate(novelty) if novelty is not None else None
+        self._rbank = self.space.bank if adapt_space else bank
+        self.filter = LetterFilter.from_bank(self._rbank, noise)
         # the operator's tempo from the letters they finished; the next letter is recognized
         # with the models of that tempo (teleseg.recognition.tempo)
         self.tempo = TempoTracker(bank.expected_lengths) if adapt_tempo else None
@@ -57,8 +66,11 @@ class Remote:
     def reset(self) -> None:
         """Before the next letter (of the same operator: the tempo estimate is kept)."""
         if self.tempo is not None and self.tempo.tempo != self.filter.tempo:
-            self.filter = LetterFilter.from_bank(self.bank, self.noise, tempo=self.tempo.tempo)
+            self.filter = LetterFilter.from_bank(self._rbank, self.noise, tempo=self.tempo.tempo)
         self.filter.reset()
+        self._letter_x: list[np.ndarray] = []  # the letter's features, for SpaceTracker
+        if self.gate is not None:
+            self.gate.reset()
         self._times: list[float] = []
         self._states: list[np.ndarray] = []
         self.robot_state: Message | None = None
@@ -79,6 +91,10 @@ class Remote:
         if "acc" in kinds:
             raise ValueError("the online Remote feeds position and velocity; a bank trained "
                              "with acceleration features needs an acceleration sensor")
+        if self.space is not None:
+            if not self._letter_x:
+                self._start = parts["pos"]
+            parts["pos"] = parts["pos"] - self._start
         return np.concatenate([parts[k] for k in kinds])
 
     def entries(self, letter: int) -> tuple[float, ...]:
@@ -100,7 +116,14 @@ class Remote:
     # ---------------------------------------------------------------- input
     def observe(self, t_op: float, position, velocity):
         """Update the recognizer with one sample; returns its RecognitionStep."""
-        r = self.filter.update(self._features(position, velocity))
+        x = self._features(position, velocity)
+        if self.space is not None:
+            self._letter_x.append(x)
+            x = self.space.transform(x)
+        r = self.filter.update(x)
+        if self.gate is not None:
+            self.gate.update(self.filter, x, r)
+            r = self.gate.apply(r)
         self._times.append(float(t_op))
         self._states.append(r.state)
         return r
@@ -124,6 +147,9 @@ class Remote:
             # one measurement of the tempo per letter, however often its end is reported: the
             # letter on top at pen-up, and the samples it took
             self.tempo.observe(int(self.filter.result().top), len(self._times))
+        if self.space is not None and self._end is None and len(self._letter_x) >= 2:
+            self.space.observe(int(self.filter.result().top), np.array(self._letter_x),
+                               tempo=self.filter.tempo)
         streamed = self._last_sample_t is not None and self._last_sample_t >= float(t_op) - 1e-9
         pos = None if position is None or not streamed else tuple(map(float, position))
         self._end = {"t_op": float(t_op), "position": pos, "sent_at": float(t_op), "repeats": 0}

@@ -1,0 +1,326 @@
+"""Adapting the bank to an operator it has never seen: in space, and from a few recordings.
+
+Where a letter starts does not matter
+-------------------------------------
+The bank's models are in the demonstrators' canvas coordinates: a letter drawn 3 cm to the
+left is, to them, a different motion. :func:`relative_bank` moves every letter's models so that
+the letter starts at the origin (its states' position means minus the mean start of its
+training demonstrations, ``bank.data["starts"]``; a bank without them uses its first state's
+mean), and the operator's positions are taken relative to where the pen went down
+(:func:`to_relative`): within a letter, the start position no longer matters. This is the
+per-letter offset of the issue: letter ``l``'s model sees ``x - p0 + s_l``.
+
+A shared affine map, from the letters the operator finished (MLLR)
+------------------------------------------------------------------
+Size, aspect, slant and rotation of a hand are the same for all its letters. As speaker
+adaptation does for speech models (maximum likelihood linear regression), one 2x2 map ``A`` is
+shared by all letter models: the operator's motion relative to its start is ``A`` times the
+model's (positions and velocities alike). :class:`SpaceTracker` keeps the operator's last
+letters (their features and the letter recognized at pen-up); :func:`estimate_affine` aligns
+each with its letter's HSMM (smoothed state probabilities, under the current ``A``) and solves
+the precision-weighted least squares for ``A``, with a prior toward the identity worth
+:data:`PRIOR_SAMPLES` samples, twice. The next letter is recognized with the adapted
+models; the Remote does it by mapping each sample back, ``A⁻¹ x`` (the same posterior: the
+Jacobian is shared by all letters). A map whose singular values leave :data:`SCALE_BOUNDS` is
+clipped (a misrecognized letter must not throw the operator off).
+
+MAP adaptation from recorded letters
+------------------------------------
+:func:`map_adapt` takes ``k`` recorded demonstrations of each letter by the operator (the
+console's record mode: the letter is known) and moves the bank toward them: each
+demonstration is aligned with its letter's HSMM (smoothed state probabilities ``γ``), and
+every state's mean, covariance and duration is the maximum a posteriori estimate under a
+conjugate prior centred on the bank's value: ``μ' = (τ μ + Σ γ x) / (τ + Σ γ)``, the covariance
+likewise (:data:`MAP_TAU` samples), and the duration mean and spread from each
+demonstration's expected occupancy of the state (:data:`MAP_TAU_DURATION` demonstrations).
+The calibration (temperature, tails, duration sharpness) is the bank's. About a second for 26
+letters x 5 demonstrations.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from dataclasses import replace
+
+import numpy as np
+
+from ..data.features import features as _features
+from ..models.gaussian import log_mvn, log_student_t
+from ..models.hsmm import DurationModel, HSMMParams, forward_backward
+
+PRIOR_SAMPLES = 30.0
+"""Weight of the identity in :func:`estimate_affine`, in samples of the operator's letters."""
+SCALE_BOUNDS = (0.6, 1.7)
+"""Singular values an estimated map may have; outside, they are clipped."""
+SPACE_WINDOW = 10
+"""Letters :class:`SpaceTracker` estimates from (the most recent)."""
+MAP_TAU = 20.0
+"""Prior weight of the bank's means and covariances in :func:`map_adapt`, in samples."""
+MAP_TAU_DURATION = 2.0
+"""Prior weight of the bank's durations in :func:`map_adapt`, in demonstrations."""
+
+
+# ----------------------------------------------------------------------------- position
+def letter_starts(bank) -> np.ndarray:
+    """Mean start position of every letter, shape (L, n_dims): ``bank.data["starts"]`` (the
+    training demonstrations' first samples), else every letter's first state's mean."""
+    starts = bank.data.get("starts")
+    if starts:
+        return np.array([starts[L] for L in bank.labels], dtype=float)
+    i = bank.kinds.index("pos") * bank.n_dims
+    return bank.hsmm.means[:, 0, i:i + bank.n_dims].copy()
+
+
+def relative_bank(bank):
+    """The bank with every letter's positions relative to its start (see the module
+    docstring); ``data["relative"]`` is true. Velocities are unchanged."""
+    if bank.data.get("relative"):
+        return bank
+    if "pos" not in bank.kinds:
+        return replace(bank, data=dict(bank.data, relative=True))
+    i = bank.kinds.index("pos") * bank.n_dims
+    s = letter_starts(bank)
+    shift = np.zeros(bank.hsmm.means.shape[::2])  # (L, D)
+    shift[:, i:i + bank.n_dims] = s
+    hs = replace(bank.hsmm, means=bank.hsmm.means - shift[:, None, :])
+    gm = replace(bank.gmm, means=bank.gmm.means - shift[:, None, :])
+    return replace(bank, hsmm=hs, gmm=gm, data=dict(bank.data, relative=True))
+
+
+def to_relative(pos: np.ndarray) -> np.ndarray:
+    """Positions (..., T, d) relative to their first sample."""
+    pos = np.asarray(pos, dtype=float)
+    return pos - pos[..., :1, :]
+
+
+def relative_dataset(dataset):
+    """Every demonstration of ``dataset`` relative to its first sample (position-invariant
+    training data: a bank trained on it has tight position covariances, and its
+    ``data["relative"]`` should be set, see :func:`mark_relative`)."""
+    from ..data.dataset import Dataset, Demos
+
+    return Dataset(dataset.name + "/relative",
+                   {L: Demos(L, to_relative(d.pos), d.dt, d.sources, d.pen)
+                    for L, d in dataset.letters.items()})
+
+
+def mark_relative(bank):
+    """A bank trained on :func:`relative_dataset` data, marked so (its starts are 0)."""
+    return replace(bank, data=dict(bank.data, relative=True))
+
+
+# ----------------------------------------------------------------------------- affine map
+def _blocks(kinds, n_dims: int) -> int:
+    if n_dims != 2:
+        raise ValueError(f"the affine adaptation is for 2-d motions, got {n_dims} dimensions")
+    return len(kinds)
+
+
+def map_features(x: np.ndarray, inverse: np.ndarray) -> np.ndarray:
+    """Apply a 2x2 map to every 2-d block (pos, vel, acc) of features ``x`` (..., 2 B)."""
+    x = np.asarray(x, dtype=float)
+    s = x.shape
+    return (x.reshape(s[:-1] + (s[-1] // 2, 2)) @ np.asarray(inverse).T).reshape(s)
+
+
+def clip_map(A: np.ndarray, bounds=SCALE_BOUNDS) -> np.ndarray:
+    u, sv, vt = np.linalg.svd(A)
+    return (u * np.clip(sv, *bounds)) @ vt
+
+
+def _alignment(params: HSMMParams, x: np.ndarray, dof: float = 3.0) -> np.ndarray:
+    """Smoothed state probabilities (..., T, K) of one letter's features (..., T, D) under its
+    HSMM, with Student-t emissions of ``dof`` (a motion far from the model must not
+    overflow the smoother); a sequence the smoother cannot align (not finite) gets the
+    time-sliced alignment (state k over the k-th K-th of the samples)."""
+    if np.isfinite(dof):
+        ll = log_student_t(x, params.means, params.covs, dof)
+    else:
+        ll = log_mvn(x, params.means, params.covs)
+    with np.errstate(all="ignore"):
+        g = forward_backward(params, ll).smoothed_probs
+    bad = ~np.all(np.isfinite(g), axis=(-1, -2))
+    if np.any(bad):
+        T, K = g.shape[-2:]
+        sliced = np.eye(K)[np.minimum(np.arange(T) * K // T, K - 1)]
+        g = np.where(bad[..., None, None], sliced, g)
+    return g
+
+
+def estimate_affine(params: HSMMParams, letters, kinds, n_dims: int = 2,
+                    prior_samples: float = PRIOR_SAMPLES, iterations: int = 2,
+                    A0: np.ndarray | None = None, dof: float = 3.0) -> np.ndarray:
+    """The 2x2 map ``A`` shared by all letters (see the module docstring).
+
+    Parameters
+    ----------
+    params : HSMMParams (L, K, ...) of the relative bank (the recognizer's, at its tempo)
+    letters : iterable of ``(letter_index, x)`` with ``x`` (T, D) the operator's features of a
+        finished letter, positions relative to its start
+    kinds : the bank's feature kinds
+    prior_samples : weight of the identity, in samples
+    iterations : align-and-solve rounds
+    A0 : start (default identity)
+    dof : emission tails of the alignment (inf: Gaussian)
+
+    Returns
+    -------
+    array (2, 2), singular values within :data:`SCALE_BOUNDS`
+    """
+    B = _blocks(kinds, n_dims)
+    letters = [(int(m), np.asarray(x, dtype=float)) for m, x in letters]
+    A = np.eye(2) if A0 is None else np.asarray(A0, dtype=float)
+    if not letters:
+        return A
+    prec = np.linalg.inv(params.covs)  # (L, K, D, D)
+    for _ in range(iterations):
+        G = np.zeros((4, 4))
+        h = np.zeros(4)
+        n = 0
+        inv = np.linalg.inv(A)
+        for m, x in letters:
+            p = params[m]
+            gamma = _alignment(p, map_features(x, inv), dof)  # (T, K)
+            mu = p.means.reshape(p.n_states, B, 2)  # (K, B, 2)
+            # M_k (D, 4): the features of A applied to state k's means, as a map of vec(A)
+            M = np.zeros((p.n_states, B, 2, 4))
+            M[:, :, 0, 0:2] = mu
+            M[:, :, 1, 2:4] = mu
+            M = M.reshape(p.n_states, 2 * B, 4)
+            MP = np.einsum("kdi,kde->kie", M, prec[m])  # M^T P: (K, 4, D)
+            w = gamma.sum(0)  # (K,)
+            G += np.einsum("k,kie,kej->ij", w, MP, M)
+            h += np.einsum("tk,kie,te->i", gamma, MP, x)
+            n += len(x)
+        lam = prior_samples * np.trace(G) / (4.0 * n)
+        theta = np.linalg.solve(G + lam * np.eye(4), h + lam * np.eye(2).reshape(4))
+        A = clip_map(theta.reshape(2, 2))
+    return A
+
+
+class SpaceTracker:
+    """The operator's shared 2x2 map from the letters they finished (see the module
+    docstring); the spatial twin of :class:`teleseg.recognition.TempoTracker`.
+
+    ``observe(letter, x)`` after each letter (``x``: its features, positions relative to its
+    start, in the operator's frame); ``A`` and ``inverse`` are the current estimate (the
+    identity before any letter); ``transform(x)`` maps features into the models' frame;
+    ``reset()`` forgets the operator.
+    """
+
+    def __init__(self, bank, window: int = SPACE_WINDOW, prior_samples: float = PRIOR_SAMPLES):
+        self.bank = relative_bank(bank)
+        self.kinds = bank.kinds
+        _blocks(self.kinds, bank.n_dims)
+        if int(window) != window or window < 1:
+            raise ValueError(f"window must be a whole number of letters >= 1, got {window}")
+        self.window = int(window)
+        self.prior_samples = float(prior_samples)
+        self._letters: deque = deque(maxlen=self.window)
+        self._params = {}
+        self.reset()
+
+    def reset(self) -> None:
+        self._letters.clear()
+        self.A = np.eye(2)
+        self.inverse = np.eye(2)
+
+    @property
+    def n_letters(self) -> int:
+        return len(self._letters)
+
+    def observe(self, letter: int, x: np.ndarray, tempo: float = 1.0) -> np.ndarray:
+        """A finished letter (index ``letter`` as recognized, features ``x`` (T, D), positions
+        relative to its start) drawn at ``tempo``; returns the new ``A``."""
+        x = np.asarray(x, dtype=float)
+        if x.ndim != 2 or x.shape[1] != self.bank.n_features or len(x) < 2:
+            raise ValueError(f"a letter's features must have shape (T >= 2, "
+                             f"{self.bank.n_features}), got {x.shape}")
+        if not np.all(np.isfinite(x)):
+            raise ValueError("a letter's features contain NaN or inf")
+        if not 0 <= int(letter) < len(self.bank.labels):
+            raise ValueError(f"letter must be an index below {len(self.bank.labels)}")
+        self._letters.append((int(letter), x, float(tempo)))
+        tempo = self._letters[-1][2]
+        if tempo not in self._params:
+            self._params = {tempo: self.bank.recognition_hsmm(1.0, tempo=tempo)}
+        self.A = estimate_affine(self._params[tempo], [(m, v) for m, v, _ in self._letters],
+                                 self.kinds, self.bank.n_dims, self.prior_samples,
+                                 A0=self.A, dof=self.bank.dof)
+        self.inverse = np.linalg.inv(self.A)
+        return self.A
+
+    def transform(self, x: np.ndarray) -> np.ndarray:
+        """Features (..., D) of the operator (positions relative to the letter's start) in the
+        models' frame."""
+        return map_features(x, self.inverse)
+
+
+# ----------------------------------------------------------------------------- MAP
+def map_adapt(bank, recorded, tau: float = MAP_TAU, tau_duration: float = MAP_TAU_DURATION,
+              relative: bool | None = None):
+    """The bank adapted to an operator from their recorded demonstrations (see the module
+    docstring).
+
+    Parameters
+    ----------
+    bank : Bank (absolute, or :func:`relative_bank`)
+    recorded : Dataset of the operator's demonstrations, labels among the bank's (labels
+        without recordings keep the bank's models), at the bank's ``dt``
+    tau, tau_duration : prior weights (samples; demonstrations)
+    relative : take the recordings' positions relative to their start (default: when the
+        bank is relative)
+
+    Returns
+    -------
+    Bank, with ``training["map_adaptation"]`` saying from what and how long it took
+    """
+    t0 = time.perf_counter()
+    relative = bool(bank.data.get("relative")) if relative is None else relative
+    unknown = [L for L in recorded.labels if L not in bank.labels]
+    if unknown:
+        raise ValueError(f"recorded labels {''.join(unknown)} are not in the bank "
+                         f"({''.join(bank.labels)})")
+    if not tau > 0 or not tau_duration > 0:
+        raise ValueError("the prior weights tau and tau_duration must be positive")
+    means = bank.hsmm.means.copy()
+    covs = bank.hsmm.covs.copy()
+    dur = bank.durations
+    mu_d = np.asarray(dur.mu, float).copy()
+    sg_d = np.asarray(dur.sigma, float).copy()
+    log_kind = dur.kind == "lognormal"
+    counts = {}
+    for L in recorded.labels:
+        m = bank.index(L)
+        pos = recorded[L].pos
+        if relative:
+            pos = to_relative(pos)
+        x = _features(pos, bank.dt, bank.kinds)  # (n, T, D)
+        p = bank.hsmm[m]
+        gamma = _alignment(p, x, bank.dof)  # (n, T, K)
+        n_k = gamma.sum((0, 1))  # (K,)
+        sx = np.einsum("ntk,ntd->kd", gamma, x)
+        mu0 = p.means
+        mu1 = (tau * mu0 + sx) / (tau + n_k)[:, None]
+        d = x[:, :, None, :] - mu1[None, None]  # (n, T, K, D)
+        sxx = np.einsum("ntk,ntkd,ntke->kde", gamma, d, d)
+        dm = mu0 - mu1
+        cov1 = (tau * (p.covs + dm[:, :, None] * dm[:, None, :]) + sxx) / (tau + n_k)[:, None,
+                                                                                      None]
+        means[m], covs[m] = mu1, 0.5 * (cov1 + np.swapaxes(cov1, -1, -2))
+        # durations: each demonstration's expected occupancy of each state
+        occ = gamma.sum(1)  # (n, K)
+        v = np.log(np.maximum(occ, 1.0)) if log_kind else occ
+        k = len(v)
+        new_mu = (tau_duration * mu_d[m] + v.sum(0)) / (tau_duration + k)
+        var = (tau_duration * (sg_d[m] ** 2 + (mu_d[m] - new_mu) ** 2)
+               + ((v - new_mu) ** 2).sum(0)) / (tau_duration + k)
+        mu_d[m], sg_d[m] = new_mu, np.sqrt(np.maximum(var, 1e-6))
+        counts[L] = int(k)
+    durations = DurationModel(dur.kind, mu_d, np.maximum(sg_d, 1e-3), dur.max_duration)
+    hs = replace(bank.hsmm, means=means, covs=covs, duration_pmf=durations.pmf())
+    training = dict(bank.training, map_adaptation={
+        "recorded_per_label": counts, "tau": tau, "tau_duration": tau_duration,
+        "relative": relative, "seconds": time.perf_counter() - t0})
+    return replace(bank, hsmm=hs, durations=durations, training=training)

@@ -1,0 +1,134 @@
+"""Spatial adaptation (shared affine map, start-relative models), MAP adaptation from recorded
+letters, and the novelty gate (teleseg.recognition.adapt / novelty), also inside the Remote."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from teleseg.data.dataset import Dataset, Demos
+from teleseg.data.features import features
+from teleseg.protocols.remote import PROTOCOLS
+from teleseg.recognition import adapt
+from teleseg.recognition.novelty import NoveltyGate, batch_filler, calibrate_novelty, known_mask
+from teleseg.recognition.online import recognize_batch
+
+
+def _transform(pos, A, shift):
+    return pos @ np.asarray(A).T + shift
+
+
+def test_relative_bank_starts_every_letter_at_the_origin(small_bank, small_data):
+    rb = adapt.relative_bank(small_bank)
+    starts = adapt.letter_starts(small_bank)
+    for m, L in enumerate(small_bank.labels):
+        np.testing.assert_allclose(starts[m], small_data[L].pos[:, 0].mean(0))
+    np.testing.assert_allclose(rb.hsmm.means[:, :, :2], small_bank.hsmm.means[:, :, :2]
+                               - starts[:, None])
+    np.testing.assert_array_equal(rb.hsmm.means[:, :, 2:], small_bank.hsmm.means[:, :, 2:])
+    assert rb.data["relative"] and adapt.relative_bank(rb) is rb
+
+
+def test_estimate_affine_recovers_a_writers_map(small_bank, small_data):
+    """Letters drawn through a known map (and shifted: the start does not matter) give that
+    map back from three of them, far closer than the identity."""
+    A = np.array([[1.2, 0.25], [0.0, 0.85]])
+    rb = adapt.relative_bank(small_bank)
+    letters = []
+    for L in ("B", "O", "R"):
+        pos = _transform(small_data[L].pos[0], A, (2.5, -1.0))
+        letters.append((small_bank.index(L), features(adapt.to_relative(pos), small_bank.dt,
+                                                      small_bank.kinds)))
+    est = adapt.estimate_affine(rb.recognition_hsmm(1.0), letters, small_bank.kinds)
+    assert np.abs(est - A).max() < 0.1 < np.abs(np.eye(2) - A).max()
+    assert np.array_equal(adapt.estimate_affine(rb.hsmm, [], small_bank.kinds), np.eye(2))
+
+
+def test_remote_adapts_in_space_and_does_not_care_where_a_letter_starts(small_bank,
+                                                                        small_data):
+    dt = small_bank.dt
+    A = np.array([[1.25, 0.2], [0.0, 0.8]])
+    r = PROTOCOLS["II"](small_bank, adapt_space=True, adapt_tempo=False)
+    for j, L in enumerate(("B", "C", "O")):
+        pos = _transform(small_data[L].pos[1], A, (3.0 * (-1) ** j, 2.0))
+        vel = np.gradient(pos, dt, axis=0)
+        r.reset()
+        for t in range(len(pos)):
+            r.on_sample(t * dt, pos[t], vel[t])
+        r.on_end((len(pos) - 1) * dt, pos[-1])
+    assert r.space.n_letters == 3 and np.abs(r.space.A - A).max() < 0.15
+    # the next letter, drawn at two places: the same recognition
+    lls = []
+    for shift in ((-3.0, 3.0), (3.0, -2.0)):
+        pos = _transform(small_data["P"].pos[2], A, shift)
+        vel = np.gradient(pos, dt, axis=0)
+        r.reset()
+        for t in range(len(pos)):
+            step = r.observe(t * dt, pos[t], vel[t])
+        lls.append(step.log_likelihood)
+        assert small_bank.labels[int(step.top)] == "P"
+    np.testing.assert_allclose(lls[0], lls[1], rtol=1e-9, atol=1e-6)
+    assert PROTOCOLS["II"](small_bank).space is None  # off by default
+
+
+def test_map_adapt_moves_the_bank_toward_the_operator_quickly(small_bank, small_data):
+    """Recorded letters of a new hand (a map and a slower middle): the adapted bank explains
+    the operator's other letters far better, and more recordings move it further."""
+    A = np.array([[0.8, -0.2], [0.1, 1.2]])
+    dt = small_bank.dt
+    rb = adapt.relative_bank(small_bank)
+    rec = {L: Demos(L, _transform(small_data[L].pos[:3], A, (1.0, 1.0)), dt, ("a", "b", "c"))
+           for L in small_bank.labels}
+    test = np.stack([_transform(small_data[L].pos[4], A, (0.0, 0.0)) for L in small_bank.labels])
+    x = features(adapt.to_relative(test), dt, small_bank.kinds)
+    diag = np.arange(len(small_bank.labels))
+
+    def fit(b):
+        r = recognize_batch(b.recognition_hsmm(), x, dof=3.0)
+        return r.log_likelihood[diag, -1, diag].mean()
+
+    b1 = adapt.map_adapt(rb, Dataset("r", {L: d.subset([0]) for L, d in rec.items()}))
+    b3 = adapt.map_adapt(rb, Dataset("r", rec))
+    assert fit(b3) > fit(b1) > fit(rb) + 50.0
+    assert b3.training["map_adaptation"]["recorded_per_label"] == {L: 3 for L in rec}
+    assert b3.training["map_adaptation"]["seconds"] < 5.0
+    b3.to_bytes()  # still a valid bank (covariances positive definite, pmfs normalized)
+    with pytest.raises(ValueError, match="not in the bank"):
+        adapt.map_adapt(rb, Dataset("r", {"Z": rec["A"]}))
+
+
+def _x(bank, pos):
+    return features(adapt.to_relative(pos), bank.dt, bank.kinds)
+
+
+def test_novelty_gate_knows_the_bank_and_not_a_scribble(small_bank, small_data):
+    from teleseg.bench.writers import pauses, scribbles
+
+    rb = adapt.relative_bank(small_bank).with_calibration(
+        {"temperature": 20.0, "dof": 3.0, "duration_scale": 0.5})
+    labels = rb.labels
+    pos = np.concatenate([small_data[L].pos for L in labels])
+    y = np.concatenate([np.full(small_data[L].n_demos, i) for i, L in enumerate(labels)])
+    cal = calibrate_novelty(rb, _x(rb, pos), y)
+    rng = np.random.default_rng(0)
+    T = pos.shape[1]
+    odd = np.concatenate([scribbles(10, rng, T), pauses(10, rng, T)])
+    params = rb.recognition_hsmm()
+    known = {}
+    for name, p in (("bank", pos), ("odd", odd)):
+        x = _x(rb, p)
+        r = recognize_batch(params, x, temperature=rb.temperature, dof=rb.dof)
+        top = r.log_likelihood.argmax(-1)
+        known[name] = known_mask(r.log_likelihood, batch_filler(params, x, rb.dof), top, cal)
+        if name == "bank":  # the online gate steps to the same answers
+            gate = NoveltyGate(cal)
+            f = PROTOCOLS["direct"](rb, adapt_tempo=False).filter
+            f.reset()
+            for t in range(T):
+                step = f.update(x[0, t])
+                gate.update(f, x[0, t], step)
+                assert gate.known == known["bank"][0, t]
+                post = gate.apply(step).posterior
+                assert np.isclose(post.sum(), 1.0 if gate.known else 0.0)
+    assert known["bank"][:, -1].mean() >= 0.95
+    assert known["odd"][:, -1].mean() <= 0.2
