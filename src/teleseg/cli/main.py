@@ -311,6 +311,7 @@ BENCHES = {
     "speed": "teleseg.bench.speed",
     "recognition": "teleseg.bench.recognition",
     "latency": "teleseg.bench.latency",
+    "writers": "teleseg.bench.writers",
 }
 
 

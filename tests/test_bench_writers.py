@@ -1,0 +1,54 @@
+"""`teleseg bench writers --quick`: the documented records and targets, on the generator and
+on a --train/--test pair of CSV folders."""
+
+from __future__ import annotations
+
+import json
+
+from teleseg.bench import writers as wb
+from teleseg.data.writers import generate_writers, write_writers_folder
+
+KEYS = {"study", "split", "model", "adapted_after", "recorded_per_letter", "placed", "kind",
+        "gate", "n_sequences"}
+
+
+def _check(rec):
+    assert rec["schema"] == wb.SCHEMA and rec["meta"]["quick"] is True
+    studies = {r["study"] for r in rec["records"]}
+    assert studies == {"writers", "placement", "outofbank"}
+    after = {r["adapted_after"] for r in rec["records"] if r["model"] == "relative"}
+    assert after == set(wb.ADAPTED_AFTER)
+    assert {r["recorded_per_letter"] for r in rec["records"]} == {0, *wb.RECORDED}
+    for r in rec["records"]:
+        assert KEYS <= set(r)
+        if r["kind"] == "length":
+            assert 0.0 <= r["recognition_error"] <= 1.0
+        else:
+            assert 0.0 <= r["wrong_commit_share"] + r["no_commit_share"] <= 1.0 + 1e-12
+    assert rec["targets"] and all({"name", "passed", "value", "limit"} <= set(t)
+                                  for t in rec["targets"])
+
+
+def test_quick_on_the_generator(tmp_path, capsys):
+    assert wb.main(["--quick", "--json", str(tmp_path / "w.json")]) == 0
+    _check(json.loads((tmp_path / "w.json").read_text()))
+    out = capsys.readouterr().out
+    assert "| study | split | model |" in out and ("PASS" in out or "FAIL" in out)
+
+
+def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys):
+    assert wb.main(["--train", str(tmp_path / "nope"), "--test", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error:") and err.count("\n") == 1
+
+
+def test_quick_on_train_and_test_folders(tmp_path):
+    write_writers_folder(generate_writers(range(3), 3, "ABC", seed=4), tmp_path / "tr")
+    write_writers_folder(generate_writers(range(50, 52), 3, "ABC", seed=4), tmp_path / "te")
+    out = tmp_path / "out"
+    assert wb.main(["--quick", "--train", str(tmp_path / "tr"), "--test", str(tmp_path / "te"),
+                    "--out", str(out)]) == 0
+    rec = json.loads((out / "writers_bench.json").read_text())
+    _check(rec)
+    assert rec["meta"]["unseen_writers"] == ["w50", "w51"]
+    assert (out / "writers_bench.md").read_text().startswith("# teleseg bench writers")
