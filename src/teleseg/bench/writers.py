@@ -269,7 +269,7 @@ def _train(train: Dataset, quick: bool, scales):
     from ..cloud.train import TrainConfig, train_bank
     from ..recognition.calibrate import calibrate_temperature
 
-    cfg = TrainConfig()
+    cfg = TrainConfig(max_iter=15) if quick else TrainConfig()
     bank = train_bank(train, cfg)
     cal = calibrate_temperature(train, cfg, dofs=(3.0,), duration_scales=scales)
     return bank.with_calibration({k: cal[k] for k in ("temperature", "dof", "duration_scale")})
@@ -391,7 +391,8 @@ def run(train: Dataset, inbank: Dataset, unseen: Dataset, quick: bool, seed: int
     keep = [L for L in labels if L not in out_letters]
     from ..cloud.train import TrainConfig, train_bank
 
-    b20 = train_bank(Dataset(train.name + "/in", {L: train[L] for L in keep}), TrainConfig())
+    b20 = train_bank(Dataset(train.name + "/in", {L: train[L] for L in keep}),
+                     TrainConfig.from_json(bank.training["config"]))
     b20 = b20.with_calibration(bank.calibration)  # the 26-letter bank's settings
     r20 = relative_bank(b20)
     nov20 = {"absolute": _novelty(b20, train, False), "relative": _novelty(r20, train, True)}
