@@ -582,5 +582,23 @@ def main(argv=None) -> int:
     return 0 if all(t["passed"] for t in res["targets"]) else 1
 
 
+def recognition_hook(bench_main):
+    """Wraps the recognition bench's ``main`` so that ``teleseg bench recognition --study
+    writers [options]`` runs this bench with those options (the recognition bench's one hook
+    line)."""
+    import functools
+
+    @functools.wraps(bench_main)
+    def wrapped(argv=None):
+        args = list(sys.argv[1:] if argv is None else argv)
+        if args[:2] == ["--study", "writers"]:
+            return main(args[2:])
+        if args[:1] == ["--study=writers"]:
+            return main(args[1:])
+        return bench_main(argv)
+
+    return wrapped
+
+
 if __name__ == "__main__":
     sys.exit(main())

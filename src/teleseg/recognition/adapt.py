@@ -291,33 +291,38 @@ def map_adapt(bank, recorded, tau: float = MAP_TAU, tau_duration: float = MAP_TA
     sg_d = np.asarray(dur.sigma, float).copy()
     log_kind = dur.kind == "lognormal"
     counts = {}
+    # letters with as many recordings are aligned in one batched smoother pass
+    groups: dict[int, list[str]] = {}
     for L in recorded.labels:
-        m = bank.index(L)
-        pos = recorded[L].pos
+        groups.setdefault(recorded[L].n_demos, []).append(L)
+    for k, group in groups.items():
+        idx = [bank.index(L) for L in group]
+        pos = np.stack([recorded[L].pos for L in group])  # (G, k, T, d)
         if relative:
             pos = to_relative(pos)
-        x = _features(pos, bank.dt, bank.kinds)  # (n, T, D)
-        p = bank.hsmm[m]
-        gamma = _alignment(p, x, bank.dof)  # (n, T, K)
-        n_k = gamma.sum((0, 1))  # (K,)
-        sx = np.einsum("ntk,ntd->kd", gamma, x)
-        mu0 = p.means
-        mu1 = (tau * mu0 + sx) / (tau + n_k)[:, None]
-        d = x[:, :, None, :] - mu1[None, None]  # (n, T, K, D)
-        sxx = np.einsum("ntk,ntkd,ntke->kde", gamma, d, d)
+        x = _features(pos, bank.dt, bank.kinds)  # (G, k, T, D)
+        h = bank.hsmm
+        p = HSMMParams(*(a[idx][:, None] for a in (h.initial_probs, h.transition_matrix,
+                                                     h.means, h.covs, h.duration_pmf)))
+        gamma = _alignment(p, x, bank.dof)  # (G, k, T, K)
+        n_k = gamma.sum((1, 2))  # (G, K)
+        sx = np.einsum("gntk,gntd->gkd", gamma, x)
+        mu0, cov0 = h.means[idx], h.covs[idx]
+        mu1 = (tau * mu0 + sx) / (tau + n_k)[..., None]
+        d = x[:, :, :, None, :] - mu1[:, None, None]  # (G, k, T, K, D)
+        sxx = np.einsum("gntk,gntkd,gntke->gkde", gamma, d, d)
         dm = mu0 - mu1
-        cov1 = (tau * (p.covs + dm[:, :, None] * dm[:, None, :]) + sxx) / (tau + n_k)[:, None,
-                                                                                      None]
-        means[m], covs[m] = mu1, 0.5 * (cov1 + np.swapaxes(cov1, -1, -2))
+        cov1 = (tau * (cov0 + dm[..., :, None] * dm[..., None, :]) + sxx) / (
+            tau + n_k)[..., None, None]
+        means[idx], covs[idx] = mu1, 0.5 * (cov1 + np.swapaxes(cov1, -1, -2))
         # durations: each demonstration's expected occupancy of each state
-        occ = gamma.sum(1)  # (n, K)
+        occ = gamma.sum(2)  # (G, k, K)
         v = np.log(np.maximum(occ, 1.0)) if log_kind else occ
-        k = len(v)
-        new_mu = (tau_duration * mu_d[m] + v.sum(0)) / (tau_duration + k)
-        var = (tau_duration * (sg_d[m] ** 2 + (mu_d[m] - new_mu) ** 2)
-               + ((v - new_mu) ** 2).sum(0)) / (tau_duration + k)
-        mu_d[m], sg_d[m] = new_mu, np.sqrt(np.maximum(var, 1e-6))
-        counts[L] = int(k)
+        new_mu = (tau_duration * mu_d[idx] + v.sum(1)) / (tau_duration + k)
+        var = (tau_duration * (sg_d[idx] ** 2 + (mu_d[idx] - new_mu) ** 2)
+               + ((v - new_mu[:, None]) ** 2).sum(1)) / (tau_duration + k)
+        mu_d[idx], sg_d[idx] = new_mu, np.sqrt(np.maximum(var, 1e-6))
+        counts.update({L: int(k) for L in group})
     durations = DurationModel(dur.kind, mu_d, np.maximum(sg_d, 1e-3), dur.max_duration)
     hs = replace(bank.hsmm, means=means, covs=covs, duration_pmf=durations.pmf())
     training = dict(bank.training, map_adaptation={
