@@ -326,6 +326,8 @@ BENCHES = {
     "fuzz": "teleseg.bench.fuzz",
     "faults": "teleseg.bench.faults",
     "live": "teleseg.bench.live",
+
+    "writers": "teleseg.bench.writers",
 }
 
 
