@@ -326,7 +326,6 @@ BENCHES = {
     "fuzz": "teleseg.bench.fuzz",
     "faults": "teleseg.bench.faults",
     "live": "teleseg.bench.live",
-
     "writers": "teleseg.bench.writers",
 }
 
