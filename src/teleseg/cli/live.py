@@ -34,11 +34,39 @@ def _logging(args) -> None:
 
 def _node(args, mode: str, name: str):
     from ..live.edge import wall_clock
-    from ..net.zenoh_transport import Node, make_config
+    from ..net.zenoh_transport import DEFAULT_ENDPOINT, Node, make_config
+    from .security import secure_parts
 
     endpoint = args.listen if mode == "router" else args.connect
-    conf = make_config(mode, endpoint, args.zenoh_config)
-    return Node(conf, wall_clock(getattr(args, "clock_offset", 0.0)), name)
+    secure = secure_parts(args, mode, endpoint)  # None without --pki
+    if secure is None:
+        conf, env = make_config(mode, endpoint or DEFAULT_ENDPOINT, args.zenoh_config), None
+    else:
+        conf, env, _ = secure
+    return Node(conf, wall_clock(getattr(args, "clock_offset", 0.0)), name, envelope=env)
+
+
+def node_endpoint(args) -> str:
+    from ..net.zenoh_transport import DEFAULT_ENDPOINT
+    from .security import SECURE_ENDPOINT
+
+    return SECURE_ENDPOINT if getattr(args, "pki", None) else DEFAULT_ENDPOINT
+
+
+def _session_log(args, name: str, live_node=None, clock=None):
+    """The node's session log in ``--log-dir`` (None without one)."""
+    if not getattr(args, "log_dir", None):
+        return None
+    from ..live.sessionlog import SessionLog, log_path
+
+    session = getattr(args, "session", None)
+    slog = SessionLog(log_path(args.log_dir, name, session), name, session,
+                      clock or live_node.node.clock).capture_logging()
+    if name == "edge":
+        slog.attach_edge(live_node)
+    elif name == "remote":
+        slog.attach_remote(live_node)
+    return slog
 
 
 def _protocols(text: str) -> tuple[str, ...]:
@@ -65,23 +93,29 @@ def _scenario(text: str) -> str | None:
     return text
 
 
-def _add_zenoh_options(p, router: bool = False) -> None:
+def _add_zenoh_options(p, router: bool = False, role: str = "") -> None:
     from ..net.zenoh_transport import DEFAULT_ENDPOINT
+    from .security import SECURE_ENDPOINT, add_security_options
 
     if router:
-        p.add_argument("--listen", default=DEFAULT_ENDPOINT,
-                       help=f"the embedded router's endpoint ({DEFAULT_ENDPOINT})")
+        p.add_argument("--listen", default=None,
+                       help=f"the embedded router's endpoint ({DEFAULT_ENDPOINT}; with --pki "
+                            f"{SECURE_ENDPOINT})")
     else:
-        p.add_argument("--connect", default=DEFAULT_ENDPOINT,
-                       help=f"the router to connect to ({DEFAULT_ENDPOINT})")
+        p.add_argument("--connect", default=None,
+                       help=f"the router to connect to ({DEFAULT_ENDPOINT}; with --pki "
+                            f"{SECURE_ENDPOINT})")
     p.add_argument("--zenoh-config", default=None, metavar="FILE",
                    help="a Zenoh JSON5 configuration (router, peer or client) instead of "
                         "the defaults")
     p.add_argument("--log-level", default="info", choices=("debug", "info", "warning"))
+    add_security_options(p, role)
+    p.add_argument("--log-dir", default=None, metavar="DIR",
+                   help="write this node's session log (MCAP) into DIR")
 
 
-def _add_node_options(p) -> None:
-    _add_zenoh_options(p)
+def _add_node_options(p, role: str) -> None:
+    _add_zenoh_options(p, role=role)
     p.add_argument("--session", default="default", help="session name (default)")
     p.add_argument("--bank-hash", default=None,
                    help="SHA-256 of the bank to fetch (default: the one the Cloud announces)")
@@ -96,6 +130,8 @@ def _add_node_options(p) -> None:
 def cmd_cloud(args) -> int:
     from ..cloud.bank import load_bank
     from ..live.cloud import serve_bank
+    from ..net.zenoh_transport import zenoh_log
+    from .security import bank_signature
 
     _logging(args)
     if args.bank:
@@ -104,12 +140,27 @@ def cmd_cloud(args) -> int:
         from .main import train_demo_bank
 
         bank, _ = train_demo_bank(args.data, args.n_train, Path(args.out), file=sys.stderr)
+    signature = bank_signature(args, bank)  # None unless --pki
+    if args.pki:
+        zenoh_log()  # TLS and access-control refusals, with their reasons, in this log
     stop = _stop_on_signals()
     with _node(args, "router", "cloud") as node:  # (a --zenoh-config file sets its own mode)
-        sha = serve_bank(node, bank)
-        where = args.listen if args.zenoh_config is None else f"the {args.zenoh_config} setup"
-        print(f"cloud: serving bank {sha} on {where}", flush=True)
-        stop.wait()
+        slog = _session_log(args, "cloud", clock=node.clock)
+        try:
+            sha = serve_bank(node, bank, signature)
+            if args.teach:  # the console's record mode: retrain on taught labels, serve anew
+                from ..console.teach import CloudTeacher
+
+                CloudTeacher(node, bank, Path(args.out) / "taught")
+            where = args.listen if args.zenoh_config is None else \
+                f"the {args.zenoh_config} setup"
+            where = f"{where or node_endpoint(args)}" + (f" (secure: {args.auth}, access "
+                                                         f"control on)" if args.pki else "")
+            print(f"cloud: serving bank {sha} on {where}", flush=True)
+            stop.wait()
+        finally:
+            if slog is not None:
+                slog.close()
     return 0
 
 
@@ -117,17 +168,23 @@ def cmd_cloud(args) -> int:
 def cmd_edge(args) -> int:
     from ..live.cloud import fetch_bank
     from ..live.edge import EdgeConfig, EdgeNode
+    from .security import bank_verifier
 
     _logging(args)
     stop = _stop_on_signals()
     cfg = EdgeConfig(session=args.session, plant=args.plant, scenario=args.scenario,
                      seed=args.seed, deadman_s=args.deadman)
     with _node(args, "client", "edge") as node:
-        bank = fetch_bank(node, args.bank_hash, stop=stop)
+        bank = fetch_bank(node, args.bank_hash, stop=stop, verify=bank_verifier(args))
         e = EdgeNode(node, bank, cfg)
         print(f"edge: session {args.session}, {args.plant} at {cfg.control_hz:g} Hz, bank "
               f"{bank.content_hash[:16]}", flush=True)
-        e.run(stop)
+        slog = _session_log(args, "edge", e)
+        try:
+            e.run(stop)
+        finally:
+            if slog is not None:
+                slog.close()
     return 0
 
 
@@ -136,6 +193,7 @@ def cmd_remote(args) -> int:
     from ..live.cloud import fetch_bank
     from ..live.remote import RemoteConfig, RemoteNode, parse_operator
     from .main import TABLE_HEAD, table_row
+    from .security import bank_verifier
 
     _logging(args)
     stop = _stop_on_signals()
@@ -144,9 +202,10 @@ def cmd_remote(args) -> int:
     out = open(args.json, "w") if args.json else None
     try:
         with _node(args, "client", "remote") as node:
-            bank = fetch_bank(node, args.bank_hash, stop=stop)
+            bank = fetch_bank(node, args.bank_hash, stop=stop, verify=bank_verifier(args))
             operator = parse_operator(args.operator, bank, args.letters, args.demo)
             r = RemoteNode(node, bank, cfg)
+            slog = _session_log(args, "remote", r)
             print(TABLE_HEAD, flush=True)
 
             def emit(rec):
@@ -155,7 +214,11 @@ def cmd_remote(args) -> int:
                     out.write(json.dumps(rec) + "\n")
                     out.flush()
 
-            r.run(operator, stop, emit)
+            try:
+                r.run(operator, stop, emit)
+            finally:
+                if slog is not None:
+                    slog.close()
     except ValueError as exc:
         print(f"teleseg: error: {exc}", file=sys.stderr)
         return 2
@@ -181,15 +244,23 @@ def cmd_live(args) -> int:
           f"{args.plant}; logs in {out}/", flush=True)
     if not args.bank:
         print("Cloud: training the model bank first (as teleseg demo does)", flush=True)
-    try:
-        recs = run_live(args.letters, protocols, scenario, args.plant, args.bank,
-                        args.data, out, args.seed, args.deadman, keep_paths=True)
-    except (NodeDied, TimeoutError) as exc:
-        print(f"teleseg: error: {exc}", file=sys.stderr)
-        return 1
-    except KeyboardInterrupt:
-        print("stopped: every node process was stopped", file=sys.stderr)
-        return 130
+    import tempfile
+
+    from .security import live_pki
+
+    with tempfile.TemporaryDirectory(prefix="teleseg-pki-") as tmp:
+        pki, how = live_pki(args, tmp)
+        print(how, flush=True)
+        try:
+            recs = run_live(args.letters, protocols, scenario, args.plant, args.bank,
+                            args.data, out, args.seed, args.deadman, keep_paths=True, pki=pki,
+                            log_dir=None if args.log_dir == "none" else args.log_dir or out)
+        except (NodeDied, TimeoutError) as exc:
+            print(f"teleseg: error: {exc}", file=sys.stderr)
+            return 1
+        except KeyboardInterrupt:
+            print("stopped: every node process was stopped", file=sys.stderr)
+            return 130
     print()
     print(TABLE_HEAD)
     for r in recs:
@@ -205,6 +276,9 @@ def cmd_live(args) -> int:
                            f"{scenario or 'the transport'}, live on the wall clock")
         print(f"wrote {fig}")
     print(f"records: {out / 'sessions.json'}")
+    if args.log_dir != "none":
+        print(f"session logs (MCAP): {Path(args.log_dir or out)}/*.mcap; the table again from "
+              f"them: teleseg log summary {Path(args.log_dir or out)}/remote-live.mcap")
     return 0
 
 
@@ -221,14 +295,15 @@ def _labels(bank: str | None, data: str | None) -> tuple[str, ...]:
 
 def live_summary(recs: list[dict]) -> list[str]:
     """What only a live run measures: missed control deadlines, synthesis times against the
-    control period per protocol, the clock estimate, the transport's hop delays."""
+    control period per protocol, the safety filter's interventions, the clock estimate, the
+    transport's hop delays."""
     import numpy as np
 
     done = [r for r in recs if "ticks" in r]
     if not done:
         return ["no letter ran to its end"]
     missed = sum(r["missed_deadlines"] for r in done)
-    ticks = sum(r["ticks"] for r in done)
+    ticks = sum(r.get("deadlines", r["ticks"]) for r in done)  # due: run or skipped
     period = done[0]["control_dt"]
     work = [r["tick_work_s"] for r in done if r.get("tick_work_s")]
     out = [f"control loop: {missed} of {ticks} deadlines missed ({100 * missed / ticks:.2f} %) "
@@ -243,12 +318,26 @@ def live_summary(recs: list[dict]) -> list[str]:
                        f"{np.mean(t > period) * 100:.0f} % "
                        f"longer than the {1e3 * period:.0f} ms control period (on a worker "
                        f"thread: the loop went on)")
+    ticks = sum(r.get("ticks", 0) for r in done)
+    if ticks:
+        n = sum(r.get("interventions", 0) for r in done)
+        by = {}
+        for r in done:
+            for k, v in (r.get("filter_counts") or {}).items():
+                by[k] = by.get(k, 0) + v
+        out.append(f"safety filter: changed the Edge's command at {n} of {ticks} ticks "
+                   f"({100 * n / ticks:.2f} %)" + (": " + ", ".join(
+                       f"{k.lower()} {v}" for k, v in by.items() if v) if n else ""))
     hop = [r["hop_delay_ms_median"] for r in done if r.get("hop_delay_ms_median") is not None]
     p99 = [r["hop_delay_ms_p99"] for r in done if r.get("hop_delay_ms_p99") is not None]
     err = max(r["clock_error_s"] for r in done)
     out.append(f"transport Remote -> Edge (before the link model): median {np.median(hop):.2f} "
                f"ms, p99 up to {max(p99):.2f} ms; clock offset estimate within "
                f"{1e3 * err:.2f} ms")
+    fwd = sum(r.get("lost_cmd") or 0 for r in done)
+    back = sum(r.get("lost_back") or 0 for r in done)
+    out.append(f"lost on the transport (gaps in the sequence numbers the receiver saw): "
+               f"{fwd} Remote -> Edge, {back} Edge -> Remote")
     return out
 
 
@@ -268,11 +357,17 @@ def add_parsers(sub) -> None:
                           "else the embedded generator)")
     c.add_argument("--n-train", type=checks.positive_int, default=8)
     c.add_argument("--out", default="out/live", help="where a trained bank is written")
-    _add_zenoh_options(c, router=True)
+    c.add_argument("--bank-sig", default=None, metavar="FILE",
+                   help="with --pki: serve this signature of the bank (teleseg bank sign) "
+                        "instead of signing it with the PKI folder's bank.key")
+    c.add_argument("--teach", action="store_true",
+                   help="retrain on labels taught from the console and serve the new banks "
+                        "(kept in OUT/taught/<label>/*.csv)")
+    _add_zenoh_options(c, router=True, role="router")
     c.set_defaults(func=cmd_cloud)
 
     e = sub.add_parser("edge", help="the Edge: the robot's side at 250 Hz on the wall clock")
-    _add_node_options(e)
+    _add_node_options(e, "edge")
     e.add_argument("--plant", choices=("integrator", "arm"), default="integrator")
     e.add_argument("--deadman", type=checks.positive_float, default=0.1,
                    help="seconds without a message while following before the robot brakes "
@@ -280,7 +375,7 @@ def add_parsers(sub) -> None:
     e.set_defaults(func=cmd_edge)
 
     r = sub.add_parser("remote", help="the Remote: the operator's side")
-    _add_node_options(r)
+    _add_node_options(r, "remote")
     r.add_argument("--operator", default="replay:",
                    help="replay:SPEC, held-out demonstrations of SPEC (default: the bank's "
                         "own data) replayed in real time")
@@ -310,6 +405,15 @@ def add_parsers(sub) -> None:
                     help="the Edge's deadman time (default 0.1 s plus the link's jitter "
                          "spread)")
     lv.add_argument("--out", default="out/live")
+    sg = lv.add_mutually_exclusive_group()
+    sg.add_argument("--pki", default=None, metavar="DIR",
+                    help="run secure from this PKI folder (default: a temporary development "
+                         "PKI, made for this run and deleted after it)")
+    sg.add_argument("--insecure", action="store_true",
+                    help="plain TCP, no access control, nothing signed (as before issue 11)")
+    lv.add_argument("--log-dir", default=None, metavar="DIR",
+                    help="where every node writes its session log, MCAP (default: --out; "
+                         "'none': no logs)")
     lv.set_defaults(func=cmd_live)
 
 

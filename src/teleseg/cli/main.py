@@ -113,6 +113,7 @@ def cmd_train(args) -> int:
     bank.data["spec"] = args.data
     if not args.no_calibrate:
         bank = _calibrated(bank, ds, config, args.calibration_tempos)
+    bank = bank.with_tree()  # the motion tree of shared beginnings (teleseg.cloud.tree)
     digest = save_bank(bank, args.out)
     print(bank_summary(bank))
     print(f"\nwrote {args.out} (sha256 {digest})")
@@ -209,7 +210,7 @@ def train_demo_bank(spec: str | None, n_train: int, out: Path, file=None, letter
     config = TrainConfig()
     bank = train_bank(train, config)
     bank.data["spec"] = spec
-    bank = _calibrated(bank, train, config)
+    bank = _calibrated(bank, train, config).with_tree()
     digest = save_bank(bank, out / "bank.tsb")
     print(f"  {len(bank.labels)} letters, {bank.n_states} states, recognizer "
           f"{bank.recognizer_summary()}; wrote {out / 'bank.tsb'} (sha256 {digest[:16]})",
@@ -322,6 +323,10 @@ BENCHES = {
     "speed": "teleseg.bench.speed",
     "recognition": "teleseg.bench.recognition",
     "latency": "teleseg.bench.latency",
+    "fuzz": "teleseg.bench.fuzz",
+    "faults": "teleseg.bench.faults",
+    "live": "teleseg.bench.live",
+    "writers": "teleseg.bench.writers",
 }
 
 
@@ -376,7 +381,8 @@ def build_parser() -> argparse.ArgumentParser:
                          "teleseg.viz.DEFAULT_LETTERS that the bank has)")
     pl.set_defaults(func=cmd_plot)
 
-    b = sub.add_parser("bench", help="benchmarks: speed, recognition (Fig. 7), latency (7.2)",
+    b = sub.add_parser("bench", help="benchmarks: speed, recognition (Fig. 7), latency (7.2), "
+                                     "fuzz (hostile input to a live Edge), faults (toxiproxy)",
                        add_help=False)
     b.add_argument("which", choices=sorted(BENCHES))
     b.add_argument("rest", nargs=argparse.REMAINDER, help="the benchmark's own options")
@@ -392,14 +398,25 @@ def build_parser() -> argparse.ArgumentParser:
     from .live import add_parsers
 
     add_parsers(sub)
+    from .security import add_parsers as add_security_parsers
+
+    add_security_parsers(sub)
+    from .logcmd import add_parsers as add_log_parsers
+
+    add_log_parsers(sub)
+    from ..console.cli import add_parsers as add_console  # teleseg console
+
+    add_console(sub)
     return p
 
 
 def main(argv=None) -> int:
+    from .security import SecureSetupError
+
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except (DataError, BankError, ArgError) as exc:
+    except (DataError, BankError, ArgError, SecureSetupError) as exc:
         print(f"teleseg {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

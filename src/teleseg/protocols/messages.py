@@ -13,7 +13,11 @@ sample     one operator sample for direct following: ``position`` (cm), ``veloci
 segment    execute a letter autonomously up to the end of a segment: ``letter``, ``segment``
            (last HSMM state, or stationary-point segment, to execute), ``entries`` (operator
            times at which the letter's segments began so far), ``speedup``, ``t_op``;
-           ``waypoints`` for stationary-point segments (Protocol I)
+           ``waypoints`` for stationary-point segments (Protocol I); ``letter`` may name a
+           super-node of the bank's motion tree (``{B,P}``: its meta-segment, the tree
+           protocol); ``tempo``: the operator's measured tempo relative to the
+           demonstrations (optional, 1 if absent): the Edge synthesizes the models of that
+           tempo, so ``speedup`` is relative to this operator
 letter     the Remote commits: finish the whole letter autonomously; same fields as segment
 revision   the Remote changed its mind after a commit: the corrected letter and timeline;
            the Edge blends from its actual state onto the new plan
@@ -37,7 +41,8 @@ the Edge drops a message older than this on arrival and never executes it late),
 ``session``; live, ``stroke`` on everything the Remote sends for one letter.
 
 Version 2 added ``start``, ``beat``, ``ack``, ``clock`` and the fields ``stroke``, ``phase``,
-``acked``. :data:`MAX_BYTES` is the largest message a node accepts off the wire.
+``acked``; version 3 the field ``tempo``. :data:`MAX_BYTES` is the largest message a node
+accepts off the wire.
 """
 
 from __future__ import annotations
@@ -47,7 +52,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
 KINDS = ("sample", "segment", "letter", "revision", "end", "state", "start", "beat", "ack",
          "clock")
 _COMMAND_KINDS = ("segment", "letter", "revision")
@@ -78,6 +83,7 @@ class Message:
     stroke: int | None = None
     phase: str | None = None
     acked: tuple[int, ...] | None = None
+    tempo: float | None = None
     version: int = field(default=SCHEMA_VERSION)
 
     def __post_init__(self):
@@ -111,6 +117,8 @@ class Message:
                 raise MessageError(f"a {self.kind} message needs a positive speedup")
             if any(np.diff(self.entries) < 0) or not np.all(np.isfinite(self.entries)):
                 raise MessageError("entries must be finite and non-decreasing")
+        if self.tempo is not None and not (np.isfinite(self.tempo) and self.tempo > 0):
+            raise MessageError(f"tempo must be a positive number, got {self.tempo!r}")
         if self.kind == "segment" and self.segment is None:
             raise MessageError("a segment message needs segment")
         if self.stroke is not None and (not isinstance(self.stroke, int) or self.stroke < 0):
@@ -146,6 +154,7 @@ class Message:
         unknown = set(d) - set(cls.__dataclass_fields__)
         if unknown:
             raise MessageError(f"unknown fields {sorted(unknown)}")
+        _wire_types(d)
         if d.get("version") != SCHEMA_VERSION:
             raise MessageError(f"schema version {d.get('version')!r}; this teleseg speaks "
                                f"{SCHEMA_VERSION}")
@@ -168,3 +177,45 @@ class Message:
 
     def expired(self, now: float) -> bool:
         return self.age(now) > self.ttl
+
+
+_NUMBERS = ("send_time", "ttl", "t_op", "speedup")
+_INTEGERS = ("seq", "segment", "stroke")
+_TEXTS = ("kind", "session", "letter", "phase")
+_VECTORS = ("position", "velocity", "entries")
+
+
+def _short(v) -> str:
+    r = repr(v)
+    return r if len(r) <= 40 else r[:37] + "..."
+
+
+def _number(v) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool)
+
+
+def _wire_types(d: dict) -> None:
+    """Off the wire every field has its JSON type (a number where a number is meant, not text
+    or a boolean; a list where a list is meant): MessageError naming the field otherwise."""
+    for name in _NUMBERS:
+        if d.get(name) is not None and not _number(d[name]):
+            raise MessageError(f"{name} must be a number, got {_short(d[name])}")
+    for name in _INTEGERS:
+        v = d.get(name)
+        if v is not None and (not isinstance(v, int) or isinstance(v, bool)):
+            raise MessageError(f"{name} must be an integer, got {_short(v)}")
+    for name in _TEXTS:
+        if d.get(name) is not None and not isinstance(d[name], str):
+            raise MessageError(f"{name} must be text, got {_short(d[name])}")
+    for name in _VECTORS:
+        v = d.get(name)
+        if v is not None and not (isinstance(v, list) and all(map(_number, v))):
+            raise MessageError(f"{name} must be a list of numbers, got {_short(v)}")
+    w = d.get("waypoints")
+    if w is not None and not (isinstance(w, list) and all(
+            isinstance(p, list) and all(map(_number, p)) for p in w)):
+        raise MessageError(f"waypoints must be a list of lists of numbers, got {_short(w)}")
+    a = d.get("acked")
+    if a is not None and not (isinstance(a, list) and all(
+            isinstance(x, int) and not isinstance(x, bool) for x in a)):
+        raise MessageError(f"acked must be a list of integers, got {_short(a)}")
