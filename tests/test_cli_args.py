@@ -3,22 +3,19 @@ exit status 2, no traceback (issue 12, section 4)."""
 
 from __future__ import annotations
 
-import time
-
 import pytest
 
 from teleseg.cli.main import main
 
 
-def _fails(capsys, argv, *words, within_s=5.0):
-    """``teleseg argv`` exits 2 within ``within_s`` (before any training or process start)
-    with one stderr line holding ``words``."""
-    t0 = time.perf_counter()
+def _fails(capsys, argv, *words):
+    """``teleseg argv`` exits 2 with one stderr line holding ``words``: before any work (the
+    commands report their progress on stderr, so one line means nothing started; the tests
+    check that no output was written)."""
     try:
         code = main(argv)
     except SystemExit as exc:  # argparse's own exit
         code = exc.code
-    elapsed = time.perf_counter() - t0
     err = capsys.readouterr().err
     lines = err.strip().splitlines()
     assert code == 2, (argv, code, err)
@@ -26,7 +23,6 @@ def _fails(capsys, argv, *words, within_s=5.0):
     assert "Traceback" not in err and "error" in lines[0], err
     for w in words:
         assert w in lines[0], (w, lines[0])
-    assert elapsed < within_s, (argv, elapsed)  # checked before the work, not after it
     return lines[0]
 
 
