@@ -158,3 +158,18 @@ def test_a_faster_synthesis_draws_the_same_path(small_bank, s):
         other = ref_mod.track(reference, x0, dt, r, 0.0, s, None)
         assert gap(other) > 1.8 * ok, (r, gap(other), ok)  # deterministic: no noise
     assert ok < 0.3
+
+
+# ------------------------------------------------------------------ the commit rule's edges
+def test_commit_rule_thresholds_at_the_ends_and_counts_after_reset():
+    """Thresholds 0 and 1 are valid (1: only a certain posterior commits); after ``reset``
+    the samples are counted from the new letter's first (``min_samples``, ``commit_t``)."""
+    from teleseg.recognition import CommitRule
+
+    assert CommitRule(window=1, threshold=0.0).update(3, 0.0) == 3
+    sure = CommitRule(window=1, threshold=1.0)
+    assert sure.update(2, 0.999) is None and sure.update(2, 1.0) == 2
+    rule = CommitRule(window=1, min_samples=3)
+    assert [rule.update(0) for _ in range(3)] == [None, None, 0] and rule.commit_t == 3
+    rule.reset()
+    assert [rule.update(1) for _ in range(3)] == [None, None, 1] and rule.commit_t == 3
