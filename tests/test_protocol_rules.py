@@ -164,7 +164,7 @@ def test_a_faster_synthesis_draws_the_same_path(small_bank, s):
 def test_commit_rule_thresholds_at_the_ends_and_counts_after_reset():
     """Thresholds 0 and 1 are valid (1: only a certain posterior commits); after ``reset``
     the samples are counted from the new letter's first (``min_samples``, ``commit_t``)."""
-    from teleseg.recognition import CommitRule
+    from teleseg.recognition import CommitRule, calibrated_rule
 
     assert CommitRule(window=1, threshold=0.0).update(3, 0.0) == 3
     sure = CommitRule(window=1, threshold=1.0)
@@ -173,3 +173,6 @@ def test_commit_rule_thresholds_at_the_ends_and_counts_after_reset():
     assert [rule.update(0) for _ in range(3)] == [None, None, 0] and rule.commit_t == 3
     rule.reset()
     assert [rule.update(1) for _ in range(3)] == [None, None, 1] and rule.commit_t == 3
+    cal = calibrated_rule()  # the rule the README and the benches state: 0.99 for 10 samples
+    assert [cal.update(4, 0.99) for _ in range(10)][-2:] == [None, 4]
+    assert CommitRule(window=10, threshold=0.99).update(4, 0.98) is None
