@@ -127,6 +127,7 @@ def secure(tmp_path_factory):
     root = tmp_path_factory.mktemp("secure")
     pki = init_pki(root / "pki")
     issue(pki, "intruder")
+    issue(pki, "remote-s1", role="remote", sessions=("s1",))  # a Remote of another session
     other = init_pki(root / "other")
     bank = _bank(root / "bank.tsb")
     endpoint = f"tls/127.0.0.1:{free_port()}"
@@ -216,6 +217,27 @@ def test_a_valid_certificate_without_a_policy_moves_nothing(secure):
         intr.close()
     _log_has(procs, "cloud", "did not match any configured ACL subject")
     assert "refused a payload" not in procs.log_text("edge")  # it never got there
+    _still(w.since(t0))
+
+
+def test_a_remote_of_another_session_cannot_command_this_one(secure):
+    """``remote-s1`` is a Remote, but of session s1 only: its commands on session t's key are
+    dropped by the router (the Edge never sees them)."""
+    w, procs = secure["watcher"], secure["procs"]
+    t0 = w.clock.now()
+    pki = load_pki(secure["pki"], "remote-s1")
+    other = Node(config_from_dict(client_config(pki, secure["endpoint"], retry=False)),
+                 WallClock(origin=0.0), "remote-s1", envelope=Envelope(pki))
+    try:
+        send = other.sender(keys.session_key(S, "cmd"))
+        for i in range(3):
+            send(Message("start", i + 1, w.clock.now(), ttl=30.0, session=S,
+                         position=(5.0, -5.0), stroke=20 + i))
+            time.sleep(0.3)
+    finally:
+        other.close()
+    time.sleep(0.5)
+    assert "remote-s1" not in procs.log_text("edge")  # dropped before the Edge
     _still(w.since(t0))
 
 
