@@ -25,13 +25,13 @@ def test_quick_speed_bench_writes_its_record(tmp_path, capsys):
     text = capsys.readouterr().out
     verdicts = [ln for ln in text.splitlines() if ln.startswith(("PASS: ", "FAIL: "))]
     assert len(verdicts) == len(TARGETS)  # one verdict per target, each naming it
-    for (_, _, _, what), line in zip(TARGETS, verdicts, strict=True):
-        assert what in line
+    for t, line in zip(TARGETS, verdicts, strict=True):
+        assert t.text in line and f"[{t.source}]" in line  # each target names its source
     assert set(rec["letters_us"]) == {"26", "52"} and rec["sessions"]["n_sessions"] == 20
     # a full run with this record would fail (one update of 260 letters was not measured);
     # --quick never does
     assert exit_code(rec, quick=False) == 1 and exit_code(rec, quick=True) == 0
-    passing = dict(rec, **{key: bound for key, _, bound, _ in TARGETS})
+    passing = dict(rec, **{t.key: t.bound for t in TARGETS})
     assert exit_code(passing, quick=False) == 0
 
 
@@ -53,6 +53,7 @@ def test_speed_bench_measures_the_calibrated_recognizers():
         cal, w = rec["calibration"][sensor], want[sensor]
         assert cal == {"dof": w["dof"], "duration_scale": w["duration_scale"],
                        "temperature": w["temperature"]}  # what the Cloud calibrated
-        assert cal["duration_scale"] in DURATION_SCALES
+        assert cal["duration_scale"] in DURATION_SCALES or cal["duration_scale"] < min(
+            DURATION_SCALES)  # the grid grows past its sharpest end when that one wins
     assert rec["online_update_us_median"] > 0 and rec["online_update_noisy_us_median"] > 0
     assert set(rec["letters_us"]) == {"3", "6"} and rec["sessions_at_60hz"] > 0

@@ -13,6 +13,7 @@ import threading
 from pathlib import Path
 
 from ..cloud.bank import BankError
+from . import checks
 
 
 def _stop_on_signals() -> threading.Event:
@@ -50,6 +51,22 @@ def node_endpoint(args) -> str:
     from .security import SECURE_ENDPOINT
 
     return SECURE_ENDPOINT if getattr(args, "pki", None) else DEFAULT_ENDPOINT
+
+
+def _session_log(args, name: str, live_node=None, clock=None):
+    """The node's session log in ``--log-dir`` (None without one)."""
+    if not getattr(args, "log_dir", None):
+        return None
+    from ..live.sessionlog import SessionLog, log_path
+
+    session = getattr(args, "session", None)
+    slog = SessionLog(log_path(args.log_dir, name, session), name, session,
+                      clock or live_node.node.clock).capture_logging()
+    if name == "edge":
+        slog.attach_edge(live_node)
+    elif name == "remote":
+        slog.attach_remote(live_node)
+    return slog
 
 
 def _protocols(text: str) -> tuple[str, ...]:
@@ -93,6 +110,8 @@ def _add_zenoh_options(p, router: bool = False, role: str = "") -> None:
                         "the defaults")
     p.add_argument("--log-level", default="info", choices=("debug", "info", "warning"))
     add_security_options(p, role)
+    p.add_argument("--log-dir", default=None, metavar="DIR",
+                   help="write this node's session log (MCAP) into DIR")
 
 
 def _add_node_options(p, role: str) -> None:
@@ -126,12 +145,22 @@ def cmd_cloud(args) -> int:
         zenoh_log()  # TLS and access-control refusals, with their reasons, in this log
     stop = _stop_on_signals()
     with _node(args, "router", "cloud") as node:  # (a --zenoh-config file sets its own mode)
-        sha = serve_bank(node, bank, signature)
-        where = args.listen if args.zenoh_config is None else f"the {args.zenoh_config} setup"
-        where = f"{where or node_endpoint(args)}" + (f" (secure: {args.auth}, access "
-                                                     f"control on)" if args.pki else "")
-        print(f"cloud: serving bank {sha} on {where}", flush=True)
-        stop.wait()
+        slog = _session_log(args, "cloud", clock=node.clock)
+        try:
+            sha = serve_bank(node, bank, signature)
+            if args.teach:  # the console's record mode: retrain on taught labels, serve anew
+                from ..console.teach import CloudTeacher
+
+                CloudTeacher(node, bank, Path(args.out) / "taught")
+            where = args.listen if args.zenoh_config is None else \
+                f"the {args.zenoh_config} setup"
+            where = f"{where or node_endpoint(args)}" + (f" (secure: {args.auth}, access "
+                                                         f"control on)" if args.pki else "")
+            print(f"cloud: serving bank {sha} on {where}", flush=True)
+            stop.wait()
+        finally:
+            if slog is not None:
+                slog.close()
     return 0
 
 
@@ -150,7 +179,12 @@ def cmd_edge(args) -> int:
         e = EdgeNode(node, bank, cfg)
         print(f"edge: session {args.session}, {args.plant} at {cfg.control_hz:g} Hz, bank "
               f"{bank.content_hash[:16]}", flush=True)
-        e.run(stop)
+        slog = _session_log(args, "edge", e)
+        try:
+            e.run(stop)
+        finally:
+            if slog is not None:
+                slog.close()
     return 0
 
 
@@ -171,6 +205,7 @@ def cmd_remote(args) -> int:
             bank = fetch_bank(node, args.bank_hash, stop=stop, verify=bank_verifier(args))
             operator = parse_operator(args.operator, bank, args.letters, args.demo)
             r = RemoteNode(node, bank, cfg)
+            slog = _session_log(args, "remote", r)
             print(TABLE_HEAD, flush=True)
 
             def emit(rec):
@@ -179,7 +214,11 @@ def cmd_remote(args) -> int:
                     out.write(json.dumps(rec) + "\n")
                     out.flush()
 
-            r.run(operator, stop, emit)
+            try:
+                r.run(operator, stop, emit)
+            finally:
+                if slog is not None:
+                    slog.close()
     except ValueError as exc:
         print(f"teleseg: error: {exc}", file=sys.stderr)
         return 2
@@ -197,6 +236,8 @@ def cmd_live(args) -> int:
     protocols = args.protocols
     scenario = args.scenario
     out = Path(args.out)
+    checks.check_letters(args.letters, _labels(args.bank, args.data),
+                         f"the bank {args.bank}" if args.bank else "the data")
     print(f"Live: Cloud, Edge and Remote as processes over Zenoh on this machine; the operator "
           f"replays held-out letters {' '.join(args.letters)} in real time; link "
           f"{scenario or '(the transport only)'} both ways; Edge at 250 Hz on the "
@@ -212,7 +253,8 @@ def cmd_live(args) -> int:
         print(how, flush=True)
         try:
             recs = run_live(args.letters, protocols, scenario, args.plant, args.bank,
-                            args.data, out, args.seed, args.deadman, keep_paths=True, pki=pki)
+                            args.data, out, args.seed, args.deadman, keep_paths=True, pki=pki,
+                            log_dir=None if args.log_dir == "none" else args.log_dir or out)
         except (NodeDied, TimeoutError) as exc:
             print(f"teleseg: error: {exc}", file=sys.stderr)
             return 1
@@ -234,19 +276,34 @@ def cmd_live(args) -> int:
                            f"{scenario or 'the transport'}, live on the wall clock")
         print(f"wrote {fig}")
     print(f"records: {out / 'sessions.json'}")
+    if args.log_dir != "none":
+        print(f"session logs (MCAP): {Path(args.log_dir or out)}/*.mcap; the table again from "
+              f"them: teleseg log summary {Path(args.log_dir or out)}/remote-live.mcap")
     return 0
+
+
+def _labels(bank: str | None, data: str | None) -> tuple[str, ...]:
+    """The labels the live system will have: the bank's, or the training data's."""
+    if bank:
+        from ..cloud.bank import load_bank
+
+        return tuple(load_bank(bank).labels)
+    from ..data.sources import default_spec, load_dataset
+
+    return tuple(load_dataset(data or default_spec()).labels)
 
 
 def live_summary(recs: list[dict]) -> list[str]:
     """What only a live run measures: missed control deadlines, synthesis times against the
-    control period per protocol, the clock estimate, the transport's hop delays."""
+    control period per protocol, the safety filter's interventions, the clock estimate, the
+    transport's hop delays."""
     import numpy as np
 
     done = [r for r in recs if "ticks" in r]
     if not done:
         return ["no letter ran to its end"]
     missed = sum(r["missed_deadlines"] for r in done)
-    ticks = sum(r["ticks"] for r in done)
+    ticks = sum(r.get("deadlines", r["ticks"]) for r in done)  # due: run or skipped
     period = done[0]["control_dt"]
     work = [r["tick_work_s"] for r in done if r.get("tick_work_s")]
     out = [f"control loop: {missed} of {ticks} deadlines missed ({100 * missed / ticks:.2f} %) "
@@ -261,12 +318,26 @@ def live_summary(recs: list[dict]) -> list[str]:
                        f"{np.mean(t > period) * 100:.0f} % "
                        f"longer than the {1e3 * period:.0f} ms control period (on a worker "
                        f"thread: the loop went on)")
+    ticks = sum(r.get("ticks", 0) for r in done)
+    if ticks:
+        n = sum(r.get("interventions", 0) for r in done)
+        by = {}
+        for r in done:
+            for k, v in (r.get("filter_counts") or {}).items():
+                by[k] = by.get(k, 0) + v
+        out.append(f"safety filter: changed the Edge's command at {n} of {ticks} ticks "
+                   f"({100 * n / ticks:.2f} %)" + (": " + ", ".join(
+                       f"{k.lower()} {v}" for k, v in by.items() if v) if n else ""))
     hop = [r["hop_delay_ms_median"] for r in done if r.get("hop_delay_ms_median") is not None]
     p99 = [r["hop_delay_ms_p99"] for r in done if r.get("hop_delay_ms_p99") is not None]
     err = max(r["clock_error_s"] for r in done)
     out.append(f"transport Remote -> Edge (before the link model): median {np.median(hop):.2f} "
                f"ms, p99 up to {max(p99):.2f} ms; clock offset estimate within "
                f"{1e3 * err:.2f} ms")
+    fwd = sum(r.get("lost_cmd") or 0 for r in done)
+    back = sum(r.get("lost_back") or 0 for r in done)
+    out.append(f"lost on the transport (gaps in the sequence numbers the receiver saw): "
+               f"{fwd} Remote -> Edge, {back} Edge -> Remote")
     return out
 
 
@@ -279,22 +350,26 @@ def _arr(v):
 def add_parsers(sub) -> None:
     c = sub.add_parser("cloud", help="serve the model bank by its hash (and be the router)")
     src = c.add_mutually_exclusive_group()
-    src.add_argument("--bank", default=None, help="a bank file to serve")
-    src.add_argument("--data", default=None,
+    src.add_argument("--bank", type=checks.existing_file, default=None,
+                     help="a bank file to serve")
+    src.add_argument("--data", type=checks.data_spec, default=None,
                      help="train on this data spec first (default: 2dletters where present, "
                           "else the embedded generator)")
-    c.add_argument("--n-train", type=int, default=8)
+    c.add_argument("--n-train", type=checks.positive_int, default=8)
     c.add_argument("--out", default="out/live", help="where a trained bank is written")
     c.add_argument("--bank-sig", default=None, metavar="FILE",
                    help="with --pki: serve this signature of the bank (teleseg bank sign) "
                         "instead of signing it with the PKI folder's bank.key")
+    c.add_argument("--teach", action="store_true",
+                   help="retrain on labels taught from the console and serve the new banks "
+                        "(kept in OUT/taught/<label>/*.csv)")
     _add_zenoh_options(c, router=True, role="router")
     c.set_defaults(func=cmd_cloud)
 
     e = sub.add_parser("edge", help="the Edge: the robot's side at 250 Hz on the wall clock")
     _add_node_options(e, "edge")
     e.add_argument("--plant", choices=("integrator", "arm"), default="integrator")
-    e.add_argument("--deadman", type=float, default=0.1,
+    e.add_argument("--deadman", type=checks.positive_float, default=0.1,
                    help="seconds without a message while following before the robot brakes "
                         "(0.1: six samples at 60 Hz)")
     e.set_defaults(func=cmd_edge)
@@ -305,10 +380,11 @@ def add_parsers(sub) -> None:
                    help="replay:SPEC, held-out demonstrations of SPEC (default: the bank's "
                         "own data) replayed in real time")
     r.add_argument("--letters", nargs="+", default=["B", "G", "K", "P"])
-    r.add_argument("--demo", type=int, default=0,
+    r.add_argument("--demo", type=checks.nonnegative_int, default=0,
                    help="which held-out demonstration of each letter (0: the first)")
     r.add_argument("--protocols", type=_protocols, default=("direct", "I", "II", "III"))
-    r.add_argument("--json", default=None, help="write one record per session (JSON lines)")
+    r.add_argument("--json", type=checks.writable_file, default=None,
+                   help="write one record per session (JSON lines)")
     r.add_argument("--keep-paths", action="store_true", help=argparse.SUPPRESS)
     r.set_defaults(func=cmd_remote)
 
@@ -320,10 +396,12 @@ def add_parsers(sub) -> None:
     lv.add_argument("--protocols", type=_protocols, default=("direct", "I", "II", "III"))
     lv.add_argument("--plant", choices=("integrator", "arm"), default="integrator")
     lv.add_argument("--letters", nargs="+", default=["B", "G", "K", "P"])
-    lv.add_argument("--bank", default=None, help="serve this bank (default: train one)")
-    lv.add_argument("--data", default=None, help="data spec to train on (as teleseg demo)")
+    lv.add_argument("--bank", type=checks.existing_file, default=None,
+                    help="serve this bank (default: train one)")
+    lv.add_argument("--data", type=checks.data_spec, default=None,
+                    help="data spec to train on (as teleseg demo)")
     lv.add_argument("--seed", type=int, default=7)
-    lv.add_argument("--deadman", type=float, default=None,
+    lv.add_argument("--deadman", type=checks.positive_float, default=None,
                     help="the Edge's deadman time (default 0.1 s plus the link's jitter "
                          "spread)")
     lv.add_argument("--out", default="out/live")
@@ -333,6 +411,9 @@ def add_parsers(sub) -> None:
                          "PKI, made for this run and deleted after it)")
     sg.add_argument("--insecure", action="store_true",
                     help="plain TCP, no access control, nothing signed (as before issue 11)")
+    lv.add_argument("--log-dir", default=None, metavar="DIR",
+                    help="where every node writes its session log, MCAP (default: --out; "
+                         "'none': no logs)")
     lv.set_defaults(func=cmd_live)
 
 

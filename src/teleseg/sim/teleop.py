@@ -20,12 +20,15 @@ Metrics of a session (:class:`SessionResult`):
 ``peak_speed``, ``peak_acc``, ``peak_jerk``  of the pen (cm/s, cm/s², cm/s³)
 ``limit_violations``    control ticks at which the pen's speed, acceleration or position left
                         the robot's limits (must be 0)
+``interventions``       control ticks at which the plant's safety filter changed the Edge's
+                        command (``filter_counts``: per reason; a hold is none), of ``ticks``
 ``extra_path_cm``       pen path length − operator path length while drawing
 ``recovery_s``          after a wrong autonomous motion: from its start until the pen is back
                         within ``recovered_cm`` of the operator's letter (None: no wrong motion,
                         or never back)
 ``wrong_commit``        some autonomous motion (a finished letter, a released segment, a
-                        replayed segment) was of a letter the operator is not drawing; None when
+                        replayed segment, a super-node's meta-segment) was of a letter (a
+                        node without the letter) the operator is not drawing; None when
                         the Edge only followed samples (``executed_letter`` is the first such
                         letter, ``final_letter`` the one finished after any revision)
 
@@ -43,8 +46,10 @@ from dataclasses import asdict, dataclass, field, fields
 
 import numpy as np
 
+from ..cloud.tree import covers
 from ..net.scenarios import make_scenario
 from ..plants.base import Setpoint
+from ..plants.limits import Intervention
 from ..protocols import PROTOCOLS, Edge
 from ..protocols.messages import Message
 from .channel import Channel
@@ -57,6 +62,7 @@ class SessionConfig:
     scenario: str = "paper-0.5"
     seed: int = 0
     speedup: float = 2.0
+    speedup_mode: str = "fixed"  # or "fit": the least speed-up that hides the delay
     jitter_buffer: float = 0.0
     ttl: float = 2.5
     settle_cm: float = 0.5
@@ -86,6 +92,7 @@ class SessionResult:
     peak_jerk: float
     limit_violations: int
     interventions: int
+    """control ticks at which the safety filter changed the Edge's command (holds excluded)"""
     extra_path_cm: float
     recovery_s: float | None
     wrong_commit: bool | None
@@ -97,6 +104,11 @@ class SessionResult:
     commit_time_s: float | None
     messages: dict
     dropped: dict
+    ticks: int = 0
+    """control ticks of the trace"""
+    filter_counts: dict = field(default_factory=dict)
+    """ticks per reason the filter changed the command (NONFINITE, ACCELERATION, SPEED,
+    WORKSPACE; one tick may have several)"""
     trace: dict = field(default_factory=dict, repr=False)
 
     def record(self) -> dict:
@@ -216,7 +228,7 @@ class Recorder:
             committed_letter=edge.committed_letter, revisions=edge.stats.revisions,
             speedups=[float(v) for v in edge.stats.speedups],
             dropped={"expired": edge.stats.expired, "duplicate": edge.stats.duplicate,
-                     "stale": edge.stats.stale})
+                     "stale": edge.stats.stale, "rejected": edge.stats.rejected})
 
 
 _ARRAYS = ("t", "pos", "vel", "acc", "progress", "mode", "flags")
@@ -310,7 +322,7 @@ def run_session(bank, demo_pos: np.ndarray, letter: str, plant, config: SessionC
     fwd, back = links or make_scenario(config.scenario, seed=config.seed, **config.scenario_kw)
     remote = _session_remote(bank, letter, config, remote)
     edge = Edge(bank, plant.limits.motion, jitter_buffer=config.jitter_buffer,
-                liveness=liveness)
+                liveness=liveness, speedup_mode=config.speedup_mode)
     edge.reset(pos[0])
     plant.reset(pos[0])
     delays: list[float] = []  # what this session's forward messages really took
@@ -436,19 +448,24 @@ def evaluate(trace: SessionTrace, operator: np.ndarray, dt: float, letter: str,
     lim = limits
     viol = ((speed > lim.v_max * (1 + 1e-6)) | (acc_n > lim.a_max * (1 + 1e-6))
             | ~np.all((p >= lim.lo) & (p <= lim.hi), axis=-1) | ~np.all(np.isfinite(p), -1))
+    flags = np.asarray(trace.flags, dtype=int)
+    changed = flags & ~int(Intervention.HOLD)  # a hold (no command: brake) is no intervention
+    counts = {f.name: int(np.count_nonzero(flags & int(f))) for f in Intervention
+              if f and f != Intervention.HOLD}
     lag_path = (t - prog)[drawing & (t <= op_end + mean_delay + 5)]
     path = p[drawing]
     extra = float(np.linalg.norm(np.diff(path, axis=0), axis=-1).sum()
                   - np.linalg.norm(np.diff(pos, axis=0), axis=-1).sum()) if len(path) > 1 else 0.0
     recovery = None
+    # an executed super-node's meta-segment ({B,P}) is right when it holds the letter
     wrong_at = [tw for e, tw in zip(trace.executed, trace.executed_at, strict=True)
-                if e != letter]
+                if not covers(e, letter)]
     if wrong_at:  # over the whole run: the pen may get back onto the letter at its end
         recovery = _recovery_time(t[seen], err_seen, wrong_at[0], config.recovered_cm,
                                   hold=0.2)
     executed = trace.executed[0] if trace.executed else None  # first autonomous motion's one
     # wrong: some autonomous motion was of another letter; None: the Edge only followed
-    wrong = None if not trace.executed else any(e != letter for e in trace.executed)
+    wrong = None if not trace.executed else any(not covers(e, letter) for e in trace.executed)
     res = SessionResult(
         protocol=config.protocol, letter=letter, scenario=config.scenario,
         mean_delay_s=mean_delay, operator_finish_s=op_end, robot_finish_s=robot_finish,
@@ -458,7 +475,8 @@ def evaluate(trace: SessionTrace, operator: np.ndarray, dt: float, letter: str,
         spatial_error_cm=float(err.mean()), peak_error_cm=float(err.max()),
         wait_s=float(holding.sum() * control_dt), peak_speed=float(speed.max()),
         peak_acc=float(acc_n.max()), peak_jerk=float(jerk.max()),
-        limit_violations=int(viol.sum()), interventions=int(np.count_nonzero(trace.flags)),
+        limit_violations=int(viol.sum()), interventions=int(np.count_nonzero(changed)),
+        ticks=int(len(t)), filter_counts=counts,
         extra_path_cm=extra, recovery_s=recovery,
         wrong_commit=wrong, executed_letter=executed,
         final_letter=trace.committed_letter,
