@@ -87,7 +87,7 @@ class Watcher:
             self.token = None
 
     def sealed_start(self, stroke: int, pos) -> bytes:
-        m = Message("start", 0, self.clock.now(), ttl=30.0, session=self.session,
+        m = Message("start", 0, self.clock.now(), ttl=8.0, session=self.session,
                     position=tuple(map(float, pos)), stroke=stroke)
         key = keys.session_key(self.session, "cmd")
         return self.env.seal(key, m.to_bytes())
@@ -206,7 +206,7 @@ def test_a_valid_certificate_without_a_policy_moves_nothing(secure):
                 WallClock(origin=0.0), "intruder", envelope=Envelope(pki))
     try:
         key = keys.session_key(S, "cmd")
-        start = Message("start", 1, w.clock.now(), ttl=30.0, session=S, position=(5.0, 5.0),
+        start = Message("start", 1, w.clock.now(), ttl=8.0, session=S, position=(5.0, 5.0),
                         stroke=1)
         intr.put(key, intr.envelope.seal(key, start.to_bytes()))  # signed with its own key
         intr.put(key, start.to_bytes())  # and unsigned
@@ -231,7 +231,7 @@ def test_a_remote_of_another_session_cannot_command_this_one(secure):
     try:
         send = other.sender(keys.session_key(S, "cmd"))
         for i in range(3):
-            send(Message("start", i + 1, w.clock.now(), ttl=30.0, session=S,
+            send(Message("start", i + 1, w.clock.now(), ttl=8.0, session=S,
                          position=(5.0, -5.0), stroke=20 + i))
             time.sleep(0.3)
     finally:
