@@ -315,6 +315,23 @@ def test_a_bank_with_a_bad_signature_is_refused_and_the_edge_never_runs(secure, 
         p = procs.start("edge-b", "edge", "--connect", secure["endpoint"], "--session", "b",
                         "--bank-hash", sha, "--pki", str(secure["pki"]))
         wait_for(lambda: p.poll() is not None, 60, None, "the Edge to refuse the bank")
+        # the same check wherever a secure node fetches a bank (the console's bank switch
+        # too): fetch_bank takes the node's pinned-key check by default
+        from teleseg.cloud.bank import BankError
+        from teleseg.live.cloud import fetch_bank, serve_bank
+        from teleseg.security.banksig import load_public, verify_bank
+
+        pub = load_public(Path(secure["pki"]) / "bank.pub")
+        w.node.bank_verify = lambda b, rec: verify_bank(b, rec, pub)
+        with pytest.raises(BankError, match="refused"):
+            fetch_bank(w.node, sha, timeout=3.0)
+        # a bank served by a node with the Cloud's key (a retrained one) is signed and taken
+        good = load_bank(secure["bank"])
+        good.data["spec"] = "retrained"
+        evil.bank_signer = lambda b: sign_bank(b, load_private(Path(secure["pki"]) /
+                                                               "bank.key"))
+        assert fetch_bank(w.node, serve_bank(evil, good), timeout=10.0).content_hash == \
+            good.content_hash
     finally:
         evil.close()
     log = procs.log_text("edge-b")

@@ -106,8 +106,10 @@ def test_generated_configs_are_tls_only_mutual_and_deny_by_default(pki_dir):
         pol = next(p for p in a["policies"] if p["subjects"] == [f"subject {name}"])
         return sorted(k for rid in pol["rules"] for k in rules[rid]["key_exprs"]
                       if "put" in rules[rid]["messages"] and rules[rid]["flows"] == ["ingress"])
-    assert puts("remote") == ["teleseg/*/cmd"]
-    assert puts("edge") == ["teleseg/*/ack", "teleseg/*/report", "teleseg/*/state"]
+    # (bank/use, bank/edge, teach/request: the console's record mode)
+    assert puts("remote") == ["teleseg/*/bank/use", "teleseg/*/cmd", "teleseg/teach/request"]
+    assert puts("edge") == ["teleseg/*/ack", "teleseg/*/bank/edge", "teleseg/*/report",
+                            "teleseg/*/state"]
     # only the Cloud may serve the bank
     serving = {p["subjects"][0] for p in a["policies"] for rid in p["rules"]
                if "declare_queryable" in rules[rid]["messages"]

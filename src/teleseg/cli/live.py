@@ -35,7 +35,7 @@ def _logging(args) -> None:
 def _node(args, mode: str, name: str):
     from ..live.edge import wall_clock
     from ..net.zenoh_transport import DEFAULT_ENDPOINT, Node, make_config
-    from .security import secure_parts
+    from .security import bank_signer, bank_verifier, secure_parts
 
     endpoint = args.listen if mode == "router" else args.connect
     secure = secure_parts(args, mode, endpoint)  # None without --pki
@@ -43,7 +43,11 @@ def _node(args, mode: str, name: str):
         conf, env = make_config(mode, endpoint or DEFAULT_ENDPOINT, args.zenoh_config), None
     else:
         conf, env, _ = secure
-    return Node(conf, wall_clock(getattr(args, "clock_offset", 0.0)), name, envelope=env)
+    node = Node(conf, wall_clock(getattr(args, "clock_offset", 0.0)), name, envelope=env)
+    if secure is not None:  # every bank this node fetches is checked, every one it serves signed
+        node.bank_verify = bank_verifier(args)
+        node.bank_signer = bank_signer(args)
+    return node
 
 
 def node_endpoint(args) -> str:

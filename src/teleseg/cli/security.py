@@ -72,6 +72,20 @@ def bank_verifier(args):
     return lambda blob, record: verify_bank(blob, record, pub)
 
 
+def bank_signer(args):
+    """``sign(blob) -> record`` with the PKI folder's ``bank.key``, where it has one (a
+    Cloud's folder); None otherwise."""
+    if getattr(args, "pki", None) is None or not (Path(args.pki) / "bank.key").exists():
+        return None
+    from ..security.banksig import BankSignatureError, load_private, sign_bank
+
+    try:
+        key = load_private(Path(args.pki) / "bank.key")
+    except BankSignatureError as exc:
+        raise SecureSetupError(str(exc)) from None
+    return lambda blob: sign_bank(blob, key)
+
+
 def bank_signature(args, bank) -> bytes | None:
     """What the Cloud serves with ``bank``: ``--bank-sig FILE`` as it is, else a signature by
     the PKI folder's ``bank.key`` (None without ``--pki``)."""
@@ -198,4 +212,4 @@ def add_parsers(sub) -> None:
 
 
 __all__ = ["SECURE_ENDPOINT", "SecureSetupError", "add_parsers", "add_security_options",
-           "bank_signature", "bank_verifier", "live_pki", "secure_parts"]
+           "bank_signature", "bank_signer", "bank_verifier", "live_pki", "secure_parts"]

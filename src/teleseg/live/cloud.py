@@ -25,10 +25,13 @@ log = logging.getLogger("teleseg.cloud")
 
 
 def serve_bank(node, bank: Bank, signature: bytes | None = None) -> str:
-    """Answer queries for ``bank`` (and its ``signature`` record) and announce it; returns its
-    hash."""
+    """Answer queries for ``bank`` (and its ``signature`` record; default: signed by the
+    node's ``bank_signer``, a secure Cloud's) and announce it; returns its hash."""
     blob = bank.to_bytes()
     sha = bank.content_hash
+    signer = getattr(node, "bank_signer", None)  # a secure Cloud signs every bank it serves
+    if signature is None and signer is not None:
+        signature = signer(blob)
     node.queryable(keys.bank(sha), lambda: blob)
     if signature is not None:
         node.queryable(keys.bank_sig(sha), lambda: signature)
@@ -42,8 +45,11 @@ def fetch_bank(node, sha: str | None = None, timeout: float = 60.0,
     """The bank with content hash ``sha`` (None: the one the Cloud announces), verified.
 
     Waits up to ``timeout`` seconds for a Cloud; BankError if none answers with a bank that
-    is exactly the one asked for. ``verify(blob, signature record or None)`` (secure nodes)
-    raises ValueError for a bank that is not signed by the pinned key: refused."""
+    is exactly the one asked for. ``verify(blob, signature record or None)`` (default: the
+    node's ``bank_verify``, set on secure nodes) raises ValueError for a bank that is not
+    signed by the pinned key: refused."""
+    if verify is None:  # a secure node checks every bank it fetches, whoever asks
+        verify = getattr(node, "bank_verify", None)
     deadline = time.monotonic() + timeout
     while True:
         if stop is not None and stop.is_set():

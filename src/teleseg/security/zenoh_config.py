@@ -20,11 +20,13 @@ exactly what its role needs, on its sessions, and nothing else (flows are the ro
 role        may
 ==========  ================================================================================
 remote      put on ``teleseg/<s>/cmd``; serve ``teleseg/<s>/clock``; hear state, ack, report;
-            its liveliness token ``teleseg/<s>/alive/remote``; fetch the bank
-edge        put on ``teleseg/<s>/state``, ``ack``, ``report``; hear cmd; query the clock;
-            its liveliness token ``teleseg/<s>/alive/edge``; fetch the bank
-cloud       serve ``teleseg/bank/**`` and its token ``teleseg/alive/cloud/*`` (when the Cloud is
-            a client of a separate router; the Cloud that embeds the router is the router)
+            its liveliness token ``teleseg/<s>/alive/remote``; fetch the bank; the console's
+            ``teleseg/<s>/bank/use`` and teaching requests ``teleseg/teach/request``
+edge        put on ``teleseg/<s>/state``, ``ack``, ``report``, ``bank/edge``; hear cmd;
+            query the clock; its liveliness token ``teleseg/<s>/alive/edge``; fetch the bank
+cloud       serve ``teleseg/bank/**`` and its token ``teleseg/alive/cloud/*``, answer teaching
+            requests (when the Cloud is a client of a separate router; the Cloud that embeds
+            the router is the router)
 ==========  ================================================================================
 
 A client that matches no policy gets the default, deny: it may connect (its certificate is
@@ -111,6 +113,11 @@ _NODE_RULES = {
         ("ingress", ["liveliness_token"], ["alive/remote"]),
         ("ingress", ["declare_liveliness_subscriber", "liveliness_query"], ["alive/*"]),
         ("egress", ["liveliness_token", "reply"], ["alive/edge"]),
+        # the console's record mode (teleseg.live.bankswitch): take up this bank
+        ("ingress", ["put"], ["bank/use"]),
+        ("egress", ["declare_subscriber"], ["bank/use"]),
+        ("ingress", ["declare_subscriber"], ["bank/edge"]),
+        ("egress", ["put"], ["bank/edge"]),
     ],
     "edge": [
         ("ingress", ["put"], ["state", "ack", "report"]),
@@ -122,8 +129,19 @@ _NODE_RULES = {
         ("ingress", ["liveliness_token"], ["alive/edge"]),
         ("ingress", ["declare_liveliness_subscriber", "liveliness_query"], ["alive/*"]),
         ("egress", ["liveliness_token", "reply"], ["alive/remote"]),
+        ("ingress", ["put"], ["bank/edge"]),
+        ("egress", ["declare_subscriber"], ["bank/edge"]),
+        ("ingress", ["declare_subscriber"], ["bank/use"]),
+        ("egress", ["put"], ["bank/use"]),
     ],
 }
+# the console's teaching requests to the Cloud (teleseg.console.teach), by the operator's side
+_TEACH_REMOTE = [
+    ("ingress", ["put"], [f"{ROOT}/teach/request"]),
+    ("egress", ["declare_subscriber"], [f"{ROOT}/teach/request"]),
+    ("ingress", ["declare_subscriber"], [f"{ROOT}/teach/result"]),
+    ("egress", ["put"], [f"{ROOT}/teach/result"]),
+]
 # what every remote and edge needs of the Cloud: the bank by hash, and its announcement
 _BANK_CLIENT = [
     ("ingress", ["query"], [f"{ROOT}/bank/**"]),
@@ -135,6 +153,10 @@ _CLOUD = [
     ("ingress", ["declare_queryable", "reply"], [f"{ROOT}/bank/**"]),
     ("egress", ["query"], [f"{ROOT}/bank/**"]),
     ("ingress", ["liveliness_token"], [f"{ROOT}/alive/cloud/*"]),
+    ("ingress", ["declare_subscriber"], [f"{ROOT}/teach/request"]),
+    ("egress", ["put"], [f"{ROOT}/teach/request"]),
+    ("ingress", ["put"], [f"{ROOT}/teach/result"]),
+    ("egress", ["declare_subscriber"], [f"{ROOT}/teach/result"]),
 ]
 
 
@@ -151,7 +173,7 @@ def acl(pki: PKI, auth: str = "mtls") -> dict:
             for s in grant.get("sessions", []):
                 for flow, msgs, suffixes in _NODE_RULES[role]:
                     entries.append((flow, msgs, [f"{ROOT}/{s}/{x}" for x in suffixes]))
-            entries += _BANK_CLIENT
+            entries += _BANK_CLIENT + (_TEACH_REMOTE if role == "remote" else [])
         elif role == "cloud":
             entries = list(_CLOUD)
         if not entries:
