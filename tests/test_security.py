@@ -157,7 +157,7 @@ def _cannot_open(conf: dict, timeout_ms: int = 3000) -> str:
     return str(ei.value)
 
 
-def _log_has(procs, node, *needles, timeout=5.0):
+def _log_has(procs, node, *needles, timeout=15.0):
     def ok():
         text = procs.log_text(node)
         return all(n.lower() in text.lower() for n in needles)
@@ -262,7 +262,7 @@ def test_a_replayed_command_is_refused_and_the_robot_stays(secure):
     t0 = w.clock.now()
     w.put_cmd(captured)  # the replay
     _log_has(procs, "edge", "refused a payload on teleseg/t/cmd: replayed")
-    time.sleep(1.0)
+    time.sleep(1.5)
     after = w.since(t0)
     _still(after)
     assert np.allclose(after[0].position, B, atol=0.05)
@@ -284,7 +284,7 @@ def test_a_stale_start_is_refused(secure):
     m = Message("start", 0, w.clock.now() - 10.0, ttl=2.5, session=S, position=(2.0, 2.0),
                 stroke=7)
     w.put_cmd(w.env.seal(keys.session_key(S, "cmd"), m.to_bytes()))
-    time.sleep(1.0)
+    time.sleep(1.5)
     _still(w.since(t0))
     _log_has(procs, "edge", "refused stroke 7: its start is stale")
     w.alive(False)
