@@ -275,6 +275,26 @@ def test_a_replayed_command_is_refused_and_the_robot_stays(secure):
     w.wait(lambda m: m.phase == "stopped", 10, "stopped", procs)
 
 
+def test_only_the_cloud_may_serve_a_bank(secure):
+    """An Edge's and the intruder's valid certificates: a bank queryable they declare is
+    dropped by the router (nobody's query reaches it); the Cloud's identity may serve one."""
+    w = secure["watcher"]
+    got = {}
+    for name in ("edge", "intruder", "cloud"):
+        pki = load_pki(secure["pki"], name)
+        n = Node(config_from_dict(client_config(pki, secure["endpoint"], retry=False)),
+                 WallClock(), name)
+        try:
+            key = keys.bank(f"{abs(hash(name)) % 16:x}" * 64)
+            n.queryable(key, lambda: b"a bank of mine")
+            time.sleep(0.5)
+            got[name] = w.node.get(key, timeout=2.0)
+        finally:
+            n.close()
+    print(got)
+    assert got == {"edge": [], "intruder": [], "cloud": [b"a bank of mine"]}
+
+
 def test_a_stale_start_is_refused(secure):
     """A start older than its time-to-live (what a replay after an Edge restart would be:
     the Edge no longer knows the sequence numbers it saw) does not move the robot."""
