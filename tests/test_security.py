@@ -87,7 +87,7 @@ class Watcher:
             self.token = None
 
     def sealed_start(self, stroke: int, pos) -> bytes:
-        m = Message("start", 0, self.clock.now(), ttl=30.0, session=self.session,
+        m = Message("start", 0, self.clock.now(), ttl=8.0, session=self.session,
                     position=tuple(map(float, pos)), stroke=stroke)
         key = keys.session_key(self.session, "cmd")
         return self.env.seal(key, m.to_bytes())
@@ -127,6 +127,7 @@ def secure(tmp_path_factory):
     root = tmp_path_factory.mktemp("secure")
     pki = init_pki(root / "pki")
     issue(pki, "intruder")
+    issue(pki, "remote-s1", role="remote", sessions=("s1",))  # a Remote of another session
     other = init_pki(root / "other")
     bank = _bank(root / "bank.tsb")
     endpoint = f"tls/127.0.0.1:{free_port()}"
@@ -156,7 +157,7 @@ def _cannot_open(conf: dict, timeout_ms: int = 3000) -> str:
     return str(ei.value)
 
 
-def _log_has(procs, node, *needles, timeout=5.0):
+def _log_has(procs, node, *needles, timeout=15.0):
     def ok():
         text = procs.log_text(node)
         return all(n.lower() in text.lower() for n in needles)
@@ -205,7 +206,7 @@ def test_a_valid_certificate_without_a_policy_moves_nothing(secure):
                 WallClock(origin=0.0), "intruder", envelope=Envelope(pki))
     try:
         key = keys.session_key(S, "cmd")
-        start = Message("start", 1, w.clock.now(), ttl=30.0, session=S, position=(5.0, 5.0),
+        start = Message("start", 1, w.clock.now(), ttl=8.0, session=S, position=(5.0, 5.0),
                         stroke=1)
         intr.put(key, intr.envelope.seal(key, start.to_bytes()))  # signed with its own key
         intr.put(key, start.to_bytes())  # and unsigned
@@ -216,6 +217,27 @@ def test_a_valid_certificate_without_a_policy_moves_nothing(secure):
         intr.close()
     _log_has(procs, "cloud", "did not match any configured ACL subject")
     assert "refused a payload" not in procs.log_text("edge")  # it never got there
+    _still(w.since(t0))
+
+
+def test_a_remote_of_another_session_cannot_command_this_one(secure):
+    """``remote-s1`` is a Remote, but of session s1 only: its commands on session t's key are
+    dropped by the router (the Edge never sees them)."""
+    w, procs = secure["watcher"], secure["procs"]
+    t0 = w.clock.now()
+    pki = load_pki(secure["pki"], "remote-s1")
+    other = Node(config_from_dict(client_config(pki, secure["endpoint"], retry=False)),
+                 WallClock(origin=0.0), "remote-s1", envelope=Envelope(pki))
+    try:
+        send = other.sender(keys.session_key(S, "cmd"))
+        for i in range(3):
+            send(Message("start", i + 1, w.clock.now(), ttl=8.0, session=S,
+                         position=(5.0, -5.0), stroke=20 + i))
+            time.sleep(0.3)
+    finally:
+        other.close()
+    time.sleep(0.5)
+    assert "remote-s1" not in procs.log_text("edge")  # dropped before the Edge
     _still(w.since(t0))
 
 
@@ -240,7 +262,7 @@ def test_a_replayed_command_is_refused_and_the_robot_stays(secure):
     t0 = w.clock.now()
     w.put_cmd(captured)  # the replay
     _log_has(procs, "edge", "refused a payload on teleseg/t/cmd: replayed")
-    time.sleep(1.0)
+    time.sleep(1.5)
     after = w.since(t0)
     _still(after)
     assert np.allclose(after[0].position, B, atol=0.05)
@@ -253,6 +275,26 @@ def test_a_replayed_command_is_refused_and_the_robot_stays(secure):
     w.wait(lambda m: m.phase == "stopped", 10, "stopped", procs)
 
 
+def test_only_the_cloud_may_serve_a_bank(secure):
+    """An Edge's and the intruder's valid certificates: a bank queryable they declare is
+    dropped by the router (nobody's query reaches it); the Cloud's identity may serve one."""
+    w = secure["watcher"]
+    got = {}
+    for name in ("edge", "intruder", "cloud"):
+        pki = load_pki(secure["pki"], name)
+        n = Node(config_from_dict(client_config(pki, secure["endpoint"], retry=False)),
+                 WallClock(), name)
+        try:
+            key = keys.bank(f"{abs(hash(name)) % 16:x}" * 64)
+            n.queryable(key, lambda: b"a bank of mine")
+            time.sleep(0.5)
+            got[name] = w.node.get(key, timeout=2.0)
+        finally:
+            n.close()
+    print(got)
+    assert got == {"edge": [], "intruder": [], "cloud": [b"a bank of mine"]}
+
+
 def test_a_stale_start_is_refused(secure):
     """A start older than its time-to-live (what a replay after an Edge restart would be:
     the Edge no longer knows the sequence numbers it saw) does not move the robot."""
@@ -262,7 +304,7 @@ def test_a_stale_start_is_refused(secure):
     m = Message("start", 0, w.clock.now() - 10.0, ttl=2.5, session=S, position=(2.0, 2.0),
                 stroke=7)
     w.put_cmd(w.env.seal(keys.session_key(S, "cmd"), m.to_bytes()))
-    time.sleep(1.0)
+    time.sleep(1.5)
     _still(w.since(t0))
     _log_has(procs, "edge", "refused stroke 7: its start is stale")
     w.alive(False)
@@ -293,6 +335,23 @@ def test_a_bank_with_a_bad_signature_is_refused_and_the_edge_never_runs(secure, 
         p = procs.start("edge-b", "edge", "--connect", secure["endpoint"], "--session", "b",
                         "--bank-hash", sha, "--pki", str(secure["pki"]))
         wait_for(lambda: p.poll() is not None, 60, None, "the Edge to refuse the bank")
+        # the same check wherever a secure node fetches a bank (the console's bank switch
+        # too): fetch_bank takes the node's pinned-key check by default
+        from teleseg.cloud.bank import BankError
+        from teleseg.live.cloud import fetch_bank, serve_bank
+        from teleseg.security.banksig import load_public, verify_bank
+
+        pub = load_public(Path(secure["pki"]) / "bank.pub")
+        w.node.bank_verify = lambda b, rec: verify_bank(b, rec, pub)
+        with pytest.raises(BankError, match="refused"):
+            fetch_bank(w.node, sha, timeout=3.0)
+        # a bank served by a node with the Cloud's key (a retrained one) is signed and taken
+        good = load_bank(secure["bank"])
+        good.data["spec"] = "retrained"
+        evil.bank_signer = lambda b: sign_bank(b, load_private(Path(secure["pki"]) /
+                                                               "bank.key"))
+        assert fetch_bank(w.node, serve_bank(evil, good), timeout=10.0).content_hash == \
+            good.content_hash
     finally:
         evil.close()
     log = procs.log_text("edge-b")
