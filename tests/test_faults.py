@@ -4,6 +4,8 @@ the router (skipped, saying why, without toxiproxy). Marked ``live``."""
 
 from __future__ import annotations
 
+import json
+
 import pytest
 
 pytest.importorskip("zenoh")
@@ -36,23 +38,32 @@ def test_a_small_fuzz_of_the_live_edge(tmp_path, bank_file):
     assert all(ok for ok, _ in fuzz.check_targets(res))
 
 
-def test_a_stall_mid_letter_with_protocol_ii(tmp_path, bank_file):
-    """``teleseg bench faults --quick``'s fault: toxiproxy between a real Remote and the
-    router, SIGSTOP for 0.8 s mid-letter then SIGCONT (the backlog arrives late, in a burst):
-    nothing stale executed, no limit violation, the link resumes, the next letter is drawn."""
+def test_bench_faults_quick_a_stall_mid_letter_with_protocol_ii(tmp_path, bank_file, capsys):
+    """``teleseg bench faults --quick`` (its fuzz left to the test above): toxiproxy between a
+    real Remote and the router, SIGSTOP for 0.8 s mid-letter then SIGCONT (the backlog arrives
+    late, in a burst): nothing stale executed, no limit violation, the link resumes, the next
+    letter is drawn; the table and the JSON records."""
     from teleseg.bench import faults
+    from teleseg.cli.main import main
     from teleseg.net.toxiproxy import find_server
 
     if find_server() is None:
         pytest.skip("no toxiproxy server (.ci/install-toxiproxy builds it where Go is "
                     "installed)")
-    rows = faults.run_faults(("stall",), ("II",), tmp_path, bank_file)
-    print("\n".join(faults.table(rows)))
+    out = tmp_path / "faults.json"
+    rc = main(["bench", "faults", "--quick", "--fuzz-n", "0", "--bank", str(bank_file),
+               "--out", str(tmp_path), "--json", str(out)])
+    text = capsys.readouterr().out
+    print(text)
+    rows = json.loads(out.read_text())["faults"]
     assert len(rows) == 1 and "error" not in rows[0], rows
     r = rows[0]
+    for key in ("fault", "protocol", "stop_s", "stale_executed", "limit_violations",
+                "resume_s", "letter_ok"):
+        assert key in r
     assert r["fault"] == "stall" and r["protocol"] == "II"
     assert r["stale_executed"] == 0 and r["limit_violations"] == 0
     assert r["resume_s"] is not None and r["resume_s"] < faults.RESUME_MAX_S
     assert r["next_ok"]
-    targets = faults.check_targets(rows)
-    assert all(ok for ok, _ in targets), targets
+    assert "| stall | II |" in text and "[FAIL]" not in text
+    assert rc == 0

@@ -413,6 +413,12 @@ def main(argv=None) -> int:
               "Go) or set TELESEG_TOXIPROXY", file=sys.stderr)
         return 2
     n_fuzz = args.fuzz_n if args.fuzz_n is not None else (300 if args.quick else 10_000)
+    if n_fuzz > 0:
+        try:
+            import hypothesis  # noqa: F401
+        except ImportError:
+            p.error("the fuzz draws its payloads with Hypothesis: pip install "
+                    "'teleseg[bench]' (or --fuzz-n 0)")
     out = Path(args.out)
     bank = args.bank or str(fuzz.small_bank(out / "bank.tsb"))
 

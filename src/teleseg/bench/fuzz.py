@@ -616,6 +616,10 @@ def main(argv=None) -> int:
     p.add_argument("--json", default=None, metavar="PATH")
     args = p.parse_args(argv)
     _stop_on_sigterm()
+    try:
+        import hypothesis  # noqa: F401
+    except ImportError:
+        p.error("the fuzz draws its payloads with Hypothesis: pip install 'teleseg[bench]'")
     if args.n < 1 or not (args.rate > 0):
         p.error("--n and --rate must be positive")
     if args.bank and not Path(args.bank).is_file():
