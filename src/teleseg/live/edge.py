@@ -44,6 +44,7 @@ from ..protocols.edge import Edge, Liveness
 from ..protocols.messages import Message
 from ..sim.clock import Pacer, WallClock
 from ..sim.teleop import Recorder, setpoint_of
+from .bankswitch import BankSwitch
 from .clocksync import OffsetEstimator, SessionClock
 from .guard import screen
 from .planner import ThreadPlanner
@@ -128,7 +129,9 @@ class EdgeNode:
         self._home = None
         self._rec = None
         self._received: list = []
+        self._seqs: list[int] = []  # seq of every message on the command key, this letter
         self.wire = WireLog()
+        self.slog = None  # the session log (.sessionlog.SessionLog), if one is written
         self._delays: list = []
         self._stroke_missed0 = 0
         self._still_since = None
@@ -144,6 +147,7 @@ class EdgeNode:
         node.subscribe_messages(keys.session_key(s, "cmd"), self._on_wire)
         node.watch(keys.alive(s, "remote"), self._on_remote)
         node.token(keys.alive(s, "edge"))
+        self.banks = BankSwitch(node, s, bank.content_hash)  # a new bank, between letters
 
     # ---------------------------------------------------------------- zenoh threads
     def _on_wire(self, msg: Message, t_recv: float) -> None:
@@ -221,6 +225,9 @@ class EdgeNode:
             self._drawing_tick(now)
         else:
             self.state = self.plant.step(None)  # idle, done, stopped: brake and hold
+            new = self.banks.take()
+            if new is not None:
+                self._use_bank(new)
         acks = self._acks + self.edge.drain_acks()
         self._acks = []
         if acks:
@@ -236,6 +243,7 @@ class EdgeNode:
                 self._remote_changed(a, now)
                 continue
             msg = a
+            self._seqs.append(msg.seq)
             if now is None:  # not synchronised yet: nothing can be timed; refuse
                 log.info("dropped %s %d: no clock estimate yet (the Remote repeats it)",
                          msg.kind, msg.seq)
@@ -292,6 +300,10 @@ class EdgeNode:
             return  # a repeated start
         if msg.stroke in self.done_strokes:
             return
+        if msg.expired(now):  # a start re-sent late (a replay after a restart): never moves
+            log.warning("refused stroke %d: its start is stale (%.1f s old, ttl %.1f s)",
+                        msg.stroke, msg.age(now), msg.ttl)
+            return
         if self.phase in ("ready", "drawing", "homing"):
             self._finish(now, "superseded", f"stroke {msg.stroke} started")
         target = np.asarray(msg.position, float)
@@ -327,7 +339,8 @@ class EdgeNode:
             self.edge.reset(p1)
             self.edge.observe(now, self.state.pos, self.state.vel)
             self._rec = Recorder(None, self.cfg.settle_cm)
-            self._received, self._delays, self._tick_s = [], [], []
+            self._received, self._delays, self._tick_s, self._seqs = [], [], [], []
+            self._stroke_missed0 = self.pacer.missed  # the letter's deadlines: from ready
             if self._fwd is not None:  # every letter meets the link as a fresh session does
                 self._fwd.reset()
                 self.delay = DelayLine(self._fwd)
@@ -363,6 +376,8 @@ class EdgeNode:
         if self._rec is not None and self.phase in ("ready", "drawing"):
             rep = edge_report(self, how, why)
             self.put_report(rep)
+            if self.slog is not None:
+                self.slog.report(rep)
             self.reports += 1
         log.info("stroke %s: %s (%s); %d control deadline(s) missed in it", stroke, how, why,
                  self.pacer.missed - self._stroke_missed0)
@@ -371,6 +386,15 @@ class EdgeNode:
         self._rec = None
         self._still_since = None
         self.hold = self.state.pos if self.state is not None else self.hold
+
+    def _use_bank(self, bank) -> None:
+        """Between letters: ``bank`` (fetched by its hash and verified) from now on."""
+        self.planner.close()
+        self.bank = bank
+        self.planner = ThreadPlanner(bank, self.limits.motion)
+        self.edge = Edge(bank, self.limits.motion, liveness=Liveness(self.cfg.deadman_s),
+                         planner=self.planner)
+        log.info("now using bank %s (%d labels)", bank.content_hash[:16], len(bank.labels))
 
     # ---------------------------------------------------------------- out
     def _msg(self, kind: str, now: float, **kw) -> Message:
