@@ -51,7 +51,10 @@ def test_json_numbers_of_either_kind_are_still_taken():
     {"speedup": 1e-300},  # before: ZeroDivisionError in the synthesis (r / s**4)
     {"speedup": 1e300},
     {"entries": [0.01 * i for i in range(245)]},  # before: IndexError (more entries than
-])                                                 # the letter has states)
+                                                   # the letter has states)
+    {"tempo": 1e-12},  # before: a duration model 6.5e13 steps long (MemoryError, 473 TiB)
+    {"tempo": 1e6},
+])
 def test_a_command_the_synthesis_cannot_take_is_rejected_not_computed(small_bank, fields):
     edge = Edge(small_bank, Limits(300.0, 1e4))  # no planner: computed inside on_message
     edge.reset(np.zeros(2))

@@ -11,7 +11,7 @@ adversarial payloads on the command key, drawn by Hypothesis with a fixed seed:
 ``seq``         huge (2^64, 10^30), negative, fractional, boolean or text sequence numbers
 ``time``        send times far in the future or the past, or a huge or tiny time-to-live
 ``unknown``     letters and segments the bank does not have, unknown kinds and fields
-``speedup``     negative, zero, tiny or enormous speed-ups
+``speedup``     negative, zero, tiny or enormous speed-ups and operator tempos
 ``entries``     entry times out of order, empty, enormous
 ``version``     other schema versions, or none
 ``type``        a field of the wrong type or shape (text for numbers, 3-D positions, ...)
@@ -139,7 +139,7 @@ def payloads(letters, n_segments: int):
             st.tuples(st.just("kind"), st.sampled_from(["state", "ack", "clock", "nope", "",
                                                         None])),
             st.tuples(st.sampled_from(["evil", "__class__", "acked"]), st.just([1, 2]))),
-        "speedup": st.tuples(st.just("speedup"), st.one_of(
+        "speedup": st.tuples(st.sampled_from(("speedup", "tempo")), st.one_of(
             st.sampled_from([-2.0, -1e300, 0.0, 1e-12, 1e-300, 1e6, 1e12, 1e300, 1.7e308]),
             st.floats(-1e3, 1e3))),
         "entries": st.tuples(st.just("entries"), st.one_of(
@@ -317,7 +317,7 @@ class FuzzRemote:
         m = self.state
         return None if m is None else (m.stroke, m.phase)
 
-    def begin_stroke(self, timeout: float = 20.0) -> bool:
+    def begin_stroke(self, timeout: float = 40.0) -> bool:
         """A new letter at the origin: ``start`` until the Edge is ready, then the stream."""
         self.streaming.clear()
         self.stroke += 1

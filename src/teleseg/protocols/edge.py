@@ -385,6 +385,11 @@ class Edge:
         lo, hi = SPEEDUP_RANGE
         if not lo <= msg.speedup <= hi or len(msg.entries) > self.bank.n_states:
             return False  # the synthesis could not take it (found by teleseg bench fuzz)
+        if msg.tempo is not None:
+            from ..recognition.tempo import TEMPO_BOUNDS
+
+            if not TEMPO_BOUNDS[0] <= msg.tempo <= TEMPO_BOUNDS[1]:
+                return False  # a tempo the Remote never estimates (1e-12: a 473 TiB model)
         if msg.letter not in self.bank.labels:
             # a super-node of the motion tree: its meta-segment, never a stored replay
             from ..cloud.tree import node_members, tree_of

@@ -179,7 +179,7 @@ class Message:
         return self.age(now) > self.ttl
 
 
-_NUMBERS = ("send_time", "ttl", "t_op", "speedup")
+_NUMBERS = ("send_time", "ttl", "t_op", "speedup", "tempo")
 _INTEGERS = ("seq", "segment", "stroke")
 _TEXTS = ("kind", "session", "letter", "phase")
 _VECTORS = ("position", "velocity", "entries")
