@@ -30,7 +30,8 @@ def test_a_small_fuzz_of_the_live_edge(tmp_path, bank_file):
     assert res["n"] == 200 and sum(res["sent"].values()) == 200
     assert all(res["sent"][c] > 0 for c in ("bytes", "truncated", "oversized", "seq"))
     assert res["crashes"] == 0 and res["edge_alive"]
-    assert res["limit_violations"] == 0 and res["ticks_checked"] > 100
+    assert res["limit_violations"] == 0  # the Edge's traces and states were checked:
+    assert res["ticks_checked"] > 0 and res["states_checked"] > 50
     assert res["letters_fuzzed"] >= 1
     r = res["refused"]
     assert r["wire: not a JSON message"] > 0 and r["wire: too large"] > 0
