@@ -109,7 +109,10 @@ def test_teleseg_live_writes_session_logs_and_log_summary_prints_the_same_table(
                                  "direct,II", "--scenario", "none", "--out", str(run),
                                  # a loaded machine stalls the Remote for 0.1 s at times:
                                  # this test is about the logs, not the deadman
-                                 "--deadman", "0.5"])
+                                 "--deadman", "0.5",
+                                 # plain TCP: the test's probe below is a peer on the bus
+                                 # without an identity, which access control would refuse
+                                 "--insecure"])
         except BaseException as exc:  # noqa: BLE001 - reported by the test
             result["exc"] = exc
     th = threading.Thread(target=live)

@@ -168,6 +168,11 @@ def summarize_level(n, recs, hosts, router_cpu_pct, n_groups, scenario, expected
     level = {
         "sessions": n, "processes": 2 * n_groups + 1, "scenario": scenario or "none",
         "letters_done": sum(r.get("how") == "done" for r in done), "letters": expected,
+        # how the letters ended: done, stopped (a brake), or, with no record at all, the Edge
+        # never got ready (its homing did not settle: a starved control loop)
+        "outcomes": {**{h: sum(r.get("how") == h for r in recs)
+                        for h in sorted({r.get("how") for r in recs})},
+                     "never ready": expected - len(recs)},
         "hop_delay_ms_median": float(np.median(hop)) if hop.size else None,
         "hop_delay_ms_p99": float(np.quantile(hop, 0.99)) if hop.size else None,
         "hop_delay_ms_max": float(hop.max()) if hop.size else None,
@@ -354,7 +359,8 @@ def main(argv=None) -> int:
         lv["lag_diff_ms_median_abs"] = float(1e3 * np.median(np.abs(d))) if d.size else None
         levels.append(lv)
         records += recs
-        print(f"  {n} session(s): {lv['letters_done']}/{lv['letters']} letters, p99 hop "
+        print(f"  {n} session(s): {lv['letters_done']}/{lv['letters']} letters "
+              f"({', '.join(f'{k} {v}' for k, v in lv['outcomes'].items() if v)}), p99 hop "
               f"{f_or(lv['hop_delay_ms_p99'], '.2f')} ms, missed "
               f"{lv['missed_deadlines']}/{lv['ticks']}, {lv['took_s']:.0f} s", flush=True)
     print()
