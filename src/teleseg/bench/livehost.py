@@ -94,9 +94,10 @@ def main(argv=None) -> int:
             if args.role == "remote":
                 time.sleep(args.stagger)
         if args.role == "edge":
-            stop.wait()
-        for t in threads:
-            t.join()
+            stop.wait()  # (the host record first: stopping starved loops takes a while)
+        else:
+            for t in threads:
+                t.join()
         host = {"type": "host", "role": args.role, "sessions": sessions,
                 "cpu_s": time.process_time() - cpu0, "wall_s": time.monotonic() - wall0,
                 "per_session": {}}
@@ -109,6 +110,8 @@ def main(argv=None) -> int:
                         if e.direction == "in" and e.stream == "state"]
                 host["per_session"][s] = {"back_hop_ms": _quantiles_ms(back)}
         write(host)
+        for t in threads:
+            t.join(timeout=5.0)
     out.close()
     return 0
 
