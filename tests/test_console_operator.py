@@ -179,3 +179,19 @@ def test_takes_checked_with_a_clear_message(small_bank, tmp_path):
     assert raw.pen.all() and np.allclose(raw.t, t, atol=1e-4)
     ds = load_folder(tmp_path, n_samples=50)
     assert ds.labels == ["7"] and ds["7"].n_demos == MIN_TAKES
+
+
+@pytest.mark.parametrize("argv, says", [
+    (["console", "--bank", "b.tsb"], "--with-robot"),
+    (["console", "--with-robot", "--bank", "/nonexistent/b.tsb"], "no such file"),
+    (["console", "--scenario", "moon"], "scenario 'moon'"),
+])
+def test_console_bad_arguments_exit_2(argv, says):
+    """Refused before anything starts: one line naming the problem, exit code 2."""
+    import subprocess
+    import sys
+
+    p = subprocess.run([sys.executable, "-m", "teleseg.cli.main", *argv], capture_output=True,
+                       text=True, timeout=60)
+    assert p.returncode == 2, p.stderr
+    assert says in p.stderr and "Traceback" not in p.stderr

@@ -151,7 +151,8 @@ def cmd_cloud(args) -> int:
             if args.teach:  # the console's record mode: retrain on taught labels, serve anew
                 from ..console.teach import CloudTeacher
 
-                CloudTeacher(node, bank, Path(args.out) / "taught")
+                CloudTeacher(node, bank, Path(args.out) / "taught",
+                             sign=lambda b: bank_signature(args, b))
             where = args.listen if args.zenoh_config is None else \
                 f"the {args.zenoh_config} setup"
             where = f"{where or node_endpoint(args)}" + (f" (secure: {args.auth}, access "
@@ -177,6 +178,7 @@ def cmd_edge(args) -> int:
     with _node(args, "client", "edge") as node:
         bank = fetch_bank(node, args.bank_hash, stop=stop, verify=bank_verifier(args))
         e = EdgeNode(node, bank, cfg)
+        e.banks.verify = bank_verifier(args)  # a bank taken up later is verified the same way
         print(f"edge: session {args.session}, {args.plant} at {cfg.control_hz:g} Hz, bank "
               f"{bank.content_hash[:16]}", flush=True)
         slog = _session_log(args, "edge", e)

@@ -14,6 +14,7 @@ __all__ = ["add_parsers", "cmd_console"]
 
 def cmd_console(args) -> int:
     from ..cli.live import _logging, _node, _stop_on_signals
+    from ..cli.security import bank_verifier
     from ..cloud.bank import BankError
     from ..live.cloud import fetch_bank
     from ..live.run import NodeDied, Processes, cloud_args, free_port, start_nodes
@@ -28,6 +29,11 @@ def cmd_console(args) -> int:
     if (args.bank or args.data) and not args.with_robot:
         print("teleseg: error: --bank and --data are for the Cloud that --with-robot starts; "
               "without it the console fetches the running Cloud's bank", file=sys.stderr)
+        return 2
+    if args.with_robot and getattr(args, "pki", None):
+        print("teleseg: error: --with-robot starts a Cloud and an Edge without security; with "
+              "--pki start them yourself (teleseg cloud/edge --pki) and the console without "
+              "--with-robot", file=sys.stderr)
         return 2
     if args.bank and not Path(args.bank).is_file():
         print(f"teleseg: error: --bank {args.bank}: no such file", file=sys.stderr)
@@ -52,10 +58,11 @@ def cmd_console(args) -> int:
                 print("console: the Cloud trains the model bank first (about a minute; next "
                       f"time --bank {out / 'bank.tsb'} starts at once)", flush=True)
         with _node(args, "client", "console") as node:
-            bank = _wait_bank(node, args, procs, stop, fetch_bank)
+            verify = bank_verifier(args)  # None without --pki
+            bank = _wait_bank(node, args, procs, stop, fetch_bank, verify)
             console = Console(node, bank, session=args.session, protocol=args.protocol,
                               scenario=args.scenario or "none", seed=args.seed,
-                              record_root=Path(args.record_root))
+                              record_root=Path(args.record_root), verify=verify)
             url = console.serve(args.host, args.port)
             print(f"console: bank {bank.content_hash[:16]} ({len(bank.labels)} labels); "
                   f"session {args.session}; open {url}", flush=True)
@@ -76,14 +83,14 @@ def cmd_console(args) -> int:
     return 0
 
 
-def _wait_bank(node, args, procs, stop, fetch_bank):
+def _wait_bank(node, args, procs, stop, fetch_bank, verify):
     """The Cloud's bank (while it trains, the Cloud and Edge are checked every few s)."""
     from ..cloud.bank import BankError
 
     end = time.monotonic() + args.bank_timeout
     while True:
         try:
-            return fetch_bank(node, args.bank_hash, timeout=5.0, stop=stop)
+            return fetch_bank(node, args.bank_hash, timeout=5.0, stop=stop, verify=verify)
         except BankError:
             if procs is not None:
                 procs.check()
@@ -106,7 +113,7 @@ def add_parsers(sub) -> None:
 
     c = sub.add_parser("console", help="the operator's console in the browser: draw letters, "
                                        "watch the robot finish them")
-    _add_zenoh_options(c)
+    _add_zenoh_options(c, role="remote")  # the console is the session's Remote
     c.add_argument("--session", default="default", help="session name (default)")
     c.add_argument("--bank-hash", default=None,
                    help="SHA-256 of the bank to fetch (default: the one the Cloud announces)")

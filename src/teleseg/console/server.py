@@ -31,6 +31,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import logging
+import queue
 import socket
 import threading
 from importlib import resources
@@ -121,19 +122,42 @@ class ForwardLink:
 
 
 class Hub:
-    """The open pages; ``send`` a JSON record to all of them (from any thread)."""
+    """The open pages; ``send`` a JSON record to all of them (from any thread, never
+    blocking: each page has its own sender thread and queue, so a slow page cannot hold up
+    the Remote's loop; a page whose queue is full loses the record)."""
+
+    QUEUE = 512
 
     def __init__(self):
-        self._conns: set = set()
+        self._conns: dict = {}
         self._lock = threading.Lock()
+        self.dropped = 0
 
     def add(self, conn) -> None:
+        q: queue.Queue = queue.Queue(self.QUEUE)
         with self._lock:
-            self._conns.add(conn)
+            self._conns[conn] = q
+        threading.Thread(target=self._pump, args=(conn, q), name="page-send",
+                         daemon=True).start()
+
+    def _pump(self, conn, q) -> None:
+        while True:
+            text = q.get()
+            if text is None:
+                return
+            try:
+                conn.send(text)
+            except Exception:  # the page went away: its own thread removes it
+                return
 
     def remove(self, conn) -> None:
         with self._lock:
-            self._conns.discard(conn)
+            q = self._conns.pop(conn, None)
+        if q is not None:
+            try:
+                q.put_nowait(None)
+            except queue.Full:
+                pass
 
     def __len__(self) -> int:
         return len(self._conns)
@@ -141,12 +165,13 @@ class Hub:
     def send(self, rec: dict, to=None) -> None:
         text = json.dumps(rec, allow_nan=False, default=_jsonable)
         with self._lock:
-            conns = [to] if to is not None else list(self._conns)
-            for c in conns:
-                try:
-                    c.send(text)
-                except Exception:  # a page that went away: its own thread removes it
-                    pass
+            qs = [self._conns[to]] if to is not None and to in self._conns else \
+                ([] if to is not None else list(self._conns.values()))
+        for q in qs:
+            try:
+                q.put_nowait(text)
+            except queue.Full:
+                self.dropped += 1
 
 
 def _jsonable(v):
@@ -178,12 +203,14 @@ class Console:
     letter is drawn with."""
 
     def __init__(self, node, bank, session: str = "default", protocol: str = "II",
-                 scenario: str = "none", seed: int = 0, record_root: Path | None = None):
+                 scenario: str = "none", seed: int = 0, record_root: Path | None = None,
+                 verify=None):
         self.node = node
         self.bank = bank
         self.session = session
         self.seed = seed
         self.record_root = Path(record_root) if record_root else None
+        self.verify = verify  # a secure console checks a new bank's signature as the first's
         self.stop = threading.Event()
         self.remote = RemoteNode(node, bank, RemoteConfig(session=session))
         self.forward = ForwardLink(self.remote.send, node.clock)
@@ -411,7 +438,7 @@ class Console:
                                f"retrains the bank"})
         try:
             sha = self.teacher.teach(label, files)
-            bank = fetch_bank(self.node, sha, timeout=60.0)
+            bank = fetch_bank(self.node, sha, timeout=60.0, verify=self.verify)
         except Exception as exc:  # TakeError, BankError: the page says why
             self.hub.send({"type": "teach", "state": "error", "label": label,
                            "text": str(exc)})

@@ -5,7 +5,8 @@ comes (:func:`check_take`); on *send* the takes are checked as a set (:func:`che
 saved in the documented folder format (``ROOT/<label>/<stamp>-<i>.csv`` with columns
 ``t,x,y,pen``; :mod:`teleseg.data.folder`) and sent to the Cloud, which retrains the bank on
 its training data plus every label taught so far and serves the new bank by its hash
-(:class:`CloudTeacher`). The console and its Edge switch to it between letters
+(:class:`CloudTeacher`; it announces only the newest bank, and goes on serving the bytes of
+the earlier ones to whoever asks by hash). The console and its Edge switch to it between letters
 (:mod:`teleseg.live.bankswitch`; hash checked by both).
 
 Keys:
@@ -33,6 +34,8 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+from ..net import keys
 
 __all__ = ["MIN_TAKES", "CloudTeacher", "TakeError", "TeachClient", "check_take",
            "check_takes", "save_takes", "take_csv"]
@@ -124,13 +127,16 @@ class CloudTeacher:
 
     ``bank``: the bank served at start (its training data are found again from
     ``bank.data["spec"]`` and its demonstrations per label, fingerprint checked);
-    ``root``: where taught labels are kept (folder format)."""
+    ``root``: where taught labels are kept (folder format); ``sign(bank)``: its signature
+    record (a secure Cloud signs every bank it serves)."""
 
-    def __init__(self, node, bank, root: Path):
+    def __init__(self, node, bank, root: Path, sign=None):
         self.node = node
+        self.sign = sign  # sign(bank) -> the signature record served with it (secure Cloud)
         self.bank = bank
         self.root = Path(root)
         self._base = None
+        self.announced = bank.content_hash
         self._lock = threading.Lock()
         self._reply = node.publisher(RESULT_KEY)
         node.subscribe_json(REQUEST_KEY, self._on_request, MAX_REQUEST_BYTES)
@@ -204,7 +210,10 @@ class CloudTeacher:
         new.data["spec"] = self.bank.data.get("spec")
         new.data["taught"] = sorted(taught.labels)
         new = new.with_calibration(self.bank.calibration)
-        sha = serve_bank(self.node, new)
+        sha = serve_bank(self.node, new, None if self.sign is None else self.sign(new))
+        if sha != self.announced:  # announce the newest bank only (its bytes stay served)
+            self.node.untoken(keys.cloud_alive(self.announced))
+            self.announced = sha
         log.info("taught %s (%d takes): bank %s with %d labels in %.1f s", label, len(files),
                  sha[:16], len(new.labels), time.perf_counter() - t0)
         return sha

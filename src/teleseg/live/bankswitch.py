@@ -44,6 +44,8 @@ class BankSwitch:
     def __init__(self, node, session: str, current_sha: str):
         self.node = node
         self.current = current_sha
+        self.verify = None  # verify(blob, signature record): as the bank at start was
+        self._secure = getattr(node, "envelope", None) is not None
         self._pending = None
         self._want = None
         self._lock = threading.Lock()
@@ -69,7 +71,10 @@ class BankSwitch:
         from .cloud import fetch_bank
 
         try:
-            bank = fetch_bank(self.node, sha, timeout=60.0)
+            if self._secure and self.verify is None:
+                raise ValueError("a secure node takes up only a bank whose signature it "
+                                 "checks, and it has no key to check it with")
+            bank = fetch_bank(self.node, sha, timeout=60.0, verify=self.verify)
         except Exception as exc:  # refused or not served: the Edge keeps its bank
             log.warning("bank %s not taken up: %s", sha[:12], exc)
             with self._lock:

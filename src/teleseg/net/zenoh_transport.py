@@ -117,6 +117,7 @@ class Node:
         self.envelope = envelope
         self.session = z.open(config)
         self._keep = []  # declared entities live as long as the node
+        self._tokens: dict = {}  # liveliness tokens by key (untoken withdraws one)
         self.refused: dict[str, int] = {}
         self._lock = threading.Lock()
         self.log = logging.getLogger(f"teleseg.{name}")
@@ -246,7 +247,16 @@ class Node:
 
     # ---------------------------------------------------------------- liveliness
     def token(self, key: str) -> None:
-        self._keep.append(self.session.liveliness().declare_token(key))
+        tok = self.session.liveliness().declare_token(key)
+        self._keep.append(tok)
+        self._tokens[key] = tok
+
+    def untoken(self, key: str) -> None:
+        """Withdraw the liveliness token ``key`` that :meth:`token` declared (if any)."""
+        tok = self._tokens.pop(key, None)
+        if tok is not None:
+            self._keep.remove(tok)
+            tok.undeclare()
 
     def alive(self, key_expr: str, timeout: float = 1.0) -> list[str]:
         """Keys of the liveliness tokens alive now that match ``key_expr``."""
