@@ -378,11 +378,10 @@ async def _teach(browser, console, letters60):
     await page.wait_for_function("!window.teleseg.busy", timeout=60000)
     await draw(page, d.pos[N_TRAIN], letters60.dt)
     n = await page.evaluate("window.teleseg.records.length")
-    await page.wait_for_function(f"window.teleseg.records.length > {n - 1} && "
-                                 "window.teleseg.records.at(-1).letter === 'B'", timeout=60000)
+    await page.wait_for_function(f"window.teleseg.records.length > {n}", timeout=60000)
     rec = await page.evaluate("window.teleseg.records.at(-1)")
     print("taught B, II:", rec)
-    assert rec["executed_letter"] == "B" and rec["how"] == "done"
+    assert rec["letter"] == "B" and rec["executed_letter"] == "B" and rec["how"] == "done"
     assert "now using bank" in (console.out / "nodes" / "edge.log").read_text()
     assert errors == [], errors
     await page.close()

@@ -165,8 +165,7 @@ def test_takes_checked_with_a_clear_message(small_bank, tmp_path):
         check_take(np.column_stack([t, 0.001 * curve(t)]), small_bank)
     with pytest.raises(TakeError, match="finite"):
         check_take([[0, float("nan"), 1], [1, 2, 2]], small_bank)
-    with pytest.raises(TakeError, match="in the bank"):
-        check_label(small_bank.labels[0], small_bank)
+    assert check_label(small_bank.labels[0], small_bank) == small_bank.labels[0]  # adapts
     with pytest.raises(TakeError, match="letters, digits"):
         check_label("../x", small_bank)
     takes = [check_take(good + [0, 0.1 * i, 0], small_bank) for i in range(MIN_TAKES)]
@@ -195,3 +194,29 @@ def test_console_bad_arguments_exit_2(argv, says):
                        text=True, timeout=60)
     assert p.returncode == 2, p.stderr
     assert says in p.stderr and "Traceback" not in p.stderr
+
+
+def test_retrain_trains_a_new_label_and_adapts_a_known_one(small_bank, small_data, tmp_path):
+    """The Cloud's retraining on taught takes: a new label gets models of its own; takes of
+    a label in the bank move its models toward them (MAP adaptation); the others keep theirs;
+    the calibration is the bank's."""
+    from teleseg.console.teach import retrain, save_takes
+
+    dt = small_bank.dt
+    T = small_data[small_data.labels[0]].n_samples
+    t = np.arange(T) * dt
+    new = [np.column_stack([t, curve(t / t[-1] * 2) + 0.2 * i]) for i in range(4)]
+    save_takes(tmp_path, "7", new)
+    known = small_bank.labels[0]
+    shifted = [np.column_stack([t, small_data[known].pos[i] + [1.5, 0.0]]) for i in range(4)]
+    save_takes(tmp_path, known, shifted)
+    bank = retrain(small_bank, small_data, tmp_path)
+    assert set(bank.labels) == set(small_bank.labels) | {"7"}
+    assert bank.data["taught"] == ["7"] and bank.data["adapted"] == [known]
+    assert bank.calibration == small_bank.calibration
+    k0, k1 = small_bank.index(known), bank.index(known)
+    dx = bank.hsmm.means[k1, :, 0].mean() - small_bank.hsmm.means[k0, :, 0].mean()
+    assert 0.3 < dx < 1.6  # toward the takes, 1.5 cm to the right
+    other = small_bank.labels[1]
+    assert np.allclose(bank.hsmm.means[bank.index(other)],
+                       small_bank.hsmm.means[small_bank.index(other)], atol=1e-6)

@@ -25,6 +25,7 @@ motions: takes far off it are refused).
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import json
 import logging
@@ -37,7 +38,7 @@ import numpy as np
 
 from ..net import keys
 
-__all__ = ["MIN_TAKES", "CloudTeacher", "TakeError", "TeachClient", "check_take",
+__all__ = ["MIN_TAKES", "CloudTeacher", "retrain", "TakeError", "TeachClient", "check_take",
            "check_takes", "save_takes", "take_csv"]
 
 log = logging.getLogger("teleseg.teach")
@@ -56,11 +57,12 @@ class TakeError(ValueError):
     """A recording that is not saved, and why (one line, for the page)."""
 
 
-def check_label(label, bank) -> str:
+def check_label(label, bank=None) -> str:
+    """A label's name (1-16 letters, digits, ``-``, ``_``). One of the bank's labels is
+    allowed: its takes adapt the bank's models of it to this operator (issue 8's MAP
+    adaptation); a new one is trained."""
     if not isinstance(label, str) or not LABEL_RE.match(label):
         raise TakeError(f"label {label!r}: 1-16 letters, digits, '-' or '_'")
-    if label in bank.labels:
-        raise TakeError(f"label {label!r} is in the bank already: name a new motion")
     return label
 
 
@@ -180,17 +182,15 @@ class CloudTeacher:
 
     def teach(self, label, files) -> str:
         """Save the takes of ``label``, retrain, serve the new bank; its hash."""
-        from ..cloud.train import TrainConfig, train_bank
-        from ..data.dataset import Dataset
-        from ..data.folder import load_folder, read_csv_demo
+        from ..data.folder import read_csv_demo
         from ..live.cloud import serve_bank
 
-        check_label(label, self.bank)
+        check_label(label)
         if not isinstance(files, dict) or not files:
             raise TakeError("no takes")
         if len(files) < MIN_TAKES:
             raise TakeError(f"too few takes: {len(files)} of at least {MIN_TAKES}")
-        base = self.base_data()
+        self.base_data()  # the bank's own training data, before anything is written
         folder = self.root / label
         folder.mkdir(parents=True, exist_ok=True)
         for name, text in files.items():
@@ -198,25 +198,57 @@ class CloudTeacher:
                 raise TakeError(f"take name {name!r}")
             path = folder / name
             path.write_text(str(text))
-            read_csv_demo(path, f"{label}/{name}")  # the folder format's own checks
-        t0 = time.perf_counter()
-        T = base[base.labels[0]].n_samples
-        taught = load_folder(self.root, n_samples=T, dt=self.bank.dt)
-        letters = {L: base[L] for L in base.labels}
-        letters.update({L: taught[L] for L in taught.labels if L not in letters})
-        data = Dataset(base.name, letters)
-        config = TrainConfig.from_json(self.bank.training["config"])
-        new = train_bank(data, config)
-        new.data["spec"] = self.bank.data.get("spec")
-        new.data["taught"] = sorted(taught.labels)
-        new = new.with_calibration(self.bank.calibration)
+            try:
+                read_csv_demo(path, f"{label}/{name}")  # the folder format's own checks
+            except Exception:
+                path.unlink()
+                raise
+        new = self.retrain()
         sha = serve_bank(self.node, new, None if self.sign is None else self.sign(new))
         if sha != self.announced:  # announce the newest bank only (its bytes stay served)
             self.node.untoken(keys.cloud_alive(self.announced))
             self.announced = sha
-        log.info("taught %s (%d takes): bank %s with %d labels in %.1f s", label, len(files),
-                 sha[:16], len(new.labels), time.perf_counter() - t0)
+        log.info("taught %s (%d takes): bank %s with %d labels (%s)", label, len(files),
+                 sha[:16], len(new.labels), new.training.get("taught_how", ""))
         return sha
+
+    def retrain(self):
+        """The bank for every take under ``root`` (:func:`retrain`)."""
+        return retrain(self.bank, self.base_data(), self.root)
+
+
+def retrain(bank0, base, root):
+    """The bank for every take under ``root``: ``bank0``'s training data ``base`` plus the new
+    labels, trained with ``bank0``'s settings and calibration (``bank0`` itself when no label
+    is new); then the labels of ``base`` that have takes adapted to them
+    (:func:`teleseg.recognition.adapt.map_adapt`)."""
+    from ..cloud.train import TrainConfig, train_bank
+    from ..data.dataset import Dataset
+    from ..data.folder import load_folder
+    from ..recognition.adapt import map_adapt
+
+    t0 = time.perf_counter()
+    T = base[base.labels[0]].n_samples
+    taught = load_folder(root, n_samples=T, dt=bank0.dt)
+    new_labels = [L for L in taught.labels if L not in base.labels]
+    known = [L for L in taught.labels if L in base.labels]
+    bank = bank0
+    if new_labels:
+        letters = {L: base[L] for L in base.labels}
+        letters.update({L: taught[L] for L in new_labels})
+        bank = train_bank(Dataset(base.name, letters),
+                          TrainConfig.from_json(bank0.training["config"]))
+        bank.data["spec"] = bank0.data.get("spec")
+        bank = bank.with_calibration(bank0.calibration)
+    if known:
+        bank = map_adapt(bank, Dataset(taught.name, {L: taught[L] for L in known}))
+    bank = dataclasses.replace(bank, data=dict(bank.data), training=dict(bank.training))
+    bank.data["taught"] = new_labels
+    bank.data["adapted"] = known
+    bank.training["taught_how"] = (
+        f"trained {' '.join(new_labels) or 'nothing new'}, adapted "
+        f"{' '.join(known) or 'nothing'} in {time.perf_counter() - t0:.1f} s")
+    return bank
 
 
 # ---------------------------------------------------------------------------- the console's side

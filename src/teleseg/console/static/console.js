@@ -86,8 +86,9 @@
         `stay inside the box.`;
       $("recordbox").style.display = m.record ? "" : "none";
       $("recinfo").textContent = S.rec.teach ? S.rec.teach.text :
-        `Name a new label, draw it at least ${m.min_takes} times at about the pace above, ` +
-        `then send: the Cloud retrains and both sides switch to the new bank.`;
+        `Name a label, draw it at least ${m.min_takes} times at about the pace above, then ` +
+        `send: the Cloud trains a new label (or adapts one of the bank's to you) and both ` +
+        `sides switch to the new bank.`;
       if (!m.busy) status("ready: draw a letter in the box", "ok");
     },
     idle() {
