@@ -20,7 +20,8 @@ def test_quick_latency_bench(tmp_path, capsys, monkeypatch):
                  "--json", str(out), "--csv", str(tmp_path / "lat.csv")]) == 0
     rec = json.loads(out.read_text())
     runs = rec["runs"]
-    assert {r["protocol"] for r in runs} == {"direct", "I", "II", "III", "oracle"}
+    assert {r["protocol"] for r in runs} == {"direct", "I", "II", "III", "tree", "oracle"}
+    assert {r["speedup_mode"] for r in runs if r["protocol"] == "tree"} == {"fixed", "fit"}
     for r in runs:
         for key in ("protocol", "plant", "letter", "scenario", "mean_delay_s",
                     "completion_lag_s", "hidden_latency_s", "spatial_error_cm", "wrong_commit",

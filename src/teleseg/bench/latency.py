@@ -49,7 +49,7 @@ import numpy as np  # noqa: E402
 
 from ..recognition.commit import calibrated_rule  # noqa: E402
 
-PROTOCOLS = ("direct", "I", "II", "III", "oracle")
+PROTOCOLS = ("direct", "I", "II", "III", "tree", "oracle")
 DELAYS = (0.0, 0.25, 0.5, 1.0, 1.5, 2.0)
 EXTRA = ("jittery-300", "lossy-300", "sydney-sao-paulo")
 PAPER_II = {"G": 153, "H": 107, "B": 83, "P": 61, "K": 127}
@@ -88,7 +88,9 @@ def prepare(data: str | None, bank_path: str | None, quick: bool = False):
         cfg = TrainConfig()
         bank = train_bank(train, cfg)
         grids = QUICK_CALIBRATION if quick else {}
-        bank = bank.with_calibration(calibrate_temperature(train, cfg, **grids))
+        bank = bank.with_calibration(calibrate_temperature(train, cfg, **grids)).with_tree()
+    if bank.tree is None:
+        bank = bank.with_tree()  # a bank stored without its motion tree
     return spec, train, test, bank
 
 
@@ -132,19 +134,20 @@ def _init_worker(bank_file: str, test_file: str):
 def _run(job) -> dict:
     from ..sim.teleop import SessionConfig, run_session
 
-    plant_kind, protocol, letter, scenario, control_hz, rule = job
+    plant_kind, protocol, letter, scenario, control_hz, rule, *rest = job
+    mode = rest[0] if rest else "fixed"  # the speed-up: fixed, or fit (on demand)
     bank = _STATE["bank"]
     pos = _STATE["test"][letter]
     remote_kw = {}
-    if protocol in ("II", "III") and rule == "calibrated":
+    if protocol in ("II", "III", "tree") and rule == "calibrated":
         remote_kw["rule"] = calibrated_rule()
     cfg = SessionConfig(protocol=protocol, scenario=scenario, speedup=SPEEDUP,
-                        remote_kw=remote_kw)
+                        remote_kw=remote_kw, speedup_mode=mode)
     t0 = time.perf_counter()
     r = run_session(bank, pos, letter, make_plant(plant_kind, control_hz), cfg,
                     links=links_for(scenario))
     rec = r.record()
-    rec.update(plant=plant_kind, scenario=scenario, rule=rule,
+    rec.update(plant=plant_kind, scenario=scenario, rule=rule, speedup_mode=mode,
                wall_s=time.perf_counter() - t0,
                bound_s=(1 - 1 / SPEEDUP) * (len(pos) - 1) * bank.dt)
     return rec
@@ -277,7 +280,9 @@ def summarize(runs, plants, delays) -> str:
                                and r["scenario"].startswith("const-")])
         for proto in PROTOCOLS:
             rs = [r for r in runs if r["plant"] == plant and r["protocol"] == proto
-                  and r["rule"] in ("paper", "-")]
+                  and r["rule"] in ("paper", "-")
+                  or (proto == "tree" and r["plant"] == plant and r["protocol"] == proto
+                      and r.get("speedup_mode", "fixed") == "fixed")]
             if not rs:
                 continue
             cells = [f"{v:.2f}" for v in _lags(rs, delays)]
@@ -290,6 +295,22 @@ def summarize(runs, plants, delays) -> str:
                 f"{sum(bool(r['wrong_commit']) for r in rs)}/{len(rs)} | "
                 f"{sum(r['limit_violations'] for r in rs)} |")
     return "\n".join(lines)
+
+
+def _protocol_list(text: str) -> tuple[str, ...]:
+    names = tuple(p for p in text.split(",") if p)
+    bad = [p for p in names if p not in PROTOCOLS]
+    if bad or not names:
+        raise argparse.ArgumentTypeError(f"unknown protocol(s) {bad or text!r}; choose from "
+                                         f"{','.join(PROTOCOLS)}")
+    return tuple(p for p in PROTOCOLS if p in names or p == "oracle")
+
+
+def _rule_list(text: str) -> tuple[str, ...]:
+    names = tuple(p for p in text.split(",") if p)
+    if not names or any(p not in ("paper", "calibrated") for p in names):
+        raise argparse.ArgumentTypeError(f"commit rules are paper and calibrated, got {text!r}")
+    return names
 
 
 def _scen(d: float) -> str:
@@ -344,7 +365,8 @@ def figures(runs, plants, delays, traces, out: Path) -> list[Path]:
     for ax, plant in zip(axes[0], plants, strict=True):
         for proto in PROTOCOLS:
             rs = [r for r in runs if r["plant"] == plant and r["protocol"] == proto
-                  and r["rule"] in ("paper", "-")]
+                  and (r["rule"] in ("paper", "-") or proto == "tree")
+                  and r.get("speedup_mode", "fixed") == "fixed"]
             ax.plot(delays, _lags(rs, delays), "o-", label=proto)
         ax.plot(delays, delays, "k:", lw=1, label="no mitigation (lag = delay)")
         ax.axhline(0, color="grey", lw=0.8)
@@ -390,6 +412,154 @@ def path_traces(bank, test, letters, control_hz) -> dict:
     return out
 
 
+# ------------------------------------------------------------------------- tree, speed-up
+HARD_DELAYS = (1.5, 2.0)
+"""The delays no protocol hides fully: the tree's targets are measured there."""
+TREE_SHARE = 0.9
+TREE_WRONG = 0.01
+ZERO_LAG_S = 0.1
+
+
+def _cal(runs, proto, mode="fixed", plant=None, delays=None):
+    """Sessions of ``proto`` with the calibrated rule (the tree's only rule) at constant
+    delays (``delays``: those only)."""
+    return [r for r in runs if r["protocol"] == proto and r["rule"] == "calibrated"
+            and r.get("speedup_mode", "fixed") == mode and r["scenario"].startswith("const-")
+            and (plant is None or r["plant"] == plant)
+            and (delays is None or r["scenario"] in {_scen(d) for d in delays})]
+
+
+def _oracle(runs, plant, delays=None):
+    return [r for r in runs if r["protocol"] == "oracle" and r["plant"] == plant
+            and r["scenario"].startswith("const-")
+            and (delays is None or r["scenario"] in {_scen(d) for d in delays})]
+
+
+def _coverage(rs) -> float:
+    """Share of the sessions finished with zero lag (<= :data:`ZERO_LAG_S`)."""
+    ok = [r["completion_lag_s"] is not None and r["completion_lag_s"] <= ZERO_LAG_S
+          for r in rs]
+    return float(np.mean(ok)) if ok else float("nan")
+
+
+def _share(rs, oracle) -> float:
+    return _mean([r["hidden_latency_s"] for r in rs]) / _mean(
+        [r["hidden_latency_s"] for r in oracle])
+
+
+def tree_lines(runs, plants, delays, bank) -> list[str]:
+    """The calibrated rule at every delay for II, III and the tree, fixed and fitted
+    speed-up; the tree's super-nodes; the paper's letters."""
+    if not any(r["protocol"] == "tree" for r in runs):
+        return []
+    hard = [d for d in HARD_DELAYS if d in delays]
+    lines = ["## Calibrated commit rule at every delay: II, III and the tree, fixed and fitted "
+             "speed-up", "",
+             "| plant | protocol | speed-up | " + " | ".join(f"lag @ {d:g} s" for d in delays)
+             + " | hidden (mean) | share of oracle | share @ " + "/".join(f"{d:g}" for d in hard)
+             + " s | zero-lag coverage | wrong | peak acc cm/s² | peak jerk cm/s³ "
+               "| spatial err cm (per tick / per progress) |",
+             "|---|---|---|" + "---:|" * (len(delays) + 8)]
+    for plant in plants:
+        for proto in ("II", "III", "tree"):
+            for mode in ("fixed", "fit"):
+                rs = _cal(runs, proto, mode, plant)
+                if not rs:
+                    continue
+                cells = [f"{v:.2f}" for v in _lags(rs, delays)]
+                hard_share = (_share(_cal(runs, proto, mode, plant, hard),
+                                     _oracle(runs, plant, hard)) if hard else float("nan"))
+                wrong = sum(r["wrong_commit"] is True for r in rs)
+                lines.append(
+                    f"| {plant} | {proto} | {mode} | " + " | ".join(cells)
+                    + f" | {_mean([r['hidden_latency_s'] for r in rs]):.2f} | "
+                      f"{_share(rs, _oracle(runs, plant)):.0%} | {hard_share:.0%} | "
+                      f"{_coverage(rs):.0%} | {wrong}/{len(rs)} | "
+                      f"{_mean([r['peak_acc'] for r in rs]):.0f} | "
+                      f"{_mean([r['peak_jerk'] for r in rs]):.3g} | "
+                      f"{_mean([r['spatial_error_cm'] for r in rs]):.2f} / "
+                      f"{_mean([r['path_error_cm'] for r in rs]):.2f} |")
+    plant = plants[0]
+    lines += ["", f"## The tree's super-nodes ({plant}, calibrated rule, fixed speed-up)", "",
+              "| super-node | shared s | meta-segment | tree sessions that executed it | hidden s, "
+              "its letters: tree / II | at " + "/".join(f"{d:g}" for d in hard) + " s: tree / II |",
+              "|---|---:|---|---:|---:|---:|"]
+    from ..cloud.tree import tree_of
+
+    tree = tree_of(bank)
+    tr = _cal(runs, "tree", "fixed", plant)
+    for n in tree.super_nodes:
+        letters = {bank.labels[m] for m in n.members}
+        mine = [r for r in tr if r["letter"] in letters]
+        ran = sum(n.name in r.get("executed", []) for r in mine)
+        ii = [r for r in _cal(runs, "II", "fixed", plant) if r["letter"] in letters]
+        sc = {_scen(d) for d in hard}
+        lines.append(
+            f"| {n.name} | {n.shared_s:.2f} | states 0-{n.last_state} of "
+            f"{bank.labels[n.medoid]} | {ran}/{len(mine)} | "
+            f"{_mean([r['hidden_latency_s'] for r in mine]):.2f} / "
+            f"{_mean([r['hidden_latency_s'] for r in ii]):.2f} | "
+            f"{_mean([r['hidden_latency_s'] for r in mine if r['scenario'] in sc]):.2f} / "
+            f"{_mean([r['hidden_latency_s'] for r in ii if r['scenario'] in sc]):.2f} |")
+    if not tree.super_nodes:
+        lines.append("| (none) | | | | | |")
+    if hard:
+        lines += ["", f"## The paper's letters: hidden latency (s) at {'/'.join(map(str, hard))}"
+                  f" s one way ({plant}, calibrated rule, fixed speed-up)", "",
+                  "| letter | paper (Protocol II) | II | III | tree | oracle |",
+                  "|---|---:|---:|---:|---:|---:|"]
+        for L, steps in PAPER_II.items():
+            row = [f"{steps * (1 - 1 / SPEEDUP) * DT:.2f}"]
+            for proto in ("II", "III", "tree", "oracle"):
+                rs = (_oracle(runs, plant, hard) if proto == "oracle"
+                      else _cal(runs, proto, "fixed", plant, hard))
+                vals = [_mean([r["hidden_latency_s"] for r in rs if r["letter"] == L
+                               and r["scenario"] == _scen(d)]) for d in hard]
+                row.append(" / ".join(f"{v:.2f}" for v in vals))
+            lines.append(f"| {L} | " + " | ".join(row) + " |")
+    return lines + [""]
+
+
+def tree_targets(runs, plants) -> list[tuple[bool, str]]:
+    """The issue's targets for the tree and the speed-up on demand (only where measured)."""
+    out = []
+    plant = plants[0]
+    for d in HARD_DELAYS:
+        rs, orc = _cal(runs, "tree", "fixed", plant, (d,)), _oracle(runs, plant, (d,))
+        if rs and orc:
+            sh = _share(rs, orc)
+            out.append((sh >= TREE_SHARE, f"tree hides >= {TREE_SHARE:.0%} of the oracle's "
+                                          f"hidden latency at {d:g} s ({plant}): {sh:.0%}"))
+    tr = [r for r in runs if r["protocol"] == "tree"]
+    if tr:
+        w = sum(r["wrong_commit"] is True for r in tr) / len(tr)
+        out.append((w <= TREE_WRONG, f"tree: {w:.1%} wrong executions (<= {TREE_WRONG:.0%}) "
+                                     f"in {len(tr)} sessions"))
+    hard = _cal(runs, "tree", "fixed", plant, HARD_DELAYS)
+    if hard and all(L in {r["letter"] for r in hard} for L in PAPER_II):
+        worse = [f"{L} {_mean([r['hidden_latency_s'] for r in hard if r['letter'] == L]):.2f}"
+                 f" < {steps * (1 - 1 / SPEEDUP) * DT:.2f}" for L, steps in PAPER_II.items()
+                 if min(r["hidden_latency_s"] or -np.inf for r in hard if r["letter"] == L)
+                 < steps * (1 - 1 / SPEEDUP) * DT]
+        out.append((not worse, "tree beats the paper's hidden latency for "
+                               f"{','.join(PAPER_II)} at 1.5 and 2 s"
+                               + (f" (not: {'; '.join(worse)})" if worse else "")))
+    for proto in ("II", "III", "tree"):
+        fixed, fit = _cal(runs, proto, "fixed", plant), _cal(runs, proto, "fit", plant)
+        if not (fixed and fit):
+            continue
+        cf, cx = _coverage(fit), _coverage(fixed)
+        out.append((cf >= cx, f"{proto} speed-up on demand: zero-lag coverage {cf:.0%} vs "
+                              f"fixed {cx:.0%}"))
+        for key, name in (("peak_acc", "peak acceleration"), ("peak_jerk", "peak jerk"),
+                          ("spatial_error_cm", "spatial error per control tick"),
+                          ("path_error_cm", "spatial error per unit of progress")):
+            a, b = _mean([r[key] for r in fit]), _mean([r[key] for r in fixed])
+            out.append((a < b, f"{proto} speed-up on demand: lower mean {name} than fixed: "
+                               f"{a:.4g} vs {b:.4g}"))
+    return out
+
+
 # ------------------------------------------------------------------------- main
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="teleseg bench latency",
@@ -401,6 +571,12 @@ def main(argv=None) -> int:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--control-hz", type=float, default=250.0)
     ap.add_argument("--plants", default=None, help="integrator,arm (default: both if MuJoCo)")
+    ap.add_argument("--protocols", default=None, type=_protocol_list,
+                    help=f"comma-separated subset of {','.join(PROTOCOLS)} (default: all; the "
+                         f"oracle is always run, the shares are of it)")
+    ap.add_argument("--rules", default=("paper", "calibrated"), type=_rule_list,
+                    help="commit rules of II and III: paper,calibrated (default both; the tree "
+                         "runs with the calibrated rule only)")
     ap.add_argument("--json", default=None)
     ap.add_argument("--csv", default=None)
     ap.add_argument("--out", default=None, help="folder for the table and figures")
@@ -423,18 +599,25 @@ def main(argv=None) -> int:
                       file=sys.stderr)
     first = {L: test[L].pos[0] for L in bank.labels}
     jobs = []
+    protocols = PROTOCOLS if args.protocols is None else args.protocols
     for plant in plants:
-        for proto in PROTOCOLS:
-            rules = ("paper", "calibrated") if proto in ("II", "III") else ("-",)
+        for proto in protocols:
+            rules = {"II": ("paper", "calibrated"), "III": ("paper", "calibrated"),
+                     "tree": ("calibrated",)}.get(proto, ("-",))
+            rules = tuple(r for r in rules if r == "-" or r in args.rules)
             for rule in rules:
                 scen = [_scen(d) for d in delays]
-                if rule == "calibrated":
-                    scen = [_scen(1.0)]
-                if plant == "integrator" and rule != "calibrated" and not args.quick:
+                if rule == "calibrated" and args.quick and proto != "tree":
+                    scen = [_scen(1.0)]  # (the full run: the calibrated rule at every delay)
+                if plant == "integrator" and rule not in ("calibrated",) and not args.quick:
                     scen += list(EXTRA)
-                for sc in scen:
-                    for L in letters:
-                        jobs.append((plant, proto, L, sc, args.control_hz, rule))
+                # the speed-up on demand beside the fixed one, with the calibrated rule
+                modes = ("fixed", "fit") if rule == "calibrated" and (
+                    proto == "tree" or not args.quick) else ("fixed",)
+                for mode in modes:
+                    for sc in scen:
+                        for L in letters:
+                            jobs.append((plant, proto, L, sc, args.control_hz, rule, mode))
     op_jobs = [(tempo, adapt, letters, args.control_hz, 0)
                for tempo in ((1.25,) if args.quick else OPERATOR_TEMPOS) for adapt in (False, True)]
     with tempfile.TemporaryDirectory() as tmp:
@@ -465,7 +648,7 @@ def main(argv=None) -> int:
                                             "calibrated": calibrated_rule})
     p1 = protocol_i_table(bank)
     p2 = protocol_ii_table(bank, first) if not args.quick else []
-    targets = check_targets(runs, commits, operator)
+    targets = check_targets(runs, commits, operator) + tree_targets(runs, plants)
     text = [f"data {spec} at 60 Hz, speed-up {SPEEDUP:g}, control {args.control_hz:g} Hz, "
             f"{len(runs)} sessions of the sweep and {len(operator)} of item 5 in "
             f"{t_runs:.0f} s ({args.workers} workers); recognizer "
@@ -505,6 +688,7 @@ def main(argv=None) -> int:
                              f"({len(done)}/{len(rs)})")
             text.append(f"| {proto} | " + " | ".join(cells) + " |")
         text.append("")
+    text += tree_lines(runs, plants, delays, bank)
     text += operator_lines(operator)
     text += ["## Commit rules over all held-out demonstrations (Remote alone)", "",
              "| rule | commits | wrong | no commit | median commit point |",
@@ -520,7 +704,7 @@ def main(argv=None) -> int:
              "", "| protocol | rule | sessions | wrong | extra path cm | recovery s (recovered) "
              "| peak error cm | spatial error cm, wrong / right |",
              "|---|---|---:|---:|---:|---:|---:|---:|"]
-    for proto in ("I", "II", "III"):
+    for proto in ("I", "II", "III", "tree"):
         for rule in ("-", "paper", "calibrated"):
             rs = [r for r in runs if r["protocol"] == proto and r["rule"] == rule]
             if not rs:
@@ -565,6 +749,8 @@ def main(argv=None) -> int:
             w = csv.DictWriter(fh, fieldnames=keys, extrasaction="ignore")
             w.writeheader()
             w.writerows(runs)
+    if not args.quick and not all(ok for ok, _ in targets):
+        return 1  # a full run exits non-zero when a target fails
     return 0
 
 

@@ -120,7 +120,7 @@ def cmd_edge(args) -> int:
     _logging(args)
     stop = _stop_on_signals()
     cfg = EdgeConfig(session=args.session, plant=args.plant, scenario=args.scenario,
-                     seed=args.seed, deadman_s=args.deadman)
+                     seed=args.seed, deadman_s=args.deadman, speedup_mode=args.speedup_mode)
     with _node(args, "client", "edge") as node:
         bank = fetch_bank(node, args.bank_hash, stop=stop)
         e = EdgeNode(node, bank, cfg)
@@ -259,6 +259,8 @@ def add_parsers(sub) -> None:
     e = sub.add_parser("edge", help="the Edge: the robot's side at 250 Hz on the wall clock")
     _add_node_options(e)
     e.add_argument("--plant", choices=("integrator", "arm"), default="integrator")
+    e.add_argument("--speedup-mode", choices=("fixed", "fit"), default="fixed",
+                   help="fit: the least speed-up (up to the Remote's) that hides the delay")
     e.add_argument("--deadman", type=float, default=0.1,
                    help="seconds without a message while following before the robot brakes "
                         "(0.1: six samples at 60 Hz)")

@@ -72,6 +72,7 @@ class EdgeConfig:
     stop_settle_s: float = 0.25  # a braked robot at rest this long ends the stroke
     max_stroke_s: float = 60.0
     probe_period_s: float = 0.25
+    speedup_mode: str = "fixed"  # or "fit": the least speed-up that hides the measured delay
 
 
 def min_jerk(p0, p1, limits, t: float):
@@ -106,7 +107,7 @@ class EdgeNode:
         self.limits = self.plant.limits
         self.planner = ThreadPlanner(bank, self.limits.motion)
         self.edge = Edge(bank, self.limits.motion, liveness=Liveness(config.deadman_s),
-                         planner=self.planner)
+                         planner=self.planner, speedup_mode=config.speedup_mode)
         self.estimator = OffsetEstimator()
         self.clock = SessionClock(self.local, self.estimator)
         self._fwd = None

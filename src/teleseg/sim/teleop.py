@@ -15,7 +15,9 @@ Metrics of a session (:class:`SessionResult`):
                         operator the robot is along the letter
 ``spatial_error_cm``    mean distance between the pen and the operator's position at the
                         progress of the Edge's reference (eq. 18 with progress as the time
-                        alignment); also the largest (``peak_error_cm``)
+                        alignment), per control tick; also the largest (``peak_error_cm``);
+                        ``path_error_cm`` the same mean per unit of progress (a part drawn
+                        twice as fast counts as much as a part drawn at the operator's speed)
 ``wait_s``              time the Edge held still between its first motion and its finish
 ``peak_speed``, ``peak_acc``, ``peak_jerk``  of the pen (cm/s, cm/s², cm/s³)
 ``limit_violations``    control ticks at which the pen's speed, acceleration or position left
@@ -101,6 +103,11 @@ class SessionResult:
     messages: dict
     dropped: dict
     trace: dict = field(default_factory=dict, repr=False)
+    executed: list = field(default_factory=list)
+    """the letter (or super-node, ``{B,P}``) of every autonomous motion, in order"""
+    path_error_cm: float = float("nan")
+    """the spatial error weighted by progress instead of time: each stretch of the letter
+    counts alike however fast the robot drew it (eq. 18 divides by the samples generated)"""
 
     def record(self) -> dict:
         d = asdict(self)
@@ -430,6 +437,11 @@ def evaluate(trace: SessionTrace, operator: np.ndarray, dt: float, letter: str,
                               pos[:, j]) for j in range(pos.shape[1])], -1)
     err_seen = np.linalg.norm(p[seen] - ref, axis=-1)  # over the whole run, for recovery
     err = err_seen[drawing[seen]] if drawing.any() else np.zeros(1)
+    # per unit of progress: a tick's error weighs how far along the letter the tick moved
+    adv = np.diff(prog[seen], prepend=prog[seen][0] if seen.any() else 0.0)[drawing[seen]] \
+        if drawing.any() else np.zeros(1)
+    adv = np.clip(np.nan_to_num(adv, nan=0.0, posinf=0.0, neginf=0.0), 0.0, None)
+    path_err = float((adv * err).sum() / adv.sum()) if adv.sum() > 0 else float(err.mean())
     started = np.flatnonzero(np.linalg.norm(v, axis=-1) > 1e-3)
     first_move = t[started[0]] if started.size else 0.0
     holding = (modes == "hold") & (t >= first_move) & drawing
@@ -468,6 +480,7 @@ def evaluate(trace: SessionTrace, operator: np.ndarray, dt: float, letter: str,
         final_letter=trace.committed_letter,
         revisions=trace.revisions, speedups=list(trace.speedups),
         commit_time_s=commit_time, messages=dict(sent), dropped=dict(trace.dropped),
+        executed=list(trace.executed), path_error_cm=path_err,
     )
     if keep_trace:
         res.trace = {"t": t, "pos": p, "progress": prog, "mode": modes, "operator": pos}
