@@ -254,3 +254,13 @@ def test_the_speed_up_is_relative_to_the_operators_tempo(shared_bank, shared_dat
         n = expected_remaining_steps(p, alpha_at(p, (0.0,), 0.0, DT))
         assert edge.plan.progress_end == pytest.approx(n * DT, abs=0.05)
     assert steps[0.8] == pytest.approx(steps[None] / 0.8, rel=0.05)
+
+
+@pytest.mark.parametrize("argv, what", [(["--protocols", "II,IV"], "unknown protocol"),
+                                        (["--rules", "strict"], "commit rules")])
+def test_bench_latency_refuses_unknown_protocols_and_rules(argv, what, capsys):
+    from teleseg.bench.latency import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 2 and what in capsys.readouterr().err
