@@ -257,7 +257,8 @@ def test_the_speed_up_is_relative_to_the_operators_tempo(shared_bank, shared_dat
 
 
 @pytest.mark.parametrize("argv, what", [(["--protocols", "II,IV"], "unknown protocol"),
-                                        (["--rules", "strict"], "commit rules")])
+                                        (["--rules", "strict"], "commit rules"),
+                                        (["--delays", "1,x"], "delays must be")])
 def test_bench_latency_refuses_unknown_protocols_and_rules(argv, what, capsys):
     from teleseg.bench.latency import main
 

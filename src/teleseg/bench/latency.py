@@ -19,6 +19,9 @@ delays, jitter and loss on both plants.
    rule) over a 1 s link, with and without its tempo adaptation
    (:mod:`teleseg.recognition.tempo`): full sessions, operator to plant.
 
+Beside the sweep: how often the plant's safety filter changed the Edge's command, per plant
+and protocol and reason (``interventions``, ``ticks``, ``filter_counts`` of each run).
+
 Output: a markdown table on stdout (and ``--out DIR/latency.md``), figures (lag vs delay per
 protocol and plant; operator and robot paths), ``--csv PATH`` and ``--json PATH``. The JSON
 is an object ``{"runs": [...], "protocol_I": [...], "protocol_II": [...], "commits": [...],
@@ -306,11 +309,42 @@ def _protocol_list(text: str) -> tuple[str, ...]:
     return tuple(p for p in PROTOCOLS if p in names or p == "oracle")
 
 
+def _delay_list(text: str) -> tuple[float, ...]:
+    try:
+        ds = tuple(float(p) for p in text.split(",") if p)
+    except ValueError:
+        ds = ()
+    if not ds or not all(np.isfinite(d) and 0 <= d <= 10 for d in ds):
+        raise argparse.ArgumentTypeError(f"delays must be seconds from 0 to 10, comma-separated,"
+                                         f" got {text!r}")
+    return tuple(sorted(set(ds)))
+
+
 def _rule_list(text: str) -> tuple[str, ...]:
     names = tuple(p for p in text.split(",") if p)
     if not names or any(p not in ("paper", "calibrated") for p in names):
         raise argparse.ArgumentTypeError(f"commit rules are paper and calibrated, got {text!r}")
     return names
+
+
+def filter_lines(runs, plants) -> list[str]:
+    """The safety filter's interventions: how often it changed what the Edge asked for (a
+    limit violation of 0 means little when the filter clips every tick)."""
+    reasons = ("ACCELERATION", "SPEED", "WORKSPACE", "NONFINITE")
+    out = ["## Safety filter: control ticks at which it changed the Edge's command", "",
+           "| plant | protocol | ticks | changed | " + " | ".join(r.lower() for r in reasons)
+           + " |", "|---|---|---:|---:|" + "---:|" * len(reasons)]
+    for plant in plants:
+        for proto in PROTOCOLS:
+            rs = [r for r in runs if r["plant"] == plant and r["protocol"] == proto]
+            ticks = sum(r.get("ticks", 0) for r in rs)
+            if not ticks:
+                continue
+            n = sum(r["interventions"] for r in rs)
+            by = [sum(r.get("filter_counts", {}).get(k, 0) for r in rs) for k in reasons]
+            out.append(f"| {plant} | {proto} | {ticks} | {n} ({n / ticks:.2%}) | "
+                       + " | ".join(f"{b / ticks:.2%}" for b in by) + " |")
+    return out + [""]
 
 
 def _scen(d: float) -> str:
@@ -562,31 +596,43 @@ def tree_targets(runs, plants) -> list[tuple[bool, str]]:
 
 # ------------------------------------------------------------------------- main
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="teleseg bench latency",
-                                 description=__doc__.splitlines()[0])
-    ap.add_argument("--data", default=None, help="data spec (default: 2dletters if present)")
-    ap.add_argument("--bank", default=None, help="a bank trained at 60 Hz (default: train)")
+    from ..cli import checks
+
+    ap = checks.Parser(prog="teleseg bench latency", description=__doc__.splitlines()[0])
+    ap.add_argument("--data", type=checks.data_spec, default=None,
+                    help="data spec (default: 2dletters if present)")
+    ap.add_argument("--bank", type=checks.existing_file, default=None,
+                    help="a bank trained at 60 Hz (default: train)")
     ap.add_argument("--quick", action="store_true",
                     help="3 letters, 2 delays, one plant, calibration grids of two values")
-    ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--control-hz", type=float, default=250.0)
-    ap.add_argument("--plants", default=None, help="integrator,arm (default: both if MuJoCo)")
+    ap.add_argument("--workers", type=checks.positive_int, default=2)
+    ap.add_argument("--control-hz", type=checks.positive_float, default=250.0)
+    ap.add_argument("--plants", type=checks.plants, default=None,
+                    help="integrator,arm (default: both if MuJoCo)")
     ap.add_argument("--protocols", default=None, type=_protocol_list,
                     help=f"comma-separated subset of {','.join(PROTOCOLS)} (default: all; the "
                          f"oracle is always run, the shares are of it)")
     ap.add_argument("--rules", default=("paper", "calibrated"), type=_rule_list,
                     help="commit rules of II and III: paper,calibrated (default both; the tree "
                          "runs with the calibrated rule only)")
-    ap.add_argument("--json", default=None)
-    ap.add_argument("--csv", default=None)
+    ap.add_argument("--delays", default=None, type=_delay_list,
+                    help="constant one-way delays of the sweep, s, comma-separated (default "
+                         f"{','.join(f'{d:g}' for d in DELAYS)}; given: no jittered or lossy "
+                         "links)")
+    ap.add_argument("--skip-operator", action="store_true",
+                    help="without item 5 (one operator off the demonstrations' speed)")
+    ap.add_argument("--json", type=checks.writable_file, default=None)
+    ap.add_argument("--csv", type=checks.writable_file, default=None)
     ap.add_argument("--out", default=None, help="folder for the table and figures")
     args = ap.parse_args(argv)
     t_start = time.perf_counter()
     spec, train, test, bank = prepare(args.data, args.bank, args.quick)
     letters = list(bank.labels[:3]) if args.quick else list(bank.labels)
     delays = (0.0, 1.0) if args.quick else DELAYS
+    if args.delays is not None:
+        delays = args.delays
     if args.plants:
-        plants = args.plants.split(",")
+        plants = list(args.plants)
     else:
         plants = ["integrator"]
         if not args.quick:
@@ -609,7 +655,8 @@ def main(argv=None) -> int:
                 scen = [_scen(d) for d in delays]
                 if rule == "calibrated" and args.quick and proto != "tree":
                     scen = [_scen(1.0)]  # (the full run: the calibrated rule at every delay)
-                if plant == "integrator" and rule not in ("calibrated",) and not args.quick:
+                if plant == "integrator" and rule not in ("calibrated",) and not args.quick \
+                        and args.delays is None:
                     scen += list(EXTRA)
                 # the speed-up on demand beside the fixed one, with the calibrated rule
                 modes = ("fixed", "fit") if rule == "calibrated" and (
@@ -620,6 +667,8 @@ def main(argv=None) -> int:
                             jobs.append((plant, proto, L, sc, args.control_hz, rule, mode))
     op_jobs = [(tempo, adapt, letters, args.control_hz, 0)
                for tempo in ((1.25,) if args.quick else OPERATOR_TEMPOS) for adapt in (False, True)]
+    if args.skip_operator:
+        op_jobs = []
     with tempfile.TemporaryDirectory() as tmp:
         bank_file = Path(tmp) / "bank.tsb"
         test_file = Path(tmp) / "test.npz"
@@ -672,6 +721,7 @@ def main(argv=None) -> int:
                         f"{r['paper_steps']} | {r['paper_hidden_s']:.2f} |")
     text += ["", "## Sweep: mean completion lag (s) per constant delay", "",
              summarize(runs, plants, delays), ""]
+    text += filter_lines(runs, plants)
     scen_extra = [s for s in EXTRA if any(r["scenario"] == s for r in runs)]
     if scen_extra:
         text += ["## Jittered and lossy links (integrator): mean lag / hidden latency (s), over "
@@ -749,9 +799,9 @@ def main(argv=None) -> int:
             w = csv.DictWriter(fh, fieldnames=keys, extrasaction="ignore")
             w.writeheader()
             w.writerows(runs)
-    if not args.quick and not all(ok for ok, _ in targets):
-        return 1  # a full run exits non-zero when a target fails
-    return 0
+    from .targets import exit_status
+
+    return exit_status([ok for ok, _ in targets], args.quick)
 
 
 if __name__ == "__main__":

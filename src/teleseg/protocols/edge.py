@@ -53,6 +53,9 @@ from ..synthesis.trajectory import Limits, Trajectory
 from .messages import Message
 from .timeline import alpha_at
 
+SPEEDUP_RANGE = (0.1, 10.0)
+"""Speed-ups an Edge executes; a command asking for another is rejected, never clipped."""
+
 
 @dataclass(frozen=True)
 class Reference:
@@ -379,12 +382,15 @@ class Edge:
         self._command(now, msg)
 
     def _valid(self, msg: Message) -> bool:
+        lo, hi = SPEEDUP_RANGE
+        if not lo <= msg.speedup <= hi or len(msg.entries) > self.bank.n_states:
+            return False  # the synthesis could not take it (found by teleseg bench fuzz)
         if msg.letter not in self.bank.labels:
             # a super-node of the motion tree: its meta-segment, never a stored replay
             from ..cloud.tree import node_members, tree_of
 
             if node_members(msg.letter) is None or msg.waypoints is not None \
-                    or msg.kind != "segment":
+                    or msg.kind != "segment" or msg.segment is None:
                 return False
             model = tree_of(self.bank).model(msg.letter)
             return model is not None and 0 <= msg.segment < model.n_states
