@@ -39,7 +39,8 @@ def test_estimate_affine_recovers_a_writers_map(small_bank, small_data):
         pos = _transform(small_data[L].pos[0], A, (2.5, -1.0))
         letters.append((small_bank.index(L), features(adapt.to_relative(pos), small_bank.dt,
                                                       small_bank.kinds)))
-    est = adapt.estimate_affine(rb.recognition_hsmm(1.0), letters, small_bank.kinds)
+    est = adapt.estimate_affine(rb.recognition_hsmm(1.0), letters, small_bank.kinds,
+                                prior_samples=20.0)
     assert np.abs(est - A).max() < 0.1 < np.abs(np.eye(2) - A).max()
     assert np.array_equal(adapt.estimate_affine(rb.hsmm, [], small_bank.kinds), np.eye(2))
 
@@ -56,7 +57,9 @@ def test_remote_adapts_in_space_and_does_not_care_where_a_letter_starts(small_ba
         for t in range(len(pos)):
             r.on_sample(t * dt, pos[t], vel[t])
         r.on_end((len(pos) - 1) * dt, pos[-1])
-    assert r.space.n_letters == 3 and np.abs(r.space.A - A).max() < 0.15
+    # well on the way from the identity (the prior is worth one letter)
+    assert r.space.n_letters == 3
+    assert np.abs(r.space.A - A).max() < 0.7 * np.abs(np.eye(2) - A).max()
     # the next letter, drawn at two places: the same recognition
     lls = []
     for shift in ((-3.0, 3.0), (3.0, -2.0)):

@@ -332,7 +332,7 @@ def run(train: Dataset, inbank: Dataset, unseen: Dataset, quick: bool, seed: int
         for j, i in enumerate(order[:max(ADAPTED_AFTER)]):
             r = recognize(rbank, pool.pos[i:i + 1], True, inverse=tracker.inverse)
             x = features(to_relative(pool.pos[i]), bank.dt, bank.kinds)
-            tracker.observe(int(r["top"][0, -1]), x)
+            tracker.observe(int(r["top"][0, -1]), x, confidence=float(r["ptop"][0, -1]))
             if j + 1 in parts:
                 inv[j + 1] = tracker.inverse.copy()
         sel = E.writer == w

@@ -148,8 +148,9 @@ class Remote:
             # letter on top at pen-up, and the samples it took
             self.tempo.observe(int(self.filter.result().top), len(self._times))
         if self.space is not None and self._end is None and len(self._letter_x) >= 2:
-            self.space.observe(int(self.filter.result().top), np.array(self._letter_x),
-                               tempo=self.filter.tempo)
+            r = self.filter.result()
+            self.space.observe(int(r.top), np.array(self._letter_x), tempo=self.filter.tempo,
+                               confidence=float(r.posterior[r.top]))
         streamed = self._last_sample_t is not None and self._last_sample_t >= float(t_op) - 1e-9
         pos = None if position is None or not streamed else tuple(map(float, position))
         self._end = {"t_op": float(t_op), "position": pos, "sent_at": float(t_op), "repeats": 0}

@@ -19,8 +19,9 @@ model's (positions and velocities alike). :class:`SpaceTracker` keeps the operat
 letters (their features and the letter recognized at pen-up); :func:`estimate_affine` aligns
 each with its letter's HSMM (smoothed state probabilities, under the current ``A``) and solves
 the precision-weighted least squares for ``A``, with a prior toward the identity worth
-:data:`PRIOR_SAMPLES` samples, twice. The next letter is recognized with the adapted
-models; the Remote does it by mapping each sample back, ``A⁻¹ x`` (the same posterior: the
+:data:`PRIOR_SAMPLES` samples (one letter), twice; letters recognized with a posterior
+below :data:`MIN_CONFIDENCE` at pen-up are not used. The next letter is recognized with the
+adapted models; the Remote does it by mapping each sample back, ``A⁻¹ x`` (the same posterior: the
 Jacobian is shared by all letters). A map whose singular values leave :data:`SCALE_BOUNDS` is
 clipped (a misrecognized letter must not throw the operator off).
 
@@ -49,8 +50,12 @@ from ..data.features import features as _features
 from ..models.gaussian import log_mvn, log_student_t
 from ..models.hsmm import DurationModel, HSMMParams, forward_backward
 
-PRIOR_SAMPLES = 30.0
-"""Weight of the identity in :func:`estimate_affine`, in samples of the operator's letters."""
+PRIOR_SAMPLES = 200.0
+"""Weight of the identity in :func:`estimate_affine`, in samples of the operator's letters
+(one letter's worth: a single letter's own shape must not pass for the operator's map)."""
+MIN_CONFIDENCE = 0.9
+"""A finished letter whose recognized letter had a posterior below this at pen-up is not
+used by :class:`SpaceTracker` (a misrecognized letter would pull the map off)."""
 SCALE_BOUNDS = (0.6, 1.7)
 """Singular values an estimated map may have; outside, they are clipped."""
 SPACE_WINDOW = 10
@@ -230,9 +235,11 @@ class SpaceTracker:
     def n_letters(self) -> int:
         return len(self._letters)
 
-    def observe(self, letter: int, x: np.ndarray, tempo: float = 1.0) -> np.ndarray:
-        """A finished letter (index ``letter`` as recognized, features ``x`` (T, D), positions
-        relative to its start) drawn at ``tempo``; returns the new ``A``."""
+    def observe(self, letter: int, x: np.ndarray, tempo: float = 1.0,
+                confidence: float = 1.0) -> np.ndarray:
+        """A finished letter (index ``letter`` as recognized, with posterior ``confidence`` at
+        pen-up; features ``x`` (T, D), positions relative to its start) drawn at ``tempo``;
+        returns the new ``A`` (unchanged below :data:`MIN_CONFIDENCE`)."""
         x = np.asarray(x, dtype=float)
         if x.ndim != 2 or x.shape[1] != self.bank.n_features or len(x) < 2:
             raise ValueError(f"a letter's features must have shape (T >= 2, "
@@ -241,6 +248,8 @@ class SpaceTracker:
             raise ValueError("a letter's features contain NaN or inf")
         if not 0 <= int(letter) < len(self.bank.labels):
             raise ValueError(f"letter must be an index below {len(self.bank.labels)}")
+        if not confidence >= MIN_CONFIDENCE:
+            return self.A
         self._letters.append((int(letter), x, float(tempo)))
         tempo = self._letters[-1][2]
         if tempo not in self._params:

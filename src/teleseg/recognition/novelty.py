@@ -37,9 +37,9 @@ from .online import RecognitionStep
 
 WINDOW = 10
 """Samples the windowed gain runs over (the calibrated commit rule's window)."""
-QUANTILE = 0.005
+QUANTILE = 0.02
 """Share of the training demonstrations' samples (per letter) below the threshold."""
-MARGIN = 0.5
+MARGIN = 0.25
 """Nats per sample below the training quantile that still count as known (a new hand)."""
 START = 10
 """Samples before the gate judges anything (the gain needs a window)."""
