@@ -19,6 +19,9 @@ delays, jitter and loss on both plants.
    rule) over a 1 s link, with and without its tempo adaptation
    (:mod:`teleseg.recognition.tempo`): full sessions, operator to plant.
 
+Beside the sweep: how often the plant's safety filter changed the Edge's command, per plant
+and protocol and reason (``interventions``, ``ticks``, ``filter_counts`` of each run).
+
 Output: a markdown table on stdout (and ``--out DIR/latency.md``), figures (lag vs delay per
 protocol and plant; operator and robot paths), ``--csv PATH`` and ``--json PATH``. The JSON
 is an object ``{"runs": [...], "protocol_I": [...], "protocol_II": [...], "commits": [...],
@@ -37,7 +40,6 @@ import os
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
-import argparse  # noqa: E402
 import csv  # noqa: E402
 import json  # noqa: E402
 import sys  # noqa: E402
@@ -292,6 +294,26 @@ def summarize(runs, plants, delays) -> str:
     return "\n".join(lines)
 
 
+def filter_lines(runs, plants) -> list[str]:
+    """The safety filter's interventions: how often it changed what the Edge asked for (a
+    limit violation of 0 means little when the filter clips every tick)."""
+    reasons = ("ACCELERATION", "SPEED", "WORKSPACE", "NONFINITE")
+    out = ["## Safety filter: control ticks at which it changed the Edge's command", "",
+           "| plant | protocol | ticks | changed | " + " | ".join(r.lower() for r in reasons)
+           + " |", "|---|---|---:|---:|" + "---:|" * len(reasons)]
+    for plant in plants:
+        for proto in PROTOCOLS:
+            rs = [r for r in runs if r["plant"] == plant and r["protocol"] == proto]
+            ticks = sum(r.get("ticks", 0) for r in rs)
+            if not ticks:
+                continue
+            n = sum(r["interventions"] for r in rs)
+            by = [sum(r.get("filter_counts", {}).get(k, 0) for r in rs) for k in reasons]
+            out.append(f"| {plant} | {proto} | {ticks} | {n} ({n / ticks:.2%}) | "
+                       + " | ".join(f"{b / ticks:.2%}" for b in by) + " |")
+    return out + [""]
+
+
 def _scen(d: float) -> str:
     return f"const-{d:g}"
 
@@ -392,17 +414,21 @@ def path_traces(bank, test, letters, control_hz) -> dict:
 
 # ------------------------------------------------------------------------- main
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="teleseg bench latency",
-                                 description=__doc__.splitlines()[0])
-    ap.add_argument("--data", default=None, help="data spec (default: 2dletters if present)")
-    ap.add_argument("--bank", default=None, help="a bank trained at 60 Hz (default: train)")
+    from ..cli import checks
+
+    ap = checks.Parser(prog="teleseg bench latency", description=__doc__.splitlines()[0])
+    ap.add_argument("--data", type=checks.data_spec, default=None,
+                    help="data spec (default: 2dletters if present)")
+    ap.add_argument("--bank", type=checks.existing_file, default=None,
+                    help="a bank trained at 60 Hz (default: train)")
     ap.add_argument("--quick", action="store_true",
                     help="3 letters, 2 delays, one plant, calibration grids of two values")
-    ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--control-hz", type=float, default=250.0)
-    ap.add_argument("--plants", default=None, help="integrator,arm (default: both if MuJoCo)")
-    ap.add_argument("--json", default=None)
-    ap.add_argument("--csv", default=None)
+    ap.add_argument("--workers", type=checks.positive_int, default=2)
+    ap.add_argument("--control-hz", type=checks.positive_float, default=250.0)
+    ap.add_argument("--plants", type=checks.plants, default=None,
+                    help="integrator,arm (default: both if MuJoCo)")
+    ap.add_argument("--json", type=checks.writable_file, default=None)
+    ap.add_argument("--csv", type=checks.writable_file, default=None)
     ap.add_argument("--out", default=None, help="folder for the table and figures")
     args = ap.parse_args(argv)
     t_start = time.perf_counter()
@@ -410,7 +436,7 @@ def main(argv=None) -> int:
     letters = list(bank.labels[:3]) if args.quick else list(bank.labels)
     delays = (0.0, 1.0) if args.quick else DELAYS
     if args.plants:
-        plants = args.plants.split(",")
+        plants = list(args.plants)
     else:
         plants = ["integrator"]
         if not args.quick:
@@ -489,6 +515,7 @@ def main(argv=None) -> int:
                         f"{r['paper_steps']} | {r['paper_hidden_s']:.2f} |")
     text += ["", "## Sweep: mean completion lag (s) per constant delay", "",
              summarize(runs, plants, delays), ""]
+    text += filter_lines(runs, plants)
     scen_extra = [s for s in EXTRA if any(r["scenario"] == s for r in runs)]
     if scen_extra:
         text += ["## Jittered and lossy links (integrator): mean lag / hidden latency (s), over "
@@ -565,7 +592,9 @@ def main(argv=None) -> int:
             w = csv.DictWriter(fh, fieldnames=keys, extrasaction="ignore")
             w.writeheader()
             w.writerows(runs)
-    return 0
+    from .targets import exit_status
+
+    return exit_status([ok for ok, _ in targets], args.quick)
 
 
 if __name__ == "__main__":
