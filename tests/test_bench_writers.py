@@ -52,3 +52,11 @@ def test_quick_on_train_and_test_folders(tmp_path):
     _check(rec)
     assert rec["meta"]["unseen_writers"] == ["w50", "w51"]
     assert (out / "writers_bench.md").read_text().startswith("# teleseg bench writers")
+
+
+def test_the_recognition_bench_hands_study_writers_over(tmp_path, capsys):
+    from teleseg.bench import recognition
+
+    assert recognition.main(["--study", "writers", "--train", str(tmp_path / "nope"),
+                             "--test", str(tmp_path)]) == 2
+    assert "nope" in capsys.readouterr().err

@@ -338,5 +338,8 @@ def main(argv=None) -> int:
     return 0 if all(t["passed"] for t in res["targets"]) else 1
 
 
+main = __import__(f"{__package__}.writers", fromlist=["_"]).recognition_hook(main)
+
+
 if __name__ == "__main__":
     sys.exit(main())

@@ -224,7 +224,7 @@ def recognize(bank, pos: np.ndarray, relative: bool, inverse=None, novelty=None)
 
 def _commit(res: dict, gate: bool):
     from ..recognition.commit import calibrated_rule
-    from .recognition import commit_points
+    from .recbench.commits import commit_points
 
     rule = calibrated_rule()
     ptop = res["ptop"] * res["known"] if gate else res["ptop"]
