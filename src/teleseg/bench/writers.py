@@ -23,8 +23,10 @@ Data
 The bank is :func:`teleseg.cloud.train.train_bank` with the default configuration, calibrated
 on the training demonstrations alone (:func:`teleseg.recognition.calibrate.
 calibrate_temperature`, Student-t tails with 3 degrees of freedom, duration scales
-:data:`DURATION_SCALES`); the novelty gate's thresholds come from the training demonstrations
-too (:func:`teleseg.recognition.novelty.calibrate_novelty`). Nothing is tuned on test writers.
+:data:`DURATION_SCALES`, sharper while the sharpest wins); the novelty gate's thresholds
+come from the training demonstrations too (:func:`teleseg.recognition.novelty.
+calibrate_novelty`). Nothing is tuned on test writers: the gate's quantile and margin and
+the adaptation's prior were chosen on a development set (seed 7), the study runs seed 0.
 
 Studies (records ``study`` = ...)
 ---------------------------------
