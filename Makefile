@@ -34,6 +34,7 @@ console: $(VENV)/.installed-console
 
 test: $(VENV)/.installed-test lint
 	bash .ci/install-toxiproxy
+	bash .ci/install-chromium
 	$(BIN)/python -m pytest -q
 
 lint: $(VENV)/.installed-test
