@@ -210,6 +210,10 @@ class Console:
         self.session = session
         self.seed = seed
         self.record_root = Path(record_root) if record_root else None
+        if record_root and getattr(node, "envelope", None) is not None:
+            # the secure setup's access control grants no node the teaching keys yet
+            log.warning("record mode is off in the secure setup (docs/console.md)")
+            self.record_root = None
         self.verify = verify  # a secure console checks a new bank's signature as the first's
         self.stop = threading.Event()
         self.remote = RemoteNode(node, bank, RemoteConfig(session=session))
