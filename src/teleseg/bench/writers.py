@@ -23,8 +23,10 @@ Data
 The bank is :func:`teleseg.cloud.train.train_bank` with the default configuration, calibrated
 on the training demonstrations alone (:func:`teleseg.recognition.calibrate.
 calibrate_temperature`, Student-t tails with 3 degrees of freedom, duration scales
-:data:`DURATION_SCALES`); the novelty gate's thresholds come from the training demonstrations
-too (:func:`teleseg.recognition.novelty.calibrate_novelty`). Nothing is tuned on test writers.
+:data:`DURATION_SCALES`, sharper while the sharpest wins); the novelty gate's thresholds
+come from the training demonstrations too (:func:`teleseg.recognition.novelty.
+calibrate_novelty`). Nothing is tuned on test writers: the gate's quantile and margin and
+the adaptation's prior were chosen on a development set (seed 7), the study runs seed 0.
 
 Studies (records ``study`` = ...)
 ---------------------------------
@@ -224,7 +226,7 @@ def recognize(bank, pos: np.ndarray, relative: bool, inverse=None, novelty=None)
 
 def _commit(res: dict, gate: bool):
     from ..recognition.commit import calibrated_rule
-    from .recognition import commit_points
+    from .recbench.commits import commit_points
 
     rule = calibrated_rule()
     ptop = res["ptop"] * res["known"] if gate else res["ptop"]
@@ -332,7 +334,7 @@ def run(train: Dataset, inbank: Dataset, unseen: Dataset, quick: bool, seed: int
         for j, i in enumerate(order[:max(ADAPTED_AFTER)]):
             r = recognize(rbank, pool.pos[i:i + 1], True, inverse=tracker.inverse)
             x = features(to_relative(pool.pos[i]), bank.dt, bank.kinds)
-            tracker.observe(int(r["top"][0, -1]), x)
+            tracker.observe(int(r["top"][0, -1]), x, confidence=float(r["ptop"][0, -1]))
             if j + 1 in parts:
                 inv[j + 1] = tracker.inverse.copy()
         sel = E.writer == w

@@ -35,7 +35,7 @@ def _logging(args) -> None:
 def _node(args, mode: str, name: str):
     from ..live.edge import wall_clock
     from ..net.zenoh_transport import DEFAULT_ENDPOINT, Node, make_config
-    from .security import secure_parts
+    from .security import bank_signer, bank_verifier, secure_parts
 
     endpoint = args.listen if mode == "router" else args.connect
     secure = secure_parts(args, mode, endpoint)  # None without --pki
@@ -43,7 +43,11 @@ def _node(args, mode: str, name: str):
         conf, env = make_config(mode, endpoint or DEFAULT_ENDPOINT, args.zenoh_config), None
     else:
         conf, env, _ = secure
-    return Node(conf, wall_clock(getattr(args, "clock_offset", 0.0)), name, envelope=env)
+    node = Node(conf, wall_clock(getattr(args, "clock_offset", 0.0)), name, envelope=env)
+    if secure is not None:  # every bank this node fetches is checked, every one it serves signed
+        node.bank_verify = bank_verifier(args)
+        node.bank_signer = bank_signer(args)
+    return node
 
 
 def node_endpoint(args) -> str:
@@ -174,7 +178,7 @@ def cmd_edge(args) -> int:
     _logging(args)
     stop = _stop_on_signals()
     cfg = EdgeConfig(session=args.session, plant=args.plant, scenario=args.scenario,
-                     seed=args.seed, deadman_s=args.deadman)
+                     seed=args.seed, deadman_s=args.deadman, speedup_mode=args.speedup_mode)
     with _node(args, "client", "edge") as node:
         bank = fetch_bank(node, args.bank_hash, stop=stop, verify=bank_verifier(args))
         e = EdgeNode(node, bank, cfg)
@@ -371,6 +375,8 @@ def add_parsers(sub) -> None:
     e = sub.add_parser("edge", help="the Edge: the robot's side at 250 Hz on the wall clock")
     _add_node_options(e, "edge")
     e.add_argument("--plant", choices=("integrator", "arm"), default="integrator")
+    e.add_argument("--speedup-mode", choices=("fixed", "fit"), default="fixed",
+                   help="fit: the least speed-up (up to the Remote's) that hides the delay")
     e.add_argument("--deadman", type=checks.positive_float, default=0.1,
                    help="seconds without a message while following before the robot brakes "
                         "(0.1: six samples at 60 Hz)")
