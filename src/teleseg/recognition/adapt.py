@@ -34,8 +34,8 @@ every state's mean, covariance and duration is the maximum a posteriori estimate
 conjugate prior centred on the bank's value: ``μ' = (τ μ + Σ γ x) / (τ + Σ γ)``, the covariance
 likewise (:data:`MAP_TAU` samples), and the duration mean and spread from each
 demonstration's expected occupancy of the state (:data:`MAP_TAU_DURATION` demonstrations).
-The calibration (temperature, tails, duration sharpness) is the bank's. About a second for 26
-letters x 5 demonstrations.
+The calibration (temperature, tails, duration sharpness) is the bank's. Not timed on an idle
+machine (13 s wall for 26 letters x 5 demonstrations at load 25-60, nice 10).
 """
 
 from __future__ import annotations
