@@ -248,26 +248,31 @@ def _min_jerk(u: np.ndarray) -> np.ndarray:
     return u ** 3 * (10.0 - 15.0 * u + 6.0 * u ** 2)
 
 
-def _one_demo(letter: str, rng: np.random.Generator, n_samples: int) -> np.ndarray:
-    base, stops = _build(letter)
-    s0 = _arclength(base)
-    total0 = s0[-1]
-
-    # 2. shape jitter: offsets at control nodes (start, corners, end, fill-ins), cubic spline
+def shape_field(base: np.ndarray, stops, rng, sd: float) -> np.ndarray:
+    """A smooth displacement of the path ``base``: offsets of sd ``sd`` (clipped at 2.5 sd) at
+    control nodes (start, corners, end, fill-ins every JITTER_SPACING_CM), joined by a natural
+    cubic spline over arc length."""
     from scipy.interpolate import CubicSpline
 
+    s0 = _arclength(base)
+    total = s0[-1]
     node_s = [0.0]
     for s_next in s0[list(stops[1:])]:
         gap = s_next - node_s[-1]
         k = max(1, int(math.ceil(gap / JITTER_SPACING_CM)))
         node_s.extend(node_s[-1] + gap * np.arange(1, k + 1) / k)
     node_s = np.asarray(node_s)
-    offsets = np.clip(rng.normal(0.0, JITTER_CM, size=(len(node_s), 2)),
-                      -2.5 * JITTER_CM, 2.5 * JITTER_CM)
+    off = np.clip(rng.normal(0.0, sd, size=(len(node_s), 2)), -2.5 * sd, 2.5 * sd)
     if len(node_s) >= 3:
-        path = base + CubicSpline(node_s / total0, offsets, bc_type="natural")(s0 / total0)
-    else:
-        path = base + offsets[0] + (s0 / total0)[:, None] * (offsets[-1] - offsets[0])
+        return CubicSpline(node_s / total, off, bc_type="natural")(s0 / total)
+    return off[0] + (s0 / total)[:, None] * (off[-1] - off[0])
+
+
+def _one_demo(letter: str, rng: np.random.Generator, n_samples: int) -> np.ndarray:
+    base, stops = _build(letter)
+
+    # 2. shape jitter: offsets at control nodes (start, corners, end, fill-ins), cubic spline
+    path = base + shape_field(base, stops, rng, JITTER_CM)
 
     # 3. affine transform
     sx, sy = 1.0 + rng.uniform(-SCALE, SCALE, size=2)

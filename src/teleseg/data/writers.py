@@ -70,7 +70,6 @@ from .generator import (
     DURATION_EXPONENT,
     DURATION_SPREAD,
     JITTER_CM,
-    JITTER_SPACING_CM,
     LETTERS,
     SPEED_SPREAD,
     TIME_SCALE_S,
@@ -80,6 +79,7 @@ from .generator import (
     _check_int,
     _check_letter,
     _min_jerk,
+    shape_field,
 )
 
 __all__ = ["WriterStyle", "writer_style", "writer_letter", "generate_writers",
@@ -157,23 +157,6 @@ def writer_style(writer: int, seed: int = 0) -> WriterStyle:
         consistency=float(rng.uniform(*CONSISTENCY_RANGE)))
 
 
-def _shape_field(base: np.ndarray, stops, rng, sd: float) -> np.ndarray:
-    """A smooth displacement of the path ``base`` (the generator's shape jitter, sd ``sd``)."""
-    from scipy.interpolate import CubicSpline
-
-    s0 = _arclength(base)
-    total = s0[-1]
-    node_s = [0.0]
-    for s_next in s0[list(stops[1:])]:
-        gap = s_next - node_s[-1]
-        k = max(1, int(math.ceil(gap / JITTER_SPACING_CM)))
-        node_s.extend(node_s[-1] + gap * np.arange(1, k + 1) / k)
-    node_s = np.asarray(node_s)
-    off = np.clip(rng.normal(0.0, sd, size=(len(node_s), 2)), -2.5 * sd, 2.5 * sd)
-    if len(node_s) >= 3:
-        return CubicSpline(node_s / total, off, bc_type="natural")(s0 / total)
-    return off[0] + (s0 / total)[:, None] * (off[-1] - off[0])
-
 
 def _gauss_smooth(a: np.ndarray, sigma: float) -> np.ndarray:
     if sigma <= 0:
@@ -187,7 +170,7 @@ def _repetition(letter: str, style: WriterStyle, own: np.ndarray, rng: np.random
                 n_samples: int) -> np.ndarray:
     base, stops = _build(letter)
     c = style.consistency
-    path = base + own + _shape_field(base, stops, rng, JITTER_CM * REP_JITTER * c)
+    path = base + own + shape_field(base, stops, rng, JITTER_CM * REP_JITTER * c)
     # the writer's affine composed with a small one of this repetition
     sx, sy = 1.0 + rng.normal(0.0, REP_SCALE * c, size=2)
     shear = rng.normal(0.0, REP_SHEAR * c)
@@ -234,7 +217,7 @@ def writer_letter(letter: str, writer: int, n_reps: int = 5, n_samples: int = 20
     seed = _check_int("seed", seed, 0)
     style = writer_style(writer, seed)
     base, stops = _build(letter)
-    own = _shape_field(base, stops, np.random.default_rng(
+    own = shape_field(base, stops, np.random.default_rng(
         np.random.SeedSequence([seed, writer, ord(letter), 1])), WRITER_SHAPE_CM)
     rng = np.random.default_rng(np.random.SeedSequence([seed, writer, ord(letter), 2]))
     reps = [_repetition(letter, style, own, rng, n_samples)
