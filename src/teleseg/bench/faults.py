@@ -54,6 +54,8 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+from ..live.signals import sigterm_as_interrupt as _stop_on_sigterm  # noqa: E402
+
 __all__ = ["FAULTS", "Probe", "check_targets", "main", "run_faults", "stale_executed",
            "table"]
 
@@ -371,14 +373,6 @@ def check_targets(rows: list[dict]) -> list[tuple[bool, str]]:
     return t
 
 
-def _stop_on_sigterm() -> None:
-    """SIGTERM ends the run as Ctrl-C does: every process it started is stopped."""
-    import signal
-
-    def handler(signum, frame):
-        raise KeyboardInterrupt
-
-    signal.signal(signal.SIGTERM, handler)
 
 
 def main(argv=None) -> int:

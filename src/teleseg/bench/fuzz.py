@@ -47,6 +47,7 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+from ..live.signals import sigterm_as_interrupt as _stop_on_sigterm  # noqa: E402
 from ..protocols.messages import MAX_BYTES, SCHEMA_VERSION, Message  # noqa: E402
 
 __all__ = ["SESSION", "FuzzRemote", "check_targets", "fuzz_lines", "main", "payloads",
@@ -594,14 +595,6 @@ def fuzz_lines(res: dict) -> list[str]:
     return out
 
 
-def _stop_on_sigterm() -> None:
-    """SIGTERM ends the run as Ctrl-C does: every process it started is stopped."""
-    import signal
-
-    def handler(signum, frame):
-        raise KeyboardInterrupt
-
-    signal.signal(signal.SIGTERM, handler)
 
 
 def main(argv=None) -> int:

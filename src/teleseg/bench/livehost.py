@@ -21,23 +21,13 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-import signal
 import sys
 import threading
 import time
 
 import numpy as np
 
-
-def _stop_on_signals() -> threading.Event:
-    stop = threading.Event()
-
-    def handler(signum, frame):
-        stop.set()
-
-    signal.signal(signal.SIGTERM, handler)
-    signal.signal(signal.SIGINT, handler)
-    return stop
+from ..live.signals import stop_on_signals as _stop_on_signals
 
 
 def _quantiles_ms(v) -> dict | None:
