@@ -223,9 +223,15 @@ class CommitRemote(Remote):
 
     def on_sample(self, t_op, position, velocity) -> list[Message]:
         r = self.observe(t_op, position, velocity)
-        out = [] if self.committed is not None else [self.sample_message(t_op, position,
-                                                                         velocity)]
-        return out + self._watch(t_op, r)
+        if self.committed is not None:
+            return self._watch(t_op, r)
+        out = [self.sample_message(t_op, position, velocity)]
+        return out + (self._watch(t_op, r) or self._release(t_op, r))
+
+    def _release(self, t_op, r) -> list[Message]:
+        """What goes out before the commit beside the sample (Protocol II: nothing; III: the
+        segments every likely letter shares; the tree: the deepest sure node)."""
+        return []
 
 
 class SegmentRemote(CommitRemote):
@@ -283,16 +289,6 @@ class SegmentRemote(CommitRemote):
             return []
         self.sent_upto = (top, k)
         return [self.command("segment", t_op, top, segment=int(k))]
-
-    def on_sample(self, t_op, position, velocity) -> list[Message]:
-        r = self.observe(t_op, position, velocity)
-        if self.committed is not None:
-            return self._watch(t_op, r)
-        out = [self.sample_message(t_op, position, velocity)]
-        commit = self._watch(t_op, r)
-        if commit:
-            return out + commit
-        return out + self._release(t_op, r)
 
 
 class WaypointRemote(Remote):

@@ -88,18 +88,11 @@ class TreeRemote(CommitRemote):
                          entries=entries, speedup=self.speedup, tempo=tempo,
                          segment=int(node.last_state))
 
-    def on_sample(self, t_op, position, velocity):
-        r = self.observe(t_op, position, velocity)
-        if self.committed is not None:
-            return self._watch(t_op, r)
-        out = [self.sample_message(t_op, position, velocity)]
-        commit = self._watch(t_op, r)
-        if commit:
-            return out + commit
+    def _release(self, t_op, r):
         i = self._sure_node(r)
         if i is None or i == self.node_sent:
-            return out
+            return []
         last = self.node_sent
         if last is not None and set(self.nodes[i].members) >= set(self.nodes[last].members):
-            return out  # an ancestor of the node sent: nothing new to execute
-        return out + [self._node_command(t_op, i)]
+            return []  # an ancestor of the node sent: nothing new to execute
+        return [self._node_command(t_op, i)]
