@@ -225,7 +225,7 @@ def cmd_remote(args) -> int:
 # ------------------------------------------------------------------------------------- live
 def cmd_live(args) -> int:
     from ..live.run import NodeDied, run_live
-    from .main import TABLE_HEAD, _demo_figure, table_row
+    from .main import _demo_figure
 
     protocols = args.protocols
     scenario = args.scenario
@@ -256,12 +256,7 @@ def cmd_live(args) -> int:
             print("stopped: every node process was stopped", file=sys.stderr)
             return 130
     print()
-    print(TABLE_HEAD)
-    for r in recs:
-        print(table_row(r))
-    print()
-    for line in live_summary(recs):
-        print(line)
+    print_session_table(recs)
     traces = {(r["letter"], r["protocol"]): {k: _arr(v) for k, v in r["paths"].items()}
               for r in recs if "paths" in r}
     letters = [L for L in args.letters if all((L, p) in traces for p in protocols)]
@@ -285,6 +280,19 @@ def _labels(bank: str | None, data: str | None) -> tuple[str, ...]:
     from ..data.sources import default_spec, load_dataset
 
     return tuple(load_dataset(data or default_spec()).labels)
+
+
+def print_session_table(recs) -> None:
+    """The session table and the live figures below it: what ``teleseg live`` prints and what
+    ``teleseg log summary`` prints again from the logs."""
+    from .main import TABLE_HEAD, table_row
+
+    print(TABLE_HEAD)
+    for r in recs:
+        print(table_row(r))
+    print()
+    for line in live_summary(recs):
+        print(line)
 
 
 def live_summary(recs: list[dict]) -> list[str]:

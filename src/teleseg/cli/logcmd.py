@@ -9,8 +9,7 @@ import sys
 
 def cmd_log_summary(args) -> int:
     from ..live.sessionlog import summary_records
-    from .live import live_summary
-    from .main import TABLE_HEAD, table_row
+    from .live import print_session_table
 
     try:
         recs = summary_records(args.files)
@@ -21,12 +20,7 @@ def cmd_log_summary(args) -> int:
         print(f"teleseg: error: no letter in {' '.join(args.files)} (the Remote's log holds "
               f"the letters: remote-<session>.mcap)", file=sys.stderr)
         return 2
-    print(TABLE_HEAD)
-    for r in recs:
-        print(table_row(r))
-    print()
-    for line in live_summary(recs):
-        print(line)
+    print_session_table(recs)
     return 0
 
 
