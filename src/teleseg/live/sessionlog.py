@@ -240,8 +240,9 @@ class SessionLog:
                 entry.local, entry.session)
 
     def posterior(self, stroke: int, protocol: str, remote, t: float, position) -> None:
-        """After the Remote block took a sample at session time ``t``."""
-        r = remote.filter.result()
+        """After the Remote block took a sample at session time ``t``: the step it acted on
+        (not recomputed from the filter, which would skip the novelty gate)."""
+        r = remote.last_step
         labels = remote.bank.labels
         k = len(remote._times) - 1
         post = np.asarray(r.posterior, float)

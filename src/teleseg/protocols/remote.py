@@ -73,6 +73,7 @@ class Remote:
             self.gate.reset()
         self._times: list[float] = []
         self._states: list[np.ndarray] = []
+        self.last_step = None  # the RecognitionStep the protocol last acted on (gated)
         self.robot_state: Message | None = None
         self._end: dict | None = None  # the end of the letter, while it is being repeated
         self._last_sample_t: float | None = None  # operator time of the last sample sent
@@ -130,6 +131,7 @@ class Remote:
             r = self.gate.apply(r)
         self._times.append(float(t_op))
         self._states.append(r.state)
+        self.last_step = r
         return r
 
     def on_sample(self, t_op: float, position, velocity) -> list[Message]:
