@@ -32,10 +32,13 @@ $(VENV)/.installed-console: pyproject.toml | $(BIN)/activate
 console: $(VENV)/.installed-console
 	$(BIN)/teleseg console --with-robot
 
+# the tests without a live process on both cores; then the live ones (real processes, real
+# Zenoh, real browser: their timings need the cores) one at a time
 test: $(VENV)/.installed-test lint
 	bash .ci/install-toxiproxy
 	bash .ci/install-chromium
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n 2 -m "not live"
+	$(BIN)/python -m pytest -q -m live
 
 lint: $(VENV)/.installed-test
 	$(BIN)/ruff check .
