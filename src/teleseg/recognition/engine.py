@@ -47,8 +47,8 @@ import os
 import numpy as np
 
 from ..models import hsmm
-from . import _kernel
-from ._kernel import LOG_TINY, numba  # numba: None without the fast extra
+from . import _fast
+from ._fast import numba  # numba: None without the fast extra
 
 
 def duration_tables(duration_pmf: np.ndarray) -> dict[str, np.ndarray]:
@@ -172,31 +172,39 @@ def default_engine() -> str:
 
 
 class NumbaEngine:
-    """The compiled engine (see the module docstring and :mod:`._kernel`): the emissions,
-    the step and what the caller reads, in one call per update of any set of sessions."""
+    """The compiled engine (see :mod:`._fast`): the emissions, the step and what the caller
+    reads, in one call per update of any set of sessions (:meth:`update`), or whole
+    sequences from precomputed emissions in one call (:meth:`run`)."""
 
     name = "numba"
 
     def __init__(self, params: hsmm.HSMMParams, n_sessions: int):
         if numba is None:
             raise RuntimeError("the numba engine needs numba (pip install teleseg[fast])")
-        tab = duration_tables(params.duration_pmf)
-        L, K, D = params.duration_pmf.shape
+        pmf = np.asarray(params.duration_pmf, dtype=float)
+        tab = duration_tables(pmf)
+        L, K, D = pmf.shape
         self.shape = (L, K, D)
         lk = L * K
 
         def doubled_reversed(a):
-            # a[j, e - 1] read as a[j, slot + off] along a band's slots (see _kernel)
+            # a[j, e - 1] read as a2[j, s % D + off] along a state's ring (see _fast)
             r = a.reshape(lk, D)[:, ::-1]
             return np.ascontiguousarray(np.concatenate([r, r], -1))
 
-        # linear factors only where they are normal numbers well above TINY (a product with
-        # a subnormal factor has lost its digits); below, the kernel works with the logs
-        self.go2 = doubled_reversed(np.where(tab["log_go"] >= LOG_TINY, tab["go"], 0.0))
-        self.end2 = doubled_reversed(np.where(tab["log_end"] >= LOG_TINY, tab["end"], 0.0))
-        self.log_go = np.ascontiguousarray(tab["log_go"].reshape(lk, D))
-        self.log_end = np.ascontiguousarray(tab["log_end"].reshape(lk, D))
-        self.log_surv = np.ascontiguousarray(tab["log_surv"].reshape(lk, D))
+        with np.errstate(divide="ignore"):
+            logp = np.log(pmf).reshape(lk, D)
+        logs = tab["log_surv"].reshape(lk, D)
+        self.p2 = doubled_reversed(pmf)
+        self.s2 = doubled_reversed(np.exp(logs))
+        self.logp = np.ascontiguousarray(logp)
+        self.logs = np.ascontiguousarray(logs)
+        self.log_surv = self.logs
+        self.inv_s1 = np.exp(-logs[:, 0])
+        pos = pmf.reshape(lk, D) > 0
+        has = pos.any(-1)
+        self.e_lo = np.where(has, pos.argmax(-1) + 1, D + 1).astype(np.int64)
+        self.e_hi = np.where(has, D - pos[:, ::-1].argmax(-1), 0).astype(np.int64)
         with np.errstate(divide="ignore"):
             self.log_pi = np.log(np.asarray(params.initial_probs, dtype=float)).reshape(lk)
             A = np.asarray(params.transition_matrix, dtype=float)  # (L, K, K)
@@ -213,33 +221,40 @@ class NumbaEngine:
         with np.errstate(divide="ignore"):
             self.pred_w = np.log(self.pred_a)
         self.n = int(n_sessions)
-        self.lin = np.zeros((self.n, lk, D))
-        self.side = np.full((self.n, lk, D), -np.inf)
-        self.soff = np.zeros((self.n, lk))  # log offset of each state's logarithmic entries
-        self.band = np.zeros((self.n, lk, 4), dtype=np.int64)
-        self.scale = np.full((self.n, lk), -np.inf)
-        self.weight = np.zeros((self.n, lk))
-        self.mass = np.zeros((self.n, lk))
-        self.loglik = np.zeros((self.n, L))
-        self.probs = np.zeros((self.n, L, K))
-        self.t = np.zeros(self.n, dtype=np.int64)
-        self._ll = np.empty((self.n, lk))
+        self._alloc(self.n)
         self._ended = np.empty(lk)
         self._elog = np.empty(lk)
+        self._inflow = np.empty(lk)
+        self._inlog = np.empty(lk)
         self.stats = np.zeros(8, dtype=np.int64)  # counts of the kernel's paths (diagnostics)
-        self._in_acc = np.empty(lk)
-        self._in_log = np.empty(lk)
-        self._tmp = np.empty(D)
+
+    def _alloc(self, n):
+        L, K, D = self.shape
+        lk = L * K
+        self.W = np.zeros((n, lk, D))
+        self.lo = np.ones((n, lk), dtype=np.int64)
+        self.hi = np.zeros((n, lk), dtype=np.int64)
+        self.G = np.full((n, lk), -np.inf)
+        self.M = np.zeros((n, lk))
+        self.meta = np.zeros((n, lk, 3))
+        self.loglik = np.zeros((n, L))
+        self.probs = np.zeros((n, L, K))
+        self.t = np.zeros(n, dtype=np.int64)
+        self._ll = np.empty((n, lk))
 
     def reset(self, idx) -> None:
-        # nothing outside a state's bands is ever read: emptying them clears it
-        self.band[idx] = (1, 0, 1, 0)
-        self.scale[idx] = -np.inf
-        self.weight[idx] = 0.0
-        self.mass[idx] = 0.0
+        # nothing outside a state's band is ever read: emptying the bands clears it
+        self.lo[idx] = 1
+        self.hi[idx] = 0
+        self.G[idx] = -np.inf
+        self.M[idx] = 0.0
         self.loglik[idx] = 0.0
         self.probs[idx] = 0.0
         self.t[idx] = 0
+
+    def _tables(self):
+        return (self.p2, self.s2, self.logp, self.logs, self.inv_s1, self.e_lo, self.e_hi,
+                self.log_pi, self.pred, self.pred_a, self.pred_w)
 
     def update(self, x: np.ndarray, idx: np.ndarray, emission: tuple, temperature: float,
                log_prior: np.ndarray, uniform: bool):
@@ -251,18 +266,35 @@ class NumbaEngine:
         ll = np.empty((m, L))
         top = np.empty(m, dtype=np.int64)
         state = np.empty((m, L), dtype=np.int64)
-        ok = _kernel.update(x, idx, L, K, *emission, self.lin, self.side, self.soff, self.band,
-                            self.scale, self.weight, self.mass, self.loglik,
-                            self.probs.reshape(self.n, L * K), self.t, self.go2, self.end2,
-                            self.log_go, self.log_end, self.log_surv, self.log_pi, self.pred,
-                            self.pred_w, self.pred_a, temperature, log_prior, uniform,
-                            self._ll, self._ended, self._elog, self._in_acc, self._in_log,
-                            self._tmp, post, ll, top, state, self.stats)
+        ok = _fast.update(x, idx, L, K, *emission, self.W, self.lo, self.hi, self.G, self.M,
+                          self.meta, self.loglik, self.probs.reshape(self.n, L * K), self.t,
+                          *self._tables(), temperature, log_prior, uniform, self._ll,
+                          self._ended, self._elog, self._inflow, self._inlog, post, ll, top,
+                          state, self.stats)
         return (post, ll, top, state) if ok else None
 
+    def run(self, log_likelihoods: np.ndarray, want_state: bool = True):
+        """Whole sequences from their first sample: ``log_likelihoods`` (n, T, L·K) emission
+        log-densities of the engine's ``n`` sessions; returns the prefix log-likelihoods
+        (n, T, L) and every letter's most likely state (n, T, L) (None unless
+        ``want_state``). The sessions' state is the last sample's afterwards."""
+        LL = np.ascontiguousarray(log_likelihoods, dtype=float)
+        n, T, _ = LL.shape
+        if n != self.n:
+            raise ValueError(f"{n} sequences for an engine of {self.n} sessions")
+        L, K, _ = self.shape
+        out_ll = np.empty((n, T, L))
+        out_state = np.empty((n, T, L) if want_state else (0, 0, 0), dtype=np.int64)
+        self.reset(np.arange(n))
+        _fast.run(LL, L, K, self.W, self.lo, self.hi, self.G, self.M, self.meta, self.loglik,
+                  self.probs.reshape(self.n, L * K), *self._tables(), self._ended, self._elog,
+                  self._inflow, self._inlog, out_ll, out_state, want_state, self.stats)
+        self.t[:] = T
+        return out_ll, (out_state if want_state else None)
+
     def warm(self, emission: tuple, n_features: int) -> None:
-        """Compile, or load from numba's cache, the kernel now (0.3 s from the cache, about
-        9 s compiling), not at the first sample of a stream: one update of session 0, undone."""
+        """Compile, or load from numba's cache, the kernel now, not at the first sample of a
+        stream: one update of session 0, undone."""
         if self.n:
             idx = np.zeros(1, dtype=np.int64)
             self.update(np.zeros((1, n_features)), idx, emission, 1.0, np.zeros(self.shape[0]),
@@ -275,7 +307,6 @@ class NumbaEngine:
         """(n, L, K, Dmax) log β normalized per letter, index ``e - 1`` (for alpha())."""
         L, K, D = self.shape
         out = np.empty((self.n, L * K, D))
-        _kernel.log_beta(self.lin, self.side, self.soff, self.band, self.scale, self.t,
-                         self.log_surv,
-                         L, K, out)
+        _fast.log_beta(self.W, self.lo, self.hi, self.G, self.t, self.logs, self.e_hi, L, K,
+                       out)
         return out.reshape(self.n, L, K, D)

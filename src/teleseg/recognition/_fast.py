@@ -1,0 +1,510 @@
+"""Compiled kernels of :class:`teleseg.recognition.engine.NumbaEngine` (needs numba).
+
+The state, by start sample
+--------------------------
+A segment of state ``j`` that started at sample ``s`` holds, after sample ``t``,
+``β = exp(G[j]) · w_s · S_j(t - s + 1)``: the state's log scale ``G[j]`` (every emission of
+the state is added to it; it is renormalized per letter), the segment's weight ``w_s``, fixed
+when the segment starts, and the survival ``S(e) = P(d >= e)`` of the elapsed duration, a
+table. Counting up changes nothing stored. One step of a state is then two dot products of
+its weights with two tables: what ends, ``Σ_s w_s p(t - s)``, and what goes on (its mass),
+``Σ_s w_s S(t - s + 1)``. The weights of a state are a ring ``W[j, s % Dmax]`` over its
+start samples ``lo[j]..hi[j]``; the tables are stored reversed and twice
+(``p2[j, s % Dmax + off]``), so the dot products run over contiguous memory.
+
+Nothing is dropped
+------------------
+A weight is a plain double relative to ``exp(G[j])`` when within ``[TINY, WMAX]``, else its
+logarithm ``lg``, stored as ``lg - BIG`` (a negative number) in the same ring: linear weights
+are positive, zero is empty. The dot products use the linear weights alone when the terms
+they leave out (the logarithmic weights, at most ``nside[j] · exp(side_hi[j])``, and what
+the products' rounding below the normal range may lose, ``5e-324 · (1 + wmax[j])`` each)
+are below ``1e-17`` of the sum: then the sum is exact to double precision. Otherwise the
+sum is taken again over every term in log space. When a state's mass leaves
+``[RENORM_LO, RENORM_HI]`` its scale moves and its weights are rewritten (logarithmic ones
+that come back into range become linear again), so the linear weights carry the mass and
+the slow paths stay rare.
+
+The same numbers as the log-space oracle of :mod:`teleseg.models.hsmm` at any tempo and
+duration sharpness (tested), for many sessions at once, one call per update (or per whole
+sequence, :func:`run`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+try:  # the ``fast`` extra; without it this module only holds the constants
+    import numba
+    from numba import njit
+except ImportError:  # pragma: no cover - exercised where numba is absent
+    numba = None
+
+    def njit(*args, **kwargs):
+        return lambda f: f
+
+# The constants live here: numba's cache (cache=True) is keyed on this file, and a compiled
+# kernel keeps the values it was compiled with.
+TINY = 1e-300
+"""A weight below this (relative to its state's scale) is stored as its logarithm."""
+LOG_TINY = float(np.log(TINY))
+RENORM_LO, RENORM_HI = 1e-200, 1e100
+"""A state whose mass (relative to its scale) leaves this range is rescaled."""
+WMAX = 1e300
+"""No linear weight above this: no sum of weights times table values overflows."""
+BIG = 1000.0
+"""A logarithmic weight ``lg`` is stored as ``lg - BIG`` (below zero: it is below
+``log WMAX + log RENORM_HI``)."""
+LOG_WMAX = float(np.log(WMAX))
+SAFE = 1e17
+"""A linear sum is taken as exact when it is this many times what it may have left out."""
+SUB = 5e-324
+"""What a product that underflows may lose (the smallest subnormal)."""
+NEG_INF = -np.inf
+LOG_RENORM_HI = float(np.log(RENORM_HI))
+FM = {"reassoc", "contract"}
+"""numba fastmath flags for the dot products (vectorized sums; no finite-math assumption)."""
+
+
+@njit(cache=True, inline="always")
+def _lae(a, b):
+    """log(exp(a) + exp(b))."""
+    if a == NEG_INF:
+        return b
+    if b == NEG_INF:
+        return a
+    if a > b:
+        return a + math.log1p(math.exp(b - a))
+    return b + math.log1p(math.exp(a - b))
+
+
+@njit(cache=True)
+def emissions(X, W, Wmu, const, gaussian, t_power, out):
+    """Emission log-densities ``out[q, j]`` of samples ``X[q]`` (whitened distance through the
+    lower-triangular ``W`` (L·K, D, D) and ``Wmu`` (L·K, D)); False if any is not finite."""
+    m, D = X.shape
+    LK = const.shape[0]
+    ok = True
+    for q in range(m):
+        for j in range(LK):
+            s = 0.0
+            for a in range(D):
+                y = -Wmu[j, a]
+                for b in range(a + 1):
+                    y += W[j, a, b] * X[q, b]
+                s += y * y
+            if gaussian:
+                v = const[j] - s
+            else:
+                v = const[j] + t_power * math.log1p(s)
+            out[q, j] = v
+            if not (v > NEG_INF and v < np.inf):
+                ok = False
+    return ok
+
+
+@njit(cache=True, fastmath=FM)
+def _dot(Wj, T2, a0, a1, off):
+    """Σ max(Wj[i], 0) · T2[i + off] for i in a0..a1-1 (slices first: a loop over 0..n-1
+    vectorizes, one over a0..a1-1 with an offset does not)."""
+    w = Wj[a0:a1]
+    t2 = T2[a0 + off:a1 + off]
+    acc = 0.0
+    for i in range(w.shape[0]):
+        acc += max(w[i], 0.0) * t2[i]
+    return acc
+
+
+@njit(cache=True, inline="always")
+def _ring_dot(Wj, T2, s0, s1, D, off):
+    """Σ over start samples s0..s1 (fewer than D + 1) of the ring ``Wj[s % D]``."""
+    if s1 < s0:
+        return 0.0
+    a = s0 % D
+    n = s1 - s0 + 1
+    if a + n <= D:
+        return _dot(Wj, T2, a, a + n, off)
+    return _dot(Wj, T2, a, D, off) + _dot(Wj, T2, 0, a + n - D, off)
+
+
+@njit(cache=True)
+def _log_sum(Wj, s0, s1, D, logT, t, de):
+    """log Σ_s w_s T(t - s + de) over s0..s1, every term in log space (``logT[e - 1]``)."""
+    m = NEG_INF
+    acc = 0.0
+    for s in range(s0, s1 + 1):
+        x = Wj[s % D]
+        if x == 0.0:
+            continue
+        lt = logT[t - s + de - 1]
+        if lt == NEG_INF:
+            continue
+        v = (math.log(x) if x > 0.0 else x + BIG) + lt
+        if v > m:
+            acc = acc * math.exp(m - v) + 1.0
+            m = v
+        else:
+            acc += math.exp(v - m)
+    return m + math.log(acc) if m > NEG_INF else NEG_INF
+
+
+@njit(cache=True)
+def _rescale(Wj, s0, s1, D, d, meta, j):
+    """Every weight of start samples s0..s1 relative to a scale ``d`` higher (d may be < 0):
+    weights that leave [TINY, WMAX] become logarithms, logarithms that come back into it
+    linear again. Writes the state's ``meta[j]`` = (logarithmic weights, the largest of
+    them, the largest linear weight)."""
+    f = math.exp(-d) if -690.0 < d < 690.0 else 0.0
+    nside = 0
+    hi = NEG_INF
+    wmax = 0.0
+    for s in range(s0, s1 + 1):
+        sl = s % D
+        x = Wj[sl]
+        if x == 0.0:
+            continue
+        if x > 0.0 and f > 0.0:
+            v = x * f
+            if TINY <= v <= WMAX:
+                Wj[sl] = v
+                if v > wmax:
+                    wmax = v
+                continue
+        lg = (math.log(x) if x > 0.0 else x + BIG) - d
+        if LOG_TINY <= lg <= LOG_WMAX:
+            v = math.exp(lg)
+            Wj[sl] = v
+            if v > wmax:
+                wmax = v
+        else:
+            Wj[sl] = lg - BIG
+            nside += 1
+            if lg > hi:
+                hi = lg
+    meta[j, 0] = nside
+    meta[j, 1] = hi
+    meta[j, 2] = wmax
+
+
+@njit(cache=True, inline="always")
+def _lost(meta, j, n_terms):
+    """What a linear sum over ``n_terms`` weights of state ``j`` may have left out."""
+    lost = n_terms * SUB * (1.0 + meta[j, 2])
+    if meta[j, 0] > 0.0:
+        lost += meta[j, 0] * math.exp(min(meta[j, 1], 700.0))
+    return lost
+
+
+@njit(cache=True)
+def _mass(Wj, a, b, D, s2j, off_m, logsj, t, meta, j):
+    """The state's mass relative to its scale after a rescale, exact (the logarithmic
+    weights included where they matter)."""
+    sm = _ring_dot(Wj, s2j, a, b, D, off_m)
+    if sm >= SAFE * _lost(meta, j, b - a + 1):
+        return sm
+    lm = _log_sum(Wj, a, b, D, logsj, t, 1)
+    return math.exp(lm) if lm > NEG_INF else 0.0
+
+
+@njit(cache=True)
+def _step(n, t, llrow, L, K, D, W, lo, hi, G, M, meta, loglik, probs,
+          p2, s2, logp, logs, inv_s1, e_lo, e_hi, log_pi, pred, pred_a, pred_w,
+          ended, elog, inflow, inlog, stats):
+    """One sample for session ``n`` (its index ``t`` in the letter), emissions ``llrow``."""
+    P = pred.shape[1]
+    off_e = (-t) % D  # p2[j, s % D + off_e] = p(t - s)
+    off_m = (-t - 1) % D  # s2[j, s % D + off_m] = S(t - s + 1)
+    Wn = W[n]
+    mt = meta[n]
+    Gn = G[n]
+    Mn = M[n]
+    lon = lo[n]
+    hin = hi[n]
+    for l in range(L):
+        base = l * K
+        if t > 0 and loglik[n, l] == NEG_INF:
+            continue  # a dead letter stays dead
+        if t == 0:
+            for k in range(K):
+                j = base + k
+                mt[j, 0] = 0.0
+                mt[j, 1] = NEG_INF
+                mt[j, 2] = inv_s1[j]
+                if log_pi[j] > NEG_INF:
+                    Gn[j] = log_pi[j]
+                    Wn[j, 0] = inv_s1[j]
+                    lon[j] = 0
+                    hin[j] = 0
+                    Mn[j] = 1.0
+                else:
+                    Gn[j] = NEG_INF
+                    lon[j] = 1
+                    hin[j] = 0
+                    Mn[j] = 0.0
+        else:
+            # what ends (exactly t - s samples long) and what goes on, per state
+            for k in range(K):
+                j = base + k
+                Wj = Wn[j]
+                a, b = lon[j], hin[j]
+                ended[j] = 0.0
+                elog[j] = NEG_INF
+                if b < a:
+                    Mn[j] = 0.0
+                    continue
+                e0 = max(a, t - e_hi[j])
+                e1 = min(b, t - e_lo[j])
+                if e1 >= e0:
+                    se = _ring_dot(Wj, p2[j], e0, e1, D, off_e)
+                    if se >= SAFE * _lost(mt, j, e1 - e0 + 1):
+                        ended[j] = se
+                    else:
+                        stats[0] += 1
+                        elog[j] = _log_sum(Wj, e0, e1, D, logp[j], t, 0)
+                a = max(a, t + 1 - e_hi[j])  # segments that cannot go on are gone
+                lon[j] = a
+                if b < a:
+                    Mn[j] = 0.0
+                    continue
+                sm = _ring_dot(Wj, s2[j], a, b, D, off_m)
+                stats[7] += b - a + 1
+                if sm >= RENORM_LO and sm >= SAFE * _lost(mt, j, b - a + 1):
+                    Mn[j] = sm
+                else:  # small, or the logarithmic weights matter: rescale to the mass
+                    stats[1] += 1
+                    lm = _log_sum(Wj, a, b, D, logs[j], t, 1)
+                    if lm == NEG_INF:
+                        Mn[j] = 0.0
+                        lon[j] = 1
+                        hin[j] = 0
+                        continue
+                    _rescale(Wj, a, b, D, lm, mt, j)
+                    Gn[j] += lm
+                    Mn[j] = 1.0  # by construction (lm is the log of the mass)
+                    if ended[j] > 0.0:  # what ended, relative to the new scale
+                        elog[j] = math.log(ended[j]) - lm
+                        ended[j] = 0.0
+                    elif elog[j] > NEG_INF:
+                        elog[j] -= lm
+            # what ended enters the next states at elapsed 1 (start sample t); all inflows
+            # first, from the scales of t - 1
+            for k in range(K):
+                j = base + k
+                acc = 0.0
+                alog = NEG_INF
+                gj = Gn[j]
+                for q in range(P):
+                    src = pred[j, q]
+                    if src < 0:
+                        break
+                    es = ended[src]
+                    if es > 0.0:
+                        if gj > NEG_INF:
+                            d = Gn[src] - gj
+                            if -600.0 < d < 600.0:
+                                c = es * pred_a[j, q] * math.exp(d)
+                                if TINY <= c <= RENORM_HI:
+                                    acc += c
+                                    continue
+                        alog = _lae(alog, Gn[src] + math.log(es) + pred_w[j, q])
+                    elif elog[src] > NEG_INF:
+                        alog = _lae(alog, Gn[src] + elog[src] + pred_w[j, q])
+                inflow[j] = acc
+                inlog[j] = alog  # absolute (not relative to G[j])
+                stats[6] += 1
+            for k in range(K):
+                j = base + k
+                acc = inflow[j]
+                alog = inlog[j]
+                if acc == 0.0 and alog == NEG_INF:
+                    continue
+                Wj = Wn[j]
+                a, b = lon[j], hin[j]
+                if b < a or Gn[j] == NEG_INF:
+                    # the first segment of the state: its scale is the inflow
+                    g = alog
+                    if acc > 0.0:
+                        g = _lae(g, Gn[j] + math.log(acc))
+                    Gn[j] = g
+                    Wj[t % D] = inv_s1[j]
+                    lon[j] = t
+                    hin[j] = t
+                    mt[j, 0] = 0.0
+                    mt[j, 1] = NEG_INF
+                    mt[j, 2] = inv_s1[j]
+                    Mn[j] = 1.0
+                    continue
+                if alog > NEG_INF:  # relative to the state's scale, in log space
+                    stats[2] += 1
+                    d = alog - Gn[j]
+                    if acc > 0.0:
+                        d = _lae(d, math.log(acc))
+                    v = math.exp(d) if LOG_TINY <= d <= LOG_RENORM_HI else -1.0
+                else:
+                    v = acc if acc <= RENORM_HI else -1.0
+                    d = math.log(acc)
+                for s in range(b + 1, t):  # clear the slots between the band and the new one
+                    Wj[s % D] = 0.0
+                hin[j] = t
+                if v > 0.0:
+                    w = v * inv_s1[j]
+                    Wj[t % D] = w
+                    if w > mt[j, 2]:
+                        mt[j, 2] = w
+                    Mn[j] += v
+                elif d > LOG_RENORM_HI:  # the new segment outweighs the state: rescale
+                    stats[3] += 1
+                    _rescale(Wj, a, t - 1, D, d, mt, j)
+                    Gn[j] += d
+                    Wj[t % D] = inv_s1[j]
+                    if inv_s1[j] > mt[j, 2]:
+                        mt[j, 2] = inv_s1[j]
+                    Mn[j] = _mass(Wj, a, t, D, s2[j], off_m, logs[j], t, mt, j)
+                else:  # far below the state's weights: a logarithm
+                    stats[5] += 1
+                    lw = d + math.log(inv_s1[j])
+                    Wj[t % D] = lw - BIG
+                    mt[j, 0] += 1.0
+                    if lw > mt[j, 1]:
+                        mt[j, 1] = lw
+                if Mn[j] > RENORM_HI:
+                    stats[4] += 1
+                    sh = math.log(Mn[j])
+                    _rescale(Wj, a, t, D, sh, mt, j)
+                    Gn[j] += sh
+                    Mn[j] = _mass(Wj, a, t, D, s2[j], off_m, logs[j], t, mt, j)
+        # the sample: every state's log scale moves by its emission; renormalize the letter
+        # (every mass is within [RENORM_LO, RENORM_HI]: the largest scale is the reference)
+        smax = NEG_INF
+        for k in range(K):
+            j = base + k
+            if Mn[j] > 0.0:
+                Gn[j] += llrow[j]
+                if Gn[j] > smax:
+                    smax = Gn[j]
+        if smax == NEG_INF:
+            loglik[n, l] = NEG_INF
+            for k in range(K):
+                probs[n, base + k] = 0.0
+            continue
+        tot = 0.0
+        for k in range(K):
+            j = base + k
+            w = 0.0
+            if Mn[j] > 0.0:
+                dg = Gn[j] - smax
+                if dg > -745.0:
+                    w = math.exp(dg) * Mn[j]
+            probs[n, base + k] = w
+            tot += w
+        norm = smax + math.log(tot)
+        for k in range(K):
+            j = base + k
+            probs[n, base + k] /= tot
+            Gn[j] -= norm
+        loglik[n, l] = norm if t == 0 else loglik[n, l] + norm
+
+
+@njit(cache=True)
+def _outputs(q, n, L, K, loglik, probs, temperature, log_prior, uniform, out_post, out_ll,
+             out_top, out_state):
+    best = NEG_INF
+    top = 0
+    for l in range(L):
+        v = loglik[n, l] / temperature
+        if not uniform:
+            v += log_prior[l]
+        out_post[q, l] = v
+        out_ll[q, l] = loglik[n, l]
+        if v > best:
+            best = v
+            top = l
+    out_top[q] = top
+    tot = 0.0
+    for l in range(L):
+        v = math.exp(out_post[q, l] - best) if best > NEG_INF else 0.0
+        out_post[q, l] = v
+        tot += v
+    for l in range(L):
+        out_post[q, l] = out_post[q, l] / tot if tot > 0.0 else 0.0
+        kb = 0
+        pb = -1.0
+        for k in range(K):
+            if probs[n, l * K + k] > pb:
+                pb = probs[n, l * K + k]
+                kb = k
+        out_state[q, l] = kb
+
+
+@njit(cache=True)
+def update(X, idx, L, K, Wm, Wmu, const, gaussian, t_power, W, lo, hi, G, M, meta,
+           loglik, probs, tcount, p2, s2, logp, logs, inv_s1, e_lo, e_hi, log_pi, pred, pred_a,
+           pred_w, temperature, log_prior, uniform, ll, ended, elog, inflow, inlog,
+           out_post, out_ll, out_top, out_state, stats):
+    """Emissions of samples ``X[q]`` and one step of sessions ``idx[q]``; returns False
+    (nothing changed) if an emission is not finite. Writes the posterior over letters, the
+    log-likelihoods, the top letter and every letter's most likely state into ``out_*``."""
+    if not emissions(X, Wm, Wmu, const, gaussian, t_power, ll):
+        return False
+    D = W.shape[2]
+    for q in range(idx.shape[0]):
+        n = idx[q]
+        t = tcount[n]
+        _step(n, t, ll[q], L, K, D, W, lo, hi, G, M, meta, loglik, probs, p2, s2,
+              logp, logs, inv_s1, e_lo, e_hi, log_pi, pred, pred_a, pred_w, ended, elog, inflow,
+              inlog, stats)
+        tcount[n] = t + 1
+        _outputs(q, n, L, K, loglik, probs, temperature, log_prior, uniform, out_post, out_ll,
+                 out_top, out_state)
+    return True
+
+
+@njit(cache=True)
+def run(LL, L, K, W, lo, hi, G, M, meta, loglik, probs, p2, s2, logp, logs, inv_s1,
+        e_lo, e_hi, log_pi, pred, pred_a, pred_w, ended, elog, inflow, inlog, out_ll,
+        out_state, want_state, stats):
+    """Whole sequences: session ``n`` filters ``LL[n]`` (T, L·K emission log-densities) from
+    its first sample; ``out_ll[n, t]`` the prefix log-likelihoods, ``out_state[n, t]`` every
+    letter's most likely state (if ``want_state``)."""
+    N, T, _ = LL.shape
+    D = W.shape[2]
+    for n in range(N):
+        for t in range(T):
+            _step(n, t, LL[n, t], L, K, D, W, lo, hi, G, M, meta, loglik, probs, p2,
+                  s2, logp, logs, inv_s1, e_lo, e_hi, log_pi, pred, pred_a, pred_w, ended, elog,
+                  inflow, inlog, stats)
+            for l in range(L):
+                out_ll[n, t, l] = loglik[n, l]
+                if want_state:
+                    kb = 0
+                    pb = -1.0
+                    for k in range(K):
+                        if probs[n, l * K + k] > pb:
+                            pb = probs[n, l * K + k]
+                            kb = k
+                    out_state[n, t, l] = kb
+
+
+@njit(cache=True)
+def log_beta(W, lo, hi, G, tcount, logs, e_hi, L, K, out):
+    """``out[n, j, e - 1]`` = log β of every session's entries (normalized per letter)."""
+    N = W.shape[0]
+    D = W.shape[2]
+    for n in range(N):
+        t = tcount[n] - 1  # the last sample's index
+        for j in range(L * K):
+            for e in range(D):
+                out[n, j, e] = NEG_INF
+            if t < 0 or G[n, j] == NEG_INF:
+                continue
+            for s in range(max(lo[n, j], t + 1 - e_hi[j]), hi[n, j] + 1):
+                x = W[n, j, s % D]
+                if x == 0.0:
+                    continue
+                e = t - s + 1
+                lt = logs[j, e - 1]
+                if lt == NEG_INF:
+                    continue
+                out[n, j, e - 1] = G[n, j] + (math.log(x) if x > 0.0 else x + BIG) + lt
