@@ -18,7 +18,8 @@ RECORD_KEYS = {
     "method", "split", "condition", "fraction", "prefix_samples", "n_sequences",
     "recognition_error", "top3_error", "synthesis_error", "synthesis_error_correct",
     "synthesis_error_wrong", "n_correct", "n_wrong", "recognition_error_ci_lo",
-    "recognition_error_ci_hi",
+    "recognition_error_ci_hi", "synthesis_error_edge", "synthesis_error_edge_correct",
+    "synthesis_error_edge_wrong",
 }
 RANDOM_KEYS = {
     "method", "split", "condition", "fraction", "prefix_samples", "n_splits",
@@ -63,8 +64,10 @@ def _check_layout(rec: dict, n_letters: int) -> None:
         if r["fraction"] == 1.0 or not r["method"] == "teleseg":
             assert r["synthesis_error"] is None
             assert r["synthesis_error_correct"] is None
+            assert r["synthesis_error_edge"] is None
         elif r["fraction"] > 0:
             assert r["synthesis_error"] is not None and 0.0 <= r["synthesis_error"] < 100.0
+            assert 0.0 <= r["synthesis_error_edge"] < 100.0
         if r["method"] == "teleseg-noiseaware-on-clean" or r["method"] == "hmmlearn-noiseaware":
             assert r["condition"] == ("clean" if "clean" in r["method"] else "noisy")
         seen.add((r["method"], r["split"], r["condition"], r["fraction"]))

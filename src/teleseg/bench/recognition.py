@@ -121,7 +121,10 @@ time. ``--out DIR``: ``recognition_bench.md`` (tables + targets), ``recognition_
 (``clean``/``noisy``), ``fraction`` (0.0-1.0), ``prefix_samples`` (``t``), ``n_sequences``,
 ``recognition_error``, ``top3_error``, ``synthesis_error``, ``synthesis_error_correct``,
 ``synthesis_error_wrong`` (cm; null where undefined: baselines, ``t = 0``, ``t = T``, or no such
-sequence), ``n_correct``, ``n_wrong``, ``recognition_error_ci_lo`` and
+sequence; from the Remote's full belief over the true remaining length), the same three with
+``synthesis_error_edge`` in place of ``synthesis_error`` (on the path the Edge takes: the plan it
+rebuilds from the timeline it receives, over its own horizon; :mod:`.recbench.edgepath`),
+``n_correct``, ``n_wrong``, ``recognition_error_ci_lo`` and
 ``recognition_error_ci_hi`` (95 % percentile bootstrap interval, :data:`N_BOOTSTRAP`
 resamples of the test demonstrations, each with all of its noise draws; seeded by ``--seed``).
 ``commit`` keys: ``method``, ``split``, ``condition``,

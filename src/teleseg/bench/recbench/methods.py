@@ -39,6 +39,7 @@ class Chunk:
     top: np.ndarray  # (M, T) most likely letter after every sample
     ptop: np.ndarray | None  # (M, T) its posterior
     extra: dict
+    synth_edge: np.ndarray | None = None  # (M, F) the same on the Edge's path (edgepath)
 
 
 def _rank_of_true(score: np.ndarray, y: np.ndarray, larger_is_better: bool = True):
@@ -49,10 +50,11 @@ def _rank_of_true(score: np.ndarray, y: np.ndarray, larger_is_better: bool = Tru
 
 
 def _teleseg_task(key, lo, hi, noise_aware: bool, synth_n: int) -> Chunk:
-    """teleseg on sequences ``lo:hi``; synthesis for the sequences with index < ``synth_n``."""
+    """teleseg on sequences ``lo:hi``; synthesis for the sequences with index < ``synth_n``,
+    from the filter's belief and on the Edge's path (:mod:`.edgepath`)."""
     from ...recognition.online import LetterFilter
     from ...synthesis.lqt import LQTError
-    from ...synthesis.reference import synthesize
+    from .edgepath import belief_error, edge_error
 
     _, split, cond = key
     bank, ts = _ctx().bank, _ctx().tests[split]
@@ -70,6 +72,9 @@ def _teleseg_task(key, lo, hi, noise_aware: bool, synth_n: int) -> Chunk:
     rank = np.full((M, F), -1)
     synth = synth_n > lo
     syn = np.full((M, F), np.nan) if synth_n > 0 else None
+    syn_edge = np.full((M, F), np.nan) if synth_n > 0 else None
+    states = np.empty((M, T, len(bank.labels)), dtype=np.int16) if synth else None
+    times = np.arange(T) * bank.dt  # operator time of every sample (the Remote's timeline)
     top = np.empty((M, T), dtype=np.int16)
     ptop = np.empty((M, T))
     want: dict[int, list[int]] = {}
@@ -82,6 +87,8 @@ def _teleseg_task(key, lo, hi, noise_aware: bool, synth_n: int) -> Chunk:
         r = f.update(X[:, t])
         top[:, t] = r.top
         ptop[:, t] = r.posterior[ar, r.top]
+        if states is not None:
+            states[:, t] = r.state
         n = t + 1
         if n not in want:
             continue
@@ -89,25 +96,31 @@ def _teleseg_task(key, lo, hi, noise_aware: bool, synth_n: int) -> Chunk:
         alpha = f.alpha() if synth and n < T else None
         t0 = time.perf_counter()
         errs = np.full(M, np.nan)
+        errs_edge = np.full(M, np.nan)
         if alpha is not None:
             for m in range(min(M, synth_n - lo)):
                 L = int(r.top[m])
                 d = demo[m]
+                x0, rest = ts.state[d, n - 1], ts.pos[d, n:]
                 try:
-                    tr = synthesize(params[L], alpha[m, L], T - n, ts.state[d, n - 1], bank.dt,
-                                    kinds=bank.kinds)
+                    errs[m] = belief_error(params[L], alpha[m, L], x0, rest, bank.dt,
+                                           bank.kinds)
                 except (LQTError, ValueError):
                     failures += 1
-                    continue
-                errs[m] = np.linalg.norm(tr.positions[1:] - ts.pos[d, n:], axis=-1).mean()
+                try:
+                    errs_edge[m] = edge_error(bank, bank.labels[L], states[m, :n, L],
+                                              times[:n], x0, rest)
+                except (LQTError, ValueError):
+                    failures += 1
         t_synth += time.perf_counter() - t0
         for i in want[n]:
             pred[:, i] = r.top
             rank[:, i] = rk
             if syn is not None:
                 syn[:, i] = errs
+                syn_edge[:, i] = errs_edge
     return Chunk(key, lo, pred, rank, syn, top, ptop,
-                 {"synth_failures": failures, "synth_s": t_synth})
+                 {"synth_failures": failures, "synth_s": t_synth}, syn_edge)
 
 
 def _hmmlearn_fit_task(m: int, n_iter: int, tol_per_sample: float, reg: float):

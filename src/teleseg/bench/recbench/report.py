@@ -189,8 +189,8 @@ def report_lines(res: dict) -> list[str]:
         "",
         "| method | split | condition | n | " + " | ".join(f"err@{f:.0%}" for f in tf)
         + " | first <10% | first <1% | " + " | ".join(f"synth@{f:.0%} correct (cm)" for f in sf)
-        + " |",
-        "|---|---|---|---:|" + "---:|" * (len(tf) + 2 + len(sf)),
+        + " | " + " | ".join(f"Edge's path@{f:.0%} correct (cm)" for f in sf) + " |",
+        "|---|---|---|---:|" + "---:|" * (len(tf) + 2 + 2 * len(sf)),
     ]
     for m in METHODS:
         for s in SPLITS:
@@ -202,6 +202,8 @@ def report_lines(res: dict) -> list[str]:
                 row += [_fmt(_rec(recs, m, s, c, f)["recognition_error"]) for f in tf]
                 row += [_first_below(ser, 0.10), _first_below(ser, 0.01)]
                 row += [_fmt(_rec(recs, m, s, c, f)["synthesis_error_correct"]) for f in sf]
+                row += [_fmt(_rec(recs, m, s, c, f).get("synthesis_error_edge_correct"))
+                        for f in sf]
                 lines.append("| " + " | ".join(row) + " |")
     lines += random_lines(res, tf)
     lines += ["", "Commit rules (wrong = share of sequences with a wrong commit; median commit "
@@ -303,8 +305,9 @@ def write_figures(res: dict, out: Path) -> list[Path]:
             ls = "-" if c == "noisy" else "--"
             for k, col, lab in (("synthesis_error", "k", "all"),
                                 ("synthesis_error_correct", "C2", "correct"),
-                                ("synthesis_error_wrong", "C3", "wrong")):
-                v = [np.nan if r[k] is None else r[k] for r in ser]
+                                ("synthesis_error_wrong", "C3", "wrong"),
+                                ("synthesis_error_edge", "C1", "all, on the Edge's path")):
+                v = [np.nan if r.get(k) is None else r[k] for r in ser]
                 ax[1].plot(100 * fr, v, color=col, ls=ls, marker=".",
                            label=f"teleseg {lab} ({c})")
         for a in ax:

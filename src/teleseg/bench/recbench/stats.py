@@ -14,6 +14,8 @@ def _merge(chunks: list[Chunk]) -> dict:
            for name in ("pred", "rank", "top")}
     cat["synth"] = None if chunks[0].synth is None else np.concatenate([c.synth
                                                                         for c in chunks])
+    cat["synth_edge"] = None if chunks[0].synth_edge is None else np.concatenate(
+        [c.synth_edge for c in chunks])
     cat["ptop"] = None if chunks[0].ptop is None else np.concatenate([c.ptop for c in chunks])
     return cat
 
@@ -68,7 +70,9 @@ def length_records(method, split, cond, res, y, fractions, tl, n_letters,
             rec_err = float(1.0 - correct.mean())
             top3 = float((res["rank"][:, i] >= 3).mean())
         s = res["synth"][:, i] if res["synth"] is not None else None
+        se = res["synth_edge"][:, i] if res.get("synth_edge") is not None else None
         defined = s is not None and 0 < t < len(res["top"][0])
+        edge = se is not None and defined
         out.append({
             "method": method, "split": split, "condition": cond, "fraction": float(f),
             "prefix_samples": int(t), "n_sequences": int(n),
@@ -76,6 +80,10 @@ def length_records(method, split, cond, res, y, fractions, tl, n_letters,
             "synthesis_error": _mean_or_none(s) if defined else None,
             "synthesis_error_correct": _mean_or_none(s[correct]) if defined else None,
             "synthesis_error_wrong": _mean_or_none(s[~correct]) if defined else None,
+            # the same on the path the Edge takes (its timeline, its horizon: edgepath)
+            "synthesis_error_edge": _mean_or_none(se) if edge else None,
+            "synthesis_error_edge_correct": _mean_or_none(se[correct]) if edge else None,
+            "synthesis_error_edge_wrong": _mean_or_none(se[~correct]) if edge else None,
             "n_correct": int(correct.sum()), "n_wrong": int(n - correct.sum()),
         })
         if ci is not None:
