@@ -3,7 +3,8 @@
 
 Usage::
 
-    python bench/mutation.py [--target FILE[:FUNC,FUNC..]]... [--tests ARGS] [--json PATH]
+    python bench/mutation.py [--only WORD,..] [--json PATH]
+    python bench/mutation.py --target FILE[:FUNC,FUNC..] [--target ...] --tests "ARGS" [--json PATH]
 
 For every mutation site in the target (a whole module, or only the named functions, methods
 as ``Class.method``) one mutant is made, the kind mutmut makes: a comparison flipped at its
@@ -13,6 +14,13 @@ boundary (``<`` / ``<=``, ``>`` / ``>=``, ``==`` / ``!=``, ``in`` / ``not in``),
 itself is never touched) and the given tests run against it (``PYTHONPATH`` first); a mutant
 is *killed* when they fail. The unmutated copy must pass first. Prints a table and the
 survivors; ``--json`` writes every mutant's outcome. The score is killed / all.
+
+Two things keep a run short enough for a shared machine. The unmutated run records which
+lines of the target the tests execute; a mutant whose statement never runs cannot be noticed,
+so it is reported as ``unreached`` (a survivor) without running anything. And each test run is
+a fork of this process, which has imported the heavy third-party modules once (numpy, scipy,
+pytest, ...); the child drops every ``teleseg`` module, puts the mutated copy first on
+``sys.path`` and runs ``pytest.main`` (``--subprocess``: a fresh interpreter per run instead).
 
 Default targets (issue 12): ``recognition/commit.py``, Protocol III's release and Protocol
 I's way-point rule (``protocols/remote.py``), the Edge's command handling
@@ -27,6 +35,7 @@ import ast
 import copy
 import json
 import os
+import shlex
 import shutil
 import subprocess
 import sys
@@ -125,6 +134,7 @@ def _mutate(tree: ast.Module, index: int, funcs) -> tuple[str, str]:
 
 
 def _run_tests(src_root: Path, tests: list[str], timeout: float) -> tuple[bool, float]:
+    """The tests against ``src_root`` in a fresh interpreter: (passed, seconds)."""
     env = dict(os.environ, PYTHONPATH=str(src_root), OPENBLAS_NUM_THREADS="1",
                MPLBACKEND="Agg")
     t0 = time.perf_counter()
@@ -137,54 +147,220 @@ def _run_tests(src_root: Path, tests: list[str], timeout: float) -> tuple[bool, 
     return ok, time.perf_counter() - t0
 
 
+def _drop_teleseg() -> None:
+    for name in [k for k in sys.modules if k == "teleseg" or k.startswith("teleseg.")
+                 or k == "conftest" or k == "tests" or k.startswith("tests.")]:
+        del sys.modules[name]
+
+
+def _preimport(src_root: Path) -> None:
+    """Import teleseg (and so its third-party modules) once in this process, then forget
+    teleseg itself: every forked test run imports its own, possibly mutated, copy."""
+    import pytest  # noqa: F401
+
+    sys.path.insert(0, str(src_root))
+    try:
+        import importlib
+
+        for mod in ("teleseg", "teleseg.protocols", "teleseg.synthesis", "teleseg.cloud.train",
+                    "teleseg.recognition", "teleseg.sim.teleop"):
+            try:
+                importlib.import_module(mod)
+            except ImportError:
+                pass
+        for mod in ("hypothesis", "scipy.linalg", "scipy.special", "scipy.stats"):
+            try:
+                importlib.import_module(mod)
+            except ImportError:
+                pass
+    finally:
+        sys.path.remove(str(src_root))
+        _drop_teleseg()
+
+
+def _fork_tests(src_root: Path, tests: list[str], timeout: float,
+                trace: Path | None = None, lines_out: Path | None = None) -> tuple[bool, float]:
+    """The tests against ``src_root`` in a forked child of this process: (passed, seconds).
+    With ``trace`` (a file), the child records the lines of it that run into ``lines_out``."""
+    t0 = time.perf_counter()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    pid = os.fork()
+    if pid == 0:  # the child: never returns
+        code = 98
+        try:
+            os.chdir(ROOT)
+            os.environ.update(OPENBLAS_NUM_THREADS="1", MPLBACKEND="Agg")
+            null = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(null, 1)
+            os.dup2(null, 2)
+            _drop_teleseg()
+            sys.path.insert(0, str(src_root))
+            import pytest
+
+            seen: set[int] = set()
+            if trace is not None:
+                name = str(trace)
+
+                def local(frame, event, arg):
+                    if event == "line":
+                        seen.add(frame.f_lineno)
+                    return local
+
+                def glob(frame, event, arg):
+                    if frame.f_code.co_filename == name:
+                        seen.add(frame.f_lineno)
+                        return local
+                    return None
+
+                sys.settrace(glob)
+                import threading
+
+                threading.settrace(glob)
+            code = int(pytest.main(["-x", "-q", "-p", "no:cacheprovider", *tests]))
+            sys.settrace(None)
+            if lines_out is not None:
+                lines_out.write_text(json.dumps(sorted(seen)))
+        except BaseException:  # noqa: BLE001 - any crash of a mutant is a failed run
+            code = 99
+        finally:
+            os._exit(code)
+    deadline = t0 + timeout
+    while True:
+        done, status = os.waitpid(pid, os.WNOHANG)
+        if done:
+            ok = os.WIFEXITED(status) and os.WEXITSTATUS(status) == 0
+            return ok, time.perf_counter() - t0
+        if time.perf_counter() > deadline:  # a mutant that hangs the tests is caught too
+            os.kill(pid, 9)
+            os.waitpid(pid, 0)
+            return False, time.perf_counter() - t0
+        time.sleep(0.02)
+
+
+def _reached(tree: ast.Module, funcs, lines: set[int]) -> list[bool]:
+    """Per mutation site of ``tree`` (the unparsed source's own tree, whose line numbers are
+    those of the file that ran): could the tests have executed it? A site counts as reached
+    when a line of its innermost statement ran (for a compound statement, of its header; for
+    a function's signature, always: defaults are evaluated at import)."""
+    parents = {}
+    for node in ast.walk(tree):
+        for child in ast.iter_child_nodes(node):
+            parents[child] = node
+    out = []
+    for node, _, _ in _sites(tree, funcs):
+        st = node
+        while not isinstance(st, ast.stmt):
+            st = parents[st]
+        if isinstance(st, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+            out.append(True)
+            continue
+        body = getattr(st, "body", None)
+        last = (body[0].lineno - 1 if isinstance(body, list) and body
+                and isinstance(body[0], ast.stmt) else st.end_lineno)
+        last = max(last, st.lineno)
+        out.append(any(ln in lines for ln in range(st.lineno, last + 1)))
+    return out
+
+
+def _targets(args) -> list[tuple[str, list[str] | None, list[str]]]:
+    if not args.target:
+        return [t for t in DEFAULT
+                if not args.only or any(w in t[0] for w in args.only.split(","))]
+    if not args.tests:
+        raise SystemExit("mutation.py: --target needs --tests (the test selection to run)")
+    tests = shlex.split(args.tests)
+    out = []
+    for spec in args.target:
+        path, _, funcs = spec.partition(":")
+        if not (ROOT / path).is_file():
+            raise SystemExit(f"mutation.py: --target {path}: no such file under {ROOT}")
+        out.append((path, funcs.split(",") if funcs else None, tests))
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--json", default=None)
     ap.add_argument("--timeout", type=float, default=600.0, help="per test run (s)")
     ap.add_argument("--only", default=None,
-                    help="comma-separated: run only targets whose path contains one of these")
+                    help="comma-separated: run only default targets whose path contains one of "
+                         "these")
+    ap.add_argument("--target", action="append", default=[],
+                    help="FILE[:FUNC,Class.method,..] instead of the defaults (repeatable)")
+    ap.add_argument("--tests", default=None,
+                    help="pytest arguments for --target, one string (e.g. \"tests/a.py -k x\")")
+    ap.add_argument("--subprocess", action="store_true",
+                    help="a fresh interpreter per test run instead of a fork")
+    ap.add_argument("--all-sites", action="store_true",
+                    help="run mutants on lines the tests never execute too")
     args = ap.parse_args(argv)
+    targets = _targets(args)
+    use_fork = not args.subprocess and hasattr(os, "fork")
     results = []
     with tempfile.TemporaryDirectory() as tmp:
         src = Path(tmp) / "src"
         shutil.copytree(ROOT / "src", src, ignore=shutil.ignore_patterns("__pycache__"))
-        for path, funcs, tests in DEFAULT:
-            if args.only and not any(w in path for w in args.only.split(",")):
-                continue
+        if use_fork:
+            _preimport(src)
+        for path, funcs, tests in targets:
             target = src / Path(path).relative_to("src")
             original = target.read_text()
             tree = ast.parse(original)
-            target.write_text(ast.unparse(tree))
-            ok, secs = _run_tests(src, tests, args.timeout)
+            unparsed = ast.unparse(tree)
+            target.write_text(unparsed)
+            lines_file = Path(tmp) / "lines.json"
+            if use_fork:
+                ok, secs = _fork_tests(src, tests, args.timeout, trace=target,
+                                       lines_out=lines_file)
+            else:
+                ok, secs = _run_tests(src, tests, args.timeout)
             if not ok:
                 print(f"{path}: the tests fail without any mutation; skipped", file=sys.stderr)
                 target.write_text(original)
                 continue
             n = len(_sites(tree, funcs))
-            print(f"{path} ({', '.join(funcs) if funcs else 'all'}): {n} mutants, tests "
-                  f"{' '.join(tests)} ({secs:.0f} s unmutated)", flush=True)
+            reach = [True] * n
+            if use_fork and not args.all_sites and lines_file.exists():
+                reach = _reached(ast.parse(unparsed), funcs,
+                                 set(json.loads(lines_file.read_text())))
+                assert len(reach) == n
+            print(f"{path} ({', '.join(funcs) if funcs else 'all'}): {n} mutants, "
+                  f"{n - sum(reach)} on lines the tests never run; tests {' '.join(tests)} "
+                  f"({secs:.0f} s unmutated)", flush=True)
             for i in range(n):
                 code, desc = _mutate(tree, i, funcs)
+                if not reach[i]:
+                    results.append({"file": path, "mutant": desc, "killed": False,
+                                    "status": "unreached", "seconds": 0.0})
+                    print(f"  unreached {desc}", flush=True)
+                    continue
                 target.write_text(code)
-                survived, secs = _run_tests(src, tests, args.timeout)
+                if use_fork:
+                    survived, secs = _fork_tests(src, tests, args.timeout)
+                else:
+                    survived, secs = _run_tests(src, tests, args.timeout)
                 results.append({"file": path, "mutant": desc, "killed": not survived,
+                                "status": "survived" if survived else "killed",
                                 "seconds": secs})
-                print(f"  {'survived' if survived else 'killed  '} {desc} ({secs:.0f} s)",
+                print(f"  {'survived ' if survived else 'killed   '} {desc} ({secs:.1f} s)",
                       flush=True)
             target.write_text(original)
     print()
-    print("| file | mutants | killed | score |")
-    print("|---|---:|---:|---:|")
+    print("| file | mutants | killed | not reached | score |")
+    print("|---|---:|---:|---:|---:|")
     for path in dict.fromkeys(r["file"] for r in results):
         rs = [r for r in results if r["file"] == path]
         k = sum(r["killed"] for r in rs)
-        print(f"| {path} | {len(rs)} | {k} | {k / len(rs):.0%} |")
+        u = sum(r["status"] == "unreached" for r in rs)
+        print(f"| {path} | {len(rs)} | {k} | {u} | {k / len(rs):.0%} |")
     k = sum(r["killed"] for r in results)
     if results:
-        print(f"| all | {len(results)} | {k} | {k / len(results):.0%} |")
+        u = sum(r["status"] == "unreached" for r in results)
+        print(f"| all | {len(results)} | {k} | {u} | {k / len(results):.0%} |")
     for r in results:
         if not r["killed"]:
-            print(f"survivor: {r['file']} {r['mutant']}")
+            print(f"{r['status']}: {r['file']} {r['mutant']}")
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=1))
     return 0

@@ -45,3 +45,21 @@ def test_every_mutant_compiles_and_differs():
     assert base not in codes
     for c in codes:
         compile(c, "commit.py", "exec")
+
+
+def test_a_site_is_unreached_only_when_no_line_of_its_statement_ran():
+    m = _tool()
+    src = ("def f(x, y=1):\n"
+           "    if x > 0:\n"
+           "        return x + 1\n"
+           "    return min(x,\n"
+           "               y * 2)\n")
+    tree = ast.parse(src)
+    descs = [d for _, _, d in m._sites(tree, None)]
+    assert len(descs) == 8  # the default, Gt, 0, Add, 1, min, Mult and 2 (one per site)
+    by = dict(zip(descs, m._reached(tree, None, {1, 2, 3}), strict=True))
+    assert by["f:1 1 -> 2"]  # the signature's default runs at import: always reached
+    assert by["f:2 Gt -> GtE"] and by["f:3 Add -> Sub"]
+    assert not by["f:4 min -> max"] and not by["f:5 Mult -> Div"]  # return min(...) never ran
+    by = dict(zip(descs, m._reached(tree, None, {1, 2, 4}), strict=True))
+    assert not by["f:3 Add -> Sub"] and by["f:5 Mult -> Div"]  # a line of the statement ran
