@@ -145,3 +145,32 @@ def test_one_remote_draws_an_operators_letters_one_after_the_other(small_bank, s
     with pytest.raises(ValueError, match="time-to-live 1 s"):
         run_session(small_bank, small_data["B"].pos[0], "B", IntegratorPlant(dt=1 / 250), cfg,
                     links=const(0.4), remote=PROTOCOLS["II"](small_bank, ttl=1.0))
+
+
+def test_a_session_runs_from_its_pieces_and_its_trace_keeps_what_was_dropped(small_bank,
+                                                                            small_data):
+    """The runner is a Session of explicit pieces: run by hand, its trace evaluates to
+    run_session's record, and the Edge's drop counts survive the trace's JSON as Dropped."""
+    from teleseg.protocols import PROTOCOLS, Edge
+    from teleseg.sim.teleop import Dropped, ReplayStroke, Session, SessionTrace, evaluate
+
+    pos = small_data["P"].pos[-1]
+    cfg = SessionConfig(protocol="II", scenario="const-0.3")
+    ref = run_session(small_bank, pos, "P", IntegratorPlant(dt=1 / 250), cfg,
+                      links=const(0.3)).record()
+    plant = IntegratorPlant(dt=1 / 250)
+    remote = PROTOCOLS["II"](small_bank, speedup=cfg.speedup, ttl=cfg.ttl)
+    edge = Edge(small_bank, plant.limits.motion)
+    stroke = ReplayStroke(pos, small_bank.dt, "P")
+    s = Session(stroke, remote, edge, plant, *const(0.3), cfg.settle_cm)
+    s.run(stroke.end_time + cfg.tail_s + 2.5)
+    assert s.delays and all(d == pytest.approx(0.3) for d in s.delays)
+    edge.stats.stale += 2  # as if two samples had come out of order
+    tr = s.recorder.trace(edge, s.delays)
+    assert tr.dropped == Dropped(stale=2)
+    back = SessionTrace.from_json(tr.to_json())
+    assert isinstance(back.dropped, Dropped) and back.dropped == tr.dropped
+    edge.stats.stale -= 2
+    res = evaluate(s.recorder.trace(edge, s.delays), pos, small_bank.dt, "P", cfg,
+                   plant.limits, plant.dt, remote.sent, remote.commit_t).record()
+    assert res == ref

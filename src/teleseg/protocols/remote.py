@@ -20,6 +20,8 @@ III         samples, segments of the top letter as soon as every still-likely le
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from ..recognition import CommitRule, LetterFilter, SensorNoise, TempoTracker
@@ -34,6 +36,17 @@ END_REPEAT_S = 0.1
 END_REPEAT_MAX_S = 1.0
 END_REPEATS = 10
 """Most repeats of an end (they span 7.5 s)."""
+
+
+@dataclass
+class PendingEnd:
+    """The end of a letter while the Remote repeats it: its operator time, the pen-up pose it
+    carries (or None), when it was last sent and how often it was repeated."""
+
+    t_op: float
+    position: tuple | None
+    sent_at: float
+    repeats: int = 0
 
 
 class Remote:
@@ -75,7 +88,7 @@ class Remote:
         self._states: list[np.ndarray] = []
         self.last_step = None  # the RecognitionStep the protocol last acted on (gated)
         self.robot_state: Message | None = None
-        self._end: dict | None = None  # the end of the letter, while it is being repeated
+        self._end: PendingEnd | None = None  # the end of the letter, while it is repeated
         self._last_sample_t: float | None = None  # operator time of the last sample sent
         self.sent = {"sample": 0, "segment": 0, "letter": 0, "revision": 0, "end": 0}
 
@@ -159,7 +172,7 @@ class Remote:
                                confidence=float(r.posterior[r.top]))
         streamed = self._last_sample_t is not None and self._last_sample_t >= float(t_op) - 1e-9
         pos = None if position is None or not streamed else tuple(map(float, position))
-        self._end = {"t_op": float(t_op), "position": pos, "sent_at": float(t_op), "repeats": 0}
+        self._end = PendingEnd(float(t_op), pos, float(t_op))
         return [self._msg("end", t_op, t_op=float(t_op), position=pos)]
 
     def on_tick(self, now: float) -> list[Message]:
@@ -168,17 +181,17 @@ class Remote:
         never come): after :data:`END_REPEAT_S`, then waits doubling up to
         :data:`END_REPEAT_MAX_S`, at most :data:`END_REPEATS` times."""
         e = self._end
-        if e is None or e["repeats"] >= END_REPEATS:
+        if e is None or e.repeats >= END_REPEATS:
             return []
-        wait = min(END_REPEAT_S * 2.0 ** e["repeats"], END_REPEAT_MAX_S)
-        if now - e["sent_at"] < wait - 1e-9:
+        wait = min(END_REPEAT_S * 2.0 ** e.repeats, END_REPEAT_MAX_S)
+        if now - e.sent_at < wait - 1e-9:
             return []
         st = self.robot_state
-        if st is not None and st.t_op is not None and st.t_op >= e["t_op"] - 1e-9:
+        if st is not None and st.t_op is not None and st.t_op >= e.t_op - 1e-9:
             return []  # arrived: the Edge has followed or finished the whole letter
-        e["sent_at"] = float(now)
-        e["repeats"] += 1
-        return [self._msg("end", now, t_op=e["t_op"], position=e["position"])]
+        e.sent_at = float(now)
+        e.repeats += 1
+        return [self._msg("end", now, t_op=e.t_op, position=e.position)]
 
 
 class DirectRemote(Remote):

@@ -43,8 +43,7 @@ finished), :class:`SessionTrace` (everything a session leaves behind; JSON on th
 
 from __future__ import annotations
 
-import itertools
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields, replace
 
 import numpy as np
 
@@ -105,7 +104,8 @@ class SessionResult:
     """speed-up actually used by each autonomous motion (limits may lower the requested one)"""
     commit_time_s: float | None
     messages: dict
-    dropped: dict
+    """messages the Remote sent, per kind"""
+    dropped: Dropped
     ticks: int = 0
     """control ticks of the trace"""
     filter_counts: dict = field(default_factory=dict)
@@ -234,11 +234,26 @@ class Recorder:
             executed_at=[float(x) for x in edge.executed_at],
             committed_letter=edge.committed_letter, revisions=edge.stats.revisions,
             speedups=[float(v) for v in edge.stats.speedups],
-            dropped={"expired": edge.stats.expired, "duplicate": edge.stats.duplicate,
-                     "stale": edge.stats.stale, "rejected": edge.stats.rejected})
+            dropped=Dropped.of(edge.stats))
 
 
 _ARRAYS = ("t", "pos", "vel", "acc", "progress", "mode", "flags")
+
+
+@dataclass
+class Dropped:
+    """Commands the Edge dropped, per reason: older than their time-to-live, duplicated,
+    out of order, naming what the bank does not have."""
+
+    expired: int = 0
+    duplicate: int = 0
+    stale: int = 0
+    rejected: int = 0
+
+    @classmethod
+    def of(cls, stats) -> Dropped:
+        """From an Edge's :class:`~teleseg.protocols.edge.EdgeStats`."""
+        return cls(stats.expired, stats.duplicate, stats.stale, stats.rejected)
 
 
 @dataclass
@@ -262,7 +277,7 @@ class SessionTrace:
     committed_letter: str | None
     revisions: int
     speedups: list
-    dropped: dict
+    dropped: Dropped
 
     def shifted(self, dt: float) -> SessionTrace:
         """The same trace with every time moved by ``dt`` (a live Edge records in the
@@ -276,6 +291,7 @@ class SessionTrace:
 
     def to_json(self) -> dict:
         d = {f.name: getattr(self, f.name) for f in fields(self)}
+        d["dropped"] = asdict(self.dropped)
         for name in _ARRAYS:
             a = d[name]
             d[name] = [None if isinstance(v, float) and not np.isfinite(v) else v
@@ -297,6 +313,7 @@ class SessionTrace:
         n_dims = len(d["pos"][0]) if len(d["pos"]) else 2
         for name in ("pos", "vel", "acc"):
             d[name] = d[name].reshape(-1, n_dims)
+        d["dropped"] = Dropped(**d["dropped"])
         return cls(**d)
 
 
@@ -320,73 +337,110 @@ def run_session(bank, demo_pos: np.ndarray, letter: str, plant, config: SessionC
     liveness : the Edge's :class:`~teleseg.protocols.edge.Liveness` (default None: the Edge
         never brakes on its own; the live Edge's setting for sim-to-live comparisons)
     """
-    dt = bank.dt
-    stroke = ReplayStroke(demo_pos, dt, letter)
-    pos = stroke.positions
-    T = stroke.n_samples
-    op_end = stroke.end_time
-    sim = Simulator()
+    stroke = ReplayStroke(demo_pos, bank.dt, letter)
     fwd, back = links or make_scenario(config.scenario, seed=config.seed, **config.scenario_kw)
     remote = _session_remote(bank, letter, config, remote)
     edge = Edge(bank, plant.limits.motion, jitter_buffer=config.jitter_buffer,
                 liveness=liveness, speedup_mode=config.speedup_mode)
-    edge.reset(pos[0])
-    plant.reset(pos[0])
-    delays: list[float] = []  # what this session's forward messages really took
+    session = Session(stroke, remote, edge, plant, fwd, back, config.settle_cm)
+    session.run(stroke.end_time + config.tail_s + 2.5)
+    return evaluate(session.recorder.trace(edge, session.delays), stroke.positions, bank.dt,
+                    letter, config, plant.limits, plant.dt, remote.sent,
+                    getattr(remote, "commit_t", None), keep_trace)
 
-    def deliver(m):
-        delays.append(sim.now - m.send_time)
-        edge.on_message(sim.now, m)
 
-    to_edge = Channel(sim, fwd, deliver)
-    to_remote = Channel(sim, back, remote.on_state)
+class Session:
+    """One simulated session: the operator's stroke, the Remote, the two links, the Edge, the
+    plant and the Recorder on one virtual clock, moved on by four periodic tasks; at each
+    instant, in this order: the operator's next sample (:meth:`operator`, at the bank's rate),
+    the Remote's tick after the stroke (:meth:`remote_tick`), the control tick
+    (:meth:`control`, at the plant's rate) and the robot's state back to the Remote
+    (:meth:`report_back`, at the bank's rate, half a sample later). The tasks stop when the
+    Recorder says the robot finished.
 
-    def send(msgs):
+    Parameters
+    ----------
+    stroke : :class:`ReplayStroke`
+    remote : the Remote block (reset), ``edge`` the Edge block, ``plant`` the robot
+    forward, backward : the links of the two directions
+    settle_cm : how near the end the pen must be to have finished (:class:`Recorder`)
+    """
+
+    def __init__(self, stroke: ReplayStroke, remote, edge: Edge, plant, forward, backward,
+                 settle_cm: float):
+        self.sim = Simulator()
+        self.stroke = stroke
+        self.remote = remote
+        self.edge = edge
+        self.plant = plant
+        start = stroke.positions[0]
+        edge.reset(start)
+        plant.reset(start)
+        self.to_edge = Channel(self.sim, forward, self.deliver)
+        self.to_remote = Channel(self.sim, backward, remote.on_state)
+        self.recorder = Recorder(stroke.positions[-1], settle_cm)
+        self.delays: list[float] = []  # what this session's forward messages really took
+        self._samples = stroke.samples()
+        self._state_seq = 0  # of the last state sent back
+        self._tasks: list = []  # the tasks the robot's finish cancels
+
+    # ------------------------------------------------------------------ the links
+    def deliver(self, msg: Message) -> None:
+        """A forward message arrives at the Edge."""
+        self.delays.append(self.sim.now - msg.send_time)
+        self.edge.on_message(self.sim.now, msg)
+
+    def send(self, msgs) -> None:
         for m in msgs:
-            to_edge.send(m)
+            self.to_edge.send(m)
 
-    samples = stroke.samples()
+    # ------------------------------------------------------------------ the tasks
+    def operator(self) -> None:
+        """The operator's next sample (and, with the last one, the end) to the Remote."""
+        t_op, p, v = next(self._samples)
+        msgs = self.remote.on_sample(t_op, p, v)
+        if t_op >= self.stroke.end_time - 1e-12:
+            msgs = msgs + self.remote.on_end(t_op, p)
+        self.send(msgs)
 
-    def operator():
-        t_op, p, v = next(samples)
-        msgs = remote.on_sample(t_op, p, v)
-        if t_op >= op_end - 1e-12:
-            msgs = msgs + remote.on_end(t_op, p)
-        send(msgs)
+    def remote_tick(self) -> None:
+        self.send(self.remote.on_tick(self.sim.now))
 
-    def remote_tick():
-        send(remote.on_tick(sim.now))
-
-    rec = Recorder(pos[-1], config.settle_cm)
-    state_seq = itertools.count(1)
-    tasks = []
-
-    def control():
-        now = sim.now
-        r = edge.step(now)
-        st = plant.step(setpoint_of(r))
-        edge.observe(now, st.pos, st.vel)
-        rec.record(now, r, st, edge)
-        if rec.finished(now):
-            for task in tasks:
+    def control(self) -> None:
+        """One control tick: the Edge's reference, the plant's step, the record."""
+        now = self.sim.now
+        r = self.edge.step(now)
+        st = self.plant.step(setpoint_of(r))
+        self.edge.observe(now, st.pos, st.vel)
+        self.recorder.record(now, r, st, self.edge)
+        if self.recorder.finished(now):
+            for task in self._tasks:
                 task.cancel()
 
-    def report_back():
+    def report_back(self) -> None:
+        """The robot's state (progress, pen position and velocity) to the Remote."""
+        rec = self.recorder
         p = rec.progress[-1] if rec.progress else 0.0
-        at = rec.pos[-1] if rec.pos else pos[0]
+        at = rec.pos[-1] if rec.pos else self.stroke.positions[0]
         v = rec.vel[-1] if rec.vel else np.zeros(2)
-        to_remote.send(Message("state", next(state_seq), sim.now, t_op=float(max(p, 0.0)),
-                               position=tuple(map(float, at)),
-                               velocity=tuple(map(float, v))))
+        self._state_seq += 1
+        self.to_remote.send(Message("state", self._state_seq, self.sim.now,
+                                    t_op=float(max(p, 0.0)), position=tuple(map(float, at)),
+                                    velocity=tuple(map(float, v))))
 
-    horizon = op_end + config.tail_s + 2.5
-    sim.every(dt, operator, start=0.0, until=(T - 1) * dt + 1e-9, priority=0)
-    tasks.append(sim.every(dt, remote_tick, start=op_end + dt, until=horizon, priority=1))
-    tasks.append(sim.every(plant.dt, control, start=0.0, until=horizon, priority=2))
-    tasks.append(sim.every(dt, report_back, start=dt / 2, until=horizon, priority=3))
-    sim.run(until=horizon)
-    return evaluate(rec.trace(edge, delays), pos, dt, letter, config, plant.limits, plant.dt,
-                    remote.sent, getattr(remote, "commit_t", None), keep_trace)
+    def run(self, horizon: float) -> None:
+        """Schedule the four tasks and run the clock up to ``horizon`` (s)."""
+        dt, op_end = self.stroke.dt, self.stroke.end_time
+        sim = self.sim
+        sim.every(dt, self.operator, start=0.0, until=(self.stroke.n_samples - 1) * dt + 1e-9,
+                  priority=0)
+        self._tasks.append(sim.every(dt, self.remote_tick, start=op_end + dt, until=horizon,
+                                     priority=1))
+        self._tasks.append(sim.every(self.plant.dt, self.control, start=0.0, until=horizon,
+                                     priority=2))
+        self._tasks.append(sim.every(dt, self.report_back, start=dt / 2, until=horizon,
+                                     priority=3))
+        sim.run(until=horizon)
 
 
 def _session_remote(bank, letter, config, remote):
@@ -493,7 +547,7 @@ def evaluate(trace: SessionTrace, operator: np.ndarray, dt: float, letter: str,
         wrong_commit=wrong, executed_letter=executed,
         final_letter=trace.committed_letter,
         revisions=trace.revisions, speedups=list(trace.speedups),
-        commit_time_s=commit_time, messages=dict(sent), dropped=dict(trace.dropped),
+        commit_time_s=commit_time, messages=dict(sent), dropped=replace(trace.dropped),
         executed=list(trace.executed), path_error_cm=path_err,
     )
     if keep_trace:
