@@ -16,8 +16,10 @@ is *killed* when they fail. The unmutated copy must pass first. Prints a table a
 survivors; ``--json`` writes every mutant's outcome. The score is killed / all.
 
 Two things keep a run short enough for a shared machine. The unmutated run records which
-lines of the target the tests execute; a mutant whose statement never runs cannot be noticed,
-so it is reported as ``unreached`` (a survivor) without running anything. And each test run is
+tests execute which lines of the target; each mutant is then run against the tests that
+executed its statement only (all of them for a function's signature), and a mutant whose
+statement no test runs cannot be noticed, so it is reported as ``unreached`` (a survivor)
+without running anything. And each test run is
 a fork of this process, which has imported the heavy third-party modules once (numpy, scipy,
 pytest, ...); the child drops every ``teleseg`` module, puts the mutated copy first on
 ``sys.path`` and runs ``pytest.main`` (``--subprocess``: a fresh interpreter per run instead).
@@ -178,10 +180,21 @@ def _preimport(src_root: Path) -> None:
         _drop_teleseg()
 
 
+class _CurrentTest:
+    """pytest plugin: the node id of the test being run (setup, call and teardown)."""
+
+    nodeid: str | None = None
+
+    def pytest_runtest_logstart(self, nodeid, location):
+        _CurrentTest.nodeid = nodeid
+
+
 def _fork_tests(src_root: Path, tests: list[str], timeout: float,
                 trace: Path | None = None, lines_out: Path | None = None) -> tuple[bool, float]:
     """The tests against ``src_root`` in a forked child of this process: (passed, seconds).
-    With ``trace`` (a file), the child records the lines of it that run into ``lines_out``."""
+    With ``trace`` (a file), the child records which tests ran which lines of it into
+    ``lines_out`` (JSON: line -> node ids; lines run at collection, by no test, under
+    ``null``)."""
     t0 = time.perf_counter()
     sys.stdout.flush()
     sys.stderr.flush()
@@ -198,18 +211,18 @@ def _fork_tests(src_root: Path, tests: list[str], timeout: float,
             sys.path.insert(0, str(src_root))
             import pytest
 
-            seen: set[int] = set()
+            seen: dict[int, set] = {}
             if trace is not None:
                 name = str(trace)
 
                 def local(frame, event, arg):
                     if event == "line":
-                        seen.add(frame.f_lineno)
+                        seen.setdefault(frame.f_lineno, set()).add(_CurrentTest.nodeid)
                     return local
 
                 def glob(frame, event, arg):
                     if frame.f_code.co_filename == name:
-                        seen.add(frame.f_lineno)
+                        seen.setdefault(frame.f_lineno, set()).add(_CurrentTest.nodeid)
                         return local
                     return None
 
@@ -217,32 +230,37 @@ def _fork_tests(src_root: Path, tests: list[str], timeout: float,
                 import threading
 
                 threading.settrace(glob)
-            code = int(pytest.main(["-x", "-q", "-p", "no:cacheprovider", *tests]))
+            code = int(pytest.main(["-x", "-q", "-p", "no:cacheprovider", *tests],
+                                   plugins=[_CurrentTest()]))
             sys.settrace(None)
             if lines_out is not None:
-                lines_out.write_text(json.dumps(sorted(seen)))
+                lines_out.write_text(json.dumps({str(k): sorted(v, key=str)
+                                                 for k, v in seen.items()}))
         except BaseException:  # noqa: BLE001 - any crash of a mutant is a failed run
             code = 99
         finally:
             os._exit(code)
     deadline = t0 + timeout
-    while True:
-        done, status = os.waitpid(pid, os.WNOHANG)
-        if done:
-            ok = os.WIFEXITED(status) and os.WEXITSTATUS(status) == 0
-            return ok, time.perf_counter() - t0
-        if time.perf_counter() > deadline:  # a mutant that hangs the tests is caught too
+    try:
+        while True:
+            done, status = os.waitpid(pid, os.WNOHANG)
+            if done:
+                pid = 0
+                ok = os.WIFEXITED(status) and os.WEXITSTATUS(status) == 0
+                return ok, time.perf_counter() - t0
+            if time.perf_counter() > deadline:  # a mutant that hangs the tests is caught too
+                return False, time.perf_counter() - t0
+            time.sleep(0.02)
+    finally:
+        if pid:  # timed out, or this process is being stopped: the child goes with it
             os.kill(pid, 9)
             os.waitpid(pid, 0)
-            return False, time.perf_counter() - t0
-        time.sleep(0.02)
 
 
-def _reached(tree: ast.Module, funcs, lines: set[int]) -> list[bool]:
-    """Per mutation site of ``tree`` (the unparsed source's own tree, whose line numbers are
-    those of the file that ran): could the tests have executed it? A site counts as reached
-    when a line of its innermost statement ran (for a compound statement, of its header; for
-    a function's signature, always: defaults are evaluated at import)."""
+def _site_lines(tree: ast.Module, funcs) -> list[range | None]:
+    """Per mutation site of ``tree``: the lines of its innermost statement (for a compound
+    statement, of its header), None for a function's signature (defaults are evaluated at
+    import, before any test)."""
     parents = {}
     for node in ast.walk(tree):
         for child in ast.iter_child_nodes(node):
@@ -253,13 +271,42 @@ def _reached(tree: ast.Module, funcs, lines: set[int]) -> list[bool]:
         while not isinstance(st, ast.stmt):
             st = parents[st]
         if isinstance(st, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
-            out.append(True)
+            out.append(None)
             continue
         body = getattr(st, "body", None)
         last = (body[0].lineno - 1 if isinstance(body, list) and body
                 and isinstance(body[0], ast.stmt) else st.end_lineno)
-        last = max(last, st.lineno)
-        out.append(any(ln in lines for ln in range(st.lineno, last + 1)))
+        out.append(range(st.lineno, max(last, st.lineno) + 1))
+    return out
+
+
+def _reached(tree: ast.Module, funcs, lines: set[int]) -> list[bool]:
+    """Per mutation site of ``tree`` (the unparsed source's own tree, whose line numbers are
+    those of the file that ran): could the tests have executed it? A site counts as reached
+    when a line of its innermost statement ran (for a compound statement, of its header; for
+    a function's signature, always: defaults are evaluated at import)."""
+    return [r is None or any(ln in lines for ln in r) for r in _site_lines(tree, funcs)]
+
+
+def _tests_of(tree: ast.Module, funcs, by_line: dict[int, list], tests: list[str]):
+    """Per mutation site: the node ids of the tests that ran its statement, in the order they
+    ran (None: the whole selection, ``tests``; a signature's site, or lines run outside any
+    test; []: no test ran it)."""
+    order = {}
+    for ids in by_line.values():
+        for i in ids:
+            if i is not None:
+                order.setdefault(i, len(order))
+    out = []
+    for r in _site_lines(tree, funcs):
+        if r is None:
+            out.append(None)
+            continue
+        ids = {i for ln in r for i in by_line.get(ln, ())}
+        if None in ids:
+            out.append(None)
+        else:
+            out.append(sorted(ids, key=order.get))
     return out
 
 
@@ -320,31 +367,35 @@ def main(argv=None) -> int:
                 target.write_text(original)
                 continue
             n = len(_sites(tree, funcs))
-            reach = [True] * n
+            per_site: list = [None] * n  # the tests to run per mutant (None: all of them)
             if use_fork and not args.all_sites and lines_file.exists():
-                reach = _reached(ast.parse(unparsed), funcs,
-                                 set(json.loads(lines_file.read_text())))
-                assert len(reach) == n
+                by_line = {int(k): v for k, v in json.loads(lines_file.read_text()).items()}
+                per_site = _tests_of(ast.parse(unparsed), funcs, by_line, tests)
+                assert len(per_site) == n
+            unreached = sum(t == [] for t in per_site)
             print(f"{path} ({', '.join(funcs) if funcs else 'all'}): {n} mutants, "
-                  f"{n - sum(reach)} on lines the tests never run; tests {' '.join(tests)} "
-                  f"({secs:.0f} s unmutated)", flush=True)
+                  f"{unreached} on lines the tests never run; tests {' '.join(tests)} "
+                  f"({secs:.0f} s unmutated, traced)", flush=True)
             for i in range(n):
                 code, desc = _mutate(tree, i, funcs)
-                if not reach[i]:
+                if per_site[i] == []:
                     results.append({"file": path, "mutant": desc, "killed": False,
                                     "status": "unreached", "seconds": 0.0})
                     print(f"  unreached {desc}", flush=True)
                     continue
                 target.write_text(code)
+                # only the tests that ran the mutated statement (-k/-m of the selection
+                # already applied: node ids name the tests themselves)
+                run = tests if per_site[i] is None else per_site[i]
                 if use_fork:
-                    survived, secs = _fork_tests(src, tests, args.timeout)
+                    survived, secs = _fork_tests(src, run, args.timeout)
                 else:
-                    survived, secs = _run_tests(src, tests, args.timeout)
+                    survived, secs = _run_tests(src, run, args.timeout)
                 results.append({"file": path, "mutant": desc, "killed": not survived,
                                 "status": "survived" if survived else "killed",
                                 "seconds": secs})
-                print(f"  {'survived ' if survived else 'killed   '} {desc} ({secs:.1f} s)",
-                      flush=True)
+                print(f"  {'survived ' if survived else 'killed   '} {desc} ({secs:.1f} s, "
+                      f"{'all' if per_site[i] is None else len(per_site[i])} tests)", flush=True)
             target.write_text(original)
     print()
     print("| file | mutants | killed | not reached | score |")
