@@ -15,8 +15,9 @@ itself is never touched) and the given tests run against it (``PYTHONPATH`` firs
 is *killed* when they fail. The unmutated copy must pass first. Prints a table and the
 survivors; ``--json`` writes every mutant's outcome. The score is killed / all.
 
-Two things keep a run short enough for a shared machine. The unmutated run records which
-tests execute which lines of the target; each mutant is then run against the tests that
+Two things keep a run short enough for a shared machine. The unmutated run, with a probe
+before every statement of the target (:func:`instrumented`), records which tests execute
+which of its lines; each mutant is then run against the tests that
 executed its statement only (all of them for a function's signature), and a mutant whose
 statement no test runs cannot be noticed, so it is reported as ``unreached`` (a survivor)
 without running anything. And each test run is
@@ -189,12 +190,48 @@ class _CurrentTest:
         _CurrentTest.nodeid = nodeid
 
 
+class _Probes(ast.NodeTransformer):
+    """Instruments a module: ``_mutation_probe(line)`` before every statement inside its
+    functions and classes (``line``: the statement's own line; a function's docstring stays
+    its first statement). Nothing else runs slower, unlike a trace function."""
+
+    def visit_Module(self, node):
+        for st in node.body:
+            self.visit(st)
+        return node
+
+    def generic_visit(self, node):
+        super().generic_visit(node)
+        for name in ("body", "orelse", "finalbody"):
+            stmts = getattr(node, name, None)
+            if not (isinstance(stmts, list) and stmts
+                    and all(isinstance(x, ast.stmt) for x in stmts)):
+                continue
+            out = []
+            for k, st in enumerate(stmts):
+                doc = (k == 0 and isinstance(st, ast.Expr) and isinstance(st.value, ast.Constant)
+                       and isinstance(st.value.value, str))
+                if not doc:
+                    out.append(ast.Expr(ast.Call(ast.Name("_mutation_probe", ast.Load()),
+                                                 [ast.Constant(st.lineno)], [])))
+                out.append(st)
+            setattr(node, name, out)
+        return node
+
+
+def instrumented(unparsed: str) -> str:
+    """``unparsed`` (an ``ast.unparse`` output) with a probe before each statement, the probes
+    naming the statements' lines in ``unparsed``."""
+    tree = _Probes().visit(ast.parse(unparsed))
+    return ast.unparse(ast.fix_missing_locations(tree))
+
+
 def _fork_tests(src_root: Path, tests: list[str], timeout: float,
-                trace: Path | None = None, lines_out: Path | None = None) -> tuple[bool, float]:
+                trace: bool = False, lines_out: Path | None = None) -> tuple[bool, float]:
     """The tests against ``src_root`` in a forked child of this process: (passed, seconds).
-    With ``trace`` (a file), the child records which tests ran which lines of it into
-    ``lines_out`` (JSON: line -> node ids; lines run at collection, by no test, under
-    ``null``)."""
+    With ``trace``, the target is :func:`instrumented` and the child records which tests ran
+    which of its lines into ``lines_out`` (JSON: line -> node ids; lines run at import, in no
+    test, under ``null``)."""
     t0 = time.perf_counter()
     sys.stdout.flush()
     sys.stderr.flush()
@@ -204,7 +241,8 @@ def _fork_tests(src_root: Path, tests: list[str], timeout: float,
         try:
             os.chdir(ROOT)
             os.environ.update(OPENBLAS_NUM_THREADS="1", MPLBACKEND="Agg")
-            null = os.open(os.devnull, os.O_WRONLY)
+            log = os.environ.get("MUTATION_LOG")  # a file for the children's output
+            null = os.open(log or os.devnull, os.O_WRONLY | os.O_CREAT | os.O_APPEND)
             os.dup2(null, 1)
             os.dup2(null, 2)
             _drop_teleseg()
@@ -212,31 +250,22 @@ def _fork_tests(src_root: Path, tests: list[str], timeout: float,
             import pytest
 
             seen: dict[int, set] = {}
-            if trace is not None:
-                name = str(trace)
+            if trace:
+                import builtins
 
-                def local(frame, event, arg):
-                    if event == "line":
-                        seen.setdefault(frame.f_lineno, set()).add(_CurrentTest.nodeid)
-                    return local
+                def probe(line):
+                    seen.setdefault(line, set()).add(_CurrentTest.nodeid)
 
-                def glob(frame, event, arg):
-                    if frame.f_code.co_filename == name:
-                        seen.setdefault(frame.f_lineno, set()).add(_CurrentTest.nodeid)
-                        return local
-                    return None
-
-                sys.settrace(glob)
-                import threading
-
-                threading.settrace(glob)
+                builtins._mutation_probe = probe  # what the instrumented target calls
             code = int(pytest.main(["-x", "-q", "-p", "no:cacheprovider", *tests],
                                    plugins=[_CurrentTest()]))
-            sys.settrace(None)
             if lines_out is not None:
                 lines_out.write_text(json.dumps({str(k): sorted(v, key=str)
                                                  for k, v in seen.items()}))
         except BaseException:  # noqa: BLE001 - any crash of a mutant is a failed run
+            import traceback
+
+            traceback.print_exc()
             code = 99
         finally:
             os._exit(code)
@@ -355,12 +384,14 @@ def main(argv=None) -> int:
             original = target.read_text()
             tree = ast.parse(original)
             unparsed = ast.unparse(tree)
-            target.write_text(unparsed)
             lines_file = Path(tmp) / "lines.json"
             if use_fork:
-                ok, secs = _fork_tests(src, tests, args.timeout, trace=target,
+                target.write_text(instrumented(unparsed))
+                ok, secs = _fork_tests(src, tests, args.timeout, trace=True,
                                        lines_out=lines_file)
+                target.write_text(unparsed)
             else:
+                target.write_text(unparsed)
                 ok, secs = _run_tests(src, tests, args.timeout)
             if not ok:
                 print(f"{path}: the tests fail without any mutation; skipped", file=sys.stderr)
@@ -375,7 +406,7 @@ def main(argv=None) -> int:
             unreached = sum(t == [] for t in per_site)
             print(f"{path} ({', '.join(funcs) if funcs else 'all'}): {n} mutants, "
                   f"{unreached} on lines the tests never run; tests {' '.join(tests)} "
-                  f"({secs:.0f} s unmutated, traced)", flush=True)
+                  f"({secs:.0f} s unmutated, instrumented)", flush=True)
             for i in range(n):
                 code, desc = _mutate(tree, i, funcs)
                 if per_site[i] == []:
