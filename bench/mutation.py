@@ -24,6 +24,9 @@ without running anything. And each test run is
 a fork of this process, which has imported the heavy third-party modules once (numpy, scipy,
 pytest, ...); the child drops every ``teleseg`` module, puts the mutated copy first on
 ``sys.path`` and runs ``pytest.main`` (``--subprocess``: a fresh interpreter per run instead).
+The tests' small trained bank (``small_bank`` in tests/conftest.py) is trained by the first
+run of a target and loaded by the later ones (``TELESEG_TEST_BANK_CACHE``; not for targets
+that training runs, ``cloud/``, ``models/``, ``data/``; the unmutated tests must pass with it).
 
 Default targets (issue 12): ``recognition/commit.py``, Protocol III's release and Protocol
 I's way-point rule (``protocols/remote.py``), the Edge's command handling
@@ -139,7 +142,7 @@ def _mutate(tree: ast.Module, index: int, funcs) -> tuple[str, str]:
 def _run_tests(src_root: Path, tests: list[str], timeout: float) -> tuple[bool, float]:
     """The tests against ``src_root`` in a fresh interpreter: (passed, seconds)."""
     env = dict(os.environ, PYTHONPATH=str(src_root), OPENBLAS_NUM_THREADS="1",
-               MPLBACKEND="Agg")
+               MPLBACKEND="Agg")  # (and TELESEG_TEST_BANK_CACHE, when main set it)
     t0 = time.perf_counter()
     try:
         p = subprocess.run([sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider",
@@ -368,6 +371,8 @@ def main(argv=None) -> int:
                     help="pytest arguments for --target, one string (e.g. \"tests/a.py -k x\")")
     ap.add_argument("--subprocess", action="store_true",
                     help="a fresh interpreter per test run instead of a fork")
+    ap.add_argument("--no-cache", action="store_true",
+                    help="train the tests' small bank in every run (TELESEG_TEST_BANK_CACHE)")
     ap.add_argument("--all-sites", action="store_true",
                     help="run mutants on lines the tests never execute too")
     args = ap.parse_args(argv)
@@ -385,11 +390,21 @@ def main(argv=None) -> int:
             tree = ast.parse(original)
             unparsed = ast.unparse(tree)
             lines_file = Path(tmp) / "lines.json"
+            # the tests' small trained bank, trained once and loaded by every later run
+            # (tests/conftest.py), unless the target is code that training runs
+            cache = Path(tmp) / f"bank-cache-{len(results)}"
+            trains = any(f"src/teleseg/{d}/" in path for d in ("cloud", "models", "data"))
+            os.environ.pop("TELESEG_TEST_BANK_CACHE", None)
+            if not trains and not args.no_cache:
+                cache.mkdir()
+                os.environ["TELESEG_TEST_BANK_CACHE"] = str(cache)
             if use_fork:
                 target.write_text(instrumented(unparsed))
                 ok, secs = _fork_tests(src, tests, args.timeout, trace=True,
                                        lines_out=lines_file)
                 target.write_text(unparsed)
+                if ok and "TELESEG_TEST_BANK_CACHE" in os.environ:
+                    ok, _ = _fork_tests(src, tests, args.timeout)  # with the cached bank
             else:
                 target.write_text(unparsed)
                 ok, secs = _run_tests(src, tests, args.timeout)

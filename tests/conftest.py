@@ -53,4 +53,12 @@ def small_data():
 def small_bank(small_data):
     from teleseg.cloud.train import TrainConfig, train_bank
 
-    return train_bank(small_data, TrainConfig(n_states=6, max_iter=15))
+    cache = os.environ.get("TELESEG_TEST_BANK_CACHE")  # bench/mutation.py: trained once a run
+    if not cache:
+        return train_bank(small_data, TrainConfig(n_states=6, max_iter=15))
+    from teleseg.cloud.bank import load_bank, save_bank
+
+    path = Path(cache) / "small_bank.tsb"
+    if not path.exists():
+        save_bank(train_bank(small_data, TrainConfig(n_states=6, max_iter=15)), path)
+    return load_bank(path)
