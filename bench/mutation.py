@@ -63,6 +63,9 @@ DEFAULT = [
      ["tests/test_protocol_rules.py", "-k", "faster"]),
 ]
 
+UNMUTATED_TIMEOUT_S = 3600.0
+"""The unmutated runs' time limit (they must pass; on a loaded machine they are slow)."""
+
 FLIP = {ast.Lt: ast.LtE, ast.LtE: ast.Lt, ast.Gt: ast.GtE, ast.GtE: ast.Gt, ast.Eq: ast.NotEq,
         ast.NotEq: ast.Eq, ast.In: ast.NotIn, ast.NotIn: ast.In, ast.Is: ast.IsNot,
         ast.IsNot: ast.Is}
@@ -271,6 +274,8 @@ def _fork_tests(src_root: Path, tests: list[str], timeout: float,
             traceback.print_exc()
             code = 99
         finally:
+            sys.stdout.flush()
+            sys.stderr.flush()
             os._exit(code)
     deadline = t0 + timeout
     try:
@@ -361,7 +366,8 @@ def _targets(args) -> list[tuple[str, list[str] | None, list[str]]]:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--json", default=None)
-    ap.add_argument("--timeout", type=float, default=600.0, help="per test run (s)")
+    ap.add_argument("--timeout", type=float, default=120.0,
+                    help="per mutant's test run (s; at least 3x the unmutated run)")
     ap.add_argument("--only", default=None,
                     help="comma-separated: run only default targets whose path contains one of "
                          "these")
@@ -400,14 +406,16 @@ def main(argv=None) -> int:
                 os.environ["TELESEG_TEST_BANK_CACHE"] = str(cache)
             if use_fork:
                 target.write_text(instrumented(unparsed))
-                ok, secs = _fork_tests(src, tests, args.timeout, trace=True,
+                ok, secs = _fork_tests(src, tests, UNMUTATED_TIMEOUT_S, trace=True,
                                        lines_out=lines_file)
                 target.write_text(unparsed)
                 if ok and "TELESEG_TEST_BANK_CACHE" in os.environ:
-                    ok, _ = _fork_tests(src, tests, args.timeout)  # with the cached bank
+                    ok, secs = _fork_tests(src, tests, UNMUTATED_TIMEOUT_S)  # cached bank
             else:
                 target.write_text(unparsed)
-                ok, secs = _run_tests(src, tests, args.timeout)
+                ok, secs = _run_tests(src, tests, UNMUTATED_TIMEOUT_S)
+            # a mutant's run may take a few times the unmutated one (the machine is shared)
+            timeout = max(args.timeout, 3.0 * secs)
             if not ok:
                 print(f"{path}: the tests fail without any mutation; skipped", file=sys.stderr)
                 target.write_text(original)
@@ -421,7 +429,7 @@ def main(argv=None) -> int:
             unreached = sum(t == [] for t in per_site)
             print(f"{path} ({', '.join(funcs) if funcs else 'all'}): {n} mutants, "
                   f"{unreached} on lines the tests never run; tests {' '.join(tests)} "
-                  f"({secs:.0f} s unmutated, instrumented)", flush=True)
+                  f"({secs:.0f} s unmutated)", flush=True)
             for i in range(n):
                 code, desc = _mutate(tree, i, funcs)
                 if per_site[i] == []:
@@ -434,9 +442,9 @@ def main(argv=None) -> int:
                 # already applied: node ids name the tests themselves)
                 run = tests if per_site[i] is None else per_site[i]
                 if use_fork:
-                    survived, secs = _fork_tests(src, run, args.timeout)
+                    survived, secs = _fork_tests(src, run, timeout)
                 else:
-                    survived, secs = _run_tests(src, run, args.timeout)
+                    survived, secs = _run_tests(src, run, timeout)
                 results.append({"file": path, "mutant": desc, "killed": not survived,
                                 "status": "survived" if survived else "killed",
                                 "seconds": secs})
