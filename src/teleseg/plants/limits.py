@@ -27,6 +27,7 @@ the segment is an interval starting at the brake command).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from enum import IntFlag
 from typing import NamedTuple
@@ -228,54 +229,101 @@ def safe_acceleration(pos, vel, acc_cmd, limits: RobotLimits, dt: float) -> Safe
     v = np.asarray(vel, dtype=float)
     if p.shape != (n,) or v.shape != (n,):
         raise ValueError(f"pos and vel must have shape ({n},), got {p.shape} and {v.shape}")
-    if not (np.all(np.isfinite(p)) and np.all(np.isfinite(v))):
+    # the control loop calls this 250 times a second on a 2-vector: the arithmetic is done on
+    # Python floats, axis by axis, the same operations in the same order as numpy would do
+    # them (tests/test_liveperf.py checks it against the vectorized form)
+    p, v = p.tolist(), v.tolist()
+    if not (all(map(math.isfinite, p)) and all(map(math.isfinite, v))):
         raise ValueError(f"plant state must be finite, got pos {p}, vel {v}")
     dt = float(dt)
-    if not (np.isfinite(dt) and dt > 0):
+    if not (math.isfinite(dt) and dt > 0):
         raise ValueError(f"dt must be a positive number, got {dt}")
-    a_max, b = limits.a_max, limits.brake
-    c = brake_command(v, limits, dt)  # satisfies every constraint (see module docstring)
+    a_max, b = limits.a_max, limits.a_max / math.sqrt(n)  # (limits.brake)
+    c = [min(max(-x / dt, -b), b) for x in v]  # the brake command: meets every constraint
     if acc_cmd is None:
-        return SafeCommand(c, Intervention.HOLD)
+        return SafeCommand(np.array(c), Intervention.HOLD)
     try:
-        a = np.array(acc_cmd, dtype=float).reshape(n)
+        a = np.array(acc_cmd, dtype=float).reshape(n).tolist()
     except (TypeError, ValueError):
-        return SafeCommand(c, Intervention.NONFINITE)
-    if not np.all(np.isfinite(a)):
-        return SafeCommand(c, Intervention.NONFINITE)
-    flags = Intervention.NONE
-    m = float(np.abs(a).max())
+        return SafeCommand(np.array(c), Intervention.NONFINITE)
+    if not all(map(math.isfinite, a)):
+        return SafeCommand(np.array(c), Intervention.NONFINITE)
+    flags = 0
+    m = max(map(abs, a))
     if m > b:  # the per-axis budget a_max / sqrt(n): no norm can exceed a_max below it
-        u = a / m  # direction without overflow, for huge commands
-        nu = float(np.linalg.norm(u))
+        u = [x / m for x in a]  # direction without overflow, for huge commands
+        nu = _norm(u)
         if m * nu > a_max:
-            a = u * (a_max / nu)
-            flags |= Intervention.ACCELERATION
+            a = [x * (a_max / nu) for x in u]
+            flags |= _ACCELERATION
     # workspace: per-axis interval of admissible accelerations, widened to contain the brake
     # command when the state is already outside the safe set (then: do not get worse)
-    hi_eff = np.maximum(limits.hi, _upper_reach(p, v, c, b, dt))
-    lo_eff = np.minimum(limits.lo, -_upper_reach(-p, -v, -c, b, dt))
-    a_up = np.maximum(_upper_bound(p, v, hi_eff, b, dt), c)
-    a_lo = np.minimum(-_upper_bound(-p, -v, -lo_eff, b, dt), c)
-    t = np.clip(a, a_lo, a_up)
-    if np.any(t != a):
-        flags |= Intervention.WORKSPACE
+    t = []
+    for pi, vi, ci, ai, lo, hi in zip(p, v, c, a, limits.lo.tolist(), limits.hi.tolist(),
+                                      strict=True):
+        hi_eff = max(hi, _reach(pi, vi, ci, b, dt))
+        lo_eff = min(lo, -_reach(-pi, -vi, -ci, b, dt))
+        a_up = max(_bound(pi, vi, hi_eff, b, dt), ci)
+        a_lo = min(-_bound(-pi, -vi, -lo_eff, b, dt), ci)
+        t.append(min(max(ai, a_lo), a_up))
+    if t != a:
+        flags |= _WORKSPACE
     # speed and acceleration balls: move from c towards t as far as both allow
-    d = t - c
-    s_acc = _ball_step(c, d, a_max)
-    w0 = v + c * dt
-    v_lim = max(limits.v_max, float(np.linalg.norm(w0)))
-    s_vel = _ball_step(w0, d * dt, v_lim)
+    d = [ti - ci for ti, ci in zip(t, c, strict=True)]
+    s_acc = _ball(c, d, a_max)
+    w0 = [vi + ci * dt for vi, ci in zip(v, c, strict=True)]
+    v_lim = max(limits.v_max, _norm(w0))
+    s_vel = _ball(w0, [x * dt for x in d], v_lim)
     if s_acc < 1.0:
-        flags |= Intervention.ACCELERATION
+        flags |= _ACCELERATION
     if s_vel < 1.0:
-        flags |= Intervention.SPEED
+        flags |= _SPEED
     s = min(s_acc, s_vel)
-    out = t if s >= 1.0 else c + s * d
-    na = float(np.linalg.norm(out))
+    out = t if s >= 1.0 else [ci + s * di for ci, di in zip(c, d, strict=True)]
+    na = _norm(out)
     if na > a_max:  # rounding only
-        out = out * (a_max / na)
-    return SafeCommand(out, flags)
+        out = [x * (a_max / na) for x in out]
+    return SafeCommand(np.array(out), Intervention(flags))
+
+
+def _norm(x) -> float:
+    return math.sqrt(sum(xi * xi for xi in x))  # as np.linalg.norm (not hypot: it rounds
+    # differently, and a state over the speed limit sits exactly on the speed ball)
+
+
+def _reach(p: float, v: float, a: float, b: float, dt: float) -> float:
+    """:func:`_upper_reach` of one axis, on floats."""
+    pn = p + v * dt + a * dt * dt / 2
+    w = max(v + a * dt, 0.0)
+    return pn + w * w / (2 * b) + w * dt / 2
+
+
+def _bound(p: float, v: float, hi: float, b: float, dt: float) -> float:
+    """:func:`_upper_bound` of one axis, on floats."""
+    a1 = 2 * (hi - p - v * dt) / (dt * dt)
+    if a1 <= -v / dt:
+        return a1
+    c = max(hi - p - v * dt / 2, 0.0)
+    w = 2 * c / (dt + math.sqrt(dt * dt + 2 * c / b))
+    return (w - v) / dt
+
+
+def _ball(w0: list, d: list, radius: float) -> float:
+    """:func:`_ball_step` on lists of floats."""
+    dd = sum(x * x for x in d)
+    w1 = [x + y for x, y in zip(w0, d, strict=True)]
+    if sum(x * x for x in w1) <= radius * radius or dd == 0.0:
+        return 1.0
+    wd = sum(x * y for x, y in zip(w0, d, strict=True))
+    c = sum(x * x for x in w0) - radius * radius
+    disc = max(wd * wd - dd * c, 0.0)
+    s = (-wd + math.sqrt(disc)) / dd
+    return min(max(s, 0.0), 1.0)
+
+
+_ACCELERATION, _WORKSPACE, _SPEED = (int(Intervention.ACCELERATION), int(Intervention.WORKSPACE),
+                                     int(Intervention.SPEED))
+_FLAG_NAMES = tuple((int(f), f.name) for f in Intervention if f)
 
 
 class SafetyFilter:
@@ -317,10 +365,12 @@ class SafetyFilter:
 
     def __call__(self, pos, vel, acc_cmd) -> SafeCommand:
         out = safe_acceleration(pos, vel, acc_cmd, self.limits, self.dt)
+        flags = int(out.flags)
         self.n_steps += 1
-        self.n_interventions += out.flags.modified
-        self.n_holds += bool(out.flags & Intervention.HOLD)
-        for f in Intervention:
-            if f and f in out.flags:
-                self.counts[f.name] += 1
+        if flags:
+            self.n_interventions += bool(flags & ~Intervention.HOLD)
+            self.n_holds += bool(flags & Intervention.HOLD)
+            for bit, name in _FLAG_NAMES:
+                if flags & bit:
+                    self.counts[name] += 1
         return out

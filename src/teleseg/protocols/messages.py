@@ -48,9 +48,8 @@ accepts off the wire.
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass, field
-
-import numpy as np
+import math
+from dataclasses import dataclass, field
 
 SCHEMA_VERSION = 3
 KINDS = ("sample", "segment", "letter", "revision", "end", "state", "start", "beat", "ack",
@@ -95,7 +94,7 @@ class Message:
         if not isinstance(self.seq, int) or self.seq < 0:
             raise MessageError(f"seq must be a non-negative integer, got {self.seq!r}")
         for name in ("send_time", "ttl"):
-            if not np.isfinite(getattr(self, name)):
+            if not _finite(getattr(self, name)):
                 raise MessageError(f"{name} must be finite")
         if self.ttl <= 0:
             raise MessageError(f"ttl must be positive, got {self.ttl}")
@@ -103,21 +102,22 @@ class Message:
             for name in ("t_op", "position", "velocity"):
                 if getattr(self, name) is None:
                     raise MessageError(f"a {self.kind} message needs {name}")
-            if not np.all(np.isfinite(self.position + self.velocity)):
+            if not (_all_finite(self.position) and _all_finite(self.velocity)):
                 raise MessageError(f"{self.kind} position/velocity must be finite")
         if self.kind == "end":
             if self.t_op is None:
                 raise MessageError("an end message needs t_op")
-            if self.position is not None and not np.all(np.isfinite(self.position)):
+            if self.position is not None and not _all_finite(self.position):
                 raise MessageError("end position must be finite")
         if self.kind in _COMMAND_KINDS:
             if self.letter is None or self.entries is None or self.t_op is None:
                 raise MessageError(f"a {self.kind} message needs letter, entries and t_op")
-            if self.speedup is None or not (np.isfinite(self.speedup) and self.speedup > 0):
+            if self.speedup is None or not (_finite(self.speedup) and self.speedup > 0):
                 raise MessageError(f"a {self.kind} message needs a positive speedup")
-            if any(np.diff(self.entries) < 0) or not np.all(np.isfinite(self.entries)):
+            e = self.entries
+            if not _all_finite(e) or any(b < a for a, b in zip(e, e[1:], strict=False)):
                 raise MessageError("entries must be finite and non-decreasing")
-        if self.tempo is not None and not (np.isfinite(self.tempo) and self.tempo > 0):
+        if self.tempo is not None and not (_finite(self.tempo) and self.tempo > 0):
             raise MessageError(f"tempo must be a positive number, got {self.tempo!r}")
         if self.kind == "segment" and self.segment is None:
             raise MessageError("a segment message needs segment")
@@ -126,7 +126,7 @@ class Message:
         if self.kind == "start":
             if self.stroke is None or self.position is None:
                 raise MessageError("a start message needs stroke and position")
-            if not np.all(np.isfinite(self.position)):
+            if not _all_finite(self.position):
                 raise MessageError("start position must be finite")
         if self.phase is not None and self.phase not in PHASES:
             raise MessageError(f"phase must be one of {PHASES}, got {self.phase!r}")
@@ -138,7 +138,9 @@ class Message:
         return self.kind in _COMMAND_KINDS
 
     def to_bytes(self) -> bytes:
-        return json.dumps(asdict(self), sort_keys=True, separators=(",", ":")).encode()
+        # the fields in sorted order, as json.dumps(asdict(self), sort_keys=True) wrote them,
+        # without asdict's deep copy (the fields are numbers, text and tuples of them)
+        return _ENCODE({name: getattr(self, name) for name in _SORTED_FIELDS}).encode()
 
     @classmethod
     def from_bytes(cls, blob: bytes) -> Message:
@@ -177,6 +179,22 @@ class Message:
 
     def expired(self, now: float) -> bool:
         return self.age(now) > self.ttl
+
+
+_SORTED_FIELDS = tuple(sorted(Message.__dataclass_fields__))
+_ENCODE = json.JSONEncoder(separators=(",", ":")).encode
+
+
+def _finite(v) -> bool:
+    """A finite number (a number too large for a float is not)."""
+    try:
+        return math.isfinite(v)
+    except (OverflowError, TypeError):
+        return False
+
+
+def _all_finite(vs) -> bool:
+    return all(map(_finite, vs))
 
 
 _NUMBERS = ("send_time", "ttl", "t_op", "speedup", "tempo")
