@@ -29,7 +29,10 @@ Measured, per letter (one JSON record each, ``--json``):
 and per level (the table, ``levels`` in the JSON): the delays pooled over every message of
 every session, the return hop's (the robot's state as the Remote received it), lost messages,
 missed deadlines over all letters' ticks, CPU per session (the hosts' CPU time over their wall
-time, summed, per session, in % of one core) and the router's, and the median live - simulated
+time, summed, per session, in % of one core) and the router's, the CPU a session *needs*
+(Edge hosts: CPU time per control tick run times the control rate, since a starved loop skips
+ticks and then uses less than it needs; Remote hosts: CPU over wall time, their work is paced
+by the operator and done late rather than skipped), and the median live - simulated
 difference of the completion lag.
 
 Target (a full run exits 1 when it fails): at 10 sessions, p99 hop delay <= 5 ms and at most
@@ -165,6 +168,14 @@ def summarize_level(n, recs, hosts, router_cpu_pct, n_groups, scenario, expected
     cores = sum(h["cpu_s"] / h["wall_s"] for h in hosts if h["wall_s"] > 0)
     edge_cores = sum(h["cpu_s"] / h["wall_s"] for h in hosts
                      if h["role"] == "edge" and h["wall_s"] > 0)
+    # what the sessions need, not what a loaded machine let them have: an Edge host's CPU
+    # time per control tick it ran, times the control rate (a starved loop skips ticks and
+    # so uses less CPU than it needs); a Remote's work is paced by its operator, every
+    # sample is processed, late or not: its CPU over its wall time
+    edge_need = sum(h["cpu_s"] / (h["ticks"] * h["period_s"]) for h in hosts
+                    if h["role"] == "edge" and h.get("ticks"))
+    remote_need = sum(h["cpu_s"] / h["wall_s"] for h in hosts
+                      if h["role"] == "remote" and h["wall_s"] > 0)
     level = {
         "sessions": n, "processes": 2 * n_groups + 1, "scenario": scenario or "none",
         "letters_done": sum(r.get("how") == "done" for r in done), "letters": expected,
@@ -183,6 +194,9 @@ def summarize_level(n, recs, hosts, router_cpu_pct, n_groups, scenario, expected
         "missed_fraction": missed / ticks if ticks else None,
         "cpu_pct_per_session": 100.0 * cores / n if hosts else None,
         "edge_cpu_pct_per_session": 100.0 * edge_cores / n if hosts else None,
+        "edge_cpu_pct_needed_per_session": 100.0 * edge_need / n if edge_need else None,
+        "cpu_pct_needed_per_session": 100.0 * (edge_need + remote_need) / n
+        if edge_need else None,
         "router_cpu_pct": router_cpu_pct, "load_avg_1min": os.getloadavg()[0],
         "took_s": took_s,
     }
@@ -206,9 +220,9 @@ def with_sim(bank, recs, n, scenario, seed, deadman) -> list[dict]:
 
 def report(levels: list[dict], quick: bool) -> str:
     lines = ["| sessions | processes | letters | hop median ms | hop p99 ms | back hop p99 ms "
-             "| lost | missed deadlines | CPU/session % | Edge CPU/session % | router CPU % "
-             "| lag live-sim median ms | load |",
-             "|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+             "| lost | missed deadlines | CPU/session % | Edge CPU/session % | needed CPU/session "
+             "% (Edge) | router CPU % | lag live-sim median ms | load |",
+             "|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
 
     def f(v, fmt):
         return "-" if v is None else format(v, fmt)
@@ -220,7 +234,10 @@ def report(levels: list[dict], quick: bool) -> str:
             f"| {lv['missed_deadlines']}/{lv['ticks']} "
             f"({f(None if lv['missed_fraction'] is None else 100 * lv['missed_fraction'], '.2f')}"
             f" %) | {f(lv['cpu_pct_per_session'], '.1f')} "
-            f"| {f(lv['edge_cpu_pct_per_session'], '.1f')} | {f(lv['router_cpu_pct'], '.1f')} "
+            f"| {f(lv['edge_cpu_pct_per_session'], '.1f')} "
+            f"| {f(lv.get('cpu_pct_needed_per_session'), '.1f')} "
+            f"({f(lv.get('edge_cpu_pct_needed_per_session'), '.1f')}) "
+            f"| {f(lv['router_cpu_pct'], '.1f')} "
             f"| {f(lv.get('lag_diff_ms_median_abs'), '.1f')} | {lv['load_avg_1min']:.1f} |")
     lines.append("")
     for text, ok in targets(levels):
@@ -270,6 +287,8 @@ def figure(levels: list[dict], path: Path) -> Path:
     ax[1].set(xlabel="concurrent sessions", ylabel="missed control deadlines (%)",
               xscale="log")
     ax[2].plot(n, [lv["cpu_pct_per_session"] for lv in levels], "o-", label="per session")
+    ax[2].plot(n, [lv.get("cpu_pct_needed_per_session") for lv in levels], "^-",
+               label="needed per session")
     ax[2].plot(n, [lv["router_cpu_pct"] for lv in levels], "s-", label="router")
     ax[2].set(xlabel="concurrent sessions", ylabel="CPU (% of one core)", xscale="log")
     ax[2].legend(fontsize=8)

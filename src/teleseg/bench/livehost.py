@@ -2,16 +2,18 @@
 Remotes: ``python -m teleseg.bench.livehost edge|remote --sessions s0,s1 ...``.
 
 Each session's node is the real one (:class:`~teleseg.live.edge.EdgeNode`,
-:class:`~teleseg.live.remote.RemoteNode`) on its own threads (an Edge's control loop at
-250 Hz, its clock prober and planner; a Remote's operator at 60 Hz); the sessions of one
-process share its Zenoh client session. Running 50 Remote-Edge pairs as 100 Python
-processes would cost about 100 x 100 MB of memory and 100 interpreters' start-up on two
-cores; a few sessions per process measure the same nodes with less overhead (the GIL is
-shared by a process's sessions: see :data:`teleseg.bench.live.PER_HOST`).
+:class:`~teleseg.live.remote.RemoteNode`). The Edges of one process share one control
+loop at 250 Hz (:func:`~teleseg.live.edge.run_edges`: one thread ticks them all), each with
+its own clock prober and planner thread; each Remote runs its operator at 60 Hz on its own
+thread; the sessions of one process share its Zenoh client session. Running 50 Remote-Edge
+pairs as 100 Python processes would cost about 100 x 100 MB of memory and 100 interpreters'
+start-up on two cores; a few sessions per process measure the same nodes with less overhead
+(the GIL is shared by a process's sessions: see :data:`teleseg.bench.live.PER_HOST`).
 
 The process writes JSON lines to ``--json``: one ``{"type": "record", ...}`` per letter (a
 Remote host: the session's record, as ``teleseg remote`` writes it), and at the end one
-``{"type": "host", ...}``: its CPU time and wall time from when its nodes were up, and per
+``{"type": "host", ...}``: its CPU time and wall time from when its nodes were up (an Edge
+host: also the control ticks its loop ran, ``ticks``, and the period, ``period_s``), and per
 session the one-way delays of the Edge's messages as the Remote received them (a Remote
 host) or the control loop's missed deadlines over the whole run (an Edge host).
 """
@@ -84,13 +86,19 @@ def main(argv=None) -> int:
             if args.role == "remote":
                 time.sleep(args.stagger)
         if args.role == "edge":
-            stop.wait()  # (the host record first: stopping starved loops takes a while)
+            # (the host record first: stopping starved loops takes a while). Waiting in
+            # slices: a signal that came while the main thread sat in one long wait was
+            # sometimes handled only when the grace period was over (the record lost)
+            while not stop.wait(0.2):
+                pass
         else:
             for t in threads:
                 t.join()
         host = {"type": "host", "role": args.role, "sessions": sessions,
                 "cpu_s": time.process_time() - cpu0, "wall_s": time.monotonic() - wall0,
                 "per_session": {}}
+        if args.role == "edge":  # the loop the host's Edges share: control ticks it ran
+            host["ticks"], host["period_s"] = nodes[0].pacer.n_waits, nodes[0].plant.dt
         for s, n in zip(sessions, nodes, strict=True):
             if args.role == "edge":
                 host["per_session"][s] = {"missed": n.pacer.missed,
@@ -107,19 +115,20 @@ def main(argv=None) -> int:
 
 
 def _edges(node, bank, sessions, args, stop):
-    from ..live.edge import EdgeConfig, EdgeNode
+    from ..live.edge import EdgeConfig, EdgeNode, run_edges
 
     edges = [EdgeNode(node, bank, EdgeConfig(session=s, scenario=args.scenario,
                                              seed=args.seed, deadman_s=args.deadman))
              for s in sessions]
-    # one stop for all: the process's (an Edge loop that fails sets it too: the host ends)
-    threads = [threading.Thread(target=e.run, args=(stop,), name=f"edge-{s}", daemon=True)
-               for e, s in zip(edges, sessions, strict=True)]
-    return edges, threads
+    # one control loop for all (teleseg.live.edge.run_edges) and one stop: the process's (a
+    # loop that fails sets it too: the host ends)
+    return edges, [threading.Thread(target=run_edges, args=(edges, stop), name="edges",
+                                    daemon=True)]
 
 
 def _remotes(node, bank, sessions, args, write, stop):
     from ..live.remote import Operator, RemoteConfig, RemoteNode, ReplayOperator
+    from ..protocols import PROTOCOLS
 
     class Strokes(Operator):
         def __init__(self, strokes):
@@ -129,6 +138,9 @@ def _remotes(node, bank, sessions, args, write, stop):
             return iter(self.strokes_)
 
     protos = args.protocols.split(",")
+    # the recognizer's compiled kernel is loaded once per process, before the host's CPU is
+    # measured (about 0.7 s here): a start-up cost, not a session's
+    PROTOCOLS["II"](bank)
     base = ReplayOperator(bank, bank.data.get("spec") or "generated", args.letters).strokes_
     remotes, threads = [], []
     for i, s in enumerate(sessions):

@@ -30,6 +30,7 @@ class OffsetEstimator:
     def __init__(self, window: int = 32):
         self.window = int(window)
         self._probes: deque = deque(maxlen=self.window)
+        self._min = None
         self.n_probes = 0
 
     def add(self, t1: float, t_remote: float, t4: float) -> None:
@@ -39,6 +40,7 @@ class OffsetEstimator:
             raise ValueError(f"a clock probe needs t1 <= t4 and finite times, got {t1!r}, "
                              f"{t_remote!r}, {t4!r}")
         self._probes.append((rtt, t_remote - 0.5 * (t1 + t4)))
+        self._min = min(self._probes)  # read every control tick: kept, not searched for
         self.n_probes += 1
 
     @property
@@ -46,9 +48,9 @@ class OffsetEstimator:
         return bool(self._probes)
 
     def _best(self):
-        if not self._probes:
+        if self._min is None:
             raise RuntimeError("no clock probe yet")
-        return min(self._probes)
+        return self._min
 
     @property
     def offset(self) -> float:

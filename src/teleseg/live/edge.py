@@ -51,7 +51,7 @@ from .planner import ThreadPlanner
 from .report import edge_report
 from .wirelog import WireLog
 
-__all__ = ["EdgeConfig", "EdgeNode", "min_jerk", "wall_clock"]
+__all__ = ["EdgeConfig", "EdgeNode", "min_jerk", "run_edges", "wall_clock"]
 
 log = logging.getLogger("teleseg.edge")
 
@@ -140,6 +140,7 @@ class EdgeNode:
         self._acks: list[int] = []
         self._tick_s: list[float] = []  # wall time of each control tick's work, this letter
         self.reports = 0
+        self._next_state = -math.inf
         s = config.session
         # the state stream never blocks the control loop: under congestion a state is dropped
         self.send_state = node.sender(keys.session_key(s, "state"), latest_only=True)
@@ -181,32 +182,17 @@ class EdgeNode:
     # ---------------------------------------------------------------- control loop
     def run(self, stop: threading.Event | None = None) -> None:
         """Run until ``stop`` (or :meth:`close`) is set."""
-        if stop is not None:
-            self._stop = stop
-        sys.setswitchinterval(5e-4)  # the planner thread must not hold the loop for 5 ms
-        prober = threading.Thread(target=self._probe_clock, name="clock", daemon=True)
-        prober.start()
-        period = self.plant.dt
-        self.pacer.start(self.local.now())
-        next_state = self.pacer.s0
-        missed, logged = 0, -math.inf
-        try:
-            for _, s in self.pacer.ticks(period, stop=self._stop.is_set):
-                t_work = time.perf_counter()
-                self._tick(s)
-                self._tick_s.append(time.perf_counter() - t_work)
-                if s >= next_state:
-                    self._publish_state()
-                    next_state += 1.0 / self.cfg.state_hz
-                if self.pacer.missed != missed and s - logged >= 1.0:  # at most once a second
-                    log.warning("%d control deadline(s) missed (%d in all; worst lateness "
-                                "%.1f ms)", self.pacer.missed - missed, self.pacer.missed,
-                                1e3 * self.pacer.worst_lateness)
-                    missed, logged = self.pacer.missed, s
-        finally:
-            self._stop.set()
-            self.planner.close()
-            prober.join(timeout=2.0)
+        run_edges([self], stop)
+
+    def tick(self, s: float) -> None:
+        """One control tick at schedule time ``s`` (this node's clock): the tick's work
+        (timed), then the robot's state when it is due (60 Hz)."""
+        t_work = time.perf_counter()
+        self._tick(s)
+        self._tick_s.append(time.perf_counter() - t_work)
+        if s >= self._next_state:
+            self._publish_state()
+            self._next_state += 1.0 / self.cfg.state_hz
 
     def close(self) -> None:
         self._stop.set()
@@ -416,6 +402,55 @@ class EdgeNode:
             "state", self.clock.now(), t_op=float(max(p, 0.0)),
             position=tuple(map(float, st.pos)), velocity=tuple(map(float, st.vel)),
             stroke=self.stroke, phase=self.phase))
+
+
+def run_edges(nodes: list[EdgeNode], stop: threading.Event | None = None) -> None:
+    """The control loop of the Edge nodes of one process, until ``stop`` is set (default: the
+    first node's; every node's :meth:`~EdgeNode.close` sets the one they share then).
+
+    One :class:`~teleseg.sim.clock.Pacer` on the nodes' common clock, at their common control
+    period (deadlines ``start + k * period``, missed ones counted for all), ticks every node in
+    turn: one thread wakes up per period for all of them, not one per session, and their
+    states go out on different ticks (node ``i``'s ``i`` periods later). Each node keeps its
+    clock prober and its planner thread."""
+    if not nodes:
+        raise ValueError("run_edges: no Edge node")
+    local, period = nodes[0].local, nodes[0].plant.dt
+    for n in nodes[1:]:
+        if n.local is not local or n.plant.dt != period:
+            raise ValueError("run_edges: the nodes of one loop share a clock and a control "
+                             "period")
+    stop = nodes[0]._stop if stop is None else stop
+    for n in nodes:
+        n._stop = stop
+    sys.setswitchinterval(5e-4)  # the planner thread must not hold the loop for 5 ms
+    probers = [threading.Thread(target=n._probe_clock, name="clock", daemon=True)
+               for n in nodes]
+    for t in probers:
+        t.start()
+    pacer = Pacer(local, tolerance=period)
+    for n in nodes:
+        n.pacer = pacer
+    pacer.start(local.now())
+    for i, n in enumerate(nodes):
+        n._next_state = pacer.s0 + (i % max(1, round(1.0 / (n.cfg.state_hz * period)))) \
+            * period
+    missed, logged = 0, -math.inf
+    try:
+        for _, s in pacer.ticks(period, stop=stop.is_set):
+            for n in nodes:
+                n.tick(s)
+            if pacer.missed != missed and s - logged >= 1.0:  # at most once a second
+                log.warning("%d control deadline(s) missed (%d in all; worst lateness "
+                            "%.1f ms)", pacer.missed - missed, pacer.missed,
+                            1e3 * pacer.worst_lateness)
+                missed, logged = pacer.missed, s
+    finally:
+        stop.set()
+        for n in nodes:
+            n.planner.close()
+        for t in probers:
+            t.join(timeout=2.0)
 
 
 def wall_clock(offset: float = 0.0):

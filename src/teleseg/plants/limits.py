@@ -259,8 +259,7 @@ def safe_acceleration(pos, vel, acc_cmd, limits: RobotLimits, dt: float) -> Safe
     # workspace: per-axis interval of admissible accelerations, widened to contain the brake
     # command when the state is already outside the safe set (then: do not get worse)
     t = []
-    for pi, vi, ci, ai, lo, hi in zip(p, v, c, a, limits.lo.tolist(), limits.hi.tolist(),
-                                      strict=True):
+    for pi, vi, ci, ai, (lo, hi) in zip(p, v, c, a, limits.workspace, strict=True):
         hi_eff = max(hi, _reach(pi, vi, ci, b, dt))
         lo_eff = min(lo, -_reach(-pi, -vi, -ci, b, dt))
         a_up = max(_bound(pi, vi, hi_eff, b, dt), ci)
@@ -283,7 +282,7 @@ def safe_acceleration(pos, vel, acc_cmd, limits: RobotLimits, dt: float) -> Safe
     na = _norm(out)
     if na > a_max:  # rounding only
         out = [x * (a_max / na) for x in out]
-    return SafeCommand(np.array(out), Intervention(flags))
+    return SafeCommand(np.array(out), _FLAGS[flags])
 
 
 def _norm(x) -> float:
@@ -323,6 +322,7 @@ def _ball(w0: list, d: list, radius: float) -> float:
 
 _ACCELERATION, _WORKSPACE, _SPEED = (int(Intervention.ACCELERATION), int(Intervention.WORKSPACE),
                                      int(Intervention.SPEED))
+_FLAGS = tuple(Intervention(i) for i in range(2 * max(Intervention)))
 _FLAG_NAMES = tuple((int(f), f.name) for f in Intervention if f)
 
 
