@@ -66,7 +66,16 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-from scipy import stats as _stats
+
+
+def _stats():
+    """scipy.stats, imported when a quantile is first asked for: it costs a live node's start
+    a second or more (seconds on a loaded machine), and only the link models' quantiles use
+    it."""
+    from scipy import stats
+
+    return stats
+
 
 __all__ = [
     "DelayModel", "ConstantDelay", "UniformJitter", "ShiftedGamma", "LogNormalDelay",
@@ -229,7 +238,7 @@ class ShiftedGamma(DelayModel):
         return self.shift + self.mean_extra
 
     def quantile(self, q: float) -> float:
-        return self.shift + float(_stats.gamma.ppf(q, self.shape, scale=self.scale))
+        return self.shift + float(_stats().gamma.ppf(q, self.shape, scale=self.scale))
 
     @classmethod
     def fit(cls, mean: float, q_value: float, q: float = 0.99, shape: float = 2.0
@@ -247,7 +256,7 @@ class ShiftedGamma(DelayModel):
         if q_value <= mean:
             raise ValueError(
                 f"ShiftedGamma.fit: q_value must exceed mean, got {q_value!r} <= {mean!r}")
-        g = float(_stats.gamma.ppf(q, shape))
+        g = float(_stats().gamma.ppf(q, shape))
         if g <= shape:
             raise ValueError(f"ShiftedGamma.fit: q={q} is not above the mean for shape={shape}")
         scale = (q_value - mean) / (g - shape)
@@ -293,7 +302,7 @@ class LogNormalDelay(DelayModel):
         return self.shift + self.median * math.exp(0.5 * self.sigma ** 2)
 
     def quantile(self, q: float) -> float:
-        return self.shift + self.median * math.exp(self.sigma * float(_stats.norm.ppf(q)))
+        return self.shift + self.median * math.exp(self.sigma * float(_stats().norm.ppf(q)))
 
     @classmethod
     def fit(cls, mean: float, q_value: float, q: float = 0.99, shift: float = 0.0
@@ -311,7 +320,7 @@ class LogNormalDelay(DelayModel):
         if not shift < mean < q_value:
             raise ValueError("LogNormalDelay.fit: need shift < mean < q_value, got "
                              f"{shift!r}, {mean!r}, {q_value!r}")
-        z = float(_stats.norm.ppf(q))
+        z = float(_stats().norm.ppf(q))
         r = math.log((q_value - shift) / (mean - shift))
         disc = z * z - 2.0 * r
         if disc < 0.0:

@@ -172,7 +172,11 @@ class Node:
         return send
 
     def put(self, key: str, payload: bytes) -> None:
-        self.session.put(key, payload)
+        """One put on ``key``, never dropped by a full queue (congestion control ``BLOCK``,
+        as :meth:`publisher`; Zenoh's default for a put drops it on a busy link: a test's
+        injected payload then never arrived to be refused)."""
+        self.session.put(key, payload,
+                         congestion_control=require_zenoh().CongestionControl.BLOCK)
 
     # ---------------------------------------------------------------- receiving
     def _refuse(self, key: str, reason: str) -> None:
