@@ -54,3 +54,13 @@ def small_bank(small_data):
     from teleseg.cloud.train import TrainConfig, train_bank
 
     return train_bank(small_data, TrainConfig(n_states=6, max_iter=15))
+
+
+@pytest.fixture(scope="session")
+def live_bank_file(tmp_path_factory):
+    """The live tests' bank file: five generated letters (B C L O S) at 60 Hz, eight
+    demonstrations each (:func:`teleseg.bench.fuzz.small_bank`, what the fuzz and fault
+    benches run on), trained once per test run for every live test file."""
+    from teleseg.bench.fuzz import small_bank
+
+    return small_bank(tmp_path_factory.mktemp("live-bank") / "bank.tsb")

@@ -10,12 +10,10 @@ import pytest
 pytestmark = pytest.mark.live
 
 
-def test_bench_live_quick_writes_the_records_and_the_table(tmp_path, capsys):
+def test_bench_live_quick_writes_the_records_and_the_table(tmp_path, capsys, live_bank_file):
     pytest.importorskip("zenoh")
     from teleseg.bench.live import RECORD_FIELDS, exit_code, main, targets
-    from tests.test_livelog import _bank
-
-    bank = _bank(tmp_path)
+    bank = live_bank_file
     out = tmp_path / "out"
     rc = main(["--quick", "--bank", str(bank), "--letters", "C", "--json",
                str(tmp_path / "live.json"), "--out", str(out)])

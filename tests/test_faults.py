@@ -17,8 +17,8 @@ pytestmark = pytest.mark.live
 
 
 @pytest.fixture(scope="module")
-def bank_file(tmp_path_factory):
-    return fuzz.small_bank(tmp_path_factory.mktemp("bank") / "bank.tsb")
+def bank_file(live_bank_file):
+    return live_bank_file  # fuzz.small_bank, trained once for every live test file
 
 
 def test_a_small_fuzz_of_the_live_edge(tmp_path, bank_file):

@@ -38,20 +38,10 @@ _SESSIONS = itertools.count(1)  # every test's nodes on a session of their own
 
 
 @pytest.fixture(scope="module")
-def bank_file(tmp_path_factory):
-    """A bank of five generated letters at 60 Hz, trained on 8 demonstrations each."""
-    from teleseg.cloud.bank import save_bank
-    from teleseg.cloud.train import TrainConfig, train_bank
-    from teleseg.data.dataset import Dataset
-    from teleseg.data.sources import load_dataset
-
-    ds = load_dataset("generated", dt=1 / 60)
-    sub = Dataset(ds.name, {L: ds[L] for L in "BCLOS"})
-    bank = train_bank(sub.split(8)[0], TrainConfig(n_states=8, max_iter=15))
-    bank.data["spec"] = "generated"
-    path = tmp_path_factory.mktemp("bank") / "bank.tsb"
-    save_bank(bank, path)
-    return path
+def bank_file(live_bank_file):
+    """A bank of five generated letters at 60 Hz, trained on 8 demonstrations each (one for
+    every live test file: tests/conftest.py)."""
+    return live_bank_file
 
 
 @pytest.fixture(scope="module")

@@ -86,7 +86,7 @@ def test_a_session_log_reads_back_and_a_cut_file_is_read_up_to_where_it_ends(tmp
 
 @pytest.mark.live
 def test_teleseg_live_writes_session_logs_and_log_summary_prints_the_same_table(
-        tmp_path, capsys):
+        tmp_path, capsys, live_bank_file):
     """``teleseg live`` (Cloud, Edge, Remote as processes, one letter, direct and II): every
     node writes its MCAP file; the Edge's holds every command it received with both clocks and
     the offset estimate, the robot's pose, the clock estimate, its reports and log lines; the
@@ -98,7 +98,7 @@ def test_teleseg_live_writes_session_logs_and_log_summary_prints_the_same_table(
     from teleseg.cli.main import main
     from teleseg.live.sessionlog import read_log
 
-    bank = _bank(tmp_path)
+    bank = live_bank_file
     run = tmp_path / "run"
     t = time.monotonic()
     result = {}
@@ -233,18 +233,3 @@ def _inject_bad_input(run, live_thread) -> bool:
         return True
     finally:
         probe.close()
-
-
-def _bank(tmp_path):
-    from teleseg.cloud.bank import save_bank
-    from teleseg.cloud.train import TrainConfig, train_bank
-    from teleseg.data.dataset import Dataset
-    from teleseg.data.sources import load_dataset
-
-    ds = load_dataset("generated", dt=1 / 60)
-    sub = Dataset(ds.name, {L: ds[L] for L in "BCLOS"})
-    bank = train_bank(sub.split(8)[0], TrainConfig(n_states=8, max_iter=15))
-    bank.data["spec"] = "generated"
-    path = tmp_path / "bank.tsb"
-    save_bank(bank, path)
-    return path

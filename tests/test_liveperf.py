@@ -180,3 +180,36 @@ def test_message_checks_stay(fields, why):
         Message("letter", 1, 0.0, letter="B", entries=(0.0,), speedup=float("nan"), t_op=0.1)
     with pytest.raises(ValueError):  # a number too large for a float is not finite
         Message.from_bytes(b'{"kind":"beat","seq":1,"send_time":1' + b"0" * 400 + b',"version":3}')
+
+
+def test_a_stalled_edge_loop_publishes_one_state_not_a_burst(small_bank):
+    """After a stall of the control loop (its ticks resume 1 s later), the robot's state goes
+    out at the next 60 Hz slot, once: not one state per tick until the schedule caught up
+    (a starved loop did 60 times the state work, on every tick, and starved further)."""
+    pytest.importorskip("zenoh")
+    from teleseg.live.edge import EdgeConfig, EdgeNode
+    from teleseg.live.run import free_port
+    from teleseg.net.zenoh_transport import Node, make_config
+    from teleseg.sim.clock import ManualClock
+
+    clock = ManualClock(0.0)
+    conf = make_config("peer", f"tcp/127.0.0.1:{free_port()}")
+    conf.insert_json5("listen/endpoints", json.dumps([f"tcp/127.0.0.1:{free_port()}"]))
+    conf.insert_json5("connect/endpoints", "[]")
+    with Node(conf, clock, "edge") as node:
+        edge = EdgeNode(node, small_bank, EdgeConfig(session="stall"))
+        edge.estimator.add(0.0, 0.0, 0.0)  # the session's clock is this one
+        edge.planner.close()
+
+        def states():
+            return sum(e.stream == "state" for e in edge.wire.entries)
+        period = edge.plant.dt
+        for k in range(50):  # 0.2 s on time: 12 or 13 states at 60 Hz
+            clock.set(k * period)
+            edge.tick(k * period)
+        before = states()
+        assert 12 <= before <= 13
+        for k in range(300, 310):  # the loop is back after a stall: ten ticks, 40 ms
+            clock.set(k * period)
+            edge.tick(k * period)
+        assert states() - before in (2, 3)  # 40 ms at 60 Hz, not one per tick

@@ -193,6 +193,8 @@ class EdgeNode:
         if s >= self._next_state:
             self._publish_state()
             self._next_state += 1.0 / self.cfg.state_hz
+            if self._next_state <= s:  # a stalled loop: the next slot, not a burst of states
+                self._next_state = s + 1.0 / self.cfg.state_hz
 
     def close(self) -> None:
         self._stop.set()

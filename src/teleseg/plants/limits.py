@@ -322,6 +322,7 @@ def _ball(w0: list, d: list, radius: float) -> float:
 
 _ACCELERATION, _WORKSPACE, _SPEED = (int(Intervention.ACCELERATION), int(Intervention.WORKSPACE),
                                      int(Intervention.SPEED))
+_HOLD = int(Intervention.HOLD)
 _FLAGS = tuple(Intervention(i) for i in range(2 * max(Intervention)))
 _FLAG_NAMES = tuple((int(f), f.name) for f in Intervention if f)
 
@@ -368,8 +369,8 @@ class SafetyFilter:
         flags = int(out.flags)
         self.n_steps += 1
         if flags:
-            self.n_interventions += bool(flags & ~Intervention.HOLD)
-            self.n_holds += bool(flags & Intervention.HOLD)
+            self.n_interventions += bool(flags & ~_HOLD)
+            self.n_holds += bool(flags & _HOLD)
             for bit, name in _FLAG_NAMES:
                 if flags & bit:
                     self.counts[name] += 1
