@@ -30,6 +30,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from enum import IntFlag
+from operator import add, mul, sub
 from typing import NamedTuple
 
 import numpy as np
@@ -268,7 +269,7 @@ def safe_acceleration(pos, vel, acc_cmd, limits: RobotLimits, dt: float) -> Safe
     if t != a:
         flags |= _WORKSPACE
     # speed and acceleration balls: move from c towards t as far as both allow
-    d = [ti - ci for ti, ci in zip(t, c, strict=True)]
+    d = list(map(sub, t, c))
     s_acc = _ball(c, d, a_max)
     w0 = [vi + ci * dt for vi, ci in zip(v, c, strict=True)]
     v_lim = max(limits.v_max, _norm(w0))
@@ -285,8 +286,12 @@ def safe_acceleration(pos, vel, acc_cmd, limits: RobotLimits, dt: float) -> Safe
     return SafeCommand(np.array(out), _FLAGS[flags])
 
 
+def _dot(x, y) -> float:
+    return sum(map(mul, x, y))  # summed in order, from 0, as numpy's dot of a short vector
+
+
 def _norm(x) -> float:
-    return math.sqrt(sum(xi * xi for xi in x))  # as np.linalg.norm (not hypot: it rounds
+    return math.sqrt(sum(map(mul, x, x)))  # as np.linalg.norm (not hypot: it rounds
     # differently, and a state over the speed limit sits exactly on the speed ball)
 
 
@@ -309,12 +314,12 @@ def _bound(p: float, v: float, hi: float, b: float, dt: float) -> float:
 
 def _ball(w0: list, d: list, radius: float) -> float:
     """:func:`_ball_step` on lists of floats."""
-    dd = sum(x * x for x in d)
-    w1 = [x + y for x, y in zip(w0, d, strict=True)]
-    if sum(x * x for x in w1) <= radius * radius or dd == 0.0:
+    dd = _dot(d, d)
+    w1 = list(map(add, w0, d))
+    if _dot(w1, w1) <= radius * radius or dd == 0.0:
         return 1.0
-    wd = sum(x * y for x, y in zip(w0, d, strict=True))
-    c = sum(x * x for x in w0) - radius * radius
+    wd = _dot(w0, d)
+    c = _dot(w0, w0) - radius * radius
     disc = max(wd * wd - dd * c, 0.0)
     s = (-wd + math.sqrt(disc)) / dd
     return min(max(s, 0.0), 1.0)
