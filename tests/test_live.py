@@ -359,8 +359,11 @@ def test_teleseg_live_stops_every_process_it_started(tmp_path, bank_file, how):
     import subprocess
     import sys
 
+    # more letters than the run lives: on a loaded machine two letters were over before the
+    # signal came (it exited 0)
     live = subprocess.Popen([sys.executable, "-m", "teleseg.cli.main", "live", "--bank",
-                             str(bank_file), "--letters", "C", "O", "--protocols", "direct",
+                             str(bank_file), "--letters", "C", "O", "L", "S", "B", "C", "O",
+                             "--protocols", "direct",
                              "--scenario", "none", "--out", str(tmp_path)],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             start_new_session=True)
@@ -397,7 +400,11 @@ def test_teleseg_live_prints_the_table_and_agrees_with_the_simulator(tmp_path, b
     from teleseg.live.agreement import compare, summarize
 
     rc = main(["live", "--bank", str(bank_file), "--letters", "C", "--protocols", "direct,II",
-               "--scenario", "dallas-tokyo", "--seed", "3", "--out", str(tmp_path)])
+               "--scenario", "dallas-tokyo", "--seed", "3", "--out", str(tmp_path),
+               # a loaded machine stalls the Remote for 0.1 s at times and the deadman
+               # stopped the letter: this test is about agreement (the simulated twin gets
+               # the same deadman), the deadman has its own tests
+               "--deadman", "0.5"])
     out = capsys.readouterr().out
     print(out)
     assert rc == 0
@@ -408,8 +415,7 @@ def test_teleseg_live_prints_the_table_and_agrees_with_the_simulator(tmp_path, b
     assert "safety filter: changed the Edge's command at" in out
     recs = read_records(tmp_path / "sessions.json")
     assert [r["how"] for r in recs] == ["done", "done"]
-    deadman = 0.1 + 2 * 0.002  # teleseg live's default for dallas-tokyo
-    pairs = compare(load_bank(bank_file), recs, "dallas-tokyo", 3, "integrator", deadman)
+    pairs = compare(load_bank(bank_file), recs, "dallas-tokyo", 3, "integrator", 0.5)
     lag = summarize(pairs)
     print("completion lag live - sim:", lag, "hidden:", summarize(pairs, "hidden_latency_s"))
     # the goal is 20 ms at the median, and 60 ms is checked. What a loaded machine does to the
