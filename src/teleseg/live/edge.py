@@ -99,6 +99,10 @@ class EdgeNode:
     ``bank``: the verified bank."""
 
     def __init__(self, node, bank, config: EdgeConfig):
+        # Protocol I replays on the control thread: scipy.interpolate's import (a second)
+        # now, not at the first replay
+        from scipy.interpolate import CubicSpline  # noqa: F401
+
         from ..net.scenarios import make_scenario
 
         self.node = node

@@ -25,7 +25,6 @@ actually is:
 from __future__ import annotations
 
 import numpy as np
-from scipy.interpolate import CubicSpline
 
 from teleseg.models.segments import SegmentModel
 
@@ -65,6 +64,10 @@ def _replay(template: np.ndarray, start: np.ndarray, dt: float, speedup: float,
     dtau = d * dsig / T  # template samples per second
     ddtau = d * ddsig / T ** 2
     if d >= 2:
+        # imported here: scipy.interpolate costs every process that imports the protocols
+        # about a second at start (the Edge, which replays, imports it when it starts)
+        from scipy.interpolate import CubicSpline
+
         spline = CubicSpline(np.arange(d + 1), template, axis=0)
         p, dp, ddp = spline(tau), spline(tau, 1), spline(tau, 2)
     else:  # a one-step segment: the straight line
