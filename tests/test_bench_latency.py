@@ -48,7 +48,15 @@ def test_quick_latency_bench(tmp_path, capsys, monkeypatch):
             assert tempos[0] == 1.0 and all(abs(t / 1.25 - 1) < 0.03 for t in tempos[1:])
         else:
             assert tempos == [1.0] * 3
+    # the measured bound of the tree (training demonstrations): letters alone never hide
+    # more than any sure set, which never hides more than the oracle
+    bound = rec["tree_bound"]
+    assert bound and {r["record"] for r in bound} == {"tree_bound"}
+    for r in bound:
+        assert 0 < r["letters_share"] <= r["bound_share"] + 1e-9 <= 1 + 1e-9
+        assert r["delay_s"] in (1.5, 2.0) and r["posteriors"] == "in-sample"
     text = capsys.readouterr().out
+    assert "Upper bound: any protocol that executes only what it is sure of" in text
     assert "Protocol I" in text and "Commit rules" in text
     assert "Safety filter: control ticks at which it changed" in text
     assert all(r["ticks"] > 0 and 0 <= r["interventions"] <= r["ticks"] for r in runs)

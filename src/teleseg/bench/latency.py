@@ -594,6 +594,28 @@ def tree_targets(runs, plants) -> list[tuple[bool, str]]:
     return out
 
 
+def tree_bound(train, bank, letters, quick: bool) -> list[dict]:
+    """The measured bound of :mod:`teleseg.bench.treebound` (training demonstrations only):
+    the calibrated sure rule at the tree's tolerance, 3 and 8 cm, cross-validated and
+    in-sample posteriors, and looser sure rules at 8 cm (cross-validated); ``--quick``: the
+    in-sample posteriors of the quick letters, the tree's tolerance."""
+    from .treebound import bound_records, cv_posteriors, insample_posteriors
+
+    if quick:
+        return bound_records(train, bank, tolerances=(None,), kinds=("in-sample",),
+                             letters=letters)
+    post = {"cv": cv_posteriors(train, bank), "in-sample": insample_posteriors(train, bank)}
+    recs = bound_records(train, bank, tolerances=(None, 3.0, 8.0), posteriors=post)
+    return recs + [r for r in bound_records(
+        train, bank, tolerances=(8.0,), kinds=("cv",), posteriors=post, rules=BOUND_RULES)
+        if (r["threshold"], r["window"]) != (0.99, 10)]
+
+
+BOUND_RULES = ((0.95, 5), (0.9, 10), (0.9, 3), (0.8, 5), (0.99, 1), (0.5, 1))
+"""Looser sure rules the bound tries (threshold, samples): a rule that still makes <= 1 %
+wrong executions on the training demonstrations bounds as well as the calibrated one."""
+
+
 # ------------------------------------------------------------------------- main
 def main(argv=None) -> int:
     from ..cli import checks
@@ -695,6 +717,7 @@ def main(argv=None) -> int:
 
     commits = commit_study(bank, test_all, {"paper": lambda: CommitRule(window=40),
                                             "calibrated": calibrated_rule})
+    bound = tree_bound(train, bank, letters, args.quick) if "tree" in protocols else []
     p1 = protocol_i_table(bank)
     p2 = protocol_ii_table(bank, first) if not args.quick else []
     targets = check_targets(runs, commits, operator) + tree_targets(runs, plants)
@@ -739,6 +762,9 @@ def main(argv=None) -> int:
             text.append(f"| {proto} | " + " | ".join(cells) + " |")
         text.append("")
     text += tree_lines(runs, plants, delays, bank)
+    from .treebound import bound_lines
+
+    text += bound_lines(bound)
     text += operator_lines(operator)
     text += ["## Commit rules over all held-out demonstrations (Remote alone)", "",
              "| rule | commits | wrong | no commit | median commit point |",
@@ -790,7 +816,7 @@ def main(argv=None) -> int:
     if args.json:
         Path(args.json).write_text(json.dumps(
             {"runs": runs, "protocol_I": p1, "protocol_II": p2, "commits": commits,
-             "operator": operator,
+             "operator": operator, "tree_bound": bound,
              "targets": [{"pass": ok, "target": m} for ok, m in targets]}, indent=1,
             default=float))
     if args.csv:
