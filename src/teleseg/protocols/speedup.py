@@ -9,8 +9,10 @@ accelerations and ``s^3`` the jerk). With ``speedup_mode="fit"`` the Edge asks, 
 - the robot is at progress ``p`` (operator time along the letter) and the operator, by the
   command's operator time plus its age, at ``p + lag``: ``lag`` is the delay measured on this
   very command (and what the robot lost waiting or following);
-- the rest of the letter lasts ``N`` at the operator's tempo (the model's expected remaining
-  duration from ``p``; for a super-node's meta-segment, the shortest of its letters');
+- the rest of the letter lasts ``N`` at the operator's tempo: the 5 % quantile of the model's
+  remaining duration from ``p`` (its mean less 1.645 standard deviations of the states'
+  fitted durations: an operator who finishes early must not leave the robot behind); for a
+  super-node's meta-segment, the shortest of its letters';
 - at speed-up ``s`` the robot is done ``N / s`` from now, the operator ``N - lag`` from now;
   the least ``s`` with the robot done ``margin_s`` earlier is
   ``N / (N - lag - margin_s)``, clipped to ``[1, s_max]`` (``s_max``: the command's speed-up,
@@ -27,6 +29,36 @@ import numpy as np
 
 from ..synthesis.reference import expected_remaining_steps
 from .timeline import alpha_at
+
+SHORT_QUANTILE_Z = 1.645
+"""The remaining duration ``N`` the fit plans for is its 5 % quantile, not its mean: ``N`` less
+1.645 standard deviations of the states' fitted durations (training data). With the mean, an
+operator who finishes the letter sooner than the model expects (on 2Dletters the states' mean
+durations of "I" add up to 3.8 s, its demonstrations last 3.3 s) leaves the robot behind."""
+
+
+def remaining_spread_steps(params, alpha) -> float:
+    """Standard deviation (samples) of the remaining duration: the current segment's residual
+    under ``alpha`` and the states still to come, each with its duration's variance (along the
+    transitions, ``V_j = sum_k A_jk (var_k + V_k)``; the spread of which branch is taken is not
+    counted)."""
+    A = np.asarray(params.transition_matrix, dtype=float)
+    pmf = np.asarray(params.duration_pmf, dtype=float)
+    alpha = np.asarray(alpha, dtype=float)
+    K, D = pmf.shape
+    d = np.arange(1, D + 1)
+    mean = pmf @ d
+    var = np.clip(pmf @ d**2 - mean**2, 0.0, None)
+    absorbing = np.abs(np.diag(A) - 1.0) <= 1e-12
+    Ao = np.where(absorbing[:, None], 0.0, A)
+    try:
+        V = np.linalg.solve(np.eye(K) - Ao, Ao @ var)
+    except np.linalg.LinAlgError:
+        return 0.0
+    a = alpha / max(alpha.sum(), 1e-300)
+    r = np.arange(alpha.shape[1])
+    rest_var = max(float((a.sum(0) @ r**2) - (a.sum(0) @ r) ** 2), 0.0)
+    return float(np.sqrt(max(rest_var + float(a.sum(-1) @ V), 0.0)))
 
 
 def least_speedup(remaining_s: float, lag_s: float, s_max: float,
@@ -50,11 +82,17 @@ def fit_speedup(bank, msg, params, alpha, start: float, lag_s: float, s_max: flo
 
     members = node_members(msg.letter)
     if members is None:
-        n = expected_remaining_steps(params, alpha)
+        n = short_remaining_steps(params, alpha)
     else:  # a meta-segment: the rest of its shortest letter
         from .edge import plan_model
 
-        n = min(expected_remaining_steps(
-            p, alpha_at(p, msg.entries, start, bank.dt))
-            for p in (plan_model(bank, m, msg.tempo) for m in members))
+        n = min(short_remaining_steps(p, alpha_at(p, msg.entries, start, bank.dt))
+                for p in (plan_model(bank, m, msg.tempo) for m in members))
     return least_speedup(float(n) * bank.dt, float(lag_s), s_max, margin_s)
+
+
+def short_remaining_steps(params, alpha, z: float = SHORT_QUANTILE_Z) -> float:
+    """The remaining duration's lower quantile (samples, at least one): the mean less ``z``
+    standard deviations (:data:`SHORT_QUANTILE_Z`)."""
+    n = expected_remaining_steps(params, alpha)
+    return max(n - z * remaining_spread_steps(params, alpha), 1.0)
