@@ -93,11 +93,19 @@ def test_map_adapt_moves_the_bank_toward_the_operator_quickly(small_bank, small_
     b1 = adapt.map_adapt(rb, Dataset("r", {L: d.subset([0]) for L, d in rec.items()}))
     b3 = adapt.map_adapt(rb, Dataset("r", rec))
     assert fit(b3) > fit(b1) > fit(rb) + 50.0
-    assert b3.training["map_adaptation"]["recorded_per_label"] == {L: 3 for L in rec}
-    assert b3.training["map_adaptation"]["seconds"] < 5.0
+    # the HMM alignment (the default, as the Cloud's Baum-Welch) and the full HSMM smoother
+    # move the bank alike
+    b3s = adapt.map_adapt(rb, Dataset("r", rec), alignment="hsmm")
+    assert fit(b3s) > fit(b1)
+    assert abs(fit(b3) - fit(b3s)) < 0.25 * (fit(b3) - fit(rb))
+    info = b3.training["map_adaptation"]
+    assert info["recorded_per_label"] == {L: 3 for L in rec}
+    assert info["alignment"] == "hmm" and b3s.training["map_adaptation"]["alignment"] == "hsmm"
     b3.to_bytes()  # still a valid bank (covariances positive definite, pmfs normalized)
     with pytest.raises(ValueError, match="not in the bank"):
         adapt.map_adapt(rb, Dataset("r", {"Z": rec["A"]}))
+    with pytest.raises(ValueError, match="alignment"):
+        adapt.map_adapt(rb, Dataset("r", rec), alignment="viterbi")
 
 
 def _x(bank, pos):

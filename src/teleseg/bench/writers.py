@@ -353,7 +353,7 @@ def run(train: Dataset, inbank: Dataset, unseen: Dataset, quick: bool, seed: int
 
     # -- MAP from k recorded letters per letter
     t1 = time.perf_counter()
-    map_s = []
+    map_s, map_cpu = [], []
     for k in RECORDED:
         ps = []
         for w in np.unique(E.writer):
@@ -368,13 +368,16 @@ def run(train: Dataset, inbank: Dataset, unseen: Dataset, quick: bool, seed: int
             t2 = time.perf_counter()
             mb = map_adapt(rbank, Dataset("recorded", rec))
             map_s.append(time.perf_counter() - t2)
+            map_cpu.append(mb.training["map_adaptation"]["cpu_seconds"])
             sel = E.writer == w
             ps.append((recognize(mb, E.pos[sel], True, novelty=nov["relative"]), E.y[sel]))
         recs += records(_key("writers", "unseen", "map", recorded=k),
                         _merge([p[0] for p in ps]), np.concatenate([p[1] for p in ps]))
     timings["map_adapt_s_max"] = max(map_s) if map_s else None
+    timings["map_adapt_cpu_s_max"] = max(map_cpu) if map_cpu else None
     log(f"writers, MAP from {', '.join(map(str, RECORDED))} recorded letters per letter "
-        f"({time.perf_counter() - t1:.0f} s; one adaptation <= {max(map_s):.2f} s)")
+        f"({time.perf_counter() - t1:.0f} s; one adaptation <= {max(map_s):.2f} s wall, "
+        f"{max(map_cpu):.2f} s CPU)")
 
     # -- placement
     t1 = time.perf_counter()

@@ -29,13 +29,16 @@ MAP adaptation from recorded letters
 ------------------------------------
 :func:`map_adapt` takes ``k`` recorded demonstrations of each letter by the operator (the
 console's record mode: the letter is known) and moves the bank toward them: each
-demonstration is aligned with its letter's HSMM (smoothed state probabilities ``γ``), and
+demonstration is aligned with its letter's model (smoothed state probabilities ``γ`` of
+the left-to-right HMM with the bank's mean durations, as the Cloud's Baum-Welch fitted the
+Gaussians; ``alignment="hsmm"`` uses the full HSMM smoother, 10-20x slower), and
 every state's mean, covariance and duration is the maximum a posteriori estimate under a
 conjugate prior centred on the bank's value: ``μ' = (τ μ + Σ γ x) / (τ + Σ γ)``, the covariance
 likewise (:data:`MAP_TAU` samples), and the duration mean and spread from each
 demonstration's expected occupancy of the state (:data:`MAP_TAU_DURATION` demonstrations).
-The calibration (temperature, tails, duration sharpness) is the bank's. Not timed on an idle
-machine (13 s wall for 26 letters x 5 demonstrations at load 25-60, nice 10).
+The calibration (temperature, tails, duration sharpness) is the bank's. For 26 letters x 5
+demonstrations it takes about 0.06 s of CPU (the HSMM smoother: 1.2-1.5 s; it was 13 s of
+wall time at load 25-60); ``training["map_adaptation"]`` records wall and CPU seconds.
 """
 
 from __future__ import annotations
@@ -47,6 +50,7 @@ from dataclasses import replace
 import numpy as np
 
 from ..data.features import features as _features
+from ..models import hmm as _hmm
 from ..models.gaussian import log_mvn, log_student_t
 from ..models.hsmm import DurationModel, HSMMParams, forward_backward
 
@@ -148,6 +152,35 @@ def _alignment(params: HSMMParams, x: np.ndarray, dof: float = 3.0) -> np.ndarra
     bad = ~np.all(np.isfinite(g), axis=(-1, -2))
     if np.any(bad):
         T, K = g.shape[-2:]
+        sliced = np.eye(K)[np.minimum(np.arange(T) * K // T, K - 1)]
+        g = np.where(bad[..., None, None], sliced, g)
+    return g
+
+
+def _hmm_alignment(params: HSMMParams, mean_durations: np.ndarray, x: np.ndarray,
+                   dof: float = 3.0) -> np.ndarray:
+    """Smoothed state probabilities (..., T, K) of features ``x`` (..., T, D) under the
+    left-to-right HMM of each HSMM: state ``k`` keeps itself with ``1 - 1/d_k`` (``d_k`` its
+    mean duration, ``mean_durations`` (..., K)) and leaves along the HSMM's transitions
+    otherwise. This is how the Cloud fitted the Gaussians (Baum-Welch of that HMM), and it
+    costs ``K^2`` per sample, not the HSMM's ``K D_max``: what keeps :func:`map_adapt` under a
+    second."""
+    if np.isfinite(dof):
+        ll = log_student_t(x, params.means, params.covs, dof)
+    else:
+        ll = log_mvn(x, params.means, params.covs)
+    K = params.n_states
+    stay = 1.0 - 1.0 / np.maximum(np.asarray(mean_durations, float), 1.0)  # (..., K)
+    A = np.asarray(params.transition_matrix, float)
+    eye = np.eye(K, dtype=bool)
+    stay = np.where(np.diagonal(A, 0, -2, -1) >= 1.0 - 1e-12, 1.0, stay)  # the last state
+    off = np.where(eye, 0.0, A) * (1.0 - stay)[..., None]
+    trans = off + eye * stay[..., None]
+    with np.errstate(all="ignore"):
+        g = _hmm.forward_backward(params.initial_probs, trans, ll).smoothed_probs
+    bad = ~np.all(np.isfinite(g), axis=(-1, -2))
+    if np.any(bad):
+        T = g.shape[-2]
         sliced = np.eye(K)[np.minimum(np.arange(T) * K // T, K - 1)]
         g = np.where(bad[..., None, None], sliced, g)
     return g
@@ -268,7 +301,7 @@ class SpaceTracker:
 
 # ----------------------------------------------------------------------------- MAP
 def map_adapt(bank, recorded, tau: float = MAP_TAU, tau_duration: float = MAP_TAU_DURATION,
-              relative: bool | None = None):
+              relative: bool | None = None, alignment: str = "hmm"):
     """The bank adapted to an operator from their recorded demonstrations (see the module
     docstring).
 
@@ -280,6 +313,9 @@ def map_adapt(bank, recorded, tau: float = MAP_TAU, tau_duration: float = MAP_TA
     tau, tau_duration : prior weights (samples; demonstrations)
     relative : take the recordings' positions relative to their start (default: when the
         bank is relative)
+    alignment : ``"hmm"`` (default: the left-to-right HMM of the mean durations, as the
+        Cloud's Baum-Welch; :func:`_hmm_alignment`) or ``"hsmm"`` (the full HSMM smoother,
+        10-20x slower)
 
     Returns
     -------
@@ -293,6 +329,9 @@ def map_adapt(bank, recorded, tau: float = MAP_TAU, tau_duration: float = MAP_TA
                          f"({''.join(bank.labels)})")
     if not tau > 0 or not tau_duration > 0:
         raise ValueError("the prior weights tau and tau_duration must be positive")
+    if alignment not in ("hmm", "hsmm"):
+        raise ValueError(f"alignment must be 'hmm' or 'hsmm', got {alignment!r}")
+    c0 = time.process_time()
     means = bank.hsmm.means.copy()
     covs = bank.hsmm.covs.copy()
     dur = bank.durations
@@ -313,7 +352,11 @@ def map_adapt(bank, recorded, tau: float = MAP_TAU, tau_duration: float = MAP_TA
         h = bank.hsmm
         p = HSMMParams(*(a[idx][:, None] for a in (h.initial_probs, h.transition_matrix,
                                                      h.means, h.covs, h.duration_pmf)))
-        gamma = _alignment(p, x, bank.dof)  # (G, k, T, K)
+        if alignment == "hmm":
+            gamma = _hmm_alignment(p, bank.durations.untruncated_mean()[idx][:, None], x,
+                                   bank.dof)  # (G, k, T, K)
+        else:
+            gamma = _alignment(p, x, bank.dof)
         n_k = gamma.sum((1, 2))  # (G, K)
         sx = np.einsum("gntk,gntd->gkd", gamma, x)
         mu0, cov0 = h.means[idx], h.covs[idx]
@@ -336,5 +379,6 @@ def map_adapt(bank, recorded, tau: float = MAP_TAU, tau_duration: float = MAP_TA
     hs = replace(bank.hsmm, means=means, covs=covs, duration_pmf=durations.pmf())
     training = dict(bank.training, map_adaptation={
         "recorded_per_label": counts, "tau": tau, "tau_duration": tau_duration,
-        "relative": relative, "seconds": time.perf_counter() - t0})
+        "relative": relative, "alignment": alignment, "seconds": time.perf_counter() - t0,
+        "cpu_seconds": time.process_time() - c0})
     return replace(bank, hsmm=hs, durations=durations, training=training)
