@@ -142,3 +142,46 @@ def test_novelty_gate_knows_the_bank_and_not_a_scribble(small_bank, small_data):
                 post = gate.apply(step).posterior
                 assert np.isclose(post.sum(), 1.0 if gate.known else 0.0)
     assert known["bank"].mean() >= 0.6 and known["odd"].mean() <= 0.2
+
+
+def test_scale_grid_makes_a_bigger_or_smaller_letter_as_likely_as_the_bank_size(small_bank,
+                                                                                small_data):
+    """Within a letter, its size: a letter drawn 1.33x (or 0.77x) about its start is explained
+    by the scale-invariant recognizer about as well as the same letter at the bank's size (up
+    to the scaling's Jacobian), far better than by the plain relative models, and recognized;
+    scale 1 alone is the plain filter."""
+    rb = adapt.relative_bank(small_bank)
+    p = rb.recognition_hsmm()
+    one = adapt.scaled_params(p, (1.0,))
+    assert np.array_equal(one.means, p.means) and np.array_equal(one.covs, p.covs)
+    grid = adapt.scaled_params(p, adapt.SCALES)
+    S = len(adapt.SCALES)
+    assert grid.means.shape[0] == len(rb.labels) * S
+    j = int(np.argmin(np.abs(np.log(adapt.SCALES) - np.log(1.33))))
+    assert np.allclose(grid.means[S + j], p.means[1] * adapt.SCALES[j])
+    pos = np.stack([small_data[L].pos[5] for L in rb.labels])
+    diag = np.arange(len(rb.labels))
+    plain = recognize_batch(p, _x(rb, pos), dof=3.0).log_likelihood[diag, -1, diag]
+    base = adapt.recognize_scale_invariant(rb, _x(rb, pos)).log_likelihood[diag, -1, diag]
+    for s in (1.33, 0.77):
+        big = pos[:, :1] + s * (pos - pos[:, :1])
+        inv = adapt.recognize_scale_invariant(rb, _x(rb, big))
+        ll = inv.log_likelihood[diag, -1, diag]
+        ll_plain = recognize_batch(p, _x(rb, big), dof=3.0).log_likelihood[diag, -1, diag]
+        assert np.all(ll > ll_plain + 20.0)
+        # as well as at the bank's size, up to the Jacobian of the scaling (shared by letters)
+        jac = pos.shape[1] * rb.n_features * np.log(s)
+        assert np.mean(ll) + jac > np.mean(base) - 0.1 * abs(np.mean(base) - np.mean(ll_plain))
+        assert np.mean(inv.posterior[diag, -1, diag]) > 0.9
+    assert np.mean(base) >= np.mean(plain) - np.log(S) - 1.0
+    with pytest.raises(ValueError, match="scales"):
+        adapt.scaled_params(p, (1.0, -1.0))
+
+
+def test_progress_mask_waits_until_the_top_letter_is_that_far_through():
+    from teleseg.recognition.novelty import progress_mask
+
+    top = np.array([[0, 0, 0, 0, 1, 1, 1, 1]])
+    m = progress_mask(top, np.array([4.0, 16.0]), 0.5)
+    assert m.tolist() == [[False, True, True, True, False, False, False, True]]
+    assert progress_mask(top, np.array([4.0, 16.0]), 0.0).all()

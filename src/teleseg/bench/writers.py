@@ -92,6 +92,8 @@ RECORDED = (1, 2, 3, 5)
 FRACTIONS = (0.3, 0.5, 1.0)
 DURATION_SCALES = (1.0, 0.5, 0.25)
 N_OUT = 6
+STUDIES = ("writers", "placement", "outofbank")
+CV_FOLDS = 4
 PLACE_SHIFT_CM = 3.0
 PLACE_SCALE = (0.75, 1.33)
 N_NOISE_MOTIONS = 40
@@ -204,9 +206,16 @@ def place(pos: np.ndarray, rng) -> np.ndarray:
 
 
 # ----------------------------------------------------------------------------- recognition
-def recognize(bank, pos: np.ndarray, relative: bool, inverse=None, novelty=None) -> dict:
-    """Top letter and its tempered posterior after each sample, and the novelty gate."""
-    from ..recognition.adapt import map_features, to_relative
+def recognize(bank, pos: np.ndarray, relative: bool, inverse=None, novelty=None,
+              scales=None) -> dict:
+    """Top letter and its tempered posterior after each sample, and the novelty gate
+    (``scales``: every letter at every scale, marginalized; relative models only)."""
+    from ..recognition.adapt import (
+        map_features,
+        recognize_scale_invariant,
+        scaled_params,
+        to_relative,
+    )
     from ..recognition.novelty import batch_filler, known_mask
     from ..recognition.online import recognize_batch
 
@@ -215,7 +224,11 @@ def recognize(bank, pos: np.ndarray, relative: bool, inverse=None, novelty=None)
     if inverse is not None:
         x = map_features(x, inverse)
     params = bank.recognition_hsmm()
-    r = recognize_batch(params, x, temperature=bank.temperature, dof=bank.dof)
+    if scales is None:
+        r = recognize_batch(params, x, temperature=bank.temperature, dof=bank.dof)
+    else:
+        r = recognize_scale_invariant(bank, x, scales)
+        params = scaled_params(params, scales)
     top = r.log_likelihood.argmax(-1)
     out = {"top": top, "ptop": r.posterior.max(-1)}
     if novelty is not None:
@@ -224,13 +237,75 @@ def recognize(bank, pos: np.ndarray, relative: bool, inverse=None, novelty=None)
     return out
 
 
-def _commit(res: dict, gate: bool):
+def _commit(res: dict, gate: bool, allow=None):
     from ..recognition.commit import calibrated_rule
     from .recbench.commits import commit_points
 
     rule = calibrated_rule()
     ptop = res["ptop"] * res["known"] if gate else res["ptop"]
+    if allow is not None:
+        ptop = ptop * allow
     return commit_points(res["top"], ptop, rule.window, rule.threshold)
+
+
+def progress_records(key: dict, res: dict, y, expected_lengths, grid) -> list[dict]:
+    """Commit records (gate on) of the calibrated rule that also waits until the top letter
+    is ``min_progress`` of the way through, for every value of ``grid``."""
+    from ..recognition.novelty import progress_mask
+
+    out = []
+    n, T = res["top"].shape
+    for p in grid:
+        letter, when = _commit(res, True, progress_mask(res["top"], expected_lengths, p))
+        done = when > 0
+        wrong = done if y is None else done & (letter != y)
+        out.append(dict(key, kind="commit", gate=True, min_progress=float(p), n_sequences=int(n),
+                        wrong_commit_share=float(wrong.mean()),
+                        no_commit_share=float((~done).mean()),
+                        median_commit_pct=float(np.median(100.0 * when[done] / T))
+                        if done.any() else None))
+    return out
+
+
+def leave_letters_out(train: Dataset, keep: list[str], bank, seed: int, grid, folds: int,
+                      log=print) -> tuple[list[dict], float | None]:
+    """Leave-letters-out cross-validation on the training data alone: the bank's letters
+    ``keep`` in ``folds`` seeded groups; per group a bank without it (the same configuration
+    and calibration) recognizes the group's training letters, every commit to them is wrong.
+    Returns the records (``split`` = ``cv-heldout``) and the smallest ``min_progress`` of
+    ``grid`` with at most :data:`TARGET_WRONG` wrong commits over all groups (None: none)."""
+    from ..cloud.train import TrainConfig, train_bank
+
+    order = list(np.random.default_rng([seed, 4]).permutation(keep))
+    groups = [order[i::folds] for i in range(folds)]
+    cfg = TrainConfig.from_json(bank.training["config"])
+    parts = []
+    for g in groups:
+        rest = [L for L in keep if L not in g]
+        b = train_bank(Dataset(train.name + "/cv", {L: train[L] for L in rest}), cfg)
+        b = b.with_calibration(bank.calibration)
+        nov = _novelty(b, Dataset(train.name, {L: train[L] for L in rest}), False)
+        pos = np.concatenate([train[L].pos for L in g])
+        parts.append((recognize(b, pos, False, novelty=nov), b.expected_lengths))
+        log(f"  leave-letters-out: {''.join(g)} held out")
+    recs = []
+    chosen = None
+    for p in grid:
+        wrong = n = 0
+        times = []
+        for res, lens in parts:
+            r = progress_records({}, res, None, lens, [p])[0]
+            wrong += r["wrong_commit_share"] * r["n_sequences"]
+            n += r["n_sequences"]
+            if r["median_commit_pct"] is not None:
+                times.append(r["median_commit_pct"])
+        share = wrong / n
+        recs.append(dict(_key("outofbank", "cv-heldout", "absolute"), kind="commit", gate=True,
+                         min_progress=float(p), n_sequences=int(n), wrong_commit_share=share,
+                         no_commit_share=1.0 - share, median_commit_pct=None))
+        if chosen is None and share <= TARGET_WRONG:
+            chosen = float(p)
+    return recs, chosen
 
 
 def records(key: dict, res: dict, y: np.ndarray | None) -> list[dict]:
@@ -277,19 +352,19 @@ def _train(train: Dataset, quick: bool, scales):
     return bank.with_calibration({k: cal[k] for k in ("temperature", "dof", "duration_scale")})
 
 
-def _novelty(bank, train: Dataset, relative: bool) -> dict:
+def _novelty(bank, train: Dataset, relative: bool, scales=None) -> dict:
     from ..recognition.adapt import to_relative
     from ..recognition.novelty import calibrate_novelty
 
     pos = np.concatenate([train[L].pos for L in bank.labels])
     y = np.concatenate([np.full(train[L].n_demos, i) for i, L in enumerate(bank.labels)])
     x = features(to_relative(pos) if relative else pos, bank.dt, bank.kinds)
-    return calibrate_novelty(bank, x, y)
+    return calibrate_novelty(bank, x, y, scales=scales)
 
 
 def run(train: Dataset, inbank: Dataset, unseen: Dataset, quick: bool, seed: int,
-        log=print) -> dict:
-    from ..recognition.adapt import SpaceTracker, map_adapt, relative_bank, to_relative
+        log=print, studies=STUDIES) -> dict:
+    from ..recognition.adapt import SCALES, SpaceTracker, map_adapt, relative_bank, to_relative
 
     t0 = time.perf_counter()
     timings = {}
@@ -314,114 +389,140 @@ def run(train: Dataset, inbank: Dataset, unseen: Dataset, quick: bool, seed: int
         raise DataError("the unseen writers need more than "
                         f"{eval_reps} repetition(s) of a letter: none is left for adaptation")
 
-    # -- writers: no adaptation, in-bank baseline
-    t1 = time.perf_counter()
-    for split, S in (("inbank", ib), ("unseen", E)):
-        for model, b in (("absolute", bank), ("relative", rbank)):
-            recs += records(_key("writers", split, model), recognize(
-                b, S.pos, model == "relative", novelty=nov[model]), S.y)
-    log(f"writers, without adaptation ({time.perf_counter() - t1:.0f} s)")
+    if "writers" in studies:
+        # -- writers: no adaptation, in-bank baseline
+        t1 = time.perf_counter()
+        for split, S in (("inbank", ib), ("unseen", E)):
+            for model, b in (("absolute", bank), ("relative", rbank)):
+                recs += records(_key("writers", split, model), recognize(
+                    b, S.pos, model == "relative", novelty=nov[model]), S.y)
+        log(f"writers, without adaptation ({time.perf_counter() - t1:.0f} s)")
 
-    # -- adapted after n letters of the writer (recognized at pen-up)
-    t1 = time.perf_counter()
-    rng = np.random.default_rng(seed)
-    parts = {n: [] for n in ADAPTED_AFTER if n > 0}
-    for w in np.unique(E.writer):
-        mine = np.flatnonzero(pool.writer == w)
-        order = rng.permutation(mine)
-        tracker = SpaceTracker(bank)
-        inv = {}
-        for j, i in enumerate(order[:max(ADAPTED_AFTER)]):
-            r = recognize(rbank, pool.pos[i:i + 1], True, inverse=tracker.inverse)
-            x = features(to_relative(pool.pos[i]), bank.dt, bank.kinds)
-            tracker.observe(int(r["top"][0, -1]), x, confidence=float(r["ptop"][0, -1]))
-            if j + 1 in parts:
-                inv[j + 1] = tracker.inverse.copy()
-        sel = E.writer == w
-        for n in parts:
-            if n in inv:  # a writer with fewer pool letters adapts from what there is
-                parts[n].append((recognize(rbank, E.pos[sel], True, inverse=inv[n],
-                                           novelty=nov["relative"]), E.y[sel]))
-            else:
-                parts[n].append((recognize(rbank, E.pos[sel], True, inverse=tracker.inverse,
-                                           novelty=nov["relative"]), E.y[sel]))
-    for n, ps in parts.items():
-        recs += records(_key("writers", "unseen", "relative", adapted_after=n),
-                        _merge([p[0] for p in ps]), np.concatenate([p[1] for p in ps]))
-    log(f"writers, adapted after {', '.join(map(str, parts))} letters "
-        f"({time.perf_counter() - t1:.0f} s)")
-
-    # -- MAP from k recorded letters per letter
-    t1 = time.perf_counter()
-    map_s, map_cpu = [], []
-    for k in RECORDED:
-        ps = []
+        # -- adapted after n letters of the writer (recognized at pen-up)
+        t1 = time.perf_counter()
+        rng = np.random.default_rng(seed)
+        parts = {n: [] for n in ADAPTED_AFTER if n > 0}
         for w in np.unique(E.writer):
-            rec = {}
-            for m, L in enumerate(labels):
-                idx = np.flatnonzero((pool.writer == w) & (pool.y == m))
-                idx = idx[np.argsort(pool.rep[idx])][:k]
-                if len(idx):
-                    rec[L] = Demos(L, pool.pos[idx], bank.dt, tuple(f"{w}#{i}" for i in idx))
-            if not rec:
-                continue
-            t2 = time.perf_counter()
-            mb = map_adapt(rbank, Dataset("recorded", rec))
-            map_s.append(time.perf_counter() - t2)
-            map_cpu.append(mb.training["map_adaptation"]["cpu_seconds"])
+            mine = np.flatnonzero(pool.writer == w)
+            order = rng.permutation(mine)
+            tracker = SpaceTracker(bank)
+            inv = {}
+            for j, i in enumerate(order[:max(ADAPTED_AFTER)]):
+                r = recognize(rbank, pool.pos[i:i + 1], True, inverse=tracker.inverse)
+                x = features(to_relative(pool.pos[i]), bank.dt, bank.kinds)
+                tracker.observe(int(r["top"][0, -1]), x, confidence=float(r["ptop"][0, -1]))
+                if j + 1 in parts:
+                    inv[j + 1] = tracker.inverse.copy()
             sel = E.writer == w
-            ps.append((recognize(mb, E.pos[sel], True, novelty=nov["relative"]), E.y[sel]))
-        recs += records(_key("writers", "unseen", "map", recorded=k),
-                        _merge([p[0] for p in ps]), np.concatenate([p[1] for p in ps]))
-    timings["map_adapt_s_max"] = max(map_s) if map_s else None
-    timings["map_adapt_cpu_s_max"] = max(map_cpu) if map_cpu else None
-    log(f"writers, MAP from {', '.join(map(str, RECORDED))} recorded letters per letter "
-        f"({time.perf_counter() - t1:.0f} s; one adaptation <= {max(map_s):.2f} s wall, "
-        f"{max(map_cpu):.2f} s CPU)")
+            for n in parts:
+                if n in inv:  # a writer with fewer pool letters adapts from what there is
+                    parts[n].append((recognize(rbank, E.pos[sel], True, inverse=inv[n],
+                                               novelty=nov["relative"]), E.y[sel]))
+                else:
+                    parts[n].append((recognize(rbank, E.pos[sel], True, inverse=tracker.inverse,
+                                               novelty=nov["relative"]), E.y[sel]))
+        for n, ps in parts.items():
+            recs += records(_key("writers", "unseen", "relative", adapted_after=n),
+                            _merge([p[0] for p in ps]), np.concatenate([p[1] for p in ps]))
+        log(f"writers, adapted after {', '.join(map(str, parts))} letters "
+            f"({time.perf_counter() - t1:.0f} s)")
 
-    # -- placement
-    t1 = time.perf_counter()
-    placed = place(ib.pos, np.random.default_rng([seed, 1]))
-    for model, b in (("absolute", bank), ("relative", rbank)):
-        recs += records(_key("placement", "inbank", model, placed=True), recognize(
-            b, placed, model == "relative", novelty=nov[model]), ib.y)
-        recs += [dict(r, study="placement") for r in recs
-                 if r["study"] == "writers" and r["split"] == "inbank" and r["model"] == model]
-    log(f"placement ({time.perf_counter() - t1:.0f} s)")
+        # -- MAP from k recorded letters per letter
+        t1 = time.perf_counter()
+        map_s, map_cpu = [], []
+        for k in RECORDED:
+            ps = []
+            for w in np.unique(E.writer):
+                rec = {}
+                for m, L in enumerate(labels):
+                    idx = np.flatnonzero((pool.writer == w) & (pool.y == m))
+                    idx = idx[np.argsort(pool.rep[idx])][:k]
+                    if len(idx):
+                        rec[L] = Demos(L, pool.pos[idx], bank.dt, tuple(f"{w}#{i}" for i in idx))
+                if not rec:
+                    continue
+                t2 = time.perf_counter()
+                mb = map_adapt(rbank, Dataset("recorded", rec))
+                map_s.append(time.perf_counter() - t2)
+                map_cpu.append(mb.training["map_adaptation"]["cpu_seconds"])
+                sel = E.writer == w
+                ps.append((recognize(mb, E.pos[sel], True, novelty=nov["relative"]), E.y[sel]))
+            recs += records(_key("writers", "unseen", "map", recorded=k),
+                            _merge([p[0] for p in ps]), np.concatenate([p[1] for p in ps]))
+        timings["map_adapt_s_max"] = max(map_s) if map_s else None
+        timings["map_adapt_cpu_s_max"] = max(map_cpu) if map_cpu else None
+        log(f"writers, MAP from {', '.join(map(str, RECORDED))} recorded letters per letter "
+            f"({time.perf_counter() - t1:.0f} s; one adaptation <= {max(map_s):.2f} s wall, "
+            f"{max(map_cpu):.2f} s CPU)")
 
-    # -- out of bank: 20 letters in the bank, the other 6 (quick: 1) out
-    t1 = time.perf_counter()
-    n_out = 1 if len(labels) < 26 else N_OUT
-    out_letters = sorted(np.random.default_rng([seed, 2]).choice(labels, n_out, replace=False))
-    keep = [L for L in labels if L not in out_letters]
-    from ..cloud.train import TrainConfig, train_bank
+    if "placement" in studies:
+        # -- placement
+        t1 = time.perf_counter()
+        placed = place(ib.pos, np.random.default_rng([seed, 1]))
+        for model, b in (("absolute", bank), ("relative", rbank)):
+            recs += records(_key("placement", "inbank", model, placed=True), recognize(
+                b, placed, model == "relative", novelty=nov[model]), ib.y)
+            if "writers" in studies:
+                recs += [dict(r, study="placement") for r in recs if r["study"] == "writers"
+                         and r["split"] == "inbank" and r["model"] == model]
+            else:
+                recs += records(_key("placement", "inbank", model), recognize(
+                    b, ib.pos, model == "relative", novelty=nov[model]), ib.y)
+        # scale-invariant within the letter: every letter at every scale of SCALES, marginalized
+        nov["scaled"] = _novelty(rbank, train, True, scales=SCALES)
+        for placed_, pos in ((True, placed), (False, ib.pos)):
+            recs += records(_key("placement", "inbank", "scaled", placed=placed_), recognize(
+                rbank, pos, True, novelty=nov["scaled"], scales=SCALES), ib.y)
+        log(f"placement ({time.perf_counter() - t1:.0f} s)")
 
-    b20 = train_bank(Dataset(train.name + "/in", {L: train[L] for L in keep}),
-                     TrainConfig.from_json(bank.training["config"]))
-    b20 = b20.with_calibration(bank.calibration)  # the 26-letter bank's settings
-    r20 = relative_bank(b20)
-    nov20 = {"absolute": _novelty(b20, train, False), "relative": _novelty(r20, train, True)}
-    in_sel = np.isin(E.y, [labels.index(L) for L in keep])
-    y_in = np.array([keep.index(labels[m]) for m in E.y[in_sel]])
-    noise_rng = np.random.default_rng([seed, 3])
-    n_noise = 10 if quick else N_NOISE_MOTIONS
-    T = E.pos.shape[1]
-    tests = {"inbank": (E.pos[in_sel], y_in), "outofbank": (E.pos[~in_sel], None),
-             "scribble": (scribbles(n_noise, noise_rng, T), None),
-             "pause": (pauses(n_noise, noise_rng, T), None)}
-    for model, b in (("absolute", b20), ("relative", r20)):
-        for split, (pos, y) in tests.items():
-            recs += records(_key("outofbank", split, model), recognize(
-                b, pos, model == "relative", novelty=nov20[model]), y)
-    log(f"out of bank: {''.join(out_letters)} left out ({time.perf_counter() - t1:.0f} s)")
+    if "outofbank" in studies:
+        # -- out of bank: 20 letters in the bank, the other 6 (quick: 1) out
+        t1 = time.perf_counter()
+        n_out = 1 if len(labels) < 26 else N_OUT
+        out_letters = sorted(np.random.default_rng([seed, 2]).choice(labels, n_out, replace=False))
+        keep = [L for L in labels if L not in out_letters]
+        from ..cloud.train import TrainConfig, train_bank
+
+        b20 = train_bank(Dataset(train.name + "/in", {L: train[L] for L in keep}),
+                         TrainConfig.from_json(bank.training["config"]))
+        b20 = b20.with_calibration(bank.calibration)  # the 26-letter bank's settings
+        r20 = relative_bank(b20)
+        nov20 = {"absolute": _novelty(b20, train, False), "relative": _novelty(r20, train, True)}
+        in_sel = np.isin(E.y, [labels.index(L) for L in keep])
+        y_in = np.array([keep.index(labels[m]) for m in E.y[in_sel]])
+        noise_rng = np.random.default_rng([seed, 3])
+        n_noise = 10 if quick else N_NOISE_MOTIONS
+        T = E.pos.shape[1]
+        tests = {"inbank": (E.pos[in_sel], y_in), "outofbank": (E.pos[~in_sel], None),
+                 "scribble": (scribbles(n_noise, noise_rng, T), None),
+                 "pause": (pauses(n_noise, noise_rng, T), None)}
+        from ..recognition.novelty import PROGRESS_GRID
+
+        for model, b in (("absolute", b20), ("relative", r20)):
+            for split, (pos, y) in tests.items():
+                res = recognize(b, pos, model == "relative", novelty=nov20[model])
+                recs += records(_key("outofbank", split, model), res, y)
+                if model == "absolute":  # the open-set trade-off: wait until min_progress
+                    recs += progress_records(_key("outofbank", split, model), res, y,
+                                             b20.expected_lengths, PROGRESS_GRID)
+        log(f"out of bank: {''.join(out_letters)} left out ({time.perf_counter() - t1:.0f} s)")
+        t1 = time.perf_counter()
+        cv, chosen = leave_letters_out(train, keep, bank, seed, PROGRESS_GRID,
+                                       2 if quick else CV_FOLDS, log)
+        recs += cv
+        log(f"leave-letters-out on the training letters: min_progress {chosen} "
+            f"({time.perf_counter() - t1:.0f} s)")
+    else:
+        out_letters, chosen = [], None
     timings["total_s"] = time.perf_counter() - t0
     meta = {"letters": labels, "out_letters": out_letters, "quick": quick, "seed": seed,
+            "min_progress": chosen,
             "n_train": {L: train[L].n_demos for L in labels}, "n_inbank": len(ib),
             "n_unseen_eval": len(E), "n_unseen_pool": len(pool),
             "unseen_writers": sorted(map(str, np.unique(E.writer))),
             "calibration": {k: bank.calibration[k] for k in ("temperature", "dof",
                                                               "duration_scale")},
-            "timings": timings}
+            "timings": timings, "studies": list(studies)}
     return {"schema": SCHEMA, "meta": meta, "records": recs}
 
 
@@ -442,10 +543,15 @@ def evaluate_targets(res: dict) -> list[dict]:
     recs = res["records"]
     out = []
 
+    present = {r["study"] for r in recs}
+
     def target(name, value, limit, ok, detail=""):
+        study = ("placement" if name.startswith("placement") else
+                 "outofbank" if name.startswith("letters not in") else "writers")
+        if study not in present:  # a study not run (--studies) has no targets
+            return
         out.append({"name": name, "passed": bool(ok) if value is not None else False,
                     "value": value, "limit": limit, "detail": detail})
-
     u3 = dict(study="writers", split="unseen", model="relative", adapted_after=3,
               recorded_per_letter=0)
     e = _err(recs, 1.0, **u3)
@@ -464,25 +570,40 @@ def evaluate_targets(res: dict) -> list[dict]:
     target("3 recorded letters per letter: error at 30 % minus the in-bank writers'", gap,
            TARGET_RECORDED_GAP, gap is not None and gap <= TARGET_RECORDED_GAP,
            f"{k3} vs {base}")
+    pm = "scaled" if _find(recs, "length", study="placement", model="scaled") else "relative"
     for f in (0.3, 0.5):
-        a = _err(recs, f, study="placement", model="relative", placed=True)
-        b = _err(recs, f, study="placement", model="relative", placed=False)
+        a = _err(recs, f, study="placement", model=pm, placed=True)
+        b = _err(recs, f, study="placement", model=pm, placed=False)
         gap = None if a is None or b is None else a - b
-        target(f"placement (relative model): error at {f:.0%} minus unplaced", gap,
+        target(f"placement ({pm} model): error at {f:.0%} minus unplaced", gap,
                TARGET_PLACEMENT_GAP, gap is not None and gap <= TARGET_PLACEMENT_GAP,
                f"{a} vs {b}")
     for gate in (False, True):
-        a = _find(recs, "commit", study="placement", model="relative", placed=True, gate=gate)
-        b = _find(recs, "commit", study="placement", model="relative", placed=False, gate=gate)
+        a = _find(recs, "commit", study="placement", model=pm, placed=True, gate=gate)
+        b = _find(recs, "commit", study="placement", model=pm, placed=False, gate=gate)
         if a and b:
             d = a["wrong_commit_share"] - b["wrong_commit_share"]
-            target(f"placement (relative{', gate' if gate else ''}): extra wrong commits", d,
+            target(f"placement ({pm}{', gate' if gate else ''}): extra wrong commits", d,
                    0.0, d <= 1e-12)
     for model in ("absolute", "relative"):
         c = _find(recs, "commit", study="outofbank", split="outofbank", model=model, gate=True)
         if c:
             target(f"letters not in the bank ({model}, gate): wrong commits",
                    c["wrong_commit_share"], TARGET_WRONG, c["wrong_commit_share"] <= TARGET_WRONG)
+    p = res["meta"].get("min_progress", "absent")
+    if p != "absent":
+        c = None if p is None else _find(recs, "commit", study="outofbank", split="outofbank",
+                                         model="absolute", gate=True, min_progress=p)
+        v = None if c is None else c["wrong_commit_share"]
+        ib = None if p is None else _find(recs, "commit", study="outofbank", split="inbank",
+                                          model="absolute", gate=True, min_progress=p)
+        target("letters not in the bank (absolute, gate, min_progress from leave-letters-out "
+               "on the training letters): wrong commits", v, TARGET_WRONG,
+               v is not None and v <= TARGET_WRONG,
+               f"min_progress {p}" + ("" if ib is None else
+                                      f"; in-bank letters: {ib['wrong_commit_share']:.3f} wrong, "
+                                      f"{ib['no_commit_share']:.3f} not committed, median "
+                                      f"commit at {_f(ib['median_commit_pct'], '.0f')} %"))
     return out
 
 
@@ -498,6 +619,8 @@ def report_lines(res: dict) -> list[str]:
     lines += [head, "|" + "---|" * 11]
     seen = set()
     for r in recs:
+        if "min_progress" in r:
+            continue
         key = tuple(r[k] for k in ("study", "split", "model", "adapted_after",
                                    "recorded_per_letter", "placed"))
         if key in seen:
@@ -514,6 +637,26 @@ def report_lines(res: dict) -> list[str]:
         lines.append(f"| {' | '.join(map(str, key))} | {' | '.join(errs)} | "
                      f"{' | '.join(cells)} |")
     lines.append("")
+    curve = [r for r in recs if "min_progress" in r]
+    if curve:
+        lines += ["Out of bank, the open-set trade-off (absolute 20-letter bank, gate, the "
+                  "calibrated rule waits until the top letter is min_progress through; "
+                  f"min_progress chosen by leave-letters-out on the training letters: "
+                  f"{res['meta'].get('min_progress')}):", "",
+                  "| min_progress | held-out training letters (CV): committed | out of bank: "
+                  "wrong | scribble: wrong | pause: wrong | in bank: wrong / none / median % |",
+                  "|" + "---|" * 6]
+        for p in sorted({r["min_progress"] for r in curve}):
+            def cell(split, p=p):
+                c = _find(curve, "commit", split=split, min_progress=p)
+                return "-" if c is None else f"{c['wrong_commit_share']:.3f}"
+            ib = _find(curve, "commit", split="inbank", min_progress=p)
+            ibc = "-" if ib is None else (f"{ib['wrong_commit_share']:.3f} / "
+                                          f"{ib['no_commit_share']:.3f} / "
+                                          f"{_f(ib['median_commit_pct'], '.0f')}")
+            lines.append(f"| {p:g} | {cell('cv-heldout')} | {cell('outofbank')} | "
+                         f"{cell('scribble')} | {cell('pause')} | {ibc} |")
+        lines.append("")
     for t in res.get("targets", []):
         v = t["value"]
         lines.append(f"{'PASS' if t['passed'] else 'FAIL'} {t['name']}: "
@@ -530,6 +673,8 @@ def parse_args(argv):
     p.add_argument("--quick", action="store_true",
                    help="5 letters, few writers; never fails on targets")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--studies", default=",".join(STUDIES),
+                   help="comma-separated, of " + ", ".join(STUDIES) + " (default: all)")
     p.add_argument("--json", type=Path, default=None, help="write the JSON record here")
     p.add_argument("--out", type=Path, default=None, help="markdown and JSON here")
     a = p.parse_args(argv)
@@ -537,6 +682,11 @@ def parse_args(argv):
         p.error("--train and --test go together")
     if a.seed < 0:
         p.error("--seed must be >= 0")
+    a.studies = tuple(v.strip() for v in a.studies.split(",") if v.strip())
+    bad = [v for v in a.studies if v not in STUDIES]
+    if bad or not a.studies:
+        p.error(f"--studies: unknown {', '.join(bad) or '(none given)'}; "
+                f"choose among {', '.join(STUDIES)}")
     return a
 
 
@@ -567,7 +717,7 @@ def main(argv=None) -> int:
         limits = contextlib.nullcontext()
     with limits:
         try:
-            res = run(train, inbank, unseen, a.quick, a.seed)
+            res = run(train, inbank, unseen, a.quick, a.seed, studies=a.studies)
         except DataError as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 2

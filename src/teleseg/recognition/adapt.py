@@ -25,6 +25,17 @@ adapted models; the Remote does it by mapping each sample back, ``A⁻¹ x`` (th
 Jacobian is shared by all letters). A map whose singular values leave :data:`SCALE_BOUNDS` is
 clipped (a misrecognized letter must not throw the operator off).
 
+Size within a letter: a grid of scales
+--------------------------------------
+The shared map comes from the letters an operator *finished*; a letter drawn bigger or smaller
+than the one before is still off. :func:`scaled_params` puts every letter into the filter at
+each scale of a small grid (:data:`SCALES`, log-spaced over 0.75-1.33, the placement study's
+range: position, velocity and acceleration means times ``s``, covariances times ``s²``,
+durations unchanged: the same time for a bigger letter), and :func:`marginal_over_scales`
+sums a letter's likelihood over the grid (a uniform prior on the scale): the letter so far
+decides its own size. :func:`recognize_scale_invariant` is the batch recognizer; it costs
+``len(SCALES)`` times the plain filter.
+
 MAP adaptation from recorded letters
 ------------------------------------
 :func:`map_adapt` takes ``k`` recorded demonstrations of each letter by the operator (the
@@ -64,6 +75,8 @@ SCALE_BOUNDS = (0.6, 1.7)
 """Singular values an estimated map may have; outside, they are clipped."""
 SPACE_WINDOW = 10
 """Letters :class:`SpaceTracker` estimates from (the most recent)."""
+SCALES = tuple(float(v) for v in np.round(np.geomspace(0.75, 1.33, 5), 4))
+"""Scales of :func:`scaled_params` (log-spaced; the placement study's range, 0.75-1.33)."""
 MAP_TAU = 20.0
 """Prior weight of the bank's means and covariances in :func:`map_adapt`, in samples."""
 MAP_TAU_DURATION = 2.0
@@ -297,6 +310,62 @@ class SpaceTracker:
         """Features (..., D) of the operator (positions relative to the letter's start) in the
         models' frame."""
         return map_features(x, self.inverse)
+
+
+# ----------------------------------------------------------------------------- scale
+def _check_scales(scales) -> np.ndarray:
+    sc = np.asarray(scales, dtype=float).reshape(-1)
+    if not len(sc) or not np.all(np.isfinite(sc)) or np.any(sc <= 0):
+        raise ValueError(f"scales must be positive numbers, got {scales!r}")
+    return sc
+
+
+def scaled_params(params: HSMMParams, scales=SCALES) -> HSMMParams:
+    """Every letter of relative-position HSMMs ``params`` (L, K, ...) at every scale: (L S, K,
+    ...), letter-major (entry ``l S + j`` is letter ``l`` at ``scales[j]``). All features
+    (positions relative to the start, velocities, accelerations) scale by ``s``."""
+    sc = _check_scales(scales)
+    S = len(sc)
+
+    def rep(a):
+        return np.repeat(np.asarray(a), S, axis=0)
+
+    f = np.tile(sc, params.means.shape[0])  # (L S,)
+    return HSMMParams(rep(params.initial_probs), rep(params.transition_matrix),
+                      rep(params.means) * f[:, None, None],
+                      rep(params.covs) * (f ** 2)[:, None, None, None],
+                      rep(params.duration_pmf))
+
+
+def marginal_over_scales(loglik: np.ndarray, n_scales: int) -> np.ndarray:
+    """Letters' log-likelihoods (..., L) from those of :func:`scaled_params` (..., L S): the
+    log of the mean likelihood over the scales."""
+    ll = np.asarray(loglik, dtype=float)
+    a = ll.reshape(ll.shape[:-1] + (ll.shape[-1] // n_scales, n_scales))
+    m = a.max(-1, keepdims=True)
+    m = np.where(np.isfinite(m), m, 0.0)
+    with np.errstate(divide="ignore"):
+        return np.log(np.exp(a - m).mean(-1)) + m[..., 0]
+
+
+def recognize_scale_invariant(bank, x: np.ndarray, scales=SCALES, engine=None):
+    """:func:`teleseg.recognition.online.recognize_batch` of features ``x`` (..., T, D)
+    (positions relative to the start) with every letter at every scale, marginalized: a
+    ``BatchRecognition`` over the bank's L letters (``state``: the most likely scale's)."""
+    from .online import BatchRecognition, recognize_batch
+
+    sc = _check_scales(scales)
+    r = recognize_batch(scaled_params(bank.recognition_hsmm(), sc), x,
+                        temperature=bank.temperature, dof=bank.dof, engine=engine)
+    ll = marginal_over_scales(r.log_likelihood, len(sc))
+    lp = ll / bank.temperature
+    lp = lp - lp.max(-1, keepdims=True)
+    post = np.exp(lp)
+    post /= post.sum(-1, keepdims=True)
+    S = len(sc)
+    best = r.log_likelihood.reshape(ll.shape + (S,)).argmax(-1)
+    st = np.take_along_axis(r.state.reshape(ll.shape + (S,)), best[..., None], -1)[..., 0]
+    return BatchRecognition(post, ll, st)
 
 
 # ----------------------------------------------------------------------------- MAP

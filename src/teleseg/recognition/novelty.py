@@ -43,6 +43,8 @@ MARGIN = 0.25
 """Nats per sample below the training quantile that still count as known (a new hand)."""
 START = 10
 """Samples before the gate judges anything (the gain needs a window)."""
+PROGRESS_GRID = (0.0, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0)
+"""Minimum progress values :func:`progress_mask` is studied at (the open-set trade-off)."""
 
 
 def filler_loglik(emission_ll: np.ndarray) -> np.ndarray:
@@ -73,13 +75,23 @@ def gains(loglik: np.ndarray, filler: np.ndarray, window: int = WINDOW) -> tuple
 
 
 def calibrate_novelty(bank, x: np.ndarray, y: np.ndarray, quantile: float = QUANTILE,
-                      margin: float = MARGIN, window: int = WINDOW, engine=None) -> dict:
+                      margin: float = MARGIN, window: int = WINDOW, engine=None,
+                      scales=None) -> dict:
     """Per-letter thresholds of :class:`NoveltyGate` from training features ``x`` (n, T, D)
-    of letters ``y`` (n,), recognized with ``bank``'s calibrated filter. JSON-ready."""
+    of letters ``y`` (n,), recognized with ``bank``'s calibrated filter (with ``scales``: the
+    scale-invariant one of :func:`teleseg.recognition.adapt.recognize_scale_invariant`, its
+    filler over every scaled state). JSON-ready."""
     from .online import recognize_batch
 
     params = bank.recognition_hsmm()
-    r = recognize_batch(params, x, temperature=bank.temperature, dof=bank.dof, engine=engine)
+    if scales is None:
+        r = recognize_batch(params, x, temperature=bank.temperature, dof=bank.dof,
+                            engine=engine)
+    else:
+        from .adapt import recognize_scale_invariant, scaled_params
+
+        r = recognize_scale_invariant(bank, x, scales, engine=engine)
+        params = scaled_params(params, scales)
     filler = batch_filler(params, x, bank.dof)
     z, z0 = gains(r.log_likelihood, filler, window)
     L = len(bank.labels)
@@ -93,7 +105,8 @@ def calibrate_novelty(bank, x: np.ndarray, y: np.ndarray, quantile: float = QUAN
         thr.append(float(np.quantile(z[sel, START:, m], quantile) - margin))
         thr0.append(float(np.quantile(z0[sel, START:, m], quantile) - margin))
     return {"window": int(window), "quantile": quantile, "margin": margin,
-            "threshold": thr, "threshold_start": thr0}
+            "threshold": thr, "threshold_start": thr0,
+            "scales": None if scales is None else [float(v) for v in scales]}
 
 
 def known_mask(loglik: np.ndarray, filler: np.ndarray, top: np.ndarray,
@@ -159,3 +172,21 @@ class NoveltyGate:
         if self.known:
             return step
         return step._replace(posterior=np.zeros_like(step.posterior))
+
+
+def progress_mask(top: np.ndarray, expected_lengths: np.ndarray,
+                  min_progress: float) -> np.ndarray:
+    """(..., T) whether the top letter ``top`` (..., T) is at least ``min_progress`` of the
+    way through (samples seen over its expected length, ``bank.expected_lengths``).
+
+    The open-set part of a commit: a letter outside the bank that begins like one in it
+    (P like R, F like E) is indistinguishable from it until the two part; no statistic of the
+    prefix can tell them apart before that, so a rule that must not commit to such a letter
+    has to wait. ``min_progress`` is chosen without the test letters: by leave-letters-out
+    cross-validation on the training letters (``teleseg bench writers``, study
+    ``outofbank``), the smallest value at which the held-out training letters get at most
+    1 % commits from a bank that lacks them.
+    """
+    top = np.asarray(top)
+    t = np.arange(1, top.shape[-1] + 1)
+    return t / np.asarray(expected_lengths, float)[top] >= float(min_progress)
