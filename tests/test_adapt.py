@@ -142,6 +142,23 @@ def test_novelty_gate_knows_the_bank_and_not_a_scribble(small_bank, small_data):
                 post = gate.apply(step).posterior
                 assert np.isclose(post.sum(), 1.0 if gate.known else 0.0)
     assert known["bank"].mean() >= 0.6 and known["odd"].mean() <= 0.2
+    # the open-set wait: the same gate, and nothing known before the top letter is half through
+    from teleseg.recognition.novelty import progress_mask, with_min_progress
+
+    gate = NoveltyGate(with_min_progress(cal, rb, 0.5))
+    f = PROTOCOLS["direct"](rb, adapt_tempo=False).filter
+    f.reset()
+    x = _x(rb, pos[:1])
+    r = recognize_batch(params, x, temperature=rb.temperature, dof=rb.dof)
+    top = r.log_likelihood.argmax(-1)
+    want = known["bank"][:1] & progress_mask(top, rb.expected_lengths, 0.5)
+    seen = []
+    for t in range(T):
+        step = f.update(x[0, t])
+        seen.append(gate.update(f, x[0, t], step))
+    assert seen == want[0].tolist() and any(seen) and not any(seen[:int(0.4 * T)])
+    with pytest.raises(ValueError, match="expected_lengths"):
+        NoveltyGate(dict(cal, min_progress=0.5))
 
 
 def test_scale_grid_makes_a_bigger_or_smaller_letter_as_likely_as_the_bank_size(small_bank,

@@ -141,6 +141,13 @@ class NoveltyGate:
 
     def __init__(self, calibration: dict):
         self.window = int(calibration["window"])
+        # the open-set wait (:func:`with_min_progress`): known only once the top letter is
+        # min_progress through its expected length (at the filter's tempo)
+        self.min_progress = float(calibration.get("min_progress") or 0.0)
+        lens = calibration.get("expected_lengths")
+        self.expected_lengths = None if lens is None else np.asarray(lens, float)
+        if self.min_progress > 0 and self.expected_lengths is None:
+            raise ValueError("a novelty calibration with min_progress needs expected_lengths")
         nan = float("-inf")
         self.threshold = np.array([nan if v is None else v for v in calibration["threshold"]])
         self.threshold0 = np.array([nan if v is None else v
@@ -166,12 +173,26 @@ class NoveltyGate:
         z = z0 if t - 1 < w else (self._ll[-1][top] - self._ll[-1 - w][top]
                                   - (self._filler[-1] - self._filler[-1 - w])) / w
         self.known = bool(z >= self.threshold[top] and z0 >= self.threshold0[top])
+        if self.known and self.min_progress > 0:
+            tempo = float(getattr(filt, "tempo", 1.0))
+            self.known = t * tempo / self.expected_lengths[top] >= self.min_progress
         return self.known
 
     def apply(self, step: RecognitionStep) -> RecognitionStep:
         if self.known:
             return step
         return step._replace(posterior=np.zeros_like(step.posterior))
+
+
+def with_min_progress(calibration: dict, bank, min_progress: float | None) -> dict:
+    """``calibration`` (:func:`calibrate_novelty`) with the open-set wait: the
+    :class:`NoveltyGate` (so ``Remote(..., novelty=...)``) then also holds every posterior at 0
+    until the top letter is ``min_progress`` through (:func:`progress_mask`; the expected
+    lengths are ``bank``'s, scaled by the filter's tempo). None or 0: no wait."""
+    out = dict(calibration)
+    out["min_progress"] = None if not min_progress else float(min_progress)
+    out["expected_lengths"] = [float(v) for v in bank.expected_lengths]
+    return out
 
 
 def progress_mask(top: np.ndarray, expected_lengths: np.ndarray,
