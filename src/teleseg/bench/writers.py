@@ -41,11 +41,23 @@ Studies (records ``study`` = ...)
 ``placement``
     the in-bank test letters shifted by U(-3, 3) cm per axis and scaled about their centre by
     a factor log-uniform in [0.75, 1.33], per letter, seeded (``placed`` true) and as drawn
-    (``placed`` false); models ``absolute`` and ``relative``.
+    (``placed`` false); models ``absolute``, ``relative`` and ``scaled`` (relative, every
+    letter at every scale of :data:`teleseg.recognition.adapt.SCALES`, marginalized: size
+    invariance within the letter; its gate calibrated the same way on the training letters).
 ``outofbank``
     the bank trained on 20 letters (the other 6, :data:`OUT_LETTERS`, left out; quick: one of
     five), tested with the unseen writers' letters in the bank (``split`` ``inbank``), those
-    left out (``outofbank``), scribbles and pauses (:func:`scribbles`, :func:`pauses`).
+    left out (``outofbank``), scribbles and pauses (:func:`scribbles`, :func:`pauses`). The
+    open-set trade-off: commit records with ``min_progress`` (the calibrated rule with the
+    gate waits until the top letter is that far through, :func:`teleseg.recognition.novelty.
+    progress_mask`) for every value of ``PROGRESS_GRID``, on every test split, and on the
+    training letters held out by leave-letters-out cross-validation (``split`` =
+    ``cv-heldout``, :func:`leave_letters_out`: 4 seeded groups of the 20 letters, each
+    recognized by a bank trained without it); ``meta["min_progress"]`` is the value the
+    cross-validation chose (<= 1 % commits on the held-out training letters).
+
+``--studies writers,placement,outofbank`` runs a part (each trains its own bank; targets of
+the studies not run are not checked).
 
 Records: ``study``, ``split``, ``model``, ``adapted_after``, ``recorded_per_letter``,
 ``placed``, ``gate`` (false: the calibrated commit rule alone; true: with the novelty gate),
@@ -59,7 +71,8 @@ Targets (PASS/FAIL; a full run exits 1 when one fails): on unseen writers after 
 >= 80 % of their letters with <= 1 % wrong; with 3 recorded letters per letter, error at 30 %
 within 0.02 of the in-bank writers' (absolute bank); placement: error at 30 / 50 % of the
 relative model no more than 0.02 above the unplaced letters, no more wrong commits; out of
-bank: wrong commits <= 1 % of the left-out letters (with the gate).
+bank: wrong commits <= 1 % of the left-out letters (with the gate; and with the gate and the
+wait chosen by the cross-validation).
 """
 
 # ruff: noqa: E402
