@@ -302,10 +302,12 @@ def test_batch_api_gives_the_online_numbers(small_bank, small_data):
         np.testing.assert_allclose(batch.log_likelihood[n, -1], r.log_likelihood, rtol=1e-12)
 
 
-def test_batch_api_in_chunks_keeps_every_sequence_in_its_place(small_bank, small_data):
+def test_batch_api_in_chunks_keeps_every_sequence_in_its_place(small_bank, small_data,
+                                                                 monkeypatch):
     """More sequences than one chunk, in a 2-d batch: each row equals its own filter."""
     from teleseg.recognition import online
 
+    monkeypatch.setattr(online, "BATCH_CHUNK", 16)
     p = small_bank.hsmm
     x = np.concatenate([features(small_data[L].pos, small_data.dt) for L in small_bank.labels])
     assert len(x) > online.BATCH_CHUNK

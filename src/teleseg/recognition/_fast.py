@@ -52,8 +52,14 @@ TINY = 1e-300
 LOG_TINY = float(np.log(TINY))
 RENORM_LO, RENORM_HI = 1e-200, 1e100
 """A state whose mass (relative to its scale) leaves this range is rescaled."""
-WMAX = 1e300
-"""No linear weight above this: no sum of weights times table values overflows."""
+SC = 2.0 ** 64
+"""The duration tables in the dot products are scaled by this power of two (exactly): every
+nonzero table value, subnormal ones too, is then a normal number with all its digits, so a
+product loses at most the smallest subnormal (``SUB``), whatever the weight."""
+ISC = 1.0 / SC
+LOG_SC = float(np.log(SC))
+WMAX = 1e285
+"""No linear weight above this: no sum of weights times scaled table values overflows."""
 BIG = 1000.0
 """A logarithmic weight ``lg`` is stored as ``lg - BIG`` (below zero: it is below
 ``log WMAX + log RENORM_HI``)."""
@@ -190,10 +196,12 @@ def _rescale(Wj, s0, s1, D, d, meta, j):
 
 @njit(cache=True, inline="always")
 def _lost(meta, j, n_terms):
-    """What a linear sum over ``n_terms`` weights of state ``j`` may have left out."""
-    lost = n_terms * SUB * (1.0 + meta[j, 2])
+    """What a linear sum (in the scaled tables' units) over ``n_terms`` weights of state
+    ``j`` may have left out: the products' rounding below the normal range, and the
+    logarithmic weights."""
+    lost = n_terms * SUB
     if meta[j, 0] > 0.0:
-        lost += meta[j, 0] * math.exp(min(meta[j, 1], 700.0))
+        lost += meta[j, 0] * math.exp(min(meta[j, 1], 700.0)) * SC
     return lost
 
 
@@ -203,7 +211,7 @@ def _mass(Wj, a, b, D, s2j, off_m, logsj, t, meta, j):
     weights included where they matter)."""
     sm = _ring_dot(Wj, s2j, a, b, D, off_m)
     if sm >= SAFE * _lost(meta, j, b - a + 1):
-        return sm
+        return sm * ISC
     lm = _log_sum(Wj, a, b, D, logsj, t, 1)
     return math.exp(lm) if lm > NEG_INF else 0.0
 
@@ -232,6 +240,7 @@ def _step(n, t, llrow, L, K, D, W, lo, hi, G, M, meta, loglik, probs,
                 mt[j, 0] = 0.0
                 mt[j, 1] = NEG_INF
                 mt[j, 2] = inv_s1[j]
+                mt[j, 3] = 0.0
                 if log_pi[j] > NEG_INF:
                     Gn[j] = log_pi[j]
                     Wn[j, 0] = inv_s1[j]
@@ -259,7 +268,10 @@ def _step(n, t, llrow, L, K, D, W, lo, hi, G, M, meta, loglik, probs,
                 if e1 >= e0:
                     se = _ring_dot(Wj, p2[j], e0, e1, D, off_e)
                     if se >= SAFE * _lost(mt, j, e1 - e0 + 1):
-                        ended[j] = se
+                        if se >= 1e-280:
+                            ended[j] = se * ISC
+                        elif se > 0.0:  # exact, but below the normal range unscaled
+                            elog[j] = math.log(se) - LOG_SC
                     else:
                         stats[0] += 1
                         elog[j] = _log_sum(Wj, e0, e1, D, logp[j], t, 0)
@@ -270,8 +282,8 @@ def _step(n, t, llrow, L, K, D, W, lo, hi, G, M, meta, loglik, probs,
                     continue
                 sm = _ring_dot(Wj, s2[j], a, b, D, off_m)
                 stats[7] += b - a + 1
-                if sm >= RENORM_LO and sm >= SAFE * _lost(mt, j, b - a + 1):
-                    Mn[j] = sm
+                if sm * ISC >= RENORM_LO and sm >= SAFE * _lost(mt, j, b - a + 1):
+                    Mn[j] = sm * ISC
                 else:  # small, or the logarithmic weights matter: rescale to the mass
                     stats[1] += 1
                     lm = _log_sum(Wj, a, b, D, logs[j], t, 1)
@@ -282,6 +294,7 @@ def _step(n, t, llrow, L, K, D, W, lo, hi, G, M, meta, loglik, probs,
                         continue
                     _rescale(Wj, a, b, D, lm, mt, j)
                     Gn[j] += lm
+                    mt[j, 3] = 0.0  # exp(G) changed: not cached
                     Mn[j] = 1.0  # by construction (lm is the log of the mass)
                     if ended[j] > 0.0:  # what ended, relative to the new scale
                         elog[j] = math.log(ended[j]) - lm
@@ -301,6 +314,12 @@ def _step(n, t, llrow, L, K, D, W, lo, hi, G, M, meta, loglik, probs,
                         break
                     es = ended[src]
                     if es > 0.0:
+                        ej = mt[j, 3]
+                        if ej > 0.0 and mt[src, 3] > 0.0:  # exp(G) of both, cached
+                            c = es * pred_a[j, q] * (mt[src, 3] / ej)
+                            if TINY <= c <= RENORM_HI:
+                                acc += c
+                                continue
                         if gj > NEG_INF:
                             d = Gn[src] - gj
                             if -600.0 < d < 600.0:
@@ -393,10 +412,13 @@ def _step(n, t, llrow, L, K, D, W, lo, hi, G, M, meta, loglik, probs,
         for k in range(K):
             j = base + k
             w = 0.0
+            ew = 0.0
             if Mn[j] > 0.0:
                 dg = Gn[j] - smax
                 if dg > -745.0:
-                    w = math.exp(dg) * Mn[j]
+                    ew = math.exp(dg)
+                    w = ew * Mn[j]
+            mt[j, 3] = ew
             probs[n, base + k] = w
             tot += w
         norm = smax + math.log(tot)
@@ -404,6 +426,9 @@ def _step(n, t, llrow, L, K, D, W, lo, hi, G, M, meta, loglik, probs,
             j = base + k
             probs[n, base + k] /= tot
             Gn[j] -= norm
+            # exp(G), cached for the next step's inflows where it is a normal number
+            ew = mt[j, 3] / tot
+            mt[j, 3] = ew if ew >= 1e-290 and mt[j, 3] >= 1e-290 else 0.0
         loglik[n, l] = norm if t == 0 else loglik[n, l] + norm
 
 
@@ -443,12 +468,14 @@ def update(X, idx, L, K, Wm, Wmu, const, gaussian, t_power, W, lo, hi, G, M, met
            loglik, probs, tcount, p2, s2, logp, logs, inv_s1, e_lo, e_hi, log_pi, pred, pred_a,
            pred_w, temperature, log_prior, uniform, ll, ended, elog, inflow, inlog,
            out_post, out_ll, out_top, out_state, stats):
-    """Emissions of samples ``X[q]`` and one step of sessions ``idx[q]``; returns False
-    (nothing changed) if an emission is not finite. Writes the posterior over letters, the
-    log-likelihoods, the top letter and every letter's most likely state into ``out_*``."""
+    """Emissions of samples ``X[q]`` and one step of sessions ``idx[q]``; returns 0 (nothing
+    changed) if an emission is not finite, 2 if a letter of these sessions is dead (its
+    likelihood is 0), else 1. Writes the posterior over letters, the log-likelihoods, the
+    top letter and every letter's most likely state into ``out_*``."""
     if not emissions(X, Wm, Wmu, const, gaussian, t_power, ll):
-        return False
+        return 0
     D = W.shape[2]
+    status = 1
     for q in range(idx.shape[0]):
         n = idx[q]
         t = tcount[n]
@@ -458,7 +485,10 @@ def update(X, idx, L, K, Wm, Wmu, const, gaussian, t_power, W, lo, hi, G, M, met
         tcount[n] = t + 1
         _outputs(q, n, L, K, loglik, probs, temperature, log_prior, uniform, out_post, out_ll,
                  out_top, out_state)
-    return True
+        for l in range(L):
+            if loglik[n, l] == NEG_INF:
+                status = 2
+    return status
 
 
 @njit(cache=True)

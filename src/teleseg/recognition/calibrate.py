@@ -31,7 +31,7 @@ import numpy as np
 
 from ..data.dataset import Dataset
 from ..data.features import features, retimed
-from .online import SensorNoise, recognize_batch
+from .online import LetterFilter, SensorNoise, emission_log_likelihoods, filter_emissions
 
 TEMPERATURES = tuple(float(t) for t in np.geomspace(1.0, 1000.0, 31))
 DOFS = (3.0, 10.0, float("inf"))
@@ -56,10 +56,30 @@ def check_tempos(tempos) -> tuple[float, ...]:
 
 
 def _nll(loglik: np.ndarray, y: np.ndarray, tau: float) -> float:
-    z = loglik / tau
-    z = z - z.max(-1, keepdims=True)
-    logp = z - np.log(np.exp(z).sum(-1, keepdims=True))
-    return float(-np.take_along_axis(logp, y[:, None, None].repeat(z.shape[1], 1), -1).mean())
+    """Mean negative log posterior of the true letters ``y`` (n,) over sequences and prefixes,
+    ``loglik`` (n, T, L) tempered by ``tau``."""
+    return _NLL([loglik], y)(tau)
+
+
+class _NLL:
+    """:func:`_nll` at any temperature, the mean over several arrays of log-likelihoods (one
+    per tempo), with what does not depend on the temperature computed once: each prefix's
+    largest log-likelihood and the true letter's gap to it (``log p = -gap / tau -
+    log Σ exp((ll - max) / tau)``)."""
+
+    def __init__(self, logliks, y):
+        self._d, self._gap = [], []
+        for ll in logliks:
+            top = ll.max(-1, keepdims=True)
+            self._d.append(ll - top)  # <= 0
+            self._gap.append(-np.take_along_axis(self._d[-1], y[:, None, None], -1)[..., 0])
+
+    def __call__(self, tau: float) -> float:
+        out = []
+        for d, gap in zip(self._d, self._gap, strict=True):
+            lse = np.log(np.exp(d / tau).sum(-1))
+            out.append(float((gap / tau + lse).mean()))
+        return float(np.mean(out))
 
 
 def calibrate_temperature(dataset: Dataset, config, folds: int = 2,
@@ -133,17 +153,22 @@ def calibrate_temperature(dataset: Dataset, config, folds: int = 2,
         folds_data.append((bank, xs, y))
     y = np.concatenate([fd[2] for fd in folds_data])
 
+    emissions = {}  # (fold, dof) -> per tempo (n, T, L·K): the same for every duration scale
+
     def held_out_nll(dof: float, scale: float) -> dict:
         """NLL per temperature, recognizing every fold's held-out demonstrations (the mean
         over the tempos)."""
         ll = [[] for _ in tempos]
-        for bank, xs, _ in folds_data:
+        for i, (bank, xs, _) in enumerate(folds_data):
             params = bank.recognition_hsmm(scale)
+            if (i, dof) not in emissions:
+                f = LetterFilter(params, noise=noise, dof=dof)
+                emissions[i, dof] = [emission_log_likelihoods(f, x) for x in xs]
             for j, x in enumerate(xs):
-                r = recognize_batch(params, x, noise=noise, dof=dof)
-                ll[j].append(r.log_likelihood[:, int(start * x.shape[1]):])
-        ll = [np.concatenate(a) for a in ll]
-        return {tau: float(np.mean([_nll(a, y, tau) for a in ll])) for tau in temperatures}
+                a, _ = filter_emissions(params, emissions[i, dof][j])
+                ll[j].append(a[:, int(start * x.shape[1]):])
+        nll = _NLL([np.concatenate(a) for a in ll], y)
+        return {tau: nll(tau) for tau in temperatures}
 
     by_dof = {v: held_out_nll(v, 1.0) for v in dofs}
     dof = min(by_dof, key=lambda v: min(by_dof[v].values()))

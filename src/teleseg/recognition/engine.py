@@ -25,10 +25,10 @@ just started), and the entry that is smallest now can be the one every later pat
 linear-space filter that drops what underflows (each letter renormalized every step, or each
 state) was up to 117 nats off on the *top* letter, and the top letter changed. So nothing is
 dropped: each state has its own log scale (the emission is an addition to it), its entries
-are plain doubles relative to it, and an entry below ``TINY`` of that scale is stored as its
-logarithm instead (a negative number; linear entries are positive; zero is empty). A sum over
-a state's entries (its mass, the mass that ends) leaves out only terms below ``1e-290`` of
-the sum, so it is exact to double precision, and every entry stays for the steps to come.
+are plain doubles relative to it, and an entry out of their range is stored as its logarithm
+instead. A sum over a state's entries (its mass, the mass that ends) is taken in linear space
+only when what that may leave out is below ``1e-17`` of the sum, else again in log space, so
+it is exact to double precision, and every entry stays for the steps to come.
 
 Two implementations give the same numbers (tested against each other and against the
 log-space and brute-force oracles of :mod:`teleseg.models.hsmm`):
@@ -36,8 +36,12 @@ log-space and brute-force oracles of :mod:`teleseg.models.hsmm`):
 * :class:`NumpyEngine`: the same recursion with every entry a logarithm, whole arrays at a
   time; needs nothing but numpy; the reference and the fallback.
 * :class:`NumbaEngine` (the ``fast`` extra, ``pip install teleseg[fast]``): the scheme above,
-  compiled, visiting only the entries a state holds (with sharp durations a few per state),
-  one session after another. :func:`default_engine` picks it when numba imports.
+  compiled (:mod:`._fast`), with the entries kept by the sample their segment started at:
+  ``β(k, e) = exp(G_k) w_s S(e)``, so that a segment's weight ``w_s`` never changes while it
+  lives and one step of a state is two dot products of its weights with the duration tables,
+  over the start samples it holds. Whole sequences go through in one call
+  (:meth:`NumbaEngine.run`, used by :func:`~teleseg.recognition.online.recognize_batch` and
+  the calibration). :func:`default_engine` picks it when numba imports.
 """
 
 from __future__ import annotations
@@ -195,8 +199,9 @@ class NumbaEngine:
         with np.errstate(divide="ignore"):
             logp = np.log(pmf).reshape(lk, D)
         logs = tab["log_surv"].reshape(lk, D)
-        self.p2 = doubled_reversed(pmf)
-        self.s2 = doubled_reversed(np.exp(logs))
+        # scaled by a power of two, exactly (see _fast.SC)
+        self.p2 = doubled_reversed(pmf) * _fast.SC
+        self.s2 = doubled_reversed(np.exp(logs + _fast.LOG_SC))  # no subnormal on the way
         self.logp = np.ascontiguousarray(logp)
         self.logs = np.ascontiguousarray(logs)
         self.log_surv = self.logs
@@ -227,6 +232,8 @@ class NumbaEngine:
         self._inflow = np.empty(lk)
         self._inlog = np.empty(lk)
         self.stats = np.zeros(8, dtype=np.int64)  # counts of the kernel's paths (diagnostics)
+        self._tabs = self._tables()
+        self.dead = False  # whether the last update left a letter of its sessions dead
 
     def _alloc(self, n):
         L, K, D = self.shape
@@ -236,11 +243,12 @@ class NumbaEngine:
         self.hi = np.zeros((n, lk), dtype=np.int64)
         self.G = np.full((n, lk), -np.inf)
         self.M = np.zeros((n, lk))
-        self.meta = np.zeros((n, lk, 3))
+        self.meta = np.zeros((n, lk, 4))  # see _fast._step
         self.loglik = np.zeros((n, L))
         self.probs = np.zeros((n, L, K))
         self.t = np.zeros(n, dtype=np.int64)
         self._ll = np.empty((n, lk))
+        self._probs2 = self.probs.reshape(n, lk)
 
     def reset(self, idx) -> None:
         # nothing outside a state's band is ever read: emptying the bands clears it
@@ -262,34 +270,33 @@ class NumbaEngine:
         (nothing changed), else (posterior, log-likelihoods, top, states) of those sessions."""
         m = idx.shape[0]
         L, K, _ = self.shape
-        post = np.empty((m, L))
-        ll = np.empty((m, L))
-        top = np.empty(m, dtype=np.int64)
-        state = np.empty((m, L), dtype=np.int64)
+        f = np.empty((2, m, L))
+        i = np.empty((m, L + 1), dtype=np.int64)
+        post, ll, top, state = f[0], f[1], i[:, 0], i[:, 1:]
         ok = _fast.update(x, idx, L, K, *emission, self.W, self.lo, self.hi, self.G, self.M,
-                          self.meta, self.loglik, self.probs.reshape(self.n, L * K), self.t,
-                          *self._tables(), temperature, log_prior, uniform, self._ll,
-                          self._ended, self._elog, self._inflow, self._inlog, post, ll, top,
-                          state, self.stats)
+                          self.meta, self.loglik, self._probs2, self.t, *self._tabs,
+                          temperature, log_prior, uniform, self._ll, self._ended, self._elog,
+                          self._inflow, self._inlog, post, ll, top, state, self.stats)
+        self.dead = ok == 2
         return (post, ll, top, state) if ok else None
 
     def run(self, log_likelihoods: np.ndarray, want_state: bool = True):
         """Whole sequences from their first sample: ``log_likelihoods`` (n, T, L·K) emission
-        log-densities of the engine's ``n`` sessions; returns the prefix log-likelihoods
+        log-densities, one sequence per session 0..n-1; returns the prefix log-likelihoods
         (n, T, L) and every letter's most likely state (n, T, L) (None unless
         ``want_state``). The sessions' state is the last sample's afterwards."""
         LL = np.ascontiguousarray(log_likelihoods, dtype=float)
         n, T, _ = LL.shape
-        if n != self.n:
+        if n > self.n:
             raise ValueError(f"{n} sequences for an engine of {self.n} sessions")
         L, K, _ = self.shape
         out_ll = np.empty((n, T, L))
         out_state = np.empty((n, T, L) if want_state else (0, 0, 0), dtype=np.int64)
-        self.reset(np.arange(n))
+        self.reset(np.arange(n))  # sessions 0..n-1
         _fast.run(LL, L, K, self.W, self.lo, self.hi, self.G, self.M, self.meta, self.loglik,
-                  self.probs.reshape(self.n, L * K), *self._tables(), self._ended, self._elog,
+                  self._probs2, *self._tabs, self._ended, self._elog,
                   self._inflow, self._inlog, out_ll, out_state, want_state, self.stats)
-        self.t[:] = T
+        self.t[:n] = T
         return out_ll, (out_state if want_state else None)
 
     def warm(self, emission: tuple, n_features: int) -> None:

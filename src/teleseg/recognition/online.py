@@ -130,6 +130,7 @@ class LetterFilter:
         L, K, D = params.means.shape
         self.n_letters, self.n_states, self.n_features = L, K, D
         self.params = params
+        self.noise = noise
         covs = params.covs
         if noise is not None:
             v = np.asarray(noise.variances, dtype=float)
@@ -174,6 +175,7 @@ class LetterFilter:
             raise ValueError(f"engine must be numba or numpy, got {engine!r}")
         self._ll = np.empty((self._n_seq, L * K))
         self._all = np.arange(self._n_seq)
+        self._want = self.batch_shape + (D,)
         self.tempo = 1.0  # the operator tempo the models are for (from_bank sets it)
         self.reset()
 
@@ -214,7 +216,7 @@ class LetterFilter:
         is the first of a new one."""
         idx = self._sessions(sessions)
         self._engine.reset(idx)
-        self._any_dead = bool(np.any(np.isneginf(self._engine.loglik)))
+        self._any_dead = bool((self._engine.loglik == -np.inf).any())
 
     @property
     def t(self):
@@ -255,18 +257,22 @@ class LetterFilter:
         sessions only; returns what they know now (for ``sessions``: their rows)."""
         x = np.asarray(x, dtype=float)
         idx = self._sessions(sessions)
-        want = (self.batch_shape if sessions is None else (idx.size,)) + (self.n_features,)
+        want = self._want if sessions is None else (idx.size, self.n_features)
         if x.shape != want:
             raise ValueError(f"sample has shape {x.shape}, expected {want}")
-        flat = np.ascontiguousarray(x.reshape(idx.size, self.n_features))
+        flat = x.reshape(idx.size, self.n_features)
+        if not flat.flags.c_contiguous:
+            flat = np.ascontiguousarray(flat)
         if self.engine == "numba":
             out = self._engine.update(flat, idx, self._emission, self.temperature,
                                       self._log_prior, self._uniform)
             if out is None:
                 self._refuse(x, flat)
-            self._any_dead = self._any_dead or bool(np.isneginf(out[1]).any())
+            self._any_dead = self._any_dead or self._engine.dead
             post, ll, top, state = out
             if sessions is None:
+                if not self.batch_shape:  # one session: its row
+                    return RecognitionStep(post[0], ll[0], top[0], state[0])
                 shape = self.batch_shape
                 return RecognitionStep(post.reshape(shape + (-1,)), ll.reshape(shape + (-1,)),
                                        top.reshape(shape), state.reshape(shape + (-1,)))
@@ -278,7 +284,7 @@ class LetterFilter:
             self._refuse(x, flat)
         self._engine.step(ll.reshape(idx.size, self.n_letters, self.n_states), idx)
         eng = self._engine.loglik
-        self._any_dead = bool(np.any(np.isneginf(eng)))
+        self._any_dead = bool((eng == -np.inf).any())
         if sessions is None:
             return self.result()
         return self._result(eng[idx], self._engine.probs[idx])
@@ -325,9 +331,66 @@ class BatchRecognition(NamedTuple):
     state: np.ndarray  # (..., T, L)
 
 
-BATCH_CHUNK = 26
-"""Sequences :func:`recognize_batch` filters side by side (a chunk's state, 26 x L·K x Dmax
-entries, about 6 MB on 2Dletters, stays in cache)."""
+BATCH_CHUNK = 64
+"""Sequences :func:`recognize_batch` filters in one call (the compiled engine runs each
+sequence to its end before the next: a chunk bounds the memory, 64 x L·K x Dmax doubles,
+about 15 MB on 2Dletters)."""
+
+
+def emission_log_likelihoods(f: LetterFilter, x: np.ndarray) -> np.ndarray:
+    """The emission log-densities filter ``f`` multiplies in, of samples ``x`` (..., D): shape
+    (..., L·K), computed as ``f.update`` computes them (so the same numbers)."""
+    x = np.asarray(x, dtype=float)
+    flat = np.ascontiguousarray(x.reshape(-1, f.n_features))
+    L, K = f.n_letters, f.n_states
+    if f.engine == "numba":
+        from . import _fast
+
+        em = np.empty((flat.shape[0], L * K))
+        ok = _fast.emissions(flat, *f._emission, em)
+    else:
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            em = f.log_likelihoods(flat).reshape(flat.shape[0], L * K)
+        ok = bool(np.isfinite(em).all())
+    if not ok:
+        bad = int(np.flatnonzero(~np.isfinite(em).all(-1))[0])
+        f._refuse(flat[bad], flat[bad:bad + 1])
+    return em.reshape(x.shape[:-1] + (L * K,))
+
+
+def filter_emissions(params: hsmm.HSMMParams, em: np.ndarray, engine: str | None = None,
+                     want_state: bool = False):
+    """Every prefix's log-likelihood under every letter, (n, T, L), of sequences given by
+    their emission log-densities ``em`` (n, T, L·K) (:func:`emission_log_likelihoods`), and
+    every letter's most likely state (n, T, L) if ``want_state`` (else None): the online
+    filter's numbers. The compiled engine takes whole sequences in one call; emissions
+    computed once serve every duration model of the same states (the calibration's grid)."""
+    em = np.asarray(em, dtype=float)
+    n, T, LK = em.shape
+    L, K = params.means.shape[:2]
+    ll = np.empty((n, T, L))
+    st = np.empty((n, T, L), dtype=np.intp) if want_state else None
+    engine = default_engine() if engine is None else engine
+    if n == 0:
+        return ll, st
+    for lo in range(0, n, BATCH_CHUNK):
+        hi = min(lo + BATCH_CHUNK, n)
+        if engine == "numba":
+            if lo == 0:
+                eng = NumbaEngine(params, min(n, BATCH_CHUNK))
+            a, b = eng.run(em[lo:hi], want_state)
+            ll[lo:hi] = a
+            if want_state:
+                st[lo:hi] = b
+            continue
+        eng = NumpyEngine(params, hi - lo)
+        idx = np.arange(hi - lo)
+        for t in range(T):
+            eng.step(em[lo:hi, t].reshape(hi - lo, L, K), idx)
+            ll[lo:hi, t] = eng.loglik
+            if want_state:
+                st[lo:hi, t] = eng.probs.argmax(-1)
+    return ll, st
 
 
 def recognize_batch(params: hsmm.HSMMParams, x: np.ndarray, prior=None,
@@ -335,28 +398,29 @@ def recognize_batch(params: hsmm.HSMMParams, x: np.ndarray, prior=None,
                     temperature: float = 1.0, dof: float = np.inf,
                     engine: str | None = None) -> BatchRecognition:
     """Run :class:`LetterFilter` over sequences ``x`` (..., T, D); row t is what the online
-    filter reports after sample t (the same code path, so the same numbers)."""
+    filter reports after sample t (the same kernel, so the same numbers)."""
     x = np.asarray(x, dtype=float)
     if x.ndim < 2:
         raise ValueError(f"sequences must have shape (..., T, D), got {x.shape}")
     batch, (T, D) = x.shape[:-2], x.shape[-2:]
     n = int(np.prod(batch, dtype=int))
-    flat = x.reshape((n, T, D))
     # one filter checks the arguments, whatever the batch (also an empty one)
-    f = LetterFilter(params, prior, noise, batch_shape=(min(n, BATCH_CHUNK),),
-                     temperature=temperature, dof=dof, engine=engine)
+    f = LetterFilter(params, prior, noise, temperature=temperature, dof=dof, engine=engine)
     L = f.n_letters
-    post = np.empty((n, T, L))
-    ll = np.empty_like(post)
-    st = np.empty((n, T, L), dtype=np.intp)
-    for lo in range(0, n, BATCH_CHUNK):
-        hi = min(lo + BATCH_CHUNK, n)
-        if hi - lo != f.batch_shape[0]:
-            f = LetterFilter(params, prior, noise, batch_shape=(hi - lo,),
-                             temperature=temperature, dof=dof, engine=engine)
-        f.reset()
-        for t in range(T):
-            r = f.update(flat[lo:hi, t, :])
-            post[lo:hi, t], ll[lo:hi, t], st[lo:hi, t] = r.posterior, r.log_likelihood, r.state
+    if D != f.n_features:
+        raise ValueError(f"sequences have {D} features, the models {f.n_features}")
+    if n == 0 or T == 0:
+        empty = np.empty(batch + (T, L))
+        return BatchRecognition(empty, empty.copy(), np.empty(batch + (T, L), dtype=np.intp))
+    em = emission_log_likelihoods(f, x.reshape((n, T, D)))
+    ll, st = filter_emissions(f.params, em, f.engine, want_state=True)
+    lp = ll / f.temperature
+    if not f._uniform:
+        lp = lp + f._log_prior
+    best = lp.max(-1, keepdims=True)
+    best = np.where(np.isfinite(best), best, 0.0)
+    with np.errstate(invalid="ignore"):
+        post = np.exp(lp - best)
+    post /= post.sum(-1, keepdims=True)
     shape = batch + (T, L)
     return BatchRecognition(post.reshape(shape), ll.reshape(shape), st.reshape(shape))
