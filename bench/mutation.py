@@ -3,7 +3,8 @@
 
 Usage::
 
-    python bench/mutation.py [--target FILE[:FUNC,FUNC..]]... [--tests ARGS] [--json PATH]
+    python bench/mutation.py [--only WORD,..] [--json PATH]
+    python bench/mutation.py --target FILE[:FUNC,FUNC..] [--target ...] --tests "ARGS" [--json PATH]
 
 For every mutation site in the target (a whole module, or only the named functions, methods
 as ``Class.method``) one mutant is made, the kind mutmut makes: a comparison flipped at its
@@ -13,6 +14,19 @@ boundary (``<`` / ``<=``, ``>`` / ``>=``, ``==`` / ``!=``, ``in`` / ``not in``),
 itself is never touched) and the given tests run against it (``PYTHONPATH`` first); a mutant
 is *killed* when they fail. The unmutated copy must pass first. Prints a table and the
 survivors; ``--json`` writes every mutant's outcome. The score is killed / all.
+
+Two things keep a run short enough for a shared machine. The unmutated run, with a probe
+before every statement of the target (:func:`instrumented`), records which tests execute
+which of its lines; each mutant is then run against the tests that
+executed its statement only (all of them for a function's signature), and a mutant whose
+statement no test runs cannot be noticed, so it is reported as ``unreached`` (a survivor)
+without running anything. And each test run is
+a fork of this process, which has imported the heavy third-party modules once (numpy, scipy,
+pytest, ...); the child drops every ``teleseg`` module, puts the mutated copy first on
+``sys.path`` and runs ``pytest.main`` (``--subprocess``: a fresh interpreter per run instead).
+The tests' small trained bank (``small_bank`` in tests/conftest.py) is trained by the first
+run of a target and loaded by the later ones (``TELESEG_TEST_BANK_CACHE``; not for targets
+that training runs, ``cloud/``, ``models/``, ``data/``; the unmutated tests must pass with it).
 
 Default targets (issue 12): ``recognition/commit.py``, Protocol III's release and Protocol
 I's way-point rule (``protocols/remote.py``), the Edge's command handling
@@ -27,6 +41,7 @@ import ast
 import copy
 import json
 import os
+import shlex
 import shutil
 import subprocess
 import sys
@@ -47,6 +62,9 @@ DEFAULT = [
     ("src/teleseg/synthesis/reference.py", ["synthesize_predicted", "compress_states"],
      ["tests/test_protocol_rules.py", "-k", "faster"]),
 ]
+
+UNMUTATED_TIMEOUT_S = 3600.0
+"""The unmutated runs' time limit (they must pass; on a loaded machine they are slow)."""
 
 FLIP = {ast.Lt: ast.LtE, ast.LtE: ast.Lt, ast.Gt: ast.GtE, ast.GtE: ast.Gt, ast.Eq: ast.NotEq,
         ast.NotEq: ast.Eq, ast.In: ast.NotIn, ast.NotIn: ast.In, ast.Is: ast.IsNot,
@@ -125,8 +143,9 @@ def _mutate(tree: ast.Module, index: int, funcs) -> tuple[str, str]:
 
 
 def _run_tests(src_root: Path, tests: list[str], timeout: float) -> tuple[bool, float]:
+    """The tests against ``src_root`` in a fresh interpreter: (passed, seconds)."""
     env = dict(os.environ, PYTHONPATH=str(src_root), OPENBLAS_NUM_THREADS="1",
-               MPLBACKEND="Agg")
+               MPLBACKEND="Agg")  # (and TELESEG_TEST_BANK_CACHE, when main set it)
     t0 = time.perf_counter()
     try:
         p = subprocess.run([sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider",
@@ -137,54 +156,316 @@ def _run_tests(src_root: Path, tests: list[str], timeout: float) -> tuple[bool, 
     return ok, time.perf_counter() - t0
 
 
+def _drop_teleseg() -> None:
+    for name in [k for k in sys.modules if k == "teleseg" or k.startswith("teleseg.")
+                 or k == "conftest" or k == "tests" or k.startswith("tests.")]:
+        del sys.modules[name]
+
+
+def _preimport(src_root: Path) -> None:
+    """Import teleseg (and so its third-party modules) once in this process, then forget
+    teleseg itself: every forked test run imports its own, possibly mutated, copy."""
+    import pytest  # noqa: F401
+
+    sys.path.insert(0, str(src_root))
+    try:
+        import importlib
+
+        for mod in ("teleseg", "teleseg.protocols", "teleseg.synthesis", "teleseg.cloud.train",
+                    "teleseg.recognition", "teleseg.sim.teleop"):
+            try:
+                importlib.import_module(mod)
+            except ImportError:
+                pass
+        for mod in ("hypothesis", "scipy.linalg", "scipy.special", "scipy.stats"):
+            try:
+                importlib.import_module(mod)
+            except ImportError:
+                pass
+    finally:
+        sys.path.remove(str(src_root))
+        _drop_teleseg()
+
+
+class _CurrentTest:
+    """pytest plugin: the node id of the test being run (setup, call and teardown)."""
+
+    nodeid: str | None = None
+
+    def pytest_runtest_logstart(self, nodeid, location):
+        _CurrentTest.nodeid = nodeid
+
+
+class _Probes(ast.NodeTransformer):
+    """Instruments a module: ``_mutation_probe(line)`` before every statement inside its
+    functions and classes (``line``: the statement's own line; a function's docstring stays
+    its first statement). Nothing else runs slower, unlike a trace function."""
+
+    def visit_Module(self, node):
+        for st in node.body:
+            self.visit(st)
+        return node
+
+    def generic_visit(self, node):
+        super().generic_visit(node)
+        for name in ("body", "orelse", "finalbody"):
+            stmts = getattr(node, name, None)
+            if not (isinstance(stmts, list) and stmts
+                    and all(isinstance(x, ast.stmt) for x in stmts)):
+                continue
+            out = []
+            for k, st in enumerate(stmts):
+                doc = (k == 0 and isinstance(st, ast.Expr) and isinstance(st.value, ast.Constant)
+                       and isinstance(st.value.value, str))
+                if not doc:
+                    out.append(ast.Expr(ast.Call(ast.Name("_mutation_probe", ast.Load()),
+                                                 [ast.Constant(st.lineno)], [])))
+                out.append(st)
+            setattr(node, name, out)
+        return node
+
+
+def instrumented(unparsed: str) -> str:
+    """``unparsed`` (an ``ast.unparse`` output) with a probe before each statement, the probes
+    naming the statements' lines in ``unparsed``."""
+    tree = _Probes().visit(ast.parse(unparsed))
+    return ast.unparse(ast.fix_missing_locations(tree))
+
+
+def _fork_tests(src_root: Path, tests: list[str], timeout: float,
+                trace: bool = False, lines_out: Path | None = None) -> tuple[bool, float]:
+    """The tests against ``src_root`` in a forked child of this process: (passed, seconds).
+    With ``trace``, the target is :func:`instrumented` and the child records which tests ran
+    which of its lines into ``lines_out`` (JSON: line -> node ids; lines run at import, in no
+    test, under ``null``)."""
+    t0 = time.perf_counter()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    pid = os.fork()
+    if pid == 0:  # the child: never returns
+        code = 98
+        try:
+            os.chdir(ROOT)
+            os.environ.update(OPENBLAS_NUM_THREADS="1", MPLBACKEND="Agg")
+            log = os.environ.get("MUTATION_LOG")  # a file for the children's output
+            null = os.open(log or os.devnull, os.O_WRONLY | os.O_CREAT | os.O_APPEND)
+            os.dup2(null, 1)
+            os.dup2(null, 2)
+            _drop_teleseg()
+            sys.path.insert(0, str(src_root))
+            import pytest
+
+            seen: dict[int, set] = {}
+            if trace:
+                import builtins
+
+                def probe(line):
+                    seen.setdefault(line, set()).add(_CurrentTest.nodeid)
+
+                builtins._mutation_probe = probe  # what the instrumented target calls
+            code = int(pytest.main(["-x", "-q", "-p", "no:cacheprovider", *tests],
+                                   plugins=[_CurrentTest()]))
+            if lines_out is not None:
+                lines_out.write_text(json.dumps({str(k): sorted(v, key=str)
+                                                 for k, v in seen.items()}))
+        except BaseException:  # noqa: BLE001 - any crash of a mutant is a failed run
+            import traceback
+
+            traceback.print_exc()
+            code = 99
+        finally:
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os._exit(code)
+    deadline = t0 + timeout
+    try:
+        while True:
+            done, status = os.waitpid(pid, os.WNOHANG)
+            if done:
+                pid = 0
+                ok = os.WIFEXITED(status) and os.WEXITSTATUS(status) == 0
+                return ok, time.perf_counter() - t0
+            if time.perf_counter() > deadline:  # a mutant that hangs the tests is caught too
+                return False, time.perf_counter() - t0
+            time.sleep(0.02)
+    finally:
+        if pid:  # timed out, or this process is being stopped: the child goes with it
+            os.kill(pid, 9)
+            os.waitpid(pid, 0)
+
+
+def _site_lines(tree: ast.Module, funcs) -> list[range | None]:
+    """Per mutation site of ``tree``: the lines of its innermost statement (for a compound
+    statement, of its header), None for a function's signature (defaults are evaluated at
+    import, before any test)."""
+    parents = {}
+    for node in ast.walk(tree):
+        for child in ast.iter_child_nodes(node):
+            parents[child] = node
+    out = []
+    for node, _, _ in _sites(tree, funcs):
+        st = node
+        while not isinstance(st, ast.stmt):
+            st = parents[st]
+        if isinstance(st, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+            out.append(None)
+            continue
+        body = getattr(st, "body", None)
+        last = (body[0].lineno - 1 if isinstance(body, list) and body
+                and isinstance(body[0], ast.stmt) else st.end_lineno)
+        out.append(range(st.lineno, max(last, st.lineno) + 1))
+    return out
+
+
+def _reached(tree: ast.Module, funcs, lines: set[int]) -> list[bool]:
+    """Per mutation site of ``tree`` (the unparsed source's own tree, whose line numbers are
+    those of the file that ran): could the tests have executed it? A site counts as reached
+    when a line of its innermost statement ran (for a compound statement, of its header; for
+    a function's signature, always: defaults are evaluated at import)."""
+    return [r is None or any(ln in lines for ln in r) for r in _site_lines(tree, funcs)]
+
+
+def _tests_of(tree: ast.Module, funcs, by_line: dict[int, list], tests: list[str]):
+    """Per mutation site: the node ids of the tests that ran its statement, in the order they
+    ran (None: the whole selection, ``tests``; a signature's site, or lines run outside any
+    test; []: no test ran it)."""
+    order = {}
+    for ids in by_line.values():
+        for i in ids:
+            if i is not None:
+                order.setdefault(i, len(order))
+    out = []
+    for r in _site_lines(tree, funcs):
+        if r is None:
+            out.append(None)
+            continue
+        ids = {i for ln in r for i in by_line.get(ln, ())}
+        if None in ids:
+            out.append(None)
+        else:
+            out.append(sorted(ids, key=order.get))
+    return out
+
+
+def _targets(args) -> list[tuple[str, list[str] | None, list[str]]]:
+    if not args.target:
+        return [t for t in DEFAULT
+                if not args.only or any(w in t[0] for w in args.only.split(","))]
+    if not args.tests:
+        raise SystemExit("mutation.py: --target needs --tests (the test selection to run)")
+    tests = shlex.split(args.tests)
+    out = []
+    for spec in args.target:
+        path, _, funcs = spec.partition(":")
+        if not (ROOT / path).is_file():
+            raise SystemExit(f"mutation.py: --target {path}: no such file under {ROOT}")
+        out.append((path, funcs.split(",") if funcs else None, tests))
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--json", default=None)
-    ap.add_argument("--timeout", type=float, default=600.0, help="per test run (s)")
+    ap.add_argument("--timeout", type=float, default=120.0,
+                    help="per mutant's test run (s; at least 3x the unmutated run)")
     ap.add_argument("--only", default=None,
-                    help="comma-separated: run only targets whose path contains one of these")
+                    help="comma-separated: run only default targets whose path contains one of "
+                         "these")
+    ap.add_argument("--target", action="append", default=[],
+                    help="FILE[:FUNC,Class.method,..] instead of the defaults (repeatable)")
+    ap.add_argument("--tests", default=None,
+                    help="pytest arguments for --target, one string (e.g. \"tests/a.py -k x\")")
+    ap.add_argument("--subprocess", action="store_true",
+                    help="a fresh interpreter per test run instead of a fork")
+    ap.add_argument("--no-cache", action="store_true",
+                    help="train the tests' small bank in every run (TELESEG_TEST_BANK_CACHE)")
+    ap.add_argument("--all-sites", action="store_true",
+                    help="run mutants on lines the tests never execute too")
     args = ap.parse_args(argv)
+    targets = _targets(args)
+    use_fork = not args.subprocess and hasattr(os, "fork")
     results = []
     with tempfile.TemporaryDirectory() as tmp:
         src = Path(tmp) / "src"
         shutil.copytree(ROOT / "src", src, ignore=shutil.ignore_patterns("__pycache__"))
-        for path, funcs, tests in DEFAULT:
-            if args.only and not any(w in path for w in args.only.split(",")):
-                continue
+        if use_fork:
+            _preimport(src)
+        for path, funcs, tests in targets:
             target = src / Path(path).relative_to("src")
             original = target.read_text()
             tree = ast.parse(original)
-            target.write_text(ast.unparse(tree))
-            ok, secs = _run_tests(src, tests, args.timeout)
+            unparsed = ast.unparse(tree)
+            lines_file = Path(tmp) / "lines.json"
+            # the tests' small trained bank, trained once and loaded by every later run
+            # (tests/conftest.py), unless the target is code that training runs
+            cache = Path(tmp) / f"bank-cache-{len(results)}"
+            trains = any(f"src/teleseg/{d}/" in path for d in ("cloud", "models", "data"))
+            os.environ.pop("TELESEG_TEST_BANK_CACHE", None)
+            if not trains and not args.no_cache:
+                cache.mkdir()
+                os.environ["TELESEG_TEST_BANK_CACHE"] = str(cache)
+            if use_fork:
+                target.write_text(instrumented(unparsed))
+                ok, secs = _fork_tests(src, tests, UNMUTATED_TIMEOUT_S, trace=True,
+                                       lines_out=lines_file)
+                target.write_text(unparsed)
+                if ok and "TELESEG_TEST_BANK_CACHE" in os.environ:
+                    ok, secs = _fork_tests(src, tests, UNMUTATED_TIMEOUT_S)  # cached bank
+            else:
+                target.write_text(unparsed)
+                ok, secs = _run_tests(src, tests, UNMUTATED_TIMEOUT_S)
+            # a mutant's run may take a few times the unmutated one (the machine is shared)
+            timeout = max(args.timeout, 3.0 * secs)
             if not ok:
                 print(f"{path}: the tests fail without any mutation; skipped", file=sys.stderr)
                 target.write_text(original)
                 continue
             n = len(_sites(tree, funcs))
-            print(f"{path} ({', '.join(funcs) if funcs else 'all'}): {n} mutants, tests "
-                  f"{' '.join(tests)} ({secs:.0f} s unmutated)", flush=True)
+            per_site: list = [None] * n  # the tests to run per mutant (None: all of them)
+            if use_fork and not args.all_sites and lines_file.exists():
+                by_line = {int(k): v for k, v in json.loads(lines_file.read_text()).items()}
+                per_site = _tests_of(ast.parse(unparsed), funcs, by_line, tests)
+                assert len(per_site) == n
+            unreached = sum(t == [] for t in per_site)
+            print(f"{path} ({', '.join(funcs) if funcs else 'all'}): {n} mutants, "
+                  f"{unreached} on lines the tests never run; tests {' '.join(tests)} "
+                  f"({secs:.0f} s unmutated)", flush=True)
             for i in range(n):
                 code, desc = _mutate(tree, i, funcs)
+                if per_site[i] == []:
+                    results.append({"file": path, "mutant": desc, "killed": False,
+                                    "status": "unreached", "seconds": 0.0})
+                    print(f"  unreached {desc}", flush=True)
+                    continue
                 target.write_text(code)
-                survived, secs = _run_tests(src, tests, args.timeout)
+                # only the tests that ran the mutated statement (-k/-m of the selection
+                # already applied: node ids name the tests themselves)
+                run = tests if per_site[i] is None else per_site[i]
+                if use_fork:
+                    survived, secs = _fork_tests(src, run, timeout)
+                else:
+                    survived, secs = _run_tests(src, run, timeout)
                 results.append({"file": path, "mutant": desc, "killed": not survived,
+                                "status": "survived" if survived else "killed",
                                 "seconds": secs})
-                print(f"  {'survived' if survived else 'killed  '} {desc} ({secs:.0f} s)",
-                      flush=True)
+                print(f"  {'survived ' if survived else 'killed   '} {desc} ({secs:.1f} s, "
+                      f"{'all' if per_site[i] is None else len(per_site[i])} tests)", flush=True)
             target.write_text(original)
     print()
-    print("| file | mutants | killed | score |")
-    print("|---|---:|---:|---:|")
+    print("| file | mutants | killed | not reached | score |")
+    print("|---|---:|---:|---:|---:|")
     for path in dict.fromkeys(r["file"] for r in results):
         rs = [r for r in results if r["file"] == path]
         k = sum(r["killed"] for r in rs)
-        print(f"| {path} | {len(rs)} | {k} | {k / len(rs):.0%} |")
+        u = sum(r["status"] == "unreached" for r in rs)
+        print(f"| {path} | {len(rs)} | {k} | {u} | {k / len(rs):.0%} |")
     k = sum(r["killed"] for r in results)
     if results:
-        print(f"| all | {len(results)} | {k} | {k / len(results):.0%} |")
+        u = sum(r["status"] == "unreached" for r in results)
+        print(f"| all | {len(results)} | {k} | {u} | {k / len(results):.0%} |")
     for r in results:
         if not r["killed"]:
-            print(f"survivor: {r['file']} {r['mutant']}")
+            print(f"{r['status']}: {r['file']} {r['mutant']}")
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=1))
     return 0

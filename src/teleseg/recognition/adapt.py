@@ -25,17 +25,31 @@ adapted models; the Remote does it by mapping each sample back, ``A⁻¹ x`` (th
 Jacobian is shared by all letters). A map whose singular values leave :data:`SCALE_BOUNDS` is
 clipped (a misrecognized letter must not throw the operator off).
 
+Size within a letter: a grid of scales
+--------------------------------------
+The shared map comes from the letters an operator *finished*; a letter drawn bigger or smaller
+than the one before is still off. :func:`scaled_params` puts every letter into the filter at
+each scale of a small grid (:data:`SCALES`, log-spaced over 0.75-1.33, the placement study's
+range: position, velocity and acceleration means times ``s``, covariances times ``s²``,
+durations unchanged: the same time for a bigger letter), and :func:`marginal_over_scales`
+sums a letter's likelihood over the grid (a uniform prior on the scale): the letter so far
+decides its own size. :func:`recognize_scale_invariant` is the batch recognizer; it costs
+``len(SCALES)`` times the plain filter.
+
 MAP adaptation from recorded letters
 ------------------------------------
 :func:`map_adapt` takes ``k`` recorded demonstrations of each letter by the operator (the
 console's record mode: the letter is known) and moves the bank toward them: each
-demonstration is aligned with its letter's HSMM (smoothed state probabilities ``γ``), and
+demonstration is aligned with its letter's model (smoothed state probabilities ``γ`` of
+the left-to-right HMM with the bank's mean durations, as the Cloud's Baum-Welch fitted the
+Gaussians; ``alignment="hsmm"`` uses the full HSMM smoother, 10-20x slower), and
 every state's mean, covariance and duration is the maximum a posteriori estimate under a
 conjugate prior centred on the bank's value: ``μ' = (τ μ + Σ γ x) / (τ + Σ γ)``, the covariance
 likewise (:data:`MAP_TAU` samples), and the duration mean and spread from each
 demonstration's expected occupancy of the state (:data:`MAP_TAU_DURATION` demonstrations).
-The calibration (temperature, tails, duration sharpness) is the bank's. Not timed on an idle
-machine (13 s wall for 26 letters x 5 demonstrations at load 25-60, nice 10).
+The calibration (temperature, tails, duration sharpness) is the bank's. For 26 letters x 5
+demonstrations it takes about 0.06 s of CPU (the HSMM smoother: 1.2-1.5 s; it was 13 s of
+wall time at load 25-60); ``training["map_adaptation"]`` records wall and CPU seconds.
 """
 
 from __future__ import annotations
@@ -47,6 +61,7 @@ from dataclasses import replace
 import numpy as np
 
 from ..data.features import features as _features
+from ..models import hmm as _hmm
 from ..models.gaussian import log_mvn, log_student_t
 from ..models.hsmm import DurationModel, HSMMParams, forward_backward
 
@@ -60,6 +75,8 @@ SCALE_BOUNDS = (0.6, 1.7)
 """Singular values an estimated map may have; outside, they are clipped."""
 SPACE_WINDOW = 10
 """Letters :class:`SpaceTracker` estimates from (the most recent)."""
+SCALES = tuple(float(v) for v in np.round(np.geomspace(0.75, 1.33, 5), 4))
+"""Scales of :func:`scaled_params` (log-spaced; the placement study's range, 0.75-1.33)."""
 MAP_TAU = 20.0
 """Prior weight of the bank's means and covariances in :func:`map_adapt`, in samples."""
 MAP_TAU_DURATION = 2.0
@@ -148,6 +165,35 @@ def _alignment(params: HSMMParams, x: np.ndarray, dof: float = 3.0) -> np.ndarra
     bad = ~np.all(np.isfinite(g), axis=(-1, -2))
     if np.any(bad):
         T, K = g.shape[-2:]
+        sliced = np.eye(K)[np.minimum(np.arange(T) * K // T, K - 1)]
+        g = np.where(bad[..., None, None], sliced, g)
+    return g
+
+
+def _hmm_alignment(params: HSMMParams, mean_durations: np.ndarray, x: np.ndarray,
+                   dof: float = 3.0) -> np.ndarray:
+    """Smoothed state probabilities (..., T, K) of features ``x`` (..., T, D) under the
+    left-to-right HMM of each HSMM: state ``k`` keeps itself with ``1 - 1/d_k`` (``d_k`` its
+    mean duration, ``mean_durations`` (..., K)) and leaves along the HSMM's transitions
+    otherwise. This is how the Cloud fitted the Gaussians (Baum-Welch of that HMM), and it
+    costs ``K^2`` per sample, not the HSMM's ``K D_max``: what keeps :func:`map_adapt` under a
+    second."""
+    if np.isfinite(dof):
+        ll = log_student_t(x, params.means, params.covs, dof)
+    else:
+        ll = log_mvn(x, params.means, params.covs)
+    K = params.n_states
+    stay = 1.0 - 1.0 / np.maximum(np.asarray(mean_durations, float), 1.0)  # (..., K)
+    A = np.asarray(params.transition_matrix, float)
+    eye = np.eye(K, dtype=bool)
+    stay = np.where(np.diagonal(A, 0, -2, -1) >= 1.0 - 1e-12, 1.0, stay)  # the last state
+    off = np.where(eye, 0.0, A) * (1.0 - stay)[..., None]
+    trans = off + eye * stay[..., None]
+    with np.errstate(all="ignore"):
+        g = _hmm.forward_backward(params.initial_probs, trans, ll).smoothed_probs
+    bad = ~np.all(np.isfinite(g), axis=(-1, -2))
+    if np.any(bad):
+        T = g.shape[-2]
         sliced = np.eye(K)[np.minimum(np.arange(T) * K // T, K - 1)]
         g = np.where(bad[..., None, None], sliced, g)
     return g
@@ -266,9 +312,65 @@ class SpaceTracker:
         return map_features(x, self.inverse)
 
 
+# ----------------------------------------------------------------------------- scale
+def _check_scales(scales) -> np.ndarray:
+    sc = np.asarray(scales, dtype=float).reshape(-1)
+    if not len(sc) or not np.all(np.isfinite(sc)) or np.any(sc <= 0):
+        raise ValueError(f"scales must be positive numbers, got {scales!r}")
+    return sc
+
+
+def scaled_params(params: HSMMParams, scales=SCALES) -> HSMMParams:
+    """Every letter of relative-position HSMMs ``params`` (L, K, ...) at every scale: (L S, K,
+    ...), letter-major (entry ``l S + j`` is letter ``l`` at ``scales[j]``). All features
+    (positions relative to the start, velocities, accelerations) scale by ``s``."""
+    sc = _check_scales(scales)
+    S = len(sc)
+
+    def rep(a):
+        return np.repeat(np.asarray(a), S, axis=0)
+
+    f = np.tile(sc, params.means.shape[0])  # (L S,)
+    return HSMMParams(rep(params.initial_probs), rep(params.transition_matrix),
+                      rep(params.means) * f[:, None, None],
+                      rep(params.covs) * (f ** 2)[:, None, None, None],
+                      rep(params.duration_pmf))
+
+
+def marginal_over_scales(loglik: np.ndarray, n_scales: int) -> np.ndarray:
+    """Letters' log-likelihoods (..., L) from those of :func:`scaled_params` (..., L S): the
+    log of the mean likelihood over the scales."""
+    ll = np.asarray(loglik, dtype=float)
+    a = ll.reshape(ll.shape[:-1] + (ll.shape[-1] // n_scales, n_scales))
+    m = a.max(-1, keepdims=True)
+    m = np.where(np.isfinite(m), m, 0.0)
+    with np.errstate(divide="ignore"):
+        return np.log(np.exp(a - m).mean(-1)) + m[..., 0]
+
+
+def recognize_scale_invariant(bank, x: np.ndarray, scales=SCALES, engine=None):
+    """:func:`teleseg.recognition.online.recognize_batch` of features ``x`` (..., T, D)
+    (positions relative to the start) with every letter at every scale, marginalized: a
+    ``BatchRecognition`` over the bank's L letters (``state``: the most likely scale's)."""
+    from .online import BatchRecognition, recognize_batch
+
+    sc = _check_scales(scales)
+    r = recognize_batch(scaled_params(bank.recognition_hsmm(), sc), x,
+                        temperature=bank.temperature, dof=bank.dof, engine=engine)
+    ll = marginal_over_scales(r.log_likelihood, len(sc))
+    lp = ll / bank.temperature
+    lp = lp - lp.max(-1, keepdims=True)
+    post = np.exp(lp)
+    post /= post.sum(-1, keepdims=True)
+    S = len(sc)
+    best = r.log_likelihood.reshape(ll.shape + (S,)).argmax(-1)
+    st = np.take_along_axis(r.state.reshape(ll.shape + (S,)), best[..., None], -1)[..., 0]
+    return BatchRecognition(post, ll, st)
+
+
 # ----------------------------------------------------------------------------- MAP
 def map_adapt(bank, recorded, tau: float = MAP_TAU, tau_duration: float = MAP_TAU_DURATION,
-              relative: bool | None = None):
+              relative: bool | None = None, alignment: str = "hmm"):
     """The bank adapted to an operator from their recorded demonstrations (see the module
     docstring).
 
@@ -280,6 +382,9 @@ def map_adapt(bank, recorded, tau: float = MAP_TAU, tau_duration: float = MAP_TA
     tau, tau_duration : prior weights (samples; demonstrations)
     relative : take the recordings' positions relative to their start (default: when the
         bank is relative)
+    alignment : ``"hmm"`` (default: the left-to-right HMM of the mean durations, as the
+        Cloud's Baum-Welch; :func:`_hmm_alignment`) or ``"hsmm"`` (the full HSMM smoother,
+        10-20x slower)
 
     Returns
     -------
@@ -293,6 +398,9 @@ def map_adapt(bank, recorded, tau: float = MAP_TAU, tau_duration: float = MAP_TA
                          f"({''.join(bank.labels)})")
     if not tau > 0 or not tau_duration > 0:
         raise ValueError("the prior weights tau and tau_duration must be positive")
+    if alignment not in ("hmm", "hsmm"):
+        raise ValueError(f"alignment must be 'hmm' or 'hsmm', got {alignment!r}")
+    c0 = time.process_time()
     means = bank.hsmm.means.copy()
     covs = bank.hsmm.covs.copy()
     dur = bank.durations
@@ -313,7 +421,11 @@ def map_adapt(bank, recorded, tau: float = MAP_TAU, tau_duration: float = MAP_TA
         h = bank.hsmm
         p = HSMMParams(*(a[idx][:, None] for a in (h.initial_probs, h.transition_matrix,
                                                      h.means, h.covs, h.duration_pmf)))
-        gamma = _alignment(p, x, bank.dof)  # (G, k, T, K)
+        if alignment == "hmm":
+            gamma = _hmm_alignment(p, bank.durations.untruncated_mean()[idx][:, None], x,
+                                   bank.dof)  # (G, k, T, K)
+        else:
+            gamma = _alignment(p, x, bank.dof)
         n_k = gamma.sum((1, 2))  # (G, K)
         sx = np.einsum("gntk,gntd->gkd", gamma, x)
         mu0, cov0 = h.means[idx], h.covs[idx]
@@ -336,5 +448,6 @@ def map_adapt(bank, recorded, tau: float = MAP_TAU, tau_duration: float = MAP_TA
     hs = replace(bank.hsmm, means=means, covs=covs, duration_pmf=durations.pmf())
     training = dict(bank.training, map_adaptation={
         "recorded_per_label": counts, "tau": tau, "tau_duration": tau_duration,
-        "relative": relative, "seconds": time.perf_counter() - t0})
+        "relative": relative, "alignment": alignment, "seconds": time.perf_counter() - t0,
+        "cpu_seconds": time.process_time() - c0})
     return replace(bank, hsmm=hs, durations=durations, training=training)
