@@ -28,6 +28,7 @@ def test_quick_speed_bench_writes_its_record(tmp_path, capsys):
     for t, line in zip(TARGETS, verdicts, strict=True):
         assert t.text in line and f"[{t.source}]" in line  # each target names its source
     assert set(rec["letters_us"]) == {"26", "52"} and rec["sessions"]["n_sessions"] == 20
+    assert rec["sessions"]["cpu_us_per_update"] > 0  # one core's time, beside the wall clock
     # a full run with this record would fail (one update of 260 letters was not measured);
     # --quick never does
     assert exit_code(rec, quick=False) == 1 and exit_code(rec, quick=True) == 0

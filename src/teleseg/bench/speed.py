@@ -32,8 +32,11 @@ key                            meaning
                                cost at 2,600 over that at 26
 ``sessions_us_per_update``     ``n_sessions`` operators updated in one call per tick (each
                                session at its own place in its own letter, resets on their
-                               own), µs per operator-update (median over ticks), and
-                               ``sessions_at_60hz``: operators one core serves at 60 Hz
+                               own), µs per operator-update (median over ticks, wall clock;
+                               ``sessions.cpu_us_per_update``: the thread's CPU time), and
+                               ``sessions_at_60hz``: operators one core serves at 60 Hz, from
+                               the CPU time (on a shared machine the wall clock also counts
+                               other processes; ``sessions.at_60hz_wall`` from it)
 ``numpy_update_us_median``     the numpy engine's update (same numbers, the fallback)
 ``jit``                        numba: first update in a new process with an empty cache
                                (``cold_s``: compiling) and with the cache it left (``warm_s``),
@@ -135,7 +138,7 @@ def measure_sessions(params, xs, n_sessions: int = 1000, n_ticks: int = 60,
     which = rng.integers(len(xs), size=n_sessions)
     pos = rng.integers(0, min(len(x) for x in xs) // 2, size=n_sessions)
     D = xs[0].shape[-1]
-    times = []
+    times, cpu = [], []
     for tick in range(n_ticks + 5):
         x = np.empty((n_sessions, D))
         done = []
@@ -150,13 +153,17 @@ def measure_sessions(params, xs, n_sessions: int = 1000, n_ticks: int = 60,
             pos[s] += 1
         if done:
             f.reset(done)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         f.update(x)
         if tick >= 5:  # the first ticks compile and start every letter
             times.append(time.perf_counter() - t0)
+            cpu.append(time.thread_time() - c0)
     per = float(np.median(times) / n_sessions * 1e6)
-    return {"n_sessions": n_sessions, "us_per_update": per,
-            "at_60hz": int(1e6 / (60.0 * per))}
+    per_cpu = float(np.median(cpu) / n_sessions * 1e6)
+    # "on one core": the time this thread ran, not the wall clock, which on a shared machine
+    # also counts the other processes' time slices (both are reported)
+    return {"n_sessions": n_sessions, "us_per_update": per, "cpu_us_per_update": per_cpu,
+            "at_60hz": int(1e6 / (60.0 * per_cpu)), "at_60hz_wall": int(1e6 / (60.0 * per))}
 
 
 def measure_jit() -> dict:
@@ -381,8 +388,9 @@ def report(r: dict) -> str:
     s = r["sessions"]
     lines += [
         f"| Cloud/Remote: {s['n_sessions']} sessions in one call per tick | "
-        f"{s['us_per_update']:.2f} us per operator-update | | | {s['at_60hz']} operators at "
-        f"60 Hz |",
+        f"{s['us_per_update']:.2f} us per operator-update (wall; CPU "
+        f"{s.get('cpu_us_per_update', float('nan')):.2f} us) | | | {s['at_60hz']} operators "
+        f"at 60 Hz on one core (wall clock: {s.get('at_60hz_wall', '-')}) |",
         f"| Edge: 200-step synthesis (prediction + LQT) | {r['synthesis_ms_median']:.2f} ms | "
         f"| | |",
         f"| Cloud: train the whole bank | {r['train_bank_s']:.2f} s | | | |",
