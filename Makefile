@@ -18,7 +18,7 @@ $(VENV)/.installed: pyproject.toml | $(BIN)/activate
 	touch $@
 
 $(VENV)/.installed-test: pyproject.toml | $(BIN)/activate
-	$(BIN)/python -m pip install --quiet -e ".[test,arm,live,console]"
+	$(BIN)/python -m pip install --quiet -e ".[test,arm,live,console,fast]"
 	touch $@
 
 demo: $(VENV)/.installed
