@@ -38,8 +38,9 @@ key                            meaning
                                the CPU time (on a shared machine the wall clock also counts
                                other processes; ``sessions.at_60hz_wall`` from it)
 ``numpy_update_us_median``     the numpy engine's update (same numbers, the fallback)
-``jit``                        numba: first update in a new process with an empty cache
-                               (``cold_s``: compiling) and with the cache it left (``warm_s``),
+``jit``                        numba: a new filter and its first updates in a new process
+                               with an empty cache (``cold_s``: compiling) and with the cache
+                               it left (``warm_s``),
                                and the installed size of numba + llvmlite (``install_mb``)
 ``synthesis_ms_median``        one 200-step synthesis, prediction (eq. 14–15) + LQT (eq. 16),
                                from the start of a letter (ms, median)
@@ -193,8 +194,8 @@ def measure_jit() -> dict:
             "from teleseg.recognition import LetterFilter\n"
             "b = train_bank(generate_dataset(letters='AB', n_demos=3, n_samples=60, seed=0),"
             " TrainConfig(n_states=3, max_iter=2))\n"
+            "t1 = time.perf_counter()\n"  # the filter compiles (or loads) its kernel
             "f = LetterFilter(b.hsmm, dof=3.0)\n"
-            "t1 = time.perf_counter()\n"
             "f.update(np.zeros(b.n_features)); f.update(np.zeros(b.n_features))\n"
             "print(time.perf_counter() - t1)\n")
     out = {"available": True, "install_mb": round(size_mb(numba) + size_mb(llvmlite), 1)}
