@@ -4,9 +4,8 @@ found no test for: each test fails when the rule named in its docstring is chang
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
-from teleseg.protocols import PROTOCOLS, Edge
+from teleseg.protocols import PROTOCOLS, Message
 from teleseg.recognition import CommitRule
 
 
@@ -69,8 +68,114 @@ def test_a_remote_without_tempo_adaptation_resets_its_filter_in_place(small_bank
     assert remote.filter is f and remote.filter.tempo == 1.0 and remote.tempo is None
 
 
-@pytest.fixture()
-def edge(small_bank):
-    e = Edge(small_bank)
-    e.reset(small_bank.hsmm[small_bank.index("O")].means[0, :2])
-    return e
+def test_the_remote_keeps_the_newest_robot_state_by_seq(small_bank):
+    """``kind == "state" and (none yet or seq > the kept one's)``: an older state arriving
+    late does not turn the robot back, and nothing but a state is taken for one."""
+    remote = PROTOCOLS["II"](small_bank)
+    z = (0.0, 0.0)
+    new = Message("state", 5, 1.0, t_op=0.8, position=(1.0, 1.0), velocity=z)
+    remote.on_state(new)
+    remote.on_state(Message("state", 3, 0.9, t_op=0.5, position=(0.0, 0.0), velocity=z))
+    assert remote.robot_state is new
+    remote.on_state(Message("end", 9, 1.1, t_op=1.0))
+    assert remote.robot_state is new
+
+
+def test_protocol_ii_commits_by_the_papers_rule_by_default(small_bank):
+    """``CommitRule(window=40)``: the same letter on top for 40 samples, not 41."""
+    remote = PROTOCOLS["II"](small_bank)
+    rule = remote.rule
+    assert [rule.update(2) for _ in range(40)][-2:] == [None, 2]
+
+
+def _rstep(bank, top, posterior, state=0):
+    from teleseg.recognition.online import RecognitionStep
+
+    L = len(bank.labels)
+    p = np.zeros(L)
+    for i, v in posterior.items():
+        p[i] = v
+    return RecognitionStep(p, np.zeros(L), np.int64(top), np.full(L, state, dtype=int))
+
+
+def _iii(bank, **kw):
+    remote = PROTOCOLS["III"](bank, **kw)
+    remote.observe(0.0, bank.hsmm[0].means[0, :2], (0.0, 0.0))
+    return remote
+
+
+def test_protocol_iii_defaults_and_the_expected_ends_in_seconds(small_bank):
+    """Defaults ``candidate_p=0.01``, ``lookahead=1``, ``window=10``; ``_ends``: each state's
+    expected end from the letter's start in seconds (mean durations x dt), so the last is
+    about the letter's expected length."""
+    remote = PROTOCOLS["III"](small_bank)
+    assert (remote.candidate_p, remote.lookahead, remote.window) == (0.01, 1, 10)
+    np.testing.assert_allclose(remote._ends[:, -1], small_bank.expected_lengths
+                               * small_bank.dt, rtol=0.05)
+
+
+def test_protocol_iii_counts_a_letter_at_exactly_candidate_p_as_likely(small_bank):
+    """``posterior >= candidate_p``: a letter at the threshold is still a candidate, so only
+    the shared beginning is released."""
+    K = small_bank.n_states
+    remote = _iii(small_bank, window=1, candidate_p=0.05)
+    remote.shared = np.zeros_like(remote.shared)
+    msgs = remote._release(0.1, _rstep(small_bank, 0, {0: 0.95, 1: 0.05}))
+    assert msgs == []  # letter 1 (at 0.05) shares nothing: nothing goes out
+    remote = _iii(small_bank, window=1, candidate_p=0.05)
+    msgs = remote._release(0.1, _rstep(small_bank, 0, {0: 0.96, 1: 0.04}))
+    assert [m.segment for m in msgs] == [min(1, K - 1)]  # alone: the next state (lookahead)
+
+
+def test_protocol_iii_releases_the_current_and_the_last_state_once_each(small_bank):
+    """``k < k_now`` refuses only what the operator is past (the current state may go out);
+    the last state can be released, never beyond (``min(k, K - 1)``); the same segment of the
+    same letter goes out once, the same index of another letter again."""
+    K = small_bank.n_states
+    remote = _iii(small_bank, window=1, lookahead=0)
+    msgs = remote._release(0.1, _rstep(small_bank, 0, {0: 1.0}, state=2))
+    assert [m.segment for m in msgs] == [2]  # k == k_now: the operator's own state
+    assert remote._release(0.2, _rstep(small_bank, 0, {0: 1.0}, state=2)) == []  # once
+    msgs = remote._release(0.3, _rstep(small_bank, 1, {1: 1.0}, state=2))
+    assert [(m.letter, m.segment) for m in msgs] == [(small_bank.labels[1], 2)]
+    remote = _iii(small_bank, window=1, lookahead=3)
+    msgs = remote._release(0.1, _rstep(small_bank, 0, {0: 1.0}, state=K - 2))
+    assert [m.segment for m in msgs] == [K - 1]  # capped at the letter's last state
+    # the operator is in the last state, a likely letter shares less: nothing behind him
+    remote = _iii(small_bank, window=1)
+    remote.shared = np.zeros_like(remote.shared)
+    remote.shared[0, 1] = remote.shared[1, 0] = remote._ends[0, K - 2] + 1e-6
+    assert remote._release(0.1, _rstep(small_bank, 0, {0: 0.9, 1: 0.1}, state=K - 1)) == []
+
+
+def test_protocol_i_rest_is_eq5_on_the_letters_scales(small_bank):
+    """``H = v.v / scale[0] + a.a / scale[1]`` with ``a = (v - v_prev) / dt`` (eq. 5): a pen
+    creeping at a quarter of the threshold (the speed's share), slowing by a hair, has come to
+    rest, on the sample its acceleration died down (not before); a pen moving steadily at four
+    times the threshold has not."""
+    from teleseg.cloud.train import TrainConfig, train_bank
+    from teleseg.data.generator import generate_dataset
+
+    bank = train_bank(generate_dataset(letters="W", n_demos=5, n_samples=120, seed=2),
+                      TrainConfig(n_states=6, max_iter=10))
+    seg = bank.segments["W"]
+    remote = PROTOCOLS["I"](bank)
+    creep = np.array([1.0, 0.0]) * np.sqrt(0.25 * seg.threshold * seg.scale[0])
+    steady = np.array([1.0, 0.0]) * np.sqrt(4.0 * seg.threshold * seg.scale[0])
+    assert seg.scale[1] > 10 * seg.scale[0]  # (so scale[1] in place of scale[0] would rest)
+    sent = []
+    steps = [(1, np.full(2, 30.0)), (1, creep), (1, 0.999 * creep),
+             (2, np.full(2, 30.0)), (2, steady), (2, steady)]
+    for k, (wp, vel) in enumerate(steps):
+        for m in remote.on_sample(k * bank.dt, seg.waypoints[wp], vel):
+            if m.kind == "segment":
+                sent.append((k, m.segment))
+    assert sent == [(2, 1)]
+
+
+def test_the_oracle_sends_the_letter_once_with_the_first_sample(small_bank):
+    """``first = not self._times`` before the sample is taken: one letter command, at t = 0,
+    and nothing with the later samples."""
+    remote = PROTOCOLS["oracle"](small_bank, letter="O")
+    msgs, _ = _draw(remote, small_bank, n=20)
+    assert [(m.kind, m.t_op) for m in msgs] == [("letter", 0.0)]
