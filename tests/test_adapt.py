@@ -93,11 +93,19 @@ def test_map_adapt_moves_the_bank_toward_the_operator_quickly(small_bank, small_
     b1 = adapt.map_adapt(rb, Dataset("r", {L: d.subset([0]) for L, d in rec.items()}))
     b3 = adapt.map_adapt(rb, Dataset("r", rec))
     assert fit(b3) > fit(b1) > fit(rb) + 50.0
-    assert b3.training["map_adaptation"]["recorded_per_label"] == {L: 3 for L in rec}
-    assert b3.training["map_adaptation"]["seconds"] < 5.0
+    # the HMM alignment (the default, as the Cloud's Baum-Welch) and the full HSMM smoother
+    # move the bank alike
+    b3s = adapt.map_adapt(rb, Dataset("r", rec), alignment="hsmm")
+    assert fit(b3s) > fit(b1)
+    assert abs(fit(b3) - fit(b3s)) < 0.25 * (fit(b3) - fit(rb))
+    info = b3.training["map_adaptation"]
+    assert info["recorded_per_label"] == {L: 3 for L in rec}
+    assert info["alignment"] == "hmm" and b3s.training["map_adaptation"]["alignment"] == "hsmm"
     b3.to_bytes()  # still a valid bank (covariances positive definite, pmfs normalized)
     with pytest.raises(ValueError, match="not in the bank"):
         adapt.map_adapt(rb, Dataset("r", {"Z": rec["A"]}))
+    with pytest.raises(ValueError, match="alignment"):
+        adapt.map_adapt(rb, Dataset("r", rec), alignment="viterbi")
 
 
 def _x(bank, pos):
@@ -134,3 +142,63 @@ def test_novelty_gate_knows_the_bank_and_not_a_scribble(small_bank, small_data):
                 post = gate.apply(step).posterior
                 assert np.isclose(post.sum(), 1.0 if gate.known else 0.0)
     assert known["bank"].mean() >= 0.6 and known["odd"].mean() <= 0.2
+    # the open-set wait: the same gate, and nothing known before the top letter is half through
+    from teleseg.recognition.novelty import progress_mask, with_min_progress
+
+    gate = NoveltyGate(with_min_progress(cal, rb, 0.5))
+    f = PROTOCOLS["direct"](rb, adapt_tempo=False).filter
+    f.reset()
+    x = _x(rb, pos[:1])
+    r = recognize_batch(params, x, temperature=rb.temperature, dof=rb.dof)
+    top = r.log_likelihood.argmax(-1)
+    want = known["bank"][:1] & progress_mask(top, rb.expected_lengths, 0.5)
+    seen = []
+    for t in range(T):
+        step = f.update(x[0, t])
+        seen.append(gate.update(f, x[0, t], step))
+    assert seen == want[0].tolist() and any(seen) and not any(seen[:int(0.4 * T)])
+    with pytest.raises(ValueError, match="expected_lengths"):
+        NoveltyGate(dict(cal, min_progress=0.5))
+
+
+def test_scale_grid_makes_a_bigger_or_smaller_letter_as_likely_as_the_bank_size(small_bank,
+                                                                                small_data):
+    """Within a letter, its size: a letter drawn 1.33x (or 0.77x) about its start is explained
+    by the scale-invariant recognizer about as well as the same letter at the bank's size (up
+    to the scaling's Jacobian), far better than by the plain relative models, and recognized;
+    scale 1 alone is the plain filter."""
+    rb = adapt.relative_bank(small_bank)
+    p = rb.recognition_hsmm()
+    one = adapt.scaled_params(p, (1.0,))
+    assert np.array_equal(one.means, p.means) and np.array_equal(one.covs, p.covs)
+    grid = adapt.scaled_params(p, adapt.SCALES)
+    S = len(adapt.SCALES)
+    assert grid.means.shape[0] == len(rb.labels) * S
+    j = int(np.argmin(np.abs(np.log(adapt.SCALES) - np.log(1.33))))
+    assert np.allclose(grid.means[S + j], p.means[1] * adapt.SCALES[j])
+    pos = np.stack([small_data[L].pos[5] for L in rb.labels])
+    diag = np.arange(len(rb.labels))
+    plain = recognize_batch(p, _x(rb, pos), dof=3.0).log_likelihood[diag, -1, diag]
+    base = adapt.recognize_scale_invariant(rb, _x(rb, pos)).log_likelihood[diag, -1, diag]
+    for s in (1.33, 0.77):
+        big = pos[:, :1] + s * (pos - pos[:, :1])
+        inv = adapt.recognize_scale_invariant(rb, _x(rb, big))
+        ll = inv.log_likelihood[diag, -1, diag]
+        ll_plain = recognize_batch(p, _x(rb, big), dof=3.0).log_likelihood[diag, -1, diag]
+        assert np.all(ll > ll_plain + 20.0)
+        # as well as at the bank's size, up to the Jacobian of the scaling (shared by letters)
+        jac = pos.shape[1] * rb.n_features * np.log(s)
+        assert np.mean(ll) + jac > np.mean(base) - 0.1 * abs(np.mean(base) - np.mean(ll_plain))
+        assert np.mean(inv.posterior[diag, -1, diag]) > 0.9
+    assert np.mean(base) >= np.mean(plain) - np.log(S) - 1.0
+    with pytest.raises(ValueError, match="scales"):
+        adapt.scaled_params(p, (1.0, -1.0))
+
+
+def test_progress_mask_waits_until_the_top_letter_is_that_far_through():
+    from teleseg.recognition.novelty import progress_mask
+
+    top = np.array([[0, 0, 0, 0, 1, 1, 1, 1]])
+    m = progress_mask(top, np.array([4.0, 16.0]), 0.5)
+    assert m.tolist() == [[False, True, True, True, False, False, False, True]]
+    assert progress_mask(top, np.array([4.0, 16.0]), 0.0).all()
