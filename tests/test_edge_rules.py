@@ -35,3 +35,66 @@ def test_the_jitter_buffer_plays_out_at_the_least_delay_seen_plus_the_buffer(sma
     r = e.step(0.6)  # due: 0.6 - 0.2 - 0.05 = 0.35, between the samples at 0.3 and 0.4
     assert r.mode == "follow" and r.progress == pytest.approx(0.35)
     np.testing.assert_allclose(r.position, (35.0, 0.0), atol=1e-9)
+
+
+class DeferredPlanner:
+    """A planner that computes the jobs it was given when told to (``run``): the Edge's
+    planner interface without a thread, so a test decides when a plan is ready."""
+
+    def __init__(self, bank):
+        self.bank, self.jobs, self._done = bank, [], []
+
+    def submit(self, job):
+        self.jobs.append(job)
+
+    def run(self):
+        self._done += [(j, j.compute(self.bank, None)) for j in self.jobs]
+        self.jobs = []
+
+    def collect(self):
+        out, self._done = self._done, []
+        return out
+
+
+def _letter(seq, kind="letter", letter="O", t=0.0, **kw):
+    return Message(kind, seq, t, ttl=100.0, t_op=t, letter=letter, entries=(0.0,),
+                   speedup=2.0, **kw)
+
+
+def test_commands_for_a_letter_being_planned_fold_into_its_job_but_a_revision_does_not(
+        small_bank):
+    """``job is not None and kind != "revision" and job.msg.letter == msg.letter``: while the
+    plan of a letter is computed, its next segment or letter command is folded into the same
+    job (no second synthesis); a revision starts a new one."""
+    planner = DeferredPlanner(small_bank)
+    e = Edge(small_bank, planner=planner)
+    e.reset(small_bank.hsmm[small_bank.index("O")].means[0, :2])
+    e.on_message(0.0, _letter(0, kind="segment", segment=1))
+    assert len(planner.jobs) == 1 and not e.job.final
+    e.on_message(0.01, _letter(1, kind="segment", segment=3))
+    e.on_message(0.02, _letter(2))
+    assert len(planner.jobs) == 1 and e.job.final and e.job.segment == 3
+    e.on_message(0.03, _letter(3, kind="revision", letter="C"))
+    assert len(planner.jobs) == 2 and e.job.msg.letter == "C"
+    planner.run()
+    e.step(0.04)
+    assert e.plan is not None and e.plan.letter == "C" and e.job is None
+
+
+def test_a_segment_that_does_not_move_the_limit_does_not_replan_a_paused_plan(small_bank):
+    """``if limit <= plan.limit: return``: a plan waiting at its release limit re-plans only
+    when a segment moves the limit on, not when the same limit comes again."""
+    e = Edge(small_bank)
+    e.reset(small_bank.hsmm[small_bank.index("O")].means[0, :2])
+    e.on_message(0.0, _letter(0, kind="segment", segment=1))
+    t = 0.0
+    while e.mode != "pause":
+        t += 0.004
+        r = e.step(t)
+        e.observe(t, r.position, r.velocity)
+        assert t < 5.0
+    plans = e.stats.plans
+    e.on_message(t, _letter(1, kind="segment", segment=1, t=t))
+    assert e.stats.plans == plans and e._paused
+    e.on_message(t, _letter(2, kind="segment", segment=2, t=t))
+    assert e.stats.plans == plans + 1  # the limit moved: re-planned from where it waits
