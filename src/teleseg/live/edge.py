@@ -13,7 +13,8 @@ order each tick:
 4. acknowledgements of accepted commands, and the robot's state at 60 Hz.
 
 Synthesis runs on a worker thread (:class:`~.planner.ThreadPlanner`); the loop keeps following
-or holding until the plan is in.
+or holding until the plan is in. Several Edge nodes of one process (``teleseg bench live``'s
+hosts) share one loop, :func:`run_edges`: one thread ticks them all.
 
 A letter (a *stroke*) goes: ``start`` (the Remote says where it begins) → ``homing`` (a
 minimum-jerk move there, within the limits) → ``ready`` (at rest; reported in the state) →
