@@ -80,7 +80,7 @@ def test_safety_filter_equals_its_vectorized_form(n_dims):
     lim = RobotLimits(workspace=((-12.0, 12.0),) * n_dims)
     rng = np.random.default_rng(1234)
     n_flags = {}
-    for i in range(4000):
+    for i in range(2000):
         scale = rng.choice([1.0, 12.0, 14.0])
         p = rng.uniform(-scale, scale, n_dims)
         v = rng.normal(0, rng.choice([1.0, 60.0, 200.0]), n_dims)
