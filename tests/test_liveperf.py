@@ -213,3 +213,18 @@ def test_a_stalled_edge_loop_publishes_one_state_not_a_burst(small_bank):
             clock.set(k * period)
             edge.tick(k * period)
         assert states() - before in (2, 3)  # 40 ms at 60 Hz, not one per tick
+
+
+def test_generated_letters_on_their_own_are_those_of_the_whole_set():
+    """A Remote replaying generated letters makes only the bank's (teleseg.live.remote): the
+    same demonstrations as in the whole set, so the bank's fingerprint check still holds."""
+    from teleseg.data.sources import load_dataset
+
+    whole = load_dataset("generated:3", dt=1 / 60)
+    some = load_dataset("generated:3", dt=1 / 60, letters=["O", "C"])
+    assert sorted(some.labels) == ["C", "O"]
+    for L in "CO":
+        np.testing.assert_array_equal(some[L].pos, whole[L].pos)
+        assert some[L].dt == whole[L].dt
+    sub = type(whole)(whole.name, {L: whole[L] for L in "CO"})
+    assert type(whole)(some.name, {L: some[L] for L in "CO"}).fingerprint() == sub.fingerprint()

@@ -21,11 +21,13 @@ from .dataset import DataError, Dataset
 
 
 def load_dataset(spec: str, dt: float | None = None, n_samples: int = 200,
-                 n_demos: int = 10) -> Dataset:
+                 n_demos: int = 10, letters=None) -> Dataset:
     """Load the data set named by ``spec`` (see the module docstring).
 
     ``dt`` overrides the time step (e.g. ``1/60`` for the paper's timing); ``n_samples`` is the
-    resampling length of CSV folders and generated data; ``n_demos`` the generator's count.
+    resampling length of CSV folders and generated data; ``n_demos`` the generator's count;
+    ``letters``: the generator makes only these (each letter is seeded on its own, so they are
+    the same as in the whole set; default all; ignored by the other sources).
     """
     s = spec.strip()
     low = s.lower()
@@ -38,8 +40,10 @@ def load_dataset(spec: str, dt: float | None = None, n_samples: int = 200,
                 seed = int(s.split(":", 1)[1])
             except ValueError:
                 raise DataError(f"data spec {spec!r}: seed must be an integer") from None
-        return generate_dataset(n_demos=n_demos, n_samples=n_samples,
-                                dt=0.01 if dt is None else dt, seed=seed)
+        from .generator import LETTERS
+
+        return generate_dataset(LETTERS if letters is None else letters, n_demos=n_demos,
+                                n_samples=n_samples, dt=0.01 if dt is None else dt, seed=seed)
     file_dt = letters2d.FILE_DT if dt is None else dt
     if low == "2dletters":
         return letters2d.load_2dletters(None, dt=file_dt)

@@ -62,9 +62,13 @@ class ReplayOperator(Operator):
     bank was trained on), replayed at the bank's sample rate."""
 
     def __init__(self, bank, spec: str, letters, demo: int = 0):
+        from ..data.generator import LETTERS
         from ..data.sources import load_dataset
 
-        ds = load_dataset(spec, dt=bank.dt)
+        # generated data: only the bank's letters (a second of CPU at every Remote's start
+        # for all 26; each letter is seeded on its own, so they are the same)
+        ds = load_dataset(spec, dt=bank.dt,
+                          letters=[L for L in bank.labels if L in LETTERS] or None)
         self.strokes_ = []
         for L in letters:
             if L not in bank.labels or L not in ds.labels:
