@@ -51,3 +51,31 @@ def test_sure_sets_extend_the_horizon_and_wrong_sets_are_counted():
     # the operator draws letter 2: both sure sets are wrong, nothing is credited
     K3, wrong3, _ = known_horizon(sure_events(post, 0.99, 10, "any"), 2, n, S, 3.0, DT)
     assert wrong3 and np.allclose(K3, np.arange(n) * DT)
+
+
+def test_speculation_gains_only_when_the_letter_is_known_before_the_shared_part_ends():
+    from teleseg.bench import treebound as tb
+
+    n = 30
+    S = np.array([[3.0, 1.5, 0.0], [1.5, 3.0, 0.0], [0.0, 0.0, 3.0]])
+
+    def finish(letter_from, node_rule):
+        post = np.tile([0.5, 0.45, 0.05], (n, 1))  # {0,1} at 0.95: likely, not sure
+        post[letter_from:] = [0.995, 0.004, 0.001]
+        sure = tb.sure_events(post, 0.99, 10, "any")
+        # sure: the whole alphabet (which shares nothing), then the letter
+        assert all(len(c) == 1 or c == (0, 1, 2) for _, c in sure)
+        ev = sure if node_rule is None else sorted(
+            [e for e in sure if len(e[1]) == 1]
+            + [e for e in tb.sure_events(post, *node_rule, "any") if len(e[1]) > 1])
+        K, wrong, used = known_horizon(ev, 0, n, S, 3.0, DT)
+        assert not wrong
+        return ideal_finish(K, 3.0, DT, 2.0)
+
+    # the letter sure at 2.9 s, after the shared 1.5 s: the robot ran ahead along {0,1}, then
+    # waited for the samples; nothing gained (docs/tree.md)
+    assert finish(20, (0.9, 3)) == pytest.approx(finish(20, None))
+    # the letter sure at 1.3 s, inside the shared part: the robot is at 1.5 s of the letter
+    # then (it ran {0,1} at 2x from 0.2 s), not at 1.3 s: done (3 - 1.5) / 2 later
+    assert finish(4, None) == pytest.approx(1.3 + 1.7 / 2)
+    assert finish(4, (0.9, 3)) == pytest.approx(1.3 + 1.5 / 2)

@@ -597,7 +597,8 @@ def tree_targets(runs, plants) -> list[tuple[bool, str]]:
 def tree_bound(train, bank, letters, quick: bool) -> list[dict]:
     """The measured bound of :mod:`teleseg.bench.treebound` (training demonstrations only):
     the calibrated sure rule at the tree's tolerance, 3 and 8 cm, cross-validated and
-    in-sample posteriors, and looser sure rules at 8 cm (cross-validated); ``--quick``: the
+    in-sample posteriors, looser sure rules at 8 cm (cross-validated), and speculation on sets
+    of letters (:func:`~teleseg.bench.treebound.bound_records`'s ``node_rule``); ``--quick``: the
     in-sample posteriors of the quick letters, the tree's tolerance."""
     from .treebound import bound_records, cv_posteriors, insample_posteriors
 
@@ -606,9 +607,13 @@ def tree_bound(train, bank, letters, quick: bool) -> list[dict]:
                              letters=letters)
     post = {"cv": cv_posteriors(train, bank), "in-sample": insample_posteriors(train, bank)}
     recs = bound_records(train, bank, tolerances=(None, 3.0, 8.0), posteriors=post)
-    return recs + [r for r in bound_records(
+    recs += [r for r in bound_records(
         train, bank, tolerances=(8.0,), kinds=("cv",), posteriors=post, rules=BOUND_RULES)
         if (r["threshold"], r["window"]) != (0.99, 10)]
+    for node_rule in ((0.9, 3), (0.5, 1)):  # speculation on sets, letters still sure
+        recs += bound_records(train, bank, tolerances=(None, 8.0), kinds=("cv",),
+                              posteriors=post, node_rule=node_rule)
+    return recs
 
 
 BOUND_RULES = ((0.95, 5), (0.9, 10), (0.9, 3), (0.8, 5), (0.99, 1), (0.5, 1))

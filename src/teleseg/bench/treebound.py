@@ -182,14 +182,17 @@ def ideal_finish(K: np.ndarray, T: float, dt: float, speedup: float) -> float:
 def bound_records(train, bank, delays=(1.5, 2.0), tolerances=DEFAULT_TOLERANCES,
                   speedup: float = 2.0, threshold: float = 0.99, window: int = 10,
                   kinds=("cv", "in-sample"), folds: int = 2, posteriors=None,
-                  letters=None, rules=None) -> list[dict]:
+                  letters=None, rules=None, node_rule=None) -> list[dict]:
     """The bound's records (module docstring), one per (posterior kind, tolerance, delay).
 
     ``posteriors``: ``{kind: (post, y, pos)}`` already computed (else computed here);
     ``letters``: the demonstrations of these labels only (the posteriors stay over all);
     ``rules``: (threshold, window) pairs of the sure rule to try beside the calibrated one
     (``threshold``, ``window``), each with every tolerance: a looser rule may still make
-    <= 1 % wrong executions, and then it bounds too.
+    <= 1 % wrong executions, and then it bounds too; ``node_rule``: (threshold, window) of
+    *speculation*: sets of two letters or more are executed by this (looser) rule, letters
+    still by the sure one; a set that does not hold the letter drawn is then a wrong
+    speculation (``wrong_any``), which an Edge would blend away, here at no cost (optimistic).
     """
     rules = [(float(threshold), int(window))] + [
         (float(a), int(b)) for a, b in (rules or ()) if (a, b) != (threshold, window)]
@@ -201,12 +204,12 @@ def bound_records(train, bank, delays=(1.5, 2.0), tolerances=DEFAULT_TOLERANCES,
     out = []
     for thr, win in rules:
         out += _bound_records(train, bank, delays, tolerances, speedup, thr, win, kinds, folds,
-                              posteriors, letters)
+                              posteriors, letters, node_rule)
     return out
 
 
 def _bound_records(train, bank, delays, tolerances, speedup, threshold, window, kinds, folds,
-                   posteriors, letters) -> list[dict]:
+                   posteriors, letters, node_rule=None) -> list[dict]:
     from ..cloud.tree import build_tree, default_tolerance, shared_times
     from ..protocols.prefix import nominal_paths
 
@@ -236,6 +239,11 @@ def _bound_records(train, bank, delays, tolerances, speedup, threshold, window, 
                 for m in ("any", "letters", "nodes"):
                     if m not in events[i]:
                         events[i][m] = sure_events(post[i], threshold, window, m, node_sets)
+                        if node_rule is not None and m != "letters":  # speculation on sets
+                            ev = sure_events(post[i], *node_rule, m, node_sets)
+                            events[i][m] = sorted(
+                                [e for e in events[i][m] if len(e[1]) == 1]
+                                + [e for e in ev if len(e[1]) > 1])
                     K, w, used = known_horizon(events[i][m], int(y[i]), len(pos[i]), S, T, dt)
                     wrong[m] += w
                     fin[m].append(ideal_finish(K, T, dt, speedup))
@@ -252,11 +260,16 @@ def _bound_records(train, bank, delays, tolerances, speedup, threshold, window, 
                     "record": "tree_bound", "posteriors": kind, "tol_cm": tol_cm,
                     "delay_s": float(d), "speedup": speedup, "threshold": threshold,
                     "window": window, "demos": int(len(y)),
+                    "node_rule": None if node_rule is None else list(node_rule),
                     "oracle_hidden_s": float(orc),
                     "bound_hidden_s": float(hid["any"].mean()),
                     "bound_share": float(hid["any"].mean() / orc),
                     "letters_share": float(hid["letters"].mean() / orc),
                     "tree_nodes_share": float(hid["nodes"].mean() / orc),
+                    # the smallest set at each sample is not always the one sure soonest
+                    # (a larger set may hold the threshold for the window earlier): the
+                    # better of the two ways
+                    "best_share": float(max(hid["any"].mean(), hid["nodes"].mean()) / orc),
                     "wrong_any": wrong["any"] / len(y),
                     "wrong_letters": wrong["letters"] / len(y),
                     "wrong_nodes": wrong["nodes"] / len(y),
@@ -273,19 +286,23 @@ def bound_lines(records) -> list[str]:
     lines = ["## Upper bound: any protocol that executes only what it is sure of (training "
              "demonstrations, ideal robot)", "",
              "| posteriors | sure: p >= , samples | tol cm | delay s | oracle hidden s "
-             "| bound hidden s | bound share | letters only | tree's nodes "
+             "| bound hidden s | smallest sets | letters only | tree's nodes | bound (best) "
              "| wrong (any set / letters) |",
-             "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+             "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for r in records:
-        lines.append(f"| {r['posteriors']} | {r['threshold']:g}, {r['window']} | "
+        spec = "" if not r.get("node_rule") else \
+            f"; sets at {r['node_rule'][0]:g}, {r['node_rule'][1]} (speculative)"
+        lines.append(f"| {r['posteriors']} | {r['threshold']:g}, {r['window']}{spec} | "
                      f"{r['tol_cm']:.2f} | {r['delay_s']:g} | "
                      f"{r['oracle_hidden_s']:.2f} | {r['bound_hidden_s']:.2f} | "
                      f"{r['bound_share']:.0%} | {r['letters_share']:.0%} | "
-                     f"{r['tree_nodes_share']:.0%} | {r['wrong_any']:.1%} / "
+                     f"{r['tree_nodes_share']:.0%} | {r['best_share']:.0%} | "
+                     f"{r['wrong_any']:.1%} / "
                      f"{r['wrong_letters']:.1%} |")
     sets = {}
     for r in records:
-        if r["posteriors"] == "cv" and (r["threshold"], r["window"]) == (0.99, 10):
+        if r["posteriors"] == "cv" and (r["threshold"], r["window"]) == (0.99, 10) \
+                and not r.get("node_rule"):
             for k, v in r["sure_sets_used"].items():
                 sets[(round(r["tol_cm"], 2), k)] = v
     if sets:
