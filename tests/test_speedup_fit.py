@@ -46,3 +46,14 @@ def test_the_spread_adds_the_variances_of_the_states_to_come():
     a[0, 0] = 1.0
     assert remaining_spread_steps(q, a) == 0.0
     assert short_remaining_steps(q, a) == expected_remaining_steps(q, a) == 4.0
+
+
+def test_the_plan_lasts_its_mean_the_operator_may_be_done_by_the_short_end():
+    from teleseg.protocols.speedup import least_speedup
+
+    # a plan of 3 s, an operator who may be done in 2.5 s, 0.5 s ahead: 3 / (2.5 - 0.5 - 0.2)
+    assert least_speedup(3.0, 0.5, 2.0, 0.2, operator_remaining_s=2.5) == pytest.approx(3 / 1.8)
+    # no lag, the operator as long as the plan: no speed-up needed beyond the margin's
+    assert least_speedup(3.0, 0.0, 2.0, 0.0, operator_remaining_s=3.0) == 1.0
+    # an operator done before the robot could be, even at the maximum: the maximum
+    assert least_speedup(3.0, 0.0, 2.0, 0.2, operator_remaining_s=1.0) == 2.0

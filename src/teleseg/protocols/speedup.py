@@ -13,9 +13,10 @@ accelerations and ``s^3`` the jerk). With ``speedup_mode="fit"`` the Edge asks, 
   remaining duration from ``p`` (its mean less 1.645 standard deviations of the states'
   fitted durations: an operator who finishes early must not leave the robot behind); for a
   super-node's meta-segment, the shortest of its letters';
-- at speed-up ``s`` the robot is done ``N / s`` from now, the operator ``N - lag`` from now;
-  the least ``s`` with the robot done ``margin_s`` earlier is
-  ``N / (N - lag - margin_s)``, clipped to ``[1, s_max]`` (``s_max``: the command's speed-up,
+- at speed-up ``s`` the robot is done ``P / s`` from now (``P`` the plan's own length, the
+  model's mean remaining duration), the operator ``N - lag`` from now; the least ``s`` with
+  the robot done ``margin_s`` earlier is ``P / (N - lag - margin_s)``, clipped to
+  ``[1, s_max]`` (``s_max``: the command's speed-up,
   the configured maximum; the synthesizer may still lower it to what the robot's limits
   allow). When the delay cannot be hidden (``N <= lag + margin_s``) it is ``s_max``.
 
@@ -62,13 +63,16 @@ def remaining_spread_steps(params, alpha) -> float:
 
 
 def least_speedup(remaining_s: float, lag_s: float, s_max: float,
-                  margin_s: float = 0.2) -> float:
-    """``N / (N - lag - margin)`` clipped to ``[1, s_max]`` (``s_max`` when nothing smaller
-    hides the lag)."""
+                  margin_s: float = 0.2, operator_remaining_s: float | None = None) -> float:
+    """``N / (M - lag - margin)`` clipped to ``[1, s_max]`` (``s_max`` when nothing smaller
+    hides the lag): ``N`` (``remaining_s``) how long the robot's plan of the rest lasts at the
+    operator's speed, ``M`` (``operator_remaining_s``, default ``N``) how long the operator may
+    take for it."""
     if not (np.isfinite(s_max) and s_max > 0):
         raise ValueError(f"s_max must be a positive number, got {s_max!r}")
     hi = max(float(s_max), 1.0)
-    free = remaining_s - lag_s - margin_s
+    m = remaining_s if operator_remaining_s is None else operator_remaining_s
+    free = m - lag_s - margin_s
     if not np.isfinite(free) or free <= 0:
         return float(s_max)
     return float(min(max(remaining_s / free, 1.0), hi))
@@ -82,13 +86,18 @@ def fit_speedup(bank, msg, params, alpha, start: float, lag_s: float, s_max: flo
 
     members = node_members(msg.letter)
     if members is None:
-        n = short_remaining_steps(params, alpha)
+        plan, short = expected_remaining_steps(params, alpha), short_remaining_steps(params, alpha)
     else:  # a meta-segment: the rest of its shortest letter
         from .edge import plan_model
 
-        n = min(short_remaining_steps(p, alpha_at(p, msg.entries, start, bank.dt))
-                for p in (plan_model(bank, m, msg.tempo) for m in members))
-    return least_speedup(float(n) * bank.dt, float(lag_s), s_max, margin_s)
+        ps = [(p, alpha_at(p, msg.entries, start, bank.dt))
+              for p in (plan_model(bank, m, msg.tempo) for m in members)]
+        plan = min(expected_remaining_steps(p, a) for p, a in ps)
+        short = min(short_remaining_steps(p, a) for p, a in ps)
+    # the plan lasts the model's mean remaining duration (the synthesizer's reference); the
+    # operator may be done by its short quantile
+    return least_speedup(float(plan) * bank.dt, float(lag_s), s_max, margin_s,
+                         operator_remaining_s=float(short) * bank.dt)
 
 
 def short_remaining_steps(params, alpha, z: float = SHORT_QUANTILE_Z) -> float:
