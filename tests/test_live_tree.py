@@ -18,24 +18,10 @@ import pytest
 
 pytest.importorskip("zenoh")
 
+from .test_tree import _stroke  # noqa: E402  (the same strokes as the in-process tree tests)
+
 pytestmark = pytest.mark.live
 DT = 1.0 / 60.0
-
-
-def _stroke(corners, rng, n=90):
-    """A polyline through ``corners`` at minimum-jerk timing per leg, slightly perturbed (as
-    tests/test_tree.py)."""
-    corners = np.asarray(corners, float)
-    legs = len(corners) - 1
-    per = np.full(legs, n // legs)
-    per[: n - per.sum()] += 1
-    out = []
-    for i in range(legs):
-        s = np.linspace(0, 1, per[i], endpoint=i == legs - 1)
-        s = 10 * s**3 - 15 * s**4 + 6 * s**5
-        out.append(corners[i] + s[:, None] * (corners[i + 1] - corners[i]))
-    p = np.concatenate(out)
-    return p + rng.normal(0, 0.05, size=2) + rng.normal(0, 0.02, size=p.shape)
 
 
 @pytest.fixture(scope="module")
