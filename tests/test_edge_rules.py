@@ -98,3 +98,58 @@ def test_a_segment_that_does_not_move_the_limit_does_not_replan_a_paused_plan(sm
     assert e.stats.plans == plans and e._paused
     e.on_message(t, _letter(2, kind="segment", segment=2, t=t))
     assert e.stats.plans == plans + 1  # the limit moved: re-planned from where it waits
+
+
+def _o_edge(bank, **kw):
+    e = Edge(bank, **kw)
+    e.reset(bank.hsmm[bank.index("O")].means[0, :2])
+    return e
+
+
+def test_the_letter_after_its_segments_finishes_the_same_plan_without_replanning(small_bank):
+    """``same`` (no job, a letter plan of that letter) and ``kind == "revision" or not same``:
+    the commit of the letter whose segments the Edge executes lifts the plan's limit and
+    makes it final (``if not plan.final``), with no new synthesis; a segment command alone
+    commits nothing (``final and record``)."""
+    e = _o_edge(small_bank)
+    e.on_message(0.0, _letter(0, kind="segment", segment=1))
+    assert e.stats.plans == 1 and not e.plan.final and e.committed_letter is None
+    plan = e.plan
+    e.on_message(0.01, _letter(1, t=0.01))
+    assert e.stats.plans == 1 and e.plan is plan
+    assert plan.final and plan.limit == np.inf and e.committed_letter == "O"
+
+
+def test_a_plan_spans_its_nominal_duration_in_operator_time(small_bank):
+    """``nominal = n_steps * speedup * dt``: a plan at speed-up 2 covers twice its own
+    duration of the operator's letter (progress from its start to its end)."""
+    e = _o_edge(small_bank)
+    e.on_message(0.0, _letter(0))
+    p = e.plan
+    assert p.traj.speedup == 2.0
+    span = p.traj.n_steps * p.traj.dt * 2.0
+    assert p.progress_end - p.progress0 == pytest.approx(span)
+    assert p.progress_end - p.progress0 == pytest.approx(2 * (p.traj.t[-1] - p.traj.t[0]))
+
+
+class TimedPlanner(DeferredPlanner):
+    """A deferred planner that times each job, as the live planner thread does."""
+
+    def run(self):
+        for j in self.jobs:
+            j.compute_s = 0.001
+        super().run()
+
+
+def test_the_edge_keeps_the_compute_time_of_jobs_that_were_timed_only(small_bank):
+    """``if job.compute_s is not None``: a planner's timing of a job is kept per plan, an
+    untimed job (computed in place) adds nothing."""
+    e = _o_edge(small_bank)
+    e.on_message(0.0, _letter(0))
+    assert e.stats.plan_compute_s == []
+    planner = TimedPlanner(small_bank)
+    e = _o_edge(small_bank, planner=planner)
+    e.on_message(0.0, _letter(0))
+    planner.run()
+    e.step(0.0)
+    assert e.plan is not None and e.stats.plan_compute_s == [0.001]
