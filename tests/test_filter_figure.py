@@ -7,7 +7,7 @@ import numpy as np
 
 from teleseg.plants.limits import Intervention as F
 from teleseg.plants.limits import RobotLimits
-from teleseg.sim.teleop import SessionConfig, SessionTrace, evaluate
+from teleseg.sim.teleop import Dropped, SessionConfig, SessionTrace, evaluate
 
 
 def test_interventions_count_changed_commands_not_holds():
@@ -21,7 +21,7 @@ def test_interventions_count_changed_commands_not_holds():
                       progress=np.arange(n) * 0.004, mode=np.array(["follow"] * n),
                       flags=np.array([int(f) for f in flags]), robot_finish=None,
                       delays=[0.0], executed=[], executed_at=[], committed_letter=None,
-                      revisions=0, speedups=[], dropped={})
+                      revisions=0, speedups=[], dropped=Dropped())
     r = evaluate(tr, np.zeros((5, 2)), 1 / 60, "A", SessionConfig("direct", "none"),
                  RobotLimits(), 0.004, {}, None)
     assert r.interventions == 4 and r.ticks == n
