@@ -234,13 +234,19 @@ async def set_next(page, protocol, scenario, label):
     await page.fill("#label", label)
 
 
+async def draw_letter(page, letters60, protocol, scenario, label, n, shot=None):
+    """Set the next letter's protocol and link, wait until the page is free, draw the held-out
+    ``label`` and return the page's ``n``-th session record (1-based)."""
+    await set_next(page, protocol, scenario, label)
+    await page.wait_for_function("!window.teleseg.busy", timeout=60000)
+    await draw(page, letters60[label].pos[N_TRAIN], letters60.dt, shot=shot)
+    await page.wait_for_function(f"window.teleseg.records.length >= {n}", timeout=60000)
+    return await page.evaluate(f"window.teleseg.records[{n - 1}]")
+
+
 async def _two_letters(browser, url, letters60):
     page, errors = await open_page(browser, url)
-    d = letters60["S"]
-    await set_next(page, "II", "none", "S")
-    await draw(page, d.pos[N_TRAIN], letters60.dt)
-    await page.wait_for_function("window.teleseg.records.length >= 1", timeout=60000)
-    rec = await page.evaluate("window.teleseg.records[0]")
+    rec = await draw_letter(page, letters60, "II", "none", "S", 1)
     print("letter S, II:", rec)
     assert rec["protocol"] == "II" and rec["how"] == "done"
     assert rec["executed_letter"] == "S"
@@ -252,11 +258,7 @@ async def _two_letters(browser, url, letters60):
     # (1.4-3.3 cm measured over runs on a letter ~20 cm tall)
     assert rec["spatial_error_cm"] < 5.0
 
-    await set_next(page, "direct", "dallas-tokyo", "L")
-    await page.wait_for_function("!window.teleseg.busy", timeout=60000)
-    await draw(page, letters60["L"].pos[N_TRAIN], letters60.dt)
-    await page.wait_for_function("window.teleseg.records.length >= 2", timeout=60000)
-    rec = await page.evaluate("window.teleseg.records[1]")
+    rec = await draw_letter(page, letters60, "direct", "dallas-tokyo", "L", 2)
     print("letter L, direct over dallas-tokyo:", rec)
     assert rec["protocol"] == "direct" and rec["scenario"] == "dallas-tokyo"
     # one way 71.5 ms: direct teleoperation finishes about that much after the operator
@@ -267,11 +269,7 @@ async def _two_letters(browser, url, letters60):
     assert await page.locator("#rows tbody tr").count() == 2
 
     # Protocol II over a 0.5 s link each way: the robot finishes the letter itself
-    await set_next(page, "II", "paper-0.5", "Z")
-    await page.wait_for_function("!window.teleseg.busy", timeout=60000)
-    await draw(page, letters60["Z"].pos[N_TRAIN], letters60.dt)
-    await page.wait_for_function("window.teleseg.records.length >= 3", timeout=60000)
-    rec = await page.evaluate("window.teleseg.records[2]")
+    rec = await draw_letter(page, letters60, "II", "paper-0.5", "Z", 3)
     print("letter Z, II over paper-0.5:", rec)
     assert rec["executed_letter"] == "Z" and rec["scenario"] == "paper-0.5"
     assert 0.45 < rec["mean_delay_s"] < 0.7
@@ -281,12 +279,9 @@ async def _two_letters(browser, url, letters60):
 
     # the README's screenshot, in the middle of one more such letter (capturing it holds up
     # the page's input on a loaded machine: this letter is not measured)
-    await set_next(page, "II", "paper-0.5", "C")
-    await page.wait_for_function("!window.teleseg.busy", timeout=60000)
     shot = ROOT / "docs" / "console.png"
     shot.parent.mkdir(exist_ok=True)
-    await draw(page, letters60["C"].pos[N_TRAIN], letters60.dt, shot=(2.2, shot))
-    await page.wait_for_function("window.teleseg.records.length >= 4", timeout=60000)
+    await draw_letter(page, letters60, "II", "paper-0.5", "C", 4, shot=(2.2, shot))
     assert shot.stat().st_size > 10_000
     assert errors == [], errors
     await page.close()
