@@ -195,6 +195,13 @@ def test_a_certificate_from_another_ca_is_refused(secure):
     _still(w.since(t0))
 
 
+def _client(secure, name):
+    """A client node of the deployment with ``name``'s certificate and signing key (what the
+    router lets it do is the policy's business)."""
+    pki = load_pki(secure["pki"], name)
+    return Node(config_from_dict(client_config(pki, secure["endpoint"], retry=False)),
+                WallClock(origin=0.0), name, envelope=Envelope(pki))
+
 def test_a_valid_certificate_without_a_policy_moves_nothing(secure):
     """The intruder's certificate is from the deployment's CA, so its link opens; no policy
     names it, so the router drops everything it sends (silently: the Edge never sees it, nor
@@ -202,8 +209,7 @@ def test_a_valid_certificate_without_a_policy_moves_nothing(secure):
     w, procs = secure["watcher"], secure["procs"]
     t0 = w.clock.now()
     pki = load_pki(secure["pki"], "intruder")
-    intr = Node(config_from_dict(client_config(pki, secure["endpoint"], retry=False)),
-                WallClock(origin=0.0), "intruder", envelope=Envelope(pki))
+    intr = _client(secure, "intruder")
     try:
         key = keys.session_key(S, "cmd")
         start = Message("start", 1, w.clock.now(), ttl=8.0, session=S, position=(5.0, 5.0),
@@ -225,9 +231,7 @@ def test_a_remote_of_another_session_cannot_command_this_one(secure):
     dropped by the router (the Edge never sees them)."""
     w, procs = secure["watcher"], secure["procs"]
     t0 = w.clock.now()
-    pki = load_pki(secure["pki"], "remote-s1")
-    other = Node(config_from_dict(client_config(pki, secure["endpoint"], retry=False)),
-                 WallClock(origin=0.0), "remote-s1", envelope=Envelope(pki))
+    other = _client(secure, "remote-s1")
     try:
         send = other.sender(keys.session_key(S, "cmd"))
         for i in range(3):
