@@ -66,13 +66,18 @@ not change the top letter) and the commit records (``kind`` = ``commit``):
 ``wrong_commit_share`` (of all letters; for motions not in the bank every commit is wrong),
 ``no_commit_share``, ``median_commit_pct``, ``n_sequences``.
 
-Targets (PASS/FAIL; a full run exits 1 when one fails): on unseen writers after 3 letters
-(relative, affine) full-letter error <= 0.05; the calibrated rule with the gate commits on
->= 80 % of their letters with <= 1 % wrong; with 3 recorded letters per letter, error at 30 %
-within 0.02 of the in-bank writers' (absolute bank); placement: error at 30 / 50 % of the
-relative model no more than 0.02 above the unplaced letters, no more wrong commits; out of
-bank: wrong commits <= 1 % of the left-out letters (with the gate; and with the gate and the
-wait chosen by the cross-validation).
+Targets (PASS/FAIL, each written once with its source: ``T_*`` below; a full run exits 1
+when one fails): on unseen writers after 3 letters (relative, affine) full-letter error <=
+0.05; the calibrated rule with the gate commits on >= 80 % of their letters with <= 1 % wrong;
+with 3 recorded letters per letter, error at 30 % within 0.02 of the in-bank writers'
+(absolute bank); placement: error at 30 / 50 % no more than 0.02 above the unplaced letters,
+no more wrong commits. Out of bank (:data:`OUT_OF_BANK`, one target of four parts, all on the
+same bank, rule and wait): <= 1 % wrong commits on the left-out letters *and* the in-bank
+letters keep committing (>= 80 % committed, <= 1 % wrong, median commit before the end): a
+wait that swallows the whole letter commits nothing wrongly and hides nothing, and fails. It
+is checked with the gate alone and with the wait chosen by the cross-validation; beside the
+latter, :func:`open_set_bound` reads the best the curve allows off the test letters (a
+measured bound, never a choice).
 """
 
 # ruff: noqa: E402
@@ -93,6 +98,7 @@ import numpy as np
 
 from ..data.dataset import DataError, Dataset, Demos
 from ..data.features import features
+from .targets import Target
 
 SCHEMA = "teleseg.writers_bench/1"
 LETTERS = "ABCDEFGHIJKLMNOPQRSTUVWXYZ"
@@ -110,11 +116,35 @@ CV_FOLDS = 4
 PLACE_SHIFT_CM = 3.0
 PLACE_SCALE = (0.75, 1.33)
 N_NOISE_MOTIONS = 40
-TARGET_FULL_ERROR = 0.05
-TARGET_COMMIT_SHARE = 0.80
-TARGET_WRONG = 0.01
-TARGET_RECORDED_GAP = 0.02
-TARGET_PLACEMENT_GAP = 0.02
+
+# ----------------------------------------------------------------------------- targets
+# every target once, with its source (teleseg.bench.targets.Target)
+_S4 = "goal, issue 13 §4"
+T_FULL_ERROR = Target("recognition_error", "<=", 0.05, "unseen writers, adapted after 3 "
+                      "letters: full-letter error <= 0.05", _S4)
+T_COMMITTED = Target("commit_share", ">=", 0.80, "unseen writers, adapted after 3, gate: "
+                     "letters committed >= 80 %", _S4)
+T_WRONG = Target("wrong_commit_share", "<=", 0.01, "unseen writers, adapted after 3, gate: "
+                 "wrong commits <= 1 %", _S4)
+T_RECORDED_GAP = Target("error_gap", "<=", 0.02, "3 recorded letters per letter: error at "
+                        "30 % within 0.02 of the in-bank writers'", _S4)
+T_PLACEMENT_GAP = Target("error_gap", "<=", 0.02, "placement: error no more than 0.02 above "
+                         "the unplaced letters", _S4)
+T_PLACEMENT_WRONG = Target("extra_wrong_commit_share", "<=", 0.0, "placement: no extra wrong "
+                           "commits", _S4)
+# letters outside the bank: the goal (§3) holds only together with its cost to the letters in
+# the bank, which must keep committing as §4 asks, and before the end of the letter (a rule
+# that waits for the pen-up commits to nothing wrongly, and hides nothing)
+T_OUT_WRONG = Target("wrong_commit_share", "<=", 0.01, "out of bank: wrong commits <= 1 %",
+                     "goal, issue 13 §3")
+T_IN_COMMITTED = Target("commit_share", ">=", 0.80, "in bank: letters committed >= 80 %", _S4)
+T_IN_WRONG = Target("wrong_commit_share", "<=", 0.01, "in bank: wrong commits <= 1 %", _S4)
+T_IN_BEFORE_END = Target("median_commit_pct", "<=", 95.0, "in bank: median commit before the "
+                         "end (<= 95 % of the letter)",
+                         "lead, issue 13 follow-up: a commit at the pen-up hides nothing")
+OUT_OF_BANK = (T_OUT_WRONG, T_IN_COMMITTED, T_IN_WRONG, T_IN_BEFORE_END)
+"""The out-of-bank target: all four on the same bank, rule and wait."""
+TARGET_WRONG = T_OUT_WRONG.bound
 
 
 # ----------------------------------------------------------------------------- data
@@ -552,76 +582,126 @@ def _err(recs, f, **kw):
     return None if r is None else r["recognition_error"]
 
 
+def _share(c):
+    return None if c is None else 1.0 - c["no_commit_share"]
+
+
+def out_of_bank_parts(recs, model: str, min_progress=None) -> list:
+    """The values of :data:`OUT_OF_BANK`'s targets (None where not measured): the left-out
+    letters' wrong commits and the in-bank letters' commits, wrong commits and median commit,
+    with the gate and (if not None) the wait ``min_progress``."""
+    kw = {} if min_progress is None else {"min_progress": min_progress}
+    # the gate alone: the records without a wait
+    rs = [r for r in recs if ("min_progress" in r) == (min_progress is not None)]
+    c_out = _find(rs, "commit", study="outofbank", split="outofbank", model=model, gate=True,
+                  **kw)
+    c_in = _find(rs, "commit", study="outofbank", split="inbank", model=model, gate=True, **kw)
+    return [None if c_out is None else c_out["wrong_commit_share"], _share(c_in),
+            None if c_in is None else c_in["wrong_commit_share"],
+            None if c_in is None else c_in["median_commit_pct"]]
+
+
+def open_set_bound(recs) -> tuple[float, float] | None:
+    """On the measured trade-off curve (absolute bank, gate, every wait): the fewest wrong
+    commits on the left-out letters among the waits whose in-bank parts of
+    :data:`OUT_OF_BANK` pass, and that wait; None if no wait passes them. Read off the test
+    letters: a bound on what any choice of the wait could give, never a choice."""
+    best = None
+    for p in sorted({r["min_progress"] for r in recs if "min_progress" in r}):
+        v = out_of_bank_parts(recs, "absolute", p)
+        if all(t.passed(x) for t, x in zip(OUT_OF_BANK[1:], v[1:], strict=True)) and \
+                v[0] is not None and (best is None or v[0] < best[1]):
+            best = (float(p), float(v[0]))
+    return best
+
+
 def evaluate_targets(res: dict) -> list[dict]:
     recs = res["records"]
     out = []
 
     present = {r["study"] for r in recs}
 
-    def target(name, value, limit, ok, detail=""):
-        study = ("placement" if name.startswith("placement") else
-                 "outofbank" if name.startswith("letters not in") else "writers")
+    def target(t: Target, study: str, value, qualifier="", detail=""):
         if study not in present:  # a study not run (--studies) has no targets
             return
-        out.append({"name": name, "passed": bool(ok) if value is not None else False,
-                    "value": value, "limit": limit, "detail": detail})
+        name = t.text if not qualifier else f"{t.text} ({qualifier})"
+        out.append({"name": name, "passed": t.passed(value), "value": value, "limit": t.bound,
+                    "source": t.source, "detail": detail})
+
+    def compound(qualifier: str, values, detail=""):
+        """:data:`OUT_OF_BANK`: passes only if every part does."""
+        if "outofbank" not in present:
+            return
+        parts = [{"name": t.text, "value": v, "limit": t.bound, "passed": t.passed(v),
+                  "source": t.source} for t, v in zip(OUT_OF_BANK, values, strict=True)]
+        out.append({"name": f"letters not in the bank ({qualifier}): <= 1 % wrong commits, "
+                            "while the in-bank letters keep committing",
+                    "passed": all(p["passed"] for p in parts), "value": values[0],
+                    "limit": T_OUT_WRONG.bound, "parts": parts,
+                    "source": "goal, issue 13 §3, with its cost to the in-bank letters",
+                    "detail": detail})
+
     u3 = dict(study="writers", split="unseen", model="relative", adapted_after=3,
               recorded_per_letter=0)
-    e = _err(recs, 1.0, **u3)
-    target("unseen writers, adapted after 3 letters: full-letter error", e, TARGET_FULL_ERROR,
-           e is not None and e <= TARGET_FULL_ERROR)
+    target(T_FULL_ERROR, "writers", _err(recs, 1.0, **u3))
     c = _find(recs, "commit", gate=True, **u3)
     if c is not None:
-        share = 1.0 - c["no_commit_share"]
-        target("unseen writers, adapted after 3, gate: letters committed", share,
-               TARGET_COMMIT_SHARE, share >= TARGET_COMMIT_SHARE)
-        target("unseen writers, adapted after 3, gate: wrong commits", c["wrong_commit_share"],
-               TARGET_WRONG, c["wrong_commit_share"] <= TARGET_WRONG)
+        target(T_COMMITTED, "writers", _share(c))
+        target(T_WRONG, "writers", c["wrong_commit_share"])
     base = _err(recs, 0.3, study="writers", split="inbank", model="absolute")
     k3 = _err(recs, 0.3, study="writers", split="unseen", model="map", recorded_per_letter=3)
     gap = None if base is None or k3 is None else k3 - base
-    target("3 recorded letters per letter: error at 30 % minus the in-bank writers'", gap,
-           TARGET_RECORDED_GAP, gap is not None and gap <= TARGET_RECORDED_GAP,
-           f"{k3} vs {base}")
+    target(T_RECORDED_GAP, "writers", gap, detail=f"{_f(k3)} vs {_f(base)}")
     pm = "scaled" if _find(recs, "length", study="placement", model="scaled") else "relative"
     for f in (0.3, 0.5):
         a = _err(recs, f, study="placement", model=pm, placed=True)
         b = _err(recs, f, study="placement", model=pm, placed=False)
         gap = None if a is None or b is None else a - b
-        target(f"placement ({pm} model): error at {f:.0%} minus unplaced", gap,
-               TARGET_PLACEMENT_GAP, gap is not None and gap <= TARGET_PLACEMENT_GAP,
-               f"{a} vs {b}")
+        target(T_PLACEMENT_GAP, "placement", gap, f"{pm} model, at {f:.0%}",
+               f"{_f(a)} vs {_f(b)}")
     for gate in (False, True):
         a = _find(recs, "commit", study="placement", model=pm, placed=True, gate=gate)
         b = _find(recs, "commit", study="placement", model=pm, placed=False, gate=gate)
         if a and b:
-            d = a["wrong_commit_share"] - b["wrong_commit_share"]
-            target(f"placement ({pm}{', gate' if gate else ''}): extra wrong commits", d,
-                   0.0, d <= 1e-12)
+            target(T_PLACEMENT_WRONG, "placement",
+                   round(a["wrong_commit_share"] - b["wrong_commit_share"], 12),
+                   f"{pm}{', gate' if gate else ''}")
     for model in ("absolute", "relative"):
-        c = _find(recs, "commit", study="outofbank", split="outofbank", model=model, gate=True)
-        if c:
-            target(f"letters not in the bank ({model}, gate): wrong commits",
-                   c["wrong_commit_share"], TARGET_WRONG, c["wrong_commit_share"] <= TARGET_WRONG)
+        if _find(recs, "commit", study="outofbank", split="outofbank", model=model, gate=True):
+            compound(f"{model}, gate", out_of_bank_parts(recs, model))
     p = res["meta"].get("min_progress", "absent")
     if p != "absent":
-        c = None if p is None else _find(recs, "commit", study="outofbank", split="outofbank",
-                                         model="absolute", gate=True, min_progress=p)
-        v = None if c is None else c["wrong_commit_share"]
-        ib = None if p is None else _find(recs, "commit", study="outofbank", split="inbank",
-                                          model="absolute", gate=True, min_progress=p)
-        target("letters not in the bank (absolute, gate, min_progress from leave-letters-out "
-               "on the training letters): wrong commits", v, TARGET_WRONG,
-               v is not None and v <= TARGET_WRONG,
-               f"min_progress {p}" + ("" if ib is None else
-                                      f"; in-bank letters: {ib['wrong_commit_share']:.3f} wrong, "
-                                      f"{ib['no_commit_share']:.3f} not committed, median "
-                                      f"commit at {_f(ib['median_commit_pct'], '.0f')} %"))
+        values = [None] * len(OUT_OF_BANK) if p is None else out_of_bank_parts(
+            recs, "absolute", p)
+        bound = open_set_bound(recs)
+        compound(f"absolute, gate, the wait from leave-letters-out on the training letters: "
+                 f"min_progress {p}", values,
+                 "bound on this data: " + (
+                     "no wait keeps the in-bank letters committing" if bound is None else
+                     f"{bound[1]:.3f} wrong at best (min_progress {bound[0]:g}, read off the "
+                     "test letters, not a choice)"))
     return out
 
 
 def _f(v, spec=".3f"):
     return "-" if v is None else format(v, spec)
+
+
+def target_lines(targets: list[dict]) -> list[str]:
+    """One ``PASS:``/``FAIL:`` line per target, with its source; a compound target's parts
+    each on a line of their own beneath it."""
+    lines = []
+    for t in targets:
+        v = t["value"]
+        lines.append(f"{'PASS' if t['passed'] else 'FAIL'}: {t['name']} "
+                     f"({_f(v) if isinstance(v, float) else '-' if v is None else v}) "
+                     f"[{t['source']}]" + (f" {t['detail']}" if t.get("detail") else ""))
+        for p in t.get("parts", ()):
+            pv = p["value"]
+            lines.append(f"    {'pass' if p['passed'] else 'FAIL'}: {p['name']} "
+                         f"({_f(pv) if isinstance(pv, float) else '-' if pv is None else pv}) "
+                         f"[{p['source']}]")
+    return lines
 
 
 def report_lines(res: dict) -> list[str]:
@@ -670,10 +750,7 @@ def report_lines(res: dict) -> list[str]:
             lines.append(f"| {p:g} | {cell('cv-heldout')} | {cell('outofbank')} | "
                          f"{cell('scribble')} | {cell('pause')} | {ibc} |")
         lines.append("")
-    for t in res.get("targets", []):
-        v = t["value"]
-        lines.append(f"{'PASS' if t['passed'] else 'FAIL'} {t['name']}: "
-                     f"{_f(v) if isinstance(v, float) else v} (limit {t['limit']}) {t['detail']}")
+    lines += target_lines(res.get("targets", []))
     return lines
 
 
