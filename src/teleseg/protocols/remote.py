@@ -25,8 +25,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..recognition import CommitRule, LetterFilter, SensorNoise, TempoTracker
-from ..recognition.adapt import SpaceTracker
+from ..recognition.adapt import SpaceTracker, relative_bank
 from ..recognition.novelty import NoveltyGate
+from ..recognition.scaled import ScaledLetterFilter
 from .messages import Message
 from .timeline import entries_from_states
 
@@ -57,7 +58,7 @@ class Remote:
 
     def __init__(self, bank, noise: SensorNoise | None = None, speedup: float = 2.0,
                  ttl: float = 1.0, session: str = "default", adapt_tempo: bool = True,
-                 adapt_space: bool = False, novelty: dict | None = None):
+                 adapt_space: bool = False, novelty: dict | None = None, scales=None):
         self.bank = bank
         self.noise = noise
         # adapt_space: positions relative to the letter's start and the operator's shared
@@ -65,8 +66,12 @@ class Remote:
         # motion not in the bank commits nothing (teleseg.recognition.novelty)
         self.space = SpaceTracker(bank) if adapt_space else None
         self.gate = NoveltyGate(novelty) if novelty is not None else None
-        self._rbank = self.space.bank if adapt_space else bank
-        self.filter = LetterFilter.from_bank(self._rbank, noise)
+        # scales: every letter at every scale, marginalized (size invariance within the letter,
+        # teleseg.recognition.scaled); positions relative to the letter's start, as adapt_space
+        self.scales = None if scales is None else tuple(map(float, scales))
+        self._relative = adapt_space or self.scales is not None
+        self._rbank = relative_bank(bank) if self._relative else bank
+        self.filter = self._new_filter(1.0)
         # the operator's tempo from the letters they finished; the next letter is recognized
         # with the models of that tempo (teleseg.recognition.tempo)
         self.tempo = TempoTracker(bank.expected_lengths) if adapt_tempo else None
@@ -79,9 +84,10 @@ class Remote:
     def reset(self) -> None:
         """Before the next letter (of the same operator: the tempo estimate is kept)."""
         if self.tempo is not None and self.tempo.tempo != self.filter.tempo:
-            self.filter = LetterFilter.from_bank(self._rbank, self.noise, tempo=self.tempo.tempo)
+            self.filter = self._new_filter(self.tempo.tempo)
         self.filter.reset()
         self._letter_x: list[np.ndarray] = []  # the letter's features, for SpaceTracker
+        self._start = None  # where the pen went down (relative positions)
         if self.gate is not None:
             self.gate.reset()
         self._times: list[float] = []
@@ -93,6 +99,11 @@ class Remote:
         self.sent = {"sample": 0, "segment": 0, "letter": 0, "revision": 0, "end": 0}
 
     # ---------------------------------------------------------------- helpers
+    def _new_filter(self, tempo: float):
+        if self.scales is None:
+            return LetterFilter.from_bank(self._rbank, self.noise, tempo=tempo)
+        return ScaledLetterFilter(self._rbank, self.scales, self.noise, tempo=tempo)
+
     def _msg(self, kind: str, t_send: float, **kw) -> Message:
         m = Message(kind, self._seq, float(t_send), self.ttl, self.session, **kw)
         self._seq += 1
@@ -105,8 +116,8 @@ class Remote:
         if "acc" in kinds:
             raise ValueError("the online Remote feeds position and velocity; a bank trained "
                              "with acceleration features needs an acceleration sensor")
-        if self.space is not None:
-            if not self._letter_x:
+        if self._relative:
+            if self._start is None:
                 self._start = parts["pos"]
             parts["pos"] = parts["pos"] - self._start
         return np.concatenate([parts[k] for k in kinds])

@@ -1,0 +1,87 @@
+"""The online filter with every letter at every scale, marginalized: size invariance within
+a letter, one sample at a time (what ``Remote(..., scales=...)`` recognizes with).
+
+:func:`teleseg.recognition.adapt.recognize_scale_invariant` is the batch form: every letter of
+a start-relative bank enters the filter at each scale of a small grid
+(:func:`~teleseg.recognition.adapt.scaled_params`: means times ``s``, covariances times
+``s²``, durations unchanged), and a letter's likelihood is the mean over the grid
+(:func:`~teleseg.recognition.adapt.marginal_over_scales`, a uniform prior on the scale).
+:class:`ScaledLetterFilter` does the same online: one :class:`~teleseg.recognition.online.
+LetterFilter` over the ``L S`` scaled letters, whose step is turned into a
+:class:`~teleseg.recognition.online.RecognitionStep` over the bank's ``L`` letters:
+
+* ``log_likelihood`` the marginal over the scales, ``posterior`` its tempered softmax (the
+  bank's temperature, uniform prior), ``top`` its argmax: the numbers
+  ``recognize_scale_invariant`` gives for the same samples (tested);
+* ``state`` every letter's state at its most likely scale (the timeline the Edge gets).
+
+It costs ``len(scales)`` times the plain filter. The sensor's noise is added to the scaled
+covariances (it does not grow with the letter). The features are the Remote's: positions
+relative to where the pen went down.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .adapt import SCALES, _check_scales, marginal_over_scales, relative_bank, scaled_params
+from .online import LetterFilter, RecognitionStep, SensorNoise
+
+
+class ScaledLetterFilter:
+    """Online filter over the letters of a start-relative bank, each at every scale of
+    ``scales``, marginalized (see the module docstring). The interface the Remote uses of a
+    :class:`LetterFilter`: ``reset()``, ``update(x)``, ``result()``, ``log_likelihoods(x)``
+    (the emission densities of every scaled state: the novelty gate's filler), ``t``,
+    ``tempo``, ``temperature``; ``inner`` is the filter over the ``L S`` scaled letters
+    (letter-major: entry ``l S + j`` is letter ``l`` at ``scales[j]``)."""
+
+    def __init__(self, bank, scales=SCALES, noise: SensorNoise | None = None,
+                 tempo: float = 1.0, engine: str | None = None):
+        if not bank.data.get("relative"):
+            bank = relative_bank(bank)
+        self.scales = tuple(float(s) for s in _check_scales(scales))
+        self.n_scales = len(self.scales)
+        self.inner = LetterFilter(scaled_params(bank.recognition_hsmm(tempo=tempo), self.scales),
+                                  noise=noise, temperature=bank.temperature, dof=bank.dof,
+                                  engine=engine)
+        self.inner.tempo = float(tempo)
+        self.tempo = float(tempo)
+        self.temperature = float(bank.temperature)
+        self.n_letters = len(bank.labels)
+        self.n_states = self.inner.n_states
+        self.n_features = self.inner.n_features
+
+    @classmethod
+    def from_bank(cls, bank, noise: SensorNoise | None = None, tempo: float = 1.0,
+                  scales=SCALES, engine: str | None = None) -> ScaledLetterFilter:
+        return cls(bank, scales, noise, tempo, engine)
+
+    def reset(self) -> None:
+        self.inner.reset()
+
+    @property
+    def t(self):
+        return self.inner.t
+
+    def log_likelihoods(self, x: np.ndarray) -> np.ndarray:
+        """Emission log-densities of a sample under every scaled letter's states, (L S, K)."""
+        return self.inner.log_likelihoods(x)
+
+    def _step(self, r: RecognitionStep) -> RecognitionStep:
+        S = self.n_scales
+        ll = marginal_over_scales(r.log_likelihood, S)
+        lp = ll / self.temperature
+        best = lp.max(-1, keepdims=True)
+        post = np.exp(lp - np.where(np.isfinite(best), best, 0.0))
+        post /= post.sum(-1, keepdims=True)
+        at = np.asarray(r.log_likelihood).reshape(ll.shape + (S,)).argmax(-1)
+        st = np.take_along_axis(np.asarray(r.state).reshape(ll.shape + (S,)), at[..., None],
+                                -1)[..., 0]
+        return RecognitionStep(post, ll, lp.argmax(-1), st)
+
+    def update(self, x: np.ndarray) -> RecognitionStep:
+        return self._step(self.inner.update(x))
+
+    def result(self) -> RecognitionStep:
+        return self._step(self.inner.result())
