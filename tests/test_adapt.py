@@ -202,3 +202,49 @@ def test_progress_mask_waits_until_the_top_letter_is_that_far_through():
     m = progress_mask(top, np.array([4.0, 16.0]), 0.5)
     assert m.tolist() == [[False, True, True, True, False, False, False, True]]
     assert progress_mask(top, np.array([4.0, 16.0]), 0.0).all()
+
+
+def test_map_components_read_a_writers_hand_back():
+    import dataclasses
+
+    from teleseg.data.writers import writer_style
+
+    for w in range(6):
+        st = dataclasses.replace(writer_style(w, seed=7), slant=0.1 * w - 0.25)
+        c = adapt.map_components(st.linear())
+        assert c["slant"] == pytest.approx(st.slant, abs=1e-12)
+        assert c["size"] == pytest.approx(st.size, rel=1e-12)
+        assert c["aspect"] == pytest.approx(st.aspect, rel=1e-12)
+        assert c["rotation"] == pytest.approx(st.rotation, abs=1e-9)
+    with pytest.raises(ValueError, match="mirrors"):
+        adapt.map_components(np.diag([1.0, -1.0]))
+
+
+def test_the_remote_learns_a_writers_slant_from_finished_letters(small_bank):
+    """Generated writers (development seed 7) who differ only in slant (-0.3, 0, 0.3; the
+    same hand, shapes and random draws otherwise): after six finished letters, the slant of
+    the Remote's shared map is each one's within 0.1, and it orders them."""
+    import dataclasses
+
+    from teleseg.data.writers import writer_letter, writer_style
+
+    dt = small_bank.dt
+    style = writer_style(5, seed=7)
+    slants = (-0.3, 0.0, 0.3)
+    got = []
+    for slant in slants:
+        hand = dataclasses.replace(style, slant=slant)
+        r = PROTOCOLS["II"](small_bank, adapt_space=True, adapt_tempo=False)
+        for L in ("B", "O", "R", "C", "P", "A"):
+            pos = writer_letter(L, 5, 1, 120, dt, seed=7, style=hand).pos[0]
+            vel = np.gradient(pos, dt, axis=0)
+            r.reset()
+            for t in range(len(pos)):
+                r.on_sample(t * dt, pos[t], vel[t])
+            r.on_end((len(pos) - 1) * dt, pos[-1])
+        assert r.space.n_letters >= 5  # (a letter recognized below 0.9 at pen-up is not used)
+        got.append(adapt.map_components(r.space.A)["slant"])
+    assert np.abs(np.array(got) - slants).max() < 0.1, got
+    assert got[0] < got[1] < got[2] and got[2] - got[0] > 0.4
+    # the identity's slant is 0: without the map, every hand would read as upright
+    assert adapt.map_components(np.eye(2))["slant"] == 0.0

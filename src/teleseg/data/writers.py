@@ -205,9 +205,12 @@ def _repetition(letter: str, style: WriterStyle, own: np.ndarray, rng: np.random
 
 
 def writer_letter(letter: str, writer: int, n_reps: int = 5, n_samples: int = 200,
-                  dt: float = 0.01, seed: int = 0, first_rep: int = 0) -> Demos:
+                  dt: float = 0.01, seed: int = 0, first_rep: int = 0,
+                  style: WriterStyle | None = None) -> Demos:
     """Repetitions ``first_rep .. first_rep + n_reps - 1`` of ``letter`` by writer ``writer``
-    (the same repetition is the same array whatever ``first_rep`` and ``n_reps``)."""
+    (the same repetition is the same array whatever ``first_rep`` and ``n_reps``). ``style``
+    replaces the writer's own (:func:`writer_style`): the same writer, the same letter shapes
+    and random draws, another hand (e.g. ``dataclasses.replace(writer_style(w), slant=0.3)``)."""
     letter = _check_letter(letter)
     writer = _check_int("writer", writer, 0)
     n_reps = _check_int("n_reps", n_reps, 1)
@@ -215,7 +218,10 @@ def writer_letter(letter: str, writer: int, n_reps: int = 5, n_samples: int = 20
     n_samples = _check_int("n_samples", n_samples, 2)
     dt = _check_dt(dt)
     seed = _check_int("seed", seed, 0)
-    style = writer_style(writer, seed)
+    if style is None:
+        style = writer_style(writer, seed)
+    elif not isinstance(style, WriterStyle):
+        raise DataError(f"style must be a WriterStyle, got {type(style).__name__}")
     base, stops = _build(letter)
     own = shape_field(base, stops, np.random.default_rng(
         np.random.SeedSequence([seed, writer, ord(letter), 1])), WRITER_SHAPE_CM)

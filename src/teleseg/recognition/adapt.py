@@ -146,6 +146,26 @@ def map_features(x: np.ndarray, inverse: np.ndarray) -> np.ndarray:
     return (x.reshape(s[:-1] + (s[-1] // 2, 2)) @ np.asarray(inverse).T).reshape(s)
 
 
+def map_components(A: np.ndarray) -> dict:
+    """A 2x2 map as a hand: ``A = R(rotation) @ [[1, slant], [0, 1]] @ diag(sx, sy)`` (the
+    order of :meth:`teleseg.data.writers.WriterStyle.linear`; ``x += slant * y`` leans the
+    letters right for ``slant > 0``), from the QR decomposition of ``A`` with a positive
+    diagonal. Returns ``sx``, ``sy``, ``size`` (``sqrt(sx sy)``), ``aspect`` (``sx / sy``),
+    ``slant``, ``rotation`` (degrees); a reflection (``det A <= 0``) has none: ValueError."""
+    A = np.asarray(A, dtype=float)
+    if A.shape != (2, 2) or not np.all(np.isfinite(A)):
+        raise ValueError(f"a 2x2 map of finite numbers is needed, got shape {A.shape}")
+    if not np.linalg.det(A) > 0:
+        raise ValueError("the map mirrors or flattens the letters (det <= 0): not a hand")
+    q, u = np.linalg.qr(A)
+    d = np.sign(np.diag(u))
+    q, u = q * d, d[:, None] * u  # positive diagonal: q is then a rotation (det A > 0)
+    sx, sy = float(u[0, 0]), float(u[1, 1])
+    return {"sx": sx, "sy": sy, "size": float(np.sqrt(sx * sy)), "aspect": sx / sy,
+            "slant": float(u[0, 1] / sy),
+            "rotation": float(np.degrees(np.arctan2(q[1, 0], q[0, 0])))}
+
+
 def clip_map(A: np.ndarray, bounds=SCALE_BOUNDS) -> np.ndarray:
     u, sv, vt = np.linalg.svd(A)
     return (u * np.clip(sv, *bounds)) @ vt
