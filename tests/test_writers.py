@@ -89,3 +89,17 @@ def test_bad_arguments():
         writer_letter("A", 0, n_reps=0)
     with pytest.raises(DataError, match="writers is empty"):
         generate_writers([])
+
+
+def test_another_hand_for_the_same_writer():
+    """style= changes only the hand: the writer's own style gives the same letters, a
+    slanted one other letters."""
+    import dataclasses
+
+    st = writer_style(4, seed=3)
+    same = writer_letter("H", 4, 2, seed=3, style=st).pos
+    np.testing.assert_array_equal(same, writer_letter("H", 4, 2, seed=3).pos)
+    other = writer_letter("H", 4, 2, seed=3, style=dataclasses.replace(st, slant=st.slant + 0.3))
+    assert np.abs(other.pos - same).max() > 0.5  # leans
+    with pytest.raises(DataError, match="WriterStyle"):
+        writer_letter("H", 4, style={"slant": 0.3})
