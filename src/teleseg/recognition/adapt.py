@@ -23,7 +23,10 @@ the precision-weighted least squares for ``A``, with a prior toward the identity
 below :data:`MIN_CONFIDENCE` at pen-up are not used. The next letter is recognized with the
 adapted models; the Remote does it by mapping each sample back, ``A⁻¹ x`` (the same posterior: the
 Jacobian is shared by all letters). A map whose singular values leave :data:`SCALE_BOUNDS` is
-clipped (a misrecognized letter must not throw the operator off).
+clipped (a misrecognized letter must not throw the operator off). The map is general (four
+numbers): slant is in it, with size, aspect and rotation; :func:`map_components` reads it
+back in the writers generator's terms, ``A = R(rotation) @ [[1, slant], [0, 1]] @ diag(sx,
+sy)``.
 
 Size within a letter: a grid of scales
 --------------------------------------
@@ -34,7 +37,8 @@ range: position, velocity and acceleration means times ``s``, covariances times 
 durations unchanged: the same time for a bigger letter), and :func:`marginal_over_scales`
 sums a letter's likelihood over the grid (a uniform prior on the scale): the letter so far
 decides its own size. :func:`recognize_scale_invariant` is the batch recognizer; it costs
-``len(SCALES)`` times the plain filter.
+``len(SCALES)`` times the plain filter. Online, the same numbers:
+:class:`teleseg.recognition.scaled.ScaledLetterFilter` (``Remote(..., scales=SCALES)``).
 
 MAP adaptation from recorded letters
 ------------------------------------
