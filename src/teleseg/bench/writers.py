@@ -375,6 +375,29 @@ def records(key: dict, res: dict, y: np.ndarray | None) -> list[dict]:
     return out
 
 
+def remote_cost(bank, pos: np.ndarray) -> dict:
+    """Median thread CPU time (us) of one ``Remote.observe`` (Protocol II, the calibrated
+    filter) over letters ``pos`` (n, T, 2), without and with ``scales=SCALES``, alternating
+    letter by letter in this process; and their ratio."""
+    from ..protocols.remote import PROTOCOLS
+    from ..recognition.adapt import SCALES
+
+    remotes = {"plain": PROTOCOLS["II"](bank, adapt_tempo=False),
+               "scaled": PROTOCOLS["II"](bank, adapt_tempo=False, scales=SCALES)}
+    cost = {k: [] for k in remotes}
+    for p in pos:
+        v = np.gradient(p, bank.dt, axis=0)
+        for k, r in remotes.items():
+            r.reset()
+            for t in range(len(p)):
+                c0 = time.thread_time()
+                r.observe(t * bank.dt, p[t], v[t])
+                cost[k].append(time.thread_time() - c0)
+    out = {k: 1e6 * float(np.median(v)) for k, v in cost.items()}
+    out["ratio"] = out["scaled"] / out["plain"]
+    return out
+
+
 def _key(study, split, model, adapted_after=0, recorded=0, placed=False) -> dict:
     return {"study": study, "split": split, "model": model, "adapted_after": adapted_after,
             "recorded_per_letter": recorded, "placed": placed}
@@ -516,7 +539,11 @@ def run(train: Dataset, inbank: Dataset, unseen: Dataset, quick: bool, seed: int
         for placed_, pos in ((True, placed), (False, ib.pos)):
             recs += records(_key("placement", "inbank", "scaled", placed=placed_), recognize(
                 rbank, pos, True, novelty=nov["scaled"], scales=SCALES), ib.y)
-        log(f"placement ({time.perf_counter() - t1:.0f} s)")
+        timings["remote_update_cpu_us"] = remote_cost(bank, ib.pos[:4 if quick else 26])
+        c = timings["remote_update_cpu_us"]
+        log(f"placement ({time.perf_counter() - t1:.0f} s); one Remote update, thread CPU: "
+            f"{c['plain']:.0f} us plain, {c['scaled']:.0f} us with {len(SCALES)} scales "
+            f"({c['ratio']:.1f}x)")
 
     if "outofbank" in studies:
         # -- out of bank: 20 letters in the bank, the other 6 (quick: 1) out

@@ -36,8 +36,8 @@ each scale of a small grid (:data:`SCALES`, log-spaced over 0.75-1.33, the place
 range: position, velocity and acceleration means times ``s``, covariances times ``s²``,
 durations unchanged: the same time for a bigger letter), and :func:`marginal_over_scales`
 sums a letter's likelihood over the grid (a uniform prior on the scale): the letter so far
-decides its own size. :func:`recognize_scale_invariant` is the batch recognizer; it costs
-``len(SCALES)`` times the plain filter. Online, the same numbers:
+decides its own size. :func:`recognize_scale_invariant` is the batch recognizer; it filters
+``len(SCALES)`` times the letters of the plain filter. Online, the same numbers:
 :class:`teleseg.recognition.scaled.ScaledLetterFilter` (``Remote(..., scales=SCALES)``).
 
 MAP adaptation from recorded letters
