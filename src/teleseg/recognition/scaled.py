@@ -15,8 +15,8 @@ LetterFilter` over the ``L S`` scaled letters, whose step is turned into a
   ``recognize_scale_invariant`` gives for the same samples (tested);
 * ``state`` every letter's state at its most likely scale (the timeline the Edge gets).
 
-It filters ``len(scales)`` times the letters (one Remote update with the 5 scales: 7.9x the
-thread CPU of the plain one on 2Dletters, :func:`teleseg.bench.writers.remote_cost`). The
+It filters ``len(scales)`` times the letters (one Remote update with the 5 scales: 7.9-9.2x the
+thread CPU of the plain one, :func:`teleseg.bench.writers.remote_cost`). The
 sensor's noise is added to the scaled covariances (it does not grow with the letter). The
 features are the Remote's: positions relative to where the pen went down.
 """
