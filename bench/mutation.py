@@ -188,12 +188,18 @@ def _preimport(src_root: Path) -> None:
 
 
 class _CurrentTest:
-    """pytest plugin: the node id of the test being run (setup, call and teardown)."""
+    """pytest plugin: the node id of the test being run (setup, call and teardown), and each
+    test's duration (its three phases, s)."""
 
     nodeid: str | None = None
+    durations: dict[str, float] = {}
 
     def pytest_runtest_logstart(self, nodeid, location):
         _CurrentTest.nodeid = nodeid
+
+    def pytest_runtest_logreport(self, report):
+        d = _CurrentTest.durations
+        d[report.nodeid] = d.get(report.nodeid, 0.0) + float(report.duration)
 
 
 class _Probes(ast.NodeTransformer):
@@ -236,8 +242,8 @@ def _fork_tests(src_root: Path, tests: list[str], timeout: float,
                 trace: bool = False, lines_out: Path | None = None) -> tuple[bool, float]:
     """The tests against ``src_root`` in a forked child of this process: (passed, seconds).
     With ``trace``, the target is :func:`instrumented` and the child records which tests ran
-    which of its lines into ``lines_out`` (JSON: line -> node ids; lines run at import, in no
-    test, under ``null``)."""
+    which of its lines into ``lines_out`` (JSON: ``lines``: line -> node ids, lines run at
+    import, in no test, under ``null``; ``durations``: node id -> seconds)."""
     t0 = time.perf_counter()
     sys.stdout.flush()
     sys.stderr.flush()
@@ -266,8 +272,9 @@ def _fork_tests(src_root: Path, tests: list[str], timeout: float,
             code = int(pytest.main(["-x", "-q", "-p", "no:cacheprovider", *tests],
                                    plugins=[_CurrentTest()]))
             if lines_out is not None:
-                lines_out.write_text(json.dumps({str(k): sorted(v, key=str)
-                                                 for k, v in seen.items()}))
+                lines_out.write_text(json.dumps({
+                    "lines": {str(k): sorted(v, key=str) for k, v in seen.items()},
+                    "durations": _CurrentTest.durations}))
         except BaseException:  # noqa: BLE001 - any crash of a mutant is a failed run
             import traceback
 
@@ -325,15 +332,20 @@ def _reached(tree: ast.Module, funcs, lines: set[int]) -> list[bool]:
     return [r is None or any(ln in lines for ln in r) for r in _site_lines(tree, funcs)]
 
 
-def _tests_of(tree: ast.Module, funcs, by_line: dict[int, list], tests: list[str]):
-    """Per mutation site: the node ids of the tests that ran its statement, in the order they
-    ran (None: the whole selection, ``tests``; a signature's site, or lines run outside any
+def _tests_of(tree: ast.Module, funcs, by_line: dict[int, list], tests: list[str],
+              durations: dict[str, float] | None = None):
+    """Per mutation site: the node ids of the tests that ran its statement, the fastest first
+    (``durations``: node id -> seconds of the unmutated run; without it, in the order they
+    ran), so that a killed mutant stops (``-x``) at the cheapest test that notices it
+    (None: the whole selection, ``tests``; a signature's site, or lines run outside any
     test; []: no test ran it)."""
     order = {}
     for ids in by_line.values():
         for i in ids:
             if i is not None:
                 order.setdefault(i, len(order))
+    if durations:
+        order = {i: (durations.get(i, float("inf")), k) for i, k in order.items()}
     out = []
     for r in _site_lines(tree, funcs):
         if r is None:
@@ -368,6 +380,9 @@ def main(argv=None) -> int:
     ap.add_argument("--json", default=None)
     ap.add_argument("--timeout", type=float, default=120.0,
                     help="per mutant's test run (s; at least 3x the unmutated run)")
+    ap.add_argument("--min-timeout", type=float, default=30.0,
+                    help="a mutant's limit is 15 s + 4x what its tests took unmutated, at "
+                         "least this (s) and at most --timeout")
     ap.add_argument("--only", default=None,
                     help="comma-separated: run only default targets whose path contains one of "
                          "these")
@@ -381,7 +396,15 @@ def main(argv=None) -> int:
                     help="train the tests' small bank in every run (TELESEG_TEST_BANK_CACHE)")
     ap.add_argument("--all-sites", action="store_true",
                     help="run mutants on lines the tests never execute too")
+    ap.add_argument("--rerun", default=None, metavar="JSON",
+                    help="an earlier run's --json: run only the mutants that survived there "
+                         "(the others keep their outcome, marked 'earlier'); the same "
+                         "targets and source")
     args = ap.parse_args(argv)
+    earlier: dict[tuple[str, str], dict] = {}
+    if args.rerun:
+        earlier = {(r["file"], r.get("index"), r["mutant"]): r
+                   for r in json.loads(Path(args.rerun).read_text())}
     targets = _targets(args)
     use_fork = not args.subprocess and hasattr(os, "fork")
     results = []
@@ -422,9 +445,12 @@ def main(argv=None) -> int:
                 continue
             n = len(_sites(tree, funcs))
             per_site: list = [None] * n  # the tests to run per mutant (None: all of them)
+            durations: dict[str, float] = {}
             if use_fork and not args.all_sites and lines_file.exists():
-                by_line = {int(k): v for k, v in json.loads(lines_file.read_text()).items()}
-                per_site = _tests_of(ast.parse(unparsed), funcs, by_line, tests)
+                probed = json.loads(lines_file.read_text())
+                by_line = {int(k): v for k, v in probed["lines"].items()}
+                durations = probed["durations"]
+                per_site = _tests_of(ast.parse(unparsed), funcs, by_line, tests, durations)
                 assert len(per_site) == n
             unreached = sum(t == [] for t in per_site)
             print(f"{path} ({', '.join(funcs) if funcs else 'all'}): {n} mutants, "
@@ -432,8 +458,12 @@ def main(argv=None) -> int:
                   f"({secs:.0f} s unmutated)", flush=True)
             for i in range(n):
                 code, desc = _mutate(tree, i, funcs)
+                before = earlier.get((path, i, desc))
+                if before is not None and before["killed"]:
+                    results.append(dict(before, status="earlier"))
+                    continue
                 if per_site[i] == []:
-                    results.append({"file": path, "mutant": desc, "killed": False,
+                    results.append({"file": path, "index": i, "mutant": desc, "killed": False,
                                     "status": "unreached", "seconds": 0.0})
                     print(f"  unreached {desc}", flush=True)
                     continue
@@ -441,11 +471,18 @@ def main(argv=None) -> int:
                 # only the tests that ran the mutated statement (-k/-m of the selection
                 # already applied: node ids name the tests themselves)
                 run = tests if per_site[i] is None else per_site[i]
+                limit = timeout
+                if per_site[i] is not None and durations:
+                    # 4x what these tests took unmutated, plus start-up: a mutant that loops
+                    # costs seconds, not the whole selection's limit
+                    limit = min(timeout, max(args.min_timeout,
+                                             15.0 + 4.0 * sum(durations.get(t, timeout)
+                                                              for t in run)))
                 if use_fork:
-                    survived, secs = _fork_tests(src, run, timeout)
+                    survived, secs = _fork_tests(src, run, limit)
                 else:
-                    survived, secs = _run_tests(src, run, timeout)
-                results.append({"file": path, "mutant": desc, "killed": not survived,
+                    survived, secs = _run_tests(src, run, limit)
+                results.append({"file": path, "index": i, "mutant": desc, "killed": not survived,
                                 "status": "survived" if survived else "killed",
                                 "seconds": secs})
                 print(f"  {'survived ' if survived else 'killed   '} {desc} ({secs:.1f} s, "

@@ -63,3 +63,18 @@ def test_a_site_is_unreached_only_when_no_line_of_its_statement_ran():
     assert not by["f:4 min -> max"] and not by["f:5 Mult -> Div"]  # return min(...) never ran
     by = dict(zip(descs, m._reached(tree, None, {1, 2, 4}), strict=True))
     assert not by["f:3 Add -> Sub"] and by["f:5 Mult -> Div"]  # a line of the statement ran
+
+
+def test_a_mutant_runs_only_the_tests_of_its_statement_the_fastest_first():
+    m = _tool()
+    src = ("def f(x):\n"
+           "    y = x + 1\n"
+           "    return y * 2\n")
+    tree = ast.parse(src)
+    by_line = {2: ["t::slow", "t::fast"], 3: ["t::slow"]}
+    sites = m._tests_of(tree, None, by_line, ["t"], {"t::slow": 9.0, "t::fast": 0.5})
+    # the sites: x + 1 (line 2), y * 2 (line 3), then their numbers 1 and 2
+    assert sites == [["t::fast", "t::slow"], ["t::slow"], ["t::fast", "t::slow"], ["t::slow"]]
+    # without durations: in the order the tests ran
+    assert m._tests_of(tree, None, by_line, ["t"])[0] == ["t::slow", "t::fast"]
+    assert m._tests_of(tree, None, {}, ["t"]) == [[], [], [], []]  # nothing ran: unreached
