@@ -24,6 +24,15 @@ without running anything. And each test run is
 a fork of this process, which has imported the heavy third-party modules once (numpy, scipy,
 pytest, ...); the child drops every ``teleseg`` module, puts the mutated copy first on
 ``sys.path`` and runs ``pytest.main`` (``--subprocess``: a fresh interpreter per run instead).
+By default the parent also keeps teleseg imported (from the copy), and a child does
+not re-import it: it executes the mutant's text as a module of its own and copies every
+function's code and defaults onto the loaded module (:func:`_patch_module`), so every
+reference to them runs the mutant, for about half a second less per run (``--reimport``:
+drop and re-import teleseg in every child, as before; also the fallback when a function's
+closure differs). Each mutant's tests run the fastest first, so that ``-x`` stops at the
+cheapest one that fails, with a time limit of 15 s + 4x what they took unmutated;
+``--json`` is written as the run goes, and ``--rerun JSON`` runs only the mutants that
+survived in an earlier run (the others keep their outcome).
 The tests' small trained bank (``small_bank`` in tests/conftest.py) is trained by the first
 run of a target and loaded by the later ones (``TELESEG_TEST_BANK_CACHE``; not for targets
 that training runs, ``cloud/``, ``models/``, ``data/``; the unmutated tests must pass with it).
@@ -187,6 +196,65 @@ def _preimport(src_root: Path) -> None:
         _drop_teleseg()
 
 
+class _PatchError(Exception):
+    """The mutant cannot be put into the loaded module in place (the child re-imports)."""
+
+
+def _functions_of(obj, module: str, seen: set, out: dict, prefix: str = "") -> None:
+    """Every Python function defined in ``module`` reachable from ``obj`` (a module or a
+    class), by qualified name: plain functions, methods, static and class methods, property
+    accessors, and the functions under decorators (``__wrapped__``, e.g. ``lru_cache``)."""
+    if id(obj) in seen:
+        return
+    seen.add(id(obj))
+    for name, v in list(vars(obj).items()):
+        cands = [v]
+        if isinstance(v, (staticmethod, classmethod)):
+            cands = [v.__func__]
+        elif isinstance(v, property):
+            cands = [f for f in (v.fget, v.fset, v.fdel) if f is not None]
+        for c in cands:
+            while not isinstance(c, type) and hasattr(c, "__wrapped__") \
+                    and not hasattr(c, "__code__"):
+                c = c.__wrapped__
+            if isinstance(c, type) and getattr(c, "__module__", None) == module:
+                _functions_of(c, module, seen, out, f"{prefix}{name}.")
+            elif hasattr(c, "__code__") and getattr(c, "__module__", None) == module:
+                out.setdefault(f"{prefix}{name}" if cands[0] is c or len(cands) == 1
+                               else f"{prefix}{name}.{c.__name__}", c)
+
+
+def _patch_module(name: str, source: str, path: str) -> None:
+    """Put ``source`` (a mutant, or the instrumented module) into the already imported module
+    ``name`` in place: the new text is executed as a module of its own and every function's
+    code and defaults are copied onto the loaded one, so every reference to them (other
+    modules' ``from .x import f``, subclasses, instances) runs the new code. Raises
+    :class:`_PatchError` when a function's shape differs (its closure)."""
+    import types
+
+    old = sys.modules.get(name)
+    if old is None:
+        raise _PatchError(f"{name} is not imported")
+    new = types.ModuleType(name)
+    new.__dict__.update(__file__=path, __package__=old.__package__, __spec__=old.__spec__,
+                        __builtins__=__builtins__)
+    exec(compile(source, path, "exec"), new.__dict__)
+    olds: dict = {}
+    news: dict = {}
+    _functions_of(old, name, set(), olds)
+    _functions_of(new, name, set(), news)
+    if set(olds) != set(news):
+        raise _PatchError(f"{name}: other functions in the new text")
+    for q, f in olds.items():
+        g = news[q]
+        try:
+            f.__code__ = g.__code__
+        except ValueError as exc:  # a different number of closure cells
+            raise _PatchError(f"{q}: {exc}") from None
+        f.__defaults__ = g.__defaults__
+        f.__kwdefaults__ = g.__kwdefaults__
+
+
 class _CurrentTest:
     """pytest plugin: the node id of the test being run (setup, call and teardown), and each
     test's duration (its three phases, s)."""
@@ -238,6 +306,11 @@ def instrumented(unparsed: str) -> str:
     return ast.unparse(ast.fix_missing_locations(tree))
 
 
+_PATCH: dict = {}
+"""In patch mode (the default with forks): ``module`` (the target's dotted name), ``path``
+(its file in the copy): the children patch the module the parent imported, from the file."""
+
+
 def _fork_tests(src_root: Path, tests: list[str], timeout: float,
                 trace: bool = False, lines_out: Path | None = None) -> tuple[bool, float]:
     """The tests against ``src_root`` in a forked child of this process: (passed, seconds).
@@ -257,10 +330,6 @@ def _fork_tests(src_root: Path, tests: list[str], timeout: float,
             null = os.open(log or os.devnull, os.O_WRONLY | os.O_CREAT | os.O_APPEND)
             os.dup2(null, 1)
             os.dup2(null, 2)
-            _drop_teleseg()
-            sys.path.insert(0, str(src_root))
-            import pytest
-
             seen: dict[int, set] = {}
             if trace:
                 import builtins
@@ -269,6 +338,21 @@ def _fork_tests(src_root: Path, tests: list[str], timeout: float,
                     seen.setdefault(line, set()).add(_CurrentTest.nodeid)
 
                 builtins._mutation_probe = probe  # what the instrumented target calls
+            patched = False
+            if _PATCH:
+                try:
+                    _patch_module(_PATCH["module"], Path(_PATCH["path"]).read_text(),
+                                  _PATCH["path"])
+                    patched = True
+                except _PatchError:
+                    pass
+            if not patched:  # a fresh import of every teleseg module, the target's text
+                _drop_teleseg()
+                if str(src_root) in sys.path:
+                    sys.path.remove(str(src_root))
+                sys.path.insert(0, str(src_root))
+            import pytest
+
             code = int(pytest.main(["-x", "-q", "-p", "no:cacheprovider", *tests],
                                    plugins=[_CurrentTest()]))
             if lines_out is not None:
@@ -303,8 +387,8 @@ def _fork_tests(src_root: Path, tests: list[str], timeout: float,
 
 def _site_lines(tree: ast.Module, funcs) -> list[range | None]:
     """Per mutation site of ``tree``: the lines of its innermost statement (for a compound
-    statement, of its header), None for a function's signature (defaults are evaluated at
-    import, before any test)."""
+    statement, of its header); for a default in a function's signature, those of the
+    function's first statement (a default is evaluated at import but only used by calls)."""
     parents = {}
     for node in ast.walk(tree):
         for child in ast.iter_child_nodes(node):
@@ -314,7 +398,14 @@ def _site_lines(tree: ast.Module, funcs) -> list[range | None]:
         st = node
         while not isinstance(st, ast.stmt):
             st = parents[st]
-        if isinstance(st, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+        if isinstance(st, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            # a default of the signature: it matters when the function runs, so the tests
+            # of its first statement (the one after the docstring) are those that call it
+            first = [b for b in st.body if not (isinstance(b, ast.Expr)
+                                                and isinstance(b.value, ast.Constant)
+                                                and isinstance(b.value.value, str))]
+            st = first[0] if first else None
+        if st is None or isinstance(st, ast.ClassDef):
             out.append(None)
             continue
         body = getattr(st, "body", None)
@@ -328,7 +419,7 @@ def _reached(tree: ast.Module, funcs, lines: set[int]) -> list[bool]:
     """Per mutation site of ``tree`` (the unparsed source's own tree, whose line numbers are
     those of the file that ran): could the tests have executed it? A site counts as reached
     when a line of its innermost statement ran (for a compound statement, of its header; for
-    a function's signature, always: defaults are evaluated at import)."""
+    a default in a function's signature, of the function's first statement: it was called)."""
     return [r is None or any(ln in lines for ln in r) for r in _site_lines(tree, funcs)]
 
 
@@ -357,6 +448,14 @@ def _tests_of(tree: ast.Module, funcs, by_line: dict[int, list], tests: list[str
         else:
             out.append(sorted(ids, key=order.get))
     return out
+
+
+def _module_name(path: str) -> str:
+    """``src/teleseg/protocols/edge.py`` -> ``teleseg.protocols.edge``."""
+    parts = list(Path(path).relative_to("src").with_suffix("").parts)
+    if parts[-1] == "__init__":
+        parts.pop()
+    return ".".join(parts)
 
 
 def _targets(args) -> list[tuple[str, list[str] | None, list[str]]]:
@@ -392,6 +491,9 @@ def main(argv=None) -> int:
                     help="pytest arguments for --target, one string (e.g. \"tests/a.py -k x\")")
     ap.add_argument("--subprocess", action="store_true",
                     help="a fresh interpreter per test run instead of a fork")
+    ap.add_argument("--reimport", action="store_true",
+                    help="each forked run imports teleseg afresh (default: the parent keeps it "
+                         "imported and the child puts the mutant into the loaded module)")
     ap.add_argument("--no-cache", action="store_true",
                     help="train the tests' small bank in every run (TELESEG_TEST_BANK_CACHE)")
     ap.add_argument("--all-sites", action="store_true",
@@ -407,15 +509,30 @@ def main(argv=None) -> int:
                    for r in json.loads(Path(args.rerun).read_text())}
     targets = _targets(args)
     use_fork = not args.subprocess and hasattr(os, "fork")
+    patch = use_fork and not args.reimport
     results = []
     with tempfile.TemporaryDirectory() as tmp:
         src = Path(tmp) / "src"
         shutil.copytree(ROOT / "src", src, ignore=shutil.ignore_patterns("__pycache__"))
         if use_fork:
             _preimport(src)
+        if patch:  # teleseg stays imported (from the copy): each child patches its target
+            import importlib
+
+            sys.path.insert(0, str(src))
+            for mod in ("teleseg", "teleseg.protocols", "teleseg.synthesis",
+                        "teleseg.recognition", "teleseg.sim.teleop",
+                        *(_module_name(t[0]) for t in targets)):
+                try:
+                    importlib.import_module(mod)
+                except ImportError:
+                    pass
         for path, funcs, tests in targets:
             target = src / Path(path).relative_to("src")
             original = target.read_text()
+            _PATCH.clear()
+            if patch and _module_name(path) in sys.modules:
+                _PATCH.update(module=_module_name(path), path=str(target))
             tree = ast.parse(original)
             unparsed = ast.unparse(tree)
             lines_file = Path(tmp) / "lines.json"
@@ -487,6 +604,8 @@ def main(argv=None) -> int:
                                 "seconds": secs})
                 print(f"  {'survived ' if survived else 'killed   '} {desc} ({secs:.1f} s, "
                       f"{'all' if per_site[i] is None else len(per_site[i])} tests)", flush=True)
+                if args.json:  # as it goes: a stopped run can be resumed with --rerun
+                    Path(args.json).write_text(json.dumps(results, indent=1))
             target.write_text(original)
     print()
     print("| file | mutants | killed | not reached | score |")

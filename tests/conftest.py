@@ -49,19 +49,26 @@ def small_data():
     return generate_dataset(letters="ABCOPR", n_demos=6, n_samples=120, seed=1)
 
 
+def cached_bank(name: str, train):
+    """``train()``, or with ``TELESEG_TEST_BANK_CACHE`` set (bench/mutation.py) the bank saved
+    there under ``name`` by the first test run that trained it."""
+    cache = os.environ.get("TELESEG_TEST_BANK_CACHE")  # bench/mutation.py: trained once a run
+    if not cache:
+        return train()
+    from teleseg.cloud.bank import load_bank, save_bank
+
+    path = Path(cache) / f"{name}.tsb"
+    if not path.exists():
+        save_bank(train(), path)
+    return load_bank(path)
+
+
 @pytest.fixture(scope="session")
 def small_bank(small_data):
     from teleseg.cloud.train import TrainConfig, train_bank
 
-    cache = os.environ.get("TELESEG_TEST_BANK_CACHE")  # bench/mutation.py: trained once a run
-    if not cache:
-        return train_bank(small_data, TrainConfig(n_states=6, max_iter=15))
-    from teleseg.cloud.bank import load_bank, save_bank
-
-    path = Path(cache) / "small_bank.tsb"
-    if not path.exists():
-        save_bank(train_bank(small_data, TrainConfig(n_states=6, max_iter=15)), path)
-    return load_bank(path)
+    return cached_bank("small_bank",
+                       lambda: train_bank(small_data, TrainConfig(n_states=6, max_iter=15)))
 
 
 @pytest.fixture(scope="session")

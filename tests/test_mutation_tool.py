@@ -58,7 +58,8 @@ def test_a_site_is_unreached_only_when_no_line_of_its_statement_ran():
     descs = [d for _, _, d in m._sites(tree, None)]
     assert len(descs) == 8  # the default, Gt, 0, Add, 1, min, Mult and 2 (one per site)
     by = dict(zip(descs, m._reached(tree, None, {1, 2, 3}), strict=True))
-    assert by["f:1 1 -> 2"]  # the signature's default runs at import: always reached
+    assert by["f:1 1 -> 2"]  # the signature's default: reached, since f was called
+    assert not m._reached(tree, None, {1})[0]  # f defined (import) but never called
     assert by["f:2 Gt -> GtE"] and by["f:3 Add -> Sub"]
     assert not by["f:4 min -> max"] and not by["f:5 Mult -> Div"]  # return min(...) never ran
     by = dict(zip(descs, m._reached(tree, None, {1, 2, 4}), strict=True))
@@ -78,3 +79,12 @@ def test_a_mutant_runs_only_the_tests_of_its_statement_the_fastest_first():
     # without durations: in the order the tests ran
     assert m._tests_of(tree, None, by_line, ["t"])[0] == ["t::slow", "t::fast"]
     assert m._tests_of(tree, None, {}, ["t"]) == [[], [], [], []]  # nothing ran: unreached
+
+
+def test_a_default_runs_the_tests_that_call_its_function():
+    m = _tool()
+    src = ('def f(x, y=1):\n'
+           '    """Doc."""\n'
+           '    return x\n')
+    tree = ast.parse(src)
+    assert m._tests_of(tree, None, {1: [None], 3: ["t::calls"]}, ["t"]) == [["t::calls"]]

@@ -53,8 +53,11 @@ def one_letter_bank():
     from teleseg.cloud.train import TrainConfig, train_bank
     from teleseg.data.generator import generate_dataset
 
-    return train_bank(generate_dataset(letters="W", n_demos=5, n_samples=120, seed=2),
-                      TrainConfig(n_states=6, max_iter=10))
+    from .conftest import cached_bank
+
+    return cached_bank("one_letter_bank", lambda: train_bank(
+        generate_dataset(letters="W", n_demos=5, n_samples=120, seed=2),
+        TrainConfig(n_states=6, max_iter=10)))
 
 
 def test_protocol_i_sends_each_new_way_point_once_never_the_last(one_letter_bank):

@@ -33,7 +33,7 @@ from teleseg.synthesis import (
 )
 from teleseg.synthesis.lqt import double_integrator, lqt_backward
 
-from .conftest import letters_root
+from .conftest import cached_bank, letters_root
 
 LETTERS = "ACGS"
 N_TRAIN = 8
@@ -49,7 +49,7 @@ def data():
         ds = Dataset("2Dletters", {L: full[L].subset(slice(0, N_TRAIN)) for L in LETTERS})
     else:
         ds = generate_dataset(LETTERS, n_demos=N_TRAIN)
-    return ds, train_bank(ds)
+    return ds, cached_bank("synthesis_bank", lambda: train_bank(ds))
 
 
 def start_alpha(p):
