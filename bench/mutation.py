@@ -503,10 +503,14 @@ def main(argv=None) -> int:
                          "(the others keep their outcome, marked 'earlier'); the same "
                          "targets and source")
     args = ap.parse_args(argv)
-    earlier: dict[tuple[str, str], dict] = {}
+    earlier: dict[tuple[str, str, int], dict] = {}
     if args.rerun:
-        earlier = {(r["file"], r.get("index"), r["mutant"]): r
-                   for r in json.loads(Path(args.rerun).read_text())}
+        # keyed by the mutant's text and which of the mutants with that text it is, so
+        # that a site added or removed elsewhere in the file does not shift the others
+        seen_desc: dict = {}
+        for r in json.loads(Path(args.rerun).read_text()):
+            k = seen_desc[r["file"], r["mutant"]] = seen_desc.get((r["file"], r["mutant"]), -1) + 1
+            earlier[r["file"], r["mutant"], k] = r
     targets = _targets(args)
     use_fork = not args.subprocess and hasattr(os, "fork")
     patch = use_fork and not args.reimport
@@ -573,9 +577,11 @@ def main(argv=None) -> int:
             print(f"{path} ({', '.join(funcs) if funcs else 'all'}): {n} mutants, "
                   f"{unreached} on lines the tests never run; tests {' '.join(tests)} "
                   f"({secs:.0f} s unmutated)", flush=True)
+            occurrence: dict[str, int] = {}
             for i in range(n):
                 code, desc = _mutate(tree, i, funcs)
-                before = earlier.get((path, i, desc))
+                occurrence[desc] = occurrence.get(desc, -1) + 1
+                before = earlier.get((path, desc, occurrence[desc]))
                 if before is not None and before["killed"]:
                     results.append(dict(before, status="earlier"))
                     continue

@@ -557,8 +557,8 @@ class Edge:
         plan = self.plan
         if plan is not None:
             n = plan.traj.n_steps
-            u = (now - plan.t_start) / plan.traj.dt
             u_lim = plan.u_of(plan.limit)
+            u = min((now - plan.t_start) / plan.traj.dt, u_lim)  # a late tick waits too
             if u >= n:
                 self.progress = plan.progress_end
                 if plan.final:
