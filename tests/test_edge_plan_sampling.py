@@ -83,3 +83,15 @@ def test_the_nearest_point_is_on_the_two_pieces_around_the_sample():
     Z = np.array([[0, 0], [1, 0], [1, 0], [2, 0]], float)
     assert _plan(Z).nearest_point(np.array([1.0, 0.2]), 2.0) == pytest.approx(2.0)
     assert _plan(Z).nearest_point(np.array([1.5, 0.0]), 2.0) == pytest.approx(2.5)
+
+
+def test_the_nearest_sample_is_searched_forty_samples_back_at_most():
+    p = _plan(_line(60))
+    assert p.nearest_u(np.array([9.0, 0.0]), 50.0) == 10.0  # 50 - 40: no further back
+    assert p.nearest_u(np.array([9.0, 0.0]), 50.0, back=41) == 9.0
+
+
+def test_the_nearest_point_projects_onto_pieces_of_any_length():
+    p = _plan([[0.0, 0.0], [2.0, 0.0], [4.0, 0.0]])
+    assert p.nearest_point(np.array([1.5, 0.1]), 1.0) == pytest.approx(0.75)
+    assert p.nearest_point(np.array([3.0, -0.1]), 1.0) == pytest.approx(1.5)
