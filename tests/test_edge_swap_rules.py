@@ -1,0 +1,68 @@
+"""A plan computed off the control thread is swapped in where the robot is by then
+(protocols.edge.Edge._swap): at the plan's point nearest to the robot, its clock moved to
+that point, when that point is within ``swap_tolerance_cm`` (0.25 cm by default); else it
+is planned again from the robot's actual state."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from teleseg.protocols import Edge, Message
+from tests.test_edge_rules import DeferredPlanner
+
+
+def _letter(seq, t=0.0):
+    return Message("letter", seq, t, ttl=100.0, t_op=t, letter="O", entries=(0.0,),
+                   speedup=2.0)
+
+
+def _edge(bank, **kw):
+    planner = DeferredPlanner(bank)
+    e = Edge(bank, planner=planner, **kw)
+    start = bank.hsmm[bank.index("O")].means[0, :2]
+    e.reset(start)
+    return e, planner, start
+
+
+def _normal(traj, u):
+    """A unit vector across the plan's path at sample ``u``."""
+    d = traj.positions[u + 1] - traj.positions[u]
+    n = np.array([-d[1], d[0]])
+    return n / np.linalg.norm(n)
+
+
+def test_a_plan_computed_elsewhere_starts_at_its_point_nearest_the_robot(small_bank):
+    e, planner, start = _edge(small_bank)
+    e.on_message(0.0, _letter(1))
+    assert e.plan is None and e.job is not None  # the robot holds while it is computed
+    planner.run()
+    traj = planner._done[0][1]
+    # meanwhile the robot moved on along the plan to its sample 6, then 0.1 cm across it
+    k = 6
+    pos = traj.positions[k] + 0.1 * _normal(traj, k)
+    e.observe(0.1, pos, np.zeros(2))
+    e.step(0.1)
+    assert e.stats.replans == 0 and e.plan is not None and e.plan.traj is traj
+    u = (0.1 - e.plan.t_start) / traj.dt  # the plan's clock moved to the robot's point
+    assert u == pytest.approx(k, abs=0.5)
+    assert np.linalg.norm(e.plan.sample(u)[0] - pos) <= 0.25
+
+
+@pytest.mark.parametrize("tol, replanned", [(None, True), (1.0, False)])
+def test_a_robot_further_from_the_plan_than_the_tolerance_is_planned_again(small_bank, tol,
+                                                                           replanned):
+    kw = {} if tol is None else {"swap_tolerance_cm": tol}
+    e, planner, start = _edge(small_bank, **kw)
+    e.on_message(0.0, _letter(1))
+    planner.run()
+    traj = planner._done[0][1]
+    pos = traj.positions[3] + 0.5 * _normal(traj, 3)  # 0.5 cm off the path
+    e.observe(0.05, pos, np.zeros(2))
+    e.step(0.05)
+    assert e.stats.replans == int(replanned)
+    if replanned:  # a new job from the actual state, still the final letter
+        assert e.plan is None and e.job is not None and e.job.final
+        np.testing.assert_allclose(e.job.x0[:2], pos)
+    else:
+        assert e.plan is not None and e.job is None
