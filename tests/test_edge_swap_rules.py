@@ -66,3 +66,16 @@ def test_a_robot_further_from_the_plan_than_the_tolerance_is_planned_again(small
         np.testing.assert_allclose(e.job.x0[:2], pos)
     else:
         assert e.plan is not None and e.job is None
+
+
+def test_a_segment_folded_into_a_job_commits_nothing_the_letter_does(small_bank):
+    """``kind == "letter" and job.record``: while a plan is computed, a later segment of the
+    letter moves its limit only; the letter's own command commits it."""
+    e, planner, _ = _edge(small_bank)
+    e.on_message(0.0, Message("segment", 1, 0.0, ttl=100.0, t_op=0.0, letter="O",
+                              entries=(0.0,), speedup=2.0, segment=1))
+    e.on_message(0.01, Message("segment", 2, 0.01, ttl=100.0, t_op=0.01, letter="O",
+                               entries=(0.0,), speedup=2.0, segment=3))
+    assert e.job.segment == 3 and e.committed_letter is None
+    e.on_message(0.02, _letter(3, t=0.02))
+    assert e.job.final and e.committed_letter == "O" and len(planner.jobs) == 1
