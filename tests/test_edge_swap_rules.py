@@ -33,18 +33,21 @@ def _normal(traj, u):
 
 
 def test_a_plan_computed_elsewhere_starts_at_its_point_nearest_the_robot(small_bank):
+    """Its clock moved so that the plan goes on from where the robot is."""
     e, planner, start = _edge(small_bank)
     e.on_message(0.0, _letter(1))
     assert e.plan is None and e.job is not None  # the robot holds while it is computed
     planner.run()
     traj = planner._done[0][1]
-    # meanwhile the robot moved on along the plan to its sample 6, then 0.1 cm across it
-    k = 6
+    # meanwhile the robot moved on along the plan to its sample 12, then 0.1 cm across it;
+    # it is looked for up to twice the plan's clock (+ 8 samples) ahead
+    k = 12
+    now = k * traj.dt
     pos = traj.positions[k] + 0.1 * _normal(traj, k)
-    e.observe(0.1, pos, np.zeros(2))
-    e.step(0.1)
+    e.observe(now, pos, np.zeros(2))
+    e.step(now)
     assert e.stats.replans == 0 and e.plan is not None and e.plan.traj is traj
-    u = (0.1 - e.plan.t_start) / traj.dt  # the plan's clock moved to the robot's point
+    u = (now - e.plan.t_start) / traj.dt  # the plan's clock moved to the robot's point
     assert u == pytest.approx(k, abs=0.5)
     assert np.linalg.norm(e.plan.sample(u)[0] - pos) <= 0.25
 

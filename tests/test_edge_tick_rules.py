@@ -223,3 +223,12 @@ def test_a_replay_starts_when_the_robot_reaches_its_start_within_a_nanosecond(sm
     r = _tick(e, 0.104)  # ... the next starts the replay
     assert r.mode == "plan" and not e.pending and e.plan.kind == "replay"
     assert e.plan.final == (seg.n_segments == 1)
+
+
+def test_a_plan_with_nothing_followed_yet_starts_at_the_timelines_first_entry(small_bank):
+    """``start = entries[0] if entries else 0.0``: before any sample the robot's progress is
+    unknown; the plan starts where the timeline does (its start, or 0 without one)."""
+    for entries, start in (((0.375, 0.5), 0.375), ((), 0.0)):
+        e = _o_edge(small_bank)
+        e.on_message(0.0, _letter(1, entries=entries))
+        assert e.plan is not None and e.plan.progress0 == start
