@@ -52,6 +52,20 @@ def test_a_plan_computed_elsewhere_starts_at_its_point_nearest_the_robot(small_b
     assert np.linalg.norm(e.plan.sample(u)[0] - pos) <= 0.25
 
 
+def test_the_robot_may_be_ahead_of_the_plans_clock(small_bank):
+    """The robot followed the operator while the plan was computed: at sample 12 when the
+    plan's clock says 6, within ``2 x 6 + 8`` samples of the plan's start."""
+    e, planner, start = _edge(small_bank)
+    e.on_message(0.25, _letter(1, t=0.25))
+    planner.run()
+    traj = planner._done[0][1]
+    now = 0.25 + 6 * traj.dt
+    e.observe(now, traj.positions[12], np.zeros(2))
+    e.step(now)
+    assert e.stats.replans == 0 and e.plan is not None
+    assert (now - e.plan.t_start) / traj.dt == pytest.approx(12, abs=0.5)
+
+
 @pytest.mark.parametrize("tol, replanned", [(None, True), (1.0, False)])
 def test_a_robot_further_from_the_plan_than_the_tolerance_is_planned_again(small_bank, tol,
                                                                            replanned):

@@ -223,6 +223,9 @@ def test_a_replay_starts_when_the_robot_reaches_its_start_within_a_nanosecond(sm
     r = _tick(e, 0.104)  # ... the next starts the replay
     assert r.mode == "plan" and not e.pending and e.plan.kind == "replay"
     assert e.plan.final == (seg.n_segments == 1)
+    # the replay covers the segment's stored duration of the operator's letter
+    assert e.plan.progress0 == t_seg
+    assert e.plan.progress_end == pytest.approx(t_seg + seg.durations[0] * small_bank.dt)
 
 
 def test_a_plan_with_nothing_followed_yet_starts_at_the_timelines_first_entry(small_bank):
