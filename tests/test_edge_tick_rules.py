@@ -235,3 +235,38 @@ def test_a_plan_with_nothing_followed_yet_starts_at_the_timelines_first_entry(sm
         e = _o_edge(small_bank)
         e.on_message(0.0, _letter(1, entries=entries))
         assert e.plan is not None and e.plan.progress0 == start
+
+
+def test_the_jitter_buffer_follows_nothing_before_the_first_sample_is_due_then_interpolates(
+        small_bank):
+    """``due = now - min_delay - buffer``: before the first sample is due nothing is followed;
+    between two samples the reference is interpolated, from the first one on; past the
+    newest it is the newest."""
+    e = Edge(small_bank, jitter_buffer=0.05)
+    e.reset(np.zeros(2))
+    e.on_message(0.2, _sample(0, 0.0, (0.0, 0.0)))
+    e.on_message(0.3, _sample(1, 0.1, (10.0, 0.0)))
+    r = e.step(0.24)  # due -0.01: not yet
+    assert r.mode == "hold" and e.progress == -np.inf
+    r = e.step(0.3)  # due 0.05: halfway between the two samples
+    assert r.mode == "follow" and r.progress == pytest.approx(0.05)
+    np.testing.assert_allclose(r.position, (5.0, 0.0), atol=1e-9)
+    r = e.step(1.0)  # due 0.75: the newest sample
+    assert r.progress == pytest.approx(0.1)
+    np.testing.assert_allclose(r.position, (10.0, 0.0), atol=1e-9)
+
+
+def test_the_robots_progress_on_a_plan_is_that_of_its_nearest_point(small_bank):
+    """``actual_progress``: the progress of the plan's sample nearest the pen, looked for
+    around the plan's clock (40 samples back, 8 ahead): a pen that lags its reference has
+    not got as far as the clock says."""
+    e = _o_edge(small_bank)
+    e.on_message(0.25, _letter(1, t=0.25))
+    plan = e.plan
+    n, dt = plan.traj.n_steps, plan.traj.dt
+    assert n >= 50
+    for at, clock in ((6, 6), (10, 12), (14, 10)):
+        e.observe(0.25 + clock * dt, plan.traj.positions[at], np.zeros(2))
+        assert e.actual_progress(0.25 + clock * dt) == pytest.approx(plan.progress_of(at))
+    e.plan = None
+    assert e.actual_progress(1.0) == e.progress  # no plan: the progress it has
