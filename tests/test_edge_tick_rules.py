@@ -55,7 +55,7 @@ def test_the_deadman_trips_after_more_than_its_time_without_a_sample_beats_do_no
     e.on_message(0.5625, Message("beat", 1, 0.5625))
     assert _tick(e, 0.625).mode == "follow"  # exactly the deadman time: not yet
     r = _tick(e, 0.625 + 1e-6)
-    assert r.mode == "brake" and e.stopped.startswith("deadman")
+    assert r.mode == "brake" and e.stopped == "deadman: no message for 0.125 s while following"
     np.testing.assert_allclose(r.velocity, 0.0)
 
 
@@ -163,18 +163,27 @@ def test_a_followed_sample_is_dead_reckoned_for_one_sample_period_at_most(small_
     dt = small_bank.dt
     e = Edge(small_bank)
     e.reset(np.zeros(2))
-    e.on_message(0.0, _sample(0, 0.0, (1.0, 2.0), (10.0, -4.0)))
-    r = e.step(0.0)
-    assert r.mode == "follow" and r.progress == 0.0
+    e.on_message(1.0, _sample(0, 0.5, (1.0, 2.0), (10.0, -4.0)))
+    r = e.step(1.0)
+    assert r.mode == "follow" and r.progress == 0.5
     np.testing.assert_allclose(r.position, (1.0, 2.0))
     np.testing.assert_allclose(r.velocity, (10.0, -4.0))
-    r = e.step(0.25 * dt)
+    r = e.step(1.0 + 0.25 * dt)
     np.testing.assert_allclose(r.position, (1.0 + 2.5 * dt, 2.0 - dt))
-    r = e.step(5 * dt)
+    r = e.step(1.0 + 5 * dt)
     np.testing.assert_allclose(r.position, (1.0 + 10 * dt, 2.0 - 4 * dt))
-    e.on_message(6 * dt, Message("end", 1, 6 * dt, t_op=0.0))  # no newer pose: ends here
-    r = e.step(6 * dt)
-    assert e.finish_time == 6 * dt  # the last sample is followed: the letter is done
+    # an end later than the sample (its pose unknown): the sample still moves on
+    e.on_message(1.0 + 6 * dt, Message("end", 1, 1.0, t_op=0.75))
+    r = e.step(1.0 + 6 * dt)
+    np.testing.assert_allclose(r.velocity, (10.0, -4.0))
+    assert e.finish_time is None
+    e = Edge(small_bank)
+    e.reset(np.zeros(2))
+    e.on_message(1.0, _sample(0, 0.5, (1.0, 2.0), (10.0, -4.0)))
+    e.step(1.0)
+    e.on_message(1.0 + 6 * dt, Message("end", 1, 1.0, t_op=0.5))  # no newer pose: ends here
+    r = e.step(1.0 + 6 * dt)
+    assert e.finish_time == 1.0 + 6 * dt  # the last sample is followed: the letter is done
     np.testing.assert_allclose(r.position, (1.0, 2.0))
     assert not r.velocity.any()
 
@@ -270,3 +279,16 @@ def test_the_robots_progress_on_a_plan_is_that_of_its_nearest_point(small_bank):
         assert e.actual_progress(0.25 + clock * dt) == pytest.approx(plan.progress_of(at))
     e.plan = None
     assert e.actual_progress(1.0) == e.progress  # no plan: the progress it has
+
+
+def test_the_output_reads_what_the_last_update_decided(small_bank):
+    """``output`` changes nothing and follows ``update``'s mode: a plan computed inside
+    ``on_message`` is not executed before the next update."""
+    e = _o_edge(small_bank)
+    start = e.pos.copy()
+    e.on_message(0.0, _letter(1, kind="segment", segment=1))
+    assert e.plan is not None and e.mode == "hold"
+    r = e.output(0.1)
+    assert r.mode == "hold"
+    np.testing.assert_allclose(r.position, start)
+    assert e.step(0.1).mode == "plan"
