@@ -260,9 +260,13 @@ def test_the_jitter_buffer_follows_nothing_before_the_first_sample_is_due_then_i
     r = e.step(0.3)  # due 0.05: halfway between the two samples
     assert r.mode == "follow" and r.progress == pytest.approx(0.05)
     np.testing.assert_allclose(r.position, (5.0, 0.0), atol=1e-9)
+    e.on_message(0.4, _sample(2, 0.2, (20.0, 10.0)))
+    r = e.step(0.4)  # due 0.15: between the second and the third
+    assert r.progress == pytest.approx(0.15)
+    np.testing.assert_allclose(r.position, (15.0, 5.0), atol=1e-9)
     r = e.step(1.0)  # due 0.75: the newest sample
-    assert r.progress == pytest.approx(0.1)
-    np.testing.assert_allclose(r.position, (10.0, 0.0), atol=1e-9)
+    assert r.progress == pytest.approx(0.2)
+    np.testing.assert_allclose(r.position, (20.0, 10.0), atol=1e-9)
 
 
 def test_the_robots_progress_on_a_plan_is_that_of_its_nearest_point(small_bank):
