@@ -36,6 +36,8 @@ def test_a_speedup_at_the_largest_feasible_runs_a_hair_above_does_not():
     assert fast.speedup == pytest.approx(1.5)
     free = synthesize_fast(p, a, x0, 0.05, speedup=3.0)  # no limits: no check
     assert free.speedup == 3.0
+    default = synthesize_fast(p, a, x0, 0.05)  # the paper's catch-up, from t = 0
+    assert default.speedup == 2.0 and default.t[0] == 0.0
 
 
 def test_synthesize_fast_checks_its_arguments():

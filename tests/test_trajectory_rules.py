@@ -27,6 +27,8 @@ def test_the_speedup_the_limits_allow_scales_velocity_by_s_and_acceleration_by_s
     assert lim.max_speedup(0.0, 50.0) == pytest.approx(4.0)  # no motion: no velocity bound
     assert lim.max_speedup(12.0, 0.0) == pytest.approx(5.0)
     assert lim.max_speedup(0.0, 0.0) == np.inf
+    assert lim.max_speedup(0.5, 0.0) == pytest.approx(120.0)  # slow motions count too
+    assert lim.max_speedup(0.0, 0.5) == pytest.approx(40.0)
     assert Limits().max_speedup(30.0, 100.0) == np.inf
 
 
@@ -35,10 +37,14 @@ def test_a_trajectory_within_limits_allows_their_relative_tolerance():
     assert traj.peak_speed == 60.0  # the initial 100 cm/s is given, not made
     assert traj.peak_acceleration == 4000.0
     assert Limits(60.0, 4000.0).satisfied_by(traj)
+    assert Limits(60.0, 4000.0).satisfied_by(traj, rtol=0.0)  # exactly at both: within
     assert Limits(60.0 * (1 - 1e-6), 4000.0).satisfied_by(traj, rtol=1e-5)
     assert not Limits(60.0 * (1 - 1e-6), 4000.0).satisfied_by(traj)
     assert not Limits(60.0, 3999.0).satisfied_by(traj)
     assert traj.duration == pytest.approx(0.02)
+    later = Trajectory(traj.t + 5.0, traj.positions, traj.velocities, traj.controls,
+                       traj.states, traj.dt)
+    assert later.duration == pytest.approx(0.02)
     np.testing.assert_allclose(traj.state[1], [1.0, 0.0, 60.0, 0.0])
     still = _traj(vel=[[5.0, 0.0]], u=np.zeros((0, 2)))
     assert still.peak_speed == 0.0 and still.peak_acceleration == 0.0 and still.n_steps == 0
