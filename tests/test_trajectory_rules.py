@@ -139,5 +139,7 @@ def test_the_limited_rollout_needs_a_double_integrator_and_a_state_x0():
         rollout_limited(law, A, 2.0 * B, np.zeros(4), 2, lim)
     with pytest.raises(LQTError, match="needs B of double_integrator"):
         rollout_limited(law, A, -B, np.zeros(4), 2, lim)
+    with pytest.raises(LQTError, match="needs B of double_integrator"):
+        rollout_limited(law, A, 0.0 * B, np.zeros(4), 2, lim)  # dt = 0: no control at all
     with pytest.raises(LQTError, match="x0 must have shape \\(4,\\)"):
         rollout_limited(law, A, B, np.zeros(2), 2, lim)
