@@ -90,7 +90,8 @@ def _read_jsonl(path: Path) -> list[dict]:
 
 
 def run_level(n: int, bank_path: Path, out: Path, letters, protocols, scenario, seed: int,
-              n_letters: int, per_host: int = PER_HOST, timeout: float | None = None) -> dict:
+              n_letters: int, per_host: int = PER_HOST, timeout: float | None = None,
+              profile: bool = False) -> dict:
     """``n`` concurrent sessions; returns ``{"records": [...], "level": {...}}``."""
     from ..live.run import NodeDied, Processes, cloud_args, free_port, wait_for
 
@@ -111,6 +112,7 @@ def run_level(n: int, bank_path: Path, out: Path, letters, protocols, scenario, 
     sessions = [f"b{n}-{i}" for i in range(n)]
     groups = [sessions[i:i + per_host] for i in range(0, n, per_host)]
     link = ["--scenario", scenario, "--seed", str(seed)] if scenario else []
+    link += ["--profile"] if profile else []
     timeout = timeout or 120.0 + 20.0 * n_letters + 1.0 * n
     t_start = time.monotonic()
     with Hosts(out) as procs:
@@ -152,8 +154,30 @@ def run_level(n: int, bank_path: Path, out: Path, letters, protocols, scenario, 
             for rec in _read_jsonl(out / f"{name}.json"):
                 (hosts if rec.get("type") == "host" else recs).append(rec)
     router = None if cpu0 is None or cpu1 is None else 100.0 * (cpu1 - cpu0) / (t1 - t0)
-    return summarize_level(n, recs, hosts, router, len(groups), scenario,
-                           n_letters * n, time.monotonic() - t_start)
+    res = summarize_level(n, recs, hosts, router, len(groups), scenario,
+                          n_letters * n, time.monotonic() - t_start)
+    res["hosts"] = hosts
+    return res
+
+
+def _write_profile(path: Path, n: int, hosts: list[dict]) -> None:
+    """Append level ``n``'s host profiles (summed per role) to ``path``."""
+    from .liveprof import table
+
+    with open(path, "a") as fh:
+        for role in ("edge", "remote"):
+            hs = [h for h in hosts if h["role"] == role and h.get("profile")]
+            if not hs:
+                continue
+            tot: dict = {}
+            for h in hs:
+                for k, v in h["profile"].items():
+                    t = tot.setdefault(k, {"calls": 0, "cpu_s": 0.0})
+                    t["calls"] += v["calls"]
+                    t["cpu_s"] += v["cpu_s"]
+            wall = sum(h["wall_s"] for h in hs) / len(hs)
+            fh.write(f"\n### {n} session(s), {role} hosts ({len(hs)}), {wall:.1f} s\n\n")
+            fh.write(table(tot, role, n, wall) + "\n")
 
 
 def summarize_level(n, recs, hosts, router_cpu_pct, n_groups, scenario, expected,
@@ -321,6 +345,9 @@ def main(argv=None) -> int:
                     help=f"sessions per host process ({PER_HOST})")
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--out", default="out/bench_live")
+    ap.add_argument("--profile", action="store_true",
+                    help="each host's CPU time per component (teleseg.bench.liveprof; the "
+                         "wrappers cost CPU of their own): tables in PROFILE.md in --out")
     args = ap.parse_args(argv)
     from ..cli.live import _protocols, _scenario
     from ..cloud.bank import BankError, load_bank
@@ -366,11 +393,13 @@ def main(argv=None) -> int:
     for n in levels_n:
         try:
             res = run_level(n, bank_path, out / f"sessions{n}", letters, protocols, scenario,
-                            args.seed, n_letters, args.per_host)
+                            args.seed, n_letters, args.per_host, profile=args.profile)
         except (RuntimeError, TimeoutError) as exc:  # NodeDied: a process died on the way
             print(f"teleseg bench live: {n} session(s) failed: {exc}", file=sys.stderr)
             return 1
         lv = res["level"]
+        if args.profile:
+            _write_profile(out / "PROFILE.md", n, res["hosts"])
         recs = with_sim(bank, res["records"], n, scenario, args.seed, deadman)
         d = np.array([r["completion_lag_s"] - r["sim_completion_lag_s"] for r in recs
                       if r.get("completion_lag_s") is not None

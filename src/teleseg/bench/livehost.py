@@ -56,7 +56,13 @@ def main(argv=None) -> int:
     ap.add_argument("--stagger", type=float, default=0.1,
                     help="seconds between the starts of this host's sessions (a Remote host)")
     ap.add_argument("--json", required=True)
+    ap.add_argument("--profile", action="store_true",
+                    help="CPU time per component in the host record (teleseg.bench.liveprof)")
     args = ap.parse_args(argv)
+    if args.profile:
+        from . import liveprof
+
+        liveprof.install(args.role)
     logging.basicConfig(level=logging.INFO, stream=sys.stderr,
                         format="%(asctime)s %(name)s %(levelname)s %(message)s")
     from ..live.cloud import fetch_bank
@@ -97,6 +103,8 @@ def main(argv=None) -> int:
         host = {"type": "host", "role": args.role, "sessions": sessions,
                 "cpu_s": time.process_time() - cpu0, "wall_s": time.monotonic() - wall0,
                 "per_session": {}}
+        if args.profile:
+            host["profile"] = liveprof.snapshot()
         if args.role == "edge":  # the loop the host's Edges share: control ticks it ran
             host["ticks"], host["period_s"] = nodes[0].pacer.n_waits, nodes[0].plant.dt
         for s, n in zip(sessions, nodes, strict=True):
