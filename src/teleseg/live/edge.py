@@ -41,6 +41,8 @@ from ..net import keys
 from ..net.delayline import DelayLine
 from ..plants import make_plant
 from ..plants.base import Setpoint
+from ..plants.batch import step_plants
+from ..plants.batch import warm as warm_kernel
 from ..protocols.edge import Edge, Liveness
 from ..protocols.messages import Message
 from ..sim.clock import Pacer, WallClock
@@ -52,7 +54,7 @@ from .planner import ThreadPlanner
 from .report import edge_report
 from .wirelog import WireLog
 
-__all__ = ["EdgeConfig", "EdgeNode", "min_jerk", "run_edges", "wall_clock"]
+__all__ = ["EdgeConfig", "EdgeNode", "min_jerk", "run_edges", "tick_all", "wall_clock"]
 
 log = logging.getLogger("teleseg.edge")
 
@@ -111,6 +113,7 @@ class EdgeNode:
         self.cfg = config
         self.local = node.clock
         self.plant = make_plant(config.plant, config.control_hz)
+        warm_kernel(self.plant)  # the plants' compiled step (run_edges), before the loop
         self.limits = self.plant.limits
         self.planner = ThreadPlanner(bank, self.limits.motion)
         self.edge = Edge(bank, self.limits.motion, liveness=Liveness(config.deadman_s),
@@ -146,6 +149,10 @@ class EdgeNode:
         self._tick_s: list[float] = []  # wall time of each control tick's work, this letter
         self.reports = 0
         self._next_state = -math.inf
+        self._now = None  # the tick under way (session time; None: not synchronised)
+        self._after = None  # what the tick does after the plant's step
+        self._ref = None  # the protocol block's reference of this tick, while drawing
+        self._home_T = 0.0  # the homing move's duration
         s = config.session
         # the state stream never blocks the control loop: under congestion a state is dropped
         self.send_state = node.sender(keys.session_key(s, "state"), latest_only=True)
@@ -195,6 +202,9 @@ class EdgeNode:
         t_work = time.perf_counter()
         self._tick(s)
         self._tick_s.append(time.perf_counter() - t_work)
+        self._state_due(s)
+
+    def _state_due(self, s: float) -> None:
         if s >= self._next_state:
             self._publish_state()
             self._next_state += 1.0 / self.cfg.state_hz
@@ -205,27 +215,45 @@ class EdgeNode:
         self._stop.set()
 
     def _tick(self, s_local: float) -> None:
+        self._tick_end(self.plant.step(self._tick_begin(s_local)))
+
+    def _tick_begin(self, s_local: float) -> Setpoint | None:
+        """The tick up to the plant's step: messages in, the phase's work; returns what the
+        plant is to track (None: brake and hold). :meth:`_tick_end` takes the plant's new
+        state and does the rest; :func:`run_edges` steps the plants of all its nodes
+        between the two, at once."""
         synced = self.estimator.ready
         now = self.clock.at(s_local) if synced else None
+        self._now = now
+        self._after = None
         self._drain(s_local, now)
         if now is None:
-            self.state = self.plant.step(None)
-            return
+            return None
         for t_due, msg in self.delay.pop_due(now):
             self._deliver(t_due, msg)
         if self.phase == "homing":
-            self._homing_tick(now)
-        elif self.phase in ("ready", "drawing"):
-            self._drawing_tick(now)
-        else:
-            self.state = self.plant.step(None)  # idle, done, stopped: brake and hold
-            new = self.banks.take()
-            if new is not None:
-                self._use_bank(new)
+            return self._homing_begin(now)
+        if self.phase in ("ready", "drawing"):
+            return self._drawing_begin(now)
+        self._after = self._idle_end  # idle, done, stopped: brake and hold
+        return None
+
+    def _tick_end(self, state) -> None:
+        self.state = state
+        now = self._now
+        if now is None:
+            return
+        if self._after is not None:
+            self._after(now)
         acks = self._acks + self.edge.drain_acks()
         self._acks = []
         if acks:
             self._out("ack", self.send_ack, self._msg("ack", now, acked=tuple(acks)))
+
+    def _idle_end(self, now: float) -> None:
+        new = self.banks.take()
+        if new is not None:
+            self._use_bank(new)
 
     def _drain(self, s_local, now) -> None:
         while True:
@@ -315,19 +343,24 @@ class EdgeNode:
         self._stroke_missed0 = self.pacer.missed
         log.info("stroke %d: homing to %s", msg.stroke, np.round(target, 2).tolist())
 
-    def _homing_tick(self, now: float) -> None:
+    def _homing_begin(self, now: float) -> Setpoint | None:
         p0, p1, t0 = self._home
         st = self.state
         if self._braking:
             if st is not None and np.linalg.norm(st.vel) > 0.05:
-                self.state = self.plant.step(None)
-                return
+                return None
             self._braking = False
             p0 = st.pos.copy() if st is not None else p0
             self._home = (p0, p1, now)
             t0 = now
         pos, vel, acc, T = min_jerk(p0, p1, self.limits, now - t0)
-        self.state = self.plant.step(Setpoint(pos, vel, acc))
+        self._home_T = T
+        self._after = self._homing_end
+        return Setpoint(pos, vel, acc)
+
+    def _homing_end(self, now: float) -> None:
+        _, p1, t0 = self._home
+        T = self._home_T
         if now - t0 >= T and np.linalg.norm(self.state.pos - p1) < 0.02 \
                 and np.linalg.norm(self.state.vel) < 0.05:
             self.edge.reset(p1)
@@ -343,10 +376,13 @@ class EdgeNode:
         elif now - t0 > T + 2.0:
             self._finish(now, "stopped", "the robot did not settle at the stroke's start")
 
-    def _drawing_tick(self, now: float) -> None:
-        edge = self.edge
-        r = edge.step(now)
-        self.state = st = self.plant.step(setpoint_of(r))
+    def _drawing_begin(self, now: float) -> Setpoint | None:
+        self._ref = r = self.edge.step(now)
+        self._after = self._drawing_end
+        return setpoint_of(r)
+
+    def _drawing_end(self, now: float) -> None:
+        edge, r, st = self.edge, self._ref, self.state
         edge.observe(now, st.pos, st.vel)
         self.progress = r.progress
         self._rec.record(now, r, st, edge)
@@ -445,8 +481,7 @@ def run_edges(nodes: list[EdgeNode], stop: threading.Event | None = None) -> Non
     missed, logged = 0, -math.inf
     try:
         for _, s in pacer.ticks(period, stop=stop.is_set):
-            for n in nodes:
-                n.tick(s)
+            tick_all(nodes, s)
             if pacer.missed != missed and s - logged >= 1.0:  # at most once a second
                 log.warning("%d control deadline(s) missed (%d in all; worst lateness "
                             "%.1f ms)", pacer.missed - missed, pacer.missed,
@@ -458,6 +493,29 @@ def run_edges(nodes: list[EdgeNode], stop: threading.Event | None = None) -> Non
             n.planner.close()
         for t in probers:
             t.join(timeout=2.0)
+
+
+def tick_all(nodes: list[EdgeNode], s: float) -> None:
+    """One control tick of every node at schedule time ``s``: each node's work up to its
+    plant's step, then every plant's step at once (:func:`teleseg.plants.batch.step_plants`:
+    the double integrators in one compiled call, other plants one by one), then each node's
+    rest and its state when due. The same as ``for n in nodes: n.tick(s)`` (a node's own
+    order is kept; nodes do not share state); each node's tick time counts its share of the
+    plants' step."""
+    perf = time.perf_counter
+    refs, took = [], []
+    for n in nodes:
+        t = perf()
+        refs.append(n._tick_begin(s))
+        took.append(perf() - t)
+    t = perf()
+    states = step_plants([n.plant for n in nodes], refs)
+    share = (perf() - t) / len(nodes)
+    for n, st, dt in zip(nodes, states, took, strict=True):
+        t = perf()
+        n._tick_end(st)
+        n._tick_s.append(dt + share + perf() - t)
+        n._state_due(s)
 
 
 def wall_clock(offset: float = 0.0):

@@ -371,7 +371,12 @@ class SafetyFilter:
 
     def __call__(self, pos, vel, acc_cmd) -> SafeCommand:
         out = safe_acceleration(pos, vel, acc_cmd, self.limits, self.dt)
-        flags = int(out.flags)
+        self.count(int(out.flags))
+        return out
+
+    def count(self, flags: int) -> None:
+        """Count one filtered command with ``flags`` (what :meth:`__call__` does after the
+        filter; :func:`teleseg.plants.batch.step_integrators` filters many at once)."""
         self.n_steps += 1
         if flags:
             self.n_interventions += bool(flags & ~_HOLD)
@@ -379,4 +384,3 @@ class SafetyFilter:
             for bit, name in _FLAG_NAMES:
                 if flags & bit:
                     self.counts[name] += 1
-        return out

@@ -1,0 +1,198 @@
+"""The Edge's control tick over all sessions of a process (issue 10, load): the batched plant
+step equals the plants stepped one by one, and never sends a command outside the limits."""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import pytest
+
+from teleseg.plants import IntegratorPlant, RobotLimits, Setpoint, in_safe_set
+from teleseg.plants.batch import batchable, step_integrators, step_plants
+
+DT = 1.0 / 250.0
+
+
+def _refs(rng, n_dims, N, k):
+    """Setpoints of every kind: normal, far off (the filter clips), huge, NaN, malformed,
+    partial (None velocity or acceleration), and none (hold)."""
+    out = []
+    for i in range(N):
+        kind = (i + k) % 9
+        p = rng.uniform(-14, 14, n_dims)
+        v = rng.normal(0, rng.choice([1.0, 60.0, 300.0]), n_dims)
+        a = rng.normal(0, rng.choice([10.0, 1000.0, 5000.0]), n_dims)
+        if kind == 0:
+            out.append(None)
+        elif kind == 1:
+            out.append(Setpoint(np.array([np.nan] + [0.0] * (n_dims - 1)), v, a))
+        elif kind == 2:
+            out.append(Setpoint(p, v, rng.normal(0, 1e300, n_dims)))
+        elif kind == 3:
+            out.append(Setpoint("not a position", v, a))
+        elif kind == 4:
+            out.append(Setpoint(p, np.zeros(n_dims + 1), None))
+        elif kind == 5:
+            out.append(Setpoint(p, None, None))
+        elif kind == 6:
+            out.append("not a setpoint")
+        else:
+            out.append(Setpoint(p, v, a))
+    return out
+
+
+@pytest.mark.parametrize("n_dims", [2, 3])
+def test_batched_step_equals_the_plants_stepped_one_by_one(n_dims):
+    """Seeded states (inside and outside the safe set, over the speed limit, outside the
+    box) and setpoints of every kind, 40 ticks: the same accelerations (to 1e-12), flags,
+    states and filter counters as each plant's own step."""
+    lim = RobotLimits(workspace=((-12.0, 12.0),) * n_dims)
+    rng = np.random.default_rng(20261222)
+    N = 11
+    one = [IntegratorPlant(lim, dt=DT) for _ in range(N)]
+    for p in one:
+        scale = rng.choice([1.0, 11.9, 13.0])
+        p._x = np.concatenate([rng.uniform(-scale, scale, n_dims),
+                               rng.normal(0, rng.choice([1.0, 60.0, 200.0]), n_dims)])
+    many = copy.deepcopy(one)
+    assert batchable(many)
+    seen = 0
+    for k in range(40):
+        refs = _refs(rng, n_dims, N, k)
+        a = [p.step(r) for p, r in zip(one, refs, strict=True)]
+        b = step_integrators(many, refs)
+        for sa, sb in zip(a, b, strict=True):
+            assert sb.flags == sa.flags
+            assert sb.t == sa.t
+            for f in ("pos", "vel", "acc"):
+                np.testing.assert_allclose(getattr(sb, f), getattr(sa, f), rtol=1e-12,
+                                           atol=1e-9)
+            seen |= int(sa.flags)
+        for pa, pb in zip(one, many, strict=True):  # keep them on the same states
+            pb._x = pa._x.copy()
+    for pa, pb in zip(one, many, strict=True):
+        fa, fb = pa.filter, pb.filter
+        assert (fb.n_steps, fb.n_interventions, fb.n_holds, fb.counts) == \
+            (fa.n_steps, fa.n_interventions, fa.n_holds, fa.counts)
+    assert seen == 31  # every flag: NONFINITE, ACCELERATION, SPEED, WORKSPACE, HOLD
+
+
+def test_batched_commands_stay_within_the_limits():
+    """From states in the safe set, whatever the setpoints: every command within the
+    acceleration bound, every next state within the speed bound and in the safe set."""
+    lim = RobotLimits()
+    rng = np.random.default_rng(7)
+    plants = [IntegratorPlant(lim, dt=DT) for _ in range(9)]
+    for p in plants:
+        p.reset(rng.uniform(-11, 11, 2))
+    for k in range(500):
+        for st in step_integrators(plants, _refs(rng, 2, len(plants), k)):
+            assert np.linalg.norm(st.acc) <= lim.a_max * (1 + 1e-12)
+            assert np.linalg.norm(st.vel) <= lim.v_max * (1 + 1e-9)
+            assert in_safe_set(st.pos, st.vel, lim, DT, tol=1e-6)
+
+
+def test_plants_that_cannot_be_batched_are_stepped_on_their_own():
+    """Other limits or periods in one process: each group by itself, the same result."""
+    a = [IntegratorPlant(dt=DT), IntegratorPlant(dt=DT),
+         IntegratorPlant(RobotLimits(v_max=50.0), dt=DT), IntegratorPlant(dt=1 / 500)]
+    b = copy.deepcopy(a)
+    assert not batchable(a)
+    refs = [Setpoint(np.array([3.0, -2.0]), None, None)] * 4
+    for _ in range(30):
+        sa = [p.step(r) for p, r in zip(a, refs, strict=True)]
+        sb = step_plants(b, refs)
+        for x, y in zip(sa, sb, strict=True):
+            np.testing.assert_allclose(y.pos, x.pos, rtol=1e-12, atol=1e-12)
+            assert y.flags == x.flags
+
+
+def test_the_loop_over_sessions_equals_each_session_ticked_alone(small_bank, small_data):
+    """Edge nodes ticked together (:func:`teleseg.live.edge.tick_all`: every plant in one
+    step) and the same nodes ticked one by one (``EdgeNode.tick``), fed the same messages on
+    the same clock: the same robot states (to 1e-12), phases and acknowledgements. Sessions:
+    two letters followed to their end, one whose samples stop midway (the deadman brakes),
+    one that never starts (holds)."""
+    pytest.importorskip("zenoh")
+    import dataclasses
+    import json
+
+    from teleseg.live.edge import EdgeConfig, EdgeNode, tick_all
+    from teleseg.live.run import free_port
+    from teleseg.net.zenoh_transport import Node, make_config
+    from teleseg.protocols.messages import Message
+    from teleseg.protocols.remote import DirectRemote
+    from teleseg.sim.clock import ManualClock
+
+    clock = ManualClock(0.0)
+    conf = make_config("peer", f"tcp/127.0.0.1:{free_port()}")
+    conf.insert_json5("listen/endpoints", json.dumps([f"tcp/127.0.0.1:{free_port()}"]))
+    conf.insert_json5("connect/endpoints", "[]")
+    letters = ["A", "C", "O", None]
+    with Node(conf, clock, "edge") as node:
+        groups = []
+        for g in "ab":
+            nodes = [EdgeNode(node, small_bank, EdgeConfig(session=f"{g}{i}"))
+                     for i in range(len(letters))]
+            for n in nodes:
+                n.estimator.add(0.0, 0.0, 0.0)
+                n.planner.close()
+            groups.append(nodes)
+        together, alone = groups
+        period = together[0].plant.dt
+        remotes = [DirectRemote(small_bank, session=f"s{i}") for i in range(len(letters))]
+        demos = [None if L is None else small_data[L].pos[0] for L in letters]
+        t0 = [None] * len(letters)  # when each letter's samples begin
+        seq = [0] * len(letters)
+
+        def send(i, m):
+            seq[i] += 1
+            for nodes in groups:
+                w = dataclasses.replace(m, seq=seq[i], stroke=1, session=nodes[i].cfg.session)
+                nodes[i]._on_wire(w, clock.now())
+        for i, d in enumerate(demos):
+            if d is not None:
+                send(i, Message("start", 0, 0.0, ttl=1.0, position=tuple(map(float, d[0])),
+                                stroke=1))
+        dt = small_data["A"].dt
+        k_samples = [0] * len(letters)
+        n_cut = 50  # session 2's samples stop here
+        for k in range(1500):
+            s = k * period
+            clock.set(s)
+            for i, d in enumerate(demos):
+                if d is None:
+                    continue
+                if t0[i] is None and alone[i].phase == "ready":
+                    t0[i] = s + period
+                if t0[i] is None:
+                    continue
+                j = k_samples[i]
+                last = len(d) if i != 2 else n_cut
+                if j < last and s >= t0[i] + j * dt:
+                    v = (d[min(j + 1, len(d) - 1)] - d[max(j - 1, 0)]) / (2 * dt)
+                    msgs = remotes[i].on_sample(s, d[j], v)
+                    if j == len(d) - 1:
+                        msgs = msgs + remotes[i].on_end(s, d[j])
+                    for m in msgs:
+                        send(i, m)
+                    k_samples[i] += 1
+            tick_all(together, s)
+            for n in alone:
+                n.tick(s)
+            for a, b in zip(together, alone, strict=True):
+                assert a.phase == b.phase
+                np.testing.assert_allclose(a.state.pos, b.state.pos, rtol=1e-12, atol=1e-12)
+                np.testing.assert_allclose(a.state.vel, b.state.vel, rtol=1e-12, atol=1e-12)
+                np.testing.assert_allclose(a.state.acc, b.state.acc, rtol=1e-12, atol=1e-12)
+                assert a.state.flags == b.state.flags
+        phases = [n.phase for n in alone]
+        assert phases[0] == phases[1] == "done" and phases[2] == "stopped"
+        assert phases[3] == "idle"
+
+        def sent(n):
+            return [(e.stream, e.seq, e.send_time) for e in n.wire.entries
+                    if e.direction == "out"]
+        assert [sent(n) for n in together] == [sent(n) for n in alone]
+        assert all(any(e[0] == "ack" for e in sent(n)) for n in alone[:2])  # the ends
