@@ -196,3 +196,34 @@ def test_the_loop_over_sessions_equals_each_session_ticked_alone(small_bank, sma
                     if e.direction == "out"]
         assert [sent(n) for n in together] == [sent(n) for n in alone]
         assert all(any(e[0] == "ack" for e in sent(n)) for n in alone[:2])  # the ends
+
+
+@pytest.mark.parametrize("session", ["s1", 'b"10\\\\-%s-3', "ünï-сессия"])
+def test_state_bytes_are_those_of_the_schema(session):
+    """The Edge's states from the template (teleseg.live.statewire): byte for byte what
+    ``Message.to_bytes`` writes, decoded by the Remote to the same message; a value the
+    schema refuses is refused as before."""
+    from teleseg.live.statewire import StateEncoder
+    from teleseg.protocols.messages import PHASES, Message, MessageError
+
+    enc = StateEncoder(session)
+    rng = np.random.default_rng(5)
+    for k in range(300):
+        pos = rng.normal(0, 10.0 ** rng.integers(-12, 12), 2)
+        vel = rng.normal(0, 10.0 ** rng.integers(-300, 300), 2)
+        if k % 7 == 0:
+            pos[0], vel[1] = -0.0, 0.0
+        t, t_op = float(rng.uniform(-1e6, 1e6)), float(rng.choice([0.0, rng.uniform(0, 30)]))
+        stroke = None if k % 5 == 0 else int(rng.integers(0, 10**6))
+        phase = PHASES[k % len(PHASES)]
+        blob = enc.encode(k, t, t_op, pos, vel, stroke, phase)
+        m = Message("state", k, t, session=session, t_op=t_op,
+                    position=tuple(map(float, pos)), velocity=tuple(map(float, vel)),
+                    stroke=stroke, phase=phase)
+        assert blob == m.to_bytes()
+        assert Message.from_bytes(blob) == m
+    for bad in ([np.nan, 0.0], [0.0, np.inf]):
+        with pytest.raises(MessageError):
+            enc.encode(1, 0.0, 0.0, bad, [0.0, 0.0], 1, "ready")
+    with pytest.raises(MessageError):
+        enc.encode(1, 0.0, 0.0, [0.0, 0.0], [0.0, 0.0], 1, "flying")

@@ -34,6 +34,7 @@ import sys
 import threading
 import time
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -52,6 +53,7 @@ from .clocksync import OffsetEstimator, SessionClock
 from .guard import screen
 from .planner import ThreadPlanner
 from .report import edge_report
+from .statewire import StateEncoder
 from .wirelog import WireLog
 
 __all__ = ["EdgeConfig", "EdgeNode", "min_jerk", "run_edges", "tick_all", "wall_clock"]
@@ -155,7 +157,8 @@ class EdgeNode:
         self._home_T = 0.0  # the homing move's duration
         s = config.session
         # the state stream never blocks the control loop: under congestion a state is dropped
-        self.send_state = node.sender(keys.session_key(s, "state"), latest_only=True)
+        self.put_state = node.publisher(keys.session_key(s, "state"), latest_only=True)
+        self._states = StateEncoder(s)
         self.send_ack = node.sender(keys.session_key(s, "ack"))
         self.put_report = node.publisher(keys.session_key(s, "report"))
         node.subscribe_messages(keys.session_key(s, "cmd"), self._on_wire)
@@ -441,10 +444,25 @@ class EdgeNode:
             return
         st = self.state
         p = self.progress if self.phase in ("ready", "drawing") else 0.0
-        self._out("state", self.send_state, self._msg(
-            "state", self.clock.now(), t_op=float(max(p, 0.0)),
-            position=tuple(map(float, st.pos)), velocity=tuple(map(float, st.vel)),
-            stroke=self.stroke, phase=self.phase))
+        self._seq += 1
+        now, t_op = self.clock.now(), float(max(p, 0.0))
+        # the bytes the schema writes, from a template (.statewire): no Message per state
+        blob = self._states.encode(self._seq, now, t_op, st.pos, st.vel, self.stroke,
+                                   self.phase)
+        self.put_state(blob)
+        est = self.estimator
+        sent = (self._states.message(self._seq, now, t_op, st.pos, st.vel, self.stroke,
+                                     self.phase) if self.wire.sink is not None
+                else _Sent("state", self._seq, float(now)))  # (a session log has it whole)
+        self.wire.add("out", "state", sent, self.local.now(), est.offset, est.error)
+
+
+class _Sent(NamedTuple):
+    """What the wire log keeps of a message sent (when no session log wants it whole)."""
+
+    kind: str
+    seq: int
+    send_time: float
 
 
 def run_edges(nodes: list[EdgeNode], stop: threading.Event | None = None) -> None:
