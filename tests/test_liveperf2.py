@@ -227,3 +227,62 @@ def test_state_bytes_are_those_of_the_schema(session):
             enc.encode(1, 0.0, 0.0, bad, [0.0, 0.0], 1, "ready")
     with pytest.raises(MessageError):
         enc.encode(1, 0.0, 0.0, [0.0, 0.0], [0.0, 0.0], 1, "flying")
+
+
+def _snap(x):
+    """Everything a value holds, as nested tuples (arrays by their bytes)."""
+    import dataclasses
+
+    if isinstance(x, np.ndarray):
+        return ("array", x.shape, x.tobytes())
+    if dataclasses.is_dataclass(x) and not isinstance(x, type):
+        return (type(x).__name__, tuple((f.name, _snap(getattr(x, f.name)))
+                                        for f in dataclasses.fields(x)))
+    if isinstance(x, dict):
+        return tuple((k, _snap(v)) for k, v in x.items())
+    if isinstance(x, list | tuple):
+        return (type(x).__name__, tuple(_snap(v) for v in x))
+    return x
+
+
+@pytest.mark.parametrize("protocol", ["I", "III", "direct"])
+def test_the_edge_reference_is_a_pure_output(small_bank, small_data, protocol):
+    """``Edge.reference(now)`` changes nothing (issue 12: it used to be the whole tick, which
+    starts Protocol I's replays and moves a paused plan's start time): at every control tick
+    of a letter, over a 0.3 s link, the Edge's whole state is the same after it as before,
+    and it is ``output(now)``; the tick itself is ``step``."""
+    from teleseg.protocols import PROTOCOLS
+    from teleseg.protocols.edge import Edge
+    from teleseg.synthesis.trajectory import Limits
+
+    remote = PROTOCOLS[protocol](small_bank)
+    edge = Edge(small_bank, Limits(300.0, 1e4))
+    pos = small_data["B"].pos[5]
+    dt, delay, period = small_bank.dt, 0.3, 1 / 250
+    edge.reset(pos[0])
+    vel = np.gradient(pos, dt, axis=0)
+    events = []
+    for j in range(len(pos)):
+        msgs = remote.on_sample(j * dt, pos[j], vel[j])
+        if j == len(pos) - 1:
+            msgs = msgs + remote.on_end(j * dt, pos[j])
+        events += [(j * dt + delay, m) for m in msgs]
+    modes = set()
+    now, i = 0.0, 0
+    while now < len(pos) * dt + delay + 2.0:
+        while i < len(events) and events[i][0] <= now:
+            edge.on_message(now, events[i][1])
+            i += 1
+        before = _snap(vars(edge))
+        r = edge.reference(now)
+        assert _snap(vars(edge)) == before
+        assert _snap(r) == _snap(edge.output(now))
+        r = edge.step(now)
+        edge.observe(now, r.position, r.velocity)
+        modes.add(r.mode)
+        now += period
+    assert edge.letter_done or edge.finish_time is not None
+    if protocol == "I":
+        assert edge.stats.plans >= 2 and "hold" in modes  # replays, waits at way-points
+    if protocol == "III":
+        assert edge.stats.plans >= 1

@@ -37,7 +37,7 @@ def drive(bank, proto, pos, delay, ctrl_hz=240.0, remote_kw=None, mangle=None):
         while i < len(events) and events[i][0] <= now:
             edge.on_message(now, events[i][2])
             i += 1
-        r = edge.reference(now)
+        r = edge.step(now)
         edge.observe(now, r.position, r.velocity)
         path.append(r.position)
         modes.append(r.mode)

@@ -641,4 +641,8 @@ class Edge:
         self.update(now)
         return self.output(now)
 
-    reference = step  # the name before the update was split out (kept for callers)
+    def reference(self, now: float) -> Reference:
+        """The reference at ``now`` as :meth:`output` gives it: a pure output, it changes
+        nothing (it used to be the whole tick: it started replays and moved a paused plan's
+        start time); the control tick is :meth:`step`."""
+        return self.output(now)
