@@ -286,3 +286,38 @@ def test_the_edge_reference_is_a_pure_output(small_bank, small_data, protocol):
         assert edge.stats.plans >= 2 and "hold" in modes  # replays, waits at way-points
     if protocol == "III":
         assert edge.stats.plans >= 1
+
+
+def test_a_replay_is_what_it_was_with_a_spline_per_bisection_round(small_bank):
+    """Protocol I's replay (synthesis.replay) runs on the Edge's control thread: it now
+    builds its template's spline once and each step count once, not once per bisection
+    round (40 ms, ten control periods, when the limits cut the speed-up). The result is
+    bit for bit the old computation's, re-done here as it was, for every segment, at speed-ups
+    that fit and that do not, from starts off the template."""
+    from teleseg.synthesis.replay import _max_feasible, _peaks, _replay, replay_segment
+    from teleseg.synthesis.trajectory import Limits
+
+    rng = np.random.default_rng(3)
+    lim = Limits(v_max=150.0, a_max=2000.0)
+    cut = 0
+    for L in small_bank.labels:
+        seg = small_bank.segments[L]
+        for i in range(seg.n_segments):
+            for s in (2.0, 9.0):
+                start = seg.waypoints[i] + rng.normal(0, 0.5, seg.n_dims)
+                template = np.asarray(seg.templates[i], float)
+
+                def run(x, template=template, start=start, dt=float(seg.dt)):
+                    return _replay(template, start, dt, x, "uniform")
+                pos, vel, acc, used = run(s)
+                v, a = _peaks(vel, acc)
+                if v > lim.v_max * (1 + 1e-9) or a > lim.a_max * (1 + 1e-9):
+                    pos, vel, acc, used = run(_max_feasible(run, lim, s))
+                    cut += 1
+                tr = replay_segment(seg, i, start, speedup=s, limits=lim,
+                                    on_infeasible="fastest")
+                np.testing.assert_array_equal(tr.positions, pos)
+                np.testing.assert_array_equal(tr.velocities, vel)
+                np.testing.assert_array_equal(tr.controls, acc[:-1])
+                assert tr.speedup == used
+    assert cut > 5  # the bisection ran

@@ -50,10 +50,27 @@ def min_jerk(u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return b, db, ddb
 
 
+def _n_steps(d: int, speedup: float) -> int:
+    """Control steps of a replay of ``d`` template steps at ``speedup``: all that a replay
+    depends on of the speed-up."""
+    return max(1, int(np.ceil(d / speedup - 1e-9)))
+
+
+def _spline(template: np.ndarray):
+    """The template's cubic spline (None for a one-step segment, a straight line)."""
+    if template.shape[0] - 1 < 2:
+        return None
+    # imported here: scipy.interpolate costs every process that imports the protocols
+    # about a second at start (the Edge, which replays, imports it when it starts)
+    from scipy.interpolate import CubicSpline
+
+    return CubicSpline(np.arange(template.shape[0]), template, axis=0)
+
+
 def _replay(template: np.ndarray, start: np.ndarray, dt: float, speedup: float,
-            time_law: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+            time_law: str, spline=None) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
     d = template.shape[0] - 1
-    N = max(1, int(np.ceil(d / speedup - 1e-9)))
+    N = _n_steps(d, speedup)
     u = np.arange(N + 1) / N
     T = N * dt  # duration of the replay
     if time_law == "uniform":
@@ -64,11 +81,7 @@ def _replay(template: np.ndarray, start: np.ndarray, dt: float, speedup: float,
     dtau = d * dsig / T  # template samples per second
     ddtau = d * ddsig / T ** 2
     if d >= 2:
-        # imported here: scipy.interpolate costs every process that imports the protocols
-        # about a second at start (the Edge, which replays, imports it when it starts)
-        from scipy.interpolate import CubicSpline
-
-        spline = CubicSpline(np.arange(d + 1), template, axis=0)
+        spline = _spline(template) if spline is None else spline
         p, dp, ddp = spline(tau), spline(tau, 1), spline(tau, 2)
     else:  # a one-step segment: the straight line
         p = template[0] + np.outer(tau, template[-1] - template[0])
@@ -137,8 +150,18 @@ def replay_segment(model: SegmentModel, i: int, x_robot, speedup: float = 2.0,
     template = np.asarray(model.templates[int(i)], dtype=float)
     dt = float(model.dt)
 
+    # the replay depends on the speed-up only through its number of steps, and the spline
+    # not at all: the bisection below (40 rounds) computes each step count once, on one
+    # spline (it built a spline and a replay per round: about 40 ms on the Edge's control
+    # thread, 10 control periods)
+    spline, done = _spline(template), {}
+    d = template.shape[0] - 1
+
     def run(s):
-        return _replay(template, start, dt, s, time_law)
+        n = _n_steps(d, s)
+        if n not in done:
+            done[n] = _replay(template, start, dt, s, time_law, spline)
+        return done[n]
 
     pos, vel, acc, used = run(speedup)
     if limits is not None:
