@@ -26,6 +26,8 @@ _installed: list = []
 # part of (for the table's indentation); None: a top-level figure
 COMPONENTS = {
     "edge": [
+        ("tick (one session, as before tick_all)", "teleseg.live.edge", "EdgeNode._tick",
+         "thread edges"),
         ("tick (all sessions)", "teleseg.live.edge", "tick_all", "thread edges"),
         ("tick, up to the plant", "teleseg.live.edge", "EdgeNode._tick_begin",
          "tick (all sessions)"),
@@ -60,6 +62,7 @@ COMPONENTS = {
         ("planner job (worker thread)", "teleseg.protocols.edge", "PlanJob.compute", None),
     ],
     "remote": [
+        ("thread remote", "teleseg.live.remote", "RemoteNode.run", None),
         ("protocol on_sample", "teleseg.protocols.remote", "Remote.on_sample",
          "thread remote"),
         ("protocol on_sample (commit)", "teleseg.protocols.remote", "CommitRemote.on_sample",
@@ -118,9 +121,10 @@ def install(role: str) -> None:
             owner, attr = _resolve(module, path)
         except (ImportError, AttributeError):
             continue
-        raw = owner.__dict__.get(attr) if isinstance(owner, type) else getattr(owner, attr)
+        raw = owner.__dict__.get(attr) if isinstance(owner, type) else \
+            getattr(owner, attr, None)
         if raw is None:
-            continue  # inherited, not defined here
+            continue  # inherited, not defined here, or not in this version of the code
         if isinstance(raw, property):
             new = property(_timed(name, raw.fget))
         elif isinstance(raw, (staticmethod, classmethod)):
@@ -187,7 +191,13 @@ def snapshot() -> dict:
         v[0] += 1
         v[1] += cpu
     for k, (n, cpu) in threads.items():
+        if k in out:  # a thread's whole run, wrapped (it may have ended: not listed then)
+            n, cpu = n + out[k]["calls"], cpu + out[k]["cpu_s"]
+            threads[k] = [n, cpu]
         out[k] = {"calls": n, "cpu_s": cpu}
+    for k in out:
+        if k.startswith("thread ") and k not in threads:
+            threads[k] = [out[k]["calls"], out[k]["cpu_s"]]
     out["native threads"] = {"calls": 1, "cpu_s": time.process_time()
                              - sum(v[1] for v in threads.values())}
     return out
