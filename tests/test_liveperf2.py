@@ -108,17 +108,24 @@ def test_plants_that_cannot_be_batched_are_stepped_on_their_own():
             assert y.flags == x.flags
 
 
-def test_the_loop_over_sessions_equals_each_session_ticked_alone(small_bank, small_data):
+def test_the_loop_over_sessions_equals_each_session_ticked_alone(small_bank, small_data,
+                                                                 monkeypatch):
     """Edge nodes ticked together (:func:`teleseg.live.edge.tick_all`: every plant in one
     step) and the same nodes ticked one by one (``EdgeNode.tick``), fed the same messages on
     the same clock: the same robot states (to 1e-12), phases and acknowledgements. Sessions:
     two letters followed to their end, one whose samples stop midway (the deadman brakes),
-    one that never starts (holds)."""
+    one that never starts (holds). The reports (handed to the reporter thread, encoded field
+    by field there) are the bytes one ``json.dumps`` of the whole report writes."""
     pytest.importorskip("zenoh")
     import dataclasses
     import json
 
+    import teleseg.live.edge as le
     from teleseg.live.edge import EdgeConfig, EdgeNode, tick_all
+    from teleseg.live.report import _plain, check_report, encode_report
+
+    handed = []
+    monkeypatch.setattr(le.REPORTER, "submit", lambda fn, *args: handed.append((fn, args)))
     from teleseg.live.run import free_port
     from teleseg.net.zenoh_transport import Node, make_config
     from teleseg.protocols.messages import Message
@@ -196,6 +203,16 @@ def test_the_loop_over_sessions_equals_each_session_ticked_alone(small_bank, sma
                     if e.direction == "out"]
         assert [sent(n) for n in together] == [sent(n) for n in alone]
         assert all(any(e[0] == "ack" for e in sent(n)) for n in alone[:2])  # the ends
+        assert len(handed) == 6  # two letters done, one stopped, in each group
+        for fn, (rec, slog) in handed:
+            whole = json.dumps({**rec, "trace": rec["trace"].to_json()}, allow_nan=False,
+                               default=_plain).encode()
+            assert encode_report(rec) == whole
+            assert check_report(json.loads(whole))["stroke"] == 1
+            n = fn.__self__
+            before = n.reports
+            fn(rec, slog)  # encoded and put (the reporter thread's job)
+            assert n.reports == before + 1
 
 
 @pytest.mark.parametrize("session", ["s1", 'b"10\\\\-%s-3', "ünï-сессия"])
@@ -321,3 +338,27 @@ def test_a_replay_is_what_it_was_with_a_spline_per_bisection_round(small_bank):
                 np.testing.assert_array_equal(tr.controls, acc[:-1])
                 assert tr.speedup == used
     assert cut > 5  # the bisection ran
+
+
+def test_the_reporter_runs_its_jobs_in_order_and_flushes():
+    """The Edge's reporter thread: jobs in the order handed in, one that fails does not stop
+    the next, and flush waits for all of them."""
+    import threading
+    import time
+
+    from teleseg.live.edge import Reporter
+
+    rep, out, gate = Reporter(), [], threading.Event()
+
+    def job(k):
+        gate.wait(5.0)
+        time.sleep(0.001)
+        if k == 3:
+            raise RuntimeError("a put that failed")
+        out.append(k)
+    for k in range(8):
+        rep.submit(job, k)
+    assert not rep.flush(timeout=0.05)  # held at the gate
+    gate.set()
+    assert rep.flush(timeout=5.0)
+    assert out == [0, 1, 2, 4, 5, 6, 7]

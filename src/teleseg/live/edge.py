@@ -52,11 +52,12 @@ from .bankswitch import BankSwitch
 from .clocksync import OffsetEstimator, SessionClock
 from .guard import screen
 from .planner import ThreadPlanner
-from .report import edge_report
+from .report import encode_report, report_record
 from .statewire import StateEncoder
 from .wirelog import WireLog
 
-__all__ = ["EdgeConfig", "EdgeNode", "min_jerk", "run_edges", "tick_all", "wall_clock"]
+__all__ = ["REPORTER", "EdgeConfig", "EdgeNode", "Reporter", "min_jerk", "run_edges", "tick_all",
+           "wall_clock"]
 
 log = logging.getLogger("teleseg.edge")
 
@@ -407,11 +408,9 @@ class EdgeNode:
     def _finish(self, now: float, how: str, why: str) -> None:
         stroke = self.stroke
         if self._rec is not None and self.phase in ("ready", "drawing"):
-            rep = edge_report(self, how, why)
-            self.put_report(rep)
-            if self.slog is not None:
-                self.slog.report(rep)
-            self.reports += 1
+            # the report's fields now; its encoding (about 10 ms for a letter's 250 Hz
+            # trace) and put on the process's reporter thread, not in the control loop
+            REPORTER.submit(self._send_report, report_record(self, how, why), self.slog)
         log.info("stroke %s: %s (%s); %d control deadline(s) missed in it", stroke, how, why,
                  self.pacer.missed - self._stroke_missed0)
         self.done_strokes.add(stroke)
@@ -419,6 +418,13 @@ class EdgeNode:
         self._rec = None
         self._still_since = None
         self.hold = self.state.pos if self.state is not None else self.hold
+
+    def _send_report(self, rec: dict, slog) -> None:
+        rep = encode_report(rec)
+        self.put_report(rep)
+        if slog is not None:
+            slog.report(rep)
+        self.reports += 1
 
     def _use_bank(self, bank) -> None:
         """Between letters: ``bank`` (fetched by its hash and verified) from now on."""
@@ -455,6 +461,49 @@ class EdgeNode:
                                      self.phase) if self.wire.sink is not None
                 else _Sent("state", self._seq, float(now)))  # (a session log has it whole)
         self.wire.add("out", "state", sent, self.local.now(), est.offset, est.error)
+
+
+class Reporter:
+    """One thread per process that runs what the control loop hands it (the reports), in
+    order; started at the first job. :meth:`flush` waits until every job handed in so far is
+    done."""
+
+    def __init__(self):
+        self._q: queue.SimpleQueue = queue.SimpleQueue()
+        self._lock = threading.Lock()
+        self._thread = None
+        self._pending = 0
+        self._idle = threading.Condition(self._lock)
+
+    def submit(self, fn, *args) -> None:
+        with self._lock:
+            self._pending += 1
+            if self._thread is None or not self._thread.is_alive():
+                self._thread = threading.Thread(target=self._run, name="reporter",
+                                                daemon=True)
+                self._thread.start()
+        self._q.put((fn, args))
+
+    def _run(self) -> None:
+        while True:
+            fn, args = self._q.get()
+            try:
+                fn(*args)
+            except Exception:  # a failed put must not end the thread
+                log.exception("sending a report failed")
+            finally:
+                with self._lock:
+                    self._pending -= 1
+                    self._idle.notify_all()
+
+    def flush(self, timeout: float = 5.0) -> bool:
+        """Wait (at most ``timeout`` s) until every job so far has run; whether they have."""
+        with self._lock:
+            return self._idle.wait_for(lambda: self._pending == 0, timeout)
+
+
+REPORTER = Reporter()
+"""The process's reporter thread (every Edge node of the process hands its reports to it)."""
 
 
 class _Sent(NamedTuple):
@@ -507,6 +556,7 @@ def run_edges(nodes: list[EdgeNode], stop: threading.Event | None = None) -> Non
                 missed, logged = pacer.missed, s
     finally:
         stop.set()
+        REPORTER.flush(timeout=5.0)  # the reports of letters that ended: sent
         for n in nodes:
             n.planner.close()
         for t in probers:

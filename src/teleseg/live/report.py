@@ -33,20 +33,28 @@ from ..plants.limits import RobotLimits
 from ..sim.teleop import SessionTrace
 from .wirelog import seq_gaps
 
-__all__ = ["MAX_REPORT_BYTES", "REPORT_VERSION", "check_report", "edge_report", "limits_of",
-           "stroke_trace"]
+__all__ = ["MAX_REPORT_BYTES", "REPORT_VERSION", "check_report", "edge_report",
+           "encode_report", "limits_of", "report_record", "stroke_trace"]
 
 REPORT_VERSION = 1
 MAX_REPORT_BYTES = 16 * 1024 * 1024
 
 
 def edge_report(node, how: str, why: str) -> bytes:
+    """The report of ``node``'s letter that just ended, as bytes."""
+    return encode_report(report_record(node, how, why))
+
+
+def report_record(node, how: str, why: str) -> dict:
+    """The report's fields, read from ``node`` now (the control loop calls it when a letter
+    ends; the trace as a :class:`~teleseg.sim.teleop.SessionTrace`): what the next letter
+    changes is copied, so :func:`encode_report` may run later, on another thread."""
     edge, plant, lim = node.edge, node.plant, node.limits
     trace = node._rec.trace(edge, node._delays)
     est = node.estimator
     rec = {
         "report_version": REPORT_VERSION, "session": node.cfg.session, "stroke": node.stroke,
-        "how": how, "why": why, "trace": trace.to_json(),
+        "how": how, "why": why, "trace": trace,
         "limits": {"v_max": lim.v_max, "a_max": lim.a_max,
                    "workspace": [list(map(float, w)) for w in lim.workspace],
                    "joint_torque": None if lim.joint_torque is None
@@ -66,7 +74,25 @@ def edge_report(node, how: str, why: str) -> bytes:
         "refused": dict(node.node.refused),
         "lost": seq_gaps(node._seqs),
     }
-    return json.dumps(rec, allow_nan=False, default=_plain).encode()
+    return rec
+
+
+def encode_report(rec: dict) -> bytes:
+    """``json.dumps`` of the report ``rec`` (its trace as ``trace.to_json()``), the same
+    bytes, written field by field (the trace's too): one ``json.dumps`` of a whole letter's
+    250 Hz trace is one C call of several milliseconds that holds the GIL throughout, so a
+    thread encoding it would stall the control loop just as well; between the pieces the
+    loop gets its turn."""
+    def obj(d: dict) -> str:
+        return "{" + ", ".join(json.dumps(k) + ": " + json.dumps(v, allow_nan=False,
+                                                                  default=_plain)
+                               for k, v in d.items()) + "}"
+    parts = []
+    for k, v in rec.items():
+        enc = obj(v.to_json()) if k == "trace" else json.dumps(v, allow_nan=False,
+                                                               default=_plain)
+        parts.append(json.dumps(k) + ": " + enc)
+    return ("{" + ", ".join(parts) + "}").encode()
 
 
 REQUIRED = ("session", "stroke", "how", "why", "trace", "limits", "control_dt", "plant",
