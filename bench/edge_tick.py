@@ -99,6 +99,9 @@ def run(bank_path: str, n_sessions: int) -> tuple[float, int, dict]:
                     n.tick(s)
             cpu += time.thread_time() - t
             ticks += 1
+        reporter = getattr(le, "REPORTER", None)
+        if reporter is not None:  # the reports: sent before the session closes
+            reporter.flush()
         return cpu, ticks, done
 
 
