@@ -8,9 +8,13 @@ the state is added to it; it is renormalized per letter), the segment's weight `
 when the segment starts, and the survival ``S(e) = P(d >= e)`` of the elapsed duration, a
 table. Counting up changes nothing stored. One step of a state is then two dot products of
 its weights with two tables: what ends, ``Σ_s w_s p(t - s)``, and what goes on (its mass),
-``Σ_s w_s S(t - s + 1)``. The weights of a state are a ring ``W[j, s % Dmax]`` over its
-start samples ``lo[j]..hi[j]``; the tables are stored reversed and twice
-(``p2[j, s % Dmax + off]``), so the dot products run over contiguous memory.
+``Σ_s w_s S(t - s + 1)``. The weights of a state are a ring over its start samples
+``lo[j]..hi[j]``, as long as the longest duration its pmf can give (``R[j] = e_hi[j]``: the
+exact support, nothing cut; at durations x1/32 on 2Dletters 39 slots on average instead of
+``Dmax`` = 110), all rings of a session one flat array (``W[n, roff[j] + s % R[j]]``); the
+slot of the current sample is counted, not divided (``cur``). The tables are stored over the
+same support, reversed and twice (``p2[2 roff[j] + s % R[j] + off]``), so the dot products
+run over contiguous memory.
 
 Nothing is dropped
 ------------------
@@ -19,11 +23,14 @@ logarithm ``lg``, stored as ``lg - BIG`` (a negative number) in the same ring: l
 are positive, zero is empty. The dot products use the linear weights alone when the terms
 they leave out (the logarithmic weights, at most ``nside[j] · exp(side_hi[j])``, and what
 the products' rounding below the normal range may lose, ``5e-324 · (1 + wmax[j])`` each)
-are below ``1e-17`` of the sum: then the sum is exact to double precision. Otherwise the
-sum is taken again over every term in log space. When a state's mass leaves
-``[RENORM_LO, RENORM_HI]`` its scale moves and its weights are rewritten (logarithmic ones
-that come back into range become linear again), so the linear weights carry the mass and
-the slow paths stay rare.
+are below ``1e-17`` of the sum: then the sum is exact to double precision. Otherwise
+(:func:`_exact_sum`) the logarithmic weights are summed in log space on their own, and the
+linear ones by the same dot product where that alone is exact, else, when all its terms are
+tiny, by the dot product with the tables scaled by 2^600 (where products far below the
+normal range are normal numbers), and only where that is not exact either term by term in
+log space. When a state's mass leaves ``[RENORM_LO, RENORM_HI]`` its scale moves and its
+weights are rewritten (logarithmic ones that come back into range become linear again), so
+the linear weights carry the mass and the slow paths stay rare.
 
 The same numbers as the log-space oracle of :mod:`teleseg.models.hsmm` at any tempo and
 duration sharpness (tested), for many sessions at once, one call per update (or per whole
@@ -64,12 +71,19 @@ BIG = 1000.0
 """A logarithmic weight ``lg`` is stored as ``lg - BIG`` (below zero: it is below
 ``log WMAX + log RENORM_HI``)."""
 LOG_WMAX = float(np.log(WMAX))
+SCH = 2.0 ** 600
+"""The second scale of the duration tables: a dot product whose terms are all below
+``Z_HI`` (in the SC-scaled tables) is taken again in the tables scaled by this, where
+products of weights and durations far below the normal range are normal numbers again."""
+LOG_SCH = float(np.log(SCH))
+Z_HI = 1e-150
 SAFE = 1e17
 """A linear sum is taken as exact when it is this many times what it may have left out."""
 SUB = 5e-324
 """What a product that underflows may lose (the smallest subnormal)."""
 NEG_INF = -np.inf
 LOG_RENORM_HI = float(np.log(RENORM_HI))
+LOG_RENORM_LO = float(np.log(RENORM_LO))
 FM = {"reassoc", "contract"}
 """numba fastmath flags for the dot products (vectorized sums; no finite-math assumption)."""
 
@@ -124,25 +138,34 @@ def _dot(Wj, T2, a0, a1, off):
 
 
 @njit(cache=True, inline="always")
-def _ring_dot(Wj, T2, s0, s1, D, off):
-    """Σ over start samples s0..s1 (fewer than D + 1) of the ring ``Wj[s % D]``."""
-    if s1 < s0:
+def _ring_dot(Wj, T2, a, n, D, off):
+    """Σ over ``n`` (at most D) ring slots from slot ``a`` on: ``Wj[a..] · T2[a + off..]``."""
+    if n <= 0:
         return 0.0
-    a = s0 % D
-    n = s1 - s0 + 1
     if a + n <= D:
         return _dot(Wj, T2, a, a + n, off)
     return _dot(Wj, T2, a, D, off) + _dot(Wj, T2, 0, a + n - D, off)
 
 
+@njit(cache=True, inline="always")
+def _slot(cur, t, s, D):
+    """The ring slot of start sample ``s`` (``s % D``, with ``cur = t % D``; t - s <= D)."""
+    sl = cur - (t - s)
+    return sl + D if sl < 0 else sl
+
+
 @njit(cache=True)
-def _log_sum(Wj, s0, s1, D, logT, t, de):
-    """log Σ_s w_s T(t - s + de) over s0..s1, every term in log space (``logT[e - 1]``)."""
+def _log_sum(Wj, sl, s0, s1, D, logT, t, de, linear_only=False):
+    """log Σ_s w_s T(t - s + de) over s0..s1 (``sl``: the slot of s0), every term in log space
+    (``logT[e - 1]``); over the linear weights only if ``linear_only``."""
     m = NEG_INF
     acc = 0.0
     for s in range(s0, s1 + 1):
-        x = Wj[s % D]
-        if x == 0.0:
+        x = Wj[sl]
+        sl += 1
+        if sl == D:
+            sl = 0
+        if x == 0.0 or (linear_only and x < 0.0):
             continue
         lt = logT[t - s + de - 1]
         if lt == NEG_INF:
@@ -157,79 +180,128 @@ def _log_sum(Wj, s0, s1, D, logT, t, de):
 
 
 @njit(cache=True)
-def _rescale(Wj, s0, s1, D, d, meta, j):
-    """Every weight of start samples s0..s1 relative to a scale ``d`` higher (d may be < 0):
-    weights that leave [TINY, WMAX] become logarithms, logarithms that come back into it
-    linear again. Writes the state's ``meta[j]`` = (logarithmic weights, the largest of
-    them, the largest linear weight)."""
+def _rescale(Wj, sl, s0, s1, D, d, meta, j):
+    """Every weight of start samples s0..s1 (``sl``: the slot of s0) relative to a scale
+    ``d`` higher (d may be < 0): weights that leave [TINY, WMAX] become logarithms, logarithms
+    that come back into it linear again. Writes the state's ``meta[j]`` = (logarithmic
+    weights, the largest of them, the largest linear weight)."""
     f = math.exp(-d) if -690.0 < d < 690.0 else 0.0
     nside = 0
     hi = NEG_INF
     wmax = 0.0
-    for s in range(s0, s1 + 1):
-        sl = s % D
+    for _ in range(s0, s1 + 1):
         x = Wj[sl]
-        if x == 0.0:
-            continue
-        if x > 0.0 and f > 0.0:
-            v = x * f
-            if TINY <= v <= WMAX:
-                Wj[sl] = v
-                if v > wmax:
-                    wmax = v
-                continue
-        lg = (math.log(x) if x > 0.0 else x + BIG) - d
-        if LOG_TINY <= lg <= LOG_WMAX:
-            v = math.exp(lg)
-            Wj[sl] = v
-            if v > wmax:
-                wmax = v
-        else:
-            Wj[sl] = lg - BIG
-            nside += 1
-            if lg > hi:
-                hi = lg
+        if x != 0.0:
+            done = False
+            if x > 0.0 and f > 0.0:
+                v = x * f
+                if TINY <= v <= WMAX:
+                    Wj[sl] = v
+                    if v > wmax:
+                        wmax = v
+                    done = True
+            if not done:
+                lg = (math.log(x) if x > 0.0 else x + BIG) - d
+                if LOG_TINY <= lg <= LOG_WMAX:
+                    v = math.exp(lg)
+                    Wj[sl] = v
+                    if v > wmax:
+                        wmax = v
+                else:
+                    Wj[sl] = lg - BIG
+                    nside += 1
+                    if lg > hi:
+                        hi = lg
+        sl += 1
+        if sl == D:
+            sl = 0
     meta[j, 0] = nside
     meta[j, 1] = hi
     meta[j, 2] = wmax
 
 
 @njit(cache=True, inline="always")
-def _lost(meta, j, n_terms):
-    """What a linear sum (in the scaled tables' units) over ``n_terms`` weights of state
-    ``j`` may have left out: the products' rounding below the normal range, and the
+def _lost(meta, j, n_terms, sc):
+    """What a linear sum (in the units of tables scaled by ``sc``) over ``n_terms`` weights of
+    state ``j`` may have left out: the products' rounding below the normal range, and the
     logarithmic weights."""
     lost = n_terms * SUB
     if meta[j, 0] > 0.0:
-        lost += meta[j, 0] * math.exp(min(meta[j, 1], 700.0)) * SC
+        lost += meta[j, 0] * math.exp(min(meta[j, 1], 700.0)) * sc
     return lost
 
 
 @njit(cache=True)
-def _mass(Wj, a, b, D, s2j, off_m, logsj, t, meta, j):
+def _exact_sum(Wj, T2h, lin, sl, n, D, off, logT, s0, t, de, meta, j, stats, which):
+    """log Σ w_s T(t - s + de) over the ``n`` start samples from ``s0`` (slot ``sl``), exact,
+    where the dot product ``lin`` of the linear weights with the SC-scaled table (``T2``)
+    could not be shown to be: the logarithmic weights summed in log space on their own; the
+    linear ones by ``lin`` where it is exact by itself, else by the same dot product with
+    the table scaled by 2^600 (``T2h``: products far below the normal range are normal
+    there; used only when every term of ``lin`` is below ``Z_HI``, so none overflows) where
+    that is exact, else term by term in log space."""
+    m = NEG_INF
+    acc = 0.0
+    if meta[j, 0] > 0.0:  # the logarithmic weights
+        x_sl = sl
+        for i in range(n):
+            x = Wj[x_sl]
+            x_sl += 1
+            if x_sl == D:
+                x_sl = 0
+            if x < 0.0:
+                lt = logT[t - s0 - i + de - 1]
+                if lt == NEG_INF:
+                    continue
+                v = x + BIG + lt
+                if v > m:
+                    acc = acc * math.exp(m - v) + 1.0
+                    m = v
+                else:
+                    acc += math.exp(v - m)
+    lside = m + math.log(acc) if m > NEG_INF else NEG_INF
+    floor = SAFE * n * SUB
+    if lin >= floor:
+        stats[which] += 1
+        return _lae(math.log(lin) - LOG_SC, lside)
+    if lin < Z_HI:
+        lh = _ring_dot(Wj, T2h, sl, n, D, off)
+        if lh >= floor:
+            stats[which + 1] += 1
+            return _lae(math.log(lh) - LOG_SCH, lside)
+    stats[which + 2] += 1
+    return _lae(_log_sum(Wj, sl, s0, s0 + n - 1, D, logT, t, de, True), lside)
+
+
+@njit(cache=True)
+def _mass(Wj, sl, a, b, D, s2j, s2hj, off_m, logsj, t, meta, j, stats):
     """The state's mass relative to its scale after a rescale, exact (the logarithmic
     weights included where they matter)."""
-    sm = _ring_dot(Wj, s2j, a, b, D, off_m)
-    if sm >= SAFE * _lost(meta, j, b - a + 1):
+    n = b - a + 1
+    sm = _ring_dot(Wj, s2j, sl, n, D, off_m)
+    if sm >= SAFE * _lost(meta, j, n, SC):
         return sm * ISC
-    lm = _log_sum(Wj, a, b, D, logsj, t, 1)
+    lm = _exact_sum(Wj, s2hj, sm, sl, n, D, off_m, logsj, a, t, 1, meta, j, stats, 11)
     return math.exp(lm) if lm > NEG_INF else 0.0
 
 
 @njit(cache=True)
-def _step(n, t, llrow, L, K, D, W, lo, hi, G, M, meta, loglik, probs,
-          p2, s2, logp, logs, inv_s1, e_lo, e_hi, log_pi, pred, pred_a, pred_w,
-          ended, elog, inflow, inlog, stats):
-    """One sample for session ``n`` (its index ``t`` in the letter), emissions ``llrow``."""
+def _step(n, t, llrow, L, K, W, lo, hi, G, M, meta, cur, loglik, probs,
+          p2, s2, p2h, s2h, logp, logs, inv_s1, e_lo, e_hi, log_pi, pred, pred_a, pred_w, R,
+          roff, ended, elog, inflow, inlog, stats):
+    """One sample for session ``n`` (its index ``t`` in the letter), emissions ``llrow``.
+    State ``j``'s ring is ``W[n, roff[j]:roff[j] + R[j]]``, ``cur[n, j]`` its slot of
+    sample ``t`` (``t % R[j]``, kept by counting: no division), its tables
+    ``p2[2 roff[j]:2 (roff[j] + R[j])]`` (likewise ``s2``, and ``p2h``, ``s2h`` scaled by
+    2^600)."""
     P = pred.shape[1]
-    off_e = (-t) % D  # p2[j, s % D + off_e] = p(t - s)
-    off_m = (-t - 1) % D  # s2[j, s % D + off_m] = S(t - s + 1)
     Wn = W[n]
     mt = meta[n]
     Gn = G[n]
     Mn = M[n]
     lon = lo[n]
     hin = hi[n]
+    cn = cur[n]
     for l in range(L):
         base = l * K
         if t > 0 and loglik[n, l] == NEG_INF:
@@ -241,9 +313,10 @@ def _step(n, t, llrow, L, K, D, W, lo, hi, G, M, meta, loglik, probs,
                 mt[j, 1] = NEG_INF
                 mt[j, 2] = inv_s1[j]
                 mt[j, 3] = 0.0
+                cn[j] = 0
                 if log_pi[j] > NEG_INF:
                     Gn[j] = log_pi[j]
-                    Wn[j, 0] = inv_s1[j]
+                    Wn[roff[j]] = inv_s1[j]
                     lon[j] = 0
                     hin[j] = 0
                     Mn[j] = 1.0
@@ -256,51 +329,70 @@ def _step(n, t, llrow, L, K, D, W, lo, hi, G, M, meta, loglik, probs,
             # what ends (exactly t - s samples long) and what goes on, per state
             for k in range(K):
                 j = base + k
-                Wj = Wn[j]
                 a, b = lon[j], hin[j]
                 ended[j] = 0.0
                 elog[j] = NEG_INF
                 if b < a:
                     Mn[j] = 0.0
                     continue
+                D = R[j]
+                r0 = roff[j]
+                c = cn[j]
+                Wj = Wn[r0:r0 + D]
+                off_e = D - c if c > 0 else 0  # p2j[s % D + off_e] = p(t - s)
+                off_m = off_e - 1 if off_e > 0 else D - 1  # s2j[s % D + off_m] = S(t - s + 1)
                 e0 = max(a, t - e_hi[j])
                 e1 = min(b, t - e_lo[j])
                 if e1 >= e0:
-                    se = _ring_dot(Wj, p2[j], e0, e1, D, off_e)
-                    if se >= SAFE * _lost(mt, j, e1 - e0 + 1):
+                    p2j = p2[2 * r0:2 * (r0 + D)]
+                    sl = _slot(c, t, e0, D)
+                    se = _ring_dot(Wj, p2j, sl, e1 - e0 + 1, D, off_e)
+                    if se >= SAFE * _lost(mt, j, e1 - e0 + 1, SC):
                         if se >= 1e-280:
                             ended[j] = se * ISC
                         elif se > 0.0:  # exact, but below the normal range unscaled
                             elog[j] = math.log(se) - LOG_SC
                     else:
-                        stats[0] += 1
-                        elog[j] = _log_sum(Wj, e0, e1, D, logp[j], t, 0)
+                        elog[j] = _exact_sum(Wj, p2h[2 * r0:2 * (r0 + D)], se, sl,
+                                             e1 - e0 + 1, D, off_e, logp[j], e0, t, 0, mt, j,
+                                             stats, 8)
                 a = max(a, t + 1 - e_hi[j])  # segments that cannot go on are gone
                 lon[j] = a
                 if b < a:
                     Mn[j] = 0.0
                     continue
-                sm = _ring_dot(Wj, s2[j], a, b, D, off_m)
+                s2j = s2[2 * r0:2 * (r0 + D)]
+                sl = _slot(c, t, a, D)
+                sm = _ring_dot(Wj, s2j, sl, b - a + 1, D, off_m)
                 stats[7] += b - a + 1
-                if sm * ISC >= RENORM_LO and sm >= SAFE * _lost(mt, j, b - a + 1):
+                exact = sm >= SAFE * _lost(mt, j, b - a + 1, SC)
+                if exact and sm * ISC >= RENORM_LO:
                     Mn[j] = sm * ISC
-                else:  # small, or the logarithmic weights matter: rescale to the mass
-                    stats[1] += 1
-                    lm = _log_sum(Wj, a, b, D, logs[j], t, 1)
-                    if lm == NEG_INF:
-                        Mn[j] = 0.0
-                        lon[j] = 1
-                        hin[j] = 0
+                    continue
+                if exact:
+                    lm = math.log(sm) - LOG_SC
+                else:  # the logarithmic weights may matter: the exact sum
+                    lm = _exact_sum(Wj, s2h[2 * r0:2 * (r0 + D)], sm, sl, b - a + 1, D,
+                                    off_m, logs[j], a, t, 1, mt, j, stats, 11)
+                    if LOG_RENORM_LO <= lm <= LOG_RENORM_HI:
+                        Mn[j] = math.exp(lm)
                         continue
-                    _rescale(Wj, a, b, D, lm, mt, j)
-                    Gn[j] += lm
-                    mt[j, 3] = 0.0  # exp(G) changed: not cached
-                    Mn[j] = 1.0  # by construction (lm is the log of the mass)
-                    if ended[j] > 0.0:  # what ended, relative to the new scale
-                        elog[j] = math.log(ended[j]) - lm
-                        ended[j] = 0.0
-                    elif elog[j] > NEG_INF:
-                        elog[j] -= lm
+                # out of range: rescale to the mass
+                stats[1] += 1
+                if lm == NEG_INF:
+                    Mn[j] = 0.0
+                    lon[j] = 1
+                    hin[j] = 0
+                    continue
+                _rescale(Wj, sl, a, b, D, lm, mt, j)
+                Gn[j] += lm
+                mt[j, 3] = 0.0  # exp(G) changed: not cached
+                Mn[j] = 1.0  # by construction (lm is the log of the mass)
+                if ended[j] > 0.0:  # what ended, relative to the new scale
+                    elog[j] = math.log(ended[j]) - lm
+                    ended[j] = 0.0
+                elif elog[j] > NEG_INF:
+                    elog[j] -= lm
             # what ended enters the next states at elapsed 1 (start sample t); all inflows
             # first, from the scales of t - 1
             for k in range(K):
@@ -316,16 +408,16 @@ def _step(n, t, llrow, L, K, D, W, lo, hi, G, M, meta, loglik, probs,
                     if es > 0.0:
                         ej = mt[j, 3]
                         if ej > 0.0 and mt[src, 3] > 0.0:  # exp(G) of both, cached
-                            c = es * pred_a[j, q] * (mt[src, 3] / ej)
-                            if TINY <= c <= RENORM_HI:
-                                acc += c
+                            cc = es * pred_a[j, q] * (mt[src, 3] / ej)
+                            if TINY <= cc <= RENORM_HI:
+                                acc += cc
                                 continue
                         if gj > NEG_INF:
                             d = Gn[src] - gj
                             if -600.0 < d < 600.0:
-                                c = es * pred_a[j, q] * math.exp(d)
-                                if TINY <= c <= RENORM_HI:
-                                    acc += c
+                                cc = es * pred_a[j, q] * math.exp(d)
+                                if TINY <= cc <= RENORM_HI:
+                                    acc += cc
                                     continue
                         alog = _lae(alog, Gn[src] + math.log(es) + pred_w[j, q])
                     elif elog[src] > NEG_INF:
@@ -339,7 +431,10 @@ def _step(n, t, llrow, L, K, D, W, lo, hi, G, M, meta, loglik, probs,
                 alog = inlog[j]
                 if acc == 0.0 and alog == NEG_INF:
                     continue
-                Wj = Wn[j]
+                D = R[j]
+                r0 = roff[j]
+                c = cn[j]
+                Wj = Wn[r0:r0 + D]
                 a, b = lon[j], hin[j]
                 if b < a or Gn[j] == NEG_INF:
                     # the first segment of the state: its scale is the inflow
@@ -347,7 +442,7 @@ def _step(n, t, llrow, L, K, D, W, lo, hi, G, M, meta, loglik, probs,
                     if acc > 0.0:
                         g = _lae(g, Gn[j] + math.log(acc))
                     Gn[j] = g
-                    Wj[t % D] = inv_s1[j]
+                    Wj[c] = inv_s1[j]
                     lon[j] = t
                     hin[j] = t
                     mt[j, 0] = 0.0
@@ -364,36 +459,46 @@ def _step(n, t, llrow, L, K, D, W, lo, hi, G, M, meta, loglik, probs,
                 else:
                     v = acc if acc <= RENORM_HI else -1.0
                     d = math.log(acc)
-                for s in range(b + 1, t):  # clear the slots between the band and the new one
-                    Wj[s % D] = 0.0
+                sl = _slot(c, t, b + 1, D)
+                for _ in range(b + 1, t):  # clear the slots between the band and the new one
+                    Wj[sl] = 0.0
+                    sl += 1
+                    if sl == D:
+                        sl = 0
                 hin[j] = t
                 if v > 0.0:
                     w = v * inv_s1[j]
-                    Wj[t % D] = w
+                    Wj[c] = w
                     if w > mt[j, 2]:
                         mt[j, 2] = w
                     Mn[j] += v
+                    if Mn[j] <= RENORM_HI:
+                        continue
                 elif d > LOG_RENORM_HI:  # the new segment outweighs the state: rescale
                     stats[3] += 1
-                    _rescale(Wj, a, t - 1, D, d, mt, j)
+                    sla = _slot(c, t, a, D)
+                    _rescale(Wj, sla, a, t - 1, D, d, mt, j)
                     Gn[j] += d
-                    Wj[t % D] = inv_s1[j]
+                    Wj[c] = inv_s1[j]
                     if inv_s1[j] > mt[j, 2]:
                         mt[j, 2] = inv_s1[j]
-                    Mn[j] = _mass(Wj, a, t, D, s2[j], off_m, logs[j], t, mt, j)
+                    Mn[j] = _mass(Wj, sla, a, t, D, s2[2 * r0:2 * (r0 + D)],
+                                  s2h[2 * r0:2 * (r0 + D)], D - 1 - c, logs[j], t, mt, j, stats)
                 else:  # far below the state's weights: a logarithm
                     stats[5] += 1
                     lw = d + math.log(inv_s1[j])
-                    Wj[t % D] = lw - BIG
+                    Wj[c] = lw - BIG
                     mt[j, 0] += 1.0
                     if lw > mt[j, 1]:
                         mt[j, 1] = lw
                 if Mn[j] > RENORM_HI:
                     stats[4] += 1
                     sh = math.log(Mn[j])
-                    _rescale(Wj, a, t, D, sh, mt, j)
+                    sla = _slot(c, t, a, D)
+                    _rescale(Wj, sla, a, t, D, sh, mt, j)
                     Gn[j] += sh
-                    Mn[j] = _mass(Wj, a, t, D, s2[j], off_m, logs[j], t, mt, j)
+                    Mn[j] = _mass(Wj, sla, a, t, D, s2[2 * r0:2 * (r0 + D)],
+                                  s2h[2 * r0:2 * (r0 + D)], D - 1 - c, logs[j], t, mt, j, stats)
         # the sample: every state's log scale moves by its emission; renormalize the letter
         # (every mass is within [RENORM_LO, RENORM_HI]: the largest scale is the reference)
         smax = NEG_INF
@@ -421,6 +526,8 @@ def _step(n, t, llrow, L, K, D, W, lo, hi, G, M, meta, loglik, probs,
             mt[j, 3] = ew
             probs[n, base + k] = w
             tot += w
+            c = cn[j] + 1  # the slot of the next sample
+            cn[j] = 0 if c == R[j] else c
         norm = smax + math.log(tot)
         for k in range(K):
             j = base + k
@@ -464,24 +571,23 @@ def _outputs(q, n, L, K, loglik, probs, temperature, log_prior, uniform, out_pos
 
 
 @njit(cache=True)
-def update(X, idx, L, K, Wm, Wmu, const, gaussian, t_power, W, lo, hi, G, M, meta,
-           loglik, probs, tcount, p2, s2, logp, logs, inv_s1, e_lo, e_hi, log_pi, pred, pred_a,
-           pred_w, temperature, log_prior, uniform, ll, ended, elog, inflow, inlog,
-           out_post, out_ll, out_top, out_state, stats):
+def update(X, idx, L, K, Wm, Wmu, const, gaussian, t_power, W, lo, hi, G, M, meta, cur,
+           loglik, probs, tcount, p2, s2, p2h, s2h, logp, logs, inv_s1, e_lo, e_hi, log_pi,
+           pred, pred_a, pred_w, R, roff, temperature, log_prior, uniform, ll, ended, elog,
+           inflow, inlog, out_post, out_ll, out_top, out_state, stats):
     """Emissions of samples ``X[q]`` and one step of sessions ``idx[q]``; returns 0 (nothing
     changed) if an emission is not finite, 2 if a letter of these sessions is dead (its
     likelihood is 0), else 1. Writes the posterior over letters, the log-likelihoods, the
     top letter and every letter's most likely state into ``out_*``."""
     if not emissions(X, Wm, Wmu, const, gaussian, t_power, ll):
         return 0
-    D = W.shape[2]
     status = 1
     for q in range(idx.shape[0]):
         n = idx[q]
         t = tcount[n]
-        _step(n, t, ll[q], L, K, D, W, lo, hi, G, M, meta, loglik, probs, p2, s2,
-              logp, logs, inv_s1, e_lo, e_hi, log_pi, pred, pred_a, pred_w, ended, elog, inflow,
-              inlog, stats)
+        _step(n, t, ll[q], L, K, W, lo, hi, G, M, meta, cur, loglik, probs, p2, s2, p2h, s2h,
+              logp, logs, inv_s1, e_lo, e_hi, log_pi, pred, pred_a, pred_w, R, roff, ended,
+              elog, inflow, inlog, stats)
         tcount[n] = t + 1
         _outputs(q, n, L, K, loglik, probs, temperature, log_prior, uniform, out_post, out_ll,
                  out_top, out_state)
@@ -492,19 +598,18 @@ def update(X, idx, L, K, Wm, Wmu, const, gaussian, t_power, W, lo, hi, G, M, met
 
 
 @njit(cache=True)
-def run(LL, L, K, W, lo, hi, G, M, meta, loglik, probs, p2, s2, logp, logs, inv_s1,
-        e_lo, e_hi, log_pi, pred, pred_a, pred_w, ended, elog, inflow, inlog, out_ll,
-        out_state, want_state, stats):
+def run(LL, L, K, W, lo, hi, G, M, meta, cur, loglik, probs, p2, s2, p2h, s2h, logp, logs,
+        inv_s1, e_lo, e_hi, log_pi, pred, pred_a, pred_w, R, roff, ended, elog, inflow, inlog,
+        out_ll, out_state, want_state, stats):
     """Whole sequences: session ``n`` filters ``LL[n]`` (T, L·K emission log-densities) from
     its first sample; ``out_ll[n, t]`` the prefix log-likelihoods, ``out_state[n, t]`` every
     letter's most likely state (if ``want_state``)."""
     N, T, _ = LL.shape
-    D = W.shape[2]
     for n in range(N):
         for t in range(T):
-            _step(n, t, LL[n, t], L, K, D, W, lo, hi, G, M, meta, loglik, probs, p2,
-                  s2, logp, logs, inv_s1, e_lo, e_hi, log_pi, pred, pred_a, pred_w, ended, elog,
-                  inflow, inlog, stats)
+            _step(n, t, LL[n, t], L, K, W, lo, hi, G, M, meta, cur, loglik, probs, p2, s2,
+                  p2h, s2h, logp, logs, inv_s1, e_lo, e_hi, log_pi, pred, pred_a, pred_w, R,
+                  roff, ended, elog, inflow, inlog, stats)
             for l in range(L):
                 out_ll[n, t, l] = loglik[n, l]
                 if want_state:
@@ -518,19 +623,19 @@ def run(LL, L, K, W, lo, hi, G, M, meta, loglik, probs, p2, s2, logp, logs, inv_
 
 
 @njit(cache=True)
-def log_beta(W, lo, hi, G, tcount, logs, e_hi, L, K, out):
+def log_beta(W, lo, hi, G, tcount, logs, e_hi, R, roff, L, K, out):
     """``out[n, j, e - 1]`` = log β of every session's entries (normalized per letter)."""
     N = W.shape[0]
-    D = W.shape[2]
+    Dmax = out.shape[2]
     for n in range(N):
         t = tcount[n] - 1  # the last sample's index
         for j in range(L * K):
-            for e in range(D):
+            for e in range(Dmax):
                 out[n, j, e] = NEG_INF
             if t < 0 or G[n, j] == NEG_INF:
                 continue
             for s in range(max(lo[n, j], t + 1 - e_hi[j]), hi[n, j] + 1):
-                x = W[n, j, s % D]
+                x = W[n, roff[j] + s % R[j]]
                 if x == 0.0:
                     continue
                 e = t - s + 1

@@ -191,17 +191,9 @@ class NumbaEngine:
         self.shape = (L, K, D)
         lk = L * K
 
-        def doubled_reversed(a):
-            # a[j, e - 1] read as a2[j, s % D + off] along a state's ring (see _fast)
-            r = a.reshape(lk, D)[:, ::-1]
-            return np.ascontiguousarray(np.concatenate([r, r], -1))
-
         with np.errstate(divide="ignore"):
             logp = np.log(pmf).reshape(lk, D)
         logs = tab["log_surv"].reshape(lk, D)
-        # scaled by a power of two, exactly (see _fast.SC)
-        self.p2 = doubled_reversed(pmf) * _fast.SC
-        self.s2 = doubled_reversed(np.exp(logs + _fast.LOG_SC))  # no subnormal on the way
         self.logp = np.ascontiguousarray(logp)
         self.logs = np.ascontiguousarray(logs)
         self.log_surv = self.logs
@@ -210,6 +202,27 @@ class NumbaEngine:
         has = pos.any(-1)
         self.e_lo = np.where(has, pos.argmax(-1) + 1, D + 1).astype(np.int64)
         self.e_hi = np.where(has, D - pos[:, ::-1].argmax(-1), 0).astype(np.int64)
+        # each state's ring holds the start samples of the segments that can still go on
+        # (elapsed 1..e_hi: the duration pmf's exact support, nothing cut), its tables the
+        # same elapsed durations, reversed and twice (see _fast), flat over the states
+        self.R = np.maximum(self.e_hi, 1).astype(np.int64)
+        self.roff = np.concatenate([[0], np.cumsum(self.R)[:-1]]).astype(np.int64)
+        self.ring_size = int(self.R.sum())
+        # scaled by a power of two, exactly (see _fast.SC); the survival from its logarithm
+        # (no subnormal on the way)
+        surv = np.exp(logs + _fast.LOG_SC)
+        # and the same by 2^600, for sums of terms far below the normal range (see _fast)
+        surv_h = np.exp(logs + float(np.log(_fast.SCH)))
+        tabs = [np.empty(2 * self.ring_size) for _ in range(4)]
+        self.p2, self.s2, self.p2h, self.s2h = tabs
+        for j in range(lk):
+            r, o = int(self.R[j]), 2 * int(self.roff[j])
+            pj = pmf.reshape(lk, D)[j]
+            for dst, a in zip(tabs, (pj * _fast.SC, surv[j], pj * _fast.SCH, surv_h[j]),
+                              strict=True):
+                rev = a[:r][::-1]
+                dst[o:o + r] = rev
+                dst[o + r:o + 2 * r] = rev
         with np.errstate(divide="ignore"):
             self.log_pi = np.log(np.asarray(params.initial_probs, dtype=float)).reshape(lk)
             A = np.asarray(params.transition_matrix, dtype=float)  # (L, K, K)
@@ -231,19 +244,20 @@ class NumbaEngine:
         self._elog = np.empty(lk)
         self._inflow = np.empty(lk)
         self._inlog = np.empty(lk)
-        self.stats = np.zeros(8, dtype=np.int64)  # counts of the kernel's paths (diagnostics)
+        self.stats = np.zeros(14, dtype=np.int64)  # counts of the kernel's paths (diagnostics)
         self._tabs = self._tables()
         self.dead = False  # whether the last update left a letter of its sessions dead
 
     def _alloc(self, n):
         L, K, D = self.shape
         lk = L * K
-        self.W = np.zeros((n, lk, D))
+        self.W = np.zeros((n, self.ring_size))
         self.lo = np.ones((n, lk), dtype=np.int64)
         self.hi = np.zeros((n, lk), dtype=np.int64)
         self.G = np.full((n, lk), -np.inf)
         self.M = np.zeros((n, lk))
         self.meta = np.zeros((n, lk, 4))  # see _fast._step
+        self.cur = np.zeros((n, lk), dtype=np.int64)  # every ring's slot of the next sample
         self.loglik = np.zeros((n, L))
         self.probs = np.zeros((n, L, K))
         self.t = np.zeros(n, dtype=np.int64)
@@ -261,8 +275,9 @@ class NumbaEngine:
         self.t[idx] = 0
 
     def _tables(self):
-        return (self.p2, self.s2, self.logp, self.logs, self.inv_s1, self.e_lo, self.e_hi,
-                self.log_pi, self.pred, self.pred_a, self.pred_w)
+        return (self.p2, self.s2, self.p2h, self.s2h, self.logp, self.logs, self.inv_s1,
+                self.e_lo, self.e_hi, self.log_pi, self.pred, self.pred_a, self.pred_w, self.R,
+                self.roff)
 
     def update(self, x: np.ndarray, idx: np.ndarray, emission: tuple, temperature: float,
                log_prior: np.ndarray, uniform: bool):
@@ -274,7 +289,7 @@ class NumbaEngine:
         i = np.empty((m, L + 1), dtype=np.int64)
         post, ll, top, state = f[0], f[1], i[:, 0], i[:, 1:]
         ok = _fast.update(x, idx, L, K, *emission, self.W, self.lo, self.hi, self.G, self.M,
-                          self.meta, self.loglik, self._probs2, self.t, *self._tabs,
+                          self.meta, self.cur, self.loglik, self._probs2, self.t, *self._tabs,
                           temperature, log_prior, uniform, self._ll, self._ended, self._elog,
                           self._inflow, self._inlog, post, ll, top, state, self.stats)
         self.dead = ok == 2
@@ -293,7 +308,8 @@ class NumbaEngine:
         out_ll = np.empty((n, T, L))
         out_state = np.empty((n, T, L) if want_state else (0, 0, 0), dtype=np.int64)
         self.reset(np.arange(n))  # sessions 0..n-1
-        _fast.run(LL, L, K, self.W, self.lo, self.hi, self.G, self.M, self.meta, self.loglik,
+        _fast.run(LL, L, K, self.W, self.lo, self.hi, self.G, self.M, self.meta, self.cur,
+                  self.loglik,
                   self._probs2, *self._tabs, self._ended, self._elog,
                   self._inflow, self._inlog, out_ll, out_state, want_state, self.stats)
         self.t[:n] = T
@@ -314,6 +330,6 @@ class NumbaEngine:
         """(n, L, K, Dmax) log β normalized per letter, index ``e - 1`` (for alpha())."""
         L, K, D = self.shape
         out = np.empty((self.n, L * K, D))
-        _fast.log_beta(self.W, self.lo, self.hi, self.G, self.t, self.logs, self.e_hi, L, K,
-                       out)
+        _fast.log_beta(self.W, self.lo, self.hi, self.G, self.t, self.logs, self.e_hi, self.R,
+                       self.roff, L, K, out)
         return out.reshape(self.n, L, K, D)

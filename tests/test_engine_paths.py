@@ -1,0 +1,53 @@
+"""The compiled engine's exact sums (``recognition/_fast.py``): every path it takes at the
+sharpest duration models the calibration can choose, checked against the log-space oracle,
+and its rings as long as the durations' support."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from teleseg.data.features import features, retimed
+from teleseg.recognition import LetterFilter
+from teleseg.recognition.calibrate import MIN_DURATION_SCALE
+from teleseg.recognition.engine import NumbaEngine, numba_available
+
+from .test_recognition import _check_against_oracle
+
+pytestmark = pytest.mark.skipif(not numba_available(), reason="numba not installed (the fast "
+                                "extra)")
+
+PATHS = {8: "ended: linear sum exact beside the logarithmic weights",
+         9: "ended: the 2^600-scaled tables",
+         10: "ended: term by term in log space",
+         11: "mass: linear sum exact beside the logarithmic weights",
+         1: "mass rescaled"}
+
+
+def test_sharpest_durations_at_any_tempo_take_every_exact_path(small_bank, small_data):
+    """Durations x1/32 and x1/64 (the sharpest the calibration tries), operators at 0.5x and
+    2x, Student-t emissions: every prefix log-likelihood equals the log-space oracle's
+    (1e-9 relative), and between them the letters took each of the exact sums' paths."""
+    taken = np.zeros(14, dtype=np.int64)
+    for scale in (1 / 32, MIN_DURATION_SCALE):
+        p = small_bank.recognition_hsmm(scale)
+        for tempo in (0.5, 2.0):
+            for lab in ("B", "O"):
+                x = features(retimed(small_data[lab].pos[2], tempo), small_data.dt)
+                f = LetterFilter(p, dof=3.0, engine="numba")
+                _check_against_oracle(f, x, p, None, 3.0)
+                taken += f._engine.stats
+    missing = [what for i, what in PATHS.items() if taken[i] == 0]
+    assert not missing, f"paths not exercised: {missing}"
+
+
+def test_rings_hold_the_duration_support_only(small_bank):
+    """A state's ring is as long as its longest possible duration (shorter than Dmax at
+    sharp durations: on 2Dletters at x1/32, 39 slots on average against 110)."""
+    p = small_bank.recognition_hsmm(1 / 32)
+    L, K, D = p.duration_pmf.shape
+    e = NumbaEngine(p, 3)
+    support = (p.duration_pmf > 0).reshape(L * K, D)
+    longest = D - support[:, ::-1].argmax(-1)
+    assert e.W.shape == (3, int(longest.sum()))
+    assert e.W.shape[1] < L * K * D
