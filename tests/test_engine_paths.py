@@ -51,3 +51,17 @@ def test_rings_hold_the_duration_support_only(small_bank):
     longest = D - support[:, ::-1].argmax(-1)
     assert e.W.shape == (3, int(longest.sum()))
     assert e.W.shape[1] < L * K * D
+
+
+def test_the_compiled_nll_over_temperatures_equals_numpy():
+    """The calibration's NLL at every temperature in one compiled pass: the numbers of the
+    numpy form, also where most letters' terms underflow (gaps of thousands of nats)."""
+    from teleseg.recognition.calibrate import _NLL, TEMPERATURES
+
+    rng = np.random.default_rng(3)
+    ll = -np.abs(rng.normal(size=(12, 40, 26))) * rng.choice([1, 30, 3000], size=(12, 40, 26))
+    y = rng.integers(26, size=12)
+    nll = _NLL([ll, 0.5 * ll], y)
+    got = nll.many(TEMPERATURES)
+    for tau in TEMPERATURES:
+        np.testing.assert_allclose(got[tau], nll(tau), rtol=1e-12)

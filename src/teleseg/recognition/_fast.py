@@ -643,3 +643,24 @@ def log_beta(W, lo, hi, G, tcount, logs, e_hi, R, roff, L, K, out):
                 if lt == NEG_INF:
                     continue
                 out[n, j, e - 1] = G[n, j] + (math.log(x) if x > 0.0 else x + BIG) + lt
+
+
+@njit(cache=True)
+def nll_sums(d, gap, taus, out):
+    """``out[i]`` = Σ over prefixes of ``gap / τ_i + log Σ_l exp(d[.., l] / τ_i)`` (the
+    calibration's NLL before the mean), ``d`` (m, L) each prefix's log-likelihoods minus
+    their largest (<= 0), ``gap`` (m,) the true letter's distance to it. Terms whose
+    exponential underflows to 0 are skipped (what ``np.exp`` gives them)."""
+    m, L = d.shape
+    for i in range(taus.shape[0]):
+        inv = 1.0 / taus[i]
+        cut = -745.2 * taus[i]  # exp(v / τ) is 0 below this
+        tot = 0.0
+        for q in range(m):
+            acc = 0.0
+            for l in range(L):
+                v = d[q, l]
+                if v > cut:
+                    acc += math.exp(v * inv)
+            tot += gap[q] * inv + math.log(acc)
+        out[i] = tot

@@ -65,7 +65,8 @@ class _NLL:
     """:func:`_nll` at any temperature, the mean over several arrays of log-likelihoods (one
     per tempo), with what does not depend on the temperature computed once: each prefix's
     largest log-likelihood and the true letter's gap to it (``log p = -gap / tau -
-    log Σ exp((ll - max) / tau)``)."""
+    log Σ exp((ll - max) / tau)``). :meth:`many` takes every temperature in one compiled
+    pass where numba is installed."""
 
     def __init__(self, logliks, y):
         self._d, self._gap = [], []
@@ -80,6 +81,23 @@ class _NLL:
             lse = np.log(np.exp(d / tau).sum(-1))
             out.append(float((gap / tau + lse).mean()))
         return float(np.mean(out))
+
+    def many(self, temperatures) -> dict[float, float]:
+        """``{tau: self(tau)}`` for every temperature."""
+        from . import _fast
+
+        if _fast.numba is None:
+            return {tau: self(tau) for tau in temperatures}
+        taus = np.asarray(temperatures, dtype=float)
+        per = []
+        for d, gap in zip(self._d, self._gap, strict=True):
+            L = d.shape[-1]
+            sums = np.empty(taus.size)
+            _fast.nll_sums(np.ascontiguousarray(d.reshape(-1, L)),
+                           np.ascontiguousarray(gap.reshape(-1)), taus, sums)
+            per.append(sums / gap.size)
+        mean = np.mean(per, axis=0)
+        return {tau: float(v) for tau, v in zip(temperatures, mean, strict=True)}
 
 
 def calibrate_temperature(dataset: Dataset, config, folds: int = 2,
@@ -167,8 +185,7 @@ def calibrate_temperature(dataset: Dataset, config, folds: int = 2,
             for j, x in enumerate(xs):
                 a, _ = filter_emissions(params, emissions[i, dof][j])
                 ll[j].append(a[:, int(start * x.shape[1]):])
-        nll = _NLL([np.concatenate(a) for a in ll], y)
-        return {tau: nll(tau) for tau in temperatures}
+        return _NLL([np.concatenate(a) for a in ll], y).many(temperatures)
 
     by_dof = {v: held_out_nll(v, 1.0) for v in dofs}
     dof = min(by_dof, key=lambda v: min(by_dof[v].values()))
