@@ -45,9 +45,10 @@ import numpy as np
 
 try:  # the ``fast`` extra; without it this module only holds the constants
     import numba
-    from numba import njit
+    from numba import njit, uint64
 except ImportError:  # pragma: no cover - exercised where numba is absent
     numba = None
+    uint64 = int
 
     def njit(*args, **kwargs):
         return lambda f: f
@@ -126,25 +127,24 @@ def emissions(X, W, Wmu, const, gaussian, t_power, out):
 
 
 @njit(cache=True, fastmath=FM)
-def _dot(Wj, T2, a0, a1, off):
-    """Σ max(Wj[i], 0) · T2[i + off] for i in a0..a1-1 (slices first: a loop over 0..n-1
-    vectorizes, one over a0..a1-1 with an offset does not)."""
-    w = Wj[a0:a1]
-    t2 = T2[a0 + off:a1 + off]
+def _ring_dot(Wn, wo, T2, to, a, n, D, off):
+    """Σ over ``n`` (at most D) slots of the ring at ``Wn[wo:wo + D]`` from slot ``a`` on
+    (wrapping at D), of ``max(w, 0)`` times the table at ``T2[to:to + 2D]`` from ``a + off``
+    on. Straight-line code around two loops with unsigned indices: they vectorize, and
+    numba can drop the reference counts of the arrays (atomic operations that cost more
+    than the sums where the function branches)."""
+    n1 = max(min(n, D - a), 0)
+    n2 = max(n - n1, 0)
     acc = 0.0
-    for i in range(w.shape[0]):
-        acc += max(w[i], 0.0) * t2[i]
+    b = uint64(wo + a)
+    c = uint64(to + a + off)
+    for i in range(uint64(n1)):
+        acc += max(Wn[b + i], 0.0) * T2[c + i]
+    b = uint64(wo)
+    c = uint64(to + off)
+    for i in range(uint64(n2)):
+        acc += max(Wn[b + i], 0.0) * T2[c + i]
     return acc
-
-
-@njit(cache=True, inline="always")
-def _ring_dot(Wj, T2, a, n, D, off):
-    """Σ over ``n`` (at most D) ring slots from slot ``a`` on: ``Wj[a..] · T2[a + off..]``."""
-    if n <= 0:
-        return 0.0
-    if a + n <= D:
-        return _dot(Wj, T2, a, a + n, off)
-    return _dot(Wj, T2, a, D, off) + _dot(Wj, T2, 0, a + n - D, off)
 
 
 @njit(cache=True, inline="always")
@@ -155,19 +155,20 @@ def _slot(cur, t, s, D):
 
 
 @njit(cache=True)
-def _log_sum(Wj, sl, s0, s1, D, logT, t, de, linear_only=False):
+def _log_sum(Wn, wo, sl, s0, s1, D, logT, j, t, de, linear_only=False):
     """log Σ_s w_s T(t - s + de) over s0..s1 (``sl``: the slot of s0), every term in log space
-    (``logT[e - 1]``); over the linear weights only if ``linear_only``."""
+    (``logT[j, e - 1]``), the ring at ``Wn[wo:wo + D]``; over the linear weights only if
+    ``linear_only``."""
     m = NEG_INF
     acc = 0.0
     for s in range(s0, s1 + 1):
-        x = Wj[sl]
+        x = Wn[wo + sl]
         sl += 1
         if sl == D:
             sl = 0
         if x == 0.0 or (linear_only and x < 0.0):
             continue
-        lt = logT[t - s + de - 1]
+        lt = logT[j, t - s + de - 1]
         if lt == NEG_INF:
             continue
         v = (math.log(x) if x > 0.0 else x + BIG) + lt
@@ -180,7 +181,7 @@ def _log_sum(Wj, sl, s0, s1, D, logT, t, de, linear_only=False):
 
 
 @njit(cache=True)
-def _rescale(Wj, sl, s0, s1, D, d, meta, j):
+def _rescale(Wn, wo, sl, s0, s1, D, d, meta, j):
     """Every weight of start samples s0..s1 (``sl``: the slot of s0) relative to a scale
     ``d`` higher (d may be < 0): weights that leave [TINY, WMAX] become logarithms, logarithms
     that come back into it linear again. Writes the state's ``meta[j]`` = (logarithmic
@@ -190,13 +191,13 @@ def _rescale(Wj, sl, s0, s1, D, d, meta, j):
     hi = NEG_INF
     wmax = 0.0
     for _ in range(s0, s1 + 1):
-        x = Wj[sl]
+        x = Wn[wo + sl]
         if x != 0.0:
             done = False
             if x > 0.0 and f > 0.0:
                 v = x * f
                 if TINY <= v <= WMAX:
-                    Wj[sl] = v
+                    Wn[wo + sl] = v
                     if v > wmax:
                         wmax = v
                     done = True
@@ -204,11 +205,11 @@ def _rescale(Wj, sl, s0, s1, D, d, meta, j):
                 lg = (math.log(x) if x > 0.0 else x + BIG) - d
                 if LOG_TINY <= lg <= LOG_WMAX:
                     v = math.exp(lg)
-                    Wj[sl] = v
+                    Wn[wo + sl] = v
                     if v > wmax:
                         wmax = v
                 else:
-                    Wj[sl] = lg - BIG
+                    Wn[wo + sl] = lg - BIG
                     nside += 1
                     if lg > hi:
                         hi = lg
@@ -221,18 +222,19 @@ def _rescale(Wj, sl, s0, s1, D, d, meta, j):
 
 
 @njit(cache=True, inline="always")
-def _lost(meta, j, n_terms, sc):
+def _lost(nside, side_hi, n_terms, sc):
     """What a linear sum (in the units of tables scaled by ``sc``) over ``n_terms`` weights of
-    state ``j`` may have left out: the products' rounding below the normal range, and the
-    logarithmic weights."""
+    a state may have left out: the products' rounding below the normal range, and its
+    ``nside`` logarithmic weights (the largest ``side_hi``). Scalars only: an inlined
+    function that takes an array costs two atomic reference counts per call."""
     lost = n_terms * SUB
-    if meta[j, 0] > 0.0:
-        lost += meta[j, 0] * math.exp(min(meta[j, 1], 700.0)) * sc
+    if nside > 0.0:
+        lost += nside * math.exp(min(side_hi, 700.0)) * sc
     return lost
 
 
 @njit(cache=True)
-def _exact_sum(Wj, T2h, lin, sl, n, D, off, logT, s0, t, de, meta, j, stats, which):
+def _exact_sum(Wn, wo, T2h, to, lin, sl, n, D, off, logT, s0, t, de, meta, j, stats, which):
     """log Σ w_s T(t - s + de) over the ``n`` start samples from ``s0`` (slot ``sl``), exact,
     where the dot product ``lin`` of the linear weights with the SC-scaled table (``T2``)
     could not be shown to be: the logarithmic weights summed in log space on their own; the
@@ -245,12 +247,12 @@ def _exact_sum(Wj, T2h, lin, sl, n, D, off, logT, s0, t, de, meta, j, stats, whi
     if meta[j, 0] > 0.0:  # the logarithmic weights
         x_sl = sl
         for i in range(n):
-            x = Wj[x_sl]
+            x = Wn[wo + x_sl]
             x_sl += 1
             if x_sl == D:
                 x_sl = 0
             if x < 0.0:
-                lt = logT[t - s0 - i + de - 1]
+                lt = logT[j, t - s0 - i + de - 1]
                 if lt == NEG_INF:
                     continue
                 v = x + BIG + lt
@@ -265,23 +267,23 @@ def _exact_sum(Wj, T2h, lin, sl, n, D, off, logT, s0, t, de, meta, j, stats, whi
         stats[which] += 1
         return _lae(math.log(lin) - LOG_SC, lside)
     if lin < Z_HI:
-        lh = _ring_dot(Wj, T2h, sl, n, D, off)
+        lh = _ring_dot(Wn, wo, T2h, to, sl, n, D, off)
         if lh >= floor:
             stats[which + 1] += 1
             return _lae(math.log(lh) - LOG_SCH, lside)
     stats[which + 2] += 1
-    return _lae(_log_sum(Wj, sl, s0, s0 + n - 1, D, logT, t, de, True), lside)
+    return _lae(_log_sum(Wn, wo, sl, s0, s0 + n - 1, D, logT, j, t, de, True), lside)
 
 
 @njit(cache=True)
-def _mass(Wj, sl, a, b, D, s2j, s2hj, off_m, logsj, t, meta, j, stats):
+def _mass(Wn, wo, sl, a, b, D, s2, s2h, to, off_m, logs, t, meta, j, stats):
     """The state's mass relative to its scale after a rescale, exact (the logarithmic
     weights included where they matter)."""
     n = b - a + 1
-    sm = _ring_dot(Wj, s2j, sl, n, D, off_m)
-    if sm >= SAFE * _lost(meta, j, n, SC):
+    sm = _ring_dot(Wn, wo, s2, to, sl, n, D, off_m)
+    if sm >= SAFE * _lost(meta[j, 0], meta[j, 1], n, SC):
         return sm * ISC
-    lm = _exact_sum(Wj, s2hj, sm, sl, n, D, off_m, logsj, a, t, 1, meta, j, stats, 11)
+    lm = _exact_sum(Wn, wo, s2h, to, sm, sl, n, D, off_m, logs, a, t, 1, meta, j, stats, 11)
     return math.exp(lm) if lm > NEG_INF else 0.0
 
 
@@ -338,42 +340,39 @@ def _step(n, t, llrow, L, K, W, lo, hi, G, M, meta, cur, loglik, probs,
                 D = R[j]
                 r0 = roff[j]
                 c = cn[j]
-                Wj = Wn[r0:r0 + D]
-                off_e = D - c if c > 0 else 0  # p2j[s % D + off_e] = p(t - s)
-                off_m = off_e - 1 if off_e > 0 else D - 1  # s2j[s % D + off_m] = S(t - s + 1)
+                off_e = D - c if c > 0 else 0  # p2[2 r0 + s % D + off_e] = p(t - s)
+                off_m = off_e - 1 if off_e > 0 else D - 1  # s2[.. + off_m] = S(t - s + 1)
                 e0 = max(a, t - e_hi[j])
                 e1 = min(b, t - e_lo[j])
                 if e1 >= e0:
-                    p2j = p2[2 * r0:2 * (r0 + D)]
                     sl = _slot(c, t, e0, D)
-                    se = _ring_dot(Wj, p2j, sl, e1 - e0 + 1, D, off_e)
-                    if se >= SAFE * _lost(mt, j, e1 - e0 + 1, SC):
+                    se = _ring_dot(Wn, r0, p2, 2 * r0, sl, e1 - e0 + 1, D, off_e)
+                    if se >= SAFE * _lost(mt[j, 0], mt[j, 1], e1 - e0 + 1, SC):
                         if se >= 1e-280:
                             ended[j] = se * ISC
                         elif se > 0.0:  # exact, but below the normal range unscaled
                             elog[j] = math.log(se) - LOG_SC
                     else:
-                        elog[j] = _exact_sum(Wj, p2h[2 * r0:2 * (r0 + D)], se, sl,
-                                             e1 - e0 + 1, D, off_e, logp[j], e0, t, 0, mt, j,
+                        elog[j] = _exact_sum(Wn, r0, p2h, 2 * r0, se, sl,
+                                             e1 - e0 + 1, D, off_e, logp, e0, t, 0, mt, j,
                                              stats, 8)
                 a = max(a, t + 1 - e_hi[j])  # segments that cannot go on are gone
                 lon[j] = a
                 if b < a:
                     Mn[j] = 0.0
                     continue
-                s2j = s2[2 * r0:2 * (r0 + D)]
                 sl = _slot(c, t, a, D)
-                sm = _ring_dot(Wj, s2j, sl, b - a + 1, D, off_m)
+                sm = _ring_dot(Wn, r0, s2, 2 * r0, sl, b - a + 1, D, off_m)
                 stats[7] += b - a + 1
-                exact = sm >= SAFE * _lost(mt, j, b - a + 1, SC)
+                exact = sm >= SAFE * _lost(mt[j, 0], mt[j, 1], b - a + 1, SC)
                 if exact and sm * ISC >= RENORM_LO:
                     Mn[j] = sm * ISC
                     continue
                 if exact:
                     lm = math.log(sm) - LOG_SC
                 else:  # the logarithmic weights may matter: the exact sum
-                    lm = _exact_sum(Wj, s2h[2 * r0:2 * (r0 + D)], sm, sl, b - a + 1, D,
-                                    off_m, logs[j], a, t, 1, mt, j, stats, 11)
+                    lm = _exact_sum(Wn, r0, s2h, 2 * r0, sm, sl, b - a + 1, D,
+                                    off_m, logs, a, t, 1, mt, j, stats, 11)
                     if LOG_RENORM_LO <= lm <= LOG_RENORM_HI:
                         Mn[j] = math.exp(lm)
                         continue
@@ -384,7 +383,7 @@ def _step(n, t, llrow, L, K, W, lo, hi, G, M, meta, cur, loglik, probs,
                     lon[j] = 1
                     hin[j] = 0
                     continue
-                _rescale(Wj, sl, a, b, D, lm, mt, j)
+                _rescale(Wn, r0, sl, a, b, D, lm, mt, j)
                 Gn[j] += lm
                 mt[j, 3] = 0.0  # exp(G) changed: not cached
                 Mn[j] = 1.0  # by construction (lm is the log of the mass)
@@ -434,7 +433,6 @@ def _step(n, t, llrow, L, K, W, lo, hi, G, M, meta, cur, loglik, probs,
                 D = R[j]
                 r0 = roff[j]
                 c = cn[j]
-                Wj = Wn[r0:r0 + D]
                 a, b = lon[j], hin[j]
                 if b < a or Gn[j] == NEG_INF:
                     # the first segment of the state: its scale is the inflow
@@ -442,7 +440,7 @@ def _step(n, t, llrow, L, K, W, lo, hi, G, M, meta, cur, loglik, probs,
                     if acc > 0.0:
                         g = _lae(g, Gn[j] + math.log(acc))
                     Gn[j] = g
-                    Wj[c] = inv_s1[j]
+                    Wn[r0 + c] = inv_s1[j]
                     lon[j] = t
                     hin[j] = t
                     mt[j, 0] = 0.0
@@ -461,14 +459,14 @@ def _step(n, t, llrow, L, K, W, lo, hi, G, M, meta, cur, loglik, probs,
                     d = math.log(acc)
                 sl = _slot(c, t, b + 1, D)
                 for _ in range(b + 1, t):  # clear the slots between the band and the new one
-                    Wj[sl] = 0.0
+                    Wn[r0 + sl] = 0.0
                     sl += 1
                     if sl == D:
                         sl = 0
                 hin[j] = t
                 if v > 0.0:
                     w = v * inv_s1[j]
-                    Wj[c] = w
+                    Wn[r0 + c] = w
                     if w > mt[j, 2]:
                         mt[j, 2] = w
                     Mn[j] += v
@@ -477,17 +475,17 @@ def _step(n, t, llrow, L, K, W, lo, hi, G, M, meta, cur, loglik, probs,
                 elif d > LOG_RENORM_HI:  # the new segment outweighs the state: rescale
                     stats[3] += 1
                     sla = _slot(c, t, a, D)
-                    _rescale(Wj, sla, a, t - 1, D, d, mt, j)
+                    _rescale(Wn, r0, sla, a, t - 1, D, d, mt, j)
                     Gn[j] += d
-                    Wj[c] = inv_s1[j]
+                    Wn[r0 + c] = inv_s1[j]
                     if inv_s1[j] > mt[j, 2]:
                         mt[j, 2] = inv_s1[j]
-                    Mn[j] = _mass(Wj, sla, a, t, D, s2[2 * r0:2 * (r0 + D)],
-                                  s2h[2 * r0:2 * (r0 + D)], D - 1 - c, logs[j], t, mt, j, stats)
+                    Mn[j] = _mass(Wn, r0, sla, a, t, D, s2, s2h, 2 * r0, D - 1 - c, logs, t,
+                                  mt, j, stats)
                 else:  # far below the state's weights: a logarithm
                     stats[5] += 1
                     lw = d + math.log(inv_s1[j])
-                    Wj[c] = lw - BIG
+                    Wn[r0 + c] = lw - BIG
                     mt[j, 0] += 1.0
                     if lw > mt[j, 1]:
                         mt[j, 1] = lw
@@ -495,10 +493,10 @@ def _step(n, t, llrow, L, K, W, lo, hi, G, M, meta, cur, loglik, probs,
                     stats[4] += 1
                     sh = math.log(Mn[j])
                     sla = _slot(c, t, a, D)
-                    _rescale(Wj, sla, a, t, D, sh, mt, j)
+                    _rescale(Wn, r0, sla, a, t, D, sh, mt, j)
                     Gn[j] += sh
-                    Mn[j] = _mass(Wj, sla, a, t, D, s2[2 * r0:2 * (r0 + D)],
-                                  s2h[2 * r0:2 * (r0 + D)], D - 1 - c, logs[j], t, mt, j, stats)
+                    Mn[j] = _mass(Wn, r0, sla, a, t, D, s2, s2h, 2 * r0, D - 1 - c, logs, t,
+                                  mt, j, stats)
         # the sample: every state's log scale moves by its emission; renormalize the letter
         # (every mass is within [RENORM_LO, RENORM_HI]: the largest scale is the reference)
         smax = NEG_INF
