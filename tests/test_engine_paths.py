@@ -65,3 +65,18 @@ def test_the_compiled_nll_over_temperatures_equals_numpy():
     got = nll.many(TEMPERATURES)
     for tau in TEMPERATURES:
         np.testing.assert_allclose(got[tau], nll(tau), rtol=1e-12)
+
+
+def test_calibration_folds_in_threads_give_the_sequential_numbers(small_data, monkeypatch):
+    """The calibration's two folds side by side in threads: the same NLLs, to the last
+    digit, as one after the other."""
+    from teleseg.cloud.train import TrainConfig
+    from teleseg.recognition.calibrate import calibrate_temperature
+
+    cfg = TrainConfig(n_states=6, max_iter=15)
+    kw = dict(dofs=(3.0,), duration_scales=(1.0, 0.25), extend=False)
+    monkeypatch.setenv("TELESEG_CALIBRATION_THREADS", "1")
+    one = calibrate_temperature(small_data, cfg, **kw)
+    monkeypatch.setenv("TELESEG_CALIBRATION_THREADS", "2")
+    two = calibrate_temperature(small_data, cfg, **kw)
+    assert one == two

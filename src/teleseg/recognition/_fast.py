@@ -101,7 +101,7 @@ def _lae(a, b):
     return b + math.log1p(math.exp(a - b))
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def emissions(X, W, Wmu, const, gaussian, t_power, out):
     """Emission log-densities ``out[q, j]`` of samples ``X[q]`` (whitened distance through the
     lower-triangular ``W`` (L·K, D, D) and ``Wmu`` (L·K, D)); False if any is not finite."""
@@ -595,7 +595,7 @@ def update(X, idx, L, K, Wm, Wmu, const, gaussian, t_power, W, lo, hi, G, M, met
     return status
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def run(LL, L, K, W, lo, hi, G, M, meta, cur, loglik, probs, p2, s2, p2h, s2h, logp, logs,
         inv_s1, e_lo, e_hi, log_pi, pred, pred_a, pred_w, R, roff, ended, elog, inflow, inlog,
         out_ll, out_state, want_state, stats):
@@ -643,7 +643,7 @@ def log_beta(W, lo, hi, G, tcount, logs, e_hi, R, roff, L, K, out):
                 out[n, j, e - 1] = G[n, j] + (math.log(x) if x > 0.0 else x + BIG) + lt
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def nll_sums(d, gap, taus, out):
     """``out[i]`` = Σ over prefixes of ``gap / τ_i + log Σ_l exp(d[.., l] / τ_i)`` (the
     calibration's NLL before the mean), ``d`` (m, L) each prefix's log-likelihoods minus

@@ -176,16 +176,18 @@ def calibrate_temperature(dataset: Dataset, config, folds: int = 2,
     def held_out_nll(dof: float, scale: float) -> dict:
         """NLL per temperature, recognizing every fold's held-out demonstrations (the mean
         over the tempos)."""
-        ll = [[] for _ in tempos]
-        for i, (bank, xs, _) in enumerate(folds_data):
+        def fold(i):
+            bank, xs, _ = folds_data[i]
             params = bank.recognition_hsmm(scale)
             if (i, dof) not in emissions:
                 f = LetterFilter(params, noise=noise, dof=dof)
                 emissions[i, dof] = [emission_log_likelihoods(f, x) for x in xs]
-            for j, x in enumerate(xs):
-                a, _ = filter_emissions(params, emissions[i, dof][j])
-                ll[j].append(a[:, int(start * x.shape[1]):])
-        return _NLL([np.concatenate(a) for a in ll], y).many(temperatures)
+            return [filter_emissions(params, emissions[i, dof][j])[0][:, int(start * x.shape[1]):]
+                    for j, x in enumerate(xs)]
+
+        per_fold = _map_folds(fold, len(folds_data))  # (fold, tempo) -> (n, T, L)
+        ll = [np.concatenate([pf[j] for pf in per_fold]) for j in range(len(tempos))]
+        return _NLL(ll, y).many(temperatures)
 
     by_dof = {v: held_out_nll(v, 1.0) for v in dofs}
     dof = min(by_dof, key=lambda v: min(by_dof[v].values()))
@@ -216,6 +218,28 @@ def calibrate_temperature(dataset: Dataset, config, folds: int = 2,
             "nll_by_duration_scale": {f"{k:.4g}": min(n.values()) for k, n in by_scale.items()},
             "folds": folds, "noise": None if noise is None else noise.variances.tolist(),
             "tempos": list(tempos)}
+
+
+_POOL = []
+
+
+def _map_folds(fn, n: int) -> list:
+    """``[fn(i) for i in range(n)]``, the folds side by side in threads where the compiled
+    engine runs (it releases the GIL: the kernel work of the two folds on two cores);
+    ``TELESEG_CALIBRATION_THREADS=1`` runs them one after the other."""
+    import os
+
+    from .engine import default_engine
+
+    threads = min(n, int(os.environ.get("TELESEG_CALIBRATION_THREADS", "2")))
+    if threads <= 1 or default_engine() != "numba":
+        return [fn(i) for i in range(n)]
+    key = (threads, os.getpid())  # a forked child has none of its parent's threads
+    if not _POOL or _POOL[0][0] != key:
+        from concurrent.futures import ThreadPoolExecutor
+
+        _POOL[:] = [(key, ThreadPoolExecutor(threads, thread_name_prefix="calibrate"))]
+    return list(_POOL[0][1].map(fn, range(n)))
 
 
 def calibrate_sensors(dataset: Dataset, config, sensor: SensorNoise, jobs: int = 2,
