@@ -456,7 +456,7 @@ def _step(n, t, llrow, L, K, W, lo, hi, G, M, meta, cur, loglik, probs,
                     v = math.exp(d) if LOG_TINY <= d <= LOG_RENORM_HI else -1.0
                 else:
                     v = acc if acc <= RENORM_HI else -1.0
-                    d = math.log(acc)
+                    d = math.log(acc) if v < 0.0 else 0.0  # read only where v is not used
                 sl = _slot(c, t, b + 1, D)
                 for _ in range(b + 1, t):  # clear the slots between the band and the new one
                     Wn[r0 + sl] = 0.0
