@@ -29,6 +29,10 @@ def test_quick_speed_bench_writes_its_record(tmp_path, capsys):
         assert t.text in line and f"[{t.source}]" in line  # each target names its source
     assert set(rec["letters_us"]) == {"26", "52"} and rec["sessions"]["n_sessions"] == 20
     assert rec["sessions"]["cpu_us_per_update"] > 0  # one core's time, beside the wall clock
+    # the ratios to the pure step come from the thread's CPU time; the wall clock's beside
+    assert set(rec["cpu_us"]) == {"online_update", "online_update_noisy", "oracle_step"}
+    assert rec["oracle_ratio"] == rec["cpu_us"]["oracle_step"] / rec["cpu_us"]["online_update"]
+    assert rec["oracle_ratio_wall"] > 0
     # a full run with this record would fail (one update of 260 letters was not measured);
     # --quick never does
     assert exit_code(rec, quick=False) == 1 and exit_code(rec, quick=True) == 0

@@ -23,8 +23,11 @@ key                            meaning
                                with its log-likelihoods, at mid-letter, on the same bank (µs):
                                the speed baseline (the exactness oracles are
                                :func:`teleseg.models.hsmm.log_forward_filter` and brute force)
-``oracle_ratio``,              ``oracle_step_us_median`` over the update's median, clean and
-``oracle_ratio_noisy``         noisy sensor (measured in the same run: machines differ)
+``oracle_ratio``,              the pure step's median over the update's median, clean and
+``oracle_ratio_noisy``         noisy sensor, in the thread's CPU time (``cpu_us``), measured in
+                               the same run (machines differ); ``oracle_ratio_wall``: the same
+                               from the wall clock, which on a shared machine also counts
+                               other processes
 ``engine``                     the recognition engine measured (numba, else numpy)
 ``letters_us``                 one update of synthetic banks of 26, 260 and 2,600 letters
                                (the bank's letters repeated, means shifted), clean sensor's
@@ -70,12 +73,15 @@ import numpy as np  # noqa: E402
 from .targets import SPEED, exit_status  # noqa: E402
 
 
-def _timed(fn, n: int) -> np.ndarray:
+def _timed(fn, n: int, cpu: list | None = None) -> np.ndarray:
+    """Wall seconds of ``n`` calls (and the thread's CPU seconds of each into ``cpu``)."""
     out = np.empty(n)
     for i in range(n):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         fn()
         out[i] = time.perf_counter() - t0
+        if cpu is not None:
+            cpu.append(time.thread_time() - c0)
     return out
 
 
@@ -92,19 +98,23 @@ def tiled_hsmm(p, n_letters: int, seed: int = 0):
                       p.covs[idx], p.duration_pmf[idx])
 
 
-def _letter_updates(f, xs, noise=None, rng=None, skip_first: bool = True) -> np.ndarray:
-    """Seconds per update, every sample of every sequence in ``xs`` (the first untimed)."""
+def _letter_updates(f, xs, noise=None, rng=None, skip_first: bool = True,
+                    cpu: list | None = None) -> np.ndarray:
+    """Seconds per update, every sample of every sequence in ``xs`` (the first untimed); the
+    thread's CPU seconds of each into ``cpu``."""
     out = []
     for n, x in enumerate(([xs[0]] if skip_first else []) + list(xs)):
         if noise is not None:
             x = x + rng.uniform(-1.0, 1.0, x.shape) * noise.half_widths
         f.reset()
         for t in range(len(x)):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.thread_time()
             f.update(x[t])
             dt = time.perf_counter() - t0
             if n > 0 or not skip_first:
                 out.append(dt)
+                if cpu is not None:
+                    cpu.append(time.thread_time() - c0)
     return np.array(out)
 
 
@@ -262,13 +272,16 @@ def measure(dataset, n_train: int = 8, repeats: int = 3, n_test_letters: int | N
                "noisy": (LetterFilter.from_bank(bank.with_calibration(cals["noisy"]), sensor),
                          sensor)}
     upd_times = {k: [] for k in filters}
+    upd_cpu = {k: [] for k in filters}
     # letter by letter, the two sensors in turn (a machine that drifts in speed drifts for
     # both), after one untimed letter through each
     for n, x in enumerate([xs[0]] + xs):
         for k, (f, noise) in filters.items():
-            u = _letter_updates(f, [x], noise, rng, skip_first=False)
+            cpu = []
+            u = _letter_updates(f, [x], noise, rng, skip_first=False, cpu=cpu)
             if n > 0:
                 upd_times[k].extend(u)
+                upd_cpu[k].extend(cpu)
     upd, upd_noisy = np.array(upd_times["clean"]), np.array(upd_times["noisy"])
     # the same step with the pure oracle, for scale
     x = xs[0]
@@ -276,8 +289,9 @@ def measure(dataset, n_train: int = 8, repeats: int = 3, n_test_letters: int | N
     for t in range(len(x) // 2):
         st = hsmm.online_step(p, st, hsmm.log_mvn(x[t][None], p.means, p.covs)[..., 0, :])
     xt = x[len(x) // 2][None]
+    oracle_cpu = []
     oracle = _timed(lambda: hsmm.online_step(p, st, hsmm.log_mvn(xt, p.means, p.covs)[..., 0, :]),
-                    200)
+                    200, oracle_cpu)
     # the numpy engine (the fallback without numba), a few letters
     fnp = LetterFilter.from_bank(clean, engine="numpy")
     upd_np = _letter_updates(fnp, xs[:2])
@@ -311,6 +325,10 @@ def measure(dataset, n_train: int = 8, repeats: int = 3, n_test_letters: int | N
     med = float(np.median(upd) * 1e6)
     med_noisy = float(np.median(upd_noisy) * 1e6)
     oracle_us = float(np.median(oracle) * 1e6)
+    # the ratios from the thread's CPU time: on a shared machine the wall clock also counts
+    # other processes' time slices, differently for the two (measured one after the other)
+    cpu_us = {k: float(np.median(v) * 1e6) for k, v in upd_cpu.items()}
+    oracle_cpu_us = float(np.median(oracle_cpu) * 1e6)
     sizes = sorted(int(n) for n in letters)
     return {
         "engine": default_engine(),
@@ -321,8 +339,12 @@ def measure(dataset, n_train: int = 8, repeats: int = 3, n_test_letters: int | N
         "hmmlearn_rescore_us_median": float(np.median(rescore) * 1e6),
         "rescore_ratio": float(np.median(rescore) * 1e6 / med),
         "oracle_step_us_median": oracle_us,
-        "oracle_ratio": oracle_us / med,
-        "oracle_ratio_noisy": oracle_us / med_noisy,
+        "oracle_ratio": oracle_cpu_us / cpu_us["clean"],
+        "oracle_ratio_noisy": oracle_cpu_us / cpu_us["noisy"],
+        "cpu_us": {"online_update": cpu_us["clean"], "online_update_noisy": cpu_us["noisy"],
+                   "oracle_step": oracle_cpu_us},
+        "oracle_ratio_wall": oracle_us / med,
+        "oracle_ratio_noisy_wall": oracle_us / med_noisy,
         "letters_us": letters,
         "letters_us_260": letters.get("260", float("nan")),
         "letters_linearity": (letters[str(sizes[-1])] / sizes[-1]) / (letters[str(sizes[0])]
@@ -357,6 +379,11 @@ def _fmt(v, spec: str) -> str:
     return "-" if v is None else format(v, spec)
 
 
+def _cpu(r: dict, key: str) -> str:
+    v = (r.get("cpu_us") or {}).get(key)
+    return "-" if v is None else f"{v:.1f}"
+
+
 def _desc(r: dict, sensor: str) -> str:
     c = r["calibration"][sensor]
     em = "Gaussian" if c["dof"] is None else f"Student-t {c['dof']:g} dof"
@@ -380,6 +407,11 @@ def report(r: dict) -> str:
         f"{r['oracle_step_us_median']:.0f} us | {r['oracle_ratio_noisy']:.1f}x faster |",
         f"| Remote: pure reference step (hsmm.online_step) | {r['oracle_step_us_median']:.1f} us "
         f"| | | filter {r['oracle_ratio']:.1f}x faster |",
+        f"| Remote: CPU time (the ratios' source), update clean / noisy, pure step | "
+        f"{_cpu(r, 'online_update')} / {_cpu(r, 'online_update_noisy')} / "
+        f"{_cpu(r, 'oracle_step')} us | | | wall-clock ratios "
+        f"{r.get('oracle_ratio_wall', float('nan')):.1f}x / "
+        f"{r.get('oracle_ratio_noisy_wall', float('nan')):.1f}x |",
         f"| Remote: numpy engine (the fallback), clean sensor | "
         f"{r['numpy_update_us_median']:.1f} us | | | |",
     ]
