@@ -372,3 +372,27 @@ def test_the_reporter_runs_its_jobs_in_order_and_flushes():
     gate.set()
     assert rep.flush(timeout=5.0)
     assert out == [0, 1, 2, 4, 5, 6, 7]
+
+
+def test_an_arm_among_integrators_steps_on_its_own():
+    """The MuJoCo arm's step stays per session: in a host with double integrators, the arm
+    steps as it would alone and the integrators as a batch."""
+    pytest.importorskip("mujoco")
+    from teleseg.plants import make_plant
+
+    def host():
+        plants = [make_plant("integrator"), make_plant("arm"), make_plant("integrator")]
+        for p in plants:
+            p.reset(np.array([1.0, -2.0]))
+        return plants
+    a, b = host(), host()
+    refs = [Setpoint(np.array([2.0, -1.0]), None, None), Setpoint(np.array([1.5, -1.5])),
+            None]
+    for _ in range(40):
+        sa = [p.step(r) for p, r in zip(a, refs, strict=True)]
+        sb = step_plants(b, refs)
+        for x, y in zip(sa, sb, strict=True):
+            np.testing.assert_allclose(y.pos, x.pos, rtol=1e-12, atol=1e-12)
+            np.testing.assert_allclose(y.vel, x.vel, rtol=1e-12, atol=1e-12)
+            assert y.flags == x.flags
+    assert np.linalg.norm(sb[1].pos - np.array([1.0, -2.0])) > 0.01  # the arm moved
