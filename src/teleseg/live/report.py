@@ -25,7 +25,9 @@ A report is one JSON object, :data:`REPORT_VERSION`, at most :data:`MAX_REPORT_B
 
 from __future__ import annotations
 
+import copy
 import json
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -47,10 +49,11 @@ def edge_report(node, how: str, why: str) -> bytes:
 
 def report_record(node, how: str, why: str) -> dict:
     """The report's fields, read from ``node`` now (the control loop calls it when a letter
-    ends; the trace as a :class:`~teleseg.sim.teleop.SessionTrace`): what the next letter
-    changes is copied, so :func:`encode_report` may run later, on another thread."""
+    ends): what the next letter changes is copied, and what takes time (the trace's arrays,
+    the tick times' quantiles) is made by :func:`encode_report`, which may run later, on
+    another thread (the trace: an object with ``trace()`` and ``to_json()``)."""
     edge, plant, lim = node.edge, node.plant, node.limits
-    trace = node._rec.trace(edge, node._delays)
+    trace = _Trace(node._rec, edge, node._delays)
     est = node.estimator
     rec = {
         "report_version": REPORT_VERSION, "session": node.cfg.session, "stroke": node.stroke,
@@ -61,8 +64,8 @@ def report_record(node, how: str, why: str) -> dict:
                    else list(map(float, lim.joint_torque))},
         "control_dt": plant.dt, "plant": node.cfg.plant,
         "missed_deadlines": node.pacer.missed - node._stroke_missed0,
-        "ticks": len(trace.t), "worst_lateness_s": node.pacer.worst_lateness,
-        "tick_work_s": _quantiles(node._tick_s),
+        "ticks": len(node._rec.t), "worst_lateness_s": node.pacer.worst_lateness,
+        "tick_work_s": _Quantiles(node._tick_s),
         "plan_compute_s": list(edge.stats.plan_compute_s),
         "stops": [list(s) for s in edge.stats.stops], "replans": edge.stats.replans,
         "after_stop": edge.stats.after_stop,
@@ -75,6 +78,35 @@ def report_record(node, how: str, why: str) -> dict:
         "lost": seq_gaps(node._seqs),
     }
     return rec
+
+
+class _Trace:
+    """A letter's trace, made when it is encoded: the recorder of the letter that ended is
+    no longer written to, and what the trace reads of the Edge block is copied now (the next
+    letter's reset replaces those fields; it does not change them)."""
+
+    def __init__(self, rec, edge, delays):
+        self._rec, self._delays = rec, delays
+        self._edge = SimpleNamespace(bank=edge.bank, executed=list(edge.executed),
+                                     executed_at=list(edge.executed_at),
+                                     committed_letter=edge.committed_letter,
+                                     stats=copy.copy(edge.stats))
+
+    def trace(self) -> SessionTrace:
+        return self._rec.trace(self._edge, self._delays)
+
+    def to_json(self) -> dict:
+        return self.trace().to_json()
+
+
+class _Quantiles:
+    """:func:`_quantiles` of the values now, computed when encoded."""
+
+    def __init__(self, v):
+        self.v = list(v)
+
+    def value(self):
+        return _quantiles(self.v)
 
 
 def encode_report(rec: dict) -> bytes:
@@ -125,6 +157,8 @@ def _quantiles(v) -> dict | None:
 def _plain(v):
     if isinstance(v, np.generic):
         return v.item()
+    if isinstance(v, _Quantiles):
+        return v.value()
     raise TypeError(f"not JSON: {type(v).__name__}")
 
 
