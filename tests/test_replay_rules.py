@@ -147,3 +147,12 @@ def test_replay_checks_its_inputs():
     assert nearest_waypoint(m, [4.2, 17.5]) == 2
     with pytest.raises(ValueError, match=r"x must have shape \(2,\)"):
         nearest_waypoint(m, [1.0, 2.0, 3.0])
+
+
+def test_a_two_step_segment_is_a_curve_through_its_middle_sample():
+    bend = np.array([[0.0, 0.0], [1.0, 1.0], [2.0, 0.0]])  # the shortest curved segment
+    m = _model(bend)
+    tr = replay_segment(m, 0, bend[0], speedup=1.0)
+    np.testing.assert_allclose(tr.positions, bend, atol=1e-12)
+    half = replay_segment(m, 0, bend[0], speedup=0.5)  # 4 steps: the parabola between
+    np.testing.assert_allclose(half.positions[:, 1], [0.0, 0.75, 1.0, 0.75, 0.0], atol=1e-12)
