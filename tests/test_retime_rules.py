@@ -63,7 +63,8 @@ def test_the_time_normalised_distance_compares_paths_of_any_lengths():
 
 def test_the_time_normalised_distance_is_a_mean_over_200_samples():
     u = np.linspace(0.0, 1.0, 200)
-    f = np.abs(np.sin(7 * u))
+    f = np.sin(7 * u)  # crosses zero: resampled at another n, the mean of |f| moves
     a = np.column_stack([f, np.zeros(200)])
     zero = np.zeros((200, 2))
-    assert time_normalized_distance(a, zero) == pytest.approx(float(np.mean(f)), rel=1e-12)
+    assert time_normalized_distance(a, zero) == pytest.approx(float(np.mean(np.abs(f))),
+                                                              rel=1e-9)
