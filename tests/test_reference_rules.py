@@ -181,3 +181,12 @@ def test_the_synthesis_checks_its_arguments_and_starts_a_position_at_rest():
     three = ref.Reference(np.zeros(3, int), np.zeros((3, 3)), np.tile(np.eye(3), (3, 1, 1)))
     with pytest.raises(ValueError, match="\\[pos, vel\\] LQT state"):
         ref.track(three, np.zeros(3), 0.1)
+
+
+def test_a_cycle_that_round_off_makes_solvable_still_has_no_remaining_duration():
+    """``not all finite or any L < 0``: a two-state cycle whose row sums exceed 1 by
+    round-off is solvable, but its expected rest is negative: no final state."""
+    p = _chain(K=2, A=[[0.0, 1.0 + 1e-9], [1.0, 0.0]])
+    a = initial_alpha(p.initial_probs, p.duration_pmf)
+    with pytest.raises(ValueError, match="absorbing"):
+        ref.expected_remaining_steps(p, a)
