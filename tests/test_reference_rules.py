@@ -101,6 +101,7 @@ def test_the_remaining_duration_counts_the_current_segment_and_the_states_to_com
     done[2, 0] = 1.0  # the last sample of the letter: still one step to plan
     assert ref.expected_remaining_steps(p, done) == 0.0 and ref.horizon(p, done) == 1
     assert ref.horizon(p, done, 7) == 7 and ref.horizon(p, done, 7.0) == 7
+    assert ref.horizon(p, a, 1) == 1  # one step is a horizon
     for n in (0, 2.5):
         with pytest.raises(ValueError, match="n_steps"):
             ref.horizon(p, done, n)
@@ -125,6 +126,9 @@ def test_compressing_state_runs():
     np.testing.assert_array_equal(one, s)
     one[0] = 9
     assert s[0] == 0  # a copy
+    # each run keeps its own state, a run of one sample too
+    np.testing.assert_array_equal(ref.compress_states(np.array([0, 0, 1, 2, 2]), 0.5),
+                                  [0, 0, 0, 0, 1, 1, 2, 2, 2, 2])
     # a short run that rounds to nothing disappears; the others keep their order
     np.testing.assert_array_equal(ref.compress_states(np.array([0, 0, 0, 1, 2, 2, 2]), 3.0),
                                   [0, 2])
@@ -169,6 +173,9 @@ def test_the_synthesis_checks_its_arguments_and_starts_a_position_at_rest():
     np.testing.assert_allclose(tr.positions[0], [1.0, 2.0])
     np.testing.assert_allclose(tr.t, 3.0 + 0.1 * np.arange(11))
     assert tr.states[0] == ref.current_state(a) and len(tr.states) == 11
+    with pytest.raises(ValueError, match=r"x0 must be a position \(2,\) or a state "
+                                         r"\[pos, vel\] \(4,\), got shape \(3,\)"):
+        ref.synthesize(p, a, 10, np.zeros(3), 0.1)
     for x0 in (np.array([np.nan, 0.0]), np.array([0.0, 0.0, np.inf, 0.0])):
         with pytest.raises(ValueError, match="x0 contains NaN"):
             ref.synthesize(p, a, 10, x0, 0.1)
