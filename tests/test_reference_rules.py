@@ -197,3 +197,16 @@ def test_a_cycle_that_round_off_makes_solvable_still_has_no_remaining_duration()
     a = initial_alpha(p.initial_probs, p.duration_pmf)
     with pytest.raises(ValueError, match="absorbing"):
         ref.expected_remaining_steps(p, a)
+
+
+def test_the_defaults_start_at_t_0_at_the_demonstrations_speed():
+    p = _chain()
+    a = initial_alpha(p.initial_probs, p.duration_pmf)
+    x0 = np.zeros(4)
+    for tr in (ref.synthesize(p, a, 6, x0, 0.1),
+               ref.synthesize_predicted(p, a, ref.predict_state_sequence(p, a, 6), x0, 0.1)):
+        assert tr.t[0] == 0.0 and tr.speedup == 1.0 and tr.n_steps == 6
+    targets = ref.state_targets(p.means, p.covs)
+    tr = ref.track(ref.build_reference(targets, np.zeros(5, int)), x0, 0.1)
+    assert tr.t[0] == 0.0 and tr.speedup == 1.0 and tr.n_steps == 4
+    np.testing.assert_allclose(tr.t, 0.1 * np.arange(5))
