@@ -542,18 +542,22 @@ def main(argv=None) -> int:
             lines_file = Path(tmp) / "lines.json"
             # the tests' small trained bank, trained once and loaded by every later run
             # (tests/conftest.py), unless the target is code that training runs
-            cache = Path(tmp) / f"bank-cache-{len(results)}"
+            # (one cache for the targets of a run that training does not run: the banks are
+            # trained from the unmutated code, the same for each; saved once, checked once)
+            cache = Path(tmp) / "bank-cache"
             trains = any(f"src/teleseg/{d}/" in path for d in ("cloud", "models", "data"))
             os.environ.pop("TELESEG_TEST_BANK_CACHE", None)
             if not trains and not args.no_cache:
-                cache.mkdir()
+                cache.mkdir(exist_ok=True)
                 os.environ["TELESEG_TEST_BANK_CACHE"] = str(cache)
+            cached_before = set(cache.iterdir()) if cache.is_dir() else set()
             if use_fork:
                 target.write_text(instrumented(unparsed))
                 ok, secs = _fork_tests(src, tests, UNMUTATED_TIMEOUT_S, trace=True,
                                        lines_out=lines_file)
                 target.write_text(unparsed)
-                if ok and "TELESEG_TEST_BANK_CACHE" in os.environ:
+                if ok and "TELESEG_TEST_BANK_CACHE" in os.environ \
+                        and set(cache.iterdir()) != cached_before:  # banks saved just now
                     ok, secs = _fork_tests(src, tests, UNMUTATED_TIMEOUT_S)  # cached bank
             else:
                 target.write_text(unparsed)

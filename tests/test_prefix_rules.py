@@ -10,6 +10,8 @@ from teleseg.models.hsmm import initial_alpha
 from teleseg.protocols.prefix import nominal_paths, shared_prefix_table
 from teleseg.synthesis.reference import synthesize
 
+from .conftest import cached_bank
+
 
 def _shared_by_count(a, b, tol, dt):
     k = 0
@@ -48,3 +50,25 @@ def test_the_shared_prefix_is_the_time_until_the_paths_part(small_bank, tol):
                 assert table[a, b] == pytest.approx((n - 1) * dt)
     assert shared_prefix_table(small_bank).tolist() == shared_prefix_table(small_bank,
                                                                            1.5).tolist()
+
+
+@pytest.fixture(scope="module")
+def uneven_bank(letters2d):
+    """Two 2Dletters letters whose nominal paths last differently long (I and W)."""
+    from teleseg.cloud.train import TrainConfig, train_bank
+    from teleseg.data.dataset import Dataset
+
+    ds = Dataset("2Dletters", {L: letters2d[L].subset(slice(0, 8)) for L in "IW"})
+    return cached_bank("prefix_uneven_bank",
+                       lambda: train_bank(ds, TrainConfig(n_states=6, max_iter=10)))
+
+
+def test_letters_of_different_lengths_share_at_most_the_shorter(uneven_bank):
+    paths = nominal_paths(uneven_bank)
+    dt = uneven_bank.dt
+    lengths = [len(p) for p in paths]
+    assert len(set(lengths)) > 1
+    table = shared_prefix_table(uneven_bank, 1e9)
+    assert table[0, 1] == table[1, 0] == pytest.approx((min(lengths) - 1) * dt)
+    table = shared_prefix_table(uneven_bank, 1.0)
+    assert table[0, 1] == pytest.approx(_shared_by_count(paths[0], paths[1], 1.0, dt))
