@@ -175,3 +175,16 @@ def test_double_integrator_checks_its_arguments():
     np.testing.assert_allclose(B, [[0.5 ** 3 / 6], [0.125], [0.5]])
     A[0, 0] = 7.0  # a copy: the cached matrices are not changed
     assert double_integrator(0.5, 1, order=3)[0][0, 0] == 1.0
+
+
+def test_symmetry_is_relative_to_the_matrix_scale_and_one_state_is_a_system():
+    A, B, Q, R, r = _problem()
+    big = 1e4 * Q
+    big[1, 0, 1] += 0.5 * SYMMETRY_RTOL * 1e4  # within the tolerance, relative to 1e4
+    check_problem(A, B, big, R, r)
+    small = 1e-3 * Q
+    small[1, 0, 1] += 3 * SYMMETRY_RTOL * 1e-3  # beyond it, relative to 1e-3
+    with pytest.raises(LQTError, match=r"^Q\[1\] is not symmetric"):
+        check_problem(A, B, small, R, r)
+    A1, B1 = check_system(np.eye(1), [[0.5]])  # a single state and control
+    assert A1.shape == (1, 1) and B1.shape == (1, 1)
