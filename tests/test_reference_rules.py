@@ -101,6 +101,7 @@ def test_the_remaining_duration_counts_the_current_segment_and_the_states_to_com
     done[2, 0] = 1.0  # the last sample of the letter: still one step to plan
     assert ref.expected_remaining_steps(p, done) == 0.0 and ref.horizon(p, done) == 1
     assert ref.horizon(p, done, 7) == 7 and ref.horizon(p, done, 7.0) == 7
+    assert ref.horizon(p, a, 1) == 1  # one step is a horizon
     for n in (0, 2.5):
         with pytest.raises(ValueError, match="n_steps"):
             ref.horizon(p, done, n)
@@ -125,6 +126,9 @@ def test_compressing_state_runs():
     np.testing.assert_array_equal(one, s)
     one[0] = 9
     assert s[0] == 0  # a copy
+    # each run keeps its own state, a run of one sample too
+    np.testing.assert_array_equal(ref.compress_states(np.array([0, 0, 1, 2, 2]), 0.5),
+                                  [0, 0, 0, 0, 1, 1, 2, 2, 2, 2])
     # a short run that rounds to nothing disappears; the others keep their order
     np.testing.assert_array_equal(ref.compress_states(np.array([0, 0, 0, 1, 2, 2, 2]), 3.0),
                                   [0, 2])
@@ -169,6 +173,9 @@ def test_the_synthesis_checks_its_arguments_and_starts_a_position_at_rest():
     np.testing.assert_allclose(tr.positions[0], [1.0, 2.0])
     np.testing.assert_allclose(tr.t, 3.0 + 0.1 * np.arange(11))
     assert tr.states[0] == ref.current_state(a) and len(tr.states) == 11
+    with pytest.raises(ValueError, match=r"x0 must be a position \(2,\) or a state "
+                                         r"\[pos, vel\] \(4,\), got shape \(3,\)"):
+        ref.synthesize(p, a, 10, np.zeros(3), 0.1)
     for x0 in (np.array([np.nan, 0.0]), np.array([0.0, 0.0, np.inf, 0.0])):
         with pytest.raises(ValueError, match="x0 contains NaN"):
             ref.synthesize(p, a, 10, x0, 0.1)
@@ -181,3 +188,25 @@ def test_the_synthesis_checks_its_arguments_and_starts_a_position_at_rest():
     three = ref.Reference(np.zeros(3, int), np.zeros((3, 3)), np.tile(np.eye(3), (3, 1, 1)))
     with pytest.raises(ValueError, match="\\[pos, vel\\] LQT state"):
         ref.track(three, np.zeros(3), 0.1)
+
+
+def test_a_cycle_that_round_off_makes_solvable_still_has_no_remaining_duration():
+    """``not all finite or any L < 0``: a two-state cycle whose row sums exceed 1 by
+    round-off is solvable, but its expected rest is negative: no final state."""
+    p = _chain(K=2, A=[[0.0, 1.0 + 1e-9], [1.0, 0.0]])
+    a = initial_alpha(p.initial_probs, p.duration_pmf)
+    with pytest.raises(ValueError, match="absorbing"):
+        ref.expected_remaining_steps(p, a)
+
+
+def test_the_defaults_start_at_t_0_at_the_demonstrations_speed():
+    p = _chain()
+    a = initial_alpha(p.initial_probs, p.duration_pmf)
+    x0 = np.zeros(4)
+    for tr in (ref.synthesize(p, a, 6, x0, 0.1),
+               ref.synthesize_predicted(p, a, ref.predict_state_sequence(p, a, 6), x0, 0.1)):
+        assert tr.t[0] == 0.0 and tr.speedup == 1.0 and tr.n_steps == 6
+    targets = ref.state_targets(p.means, p.covs)
+    tr = ref.track(ref.build_reference(targets, np.zeros(5, int)), x0, 0.1)
+    assert tr.t[0] == 0.0 and tr.speedup == 1.0 and tr.n_steps == 4
+    np.testing.assert_allclose(tr.t, 0.1 * np.arange(5))
