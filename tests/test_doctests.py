@@ -8,7 +8,7 @@ import importlib
 import pytest
 
 MODULES = ("teleseg.api", "teleseg.cli.checks", "teleseg.bench.targets",
-           "teleseg.bench.recbench.random_splits")
+           "teleseg.bench.recbench.random_splits", "teleseg.recognition.scaled")
 
 
 @pytest.mark.parametrize("name", MODULES)

@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import sys
 import warnings
+from dataclasses import replace
 from pathlib import Path
 from typing import NamedTuple
 
@@ -135,6 +136,9 @@ class Recognition(NamedTuple):
     """That sample's index in the letter (0: the first)."""
     posteriors: dict
     """Every letter's probability."""
+    scale: float = 1.0
+    """With ``scales``: the size of the top letter as drawn, relative to the bank's (its most
+    likely scale of the grid so far); 1 without."""
 
 
 class Recognizer:
@@ -153,10 +157,35 @@ class Recognizer:
     noise_cm : half-width of the position sensor's uniform noise, if known (added to the
         models' spreads; the velocity noise follows from differentiating it)
     tempo : how much faster than the demonstrations the operator draws (1: the same)
+    scales : recognize every letter at each of these sizes relative to the bank's,
+        marginalized, and wherever on the canvas it starts
+        (:class:`~teleseg.recognition.scaled.ScaledLetterFilter`); True: the default grid
+        (:data:`~teleseg.recognition.adapt.SCALES`, 5 sizes over 0.75-1.33); False: off;
+        None (default): the bank's setting (:func:`~teleseg.recognition.scaled.with_scales`;
+        absent: off). Costs about 8-9 times the CPU of a plain update.
+
+    With ``scales``, the same L drawn 1.25 times larger and 2 cm to the right is still an L,
+    estimated 1.15 times the bank's size, and the Synthesizer finishes it at that size where it
+    is drawn: 2.6 cm from the operator's own end, against 4.5 cm without ``scales`` (the
+    bank's L, at the bank's place):
+
+    >>> import teleseg
+    >>> bank, demo = _example_bank(), _example_demo("L")
+    >>> big = demo[0] + 1.25 * (demo - demo[0]) + (2.0, 0.0)
+    >>> rec = teleseg.Recognizer(bank, scales=True)
+    >>> for k, (x, y) in enumerate(big[:60]):
+    ...     r = rec.update(x, y, k * bank.dt)
+    >>> r.letter, r.scale
+    ('L', 1.1525)
+    >>> plan = teleseg.Synthesizer(bank).finish(rec, position=big[59])
+    >>> round(float(np.linalg.norm(plan.positions[-1] - big[-1])), 1)
+    2.6
     """
 
-    def __init__(self, bank: Bank, noise_cm: float = 0.0, tempo: float = 1.0):
+    def __init__(self, bank: Bank, noise_cm: float = 0.0, tempo: float = 1.0, scales=None):
         from .recognition import LetterFilter, SensorNoise
+        from .recognition.adapt import SCALES
+        from .recognition.scaled import ScaledLetterFilter, bank_scales
 
         if "acc" in bank.kinds:
             raise ValueError("this recognizer feeds position and velocity; the bank was "
@@ -168,7 +197,18 @@ class Recognizer:
         if noise_cm > 0:  # U(-a, a) on positions; central differences: a / (sqrt(2) dt)
             noise = SensorNoise.uniform(bank.kinds, bank.n_dims, pos=noise_cm,
                                         vel=noise_cm / (np.sqrt(2.0) * bank.dt))
-        self.filter = LetterFilter.from_bank(bank, noise, tempo=tempo)
+        if scales is None:
+            scales = bank_scales(bank)
+        elif scales is True:
+            scales = SCALES
+        elif scales is False:
+            scales = None
+        if scales is None:
+            self.scales = None
+            self.filter = LetterFilter.from_bank(bank, noise, tempo=tempo)
+        else:
+            self.filter = ScaledLetterFilter(bank, scales, noise, tempo=tempo)
+            self.scales = self.filter.scales
         self.reset()
 
     def reset(self) -> None:
@@ -176,6 +216,7 @@ class Recognizer:
         self.filter.reset()
         self._p: list[np.ndarray] = []
         self._t: list[float] = []
+        self.start: np.ndarray | None = None  # where the letter began (its first sample)
         self.last: Recognition | None = None
 
     def update(self, x: float, y: float, t: float) -> Recognition | None:
@@ -192,6 +233,7 @@ class Recognizer:
         self._t.append(t)
         n = len(self._p)
         if n == 1:
+            self.start = p
             return None
         p0, p1 = self._p[-2], self._p[-1]
         t0, t1 = self._t[-2], self._t[-1]
@@ -215,18 +257,41 @@ class Recognizer:
             v = (self._p[-1] - self._p[-2]) / (self._t[-1] - self._t[-2])
             out = self._feed(self._p[-1], v, self._t[-1])
         self._p, self._t = [], []
+        self.start = None
         self.filter.reset()
         return out
 
     def _feed(self, p, v, t) -> Recognition:
+        if self.scales is not None:  # the scaled letters start at the origin
+            p = p - self.start
         parts = {"pos": p, "vel": v}
         r = self.filter.update(np.concatenate([parts[k] for k in self.bank.kinds]))
         top = int(r.top)
         labels = self.bank.labels
+        scale = 1.0 if self.scales is None else self.filter.scale_of(top)
         self.last = Recognition(labels[top], float(r.posterior[top]), int(r.state[top]), t,
                                 int(self.filter.t) - 1,
-                                {L: float(q) for L, q in zip(labels, r.posterior, strict=True)})
+                                {L: float(q) for L, q in zip(labels, r.posterior, strict=True)},
+                                scale)
         return self.last
+
+    def letter_model(self, letter: str):
+        """The HSMM of ``letter`` this recognizer follows it with, and its forward variable
+        (where in the letter the operator is): with ``scales``, at the letter's most likely
+        scale, placed where the letter began (absolute positions)."""
+        i = self.bank.index(letter)
+        f = self.filter
+        if self.scales is None:
+            return f.params[i], f.alpha()[i]
+        j = f.scaled_index(i)
+        params, alpha = f.inner.params[j], f.inner.alpha()[j]
+        if "pos" in self.bank.kinds and self.start is not None:
+            d = self.bank.n_dims
+            k = self.bank.kinds.index("pos") * d
+            means = params.means.copy()
+            means[:, k:k + d] += self.start
+            params = replace(params, means=means)
+        return params, alpha
 
 
 # -------------------------------------------------------------------------------- synthesis
@@ -263,10 +328,10 @@ class Synthesizer:
             if recognizer is None or recognizer.last is None:
                 raise ValueError("say which letter, or give a recognizer that has seen samples")
             letter = recognizer.last.letter
-        i = bank.index(letter)
+        bank.index(letter)  # a label of the bank, else ValueError
         if recognizer is not None and recognizer.last is not None:
-            f = recognizer.filter  # its state belongs to its own models (tempo, durations)
-            params, alpha = f.params[i], f.alpha()[i]
+            # its state belongs to its own models (tempo, durations; size and place)
+            params, alpha = recognizer.letter_model(letter)
         else:
             params = bank.letter_hsmm(letter)
             alpha = initial_alpha(params.initial_probs, params.duration_pmf)

@@ -79,6 +79,22 @@ def speedup(text: str) -> float:
     return v
 
 
+def scales(text: str) -> tuple[float, ...]:
+    """The recognizer's scale grid (``--scales``): ``default`` or positive numbers separated
+    by commas (:func:`teleseg.recognition.scaled.parse_scales`)."""
+    from ..recognition.scaled import parse_scales
+
+    try:
+        return parse_scales(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+SCALES_HELP = ("recognize every letter at these sizes relative to the bank's, marginalized, "
+               "wherever it starts on the canvas: 'default' (5 sizes over 0.75-1.33) or "
+               "numbers, e.g. 0.8,1,1.25 (default: off)")
+
+
 def existing_file(text: str) -> str:
     p = Path(text).expanduser()
     if not p.exists():

@@ -197,6 +197,10 @@ def cmd_remote(args) -> int:
     try:
         with _node(args, "client", "remote") as node:
             bank = fetch_bank(node, args.bank_hash, stop=stop, verify=bank_verifier(args))
+            if args.scales is not None:  # every Remote of this node recognizes at these sizes
+                from ..recognition.scaled import with_scales
+
+                bank = with_scales(bank, args.scales)
             operator = parse_operator(args.operator, bank, args.letters, args.demo)
             r = RemoteNode(node, bank, cfg)
             slog = _session_log(args, "remote", r)
@@ -248,6 +252,8 @@ def cmd_live(args) -> int:
         try:
             recs = run_live(args.letters, protocols, scenario, args.plant, args.bank,
                             args.data, out, args.seed, args.deadman, keep_paths=True, pki=pki,
+                            remote_args=() if args.scales is None else
+                            ("--scales", ",".join(map(repr, args.scales))),
                             log_dir=None if args.log_dir == "none" else args.log_dir or out)
         except (NodeDied, TimeoutError) as exc:
             print(f"teleseg: error: {exc}", file=sys.stderr)
@@ -389,6 +395,7 @@ def add_parsers(sub) -> None:
     r.add_argument("--protocols", type=_protocols, default=("direct", "I", "II", "III"))
     r.add_argument("--json", type=checks.writable_file, default=None,
                    help="write one record per session (JSON lines)")
+    r.add_argument("--scales", type=checks.scales, default=None, help=checks.SCALES_HELP)
     r.add_argument("--keep-paths", action="store_true", help=argparse.SUPPRESS)
     r.set_defaults(func=cmd_remote)
 
@@ -408,6 +415,7 @@ def add_parsers(sub) -> None:
     lv.add_argument("--deadman", type=checks.positive_float, default=None,
                     help="the Edge's deadman time (default 0.1 s plus the link's jitter "
                          "spread)")
+    lv.add_argument("--scales", type=checks.scales, default=None, help=checks.SCALES_HELP)
     lv.add_argument("--out", default="out/live")
     sg = lv.add_mutually_exclusive_group()
     sg.add_argument("--pki", default=None, metavar="DIR",

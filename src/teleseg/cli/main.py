@@ -240,6 +240,8 @@ def cmd_demo(args) -> int:
     for L in letters:
         for proto in ("direct", "I", "II", "III"):
             kw = {"rule": calibrated_rule()} if proto in ("II", "III") else {}
+            if args.scales is not None:
+                kw["scales"] = args.scales
             r = run_session(bank, test[L].pos[0], L, _plant(args.plant),
                             SessionConfig(protocol=proto, scenario=args.scenario, seed=7,
                                           speedup=args.speedup, remote_kw=kw),
@@ -356,6 +358,7 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--speedup", type=checks.speedup, default=2.0,
                    help="how much faster than the operator the robot finishes a letter (2)")
     d.add_argument("--plant", choices=("integrator", "arm"), default="integrator")
+    d.add_argument("--scales", type=checks.scales, default=None, help=checks.SCALES_HELP)
     d.add_argument("--out", default="out/demo", help="output folder (out/demo)")
     d.set_defaults(func=cmd_demo)
 

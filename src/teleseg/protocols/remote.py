@@ -27,7 +27,7 @@ import numpy as np
 from ..recognition import CommitRule, LetterFilter, SensorNoise, TempoTracker
 from ..recognition.adapt import SpaceTracker, relative_bank
 from ..recognition.novelty import NoveltyGate
-from ..recognition.scaled import ScaledLetterFilter
+from ..recognition.scaled import ScaledLetterFilter, bank_scales
 from .messages import Message
 from .timeline import entries_from_states
 
@@ -67,7 +67,10 @@ class Remote:
         self.space = SpaceTracker(bank) if adapt_space else None
         self.gate = NoveltyGate(novelty) if novelty is not None else None
         # scales: every letter at every scale, marginalized (size invariance within the letter,
-        # teleseg.recognition.scaled); positions relative to the letter's start, as adapt_space
+        # teleseg.recognition.scaled); positions relative to the letter's start, as adapt_space;
+        # None: the bank's setting (teleseg.recognition.scaled.with_scales; absent: off)
+        if scales is None:
+            scales = bank_scales(bank)
         self.scales = None if scales is None else tuple(map(float, scales))
         self._relative = adapt_space or self.scales is not None
         self._rbank = relative_bank(bank) if self._relative else bank

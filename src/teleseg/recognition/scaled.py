@@ -23,10 +23,48 @@ features are the Remote's: positions relative to where the pen went down.
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from .adapt import SCALES, _check_scales, marginal_over_scales, relative_bank, scaled_params
 from .online import LetterFilter, RecognitionStep, SensorNoise
+
+
+def parse_scales(text: str) -> tuple[float, ...]:
+    """The scale grid of a command-line option: ``default`` (:data:`~teleseg.recognition.
+    adapt.SCALES`, 5 scales over 0.75-1.33) or positive numbers separated by commas.
+
+    >>> parse_scales("default")
+    (0.75, 0.8655, 0.9987, 1.1525, 1.33)
+    >>> parse_scales("0.8,1,1.25")
+    (0.8, 1.0, 1.25)
+    """
+    t = str(text).strip()
+    if t.lower() == "default":
+        return SCALES
+    try:
+        vals = [float(v) for v in t.split(",")]
+    except ValueError:
+        raise ValueError(f"scales are 'default' or positive numbers separated by commas, got "
+                         f"{text!r}") from None
+    return tuple(float(v) for v in _check_scales(vals))
+
+
+def with_scales(bank, scales):
+    """``bank`` whose recognizer marginalizes over ``scales`` (kept in its ``calibration``:
+    every :class:`~teleseg.protocols.remote.Remote` and :class:`teleseg.Recognizer` built on
+    it without a ``scales`` of its own uses them); None removes the setting."""
+    cal = {k: v for k, v in bank.calibration.items() if k != "scales"}
+    if scales is not None:
+        cal["scales"] = [float(s) for s in _check_scales(scales)]
+    return replace(bank, calibration=cal)
+
+
+def bank_scales(bank) -> tuple[float, ...] | None:
+    """The scale grid ``bank``'s recognizer marginalizes over (:func:`with_scales`), or None."""
+    sc = bank.calibration.get("scales")
+    return None if not sc else tuple(float(s) for s in _check_scales(sc))
 
 
 class ScaledLetterFilter:
@@ -52,6 +90,7 @@ class ScaledLetterFilter:
         self.n_letters = len(bank.labels)
         self.n_states = self.inner.n_states
         self.n_features = self.inner.n_features
+        self.best_scale = np.zeros(self.n_letters, dtype=int)
 
     @classmethod
     def from_bank(cls, bank, noise: SensorNoise | None = None, tempo: float = 1.0,
@@ -60,6 +99,15 @@ class ScaledLetterFilter:
 
     def reset(self) -> None:
         self.inner.reset()
+        self.best_scale = np.zeros(self.n_letters, dtype=int)
+
+    def scale_of(self, letter: int) -> float:
+        """Letter ``letter``'s most likely scale given the samples so far."""
+        return self.scales[int(self.best_scale[letter])]
+
+    def scaled_index(self, letter: int) -> int:
+        """The entry of ``inner`` that is ``letter`` at its most likely scale."""
+        return int(letter) * self.n_scales + int(self.best_scale[letter])
 
     @property
     def t(self):
@@ -77,6 +125,7 @@ class ScaledLetterFilter:
         post = np.exp(lp - np.where(np.isfinite(best), best, 0.0))
         post /= post.sum(-1, keepdims=True)
         at = np.asarray(r.log_likelihood).reshape(ll.shape + (S,)).argmax(-1)
+        self.best_scale = at  # every letter's most likely scale index (so far)
         st = np.take_along_axis(np.asarray(r.state).reshape(ll.shape + (S,)), at[..., None],
                                 -1)[..., 0]
         return RecognitionStep(post, ll, lp.argmax(-1), st)
