@@ -43,7 +43,10 @@ CONDITIONS = ("as drawn", "shifted", "scaled", "placed")
 SHIFTS = ((3.0, 3.0), (-3.0, -3.0))
 SCALE_ENDS = (0.75, 1.33)
 WORKSPACE_CM = 20.0
-ARMS = (("direct", False), ("II", False), ("II", True), ("III", True))
+ARMS = (("direct", False), ("II", False), ("II", True), ("III", True), ("II", "carried"))
+"""(protocol, scales): False, True (``scales=SCALES``), or ``"carried"``: scales, and the
+Edge synthesizes at the scale and place the Remote estimated when it sent the command
+(:class:`CarriedEdge`, what carrying them in the command would give)."""
 
 
 def transforms(pos: np.ndarray, rng) -> dict[str, list[np.ndarray]]:
@@ -64,9 +67,88 @@ def _plant():
                            dt=1.0 / 250.0)
 
 
+# ---------------------------------------------------- what carrying scale and offset would give
+def placed_model(bank, params, letter: str, scale: float, offset):
+    """``params`` (a letter's HSMM) at ``scale`` times its size, starting at ``offset``: the
+    model the Remote's scaled filter followed the letter with, in absolute positions
+    (positions ``offset + scale (mean - start)``, velocities times ``scale``, covariances
+    times ``scale**2``)."""
+    from dataclasses import replace
+
+    from ..recognition.adapt import letter_starts
+
+    d = bank.n_dims
+    f = np.full(params.means.shape[-1], float(scale))
+    shift = np.zeros(params.means.shape[-1])
+    if "pos" in bank.kinds:
+        k = bank.kinds.index("pos") * d
+        shift[k:k + d] = np.asarray(offset, float) - scale * letter_starts(bank)[
+            bank.index(letter)]
+    return replace(params, means=params.means * f + shift, covs=params.covs * np.outer(f, f))
+
+
+def carrying(cls):
+    """A Remote class that notes, for every command it sends, the top scale it estimated for
+    the command's letter and where the letter began (what the command would carry)."""
+
+    class Carrying(cls):
+        def __init__(self, *a, **kw):
+            super().__init__(*a, **kw)
+            self.carried: dict[int, tuple[float, np.ndarray]] = {}
+
+        def command(self, kind, t_op, letter, **kw):
+            m = super().command(kind, t_op, letter, **kw)
+            self.carried[m.seq] = (self.filter.scale_of(letter), np.array(self._start))
+            return m
+
+    Carrying.__name__ = f"Carrying{cls.__name__}"
+    return Carrying
+
+
+def carried_edge(remote, **kw):
+    """An Edge that synthesizes every plan of a bank letter at the scale and place ``remote``
+    (a :func:`carrying` Remote) noted when it sent the command (the Edge's own synthesis,
+    :class:`~teleseg.protocols.edge.PlanJob`, with :func:`placed_model` as the model)."""
+    from ..protocols.edge import Edge, plan_model
+    from ..protocols.timeline import alpha_at
+    from ..synthesis.retime import synthesize_fast
+
+    class CarriedEdge(Edge):
+        def _swap(self, now, job, traj):
+            msg, bank = job.msg, self.bank
+            if msg.seq in remote.carried and msg.letter in bank.labels:
+                scale, offset = remote.carried[msg.seq]
+                params = placed_model(bank, plan_model(bank, msg.letter, msg.tempo),
+                                      msg.letter, scale, offset)
+                alpha = alpha_at(params, msg.entries, job.start, bank.dt)
+                traj = synthesize_fast(params, alpha, job.x0, bank.dt, speedup=msg.speedup,
+                                       limits=self.limits, kinds=bank.kinds,
+                                       on_infeasible="fastest")
+            super()._swap(now, job, traj)
+
+    return CarriedEdge(**kw)
+
+
+def _carried_session(bank, drawn, letter, plant, config, remote):
+    """:func:`teleseg.sim.teleop.run_session` with the :func:`carried_edge`."""
+    from ..net.scenarios import make_scenario
+    from ..sim.teleop import ReplayStroke, Session, evaluate
+
+    stroke = ReplayStroke(drawn, bank.dt, letter)
+    fwd, back = make_scenario(config.scenario, seed=config.seed)
+    remote.reset()
+    edge = carried_edge(remote, bank=bank, limits=plant.limits.motion)
+    sess = Session(stroke, remote, edge, plant, fwd, back, config.settle_cm)
+    sess.run(stroke.end_time + config.tail_s + 2.5)
+    return evaluate(sess.recorder.trace(edge, sess.delays), stroke.positions, bank.dt, letter,
+                    config, plant.limits, plant.dt, remote.sent,
+                    getattr(remote, "commit_t", None), True)
+
+
 def session(bank, drawn: np.ndarray, demo: np.ndarray, letter: str, protocol: str,
-            scaled: bool, scenario: str = "jittery-300") -> dict:
+            scaled, scenario: str = "jittery-300") -> dict:
     """One session's record (the module docstring's numbers)."""
+    from ..protocols.remote import PROTOCOLS
     from ..recognition import calibrated_rule
     from ..recognition.adapt import SCALES
     from ..sim.teleop import SessionConfig, run_session
@@ -74,9 +156,13 @@ def session(bank, drawn: np.ndarray, demo: np.ndarray, letter: str, protocol: st
     kw = {"rule": calibrated_rule()} if protocol in ("II", "III") else {}
     if scaled:
         kw["scales"] = SCALES
-    r = run_session(bank, drawn, letter, _plant(),
-                    SessionConfig(protocol=protocol, scenario=scenario, seed=7, remote_kw=kw),
-                    keep_trace=True)
+    config = SessionConfig(protocol=protocol, scenario=scenario, seed=7, remote_kw=kw)
+    if scaled == "carried":
+        remote = carrying(PROTOCOLS[protocol])(bank, speedup=config.speedup, ttl=config.ttl,
+                                               **kw)
+        r = _carried_session(bank, drawn, letter, _plant(), config, remote)
+    else:
+        r = run_session(bank, drawn, letter, _plant(), config, keep_trace=True)
     end = np.asarray(r.trace["pos"])[-1]
     return {"protocol": protocol, "scaled": scaled, "letter": letter,
             "spatial_error_cm": r.spatial_error_cm, "peak_error_cm": r.peak_error_cm,
@@ -102,7 +188,8 @@ def run(bank, test, letters, seed: int = 0, arms=ARMS, log=None) -> list[dict]:
 
 
 def _arm(r) -> str:
-    return r["protocol"] + (", scales" if r["scaled"] else "")
+    return r["protocol"] + {False: "", True: ", scales", "carried": ", scales, carried to the "
+                            "Edge"}[r["scaled"]]
 
 
 def table(recs: list[dict]) -> list[str]:
