@@ -201,6 +201,9 @@ def cmd_remote(args) -> int:
                 from ..recognition.scaled import with_scales
 
                 bank = with_scales(bank, args.scales)
+                print("Remote: every letter recognized at sizes "
+                      f"{', '.join(f'{v:g}' for v in args.scales)} of the bank's, wherever "
+                      "it starts (--scales)", file=sys.stderr, flush=True)
             operator = parse_operator(args.operator, bank, args.letters, args.demo)
             r = RemoteNode(node, bank, cfg)
             slog = _session_log(args, "remote", r)
