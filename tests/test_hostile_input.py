@@ -85,3 +85,8 @@ def test_the_edge_screens_what_the_schema_cannot_know():
     assert why and "seq" in why
     why = screen(Message("start", 5, 10.0, stroke=10**30, position=(0.0, 0.0)), 10.0, 0.001, 2)
     assert why and "stroke" in why
+    # a placed command whose origin has other coordinates than the robot
+    placed = Message("letter", 6, 10.0, t_op=0.0, letter="A", entries=(0.0,), speedup=2.0,
+                     origin=(0.0, 0.0, 0.0))
+    why = screen(placed, 10.0, 0.001, 2)
+    assert why and "coordinates" in why and "origin" in why

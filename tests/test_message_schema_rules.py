@@ -159,3 +159,78 @@ def test_the_largest_accepted_message_is_max_bytes():
     assert Message.from_bytes(padded) == Message.from_bytes(blob)
     with pytest.raises(MessageError, match="more than"):
         Message.from_bytes(b" " + padded)
+
+
+# ------------------------------------------------------------------------------ placement
+PLACED = dict(CMD, origin=(1.0, -2.0), scale=1.15, linear=(1.1, 0.2, 0.0, 0.9))
+
+
+def test_a_placed_command_needs_a_finite_origin_and_bounded_scale_and_map():
+    from teleseg.protocols.messages import LINEAR_BOUNDS, SCALE_BOUNDS
+
+    m = Message("letter", 1, 0.0, **PLACED)
+    assert m.placed() and not Message("letter", 1, 0.0, **CMD).placed()
+    assert Message("letter", 1, 0.0, **dict(CMD, origin=(0.0, 0.0))).scale is None
+    for kind in ("sample", "end", "beat", "state"):  # placement is for commands only
+        _bad("for commands", kind, t_op=0.0, position=(0.0, 0.0), velocity=(0.0, 0.0),
+             origin=(0.0, 0.0))
+    _bad("needs origin", "letter", **dict(PLACED, origin=None))
+    _bad("needs origin", "letter", **dict(CMD, scale=1.0))
+    _bad("origin must be finite", "letter", **dict(PLACED, origin=(float("nan"), 0.0)))
+    _bad("origin must be finite", "letter", **dict(PLACED, origin=()))
+    lo, hi = SCALE_BOUNDS
+    for s in (lo, hi, 1.0):
+        assert Message("letter", 1, 0.0, **dict(PLACED, scale=s)).scale == s
+    for s in (lo * 0.999, hi * 1.001, 0.0, -1.0, float("inf"), float("nan")):
+        _bad("scale must be a number within", "letter", **dict(PLACED, scale=s))
+    # the map: 2x2, finite, no mirror, singular values within LINEAR_BOUNDS (the ends too)
+    a, b = LINEAR_BOUNDS
+    for ok in ((a, 0.0, 0.0, b), (b, 0.0, 0.0, a), (0.0, -1.0, 1.0, 0.0)):  # a rotation
+        assert Message("letter", 1, 0.0, **dict(PLACED, linear=ok)).linear == ok
+    _bad("linear must be 4 finite numbers", "letter", **dict(PLACED, linear=(1.0, 0.0, 1.0)))
+    _bad("linear must be 4 finite numbers", "letter",
+         **dict(PLACED, linear=(1.0, 0.0, 0.0, float("inf"))))
+    _bad("with a 2-d origin", "letter", **dict(PLACED, origin=(0.0, 0.0, 0.0)))
+    for bad in ((-1.0, 0.0, 0.0, 1.0),  # a mirror
+                (1.0, 1.0, 1.0, 1.0),  # flat
+                (a * 0.99, 0.0, 0.0, 1.0), (1.0, 0.0, 0.0, b * 1.01),
+                (1.0, 1.5, 0.0, 1.0)):  # a shear whose singular values leave the bounds
+        _bad("linear must keep the letter's orientation", "letter", **dict(PLACED, linear=bad))
+
+
+def test_placement_off_the_wire_and_the_bytes_of_messages_without_it():
+    m = Message.from_bytes(_wire(origin=[1, -2], scale=1.15, linear=[1.1, 0.2, 0, 0.9]))
+    assert m.origin == (1.0, -2.0) and m.linear == (1.1, 0.2, 0.0, 0.9) and m.scale == 1.15
+    assert Message.from_bytes(m.to_bytes()) == m
+    for name, bad, what in (("origin", [0, "1"], "origin must be a list of numbers"),
+                            ("origin", 3.0, "origin must be a list of numbers"),
+                            ("linear", [1, 0, 0, True], "linear must be a list of numbers"),
+                            ("scale", "1", "scale must be a number"),
+                            ("scale", True, "scale must be a number")):
+        with pytest.raises(MessageError, match=what):
+            Message.from_bytes(_wire(**dict({"origin": [0.0, 0.0]}, **{name: bad})))
+    with pytest.raises(MessageError, match="scale must be a number within"):
+        Message.from_bytes(_wire(origin=[0.0, 0.0], scale=10 ** 400))
+    # the placement fields are written only when present: a message without them has the
+    # bytes it had before they existed (main's encoder, before this change, wrote these)
+    gold = [(Message("letter", 7, 1.25, ttl=0.5, session="s", t_op=1.0, letter="B",
+                     entries=(0.0, 0.5), speedup=2.0, tempo=1.2, stroke=3),
+             b'{"acked":null,"entries":[0.0,0.5],"kind":"letter","letter":"B","phase":null,'
+             b'"position":null,"segment":null,"send_time":1.25,"seq":7,"session":"s",'
+             b'"speedup":2.0,"stroke":3,"t_op":1.0,"tempo":1.2,"ttl":0.5,"velocity":null,'
+             b'"version":3,"waypoints":null}'),
+            (Message("sample", 9, 1.5, t_op=1.5, position=(1.0, 2.0), velocity=(0.5, -0.5)),
+             b'{"acked":null,"entries":null,"kind":"sample","letter":null,"phase":null,'
+             b'"position":[1.0,2.0],"segment":null,"send_time":1.5,"seq":9,"session":"default",'
+             b'"speedup":null,"stroke":null,"t_op":1.5,"tempo":null,"ttl":1.0,'
+             b'"velocity":[0.5,-0.5],"version":3,"waypoints":null}')]
+    for msg, blob in gold:
+        assert msg.to_bytes() == blob
+        assert Message.from_bytes(blob) == msg
+    # a placed command: the same bytes with its fields in their sorted places
+    placed = Message("letter", 7, 1.25, ttl=0.5, session="s", t_op=1.0, letter="B",
+                     entries=(0.0, 0.5), speedup=2.0, tempo=1.2, stroke=3, origin=(1.0, 2.0),
+                     scale=0.75)
+    assert placed.to_bytes() == gold[0][1].replace(
+        b'"letter":"B",', b'"letter":"B","origin":[1.0,2.0],').replace(
+        b'"position":null,', b'"position":null,"scale":0.75,')

@@ -17,7 +17,9 @@ segment    execute a letter autonomously up to the end of a segment: ``letter``,
            super-node of the bank's motion tree (``{B,P}``: its meta-segment, the tree
            protocol); ``tempo``: the operator's measured tempo relative to the
            demonstrations (optional, 1 if absent): the Edge synthesizes the models of that
-           tempo, so ``speedup`` is relative to this operator
+           tempo, so ``speedup`` is relative to this operator; ``origin``, ``scale``,
+           ``linear``: where and how the operator draws the letter (optional, all absent:
+           the bank's letter at the bank's place and size; below)
 letter     the Remote commits: finish the whole letter autonomously; same fields as segment
 revision   the Remote changed its mind after a commit: the corrected letter and timeline;
            the Edge blends from its actual state onto the new plan
@@ -40,9 +42,22 @@ time base, the Remote's clock: an Edge stamps with its estimate of that clock), 
 the Edge drops a message older than this on arrival and never executes it late),
 ``session``; live, ``stroke`` on everything the Remote sends for one letter.
 
+Placement (commands only): the Remote recognizes a letter at any place, and with a scale grid
+at any size (``Remote(..., scales=..., adapt_space=...)``); the Edge then synthesizes the
+letter where and as big as the operator draws it. ``origin`` is the letter's pen-down position
+(cm, the operator's first sample); ``scale`` the top letter's size relative to the bank's (the
+recognizer's grid, within :data:`SCALE_BOUNDS`; absent: 1); ``linear`` the operator's shared
+2x2 map (row-major, from ``adapt_space``: singular values within :data:`LINEAR_BOUNDS`, no
+mirror; absent: the identity). The bank's letter, relative to its mean start, is mapped by
+``scale * linear`` (positions and velocities alike) and moved to ``origin``
+(:func:`teleseg.synthesis.placement.place_letter`). ``scale`` and ``linear`` need ``origin``.
+
 Version 2 added ``start``, ``beat``, ``ack``, ``clock`` and the fields ``stroke``, ``phase``,
-``acked``; version 3 the field ``tempo``. :data:`MAX_BYTES` is the largest message a node
-accepts off the wire.
+``acked``; version 3 the field ``tempo``, and later the placement fields ``origin``, ``scale``
+and ``linear`` without a new version: they are written only when present
+(:data:`OMITTED_WHEN_ABSENT`), so every message without them has the bytes it had, and a node
+that does not know them refuses a placed command as having unknown fields (it never executes
+it at the wrong place). :data:`MAX_BYTES` is the largest message a node accepts off the wire.
 """
 
 from __future__ import annotations
@@ -58,6 +73,14 @@ _COMMAND_KINDS = ("segment", "letter", "revision")
 PHASES = ("idle", "homing", "ready", "drawing", "done", "stopped")
 MAX_BYTES = 64 * 1024
 """Largest message (bytes) a node accepts; a waypoint segment is about 0.5 KiB."""
+SCALE_BOUNDS = (0.25, 4.0)
+"""Sizes a command's ``scale`` may have, relative to the bank's letter; a recognizer's scale
+grid must lie within them (:func:`teleseg.recognition.adapt.scaled_params`)."""
+LINEAR_BOUNDS = (0.6, 1.7)
+"""Singular values a command's ``linear`` map may have: those the operator's estimated map is
+clipped to (:data:`teleseg.recognition.adapt.SCALE_BOUNDS` is this)."""
+OMITTED_WHEN_ABSENT = ("linear", "origin", "scale")
+"""Fields :meth:`Message.to_bytes` writes only when they are not None (added to version 3)."""
 
 
 class MessageError(ValueError):
@@ -83,6 +106,9 @@ class Message:
     phase: str | None = None
     acked: tuple[int, ...] | None = None
     tempo: float | None = None
+    origin: tuple[float, ...] | None = None
+    scale: float | None = None
+    linear: tuple[float, ...] | None = None
     version: int = field(default=SCHEMA_VERSION)
 
     def __post_init__(self):
@@ -119,6 +145,8 @@ class Message:
                 raise MessageError("entries must be finite and non-decreasing")
         if self.tempo is not None and not (_finite(self.tempo) and self.tempo > 0):
             raise MessageError(f"tempo must be a positive number, got {self.tempo!r}")
+        if self.origin is not None or self.scale is not None or self.linear is not None:
+            self._check_placement()
         if self.kind == "segment" and self.segment is None:
             raise MessageError("a segment message needs segment")
         if self.stroke is not None and (not isinstance(self.stroke, int) or self.stroke < 0):
@@ -134,13 +162,48 @@ class Message:
             if not self.acked or not all(isinstance(a, int) and a >= 0 for a in self.acked):
                 raise MessageError("an ack message needs acked, non-negative integer seqs")
 
+    def _check_placement(self) -> None:
+        if self.kind not in _COMMAND_KINDS:
+            raise MessageError(f"origin, scale and linear are for commands, not a {self.kind}")
+        if self.origin is None:
+            raise MessageError("a placed command needs origin (scale and linear map the "
+                               "letter about it)")
+        if not self.origin or not _all_finite(self.origin):
+            raise MessageError("origin must be finite coordinates")
+        if self.scale is not None:
+            lo, hi = SCALE_BOUNDS
+            if not (_finite(self.scale) and lo <= self.scale <= hi):
+                raise MessageError(f"scale must be a number within {lo:g}-{hi:g}, got "
+                                   f"{self.scale!r}")
+        if self.linear is not None:
+            if len(self.linear) != 4 or len(self.origin) != 2 or not _all_finite(self.linear):
+                raise MessageError("linear must be 4 finite numbers (a 2x2 map, row-major) "
+                                   "with a 2-d origin")
+            a, b, c, d = self.linear
+            sv = _singular_values_2x2(a, b, c, d)
+            lo, hi = LINEAR_BOUNDS
+            if not a * d - b * c > 0 or not (lo * (1 - 1e-9) <= sv[1] and
+                                             sv[0] <= hi * (1 + 1e-9)):
+                raise MessageError(f"linear must keep the letter's orientation (det > 0) with "
+                                   f"singular values within {lo:g}-{hi:g}, got "
+                                   f"{_short(self.linear)}")
+
+    def placed(self) -> bool:
+        """Whether the command says where the letter is drawn (``origin``)."""
+        return self.origin is not None
+
     def is_command(self) -> bool:
         return self.kind in _COMMAND_KINDS
 
     def to_bytes(self) -> bytes:
         # the fields in sorted order, as json.dumps(asdict(self), sort_keys=True) wrote them,
-        # without asdict's deep copy (the fields are numbers, text and tuples of them)
-        return _ENCODE({name: getattr(self, name) for name in _SORTED_FIELDS}).encode()
+        # without asdict's deep copy (the fields are numbers, text and tuples of them); the
+        # placement fields only when present (the bytes of a message without them unchanged)
+        d = {name: getattr(self, name) for name in _SORTED_FIELDS}
+        if self.origin is not None:
+            d = {name: getattr(self, name) for name in _ALL_SORTED
+                 if name in d or getattr(self, name) is not None}
+        return _ENCODE(d).encode()
 
     @classmethod
     def from_bytes(cls, blob: bytes) -> Message:
@@ -161,7 +224,7 @@ class Message:
             raise MessageError(f"schema version {d.get('version')!r}; this teleseg speaks "
                                f"{SCHEMA_VERSION}")
         try:
-            for name in ("position", "velocity", "entries"):
+            for name in ("position", "velocity", "entries", "origin", "linear"):
                 if d.get(name) is not None:
                     d[name] = tuple(float(v) for v in d[name])
             if d.get("waypoints") is not None:
@@ -181,7 +244,10 @@ class Message:
         return self.age(now) > self.ttl
 
 
-_SORTED_FIELDS = tuple(sorted(Message.__dataclass_fields__))
+_ALL_SORTED = tuple(sorted(Message.__dataclass_fields__))
+_SORTED_FIELDS = tuple(n for n in _ALL_SORTED if n not in OMITTED_WHEN_ABSENT)
+"""The fields every message's bytes carry, in order (:data:`OMITTED_WHEN_ABSENT` only when
+present)."""
 _ENCODE = json.JSONEncoder(separators=(",", ":")).encode
 
 
@@ -197,10 +263,19 @@ def _all_finite(vs) -> bool:
     return all(map(_finite, vs))
 
 
-_NUMBERS = ("send_time", "ttl", "t_op", "speedup", "tempo")
+def _singular_values_2x2(a, b, c, d) -> tuple[float, float]:
+    """The singular values (largest first) of ``[[a, b], [c, d]]``, closed form."""
+    t = a * a + b * b + c * c + d * d
+    det = abs(a * d - b * c)
+    r = math.sqrt(max(t * t - 4 * det * det, 0.0))
+    big = math.sqrt((t + r) / 2)
+    return big, (det / big if big > 0 else 0.0)
+
+
+_NUMBERS = ("send_time", "ttl", "t_op", "speedup", "tempo", "scale")
 _INTEGERS = ("seq", "segment", "stroke")
 _TEXTS = ("kind", "session", "letter", "phase")
-_VECTORS = ("position", "velocity", "entries")
+_VECTORS = ("position", "velocity", "entries", "origin", "linear")
 
 
 def _short(v) -> str:
