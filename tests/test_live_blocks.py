@@ -108,6 +108,43 @@ def test_the_planner_thread_computes_what_the_edge_would(small_bank):
     assert p.times["letter"] == [job.compute_s]
 
 
+def test_the_live_edges_planner_synthesizes_a_placed_letter_as_the_simulators(small_bank):
+    """A placed command off the wire (its bytes), computed on the live Edge's planner thread:
+    the simulator's Edge plan of the same command, moved and scaled where the operator drew."""
+    from teleseg.live.planner import ThreadPlanner
+    from teleseg.protocols import Edge
+    from teleseg.protocols.edge import PlanJob
+    from teleseg.synthesis.trajectory import Limits
+
+    lim = Limits(300.0, 1e4)
+    sent = Message("letter", 1, 0.0, t_op=0.0, letter="B", entries=(0.0,), speedup=2.0,
+                   origin=(3.0, -1.0), scale=1.15)
+    msg = Message.from_bytes(sent.to_bytes())
+    assert msg == sent
+    x0 = np.array([3.0, -1.0, 0.0, 0.0])
+    job = PlanJob(1, msg, 0.0, 0.0, x0, True, None, True)
+    p = ThreadPlanner(small_bank, lim)
+    try:
+        p.submit(job)
+        end = time.monotonic() + 10
+        got = []
+        while not got and time.monotonic() < end:
+            got = p.collect()
+            time.sleep(0.005)
+    finally:
+        p.close()
+    (_, traj), = got
+    e = Edge(small_bank, lim)
+    e.reset(x0[:2])
+    e.on_message(0.0, msg)
+    np.testing.assert_array_equal(traj.positions, e.plan.traj.positions)
+    unplaced = Edge(small_bank, lim)
+    unplaced.reset(x0[:2])
+    unplaced.on_message(0.0, Message("letter", 1, 0.0, t_op=0.0, letter="B", entries=(0.0,),
+                                     speedup=2.0))
+    assert np.abs(unplaced.plan.traj.positions[-1] - traj.positions[-1]).max() > 1.0
+
+
 def test_homing_is_a_minimum_jerk_move_within_half_the_limits():
     from teleseg.live.edge import min_jerk
     from teleseg.plants import RobotLimits

@@ -101,12 +101,17 @@ def test_parse_scales():
     for bad in ("", "big", "1,,2", "0,1", "1,-2", "nan", "inf"):
         with pytest.raises(ValueError):
             parse_scales(bad)
+    # a grid's scales are sizes a command to the Edge may carry (messages.SCALE_BOUNDS)
+    assert parse_scales("0.25,4") == (0.25, 4.0)
+    for bad in ("0.2,1", "1,4.5"):
+        with pytest.raises(ValueError, match="within 0.25-4"):
+            parse_scales(bad)
 
 
 @pytest.mark.parametrize("command", [["demo"], ["remote", "--bank-hash", "0" * 64], ["live"]])
 def test_bad_scales_exit_2_with_one_line(command, capsys):
     """Checked by the argument parser, before any training or process."""
-    for bad in ("big", "1,-0.5"):
+    for bad in ("big", "1,-0.5", "1,5"):
         with pytest.raises(SystemExit) as exc:
             main([*command, "--scales", bad])
         assert exc.value.code == 2

@@ -120,7 +120,8 @@ class EdgeNode:
         self.limits = self.plant.limits
         self.planner = ThreadPlanner(bank, self.limits.motion)
         self.edge = Edge(bank, self.limits.motion, liveness=Liveness(config.deadman_s),
-                         planner=self.planner, speedup_mode=config.speedup_mode)
+                         planner=self.planner, speedup_mode=config.speedup_mode,
+                         workspace=self.limits.workspace)
         self.estimator = OffsetEstimator()
         self.clock = SessionClock(self.local, self.estimator)
         self._fwd = None
@@ -316,7 +317,10 @@ class EdgeNode:
         if msg.stroke != self.stroke or self.phase not in ("ready", "drawing"):
             return  # another letter's, or no letter under way: never executed
         self._delays.append(t_due - msg.send_time)
+        refused = len(self.edge.stats.refusals)
         self.edge.on_message(t_due, msg)
+        for _, _, why in self.edge.stats.refusals[refused:]:  # a placement the Edge refused
+            self.node.refuse(keys.session_key(self.cfg.session, "cmd"), why)
         if self.phase == "ready":
             self.phase = "drawing"
 
@@ -432,7 +436,7 @@ class EdgeNode:
         self.bank = bank
         self.planner = ThreadPlanner(bank, self.limits.motion)
         self.edge = Edge(bank, self.limits.motion, liveness=Liveness(self.cfg.deadman_s),
-                         planner=self.planner)
+                         planner=self.planner, workspace=self.limits.workspace)
         log.info("now using bank %s (%d labels)", bank.content_hash[:16], len(bank.labels))
 
     # ---------------------------------------------------------------- out

@@ -38,6 +38,15 @@ brake nothing resumes where it left off: samples are no longer followed in this 
 newest one may be far from where the robot stopped), and a fresh command is planned from the
 robot's actual state. Every accepted command and end is acknowledged by its ``seq``
 (:meth:`Edge.drain_acks`).
+
+A command that says where the operator draws the letter (``origin``, ``scale``, ``linear``:
+:mod:`teleseg.protocols.messages`) is synthesized from the letter's model placed there
+(:func:`command_model`, :func:`teleseg.synthesis.placement.place_letter`). With a
+``workspace``, a placed letter any of whose states' position means lies outside it is refused
+(not acknowledged, not clipped: a letter moved or shrunk to fit is not the operator's), the
+reason kept in ``stats.refusals``; the robot stays where it is (or goes on following). A
+command of the letter being executed with another placement (Protocol III's segments, the
+commit, a revision at a new scale) is planned anew from the robot's actual state.
 """
 
 from __future__ import annotations
@@ -84,6 +93,7 @@ class Plan:
     letter: str
     final: bool = False  # reaching its end finishes the letter
     limit: float = np.inf
+    placement: tuple | None = None  # (origin, scale, linear) of the command it was made for
 
     def progress_of(self, u: float) -> float:
         n = max(self.traj.n_steps, 1)
@@ -182,7 +192,7 @@ class PlanJob:
         """The synthesis itself: pure, may run in any thread."""
         from .speedup import fit_speedup
 
-        params = plan_model(bank, self.msg.letter, self.msg.tempo)
+        params = command_model(bank, self.msg)
         alpha = alpha_at(params, self.msg.entries, self.start, bank.dt)
         s = self.msg.speedup
         if self.speedup_mode == "fit":
@@ -210,6 +220,63 @@ def plan_model(bank, name: str, tempo: float | None = None):
                         node.last_state)
 
 
+def placement_start(bank, name: str) -> np.ndarray:
+    """Where the bank's ``name`` begins (the mean start of its training letters,
+    :func:`teleseg.recognition.adapt.letter_starts`); a super-node's is its medoid letter's
+    (its meta-segment is the medoid's first states)."""
+    from ..cloud.tree import node_members, tree_of
+    from ..recognition.adapt import letter_starts
+
+    i = bank.index(name) if node_members(name) is None else tree_of(bank).node(name).medoid
+    return letter_starts(bank)[i]
+
+
+def command_model(bank, msg: Message):
+    """The HSMM a command ``msg`` is synthesized from: :func:`plan_model`, placed where the
+    command says the operator draws it (:func:`teleseg.synthesis.placement.place_letter`) when
+    it carries ``origin``."""
+    params = plan_model(bank, msg.letter, msg.tempo)
+    if not msg.placed():
+        return params
+    from ..synthesis.placement import place_letter
+
+    return place_letter(params, placement_start(bank, msg.letter), msg.origin, msg.scale,
+                        msg.linear, bank.kinds)
+
+
+def placement_of(msg: Message) -> tuple | None:
+    """``(origin, scale, linear)`` of a placed command, None for one without placement: a
+    command of the plan's letter with another placement is planned anew."""
+    return (msg.origin, msg.scale, msg.linear) if msg.placed() else None
+
+
+def placement_refusal(bank, msg: Message, workspace) -> str | None:
+    """Why the Edge refuses the placement of command ``msg`` (its origin's coordinates; with
+    ``workspace``, ((lo, hi), ...) per axis, a state of the placed letter whose position mean
+    lies outside it), or None."""
+    if len(msg.origin) != bank.n_dims:
+        return (f"wrong number of coordinates (origin has {len(msg.origin)}, the robot "
+                f"{bank.n_dims})")
+    if workspace is None or "pos" not in bank.kinds:
+        return None
+    from ..cloud.tree import node_members, tree_of
+    from ..synthesis.placement import place_letter, position_means
+
+    model = (bank.hsmm[bank.index(msg.letter)] if node_members(msg.letter) is None
+             else tree_of(bank).model(msg.letter))
+    placed = place_letter(model, placement_start(bank, msg.letter), msg.origin, msg.scale,
+                          msg.linear, bank.kinds)
+    pos = position_means(placed, bank.kinds, bank.n_dims)
+    box = np.asarray(workspace, float)
+    out = (pos < box[:, 0]) | (pos > box[:, 1])
+    if not out.any():
+        return None
+    k = int(np.flatnonzero(out.any(-1))[0])
+    return (f"placed letter outside the workspace ({msg.letter} at origin "
+            f"{[round(v, 2) for v in msg.origin]}, scale {msg.scale or 1.0:g}: its state {k} "
+            f"at {np.round(pos[k], 2).tolist()} cm, the workspace {box.tolist()})")
+
+
 @dataclass
 class EdgeStats:
     received: int = 0
@@ -224,6 +291,7 @@ class EdgeStats:
     after_stop: int = 0  # samples not followed because the Edge had braked
     replans: int = 0  # finished plans discarded because the robot was elsewhere by then
     plan_compute_s: list = field(default_factory=list)  # per job, when the planner timed it
+    refusals: list = field(default_factory=list)  # (time, seq, reason) of refused placements
 
 
 class Edge:
@@ -243,12 +311,14 @@ class Edge:
     speedup_mode : ``"fixed"`` (every plan at the command's speed-up) or ``"fit"`` (the least
         speed-up, never above the command's, that finishes ``fit_margin_s`` before the
         operator: :func:`teleseg.protocols.speedup.fit_speedup`)
+    workspace : ((lo, hi), ...) per axis (cm), the robot's box: a placed letter outside it is
+        refused (module docstring); None: not checked
     """
 
     def __init__(self, bank, limits: Limits | None = None, jitter_buffer: float = 0.0,
                  liveness: Liveness | None = None, planner=None,
                  swap_tolerance_cm: float = 0.25, speedup_mode: str = "fixed",
-                 fit_margin_s: float = 0.2):
+                 fit_margin_s: float = 0.2, workspace=None):
         if speedup_mode not in ("fixed", "fit"):
             raise ValueError(f"speedup_mode must be fixed or fit, got {speedup_mode!r}")
         if not (np.isfinite(fit_margin_s) and fit_margin_s >= 0):
@@ -262,6 +332,13 @@ class Edge:
         self.liveness = liveness
         self.planner = planner
         self.swap_tolerance_cm = float(swap_tolerance_cm)
+        if workspace is not None:
+            box = np.asarray(workspace, float)
+            if box.shape != (bank.n_dims, 2) or not np.all(box[:, 0] < box[:, 1]):
+                raise ValueError(f"workspace must be (lo, hi) with lo < hi on each of the "
+                                 f"bank's {bank.n_dims} axes, got {workspace!r}")
+            workspace = tuple(map(tuple, box.tolist()))
+        self.workspace = workspace
         self._job_id = 0
         self.reset(np.zeros(bank.n_dims))
 
@@ -366,6 +443,12 @@ class Edge:
         if not self._valid(msg):
             self.stats.rejected += 1  # never guess what an unknown command meant
             return
+        if msg.placed():
+            why = placement_refusal(self.bank, msg, self.workspace)
+            if why is not None:
+                self.stats.rejected += 1
+                self.stats.refusals.append((float(now), msg.seq, why))
+                return
         self._acks.append(msg.seq)
         if self.stopped is not None:
             self.stopped = None  # a fresh command: planned from the actual state
@@ -382,6 +465,8 @@ class Edge:
         self._command(now, msg)
 
     def _valid(self, msg: Message) -> bool:
+        if msg.placed() and msg.waypoints is not None:
+            return False  # a stored segment is replayed as stored (Protocol I is not placed)
         lo, hi = SPEEDUP_RANGE
         if not lo <= msg.speedup <= hi or len(msg.entries) > self.bank.n_states:
             return False  # the synthesis could not take it (found by teleseg bench fuzz)
@@ -408,7 +493,8 @@ class Edge:
     # ---------------------------------------------------------------- planning
     def _command(self, now: float, msg: Message) -> None:
         job = self.job
-        if job is not None and msg.kind != "revision" and job.msg.letter == msg.letter:
+        if job is not None and msg.kind != "revision" and job.msg.letter == msg.letter \
+                and placement_of(job.msg) == placement_of(msg):
             # the plan of this letter is being computed: fold the command into its job
             job.final = job.final or msg.kind == "letter"
             if not job.final:
@@ -418,7 +504,7 @@ class Edge:
             return
         plan = self.plan
         same = (job is None and plan is not None and plan.kind == "letter"
-                and plan.letter == msg.letter)
+                and plan.letter == msg.letter and plan.placement == placement_of(msg))
         if not same and msg.letter not in self.bank.labels \
                 and self.actual_progress(now) >= self._node_end(msg) - self.bank.dt:
             return  # a meta-segment the robot is already past: nothing to execute
@@ -470,7 +556,7 @@ class Edge:
         """Execute the synthesized ``traj`` of ``job`` from the time it was requested."""
         nominal = traj.n_steps * traj.speedup * self.bank.dt
         plan = Plan(traj, job.request_time, job.start, job.start + nominal, "letter",
-                    job.msg.letter, final=job.final)
+                    job.msg.letter, final=job.final, placement=placement_of(job.msg))
         plan.limit = np.inf if job.final else plan.state_limit(job.segment)
         if job.compute_s is not None:
             self.stats.plan_compute_s.append(job.compute_s)

@@ -16,6 +16,18 @@ III         samples, segments of the top letter as soon as every still-likely le
             agrees on them (shared beginnings are executed before letters are told
             apart), then the letter at the commit; revisions as in II
 =========== ==========================================================================
+
+With positions relative to the letter's start (``scales`` or ``adapt_space``), every command of
+Protocols II and III (and the tree protocol's) says where the operator draws the letter
+(``place=True``, the default): ``origin`` (the letter's first sample), ``scale`` (the command
+letter's most likely scale of the grid so far, with ``scales``) and ``linear`` (the operator's
+shared map, with ``adapt_space``), so that the Edge synthesizes the letter there and at that
+size (:mod:`teleseg.protocols.messages`). After the commit, when the committed letter's most
+likely scale has differed from the one last sent for :data:`PLACEMENT_WINDOW` samples, the
+Remote sends a revision of the same letter at the new scale (counted in ``replacements``, not
+``revisions``); the Edge re-plans from the robot's actual state. ``place=False`` leaves them
+out: the Edge draws the bank's letter at the bank's place and size. Protocol I's segments are
+never placed (the Edge replays the stored segment as stored).
 """
 
 from __future__ import annotations
@@ -37,6 +49,10 @@ END_REPEAT_S = 0.1
 END_REPEAT_MAX_S = 1.0
 END_REPEATS = 10
 """Most repeats of an end (they span 7.5 s)."""
+PLACEMENT_WINDOW = 10
+"""Samples the committed letter's most likely scale must differ from the one its last command
+carried before the Remote sends a revision of the same letter at the new scale (the scale of
+a letter's first samples is poorly known: a commit early in the letter carries a guess)."""
 
 
 @dataclass
@@ -58,7 +74,8 @@ class Remote:
 
     def __init__(self, bank, noise: SensorNoise | None = None, speedup: float = 2.0,
                  ttl: float = 1.0, session: str = "default", adapt_tempo: bool = True,
-                 adapt_space: bool = False, novelty: dict | None = None, scales=None):
+                 adapt_space: bool = False, novelty: dict | None = None, scales=None,
+                 place: bool = True):
         self.bank = bank
         self.noise = noise
         # adapt_space: positions relative to the letter's start and the operator's shared
@@ -73,6 +90,7 @@ class Remote:
             scales = bank_scales(bank)
         self.scales = None if scales is None else tuple(map(float, scales))
         self._relative = adapt_space or self.scales is not None
+        self.place = bool(place)  # commands carry where the letter is drawn (module docstring)
         self._rbank = relative_bank(bank) if self._relative else bank
         self.filter = self._new_filter(1.0)
         # the operator's tempo from the letters they finished; the next letter is recognized
@@ -100,6 +118,7 @@ class Remote:
         self._end: PendingEnd | None = None  # the end of the letter, while it is repeated
         self._last_sample_t: float | None = None  # operator time of the last sample sent
         self.sent = {"sample": 0, "segment": 0, "letter": 0, "revision": 0, "end": 0}
+        self.placed_scale = None  # the scale the last command carried
 
     # ---------------------------------------------------------------- helpers
     def _new_filter(self, tempo: float):
@@ -140,10 +159,31 @@ class Remote:
     def command(self, kind: str, t_op: float, letter: int, **kw) -> Message:
         # the tempo the letter is recognized at: the Edge synthesizes those models, so the
         # speed-up is relative to this operator (absent at the demonstrations' tempo)
-        tempo = None if self.filter.tempo == 1.0 else float(self.filter.tempo)
-        return self._msg(kind, t_op, t_op=float(t_op), letter=self.bank.labels[letter],
-                         entries=self.entries(letter), speedup=self.speedup, tempo=tempo,
-                         **kw)
+        m = self._msg(kind, t_op, t_op=float(t_op), letter=self.bank.labels[letter],
+                      entries=self.entries(letter), speedup=self.speedup,
+                      tempo=self._tempo(), **self.placement(letter), **kw)
+        self.placed_scale = m.scale
+        return m
+
+    def _tempo(self) -> float | None:
+        return None if self.filter.tempo == 1.0 else float(self.filter.tempo)
+
+    def placement(self, letter: int) -> dict:
+        """The placement fields of a command of letter ``letter`` (index; a super-node's: its
+        medoid's): where the letter began, its most likely scale and the operator's map (the
+        module docstring); empty when the positions are absolute, ``place`` is off, or no
+        sample has come."""
+        if not (self._relative and self.place) or self._start is None:
+            return {}
+        out = {"origin": tuple(map(float, self._start))}
+        if self.scales is not None:
+            out["scale"] = float(self.filter.scale_of(int(letter)))
+        if self.space is not None:
+            A = np.asarray(self.space.A, float)
+            if not np.linalg.det(A) > 0:
+                return {}  # a mirrored map (never estimated in practice) is not a placement
+            out["linear"] = tuple(map(float, A.ravel()))
+        return out
 
     # ---------------------------------------------------------------- input
     def observe(self, t_op: float, position, velocity):
@@ -232,6 +272,8 @@ class CommitRemote(Remote):
         self.committed: int | None = None
         self.commit_t: float | None = None
         self.revisions = 0
+        self.replacements = 0  # revisions of the committed letter at a new scale
+        self._scale_run = 0
 
     def _watch(self, t_op, r) -> list[Message]:
         top, post = int(r.top), float(r.posterior[r.top])
@@ -241,14 +283,27 @@ class CommitRemote(Remote):
                 return [self.command("letter", t_op, top)]
             return []
         fired = self.revise.update(top, post)
-        if fired is None:
+        if fired is not None:
+            self.revise.reset()  # keep watching
+            if fired != self.committed:
+                self.committed = fired
+                self.revisions += 1
+                self._scale_run = 0
+                return [self.command("revision", t_op, fired)]
+        return self._replace(t_op)
+
+    def _replace(self, t_op) -> list[Message]:
+        """The committed letter again, at its new most likely scale, once that has differed
+        from the scale last sent for :data:`PLACEMENT_WINDOW` samples (module docstring)."""
+        if self.placed_scale is None:
             return []
-        self.revise.reset()  # keep watching
-        if fired == self.committed:
+        s = self.filter.scale_of(self.committed)
+        self._scale_run = self._scale_run + 1 if s != self.placed_scale else 0
+        if self._scale_run < PLACEMENT_WINDOW:
             return []
-        self.committed = fired
-        self.revisions += 1
-        return [self.command("revision", t_op, fired)]
+        self._scale_run = 0
+        self.replacements += 1
+        return [self.command("revision", t_op, self.committed)]
 
     def on_sample(self, t_op, position, velocity) -> list[Message]:
         r = self.observe(t_op, position, velocity)
@@ -356,7 +411,10 @@ class WaypointRemote(Remote):
             if self.last_waypoint < i < seg.n_clusters - 1:
                 self.last_waypoint = i
                 wp = (tuple(map(float, seg.waypoints[i])), tuple(map(float, seg.waypoints[i + 1])))
-                out.append(self.command("segment", t_op, int(r.top), segment=i, waypoints=wp))
+                out.append(self._msg("segment", t_op, t_op=float(t_op),
+                                     letter=self.bank.labels[int(r.top)],
+                                     entries=self.entries(int(r.top)), speedup=self.speedup,
+                                     tempo=self._tempo(), segment=i, waypoints=wp))
         self._below = below
         return out
 

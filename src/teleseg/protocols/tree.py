@@ -86,7 +86,7 @@ class TreeRemote(CommitRemote):
         self.nodes_sent.append(node.name)
         return self._msg("segment", t_op, t_op=float(t_op), letter=node.name,
                          entries=entries, speedup=self.speedup, tempo=tempo,
-                         segment=int(node.last_state))
+                         segment=int(node.last_state), **self.placement(node.medoid))
 
     def _release(self, t_op, r):
         i = self._sure_node(r)

@@ -76,7 +76,8 @@ MIN_CONFIDENCE = 0.9
 """A finished letter whose recognized letter had a posterior below this at pen-up is not
 used by :class:`SpaceTracker` (a misrecognized letter would pull the map off)."""
 SCALE_BOUNDS = (0.6, 1.7)
-"""Singular values an estimated map may have; outside, they are clipped."""
+"""Singular values an estimated map may have; outside, they are clipped (0.6-1.7: what a
+command's ``linear`` may carry, :data:`teleseg.protocols.messages.LINEAR_BOUNDS`)."""
 SPACE_WINDOW = 10
 """Letters :class:`SpaceTracker` estimates from (the most recent)."""
 SCALES = tuple(float(v) for v in np.round(np.geomspace(0.75, 1.33, 5), 4))
@@ -338,9 +339,17 @@ class SpaceTracker:
 
 # ----------------------------------------------------------------------------- scale
 def _check_scales(scales) -> np.ndarray:
+    """A scale grid: positive numbers within :data:`~teleseg.protocols.messages.SCALE_BOUNDS`
+    (0.25-4, the sizes a command to the Edge may carry)."""
     sc = np.asarray(scales, dtype=float).reshape(-1)
     if not len(sc) or not np.all(np.isfinite(sc)) or np.any(sc <= 0):
         raise ValueError(f"scales must be positive numbers, got {scales!r}")
+    from ..protocols.messages import SCALE_BOUNDS as GRID_BOUNDS  # (the package imports this)
+
+    lo, hi = GRID_BOUNDS
+    if np.any(sc < lo) or np.any(sc > hi):
+        raise ValueError(f"scales must lie within {lo:g}-{hi:g} (the sizes the Edge accepts), "
+                         f"got {scales!r}")
     return sc
 
 

@@ -341,7 +341,8 @@ def run_session(bank, demo_pos: np.ndarray, letter: str, plant, config: SessionC
     fwd, back = links or make_scenario(config.scenario, seed=config.seed, **config.scenario_kw)
     remote = _session_remote(bank, letter, config, remote)
     edge = Edge(bank, plant.limits.motion, jitter_buffer=config.jitter_buffer,
-                liveness=liveness, speedup_mode=config.speedup_mode)
+                liveness=liveness, speedup_mode=config.speedup_mode,
+                workspace=plant.limits.workspace)
     session = Session(stroke, remote, edge, plant, fwd, back, config.settle_cm)
     session.run(stroke.end_time + config.tail_s + 2.5)
     return evaluate(session.recorder.trace(edge, session.delays), stroke.positions, bank.dt,
