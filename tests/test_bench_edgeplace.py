@@ -24,9 +24,10 @@ def test_records_and_table(small_bank, small_data):
             assert r["end_as_demo_cm"] == pytest.approx(r["end_cm"])
         if r["condition"] == "shifted":
             assert abs(r["end_as_demo_cm"] - 3 * np.sqrt(2)) < 0.6, r
-    # the Edge that gets the Remote's start and scale: a shifted letter is the same session
-    # moved (the recognizer is start-relative, the link and its seed the same); without them
-    # the Edge ends where the bank's letter ends, the shift away from the operator's end
+    # the Edge that gets the Remote's start and scale in the command (the system as it runs,
+    # "carried"): a shifted letter is the same session moved (the recognizer is
+    # start-relative, the link and its seed the same); without them (place=False) the Edge
+    # ends where the bank's letter ends, the shift away from the operator's end
     carried = {r["condition"]: r for r in recs if r["scaled"] == "carried"}
     for r in [r for r in recs if r["scaled"] == "carried" and r["condition"] == "shifted"]:
         for k in ("spatial_error_cm", "end_cm"):
@@ -35,7 +36,9 @@ def test_records_and_table(small_bank, small_data):
     assert all(r["committed"] and r["end_cm"] > carried["as drawn"]["end_cm"] + 2 for r in plain)
     lines = edgeplace.table(recs)
     assert len(lines) == 2 + 3 * 4 and lines[2].startswith("| direct | as drawn | 1 |")
-    assert any(line.startswith("| II, scales | shifted | 2 |") for line in lines)
+    assert any(line.startswith("| II, scales, placement not sent | shifted | 2 |")
+               for line in lines)
+    assert any(line.startswith("| II, scales, placed | shifted | 2 |") for line in lines)
 
 
 def test_bad_letters_exit_2(tmp_path, small_bank, capsys):

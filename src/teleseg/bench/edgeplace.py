@@ -16,8 +16,9 @@ Each drawing runs in :func:`teleseg.sim.teleop.run_session` over the demo's link
 (``jittery-300``, seed 7), on the integrator plant at 250 Hz whose workspace is widened to
 ``[-20, 20]^2`` cm (so that no error comes from the walls of the default ``[-12, 12]^2`` box:
 a 1.33x letter 3 cm off does not fit in it), with Protocols II and III on the calibrated rule
-and ``scales=SCALES``, Protocol II without scales, and direct teleoperation (the delay's own
-error).
+and ``scales=SCALES`` (the commands placed, as the system runs them), Protocol II with
+``scales=SCALES`` and ``place=False`` (what the Edge drew before the commands carried the
+placement), Protocol II without scales, and direct teleoperation (the delay's own error).
 
 Per session: ``spatial_error_cm`` (the session table's: the robot against the operator's
 letter at the robot's progress), ``peak_error_cm``, ``end_cm`` (the robot's last position
@@ -26,8 +27,11 @@ letter as demonstrated, untransformed: near 0 when the Edge finishes at the bank
 size, whatever the operator drew); whether a letter was committed, and wrongly.
 
 No target: the issue sets none for the Edge's path. The study says how far the committed
-completion is from the operator's letter once the recognizer handles the placement: the
-command to the Edge carries the letter and its timeline, not the scale or the offset.
+completion is from the operator's letter once the recognizer handles the placement, with the
+command carrying the letter's start and scale (the real Edge places the letter) and without
+(``place=False``: the bank's letter at the bank's place and size).
+
+``teleseg bench edgeplace`` (``python -m teleseg.cli.main bench edgeplace``) runs it too.
 """
 
 from __future__ import annotations
@@ -43,10 +47,13 @@ CONDITIONS = ("as drawn", "shifted", "scaled", "placed")
 SHIFTS = ((3.0, 3.0), (-3.0, -3.0))
 SCALE_ENDS = (0.75, 1.33)
 WORKSPACE_CM = 20.0
-ARMS = (("direct", False), ("II", False), ("II", True), ("III", True), ("II", "carried"))
-"""(protocol, scales): False, True (``scales=SCALES``), or ``"carried"``: scales, and the
-Edge synthesizes at the scale and place the Remote estimated when it sent the command
-(:class:`CarriedEdge`, what carrying them in the command would give)."""
+ARMS = (("direct", False), ("II", False), ("II", True), ("II", "carried"), ("III", "carried"))
+"""(protocol, scales): False (absolute positions, no scales); True: ``scales=SCALES`` with
+``place=False`` (the commands carry no placement: the Edge draws the bank's letter at the
+bank's place and size, the system before placement was carried); ``"carried"``:
+``scales=SCALES`` as the system runs them, the commands carrying the letter's ``origin`` and
+``scale`` and the Edge synthesizing the placed letter
+(:func:`teleseg.protocols.edge.command_model`)."""
 
 
 def transforms(pos: np.ndarray, rng) -> dict[str, list[np.ndarray]]:
@@ -67,88 +74,9 @@ def _plant():
                            dt=1.0 / 250.0)
 
 
-# ---------------------------------------------------- what carrying scale and offset would give
-def placed_model(bank, params, letter: str, scale: float, offset):
-    """``params`` (a letter's HSMM) at ``scale`` times its size, starting at ``offset``: the
-    model the Remote's scaled filter followed the letter with, in absolute positions
-    (positions ``offset + scale (mean - start)``, velocities times ``scale``, covariances
-    times ``scale**2``)."""
-    from dataclasses import replace
-
-    from ..recognition.adapt import letter_starts
-
-    d = bank.n_dims
-    f = np.full(params.means.shape[-1], float(scale))
-    shift = np.zeros(params.means.shape[-1])
-    if "pos" in bank.kinds:
-        k = bank.kinds.index("pos") * d
-        shift[k:k + d] = np.asarray(offset, float) - scale * letter_starts(bank)[
-            bank.index(letter)]
-    return replace(params, means=params.means * f + shift, covs=params.covs * np.outer(f, f))
-
-
-def carrying(cls):
-    """A Remote class that notes, for every command it sends, the top scale it estimated for
-    the command's letter and where the letter began (what the command would carry)."""
-
-    class Carrying(cls):
-        def __init__(self, *a, **kw):
-            super().__init__(*a, **kw)
-            self.carried: dict[int, tuple[float, np.ndarray]] = {}
-
-        def command(self, kind, t_op, letter, **kw):
-            m = super().command(kind, t_op, letter, **kw)
-            self.carried[m.seq] = (self.filter.scale_of(letter), np.array(self._start))
-            return m
-
-    Carrying.__name__ = f"Carrying{cls.__name__}"
-    return Carrying
-
-
-def carried_edge(remote, **kw):
-    """An Edge that synthesizes every plan of a bank letter at the scale and place ``remote``
-    (a :func:`carrying` Remote) noted when it sent the command (the Edge's own synthesis,
-    :class:`~teleseg.protocols.edge.PlanJob`, with :func:`placed_model` as the model)."""
-    from ..protocols.edge import Edge, plan_model
-    from ..protocols.timeline import alpha_at
-    from ..synthesis.retime import synthesize_fast
-
-    class CarriedEdge(Edge):
-        def _swap(self, now, job, traj):
-            msg, bank = job.msg, self.bank
-            if msg.seq in remote.carried and msg.letter in bank.labels:
-                scale, offset = remote.carried[msg.seq]
-                params = placed_model(bank, plan_model(bank, msg.letter, msg.tempo),
-                                      msg.letter, scale, offset)
-                alpha = alpha_at(params, msg.entries, job.start, bank.dt)
-                traj = synthesize_fast(params, alpha, job.x0, bank.dt, speedup=msg.speedup,
-                                       limits=self.limits, kinds=bank.kinds,
-                                       on_infeasible="fastest")
-            super()._swap(now, job, traj)
-
-    return CarriedEdge(**kw)
-
-
-def _carried_session(bank, drawn, letter, plant, config, remote):
-    """:func:`teleseg.sim.teleop.run_session` with the :func:`carried_edge`."""
-    from ..net.scenarios import make_scenario
-    from ..sim.teleop import ReplayStroke, Session, evaluate
-
-    stroke = ReplayStroke(drawn, bank.dt, letter)
-    fwd, back = make_scenario(config.scenario, seed=config.seed)
-    remote.reset()
-    edge = carried_edge(remote, bank=bank, limits=plant.limits.motion)
-    sess = Session(stroke, remote, edge, plant, fwd, back, config.settle_cm)
-    sess.run(stroke.end_time + config.tail_s + 2.5)
-    return evaluate(sess.recorder.trace(edge, sess.delays), stroke.positions, bank.dt, letter,
-                    config, plant.limits, plant.dt, remote.sent,
-                    getattr(remote, "commit_t", None), True)
-
-
 def session(bank, drawn: np.ndarray, demo: np.ndarray, letter: str, protocol: str,
             scaled, scenario: str = "jittery-300") -> dict:
     """One session's record (the module docstring's numbers)."""
-    from ..protocols.remote import PROTOCOLS
     from ..recognition import calibrated_rule
     from ..recognition.adapt import SCALES
     from ..sim.teleop import SessionConfig, run_session
@@ -156,13 +84,10 @@ def session(bank, drawn: np.ndarray, demo: np.ndarray, letter: str, protocol: st
     kw = {"rule": calibrated_rule()} if protocol in ("II", "III") else {}
     if scaled:
         kw["scales"] = SCALES
+    if scaled is True:
+        kw["place"] = False
     config = SessionConfig(protocol=protocol, scenario=scenario, seed=7, remote_kw=kw)
-    if scaled == "carried":
-        remote = carrying(PROTOCOLS[protocol])(bank, speedup=config.speedup, ttl=config.ttl,
-                                               **kw)
-        r = _carried_session(bank, drawn, letter, _plant(), config, remote)
-    else:
-        r = run_session(bank, drawn, letter, _plant(), config, keep_trace=True)
+    r = run_session(bank, drawn, letter, _plant(), config, keep_trace=True)
     end = np.asarray(r.trace["pos"])[-1]
     return {"protocol": protocol, "scaled": scaled, "letter": letter,
             "spatial_error_cm": r.spatial_error_cm, "peak_error_cm": r.peak_error_cm,
@@ -188,8 +113,8 @@ def run(bank, test, letters, seed: int = 0, arms=ARMS, log=None) -> list[dict]:
 
 
 def _arm(r) -> str:
-    return r["protocol"] + {False: "", True: ", scales", "carried": ", scales, carried to the "
-                            "Edge"}[r["scaled"]]
+    return r["protocol"] + {False: "", True: ", scales, placement not sent",
+                            "carried": ", scales, placed"}[r["scaled"]]
 
 
 def table(recs: list[dict]) -> list[str]:

@@ -329,6 +329,7 @@ BENCHES = {
     "faults": "teleseg.bench.faults",
     "live": "teleseg.bench.live",
     "writers": "teleseg.bench.writers",
+    "edgeplace": "teleseg.bench.edgeplace",
 }
 
 
