@@ -17,6 +17,8 @@ adversarial payloads on the command key, drawn by Hypothesis with a fixed seed:
 ``type``        a field of the wrong type or shape (text for numbers, 3-D positions, ...)
 ``valid``       a well-formed message with hostile but legal values (it may move the robot:
                 the Edge and its plant's safety filter must keep the robot within limits)
+``placement``   the letter's ``origin``, ``scale``, ``linear``: hostile numbers and shapes,
+                and well-formed placements, some outside the workspace (refused)
 
 Most payloads are a valid message of the current letter with one to three of these changes,
 so they get past the parser and reach the Edge's logic. Figures: crashes (the Edge exited, or
@@ -55,7 +57,7 @@ __all__ = ["SESSION", "FuzzRemote", "check_targets", "fuzz_lines", "main", "payl
 
 SESSION = "fuzz"
 CATEGORIES = ("bytes", "truncated", "oversized", "nonfinite", "seq", "time", "unknown",
-              "speedup", "entries", "version", "type", "valid")
+              "speedup", "entries", "version", "type", "valid", "placement")
 NOW = "$now"  # placeholders resolved when a payload is sent
 SEQ = "$seq"
 STROKE = "$stroke"
@@ -158,6 +160,13 @@ def payloads(letters, n_segments: int):
                                                      [[1e9, 1e9], [-1e9, 0.0]], True, None,
                                                      {"a": 1}, [None, 1.0], 1e300]),
                                     hostile_float, st.integers(-2**70, 2**70))),
+        # where the letter is drawn (origin, scale, linear): hostile numbers, and well-formed
+        # placements, some of them outside the workspace
+        "placement": st.tuples(st.sampled_from(("origin", "scale", "linear")), st.one_of(
+            hostile_float, st.lists(hostile_float, max_size=5),
+            st.lists(st.floats(-40.0, 40.0), min_size=2, max_size=2),
+            st.lists(st.floats(-3.0, 3.0), min_size=4, max_size=4),
+            st.floats(0.1, 5.0))),
         "valid": st.one_of(
             st.tuples(st.sampled_from(("position", "velocity")),
                       st.lists(st.floats(-1e6, 1e6), min_size=2, max_size=2)),

@@ -164,7 +164,8 @@ class Message:
 
     def _check_placement(self) -> None:
         if self.kind not in _COMMAND_KINDS:
-            raise MessageError(f"origin, scale and linear are for commands, not a {self.kind}")
+            raise MessageError(f"origin, scale and linear are for commands only (segment, "
+                               f"letter, revision; got a {self.kind} message)")
         if self.origin is None:
             raise MessageError("a placed command needs origin (scale and linear map the "
                                "letter about it)")
