@@ -105,20 +105,55 @@ def test_a_placed_letter_is_the_same_plan_moved_and_its_models_plan(small_bank):
     assert np.linalg.norm(got - end_placed) < 0.5 * np.linalg.norm(end_placed - end_bank)
 
 
-def test_a_placed_letter_outside_the_workspace_is_refused_with_its_reason(small_bank):
-    """Not clipped, not acknowledged: the robot holds where it is; inside the box the same
-    command is executed; without a workspace nothing is checked."""
+def _extent(bank, letter, scale):
+    """The placed letter's position means about its origin, (K, 2)."""
+    p = place_letter(bank.hsmm[bank.index(letter)], placement_start(bank, letter),
+                     np.zeros(2), scale)
+    return p.means[:, :2]
+
+
+def test_a_placed_letter_outside_the_workspace_is_shrunk_to_fit_or_refused(small_bank):
+    """Shrunk about its origin to the largest size that fits (by at most MIN_FIT, the note
+    in stats.shrunk, acknowledged), refused beyond that or with its origin outside the box
+    (stats.refusals, not acknowledged, the robot holds); without a workspace, as placed."""
+    from teleseg.protocols.edge import MIN_FIT, command_model
+
     bank = small_bank
-    start = placement_start(bank, "O")
-    far = _cmd(seq=1, origin=(11.5, 11.5), scale=1.33)
-    e = _plan(bank, np.array([11.5, 11.5]), far, workspace=BOX)
-    assert e.plan is None and e.stats.rejected == 1 and e.drain_acks() == []
-    (t, seq, why), = e.stats.refusals
-    assert seq == 1 and why.startswith("placed letter outside the workspace (O at origin")
-    assert e.step(0.1).mode == "hold"
-    ok = _plan(bank, start, _cmd(seq=1, origin=tuple(start), scale=1.33), workspace=BOX)
-    assert ok.plan is not None and ok.drain_acks() == [1] and not ok.stats.refusals
-    assert _plan(bank, np.array([11.5, 11.5]), far).plan is not None  # no workspace given
+    v = _extent(bank, "O", 1.33)
+    hi = 12.0
+    j = int(np.argmax(v.max(0)))  # the axis the letter runs furthest up
+    assert v[:, j].max() > 1.0
+
+    def origin(fit):  # the letter's top on axis j reaches the wall shrunk by ``fit``
+        o = np.zeros(2) - v.mean(0)
+        o[j] = hi - fit * v[:, j].max()
+        return tuple(o)
+
+    msg = _cmd(seq=1, origin=origin(0.8), scale=1.33)
+    e = _plan(bank, np.array(msg.origin), msg, workspace=BOX)
+    assert e.plan is not None and e.drain_acks() == [1] and not e.stats.refusals
+    (_, seq, note), = e.stats.shrunk
+    assert seq == 1 and note.startswith("placed letter shrunk to fit the workspace (x0.800")
+    ref = _plan(bank, np.array(msg.origin), msg)  # no workspace: as placed, it leaves the box
+    assert ref.plan.traj.positions[:, j].max() > hi + 0.5
+    placed = command_model(bank, msg, 0.8)
+    assert placed.means[:, j].max() == pytest.approx(hi, abs=1e-9)
+    assert np.all(np.abs(placed.means[:, :2]) <= hi + 1e-9)
+    from teleseg.protocols.timeline import alpha_at
+
+    want = synthesize_fast(placed, alpha_at(placed, msg.entries, 0.0, bank.dt),
+                           np.r_[msg.origin, 0.0, 0.0], bank.dt, speedup=2.0, limits=LIMITS,
+                           kinds=bank.kinds, on_infeasible="fastest")
+    np.testing.assert_allclose(e.plan.traj.positions, want.positions, atol=1e-9)
+    for fit, why in ((MIN_FIT * 0.8, "fits only shrunk x0.40"), (None, "its origin")):
+        o = origin(fit) if fit else (12.5, 0.0)
+        e = _plan(bank, np.array([11.0, 0.0]), _cmd(seq=2, origin=o, scale=1.33),
+                  workspace=BOX)
+        assert e.plan is None and e.stats.rejected == 1 and e.drain_acks() == []
+        (_, seq, reason), = e.stats.refusals
+        assert seq == 2 and reason.startswith("placed letter outside the workspace (") \
+            and why in reason, reason
+        assert e.step(0.1).mode == "hold"
     with pytest.raises(ValueError, match="workspace"):
         Edge(bank, LIMITS, workspace=((-1.0, 1.0),))
 

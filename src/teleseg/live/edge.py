@@ -317,10 +317,12 @@ class EdgeNode:
         if msg.stroke != self.stroke or self.phase not in ("ready", "drawing"):
             return  # another letter's, or no letter under way: never executed
         self._delays.append(t_due - msg.send_time)
-        refused = len(self.edge.stats.refusals)
+        refused, shrunk = len(self.edge.stats.refusals), len(self.edge.stats.shrunk)
         self.edge.on_message(t_due, msg)
         for _, _, why in self.edge.stats.refusals[refused:]:  # a placement the Edge refused
             self.node.refuse(keys.session_key(self.cfg.session, "cmd"), why)
+        for _, seq, note in self.edge.stats.shrunk[shrunk:]:
+            log.info("command %d: %s", seq, note)
         if self.phase == "ready":
             self.phase = "drawing"
 

@@ -42,9 +42,11 @@ robot's actual state. Every accepted command and end is acknowledged by its ``se
 A command that says where the operator draws the letter (``origin``, ``scale``, ``linear``:
 :mod:`teleseg.protocols.messages`) is synthesized from the letter's model placed there
 (:func:`command_model`, :func:`teleseg.synthesis.placement.place_letter`). With a
-``workspace``, a placed letter any of whose states' position means lies outside it is refused
-(not acknowledged, not clipped: a letter moved or shrunk to fit is not the operator's), the
-reason kept in ``stats.refusals``; the robot stays where it is (or goes on following). A
+``workspace``, a placed letter any of whose states' position means lies outside it is shrunk
+about its origin to the largest size that fits, by at most :data:`MIN_FIT` (the note in
+``stats.shrunk``: a scale estimated too large early in a letter must not leave the robot
+standing), and refused beyond that or when its origin is outside the box (not acknowledged,
+the reason in ``stats.refusals``; the robot stays where it is, or goes on following). A
 command of the letter being executed with another placement (Protocol III's segments, the
 commit, a revision at a new scale) is planned anew from the robot's actual state.
 """
@@ -187,12 +189,13 @@ class PlanJob:
     compute_s: float | None = None  # filled by a planner that times it
     speedup_mode: str = "fixed"
     fit_margin_s: float = 0.2
+    shrink: float = 1.0  # a placed letter shrunk to fit the workspace (placement_fit)
 
     def compute(self, bank, limits) -> Trajectory:
         """The synthesis itself: pure, may run in any thread."""
         from .speedup import fit_speedup
 
-        params = command_model(bank, self.msg)
+        params = command_model(bank, self.msg, self.shrink)
         alpha = alpha_at(params, self.msg.entries, self.start, bank.dt)
         s = self.msg.speedup
         if self.speedup_mode == "fit":
@@ -231,17 +234,18 @@ def placement_start(bank, name: str) -> np.ndarray:
     return letter_starts(bank)[i]
 
 
-def command_model(bank, msg: Message):
+def command_model(bank, msg: Message, shrink: float = 1.0):
     """The HSMM a command ``msg`` is synthesized from: :func:`plan_model`, placed where the
     command says the operator draws it (:func:`teleseg.synthesis.placement.place_letter`) when
-    it carries ``origin``."""
+    it carries ``origin``, shrunk about it by ``shrink`` (:func:`placement_fit`)."""
     params = plan_model(bank, msg.letter, msg.tempo)
     if not msg.placed():
         return params
     from ..synthesis.placement import place_letter
 
-    return place_letter(params, placement_start(bank, msg.letter), msg.origin, msg.scale,
-                        msg.linear, bank.kinds)
+    return place_letter(params, placement_start(bank, msg.letter), msg.origin,
+                        (1.0 if msg.scale is None else msg.scale) * shrink, msg.linear,
+                        bank.kinds)
 
 
 def placement_of(msg: Message) -> tuple | None:
@@ -250,31 +254,49 @@ def placement_of(msg: Message) -> tuple | None:
     return (msg.origin, msg.scale, msg.linear) if msg.placed() else None
 
 
-def placement_refusal(bank, msg: Message, workspace) -> str | None:
-    """Why the Edge refuses the placement of command ``msg`` (its origin's coordinates; with
-    ``workspace``, ((lo, hi), ...) per axis, a state of the placed letter whose position mean
-    lies outside it), or None."""
+MIN_FIT = 0.5
+"""The most a placed letter is shrunk (about its origin) to fit the Edge's workspace; one that
+would need more is refused."""
+
+
+def placement_fit(bank, msg: Message, workspace) -> tuple[float, str | None]:
+    """How the Edge takes the placement of command ``msg``: ``(shrink, note)``. ``shrink`` 1:
+    as placed; in ``[MIN_FIT, 1)``: every state's position mean of the placed letter lies in
+    ``workspace`` (((lo, hi), ...) per axis) only with the letter shrunk about its origin by
+    that factor (the largest that fits; ``note`` says so); 0: refused (``note`` says why: an
+    origin of other coordinates than the robot's or outside the workspace, or a letter that
+    would need shrinking by more than :data:`MIN_FIT`)."""
     if len(msg.origin) != bank.n_dims:
-        return (f"wrong number of coordinates (origin has {len(msg.origin)}, the robot "
-                f"{bank.n_dims})")
+        return 0.0, (f"wrong number of coordinates (origin has {len(msg.origin)}, the robot "
+                     f"{bank.n_dims})")
     if workspace is None or "pos" not in bank.kinds:
-        return None
+        return 1.0, None
     from ..cloud.tree import node_members, tree_of
     from ..synthesis.placement import place_letter, position_means
 
     model = (bank.hsmm[bank.index(msg.letter)] if node_members(msg.letter) is None
              else tree_of(bank).model(msg.letter))
-    placed = place_letter(model, placement_start(bank, msg.letter), msg.origin, msg.scale,
+    o = np.asarray(msg.origin, float)
+    placed = place_letter(model, placement_start(bank, msg.letter), o, msg.scale,
                           msg.linear, bank.kinds)
-    pos = position_means(placed, bank.kinds, bank.n_dims)
-    box = np.asarray(workspace, float)
-    out = (pos < box[:, 0]) | (pos > box[:, 1])
-    if not out.any():
-        return None
-    k = int(np.flatnonzero(out.any(-1))[0])
-    return (f"placed letter outside the workspace ({msg.letter} at origin "
-            f"{[round(v, 2) for v in msg.origin]}, scale {msg.scale or 1.0:g}: its state {k} "
-            f"at {np.round(pos[k], 2).tolist()} cm, the workspace {box.tolist()})")
+    v = position_means(placed, bank.kinds, bank.n_dims) - o  # (K, d) about the origin
+    lo, hi = np.asarray(workspace, float).T
+    what = (f"{msg.letter} at origin {[round(x, 2) for x in msg.origin]}, scale "
+            f"{msg.scale or 1.0:g}, workspace {np.asarray(workspace).tolist()}")
+    if np.any(o < lo) or np.any(o > hi):
+        return 0.0, f"placed letter outside the workspace (its origin: {what})"
+    with np.errstate(divide="ignore", invalid="ignore"):
+        room = np.where(v > 0, (hi - o) / v, np.where(v < 0, (lo - o) / v, np.inf))
+    fit = float(min(room.min(), 1.0))
+    if fit >= 1.0:
+        return 1.0, None
+    k = int(np.unravel_index(np.argmin(room), room.shape)[0])
+    if fit < MIN_FIT:
+        return 0.0, (f"placed letter outside the workspace (fits only shrunk x{fit:.2f}, less "
+                     f"than x{MIN_FIT:g}: its state {k} at "
+                     f"{np.round(o + v[k], 2).tolist()} cm; {what})")
+    return fit, (f"placed letter shrunk to fit the workspace (x{fit:.3f}: its state {k} at "
+                 f"{np.round(o + v[k], 2).tolist()} cm; {what})")
 
 
 @dataclass
@@ -292,6 +314,7 @@ class EdgeStats:
     replans: int = 0  # finished plans discarded because the robot was elsewhere by then
     plan_compute_s: list = field(default_factory=list)  # per job, when the planner timed it
     refusals: list = field(default_factory=list)  # (time, seq, reason) of refused placements
+    shrunk: list = field(default_factory=list)  # (time, seq, note): placed letters shrunk to fit
 
 
 class Edge:
@@ -444,11 +467,13 @@ class Edge:
             self.stats.rejected += 1  # never guess what an unknown command meant
             return
         if msg.placed():
-            why = placement_refusal(self.bank, msg, self.workspace)
-            if why is not None:
+            fit, why = placement_fit(self.bank, msg, self.workspace)
+            if fit == 0.0:
                 self.stats.rejected += 1
                 self.stats.refusals.append((float(now), msg.seq, why))
                 return
+            if why is not None:
+                self.stats.shrunk.append((float(now), msg.seq, why))
         self._acks.append(msg.seq)
         if self.stopped is not None:
             self.stopped = None  # a fresh command: planned from the actual state
@@ -541,9 +566,11 @@ class Edge:
             start = msg.entries[0] if msg.entries else 0.0
         final = msg.kind in ("letter", "revision")
         self._job_id += 1
+        shrink = placement_fit(self.bank, msg, self.workspace)[0] if msg.placed() else 1.0
         job = PlanJob(self._job_id, msg, now, start, np.concatenate([self.pos, self.vel]),
                       final, None if final else int(msg.segment), record,
-                      speedup_mode=self.speedup_mode, fit_margin_s=self.fit_margin_s)
+                      speedup_mode=self.speedup_mode, fit_margin_s=self.fit_margin_s,
+                      shrink=shrink)
         if final and record:
             self.committed_letter = msg.letter
         if self.planner is None:
