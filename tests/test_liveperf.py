@@ -151,14 +151,20 @@ MESSAGES = [
     Message("start", 10, 4.5, stroke=2, position=(-3.0, 1e-17)),
     Message("beat", 11, 5.0, stroke=2),
     Message("clock", 1, 1e-9),
+    Message("letter", 12, 5.5, letter="O", entries=(0.0, 0.2), speedup=2.0, t_op=0.6,
+            origin=(1.0, -2.0), scale=1.15, linear=(1.1, 0.1, 0.0, 0.9)),
 ]
 
 
 @pytest.mark.parametrize("msg", MESSAGES, ids=lambda m: m.kind)
 def test_message_bytes_are_those_of_the_schema(msg):
     """The same bytes as ``json.dumps(asdict(msg), sort_keys=True)`` (the wire format is
-    unchanged), and they read back as the message."""
-    want = json.dumps(asdict(msg), sort_keys=True, separators=(",", ":")).encode()
+    unchanged) without the placement fields when absent (they are written only when
+    present), and they read back as the message."""
+    from teleseg.protocols.messages import OMITTED_WHEN_ABSENT
+
+    d = {k: v for k, v in asdict(msg).items() if v is not None or k not in OMITTED_WHEN_ABSENT}
+    want = json.dumps(d, sort_keys=True, separators=(",", ":")).encode()
     assert msg.to_bytes() == want
     assert Message.from_bytes(want) == msg
 
