@@ -15,6 +15,7 @@ from teleseg.recognition import adapt
 from teleseg.synthesis.placement import place_letter, placement_matrix
 from teleseg.synthesis.retime import synthesize_fast
 from teleseg.synthesis.trajectory import Limits
+from tests.test_tree import shared_bank, shared_data  # noqa: F401 (fixtures)
 
 LIMITS = Limits(300.0, 1e4)
 BOX = ((-12.0, 12.0), (-12.0, 12.0))
@@ -283,3 +284,37 @@ def test_a_session_with_scales_ends_where_the_operator_does_and_the_wall_holds(s
     assert r.executed == [] and r.limit_violations == 0
     pos = np.asarray(r.trace["pos"])
     assert np.all(pos <= hi + 1e-6) and np.all(pos >= lo - 1e-6)
+
+
+def test_the_tree_protocol_places_its_super_node_at_the_medoids_start(
+        shared_bank, shared_data):  # noqa: F811
+    """A super-node's command carries the placement of its medoid letter (its meta-segment is
+    the medoid's first states); the Edge plans the meta-segment placed from the medoid's
+    start: the same plan moved, for a letter drawn moved."""
+    from teleseg.protocols import TreeRemote
+
+    bank = shared_bank
+    node = bank.tree.super_nodes[0]
+    d = np.array([2.0, -1.5])
+    pos = shared_data["a"].pos[5] + d
+    held = []
+    r = TreeRemote(bank, speedup=2.0, scales=adapt.SCALES, adapt_tempo=False)
+    vel = np.gradient(pos, bank.dt, axis=0)
+    nodes = []
+    for t in range(len(pos)):
+        for m in r.on_sample(t * bank.dt, pos[t], vel[t]):
+            if m.letter == node.name:
+                nodes.append(m)
+                held.append(r.filter.scale_of(node.medoid))
+    assert nodes and [m.scale for m in nodes] == held
+    m = nodes[0]
+    assert m.origin == tuple(pos[0])
+    start = placement_start(bank, node.name)
+    np.testing.assert_array_equal(start, adapt.letter_starts(bank)[node.medoid])
+    moved = Message(m.kind, 0, 0.0, 100.0, t_op=0.0, letter=m.letter, segment=m.segment,
+                    entries=(0.0,), speedup=2.0, origin=tuple(start + d))
+    here = Message(m.kind, 0, 0.0, 100.0, t_op=0.0, letter=m.letter, segment=m.segment,
+                   entries=(0.0,), speedup=2.0)
+    a, b = _plan(bank, start, here), _plan(bank, start + d, moved)
+    assert a.plan.letter == b.plan.letter == node.name
+    np.testing.assert_allclose(b.plan.traj.positions, a.plan.traj.positions + d, atol=1e-8)
