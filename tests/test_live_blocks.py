@@ -280,3 +280,28 @@ def test_the_bank_is_fetched_by_its_hash_and_anything_else_refused(small_bank):
             fetch_bank(edge, junk, timeout=2)
         with pytest.raises(BankError, match="no Cloud served"):
             fetch_bank(edge, "2" * 64, timeout=0.5)
+
+
+def test_an_edge_keeps_its_settings_across_a_bank_switch(small_bank):
+    """A bank switch (between letters, ``EdgeNode._use_bank``) rebuilds the Edge block with the
+    node's settings: a ``speedup_mode="fit"`` Edge stayed "fit" only until the first switch."""
+    pytest.importorskip("zenoh")
+    from teleseg.live.edge import EdgeConfig, EdgeNode
+    from teleseg.live.run import free_port
+    from teleseg.net.zenoh_transport import Node, make_config
+    from teleseg.sim.clock import ManualClock
+
+    conf = make_config("peer", f"tcp/127.0.0.1:{free_port()}")
+    conf.insert_json5("listen/endpoints", json.dumps([f"tcp/127.0.0.1:{free_port()}"]))
+    conf.insert_json5("connect/endpoints", "[]")
+    with Node(conf, ManualClock(0.0), "edge") as node:
+        edge = EdgeNode(node, small_bank, EdgeConfig(session="switch", speedup_mode="fit"))
+        try:
+            before = edge.edge
+            assert before.speedup_mode == "fit"
+            edge._use_bank(small_bank)
+            assert edge.edge is not before and edge.planner is edge.edge.planner
+            assert edge.edge.speedup_mode == "fit"
+            assert edge.edge.workspace == before.workspace
+        finally:
+            edge.planner.close()

@@ -118,10 +118,7 @@ class EdgeNode:
         self.plant = make_plant(config.plant, config.control_hz)
         warm_kernel(self.plant)  # the plants' compiled step (run_edges), before the loop
         self.limits = self.plant.limits
-        self.planner = ThreadPlanner(bank, self.limits.motion)
-        self.edge = Edge(bank, self.limits.motion, liveness=Liveness(config.deadman_s),
-                         planner=self.planner, speedup_mode=config.speedup_mode,
-                         workspace=self.limits.workspace)
+        self.planner, self.edge = self._edge_block(bank)
         self.estimator = OffsetEstimator()
         self.clock = SessionClock(self.local, self.estimator)
         self._fwd = None
@@ -432,13 +429,19 @@ class EdgeNode:
             slog.report(rep)
         self.reports += 1
 
+    def _edge_block(self, bank) -> tuple[ThreadPlanner, Edge]:
+        """The Edge block for ``bank`` with this node's settings, and its planner thread (at
+        the start and after every bank switch: the same settings both times)."""
+        planner = ThreadPlanner(bank, self.limits.motion)
+        return planner, Edge(bank, self.limits.motion, liveness=Liveness(self.cfg.deadman_s),
+                             planner=planner, speedup_mode=self.cfg.speedup_mode,
+                             workspace=self.limits.workspace)
+
     def _use_bank(self, bank) -> None:
         """Between letters: ``bank`` (fetched by its hash and verified) from now on."""
         self.planner.close()
         self.bank = bank
-        self.planner = ThreadPlanner(bank, self.limits.motion)
-        self.edge = Edge(bank, self.limits.motion, liveness=Liveness(self.cfg.deadman_s),
-                         planner=self.planner, workspace=self.limits.workspace)
+        self.planner, self.edge = self._edge_block(bank)
         log.info("now using bank %s (%d labels)", bank.content_hash[:16], len(bank.labels))
 
     # ---------------------------------------------------------------- out
