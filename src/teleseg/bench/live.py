@@ -180,6 +180,25 @@ def _write_profile(path: Path, n: int, hosts: list[dict]) -> None:
             fh.write(table(tot, role, n, wall) + "\n")
 
 
+def hop_parts(done: list[dict], hosts: list[dict]) -> dict | None:
+    """The Remote -> Edge hop of every message split in three parts that add up to it (ms,
+    median and p99 each): ``remote``, from the message's stamp (its send time, the sample's
+    time) to when the Remote's put returned; ``transport``, from there to the Edge's receipt
+    (Zenoh, the router, the Edge's callback getting the GIL); ``offset``, the Edge's clock
+    estimate (every process of the bench reads the machine's one monotonic clock, so the
+    true offset is 0 and the estimate is its own error). None without the Remote hosts'
+    send times."""
+    put = {(s, int(q)): t for h in hosts if h["role"] == "remote"
+           for s, v in h["per_session"].items() for q, _, t in v.get("sent") or ()}
+    rows = [(put[(r["session"], int(x[1]))] - x[2], x[3] - put[(r["session"], int(x[1]))],
+             x[4]) for r in done for x in r["received"] if (r["session"], int(x[1])) in put]
+    if not rows:
+        return None
+    a = 1e3 * np.array(rows, float)
+    return {k: {"median": float(np.median(a[:, i])), "p99": float(np.quantile(a[:, i], 0.99))}
+            for i, k in enumerate(("remote", "transport", "offset"))} | {"n": len(rows)}
+
+
 def summarize_level(n, recs, hosts, router_cpu_pct, n_groups, scenario, expected,
                     took_s) -> dict:
     done = [r for r in recs if "ticks" in r]  # the Edge reported the letter
@@ -221,6 +240,7 @@ def summarize_level(n, recs, hosts, router_cpu_pct, n_groups, scenario, expected
         "edge_cpu_pct_needed_per_session": 100.0 * edge_need / n if edge_need else None,
         "cpu_pct_needed_per_session": 100.0 * (edge_need + remote_need) / n
         if edge_need else None,
+        "hop_parts_ms": hop_parts(done, hosts),
         "router_cpu_pct": router_cpu_pct, "load_avg_1min": os.getloadavg()[0],
         "took_s": took_s,
     }
@@ -263,6 +283,17 @@ def report(levels: list[dict], quick: bool) -> str:
             f"({f(lv.get('edge_cpu_pct_needed_per_session'), '.1f')}) "
             f"| {f(lv['router_cpu_pct'], '.1f')} "
             f"| {f(lv.get('lag_diff_ms_median_abs'), '.1f')} | {lv['load_avg_1min']:.1f} |")
+    parts = [lv for lv in levels if lv.get("hop_parts_ms")]
+    if parts:
+        lines += ["", "Where the hop goes (ms, median / p99; the parts add up message by "
+                  "message, their p99s need not):", "",
+                  "| sessions | Remote: stamp -> put | transport: put -> Edge receipt "
+                  "| clock estimate | messages |", "|---:|---:|---:|---:|---:|"]
+        for lv in parts:
+            h = lv["hop_parts_ms"]
+            lines.append(f"| {lv['sessions']} | " + " | ".join(
+                f"{h[k]['median']:.2f} / {h[k]['p99']:.2f}"
+                for k in ("remote", "transport", "offset")) + f" | {h['n']} |")
     lines.append("")
     for text, ok in targets(levels):
         lines.append(f"{'PASS' if ok else 'FAIL'}: {text}")

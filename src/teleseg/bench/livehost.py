@@ -14,8 +14,9 @@ The process writes JSON lines to ``--json``: one ``{"type": "record", ...}`` per
 Remote host: the session's record, as ``teleseg remote`` writes it), and at the end one
 ``{"type": "host", ...}``: its CPU time and wall time from when its nodes were up (an Edge
 host: also the control ticks its loop ran, ``ticks``, and the period, ``period_s``), and per
-session the one-way delays of the Edge's messages as the Remote received them (a Remote
-host) or the control loop's missed deadlines over the whole run (an Edge host).
+session the one-way delays of the Edge's messages as the Remote received them and, per
+command it sent, ``[seq, send_time, local time after the put]`` (a Remote host), or the
+control loop's missed deadlines over the whole run (an Edge host).
 """
 
 from __future__ import annotations
@@ -114,7 +115,11 @@ def main(argv=None) -> int:
             else:
                 back = [e.session - e.send_time for e in list(n.wire.entries)
                         if e.direction == "in" and e.stream == "state"]
-                host["per_session"][s] = {"back_hop_ms": _quantiles_ms(back)}
+                # when each command went out (after its put returned): the bench splits the
+                # hop into the Remote's part (stamp -> put) and the transport's
+                sent = [(e.seq, e.send_time, e.local) for e in list(n.wire.entries)
+                        if e.direction == "out" and e.stream == "cmd"]
+                host["per_session"][s] = {"back_hop_ms": _quantiles_ms(back), "sent": sent}
         write(host)
         for t in threads:
             t.join(timeout=5.0)
