@@ -63,7 +63,7 @@ ROOT = Path(__file__).resolve().parents[1]
 DEFAULT = [
     ("src/teleseg/recognition/commit.py", None,
      ["tests/test_recognition.py", "tests/test_protocol_rules.py", "-k", "commit"]),
-    ("src/teleseg/protocols/remote.py", ["SegmentRemote._release", "WaypointRemote.on_sample"],
+    ("src/teleseg/protocols/remote.py", ["SegmentRemote._release", "WaypointRemote.sample_rest"],
      ["tests/test_protocol_rules.py", "-k", "protocol_iii or protocol_i_"]),
     ("src/teleseg/protocols/edge.py", ["Edge.on_message"],
      ["tests/test_protocol_rules.py", "tests/test_protocols.py", "-k",

@@ -4,6 +4,7 @@ changes that shortened it."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from teleseg.bench.live import hop_parts, summarize_level
 
@@ -39,3 +40,92 @@ def test_the_hop_parts_add_up_to_the_hop_message_by_message():
     other = [{"role": "remote", "cpu_s": 1.0, "wall_s": 1.0,
               "per_session": {"t": {"back_hop_ms": None, "sent": sent}}}]
     assert hop_parts(recs, other) is None and _level(recs, other)["hop_parts_ms"] is None
+
+
+# ------------------------------------------------------------------ the sample, sent first
+def _old_on_sample(remote, t_op, position, velocity):
+    """``on_sample`` of every protocol as it was written before it was split in
+    ``sample_first`` and ``sample_rest`` (the oracle)."""
+    from teleseg.protocols.remote import (
+        CommitRemote,
+        OracleRemote,
+        WaypointRemote,
+    )
+
+    if isinstance(remote, CommitRemote):  # II, III, the tree
+        r = remote.observe(t_op, position, velocity)
+        if remote.committed is not None:
+            return remote._watch(t_op, r)
+        out = [remote.sample_message(t_op, position, velocity)]
+        return out + (remote._watch(t_op, r) or remote._release(t_op, r))
+    if isinstance(remote, WaypointRemote):  # I
+        r = remote.observe(t_op, position, velocity)
+        out = [remote.sample_message(t_op, position, velocity)]
+        v = np.asarray(velocity, float)
+        acc = np.zeros_like(v) if remote._prev_vel is None else \
+            (v - remote._prev_vel) / remote.bank.dt
+        remote._prev_vel = v
+        seg = remote.bank.segments[remote.bank.labels[int(r.top)]]
+        h = float(v @ v / seg.scale[0] + acc @ acc / seg.scale[1])
+        below = h < seg.threshold
+        if below and not remote._below:
+            d = np.linalg.norm(seg.waypoints - np.asarray(position, float), axis=-1)
+            i = int(d.argmin())
+            if remote.last_waypoint < i < seg.n_clusters - 1:
+                remote.last_waypoint = i
+                wp = (tuple(map(float, seg.waypoints[i])),
+                      tuple(map(float, seg.waypoints[i + 1])))
+                out.append(remote.command("segment", t_op, int(r.top), segment=i,
+                                          waypoints=wp))
+        remote._below = below
+        return out
+    if isinstance(remote, OracleRemote):
+        first = not remote._times
+        remote.observe(t_op, position, velocity)
+        if first:
+            remote.committed = remote.true_letter
+            return [remote.command("letter", t_op, remote.true_letter)]
+        return []
+    remote.observe(t_op, position, velocity)  # direct
+    return [remote.sample_message(t_op, position, velocity)]
+
+
+def _protocol(name, bank):
+    from teleseg.protocols import PROTOCOLS
+    from teleseg.recognition import CommitRule
+
+    kw = {"letter": "C"} if name == "oracle" else {}
+    if name == "II":
+        kw["rule"] = CommitRule(window=5)  # III and the tree: their defaults (segments first)
+    return PROTOCOLS[name](bank, speedup=2.0, ttl=2.5, session="s", **kw)
+
+
+@pytest.mark.parametrize("name", ["direct", "I", "II", "III", "tree", "oracle"])
+def test_the_two_parts_of_a_sample_are_what_on_sample_was(small_bank, small_data, name):
+    """Three letters drawn in a row (demonstrations of the generated data: the protocols
+    commit, Protocols I and III release segments): the messages of ``sample_first`` and then
+    ``sample_rest`` are those the unsplit ``on_sample`` made, in the same order, numbered
+    alike; the recognizer ends in the same state; ``on_sample`` itself is the two parts."""
+    split, whole, joined = (_protocol(name, small_bank) for _ in range(3))
+    kinds = set()
+    for letter in ("C", "O", "B"):
+        pos = small_data[letter].pos[-1]
+        vel = np.gradient(pos, small_bank.dt, axis=0)
+        a, b, c = [], [], []
+        for i in range(len(pos)):
+            t = i * small_bank.dt
+            first = split.sample_first(t, pos[i], vel[i])
+            assert all(m.kind == "sample" for m in first)
+            a += first + split.sample_rest(t, pos[i], vel[i])
+            b += _old_on_sample(whole, t, pos[i], vel[i])
+            c += joined.on_sample(t, pos[i], vel[i])
+        np.testing.assert_array_equal(split.filter.result().posterior,
+                                      whole.filter.result().posterior)
+        for x, out in ((split, a), (whole, b), (joined, c)):
+            out += x.on_end(len(pos) * small_bank.dt, pos[-1])
+            x.reset()
+        assert a == b == c and a
+        kinds |= {m.kind for m in a}
+    assert (name in ("direct", "I", "II", "III", "tree")) == ("sample" in kinds)
+    assert (name in ("II", "III", "tree", "oracle")) == ("letter" in kinds)
+    assert (name in ("I", "III")) == ("segment" in kinds)

@@ -20,11 +20,11 @@ def test_the_named_mutants_are_among_those_made():
     m = _tool()
     src = (ROOT / "src/teleseg/protocols/remote.py").read_text()
     tree = ast.parse(src)
-    funcs = ["SegmentRemote._release", "WaypointRemote.on_sample"]
+    funcs = ["SegmentRemote._release", "WaypointRemote.sample_rest"]
     sites = m._sites(tree, funcs)
     descs = [d for _, _, d in sites]
     assert any(d.startswith("SegmentRemote._release") and "min -> max" in d for d in descs)
-    assert sum(d.startswith("WaypointRemote.on_sample") and "Lt -> LtE" in d
+    assert sum(d.startswith("WaypointRemote.sample_rest") and "Lt -> LtE" in d
                for d in descs) >= 2  # both sides of last_waypoint < i < n - 1
     codes = [m._mutate(tree, k, funcs)[0] for k, d in enumerate(descs) if "min -> max" in d]
     assert any("max((self.shared[top, c] for c in others))" in c for c in codes)

@@ -32,6 +32,7 @@ from ..net import keys
 from ..net.delayline import DelayLine
 from ..protocols import PROTOCOLS
 from ..protocols.messages import Message
+from ..protocols.remote import Remote
 from ..sim.clock import Pacer
 from ..sim.teleop import ReplayStroke
 from .records import stroke_inputs, stroke_record
@@ -253,14 +254,29 @@ class RemoteNode:
         beat_every = max(1, round(BEAT_S / dt))
         k = 0
         how = None
+        # a block that defines on_sample itself (not the two parts) is called whole
+        split = type(remote).on_sample is Remote.on_sample
+
+        def send(ms) -> None:
+            for m in ms:
+                w = self._wire(m, n)
+                if m.is_command() or m.kind == "end":
+                    commands[w.seq] = m.kind
+                self._send(w)
+
         while not stop.is_set():
-            msgs = []
+            first, msgs = [], []
             if nxt is not None:  # drawing: each sample when it is due
                 ts, p, v = nxt
                 pacer.wait(ts)
                 now = t0 + ts
+                # the sample itself (when the protocol streams it) goes out before the
+                # recognizer's update and the states' work; what the update decides, after
+                if split:
+                    first = remote.sample_first(now, p, v)
+                    send(first)
                 self._drain_states(now, remote)
-                msgs = remote.on_sample(now, p, v)
+                msgs = remote.sample_rest(now, p, v) if split else remote.on_sample(now, p, v)
                 if self.slog is not None:
                     self.slog.posterior(n, protocol, remote, now, p)
                 nxt = next(samples, None)
@@ -276,13 +292,9 @@ class RemoteNode:
                     msgs = remote.on_tick(now)
             if k % beat_every == 0:
                 msgs = msgs + [Message("beat", 0, now, ttl=cfg.ttl)]
-            for m in msgs:
-                w = self._wire(m, n)
-                if m.is_command() or m.kind == "end":
-                    commands[w.seq] = m.kind
-                self._send(w)
+            send(msgs)
             if self.observer is not None:
-                self.observer(n, t0, now, remote, msgs)
+                self.observer(n, t0, now, remote, first + msgs)
             if n in self.reports and nxt is None:  # the robot is done and so is the operator
                 how = "report"
                 break

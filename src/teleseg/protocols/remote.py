@@ -2,7 +2,10 @@
 
 A Remote is a block with one input (``on_sample(t_op, position, velocity)``) and one output
 (the list of :class:`~teleseg.protocols.messages.Message` it returns); it knows neither the
-clock nor the transport, so the same object runs in the simulator and live.
+clock nor the transport, so the same object runs in the simulator and live. ``on_sample`` is
+``sample_first`` (what goes out whatever the recognizer says: the streamed sample) and then
+``sample_rest`` (the recognizer's update and what it decides); the live Remote sends the
+first part before it runs the second.
 
 =========== ==========================================================================
 protocol    what the Remote sends
@@ -162,8 +165,23 @@ class Remote:
         return r
 
     def on_sample(self, t_op: float, position, velocity) -> list[Message]:
-        self.observe(t_op, position, velocity)
+        """The messages one operator sample makes: :meth:`sample_first`'s, then
+        :meth:`sample_rest`'s (subclasses define those two, not this)."""
+        return self.sample_first(t_op, position, velocity) + \
+            self.sample_rest(t_op, position, velocity)
+
+    def sample_first(self, t_op: float, position, velocity) -> list[Message]:
+        """The part of :meth:`on_sample`'s output that no recognition decides (the sample
+        itself, when the protocol streams it): the live Remote puts it on the wire before
+        the recognizer's update (a few hundred microseconds of the hop), the simulator
+        takes both parts at once. :meth:`sample_rest` must follow, with the same sample."""
         return [self.sample_message(t_op, position, velocity)]
+
+    def sample_rest(self, t_op: float, position, velocity) -> list[Message]:
+        """The rest of :meth:`on_sample`: the recognizer's update with the sample, and what
+        the protocol sends on it (after :meth:`sample_first`'s messages)."""
+        self.observe(t_op, position, velocity)
+        return []
 
     def on_state(self, msg: Message) -> None:
         """The robot's state, back from the Edge (what the operator's console shows)."""
@@ -250,12 +268,17 @@ class CommitRemote(Remote):
         self.revisions += 1
         return [self.command("revision", t_op, fired)]
 
-    def on_sample(self, t_op, position, velocity) -> list[Message]:
+    def sample_first(self, t_op, position, velocity) -> list[Message]:
+        # samples until the commit (the recognizer's update never changes ``committed``)
+        if self.committed is not None:
+            return []
+        return [self.sample_message(t_op, position, velocity)]
+
+    def sample_rest(self, t_op, position, velocity) -> list[Message]:
         r = self.observe(t_op, position, velocity)
         if self.committed is not None:
             return self._watch(t_op, r)
-        out = [self.sample_message(t_op, position, velocity)]
-        return out + (self._watch(t_op, r) or self._release(t_op, r))
+        return self._watch(t_op, r) or self._release(t_op, r)
 
     def _release(self, t_op, r) -> list[Message]:
         """What goes out before the commit beside the sample (Protocol II: nothing; III: the
@@ -340,9 +363,9 @@ class WaypointRemote(Remote):
         self._below = True  # the pen starts at rest
         self.last_waypoint = 0
 
-    def on_sample(self, t_op, position, velocity) -> list[Message]:
+    def sample_rest(self, t_op, position, velocity) -> list[Message]:
         r = self.observe(t_op, position, velocity)
-        out = [self.sample_message(t_op, position, velocity)]
+        out = []
         v = np.asarray(velocity, float)
         acc = np.zeros_like(v) if self._prev_vel is None else (v - self._prev_vel) / self.bank.dt
         self._prev_vel = v
@@ -374,7 +397,10 @@ class OracleRemote(Remote):
         self.true_letter = bank.index(letter)
         super().__init__(bank, **kw)
 
-    def on_sample(self, t_op, position, velocity) -> list[Message]:
+    def sample_first(self, t_op, position, velocity) -> list[Message]:
+        return []
+
+    def sample_rest(self, t_op, position, velocity) -> list[Message]:
         first = not self._times
         self.observe(t_op, position, velocity)
         if first:
