@@ -3,6 +3,10 @@ changes that shortened it."""
 
 from __future__ import annotations
 
+import os
+import threading
+import time
+
 import numpy as np
 import pytest
 
@@ -129,3 +133,75 @@ def test_the_two_parts_of_a_sample_are_what_on_sample_was(small_bank, small_data
     assert (name in ("direct", "I", "II", "III", "tree")) == ("sample" in kinds)
     assert (name in ("II", "III", "tree", "oracle")) == ("letter" in kinds)
     assert (name in ("I", "III")) == ("segment" in kinds)
+
+
+# ------------------------------------------------------------------ thread priorities
+def _in_thread(fn):
+    out = {}
+
+    def run():
+        try:
+            out["v"] = fn()
+        except BaseException as exc:  # pragma: no cover - reported below
+            out["e"] = exc
+    t = threading.Thread(target=run)
+    t.start()
+    t.join(10.0)
+    if "e" in out:
+        raise out["e"]
+    return out["v"]
+
+
+def _policy():
+    tid = threading.get_native_id()
+    return os.sched_getscheduler(tid), os.getpriority(os.PRIO_PROCESS, tid)
+
+
+@pytest.mark.skipif(not hasattr(os, "sched_setscheduler"), reason="Linux thread priorities")
+def test_a_raised_thread_has_what_it_says_and_its_children_are_normal(monkeypatch):
+    """``raise_thread`` reports what the thread got, and it is so (a real-time policy where
+    this process may, else a lower nice value, else nothing); the planner's worker and the
+    reporter, started by such a thread, run at the normal policy and nice value;
+    ``TELESEG_PRIORITY=off`` leaves the thread alone."""
+    from teleseg.live.edge import Reporter
+    from teleseg.live.planner import ThreadPlanner
+    from teleseg.live.priority import _BASE_NICE, FIFO, NICE, raise_thread
+
+    base = _in_thread(_policy)
+
+    def raised():
+        got = raise_thread("control")
+        pol = _policy()
+        seen = {}
+
+        class Probe:  # a plan job that notes the worker thread's policy
+            msg = type("M", (), {"kind": "letter", "letter": "C"})()
+
+            def compute(self, bank, limits):
+                seen["planner"] = _policy()
+
+        planner = ThreadPlanner(None, None)
+        planner.submit(Probe())
+        rep = Reporter()
+        rep.submit(lambda: seen.setdefault("reporter", _policy()))
+        assert rep.flush(5.0)
+        for _ in range(500):
+            if planner.collect():
+                break
+            time.sleep(0.01)
+        planner.close()
+        return got, pol, seen
+
+    got, pol, seen = _in_thread(raised)
+    if got.startswith("fifo"):
+        assert got == f"fifo {FIFO['control']}" and pol[0] == os.SCHED_FIFO
+    elif got.startswith("nice"):
+        assert pol[0] == base[0] and pol[1] == int(got.split()[1]) <= NICE["control"]
+    else:
+        assert got.startswith("unchanged") and pol == base
+    assert seen["planner"] == seen["reporter"] == (os.SCHED_OTHER, _BASE_NICE)
+    monkeypatch.setenv("TELESEG_PRIORITY", "off")
+    got, pol = _in_thread(lambda: (raise_thread("io"), _policy()))
+    assert got == "unchanged (TELESEG_PRIORITY=off)" and pol == base
+    with pytest.raises(ValueError, match="role"):
+        raise_thread("planner")

@@ -108,6 +108,7 @@ def main(argv=None) -> int:
             host["profile"] = liveprof.snapshot()
         if args.role == "edge":  # the loop the host's Edges share: control ticks it ran
             host["ticks"], host["period_s"] = nodes[0].pacer.n_waits, nodes[0].plant.dt
+            host["priority"] = nodes[0].priority  # what its thread got (live.priority)
         for s, n in zip(sessions, nodes, strict=True):
             if args.role == "edge":
                 host["per_session"][s] = {"missed": n.pacer.missed,

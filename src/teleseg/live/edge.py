@@ -52,6 +52,7 @@ from .bankswitch import BankSwitch
 from .clocksync import OffsetEstimator, SessionClock
 from .guard import screen
 from .planner import ThreadPlanner
+from .priority import normal_thread, raise_thread
 from .report import encode_report, report_record
 from .statewire import StateEncoder
 from .wirelog import WireLog
@@ -156,6 +157,7 @@ class EdgeNode:
         self._after = None  # what the tick does after the plant's step
         self._ref = None  # the protocol block's reference of this tick, while drawing
         self._home_T = 0.0  # the homing move's duration
+        self.priority = None  # what the control loop's thread got (teleseg.live.priority)
         s = config.session
         # the state stream never blocks the control loop: under congestion a state is dropped
         self.put_state = node.publisher(keys.session_key(s, "state"), latest_only=True)
@@ -485,6 +487,7 @@ class Reporter:
         self._q.put((fn, args))
 
     def _run(self) -> None:
+        normal_thread()  # started by the control loop, which may run at a real-time priority
         while True:
             fn, args = self._q.get()
             try:
@@ -538,6 +541,11 @@ def run_edges(nodes: list[EdgeNode], stop: threading.Event | None = None) -> Non
                for n in nodes]
     for t in probers:
         t.start()
+    # the loop's thread at a real-time priority where permitted (teleseg.live.priority): a
+    # tick must not wait behind the machine's other work
+    got = raise_thread("control")
+    for n in nodes:
+        n.priority = got
     pacer = Pacer(local, tolerance=period)
     for n in nodes:
         n.pacer = pacer
@@ -556,6 +564,7 @@ def run_edges(nodes: list[EdgeNode], stop: threading.Event | None = None) -> Non
                 missed, logged = pacer.missed, s
     finally:
         stop.set()
+        normal_thread()
         REPORTER.flush(timeout=5.0)  # the reports of letters that ended: sent
         for n in nodes:
             n.planner.close()
