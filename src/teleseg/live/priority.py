@@ -21,11 +21,12 @@ else nice), ``nice`` (never a real-time policy), ``off`` (leave every thread as 
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
 import threading
 
-__all__ = ["FIFO", "NICE", "mode", "normal_thread", "raise_thread"]
+__all__ = ["FIFO", "NICE", "mode", "normal_thread", "raise_thread", "raised"]
 
 FIFO = {"control": 20, "io": 10}
 """SCHED_FIFO priority per role (1-99; above every normal thread, below the kernel's own
@@ -89,3 +90,28 @@ def normal_thread() -> None:
             os.setpriority(os.PRIO_PROCESS, tid, _BASE_NICE)
     except OSError as exc:  # lowering is always permitted; say so if it was not
         log.warning("could not lower a thread's priority: %s", exc)
+
+
+@contextlib.contextmanager
+def raised(role: str):
+    """The calling thread at ``role``'s priority inside the block, as it was afterwards: the
+    threads it starts inside inherit the raised priority (Zenoh's runtime threads, started
+    when a node opens its session: :class:`teleseg.net.zenoh_transport.Node`)."""
+    tid = threading.get_native_id()
+    try:
+        policy = os.sched_getscheduler(tid) if hasattr(os, "sched_getscheduler") else None
+        param = os.sched_getparam(tid) if policy is not None else None
+        nice = os.getpriority(os.PRIO_PROCESS, tid) if hasattr(os, "getpriority") else None
+    except OSError:
+        policy = param = nice = None
+    raise_thread(role)
+    try:
+        yield
+    finally:
+        try:
+            if policy is not None:
+                os.sched_setscheduler(tid, policy, param)
+            if nice is not None and os.getpriority(os.PRIO_PROCESS, tid) != nice:
+                os.setpriority(os.PRIO_PROCESS, tid, nice)
+        except OSError as exc:
+            log.warning("could not restore a thread's priority: %s", exc)

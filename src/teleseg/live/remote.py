@@ -35,6 +35,7 @@ from ..protocols.messages import Message
 from ..protocols.remote import Remote
 from ..sim.clock import Pacer
 from ..sim.teleop import ReplayStroke
+from .priority import raised
 from .records import stroke_inputs, stroke_record
 from .report import MAX_REPORT_BYTES, check_report
 from .wirelog import WireLog, seq_gaps
@@ -341,7 +342,13 @@ class RemoteNode:
             remote.on_state(msg)
 
     def run(self, operator: Operator, stop: threading.Event, on_record=None) -> list[dict]:
-        """Every stroke of ``operator`` with every protocol (letter by letter)."""
+        """Every stroke of ``operator`` with every protocol (letter by letter), on the calling
+        thread at the io priority where permitted (:mod:`.priority`: each sample's send is
+        part of the hop)."""
+        with raised("io"):
+            return self._run(operator, stop, on_record)
+
+    def _run(self, operator: Operator, stop: threading.Event, on_record=None) -> list[dict]:
         out = []
         for st in operator.strokes():
             for proto in self.cfg.protocols:

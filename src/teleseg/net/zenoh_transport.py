@@ -42,6 +42,7 @@ __all__ = ["DEFAULT_ENDPOINT", "LEASE_MS", "Node", "config_from_dict", "make_con
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 LEASE_MS = 1000
 log = logging.getLogger("teleseg.net")
+_io = threading.local()  # per thread: whether its priority was raised (the callbacks')
 
 
 def require_zenoh():
@@ -115,7 +116,12 @@ class Node:
         self.name = name
         self.clock = clock
         self.envelope = envelope
-        self.session = z.open(config)
+        from ..live.priority import raised
+
+        # Zenoh's threads (started by the first session a process opens; they read, route and
+        # write every message, and call the subscribers) at the io priority where permitted
+        with raised("io"):
+            self.session = z.open(config)
         self._keep = []  # declared entities live as long as the node
         self._tokens: dict = {}  # liveliness tokens by key (untoken withdraws one)
         self.refused: dict[str, int] = {}
@@ -194,9 +200,13 @@ class Node:
         ``max_bytes`` long and that ``decode`` accepts (ValueError: refused)."""
         env = self.envelope if self.envelope is not None and self.envelope.covers(key) \
             else None
+        from ..live.priority import raise_thread
 
         def cb(sample):
             t = self.clock.now()
+            if not getattr(_io, "raised", False):  # the thread that runs the callbacks
+                _io.raised = True
+                raise_thread("io")
             blob = sample.payload.to_bytes()
             if len(blob) > max_bytes + (1024 if env is not None else 0):
                 self._refuse(key, f"too large ({len(blob)} bytes > {max_bytes})")
