@@ -154,14 +154,16 @@ def _in_thread(fn):
 
 def _policy():
     tid = threading.get_native_id()
-    return os.sched_getscheduler(tid), os.getpriority(os.PRIO_PROCESS, tid)
+    return (os.sched_getscheduler(tid), os.sched_getparam(tid).sched_priority,
+            os.getpriority(os.PRIO_PROCESS, tid))
 
 
 @pytest.mark.skipif(not hasattr(os, "sched_setscheduler"), reason="Linux thread priorities")
-def test_a_raised_thread_has_what_it_says_and_its_children_are_normal(monkeypatch):
+def test_a_raised_thread_has_what_it_says_and_its_helpers_are_below_it(monkeypatch):
     """``raise_thread`` reports what the thread got, and it is so (a real-time policy where
     this process may, else a lower nice value, else nothing); the planner's worker and the
-    reporter, started by such a thread, run at the normal policy and nice value;
+    reporter, started by such a thread, run at the helpers' level (the lowest real-time
+    priority, or the normal policy and the process's nice value), not the control loop's;
     ``TELESEG_PRIORITY=off`` leaves the thread alone."""
     from teleseg.live.edge import Reporter
     from teleseg.live.planner import ThreadPlanner
@@ -194,12 +196,18 @@ def test_a_raised_thread_has_what_it_says_and_its_children_are_normal(monkeypatc
 
     got, pol, seen = _in_thread(raised)
     if got.startswith("fifo"):
-        assert got == f"fifo {FIFO['control']}" and pol[0] == os.SCHED_FIFO
+        assert got == f"fifo {FIFO['control']}" and pol[:2] == (os.SCHED_FIFO, FIFO["control"])
+        helper = (os.SCHED_FIFO, FIFO["helper"])  # the lowest real-time priority
     elif got.startswith("nice"):
-        assert pol[0] == base[0] and pol[1] == int(got.split()[1]) <= NICE["control"]
+        assert pol[:2] == base[:2] and pol[2] == int(got.split()[1]) <= NICE["control"]
+        helper = (os.SCHED_OTHER, 0)
     else:
         assert got.startswith("unchanged") and pol == base
-    assert seen["planner"] == seen["reporter"] == (os.SCHED_OTHER, _BASE_NICE)
+        helper = (os.SCHED_OTHER, 0)
+    # not the control loop's priority, which they inherit: the helpers'
+    assert seen["planner"] == seen["reporter"] and seen["planner"][:2] == helper
+    if helper[0] == os.SCHED_OTHER:
+        assert seen["planner"][2] == _BASE_NICE
     monkeypatch.setenv("TELESEG_PRIORITY", "off")
     got, pol = _in_thread(lambda: (raise_thread("io"), _policy()))
     assert got == "unchanged (TELESEG_PRIORITY=off)" and pol == base

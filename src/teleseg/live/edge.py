@@ -178,6 +178,7 @@ class EdgeNode:
 
     def _probe_clock(self) -> None:
         """NTP-style probes of the Remote's clock: fast at first, then every probe period."""
+        raise_thread("helper")
         key = keys.session_key(self.cfg.session, "clock")
         n = 0
         while not self._stop.is_set():
@@ -487,7 +488,7 @@ class Reporter:
         self._q.put((fn, args))
 
     def _run(self) -> None:
-        normal_thread()  # started by the control loop, which may run at a real-time priority
+        raise_thread("helper")  # not the control loop's priority, which it may inherit
         while True:
             fn, args = self._q.get()
             try:
@@ -554,6 +555,7 @@ def run_edges(nodes: list[EdgeNode], stop: threading.Event | None = None) -> Non
         n._next_state = pacer.s0 + (i % max(1, round(1.0 / (n.cfg.state_hz * period)))) \
             * period
     missed, logged = 0, -math.inf
+    window = (pacer.s0, 0)  # the current second's start and the deadlines missed before it
     try:
         for _, s in pacer.ticks(period, stop=stop.is_set):
             tick_all(nodes, s)
@@ -562,6 +564,18 @@ def run_edges(nodes: list[EdgeNode], stop: threading.Event | None = None) -> Non
                             "%.1f ms)", pacer.missed - missed, pacer.missed,
                             1e3 * pacer.worst_lateness)
                 missed, logged = pacer.missed, s
+            if s - window[0] >= 1.0:
+                if got.startswith("fifo") and pacer.missed - window[1] > 0.5 / period:
+                    # most of a second's deadlines missed: this loop cannot keep up, and at
+                    # a real-time priority it would starve the machine (teleseg.live.priority)
+                    normal_thread()
+                    got = "normal (overloaded)"
+                    for n in nodes:
+                        n.priority = got
+                    log.warning("the control loop cannot keep up (%d of %d deadlines missed "
+                                "in a second): back at the normal priority",
+                                pacer.missed - window[1], round(1.0 / period))
+                window = (s, pacer.missed)
     finally:
         stop.set()
         normal_thread()

@@ -50,9 +50,9 @@ class ThreadPlanner:
         self._thread.join(timeout=2.0)
 
     def _run(self) -> None:
-        from .priority import normal_thread
+        from .priority import raise_thread
 
-        normal_thread()  # started by a control loop that may run at a real-time priority
+        raise_thread("helper")  # not the control loop's priority, which it may inherit
         while True:
             with self._wake:
                 while not self._todo and not self._stop:

@@ -8,12 +8,18 @@ returned (and logged once per role and outcome), so a node runs the same everywh
 with more or less jitter.
 
 Which threads: the Edge's control loop (``control``: it must start every 4 ms period on
-time, whatever else the machine runs; a thread that sleeps most of each period, so a real-time
-policy costs the other work almost nothing); the Zenoh callbacks that receive commands and
-states (``io``: the receipt is part of the hop delay). Not the planner, the reporter or the
-clock probers: long computations at a real-time priority would starve the rest of the
-machine. A real-time thread that spun would hold a core; Linux keeps 5 % of every second for
-the others (``/proc/sys/kernel/sched_rt_runtime_us``) and the loops here sleep each period.
+time, whatever else the machine runs; it sleeps most of each period); Zenoh's threads, the
+subscriber callbacks and the Remote's sample thread (``io``: each message's way, part of the
+hop delay); every other Python thread of an Edge (``helper``, the lowest real-time priority:
+the planner, the reporter, the clock probers). The helpers are raised as well because the
+threads of a process share one lock, the GIL: a helper at the normal policy that holds it
+when other real-time work takes the cores keeps the control loop waiting (a priority
+inversion: stalls of 10-40 ms at letters' ends were seen so). A loop that cannot keep up
+anyway (most of a second's deadlines missed, or a Remote a quarter of a second behind its
+operator) goes back to the normal policy (:func:`normal_thread`), so that an overloaded
+machine (50 sessions on two cores) is not starved by it. A real-time thread that spun would
+hold a core; Linux keeps 5 % of every second for the others
+(``/proc/sys/kernel/sched_rt_runtime_us``).
 
 ``TELESEG_PRIORITY`` chooses: ``fifo`` (the default: a real-time policy where permitted,
 else nice), ``nice`` (never a real-time policy), ``off`` (leave every thread as it is).
@@ -28,11 +34,11 @@ import threading
 
 __all__ = ["FIFO", "NICE", "mode", "normal_thread", "raise_thread", "raised"]
 
-FIFO = {"control": 20, "io": 10}
+FIFO = {"control": 20, "io": 10, "helper": 1}
 """SCHED_FIFO priority per role (1-99; above every normal thread, below the kernel's own
 real-time threads, which run at 50 and 99)."""
-NICE = {"control": -10, "io": -5}
-"""The nice value per role where a real-time policy is not permitted."""
+NICE = {"control": -10, "io": -5, "helper": None}
+"""The nice value per role where a real-time policy is not permitted (None: the process's)."""
 log = logging.getLogger("teleseg.priority")
 _BASE_NICE = os.getpriority(os.PRIO_PROCESS, os.getpid()) if hasattr(os, "getpriority") else 0
 """The process's nice value when this module was imported (its main thread's)."""
@@ -46,8 +52,8 @@ def mode() -> str:
 
 
 def raise_thread(role: str) -> str:
-    """Raise the calling thread's scheduling priority for ``role`` (``control`` or ``io``);
-    returns what it got: ``"fifo N"``, ``"nice N"`` or ``"unchanged (why)"``."""
+    """Set the calling thread's scheduling priority for ``role`` (``control``, ``io`` or
+    ``helper``); returns what it got: ``"fifo N"``, ``"nice N"`` or ``"unchanged (why)"``."""
     if role not in FIFO:
         raise ValueError(f"priority role must be one of {sorted(FIFO)}, got {role!r}")
     got = _raise(role, mode())
@@ -70,9 +76,11 @@ def _raise(role: str, m: str) -> str:
             pass
     if not hasattr(os, "setpriority"):
         return "unchanged (no thread priorities on this system)"
+    nice = _BASE_NICE if NICE[role] is None else NICE[role]
     try:
-        if os.getpriority(os.PRIO_PROCESS, tid) > NICE[role]:  # never lower it
-            os.setpriority(os.PRIO_PROCESS, tid, NICE[role])  # Linux: this thread's
+        normal_thread()  # (a thread started by a raised one inherited its policy)
+        if os.getpriority(os.PRIO_PROCESS, tid) > nice:
+            os.setpriority(os.PRIO_PROCESS, tid, nice)  # Linux: this thread's
         return f"nice {os.getpriority(os.PRIO_PROCESS, tid)}"
     except OSError as exc:
         return f"unchanged ({exc.strerror or exc})"
@@ -94,7 +102,8 @@ def normal_thread() -> None:
 
 @contextlib.contextmanager
 def raised(role: str):
-    """The calling thread at ``role``'s priority inside the block, as it was afterwards: the
+    """The calling thread at ``role``'s priority inside the block (``as`` what it got), as it
+    was afterwards: the
     threads it starts inside inherit the raised priority (Zenoh's runtime threads, started
     when a node opens its session: :class:`teleseg.net.zenoh_transport.Node`)."""
     tid = threading.get_native_id()
@@ -104,9 +113,9 @@ def raised(role: str):
         nice = os.getpriority(os.PRIO_PROCESS, tid) if hasattr(os, "getpriority") else None
     except OSError:
         policy = param = nice = None
-    raise_thread(role)
+    got = raise_thread(role)
     try:
-        yield
+        yield got
     finally:
         try:
             if policy is not None:

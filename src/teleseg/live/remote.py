@@ -35,7 +35,7 @@ from ..protocols.messages import Message
 from ..protocols.remote import Remote
 from ..sim.clock import Pacer
 from ..sim.teleop import ReplayStroke
-from .priority import raised
+from .priority import normal_thread, raised
 from .records import stroke_inputs, stroke_record
 from .report import MAX_REPORT_BYTES, check_report
 from .wirelog import WireLog, seq_gaps
@@ -45,6 +45,8 @@ __all__ = ["BEAT_S", "Operator", "RemoteConfig", "RemoteNode", "ReplayOperator",
 
 log = logging.getLogger("teleseg.remote")
 BEAT_S = 0.1
+BEHIND_S = 0.25
+"""A Remote further behind its operator than this (s) gives up its real-time priority."""
 
 
 class Operator:
@@ -148,6 +150,7 @@ class RemoteNode:
         self._back_seqs: list[int] = []  # seq of every state and ack of the Edge, this letter
         self.slog = None  # the session log (.sessionlog.SessionLog), if one is written
         self.observer = None  # observer(stroke, t0, now, remote block, messages): the console
+        self.priority = "unchanged"  # what run()'s thread got (teleseg.live.priority)
         s = config.session
         self.send = node.sender(keys.session_key(s, "cmd"))
         node.queryable(keys.session_key(s, "clock"), self._clock_reply)
@@ -269,7 +272,13 @@ class RemoteNode:
             first, msgs = [], []
             if nxt is not None:  # drawing: each sample when it is due
                 ts, p, v = nxt
-                pacer.wait(ts)
+                if pacer.wait(ts) > BEHIND_S and self.priority.startswith("fifo"):
+                    # this far behind the operator the machine cannot keep up: at a
+                    # real-time priority the thread would starve it (teleseg.live.priority)
+                    normal_thread()
+                    self.priority = "normal (overloaded)"
+                    log.warning("the Remote is %.2f s behind its operator: back at the "
+                                "normal priority", pacer.lag(ts))
                 now = t0 + ts
                 # the sample itself (when the protocol streams it) goes out before the
                 # recognizer's update and the states' work; what the update decides, after
@@ -345,7 +354,7 @@ class RemoteNode:
         """Every stroke of ``operator`` with every protocol (letter by letter), on the calling
         thread at the io priority where permitted (:mod:`.priority`: each sample's send is
         part of the hop)."""
-        with raised("io"):
+        with raised("io") as self.priority:
             return self._run(operator, stop, on_record)
 
     def _run(self, operator: Operator, stop: threading.Event, on_record=None) -> list[dict]:
