@@ -36,8 +36,10 @@ def test_the_hop_parts_add_up_to_the_hop_message_by_message():
     for k, v in (("remote", put - send), ("transport", recv - put), ("offset", offset)):
         assert np.isclose(parts[k]["median"], 1e3 * np.median(v), rtol=0, atol=1e-9)
         assert np.isclose(parts[k]["p99"], 1e3 * np.quantile(v, 0.99), rtol=0, atol=1e-9)
-    lv = _level(recs, hosts)
-    assert lv["hop_parts_ms"] == parts
+    lv = _level(recs, hosts + [{"role": "edge", "cpu_s": 1.0, "wall_s": 1.0, "ticks": 250,
+                                "period_s": 0.004, "priority": "fifo 20",
+                                "per_session": {}}])
+    assert lv["hop_parts_ms"] == parts and lv["edge_priority"] == ["fifo 20"]
     hop = 1e3 * (recv + offset - send)
     assert np.isclose(lv["hop_delay_ms_median"], np.median(hop), rtol=0, atol=1e-9)
     # another session's numbers are not this one's

@@ -241,6 +241,8 @@ def summarize_level(n, recs, hosts, router_cpu_pct, n_groups, scenario, expected
         "cpu_pct_needed_per_session": 100.0 * (edge_need + remote_need) / n
         if edge_need else None,
         "hop_parts_ms": hop_parts(done, hosts),
+        # what the Edge hosts' control loops got (teleseg.live.priority), per host
+        "edge_priority": [h.get("priority") for h in hosts if h["role"] == "edge"],
         "router_cpu_pct": router_cpu_pct, "load_avg_1min": os.getloadavg()[0],
         "took_s": took_s,
     }
@@ -441,7 +443,8 @@ def main(argv=None) -> int:
         print(f"  {n} session(s): {lv['letters_done']}/{lv['letters']} letters "
               f"({', '.join(f'{k} {v}' for k, v in lv['outcomes'].items() if v)}), p99 hop "
               f"{f_or(lv['hop_delay_ms_p99'], '.2f')} ms, missed "
-              f"{lv['missed_deadlines']}/{lv['ticks']}, {lv['took_s']:.0f} s", flush=True)
+              f"{lv['missed_deadlines']}/{lv['ticks']}, {lv['took_s']:.0f} s; control "
+              f"loops: {', '.join(map(str, lv['edge_priority'])) or '-'}", flush=True)
     print()
     print(report(levels, args.quick))
     fig = figure(levels, out / "bench_live.png")
