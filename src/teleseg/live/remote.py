@@ -268,53 +268,58 @@ class RemoteNode:
                     commands[w.seq] = m.kind
                 self._send(w)
 
-        while not stop.is_set():
-            first, msgs = [], []
-            if nxt is not None:  # drawing: each sample when it is due
-                ts, p, v = nxt
-                if pacer.wait(ts) > BEHIND_S and self.priority.startswith("fifo"):
-                    # this far behind the operator the machine cannot keep up: at a
-                    # real-time priority the thread would starve it (teleseg.live.priority)
-                    normal_thread()
-                    self.priority = "normal (overloaded)"
-                    log.warning("the Remote is %.2f s behind its operator: back at the "
-                                "normal priority", pacer.lag(ts))
-                now = t0 + ts
-                # the sample itself (when the protocol streams it) goes out before the
-                # recognizer's update and the states' work; what the update decides, after
-                if split:
-                    first = remote.sample_first(now, p, v)
-                    send(first)
-                self._drain_states(now, remote)
-                msgs = remote.sample_rest(now, p, v) if split else remote.on_sample(now, p, v)
-                if self.slog is not None:
-                    self.slog.posterior(n, protocol, remote, now, p)
-                nxt = next(samples, None)
-                if nxt is None:  # the last sample: the pen goes up with it
-                    msgs = msgs + remote.on_end(now, p)
-                    end_s, k_end = ts, k
-            else:  # after the pen-up, ticks at the sample rate as the simulator's
-                s = end_s + (k - k_end) * dt
-                pacer.wait(s)
-                now = t0 + s
-                self._drain_states(now, remote)
-                if s >= end_s + dt - 1e-9:
-                    msgs = remote.on_tick(now)
-            if k % beat_every == 0:
-                msgs = msgs + [Message("beat", 0, now, ttl=cfg.ttl)]
-            send(msgs)
-            if self.observer is not None:
-                self.observer(n, t0, now, remote, first + msgs)
-            if n in self.reports and nxt is None:  # the robot is done and so is the operator
-                how = "report"
-                break
-            if self.edge_lost.is_set():
-                how = "the Edge was lost"
-                break
-            if end_s is not None and now > t0 + end_s + cfg.tail_s + 2.5 + 3.0:
-                how = "no report from the Edge"
-                break
-            k += 1
+        # the letter's samples at the io priority where permitted (teleseg.live.priority:
+        # each send is part of the hop); what comes before and after (the block, the
+        # report's evaluation: tens of milliseconds) at the thread's own
+        with raised("io") as self.priority:
+            while not stop.is_set():
+                first, msgs = [], []
+                if nxt is not None:  # drawing: each sample when it is due
+                    ts, p, v = nxt
+                    if pacer.wait(ts) > BEHIND_S and self.priority.startswith("fifo"):
+                        # this far behind the operator the machine cannot keep up: at
+                        # a real-time priority the thread would starve it (.priority)
+                        normal_thread()
+                        self.priority = "normal (overloaded)"
+                        log.warning("the Remote is %.2f s behind its operator: back at the "
+                                    "normal priority", pacer.lag(ts))
+                    now = t0 + ts
+                    # the sample itself (when the protocol streams it) goes out before
+                    # the recognizer's update and the states' work; what it decides, after
+                    if split:
+                        first = remote.sample_first(now, p, v)
+                        send(first)
+                    self._drain_states(now, remote)
+                    msgs = remote.sample_rest(now, p, v) if split else \
+                        remote.on_sample(now, p, v)
+                    if self.slog is not None:
+                        self.slog.posterior(n, protocol, remote, now, p)
+                    nxt = next(samples, None)
+                    if nxt is None:  # the last sample: the pen goes up with it
+                        msgs = msgs + remote.on_end(now, p)
+                        end_s, k_end = ts, k
+                else:  # after the pen-up, ticks at the sample rate as the simulator's
+                    s = end_s + (k - k_end) * dt
+                    pacer.wait(s)
+                    now = t0 + s
+                    self._drain_states(now, remote)
+                    if s >= end_s + dt - 1e-9:
+                        msgs = remote.on_tick(now)
+                if k % beat_every == 0:
+                    msgs = msgs + [Message("beat", 0, now, ttl=cfg.ttl)]
+                send(msgs)
+                if self.observer is not None:
+                    self.observer(n, t0, now, remote, first + msgs)
+                if n in self.reports and nxt is None:  # the robot and the operator are done
+                    how = "report"
+                    break
+                if self.edge_lost.is_set():
+                    how = "the Edge was lost"
+                    break
+                if end_s is not None and now > t0 + end_s + cfg.tail_s + 2.5 + 3.0:
+                    how = "no report from the Edge"
+                    break
+                k += 1
         end = self.clock.now() + 1.0  # acknowledgements still on their way
         while True:
             with self._ack_lock:
@@ -351,13 +356,7 @@ class RemoteNode:
             remote.on_state(msg)
 
     def run(self, operator: Operator, stop: threading.Event, on_record=None) -> list[dict]:
-        """Every stroke of ``operator`` with every protocol (letter by letter), on the calling
-        thread at the io priority where permitted (:mod:`.priority`: each sample's send is
-        part of the hop)."""
-        with raised("io") as self.priority:
-            return self._run(operator, stop, on_record)
-
-    def _run(self, operator: Operator, stop: threading.Event, on_record=None) -> list[dict]:
+        """Every stroke of ``operator`` with every protocol (letter by letter)."""
         out = []
         for st in operator.strokes():
             for proto in self.cfg.protocols:
