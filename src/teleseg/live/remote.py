@@ -23,6 +23,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 import queue
+import sys
 import threading
 from dataclasses import dataclass
 
@@ -270,7 +271,8 @@ class RemoteNode:
 
         # the letter's samples at the io priority where permitted (teleseg.live.priority:
         # each send is part of the hop); what comes before and after (the block, the
-        # report's evaluation: tens of milliseconds) at the thread's own
+        # report's evaluation: tens of milliseconds) at the helpers' (a thread at the normal
+        # policy holding the GIL would keep the real-time ones of the process waiting)
         with raised("io") as self.priority:
             while not stop.is_set():
                 first, msgs = [], []
@@ -356,7 +358,16 @@ class RemoteNode:
             remote.on_state(msg)
 
     def run(self, operator: Operator, stop: threading.Event, on_record=None) -> list[dict]:
-        """Every stroke of ``operator`` with every protocol (letter by letter)."""
+        """Every stroke of ``operator`` with every protocol (letter by letter), on the calling
+        thread at the helpers' priority (:mod:`.priority`), each letter's samples at the io
+        priority."""
+        # the process's threads hand the GIL on every 0.5 ms (Python: 5 ms), as the Edge's:
+        # a sample due must not wait behind another session's evaluation
+        sys.setswitchinterval(min(sys.getswitchinterval(), 5e-4))
+        with raised("helper"):
+            return self._run(operator, stop, on_record)
+
+    def _run(self, operator: Operator, stop: threading.Event, on_record=None) -> list[dict]:
         out = []
         for st in operator.strokes():
             for proto in self.cfg.protocols:
