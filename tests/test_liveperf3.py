@@ -215,3 +215,61 @@ def test_a_raised_thread_has_what_it_says_and_its_helpers_are_below_it(monkeypat
     assert got == "unchanged (TELESEG_PRIORITY=off)" and pol == base
     with pytest.raises(ValueError, match="role"):
         raise_thread("planner")
+
+
+def test_overload_fires_once_after_a_second_with_most_deadlines_missed():
+    """``Overload`` (rate 250 a second, more than half missed): silent within the first
+    second and after a second of 125 misses (not more than half), fires at the end of the
+    first second with 126, and only once."""
+    from teleseg.live.priority import Overload
+
+    o = Overload(10.0, 250.0)
+    assert not o.update(10.5, 200)  # within the first second: not judged yet
+    assert not o.update(11.0, 125) and o.last == 125
+    assert not o.update(11.5, 400)
+    assert o.update(12.0, 251) and o.last == 126 and o.fired
+    assert not o.update(13.0, 1000) and o.last == 749  # once
+
+
+def test_a_control_loop_that_cannot_keep_up_gives_up_its_priority(small_bank, monkeypatch):
+    """The real loop (``run_edges``, one Edge node on a Zenoh peer session) whose ticks are
+    made to take 12 ms (three periods; an injected delay after each real tick): where it
+    got a real-time priority, it is back at the normal policy within about two seconds and
+    says so; where it did not, it keeps what it had."""
+    pytest.importorskip("zenoh")
+    import json
+
+    import teleseg.live.edge as le
+    from teleseg.live.edge import EdgeConfig, EdgeNode, run_edges, wall_clock
+    from teleseg.live.run import free_port
+    from teleseg.net.zenoh_transport import Node, make_config
+
+    real = le.tick_all
+    seen = {}
+
+    def slow(nodes, s):
+        real(nodes, s)
+        seen.setdefault("first", _policy())
+        seen["last"] = _policy()
+        end = time.perf_counter() + 0.012
+        while time.perf_counter() < end:
+            pass
+    monkeypatch.setattr(le, "tick_all", slow)
+    conf = make_config("peer", f"tcp/127.0.0.1:{free_port()}")
+    conf.insert_json5("listen/endpoints", json.dumps([f"tcp/127.0.0.1:{free_port()}"]))
+    conf.insert_json5("connect/endpoints", "[]")
+    with Node(conf, wall_clock(), "edge") as node:
+        e = EdgeNode(node, small_bank, EdgeConfig(session="ov"))
+        stop = threading.Event()
+        t = threading.Thread(target=run_edges, args=([e], stop))
+        t.start()
+        for _ in range(400):
+            if e.priority is not None and not e.priority.startswith("fifo"):
+                break
+            time.sleep(0.01)
+        stop.set()
+        t.join(10.0)
+    if seen["first"][0] == os.SCHED_FIFO:
+        assert e.priority == "normal (overloaded)" and seen["last"][0] == os.SCHED_OTHER
+    else:
+        assert not e.priority.startswith("fifo") and seen["last"] == seen["first"]

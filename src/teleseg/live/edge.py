@@ -52,7 +52,7 @@ from .bankswitch import BankSwitch
 from .clocksync import OffsetEstimator, SessionClock
 from .guard import screen
 from .planner import ThreadPlanner
-from .priority import normal_thread, raise_thread
+from .priority import Overload, normal_thread, raise_thread
 from .report import encode_report, report_record
 from .statewire import StateEncoder
 from .wirelog import WireLog
@@ -555,7 +555,7 @@ def run_edges(nodes: list[EdgeNode], stop: threading.Event | None = None) -> Non
         n._next_state = pacer.s0 + (i % max(1, round(1.0 / (n.cfg.state_hz * period)))) \
             * period
     missed, logged = 0, -math.inf
-    window = (pacer.s0, 0)  # the current second's start and the deadlines missed before it
+    overload = Overload(pacer.s0, 1.0 / period)
     try:
         for _, s in pacer.ticks(period, stop=stop.is_set):
             tick_all(nodes, s)
@@ -564,18 +564,16 @@ def run_edges(nodes: list[EdgeNode], stop: threading.Event | None = None) -> Non
                             "%.1f ms)", pacer.missed - missed, pacer.missed,
                             1e3 * pacer.worst_lateness)
                 missed, logged = pacer.missed, s
-            if s - window[0] >= 1.0:
-                if got.startswith("fifo") and pacer.missed - window[1] > 0.5 / period:
-                    # most of a second's deadlines missed: this loop cannot keep up, and at
-                    # a real-time priority it would starve the machine (teleseg.live.priority)
-                    normal_thread()
-                    got = "normal (overloaded)"
-                    for n in nodes:
-                        n.priority = got
-                    log.warning("the control loop cannot keep up (%d of %d deadlines missed "
-                                "in a second): back at the normal priority",
-                                pacer.missed - window[1], round(1.0 / period))
-                window = (s, pacer.missed)
+            if overload.update(s, pacer.missed) and got.startswith("fifo"):
+                # most of a second's deadlines missed: this loop cannot keep up, and at a
+                # real-time priority it would starve the machine (teleseg.live.priority)
+                normal_thread()
+                got = "normal (overloaded)"
+                for n in nodes:
+                    n.priority = got
+                log.warning("the control loop cannot keep up (%d of %d deadlines missed in a "
+                            "second): back at the normal priority", overload.last,
+                            round(1.0 / period))
     finally:
         stop.set()
         normal_thread()

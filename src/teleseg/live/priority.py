@@ -32,7 +32,7 @@ import logging
 import os
 import threading
 
-__all__ = ["FIFO", "NICE", "mode", "normal_thread", "raise_thread", "raised"]
+__all__ = ["FIFO", "NICE", "Overload", "mode", "normal_thread", "raise_thread", "raised"]
 
 FIFO = {"control": 20, "io": 10, "helper": 1}
 """SCHED_FIFO priority per role (1-99; above every normal thread, below the kernel's own
@@ -124,3 +124,26 @@ def raised(role: str):
                 os.setpriority(os.PRIO_PROCESS, tid, nice)
         except OSError as exc:
             log.warning("could not restore a thread's priority: %s", exc)
+
+
+class Overload:
+    """Whether a periodic loop cannot keep up: :meth:`update` with the schedule time ``s`` of
+    each tick (seconds) and the deadlines missed so far returns True once, at the end of the
+    first whole second (schedule time, from ``s0``) in which more than ``fraction`` of the
+    ``rate`` deadlines were missed."""
+
+    def __init__(self, s0: float, rate: float, fraction: float = 0.5):
+        self.rate, self.fraction = float(rate), float(fraction)
+        self._start, self._missed0 = float(s0), 0
+        self.fired = False
+        self.last = 0  # deadlines missed in the last whole second
+
+    def update(self, s: float, missed: int) -> bool:
+        if s - self._start < 1.0:
+            return False
+        self.last = missed - self._missed0
+        self._start, self._missed0 = s, missed
+        if self.fired or self.last <= self.fraction * self.rate:
+            return False
+        self.fired = True
+        return True
