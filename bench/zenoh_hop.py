@@ -9,9 +9,10 @@ works ``--busy-ms`` every 4 ms (as the Edge's control loop of five sessions does
 switch interval ``--switch`` (the Edge sets 5e-4; Python's default is 5e-3); ``--fifo`` runs
 that thread at SCHED_FIFO (:mod:`teleseg.live.priority`).
 
-    python bench/zenoh_hop.py [--n 3000] [--busy] [--busy-ms 0.6] [--switch 5e-4] [--fifo]
+    python bench/zenoh_hop.py [--n 3000 | --quick] [--busy] [--busy-ms 0.6] [--switch 5e-4]
+                              [--fifo]
 
-Prints the median, p90, p99 and max delay (ms) and the load.
+Prints the median, p90, p99 and max delay (ms) and the load (an experiment: no target).
 """
 
 from __future__ import annotations
@@ -109,12 +110,15 @@ def main(argv=None) -> int:
     ap.add_argument("--endpoint", default=None, help=argparse.SUPPRESS)
     ap.add_argument("--out", default=None, help=argparse.SUPPRESS)
     ap.add_argument("--n", type=int, default=3000)
+    ap.add_argument("--quick", action="store_true", help="200 puts (a test runs it)")
     ap.add_argument("--rate", type=float, default=250.0, help="puts per second")
     ap.add_argument("--busy", action="store_true")
     ap.add_argument("--busy-ms", type=float, default=0.6)
     ap.add_argument("--switch", type=float, default=5e-3)
     ap.add_argument("--fifo", action="store_true")
     a = ap.parse_args(argv)
+    if a.quick:
+        a.n = 200
     if a.n < 10 or a.rate <= 0 or a.busy_ms < 0 or a.switch <= 0:
         print("zenoh_hop: error: --n >= 10, --rate > 0, --busy-ms >= 0, --switch > 0",
               file=sys.stderr)

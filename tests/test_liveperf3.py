@@ -273,3 +273,29 @@ def test_a_control_loop_that_cannot_keep_up_gives_up_its_priority(small_bank, mo
         assert e.priority == "normal (overloaded)" and seen["last"][0] == os.SCHED_OTHER
     else:
         assert not e.priority.startswith("fifo") and seen["last"] == seen["first"]
+
+
+@pytest.mark.live
+def test_the_bare_hop_experiment_runs_and_measures_every_put():
+    """``bench/zenoh_hop.py --quick --busy --fifo``: router, publisher and subscriber as
+    processes; every put arrives and its one-way delay is positive and below a second."""
+    pytest.importorskip("zenoh")
+    import re
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    env = dict(os.environ, PYTHONPATH=str(root / "src"))
+    out = subprocess.run([sys.executable, str(root / "bench" / "zenoh_hop.py"), "--quick",
+                          "--busy", "--fifo"], capture_output=True, text=True, env=env,
+                         timeout=120)
+    assert out.returncode == 0, out.stderr
+    m = re.search(r"^(\d+) puts.*median ([\d.]+) p90 ([\d.]+) p99 ([\d.]+) max ([\d.]+)",
+                  out.stdout, re.M)
+    assert m and int(m.group(1)) == 200
+    med, p90, p99, mx = map(float, m.groups()[1:])
+    assert 0 < med <= p90 <= p99 <= mx < 1000
+    bad = subprocess.run([sys.executable, str(root / "bench" / "zenoh_hop.py"), "--rate", "0"],
+                         capture_output=True, text=True, env=env, timeout=60)
+    assert bad.returncode == 2 and bad.stderr.count("\n") == 1
