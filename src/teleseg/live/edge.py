@@ -52,6 +52,7 @@ from .bankswitch import BankSwitch
 from .clocksync import OffsetEstimator, SessionClock
 from .guard import screen
 from .planner import ThreadPlanner
+from .priority import Overload, normal_thread, raise_thread
 from .report import encode_report, report_record
 from .statewire import StateEncoder
 from .wirelog import WireLog
@@ -154,6 +155,7 @@ class EdgeNode:
         self._after = None  # what the tick does after the plant's step
         self._ref = None  # the protocol block's reference of this tick, while drawing
         self._home_T = 0.0  # the homing move's duration
+        self.priority = None  # what the control loop's thread got (teleseg.live.priority)
         s = config.session
         # the state stream never blocks the control loop: under congestion a state is dropped
         self.put_state = node.publisher(keys.session_key(s, "state"), latest_only=True)
@@ -174,6 +176,7 @@ class EdgeNode:
 
     def _probe_clock(self) -> None:
         """NTP-style probes of the Remote's clock: fast at first, then every probe period."""
+        raise_thread("helper")
         key = keys.session_key(self.cfg.session, "clock")
         n = 0
         while not self._stop.is_set():
@@ -494,6 +497,7 @@ class Reporter:
         self._q.put((fn, args))
 
     def _run(self) -> None:
+        raise_thread("helper")  # not the control loop's priority, which it may inherit
         while True:
             fn, args = self._q.get()
             try:
@@ -547,6 +551,11 @@ def run_edges(nodes: list[EdgeNode], stop: threading.Event | None = None) -> Non
                for n in nodes]
     for t in probers:
         t.start()
+    # the loop's thread at a real-time priority where permitted (teleseg.live.priority): a
+    # tick must not wait behind the machine's other work
+    got = raise_thread("control")
+    for n in nodes:
+        n.priority = got
     pacer = Pacer(local, tolerance=period)
     for n in nodes:
         n.pacer = pacer
@@ -555,6 +564,7 @@ def run_edges(nodes: list[EdgeNode], stop: threading.Event | None = None) -> Non
         n._next_state = pacer.s0 + (i % max(1, round(1.0 / (n.cfg.state_hz * period)))) \
             * period
     missed, logged = 0, -math.inf
+    overload = Overload(pacer.s0, 1.0 / period)
     try:
         for _, s in pacer.ticks(period, stop=stop.is_set):
             tick_all(nodes, s)
@@ -563,8 +573,19 @@ def run_edges(nodes: list[EdgeNode], stop: threading.Event | None = None) -> Non
                             "%.1f ms)", pacer.missed - missed, pacer.missed,
                             1e3 * pacer.worst_lateness)
                 missed, logged = pacer.missed, s
+            if overload.update(s, pacer.missed) and got.startswith("fifo"):
+                # most of a second's deadlines missed: this loop cannot keep up, and at a
+                # real-time priority it would starve the machine (teleseg.live.priority)
+                normal_thread()
+                got = "normal (overloaded)"
+                for n in nodes:
+                    n.priority = got
+                log.warning("the control loop cannot keep up (%d of %d deadlines missed in a "
+                            "second): back at the normal priority", overload.last,
+                            round(1.0 / period))
     finally:
         stop.set()
+        normal_thread()
         REPORTER.flush(timeout=5.0)  # the reports of letters that ended: sent
         for n in nodes:
             n.planner.close()

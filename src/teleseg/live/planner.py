@@ -50,6 +50,9 @@ class ThreadPlanner:
         self._thread.join(timeout=2.0)
 
     def _run(self) -> None:
+        from .priority import raise_thread
+
+        raise_thread("helper")  # not the control loop's priority, which it may inherit
         while True:
             with self._wake:
                 while not self._todo and not self._stop:

@@ -23,6 +23,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 import queue
+import sys
 import threading
 from dataclasses import dataclass
 
@@ -32,8 +33,10 @@ from ..net import keys
 from ..net.delayline import DelayLine
 from ..protocols import PROTOCOLS
 from ..protocols.messages import Message
+from ..protocols.remote import Remote
 from ..sim.clock import Pacer
 from ..sim.teleop import ReplayStroke
+from .priority import normal_thread, raised
 from .records import stroke_inputs, stroke_record
 from .report import MAX_REPORT_BYTES, check_report
 from .wirelog import WireLog, seq_gaps
@@ -43,6 +46,8 @@ __all__ = ["BEAT_S", "Operator", "RemoteConfig", "RemoteNode", "ReplayOperator",
 
 log = logging.getLogger("teleseg.remote")
 BEAT_S = 0.1
+BEHIND_S = 0.25
+"""A Remote further behind its operator than this (s) gives up its real-time priority."""
 
 
 class Operator:
@@ -146,6 +151,7 @@ class RemoteNode:
         self._back_seqs: list[int] = []  # seq of every state and ack of the Edge, this letter
         self.slog = None  # the session log (.sessionlog.SessionLog), if one is written
         self.observer = None  # observer(stroke, t0, now, remote block, messages): the console
+        self.priority = "unchanged"  # what run()'s thread got (teleseg.live.priority)
         s = config.session
         self.send = node.sender(keys.session_key(s, "cmd"))
         node.queryable(keys.session_key(s, "clock"), self._clock_reply)
@@ -253,46 +259,69 @@ class RemoteNode:
         beat_every = max(1, round(BEAT_S / dt))
         k = 0
         how = None
-        while not stop.is_set():
-            msgs = []
-            if nxt is not None:  # drawing: each sample when it is due
-                ts, p, v = nxt
-                pacer.wait(ts)
-                now = t0 + ts
-                self._drain_states(now, remote)
-                msgs = remote.on_sample(now, p, v)
-                if self.slog is not None:
-                    self.slog.posterior(n, protocol, remote, now, p)
-                nxt = next(samples, None)
-                if nxt is None:  # the last sample: the pen goes up with it
-                    msgs = msgs + remote.on_end(now, p)
-                    end_s, k_end = ts, k
-            else:  # after the pen-up, ticks at the sample rate as the simulator's
-                s = end_s + (k - k_end) * dt
-                pacer.wait(s)
-                now = t0 + s
-                self._drain_states(now, remote)
-                if s >= end_s + dt - 1e-9:
-                    msgs = remote.on_tick(now)
-            if k % beat_every == 0:
-                msgs = msgs + [Message("beat", 0, now, ttl=cfg.ttl)]
-            for m in msgs:
+        # a block that defines on_sample itself (not the two parts) is called whole
+        split = type(remote).on_sample is Remote.on_sample
+
+        def send(ms) -> None:
+            for m in ms:
                 w = self._wire(m, n)
                 if m.is_command() or m.kind == "end":
                     commands[w.seq] = m.kind
                 self._send(w)
-            if self.observer is not None:
-                self.observer(n, t0, now, remote, msgs)
-            if n in self.reports and nxt is None:  # the robot is done and so is the operator
-                how = "report"
-                break
-            if self.edge_lost.is_set():
-                how = "the Edge was lost"
-                break
-            if end_s is not None and now > t0 + end_s + cfg.tail_s + 2.5 + 3.0:
-                how = "no report from the Edge"
-                break
-            k += 1
+
+        # the letter's samples at the io priority where permitted (teleseg.live.priority:
+        # each send is part of the hop); what comes before and after (the block, the
+        # report's evaluation: tens of milliseconds) at the helpers' (a thread at the normal
+        # policy holding the GIL would keep the real-time ones of the process waiting)
+        with raised("io") as self.priority:
+            while not stop.is_set():
+                first, msgs = [], []
+                if nxt is not None:  # drawing: each sample when it is due
+                    ts, p, v = nxt
+                    if pacer.wait(ts) > BEHIND_S and self.priority.startswith("fifo"):
+                        # this far behind the operator the machine cannot keep up: at
+                        # a real-time priority the thread would starve it (.priority)
+                        normal_thread()
+                        self.priority = "normal (overloaded)"
+                        log.warning("the Remote is %.2f s behind its operator: back at the "
+                                    "normal priority", pacer.lag(ts))
+                    now = t0 + ts
+                    # the sample itself (when the protocol streams it) goes out before
+                    # the recognizer's update and the states' work; what it decides, after
+                    if split:
+                        first = remote.sample_first(now, p, v)
+                        send(first)
+                    self._drain_states(now, remote)
+                    msgs = remote.sample_rest(now, p, v) if split else \
+                        remote.on_sample(now, p, v)
+                    if self.slog is not None:
+                        self.slog.posterior(n, protocol, remote, now, p)
+                    nxt = next(samples, None)
+                    if nxt is None:  # the last sample: the pen goes up with it
+                        msgs = msgs + remote.on_end(now, p)
+                        end_s, k_end = ts, k
+                else:  # after the pen-up, ticks at the sample rate as the simulator's
+                    s = end_s + (k - k_end) * dt
+                    pacer.wait(s)
+                    now = t0 + s
+                    self._drain_states(now, remote)
+                    if s >= end_s + dt - 1e-9:
+                        msgs = remote.on_tick(now)
+                if k % beat_every == 0:
+                    msgs = msgs + [Message("beat", 0, now, ttl=cfg.ttl)]
+                send(msgs)
+                if self.observer is not None:
+                    self.observer(n, t0, now, remote, first + msgs)
+                if n in self.reports and nxt is None:  # the robot and the operator are done
+                    how = "report"
+                    break
+                if self.edge_lost.is_set():
+                    how = "the Edge was lost"
+                    break
+                if end_s is not None and now > t0 + end_s + cfg.tail_s + 2.5 + 3.0:
+                    how = "no report from the Edge"
+                    break
+                k += 1
         end = self.clock.now() + 1.0  # acknowledgements still on their way
         while True:
             with self._ack_lock:
@@ -329,7 +358,16 @@ class RemoteNode:
             remote.on_state(msg)
 
     def run(self, operator: Operator, stop: threading.Event, on_record=None) -> list[dict]:
-        """Every stroke of ``operator`` with every protocol (letter by letter)."""
+        """Every stroke of ``operator`` with every protocol (letter by letter), on the calling
+        thread at the helpers' priority (:mod:`.priority`), each letter's samples at the io
+        priority."""
+        # the process's threads hand the GIL on every 0.5 ms (Python: 5 ms), as the Edge's:
+        # a sample due must not wait behind another session's evaluation
+        sys.setswitchinterval(min(sys.getswitchinterval(), 5e-4))
+        with raised("helper"):
+            return self._run(operator, stop, on_record)
+
+    def _run(self, operator: Operator, stop: threading.Event, on_record=None) -> list[dict]:
         out = []
         for st in operator.strokes():
             for proto in self.cfg.protocols:
