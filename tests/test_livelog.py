@@ -165,7 +165,13 @@ def test_teleseg_live_writes_session_logs_and_log_summary_prints_the_same_table(
         assert w["session"] == pytest.approx(w["local"] + w["offset"])
         assert 0 < w["error"] < 0.05 and w["message"]["session"] == "live"
     sent = [o["message"]["seq"] for t, _, o in remote if t == "/wire/out/cmd"]
-    assert len(sent) > 200 and set(sent) <= {w["message"]["seq"] for w in cmds}
+    # a command that arrives before the Edge's first clock probe cannot be timed: the Edge
+    # drops it with a logged reason (the Remote repeats a start until the Edge is ready), and
+    # that line is in its log; every other command is on /wire/in/cmd
+    early = {int(m.group(1)) for t, _, o in edge if t == "/log"
+             for m in [re.match(r"dropped \w+ (\d+): no clock estimate yet", o["message"])] if m}
+    assert len(early) <= 3, early
+    assert len(sent) > 200 and set(sent) <= {w["message"]["seq"] for w in cmds} | early
     post = [o for t, _, o in remote if t == "/recognizer/posterior"]
     strokes = [o for t, _, o in remote if t == "/session/stroke"]
     assert [s["protocol"] for s in strokes] == ["direct", "II"]
