@@ -342,27 +342,49 @@ def _step(n, t, llrow, L, K, W, lo, hi, G, M, meta, cur, loglik, probs,
                 c = cn[j]
                 off_e = D - c if c > 0 else 0  # p2[2 r0 + s % D + off_e] = p(t - s)
                 off_m = off_e - 1 if off_e > 0 else D - 1  # s2[.. + off_m] = S(t - s + 1)
-                e0 = max(a, t - e_hi[j])
+                eh = e_hi[j]
+                a1 = max(a, t + 1 - eh)  # the segments that can go on: a1..b
+                # one pass over them for both sums: what ends, p(t - s) (0 below the
+                # support), and what goes on, S(t - s + 1)
+                se = 0.0
+                sm = 0.0
+                sl = _slot(c, t, a1, D) if b >= a1 else 0
+                if b >= a1:
+                    n1 = min(b - a1 + 1, D - sl)
+                    n2 = b - a1 + 1 - n1
+                    wb = uint64(r0 + sl)
+                    pb = uint64(2 * r0 + sl + off_e)
+                    sb = uint64(2 * r0 + sl + off_m)
+                    for i in range(uint64(n1)):
+                        w = max(Wn[wb + i], 0.0)
+                        se += w * p2[pb + i]
+                        sm += w * s2[sb + i]
+                    wb = uint64(r0)
+                    pb = uint64(2 * r0 + off_e)
+                    sb = uint64(2 * r0 + off_m)
+                    for i in range(uint64(n2)):
+                        w = max(Wn[wb + i], 0.0)
+                        se += w * p2[pb + i]
+                        sm += w * s2[sb + i]
+                if a <= t - eh <= b:  # the oldest segment (slot c) can only end
+                    se += max(Wn[r0 + c], 0.0) * p2[2 * r0 + D]
+                e0 = max(a, t - eh)
                 e1 = min(b, t - e_lo[j])
                 if e1 >= e0:
-                    sl = _slot(c, t, e0, D)
-                    se = _ring_dot(Wn, r0, p2, 2 * r0, sl, e1 - e0 + 1, D, off_e)
                     if se >= SAFE * _lost(mt[j, 0], mt[j, 1], e1 - e0 + 1, SC):
                         if se >= 1e-280:
                             ended[j] = se * ISC
                         elif se > 0.0:  # exact, but below the normal range unscaled
                             elog[j] = math.log(se) - LOG_SC
                     else:
-                        elog[j] = _exact_sum(Wn, r0, p2h, 2 * r0, se, sl,
+                        elog[j] = _exact_sum(Wn, r0, p2h, 2 * r0, se, _slot(c, t, e0, D),
                                              e1 - e0 + 1, D, off_e, logp, e0, t, 0, mt, j,
                                              stats, 8)
-                a = max(a, t + 1 - e_hi[j])  # segments that cannot go on are gone
+                a = a1  # segments that cannot go on are gone
                 lon[j] = a
                 if b < a:
                     Mn[j] = 0.0
                     continue
-                sl = _slot(c, t, a, D)
-                sm = _ring_dot(Wn, r0, s2, 2 * r0, sl, b - a + 1, D, off_m)
                 stats[7] += b - a + 1
                 exact = sm >= SAFE * _lost(mt[j, 0], mt[j, 1], b - a + 1, SC)
                 if exact and sm * ISC >= RENORM_LO:
