@@ -102,25 +102,36 @@ def _lae(a, b):
 
 
 @njit(cache=True, nogil=True)
-def emissions(X, W, Wmu, const, gaussian, t_power, out):
+def emissions(X, WT, WmuT, const, gaussian, t_power, out):
     """Emission log-densities ``out[q, j]`` of samples ``X[q]`` (whitened distance through the
-    lower-triangular ``W`` (L·K, D, D) and ``Wmu`` (L·K, D)); False if any is not finite."""
+    lower-triangular matrices, stored by entry across the L·K states: ``WT[a, b, j]``
+    (D, D, L·K), ``WmuT[a, j]`` (D, L·K), so that every loop runs over all states at once
+    and vectorizes); False if any is not finite."""
     m, D = X.shape
     LK = const.shape[0]
     ok = True
+    y = np.empty(LK)
     for q in range(m):
+        o = out[q]
         for j in range(LK):
-            s = 0.0
-            for a in range(D):
-                y = -Wmu[j, a]
-                for b in range(a + 1):
-                    y += W[j, a, b] * X[q, b]
-                s += y * y
+            o[j] = 0.0
+        for a in range(D):
+            wm = WmuT[a]
+            for j in range(LK):
+                y[j] = -wm[j]
+            for b in range(a + 1):
+                xb = X[q, b]
+                w = WT[a, b]
+                for j in range(LK):
+                    y[j] += w[j] * xb
+            for j in range(LK):
+                o[j] += y[j] * y[j]
+        for j in range(LK):
             if gaussian:
-                v = const[j] - s
+                v = const[j] - o[j]
             else:
-                v = const[j] + t_power * math.log1p(s)
-            out[q, j] = v
+                v = const[j] + t_power * math.log1p(o[j])
+            o[j] = v
             if not (v > NEG_INF and v < np.inf):
                 ok = False
     return ok
@@ -288,25 +299,18 @@ def _mass(Wn, wo, sl, a, b, D, s2, s2h, to, off_m, logs, t, meta, j, stats):
 
 
 @njit(cache=True)
-def _step(n, t, llrow, L, K, W, lo, hi, G, M, meta, cur, loglik, probs,
+def _step(t, llrow, L, K, Wn, lon, hin, Gn, Mn, mt, cn, lln, pn,
           p2, s2, p2h, s2h, logp, logs, inv_s1, e_lo, e_hi, log_pi, pred, pred_a, pred_w, R,
           roff, ended, elog, inflow, inlog, stats):
-    """One sample for session ``n`` (its index ``t`` in the letter), emissions ``llrow``.
-    State ``j``'s ring is ``W[n, roff[j]:roff[j] + R[j]]``, ``cur[n, j]`` its slot of
-    sample ``t`` (``t % R[j]``, kept by counting: no division), its tables
-    ``p2[2 roff[j]:2 (roff[j] + R[j])]`` (likewise ``s2``, and ``p2h``, ``s2h`` scaled by
-    2^600)."""
+    """One sample (its index ``t`` in the letter, emissions ``llrow``) for one session, given
+    by its rows (see :func:`_session`): state ``j``'s ring is ``Wn[roff[j]:roff[j] + R[j]]``,
+    ``cn[j]`` its slot of sample ``t`` (``t % R[j]``, kept by counting: no division), its
+    tables ``p2[2 roff[j]:2 (roff[j] + R[j])]`` (likewise ``s2``, and ``p2h``, ``s2h`` scaled
+    by 2^600); ``lln`` the letters' log-likelihoods, ``pn`` the states' probabilities."""
     P = pred.shape[1]
-    Wn = W[n]
-    mt = meta[n]
-    Gn = G[n]
-    Mn = M[n]
-    lon = lo[n]
-    hin = hi[n]
-    cn = cur[n]
     for l in range(L):
         base = l * K
-        if t > 0 and loglik[n, l] == NEG_INF:
+        if t > 0 and lln[l] == NEG_INF:
             continue  # a dead letter stays dead
         if t == 0:
             for k in range(K):
@@ -350,22 +354,44 @@ def _step(n, t, llrow, L, K, W, lo, hi, G, M, meta, cur, loglik, probs,
                 sm = 0.0
                 sl = _slot(c, t, a1, D) if b >= a1 else 0
                 if b >= a1:
+                    # the ring from slot sl to its end, then from its start; four partial
+                    # sums of each (independent chains: the adds do not wait on each other)
+                    e_0 = e_1 = e_2 = e_3 = 0.0
+                    m_0 = m_1 = m_2 = m_3 = 0.0
                     n1 = min(b - a1 + 1, D - sl)
-                    n2 = b - a1 + 1 - n1
-                    wb = uint64(r0 + sl)
-                    pb = uint64(2 * r0 + sl + off_e)
-                    sb = uint64(2 * r0 + sl + off_m)
-                    for i in range(uint64(n1)):
-                        w = max(Wn[wb + i], 0.0)
-                        se += w * p2[pb + i]
-                        sm += w * s2[sb + i]
-                    wb = uint64(r0)
-                    pb = uint64(2 * r0 + off_e)
-                    sb = uint64(2 * r0 + off_m)
-                    for i in range(uint64(n2)):
-                        w = max(Wn[wb + i], 0.0)
-                        se += w * p2[pb + i]
-                        sm += w * s2[sb + i]
+                    for part in range(2):
+                        if part == 0:
+                            nn = uint64(n1)
+                            wb = uint64(r0 + sl)
+                            pb = uint64(2 * r0 + sl + off_e)
+                            sb = uint64(2 * r0 + sl + off_m)
+                        else:
+                            nn = uint64(b - a1 + 1 - n1)
+                            wb = uint64(r0)
+                            pb = uint64(2 * r0 + off_e)
+                            sb = uint64(2 * r0 + off_m)
+                        i = uint64(0)
+                        while i + uint64(4) <= nn:
+                            w0 = max(Wn[wb + i], 0.0)
+                            w1 = max(Wn[wb + i + uint64(1)], 0.0)
+                            w2 = max(Wn[wb + i + uint64(2)], 0.0)
+                            w3 = max(Wn[wb + i + uint64(3)], 0.0)
+                            e_0 += w0 * p2[pb + i]
+                            e_1 += w1 * p2[pb + i + uint64(1)]
+                            e_2 += w2 * p2[pb + i + uint64(2)]
+                            e_3 += w3 * p2[pb + i + uint64(3)]
+                            m_0 += w0 * s2[sb + i]
+                            m_1 += w1 * s2[sb + i + uint64(1)]
+                            m_2 += w2 * s2[sb + i + uint64(2)]
+                            m_3 += w3 * s2[sb + i + uint64(3)]
+                            i += uint64(4)
+                        while i < nn:
+                            w0 = max(Wn[wb + i], 0.0)
+                            e_0 += w0 * p2[pb + i]
+                            m_0 += w0 * s2[sb + i]
+                            i += uint64(1)
+                    se = (e_0 + e_1) + (e_2 + e_3)
+                    sm = (m_0 + m_1) + (m_2 + m_3)
                 if a <= t - eh <= b:  # the oldest segment (slot c) can only end
                     se += max(Wn[r0 + c], 0.0) * p2[2 * r0 + D]
                 e0 = max(a, t - eh)
@@ -529,9 +555,9 @@ def _step(n, t, llrow, L, K, W, lo, hi, G, M, meta, cur, loglik, probs,
                 if Gn[j] > smax:
                     smax = Gn[j]
         if smax == NEG_INF:
-            loglik[n, l] = NEG_INF
+            lln[l] = NEG_INF
             for k in range(K):
-                probs[n, base + k] = 0.0
+                pn[base + k] = 0.0
             continue
         tot = 0.0
         for k in range(K):
@@ -544,36 +570,37 @@ def _step(n, t, llrow, L, K, W, lo, hi, G, M, meta, cur, loglik, probs,
                     ew = math.exp(dg)
                     w = ew * Mn[j]
             mt[j, 3] = ew
-            probs[n, base + k] = w
+            pn[base + k] = w
             tot += w
             c = cn[j] + 1  # the slot of the next sample
             cn[j] = 0 if c == R[j] else c
         norm = smax + math.log(tot)
         for k in range(K):
             j = base + k
-            probs[n, base + k] /= tot
+            pn[base + k] /= tot
             Gn[j] -= norm
             # exp(G), cached for the next step's inflows where it is a normal number
             ew = mt[j, 3] / tot
             mt[j, 3] = ew if ew >= 1e-290 and mt[j, 3] >= 1e-290 else 0.0
-        loglik[n, l] = norm if t == 0 else loglik[n, l] + norm
+        lln[l] = norm if t == 0 else lln[l] + norm
 
 
 @njit(cache=True)
-def _outputs(q, n, L, K, loglik, probs, temperature, log_prior, uniform, out_post, out_ll,
-             out_top, out_state):
+def _outputs(q, L, K, lln, pn, temperature, log_prior, uniform, out_post, out_ll, outi):
+    """Sample ``q``'s posterior, log-likelihoods (``out_post[q]``, ``out_ll[q]``), top letter
+    and every letter's most likely state (``outi[q, 0]``, ``outi[q, 1:]``)."""
     best = NEG_INF
     top = 0
     for l in range(L):
-        v = loglik[n, l] / temperature
+        v = lln[l] / temperature
         if not uniform:
             v += log_prior[l]
         out_post[q, l] = v
-        out_ll[q, l] = loglik[n, l]
+        out_ll[q, l] = lln[l]
         if v > best:
             best = v
             top = l
-    out_top[q] = top
+    outi[q, 0] = top
     tot = 0.0
     for l in range(L):
         v = math.exp(out_post[q, l] - best) if best > NEG_INF else 0.0
@@ -584,62 +611,134 @@ def _outputs(q, n, L, K, loglik, probs, temperature, log_prior, uniform, out_pos
         kb = 0
         pb = -1.0
         for k in range(K):
-            if probs[n, l * K + k] > pb:
-                pb = probs[n, l * K + k]
+            if pn[l * K + k] > pb:
+                pb = pn[l * K + k]
                 kb = k
-        out_state[q, l] = kb
+        outi[q, l + 1] = kb
+
+
+# The packed layout (see :class:`teleseg.recognition.engine.NumbaEngine`): the kernels take
+# a few flat arrays and cut their views out of them, because every array argument of a
+# compiled function costs its own unboxing at each call from Python (41 arrays took about
+# 10 us, a tenth of an update). ``lay`` holds the offsets, in this order:
+FT_FIELDS = ("p2", "s2", "p2h", "s2h", "logp", "logs", "inv_s1", "log_pi", "pred_a", "pred_w")
+"""The float tables (``FT``)."""
+IT_FIELDS = ("e_lo", "e_hi", "R", "roff", "pred")
+"""The integer tables (``IT``)."""
+FS_FIELDS = ("W", "G", "M", "meta", "probs", "loglik")
+"""A session's float state, one row of ``FS`` per session."""
+IS_FIELDS = ("lo", "hi", "cur", "t")
+"""A session's integer state, one row of ``IS``."""
+SCR_FIELDS = ("ended", "elog", "inflow", "inlog")
+"""Scratch per state (``SCR``)."""
+EM_FIELDS = ("WT", "WmuT", "const", "log_prior")
+"""The emissions and the prior over letters (``EM``)."""
+_FT, _IT = 0, len(FT_FIELDS) + 1
+_FS = _IT + len(IT_FIELDS) + 1
+_IS = _FS + len(FS_FIELDS) + 1
+_EM = _IS + len(IS_FIELDS) + 1
+_DIMS = _EM + len(EM_FIELDS) + 1
+"""``lay[_DIMS:]``: Dmax, the predecessors per state P, the features D."""
+N_LAY = _DIMS + 3
 
 
 @njit(cache=True)
-def update(X, idx, L, K, Wm, Wmu, const, gaussian, t_power, W, lo, hi, G, M, meta, cur,
-           loglik, probs, tcount, p2, s2, p2h, s2h, logp, logs, inv_s1, e_lo, e_hi, log_pi,
-           pred, pred_a, pred_w, R, roff, temperature, log_prior, uniform, ll, ended, elog,
-           inflow, inlog, out_post, out_ll, out_top, out_state, stats):
+def _tables(FT, IT, lay, lk):
+    """The tables' views: (p2, s2, p2h, s2h, logp, logs, inv_s1, e_lo, e_hi, log_pi, pred,
+    pred_a, pred_w, R, roff), the argument order of :func:`_step`."""
+    dm = lay[_DIMS]
+    P = lay[_DIMS + 1]
+    o = lay[_FT:_FT + len(FT_FIELDS) + 1]
+    u = lay[_IT:_IT + len(IT_FIELDS) + 1]
+    return (FT[o[0]:o[1]], FT[o[1]:o[2]], FT[o[2]:o[3]], FT[o[3]:o[4]],
+            FT[o[4]:o[5]].reshape((lk, dm)), FT[o[5]:o[6]].reshape((lk, dm)), FT[o[6]:o[7]],
+            IT[u[0]:u[1]], IT[u[1]:u[2]], FT[o[7]:o[8]], IT[u[4]:u[5]].reshape((lk, P)),
+            FT[o[8]:o[9]].reshape((lk, P)), FT[o[9]:o[10]].reshape((lk, P)), IT[u[2]:u[3]],
+            IT[u[3]:u[4]])
+
+
+@njit(cache=True)
+def _session(FS, IS, n, lay, lk):
+    """Session ``n``'s rows: (W, lo, hi, G, M, meta (lk, 4), cur, loglik, probs)."""
+    o = lay[_FS:_FS + len(FS_FIELDS) + 1]
+    u = lay[_IS:_IS + len(IS_FIELDS) + 1]
+    f = FS[n]
+    i = IS[n]
+    return (f[o[0]:o[1]], i[u[0]:u[1]], i[u[1]:u[2]], f[o[1]:o[2]], f[o[2]:o[3]],
+            f[o[3]:o[4]].reshape((lk, 4)), i[u[2]:u[3]], f[o[5]:o[6]], f[o[4]:o[5]])
+
+
+@njit(cache=True)
+def update(X, idx, L, K, EM, gaussian, t_power, temperature, uniform, FS, IS, FT, IT, SCR,
+           ll, lay, outf, outi, stats):
     """Emissions of samples ``X[q]`` and one step of sessions ``idx[q]``; returns 0 (nothing
     changed) if an emission is not finite, 2 if a letter of these sessions is dead (its
-    likelihood is 0), else 1. Writes the posterior over letters, the log-likelihoods, the
-    top letter and every letter's most likely state into ``out_*``."""
-    if not emissions(X, Wm, Wmu, const, gaussian, t_power, ll):
+    likelihood is 0), else 1. Writes the posterior over letters and the log-likelihoods into
+    ``outf[0, q]``, ``outf[1, q]``, the top letter and every letter's most likely state into
+    ``outi[q, 0]``, ``outi[q, 1:]``."""
+    lk = L * K
+    D = lay[_DIMS + 2]
+    e = lay[_EM:_EM + len(EM_FIELDS) + 1]
+    if not emissions(X, EM[e[0]:e[1]].reshape((D, D, lk)), EM[e[1]:e[2]].reshape((D, lk)),
+                     EM[e[2]:e[3]], gaussian, t_power, ll):
         return 0
+    log_prior = EM[e[3]:e[4]]
+    (p2, s2, p2h, s2h, logp, logs, inv_s1, e_lo, e_hi, log_pi, pred, pred_a, pred_w, R,
+     roff) = _tables(FT, IT, lay, lk)
+    ended = SCR[0:lk]
+    elog = SCR[lk:2 * lk]
+    inflow = SCR[2 * lk:3 * lk]
+    inlog = SCR[3 * lk:4 * lk]
+    ti = lay[_IS + 3]  # the column of t in IS
+    out_post = outf[0]
+    out_ll = outf[1]
     status = 1
     for q in range(idx.shape[0]):
         n = idx[q]
-        t = tcount[n]
-        _step(n, t, ll[q], L, K, W, lo, hi, G, M, meta, cur, loglik, probs, p2, s2, p2h, s2h,
+        t = IS[n, ti]
+        Wn, lon, hin, Gn, Mn, mt, cn, lln, pn = _session(FS, IS, n, lay, lk)
+        _step(t, ll[q], L, K, Wn, lon, hin, Gn, Mn, mt, cn, lln, pn, p2, s2, p2h, s2h,
               logp, logs, inv_s1, e_lo, e_hi, log_pi, pred, pred_a, pred_w, R, roff, ended,
               elog, inflow, inlog, stats)
-        tcount[n] = t + 1
-        _outputs(q, n, L, K, loglik, probs, temperature, log_prior, uniform, out_post, out_ll,
-                 out_top, out_state)
+        IS[n, ti] = t + 1
+        _outputs(q, L, K, lln, pn, temperature, log_prior, uniform, out_post, out_ll, outi)
         for l in range(L):
-            if loglik[n, l] == NEG_INF:
+            if lln[l] == NEG_INF:
                 status = 2
     return status
 
 
 @njit(cache=True, nogil=True)
-def run(LL, L, K, W, lo, hi, G, M, meta, cur, loglik, probs, p2, s2, p2h, s2h, logp, logs,
-        inv_s1, e_lo, e_hi, log_pi, pred, pred_a, pred_w, R, roff, ended, elog, inflow, inlog,
-        out_ll, out_state, want_state, stats):
+def run(LL, L, K, FS, IS, FT, IT, SCR, lay, out_ll, out_state, want_state, stats):
     """Whole sequences: session ``n`` filters ``LL[n]`` (T, L·K emission log-densities) from
     its first sample; ``out_ll[n, t]`` the prefix log-likelihoods, ``out_state[n, t]`` every
     letter's most likely state (if ``want_state``)."""
     N, T, _ = LL.shape
+    lk = L * K
+    (p2, s2, p2h, s2h, logp, logs, inv_s1, e_lo, e_hi, log_pi, pred, pred_a, pred_w, R,
+     roff) = _tables(FT, IT, lay, lk)
+    ended = SCR[0:lk]
+    elog = SCR[lk:2 * lk]
+    inflow = SCR[2 * lk:3 * lk]
+    inlog = SCR[3 * lk:4 * lk]
+    ti = lay[_IS + 3]
     for n in range(N):
+        Wn, lon, hin, Gn, Mn, mt, cn, lln, pn = _session(FS, IS, n, lay, lk)
         for t in range(T):
-            _step(n, t, LL[n, t], L, K, W, lo, hi, G, M, meta, cur, loglik, probs, p2, s2,
-                  p2h, s2h, logp, logs, inv_s1, e_lo, e_hi, log_pi, pred, pred_a, pred_w, R,
-                  roff, ended, elog, inflow, inlog, stats)
+            _step(t, LL[n, t], L, K, Wn, lon, hin, Gn, Mn, mt, cn, lln, pn, p2, s2, p2h, s2h,
+                  logp, logs, inv_s1, e_lo, e_hi, log_pi, pred, pred_a, pred_w, R, roff,
+                  ended, elog, inflow, inlog, stats)
             for l in range(L):
-                out_ll[n, t, l] = loglik[n, l]
+                out_ll[n, t, l] = lln[l]
                 if want_state:
                     kb = 0
                     pb = -1.0
                     for k in range(K):
-                        if probs[n, l * K + k] > pb:
-                            pb = probs[n, l * K + k]
+                        if pn[l * K + k] > pb:
+                            pb = pn[l * K + k]
                             kb = k
                     out_state[n, t, l] = kb
+        IS[n, ti] = T
 
 
 @njit(cache=True)

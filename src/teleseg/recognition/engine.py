@@ -238,31 +238,57 @@ class NumbaEngine:
                 self.pred_a[l * K + j, :len(src)] = A[l, src, j]
         with np.errstate(divide="ignore"):
             self.pred_w = np.log(self.pred_a)
+        # the tables packed into one float and one integer array, the attributes views of
+        # them (see _fast: a compiled call costs per array argument)
+        self._lay = np.zeros(_fast.N_LAY, dtype=np.int64)
+        self._ft = self._pack(_fast.FT_FIELDS, _fast._FT, float)
+        self._it = self._pack(_fast.IT_FIELDS, _fast._IT, np.int64)
+        self.log_surv = self.logs
+        self._lay[_fast._DIMS:_fast._DIMS + 2] = (D, P)
         self.n = int(n_sessions)
         self._alloc(self.n)
-        self._ended = np.empty(lk)
-        self._elog = np.empty(lk)
-        self._inflow = np.empty(lk)
-        self._inlog = np.empty(lk)
+        self._scr = np.empty(len(_fast.SCR_FIELDS) * lk)
         self.stats = np.zeros(14, dtype=np.int64)  # counts of the kernel's paths (diagnostics)
-        self._tabs = self._tables()
         self.dead = False  # whether the last update left a letter of its sessions dead
 
+    def _pack(self, fields, at, dtype):
+        """One flat array of the attributes ``fields``, which become views of it; their
+        offsets into ``self._lay[at:]``."""
+        parts = [np.asarray(getattr(self, f), dtype=dtype) for f in fields]
+        off = np.concatenate([[0], np.cumsum([a.size for a in parts])])
+        self._lay[at:at + len(off)] = off
+        flat = np.concatenate([a.ravel() for a in parts])
+        for f, a, o in zip(fields, parts, off, strict=False):
+            setattr(self, f, flat[o:o + a.size].reshape(a.shape))
+        return flat
+
     def _alloc(self, n):
+        """Every session's state: a row of one float array (``_fast.FS_FIELDS``) and of one
+        integer array (``_fast.IS_FIELDS``); the attributes are (strided) views of them."""
         L, K, D = self.shape
         lk = L * K
-        self.W = np.zeros((n, self.ring_size))
-        self.lo = np.ones((n, lk), dtype=np.int64)
-        self.hi = np.zeros((n, lk), dtype=np.int64)
-        self.G = np.full((n, lk), -np.inf)
-        self.M = np.zeros((n, lk))
-        self.meta = np.zeros((n, lk, 4))  # see _fast._step
-        self.cur = np.zeros((n, lk), dtype=np.int64)  # every ring's slot of the next sample
-        self.loglik = np.zeros((n, L))
-        self.probs = np.zeros((n, L, K))
-        self.t = np.zeros(n, dtype=np.int64)
+        fs = (("W", self.ring_size), ("G", lk), ("M", lk), ("meta", 4 * lk), ("probs", lk),
+              ("loglik", L))
+        ints = (("lo", lk), ("hi", lk), ("cur", lk), ("t", 1))
+        assert tuple(f for f, _ in fs) == _fast.FS_FIELDS
+        assert tuple(f for f, _ in ints) == _fast.IS_FIELDS
+        for fields, at, dtype, name in ((fs, _fast._FS, float, "_fs"),
+                                        (ints, _fast._IS, np.int64, "_is")):
+            off = np.concatenate([[0], np.cumsum([m for _, m in fields])])
+            self._lay[at:at + len(off)] = off
+            arr = np.zeros((n, off[-1]), dtype=dtype)
+            setattr(self, name, arr)
+            for (f, m), o in zip(fields, off, strict=False):
+                setattr(self, f, arr[:, o:o + m])
+        self.t = self._is[:, off[-2]]
+        self.meta = self.meta.reshape(n, lk, 4)
+        self.probs = self.probs.reshape(n, L, K)
+        self._probs2 = self._fs[:, self._lay[_fast._FS + 4]:self._lay[_fast._FS + 5]]
+        for v in (self.meta, self.probs, self.t):
+            assert np.shares_memory(v, self._fs) or np.shares_memory(v, self._is)
+        self.lo[:] = 1
+        self.G[:] = -np.inf
         self._ll = np.empty((n, lk))
-        self._probs2 = self.probs.reshape(n, lk)
 
     def reset(self, idx) -> None:
         # nothing outside a state's band is ever read: emptying the bands clears it
@@ -274,26 +300,30 @@ class NumbaEngine:
         self.probs[idx] = 0.0
         self.t[idx] = 0
 
-    def _tables(self):
-        return (self.p2, self.s2, self.p2h, self.s2h, self.logp, self.logs, self.inv_s1,
-                self.e_lo, self.e_hi, self.log_pi, self.pred, self.pred_a, self.pred_w, self.R,
-                self.roff)
+    def pack_emission(self, emission: tuple, log_prior: np.ndarray) -> np.ndarray:
+        """The emission parameters ``(WT, WmuT, const, ...)`` (see ``_fast.emissions``) and
+        the log prior over letters as the one flat array :meth:`update` takes (offsets
+        recorded in the layout)."""
+        parts = [np.asarray(a, dtype=float) for a in (*emission[:3], log_prior)]
+        off = np.concatenate([[0], np.cumsum([a.size for a in parts])])
+        self._lay[_fast._EM:_fast._EM + len(off)] = off
+        self._lay[_fast._DIMS + 2] = parts[0].shape[0]  # D features
+        return np.concatenate([a.ravel() for a in parts])
 
-    def update(self, x: np.ndarray, idx: np.ndarray, emission: tuple, temperature: float,
-               log_prior: np.ndarray, uniform: bool):
-        """Emissions and one step for sessions ``idx``; None if an emission is not finite
-        (nothing changed), else (posterior, log-likelihoods, top, states) of those sessions."""
+    def update(self, x: np.ndarray, idx: np.ndarray, em: np.ndarray, gaussian: bool,
+               t_power: float, temperature: float, uniform: bool):
+        """Emissions and one step for sessions ``idx``, ``em`` from :meth:`pack_emission`;
+        None if an emission is not finite (nothing changed), else (posterior,
+        log-likelihoods, top, states) of those sessions."""
         m = idx.shape[0]
-        L, K, _ = self.shape
+        L = self.shape[0]
         f = np.empty((2, m, L))
         i = np.empty((m, L + 1), dtype=np.int64)
-        post, ll, top, state = f[0], f[1], i[:, 0], i[:, 1:]
-        ok = _fast.update(x, idx, L, K, *emission, self.W, self.lo, self.hi, self.G, self.M,
-                          self.meta, self.cur, self.loglik, self._probs2, self.t, *self._tabs,
-                          temperature, log_prior, uniform, self._ll, self._ended, self._elog,
-                          self._inflow, self._inlog, post, ll, top, state, self.stats)
+        ok = _fast.update(x, idx, L, self.shape[1], em, gaussian, t_power, temperature,
+                          uniform, self._fs, self._is, self._ft, self._it, self._scr, self._ll,
+                          self._lay, f, i, self.stats)
         self.dead = ok == 2
-        return (post, ll, top, state) if ok else None
+        return (f[0], f[1], i[:, 0], i[:, 1:]) if ok else None
 
     def run(self, log_likelihoods: np.ndarray, want_state: bool = True):
         """Whole sequences from their first sample: ``log_likelihoods`` (n, T, L·K) emission
@@ -308,20 +338,16 @@ class NumbaEngine:
         out_ll = np.empty((n, T, L))
         out_state = np.empty((n, T, L) if want_state else (0, 0, 0), dtype=np.int64)
         self.reset(np.arange(n))  # sessions 0..n-1
-        _fast.run(LL, L, K, self.W, self.lo, self.hi, self.G, self.M, self.meta, self.cur,
-                  self.loglik,
-                  self._probs2, *self._tabs, self._ended, self._elog,
-                  self._inflow, self._inlog, out_ll, out_state, want_state, self.stats)
-        self.t[:n] = T
+        _fast.run(LL, L, K, self._fs, self._is, self._ft, self._it, self._scr, self._lay,
+                  out_ll, out_state, want_state, self.stats)
         return out_ll, (out_state if want_state else None)
 
-    def warm(self, emission: tuple, n_features: int) -> None:
+    def warm(self, em: np.ndarray, gaussian: bool, t_power: float, n_features: int) -> None:
         """Compile, or load from numba's cache, the kernel now, not at the first sample of a
         stream: one update of session 0, undone."""
         if self.n:
             idx = np.zeros(1, dtype=np.int64)
-            self.update(np.zeros((1, n_features)), idx, emission, 1.0, np.zeros(self.shape[0]),
-                        True)
+            self.update(np.zeros((1, n_features)), idx, em, gaussian, t_power, 1.0, True)
             self.reset(idx)
             self.stats[:] = 0
 

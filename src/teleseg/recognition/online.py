@@ -153,8 +153,11 @@ class LetterFilter:
         else:
             self._const = student_t_constant(self.dof, D, log_det)
             self._t_power = -0.5 * (self.dof + D)
-        self._emission = (self._W, self._Wmu2, np.ascontiguousarray(self._const.reshape(L * K)),
-                          self._gaussian, float(self._t_power))
+        # the compiled engine's emissions: by matrix entry across all states (see _fast)
+        self._emission = (np.ascontiguousarray(self._W.transpose(1, 2, 0)),
+                          np.ascontiguousarray(self._Wmu2.T),
+                          np.ascontiguousarray(self._const.reshape(L * K)), self._gaussian,
+                          float(self._t_power))
         self._ones_d = np.ones(D)
         prior = np.full(L, 1.0 / L) if prior is None else np.asarray(prior, dtype=float)
         if prior.shape != (L,) or np.any(prior < 0) or not np.isclose(prior.sum(), 1.0):
@@ -168,7 +171,8 @@ class LetterFilter:
         self.engine = default_engine() if engine is None else engine
         if self.engine == "numba":
             self._engine = NumbaEngine(params, self._n_seq)
-            self._engine.warm(self._emission, D)
+            self._em = self._engine.pack_emission(self._emission, self._log_prior)
+            self._engine.warm(self._em, self._gaussian, self._t_power, D)
         elif self.engine == "numpy":
             self._engine = NumpyEngine(params, self._n_seq)
         else:
@@ -264,8 +268,8 @@ class LetterFilter:
         if not flat.flags.c_contiguous:
             flat = np.ascontiguousarray(flat)
         if self.engine == "numba":
-            out = self._engine.update(flat, idx, self._emission, self.temperature,
-                                      self._log_prior, self._uniform)
+            out = self._engine.update(flat, idx, self._em, self._gaussian, self._t_power,
+                                      self.temperature, self._uniform)
             if out is None:
                 self._refuse(x, flat)
             self._any_dead = self._any_dead or self._engine.dead
