@@ -256,6 +256,8 @@ def _exact_sum(Wn, wo, T2h, to, lin, sl, n, D, off, logT, s0, t, de, meta, j, st
     m = NEG_INF
     acc = 0.0
     if meta[j, 0] > 0.0:  # the logarithmic weights
+        nside = 0
+        hi = NEG_INF
         x_sl = sl
         for i in range(n):
             x = Wn[wo + x_sl]
@@ -263,6 +265,9 @@ def _exact_sum(Wn, wo, T2h, to, lin, sl, n, D, off, logT, s0, t, de, meta, j, st
             if x_sl == D:
                 x_sl = 0
             if x < 0.0:
+                nside += 1
+                if x + BIG > hi:
+                    hi = x + BIG
                 lt = logT[j, t - s0 - i + de - 1]
                 if lt == NEG_INF:
                     continue
@@ -272,6 +277,11 @@ def _exact_sum(Wn, wo, T2h, to, lin, sl, n, D, off, logT, s0, t, de, meta, j, st
                     m = v
                 else:
                     acc += math.exp(v - m)
+        if which == 11:
+            # the mass sums over the whole band: count what is still there (the logarithmic
+            # weights of segments that have ended are gone), so later steps' bounds are tight
+            meta[j, 0] = nside
+            meta[j, 1] = hi
     lside = m + math.log(acc) if m > NEG_INF else NEG_INF
     floor = SAFE * n * SUB
     if lin >= floor:
@@ -575,12 +585,13 @@ def _step(t, llrow, L, K, Wn, lon, hin, Gn, Mn, mt, cn, lln, pn,
             c = cn[j] + 1  # the slot of the next sample
             cn[j] = 0 if c == R[j] else c
         norm = smax + math.log(tot)
+        inv = 1.0 / tot
         for k in range(K):
             j = base + k
-            pn[base + k] /= tot
+            pn[base + k] *= inv
             Gn[j] -= norm
             # exp(G), cached for the next step's inflows where it is a normal number
-            ew = mt[j, 3] / tot
+            ew = mt[j, 3] * inv
             mt[j, 3] = ew if ew >= 1e-290 and mt[j, 3] >= 1e-290 else 0.0
         lln[l] = norm if t == 0 else lln[l] + norm
 
