@@ -80,3 +80,32 @@ def test_calibration_folds_in_threads_give_the_sequential_numbers(small_data, mo
     monkeypatch.setenv("TELESEG_CALIBRATION_THREADS", "2")
     two = calibrate_temperature(small_data, cfg, **kw)
     assert one == two
+
+
+def test_the_bounds_on_logarithmic_weights_cover_every_one_still_in_a_band(small_bank,
+                                                                           small_data):
+    """The linear sums are taken as exact from a bound on the logarithmic weights each state
+    holds (their count and the largest, ``meta[..., 0:2]``), recounted by the exact sums over
+    a whole band: after every sample, at the sharpest durations and both extreme tempi, the
+    bound covers every logarithmic weight still in a band (and the exact paths ran)."""
+    from teleseg.recognition import _fast
+
+    recounts = 0
+    for scale, tempo, lab in ((1 / 32, 0.5, "B"), (1 / 32, 2.0, "O"),
+                              (MIN_DURATION_SCALE, 0.5, "O"), (MIN_DURATION_SCALE, 2.0, "B")):
+        p = small_bank.recognition_hsmm(scale)
+        x = features(retimed(small_data[lab].pos[2], tempo), small_data.dt)
+        f = LetterFilter(p, dof=3.0, engine="numba")
+        e = f._engine
+        for t in range(len(x)):
+            f.update(x[t])
+            for j in range(e.R.size):
+                lo, hi = int(e.lo[0, j]), int(e.hi[0, j])
+                slots = [e.roff[j] + s % e.R[j] for s in range(max(lo, t + 1 - e.R[j]), hi + 1)]
+                w = e.W[0, slots]
+                side = w[w < 0] + _fast.BIG
+                assert e.meta[0, j, 0] >= side.size
+                if side.size:  # (a logarithm stored as lg - BIG: back to an ulp of it)
+                    assert e.meta[0, j, 1] >= side.max() - 1e-12 * abs(side.max())
+        recounts += e.stats[11]
+    assert recounts > 0  # the recount ran
