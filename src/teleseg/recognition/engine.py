@@ -283,7 +283,6 @@ class NumbaEngine:
         self.t = self._is[:, off[-2]]
         self.meta = self.meta.reshape(n, lk, 4)
         self.probs = self.probs.reshape(n, L, K)
-        self._probs2 = self._fs[:, self._lay[_fast._FS + 4]:self._lay[_fast._FS + 5]]
         for v in (self.meta, self.probs, self.t):
             assert np.shares_memory(v, self._fs) or np.shares_memory(v, self._is)
         self.lo[:] = 1
