@@ -84,15 +84,12 @@ def test_keys_are_one_chunk_per_session_and_hash():
         keys.bank("abc")
 
 
-def test_the_planner_thread_computes_what_the_edge_would(small_bank):
+def _on_planner_thread(bank, lim, job):
+    """``job`` computed on a live Edge's planner thread: its one result and the planner's
+    compute times."""
     from teleseg.live.planner import ThreadPlanner
-    from teleseg.protocols.edge import PlanJob
-    from teleseg.synthesis.trajectory import Limits
 
-    lim = Limits(300.0, 1e4)
-    msg = Message("letter", 1, 0.0, t_op=0.2, letter="B", entries=(0.0, 0.1), speedup=2.0)
-    job = PlanJob(1, msg, 0.2, 0.2, np.array([0.0, 0.0, 1.0, 0.0]), True, None, True)
-    p = ThreadPlanner(small_bank, lim)
+    p = ThreadPlanner(bank, lim)
     try:
         p.submit(job)
         end = time.monotonic() + 10
@@ -102,16 +99,26 @@ def test_the_planner_thread_computes_what_the_edge_would(small_bank):
             time.sleep(0.005)
     finally:
         p.close()
-    (j, traj), = got
+    (result,) = got
+    return result, p.times
+
+
+def test_the_planner_thread_computes_what_the_edge_would(small_bank):
+    from teleseg.protocols.edge import PlanJob
+    from teleseg.synthesis.trajectory import Limits
+
+    lim = Limits(300.0, 1e4)
+    msg = Message("letter", 1, 0.0, t_op=0.2, letter="B", entries=(0.0, 0.1), speedup=2.0)
+    job = PlanJob(1, msg, 0.2, 0.2, np.array([0.0, 0.0, 1.0, 0.0]), True, None, True)
+    (j, traj), times = _on_planner_thread(small_bank, lim, job)
     assert j is job and job.compute_s is not None and job.compute_s > 0
     np.testing.assert_array_equal(traj.positions, job.compute(small_bank, lim).positions)
-    assert p.times["letter"] == [job.compute_s]
+    assert times["letter"] == [job.compute_s]
 
 
 def test_the_live_edges_planner_synthesizes_a_placed_letter_as_the_simulators(small_bank):
     """A placed command off the wire (its bytes), computed on the live Edge's planner thread:
     the simulator's Edge plan of the same command, moved and scaled where the operator drew."""
-    from teleseg.live.planner import ThreadPlanner
     from teleseg.protocols import Edge
     from teleseg.protocols.edge import PlanJob
     from teleseg.synthesis.trajectory import Limits
@@ -123,17 +130,7 @@ def test_the_live_edges_planner_synthesizes_a_placed_letter_as_the_simulators(sm
     assert msg == sent
     x0 = np.array([3.0, -1.0, 0.0, 0.0])
     job = PlanJob(1, msg, 0.0, 0.0, x0, True, None, True)
-    p = ThreadPlanner(small_bank, lim)
-    try:
-        p.submit(job)
-        end = time.monotonic() + 10
-        got = []
-        while not got and time.monotonic() < end:
-            got = p.collect()
-            time.sleep(0.005)
-    finally:
-        p.close()
-    (_, traj), = got
+    (_, traj), _ = _on_planner_thread(small_bank, lim, job)
     e = Edge(small_bank, lim)
     e.reset(x0[:2])
     e.on_message(0.0, msg)
