@@ -40,6 +40,18 @@ def test_a_speedup_at_the_largest_feasible_runs_a_hair_above_does_not():
     assert default.speedup == 2.0 and default.t[0] == 0.0
 
 
+def test_a_speedup_within_the_round_off_allowance_runs_as_asked():
+    # the feasibility check allows 1e-9 relative round-off (s_max is estimated from the
+    # nominal motion's peaks): a request exactly at s_max * (1 + 1e-9) runs, at what was
+    # asked, neither raised nor lowered to s_max ("fastest")
+    p, a, x0, nominal = _setup()
+    lim = Limits(v_max=0.6 * nominal.peak_speed * 2.5, a_max=np.inf)
+    edge = feasible_speedup(nominal, lim) * (1 + 1e-9)
+    assert synthesize_fast(p, a, x0, 0.05, speedup=edge, limits=lim).speedup == edge
+    assert synthesize_fast(p, a, x0, 0.05, speedup=edge, limits=lim,
+                           on_infeasible="fastest").speedup == edge
+
+
 def test_synthesize_fast_checks_its_arguments():
     p, a, x0, _ = _setup()
     with pytest.raises(ValueError, match="on_infeasible must be one of"):
