@@ -92,3 +92,33 @@ def test_no_super_nodes_no_node_commands(small_bank):
     remote.observe(0.0, bank.hsmm[0].means[0, :2], (0.0, 0.0))
     assert remote._sure_node(_step(bank, {"B": 1.0})) is None
     assert remote._release(0.0, _step(bank, {"B": 1.0})) == []
+
+
+def test_the_letter_rule_is_the_calibrated_one_unless_given(small_bank):
+    from teleseg.recognition import CommitRule
+
+    tree = _tree(small_bank)
+    r = TreeRemote(small_bank, tree=tree).rule_template  # default: calibrated, not the paper's
+    assert (r.window, r.threshold) == (10, 0.99)
+    mine = CommitRule(window=7, threshold=0.5, min_samples=3)
+    r = TreeRemote(small_bank, rule=mine, tree=tree).rule_template
+    assert (r.window, r.threshold, r.min_samples) == (7, 0.5, 3)
+
+
+def test_a_node_command_carries_the_medoids_timeline_up_to_the_nodes_last_state(small_bank):
+    # {P,R}: medoid R, last state 2. The operator draws R's nominal path, so R's timeline
+    # reaches past state 2; the node command carries its entries 0..2 only (what the Edge
+    # needs to place the meta-segment), not the whole timeline and not one entry less
+    from teleseg.protocols.prefix import nominal_paths
+
+    bank = small_bank
+    remote = TreeRemote(bank, threshold=0.9, window=1, tree=_tree(bank))
+    path = nominal_paths(bank)[bank.index("R")]
+    vel = np.gradient(path, bank.dt, axis=0)
+    for k in range(len(path)):
+        remote.observe(k * bank.dt, path[k], vel[k])
+    full = remote.entries(bank.index("R"))
+    assert len(full) > 3  # the timeline goes past the node's last state
+    (m,) = remote._release(len(path) * bank.dt, _step(bank, {"P": 0.5, "R": 0.45}))
+    assert m.letter == "{P,R}" and m.segment == 2
+    assert m.entries == full[:3]
