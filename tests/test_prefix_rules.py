@@ -72,3 +72,15 @@ def test_letters_of_different_lengths_share_at_most_the_shorter(uneven_bank):
     assert table[0, 1] == table[1, 0] == pytest.approx((min(lengths) - 1) * dt)
     table = shared_prefix_table(uneven_bank, 1.0)
     assert table[0, 1] == pytest.approx(_shared_by_count(paths[0], paths[1], 1.0, dt))
+
+
+def test_paths_exactly_tol_apart_are_still_drawn_alike(small_bank):
+    # "within tol" includes tol itself: with tol the largest distance of two paths over the
+    # shorter one's length, they part nowhere, and share the whole shorter letter
+    paths = nominal_paths(small_bank)
+    a, b = 0, 1
+    n = min(len(paths[a]), len(paths[b]))
+    tol = float(np.linalg.norm(paths[a][:n] - paths[b][:n], axis=-1).max())
+    assert tol > 0
+    table = shared_prefix_table(small_bank, tol)
+    assert table[a, b] == table[b, a] == pytest.approx((n - 1) * small_bank.dt)

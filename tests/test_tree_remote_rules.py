@@ -122,3 +122,6 @@ def test_a_node_command_carries_the_medoids_timeline_up_to_the_nodes_last_state(
     (m,) = remote._release(len(path) * bank.dt, _step(bank, {"P": 0.5, "R": 0.45}))
     assert m.letter == "{P,R}" and m.segment == 2
     assert m.entries == full[:3]
+    # then nothing is sure any more: nothing is sent (and nothing breaks)
+    assert remote._release(len(path) * bank.dt, _step(bank, {"B": 0.3, "P": 0.3})) == []
+    assert remote.nodes_sent == ["{P,R}"]
