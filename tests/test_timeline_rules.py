@@ -59,3 +59,13 @@ def test_a_state_lasting_longer_than_its_durations_ends_at_the_next_sample():
         expected[0, 0] = 1.0  # a point mass at r = 1, a probability distribution
         np.testing.assert_allclose(a, expected)
         assert a.sum() == 1.0
+
+
+def test_no_samples_is_the_empty_timeline_whose_forward_variable_is_the_prior():
+    # before the first sample no state has been reached: no entries (it used to index the
+    # empty times and raise IndexError), and the forward variable of that is the prior
+    e = entries_from_states([], [], n_states=3)
+    assert e.shape == (0,)
+    p = _params()
+    np.testing.assert_allclose(alpha_at(p, e, 0.0, 0.1),
+                               initial_alpha(p.initial_probs, p.duration_pmf))

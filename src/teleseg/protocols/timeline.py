@@ -25,11 +25,13 @@ def entries_from_states(states: np.ndarray, times: np.ndarray, n_states: int) ->
     -------
     entries : array (k + 1,) for the furthest state ``k`` reached; ``entries[j]`` is the time
         of the first sample whose state was ``>= j`` (non-decreasing by construction, so a
-        filter that briefly steps back does not rewind the timeline).
+        filter that briefly steps back does not rewind the timeline); empty before the
+        first sample.
     """
     states = np.maximum.accumulate(np.asarray(states, dtype=int))
-    top = int(states[-1]) if len(states) else 0
-    top = min(top, n_states - 1)
+    if not len(states):
+        return np.zeros(0)  # no sample yet: no state reached
+    top = min(int(states[-1]), n_states - 1)
     idx = np.searchsorted(states, np.arange(top + 1), side="left")
     return np.asarray(times, dtype=float)[idx]
 
