@@ -150,6 +150,9 @@ def test_the_wire_rejects_what_is_not_one_json_object_and_shows_a_short_value():
     with pytest.raises(MessageError) as err:
         Message.from_bytes(_wire(ttl="x" * 38))  # repr 40 characters: shown whole
     assert str(err.value).endswith("got " + repr("x" * 38))
+    with pytest.raises(MessageError) as err:
+        Message.from_bytes(_wire(ttl="x" * 39))  # repr 41 characters: cut to 40
+    assert str(err.value).endswith("got " + repr("x" * 39)[:37] + "...")
 
 
 def test_the_largest_accepted_message_is_max_bytes():
