@@ -179,3 +179,56 @@ def test_the_oracle_sends_the_letter_once_with_the_first_sample(small_bank):
     remote = PROTOCOLS["oracle"](small_bank, letter="O")
     msgs, _ = _draw(remote, small_bank, n=20)
     assert [(m.kind, m.t_op) for m in msgs] == [("letter", 0.0)]
+
+
+def test_the_remote_takes_its_scales_from_the_bank_unless_given(small_bank):
+    """``scales=None``: the bank's setting (:func:`~teleseg.recognition.scaled.with_scales`;
+    absent: off); scales of its own win over the bank's."""
+    from teleseg.recognition.scaled import with_scales
+
+    assert PROTOCOLS["direct"](small_bank).scales is None
+    assert PROTOCOLS["direct"](small_bank, scales=(0.9, 1.1)).scales == (0.9, 1.1)
+    scaled = with_scales(small_bank, (0.8, 1.0, 1.25))
+    assert PROTOCOLS["direct"](scaled).scales == (0.8, 1.0, 1.25)
+    assert PROTOCOLS["direct"](scaled, scales=(0.9, 1.1)).scales == (0.9, 1.1)
+
+
+def test_a_robot_state_with_the_kept_seq_is_a_repeat_not_news(small_bank):
+    """``seq > kept``, not ``>=``: a second state with the same sequence number (a duplicate
+    delivery) does not replace the one kept, as duplicates are dropped everywhere else."""
+    remote = PROTOCOLS["II"](small_bank)
+    z = (0.0, 0.0)
+    first = Message("state", 5, 1.0, t_op=0.8, position=(1.0, 1.0), velocity=z)
+    remote.on_state(first)
+    remote.on_state(Message("state", 5, 1.0, t_op=0.9, position=(2.0, 2.0), velocity=z))
+    assert remote.robot_state is first
+
+
+def test_a_two_sample_letter_teaches_the_space_tracker(small_bank):
+    """``len(letter) >= 2``: the shortest letter the affine map can learn from (one sample
+    has no shape, and SpaceTracker refuses it) is used at pen-up."""
+    remote = PROTOCOLS["direct"](small_bank, adapt_space=True)
+    _, path = _draw(remote, small_bank, letter="B", n=2)
+    remote.on_end(2 * small_bank.dt, path[1])
+    assert remote.space.n_letters == 1
+    one = PROTOCOLS["direct"](small_bank, adapt_space=True)
+    _, path = _draw(one, small_bank, letter="B", n=1)
+    one.on_end(small_bank.dt, path[0])  # too short: not used, and nothing raises
+    assert one.space.n_letters == 0
+
+
+def test_the_end_and_its_repeats_allow_1e9_s_of_round_off(small_bank):
+    """Three comparisons with a 1e-9 s allowance, each inclusive: an end 1e-9 s after the
+    last sample sent still counts as streamed up to the end (it carries the pose); a repeat is
+    due when the wait less 1e-9 s has passed; a robot 1e-9 s short of the end has arrived."""
+    from teleseg.protocols import remote as remote_mod
+
+    r = PROTOCOLS["direct"](small_bank)
+    r.on_sample(0.0, (1.0, 2.0), (0.0, 0.0))
+    (end,) = r.on_end(1e-9, (1.0, 2.0))
+    assert end.position == (1.0, 2.0)
+    assert len(r.on_tick(1e-9 + (remote_mod.END_REPEAT_S - 1e-9))) == 1
+    r2 = PROTOCOLS["direct"](small_bank)
+    r2.on_end(1e-9)
+    r2.on_state(Message("state", 1, 0.0, t_op=0.0, position=(0.0, 0.0), velocity=(0.0, 0.0)))
+    assert r2.on_tick(1.0) == []  # 0.0 >= 1e-9 - 1e-9: arrived
