@@ -232,3 +232,35 @@ def test_the_end_and_its_repeats_allow_1e9_s_of_round_off(small_bank):
     r2.on_end(1e-9)
     r2.on_state(Message("state", 1, 0.0, t_op=0.0, position=(0.0, 0.0), velocity=(0.0, 0.0)))
     assert r2.on_tick(1.0) == []  # 0.0 >= 1e-9 - 1e-9: arrived
+
+
+def test_protocol_i_rest_is_strictly_below_the_threshold():
+    """``H < threshold``, not ``<=``: a pen whose H equals the threshold exactly (to the last
+    bit) is still moving; a hair slower, it has come to rest."""
+    from teleseg.cloud.train import TrainConfig, train_bank
+    from teleseg.data.generator import generate_dataset
+
+    bank = train_bank(generate_dataset(letters="W", n_demos=5, n_samples=120, seed=2),
+                      TrainConfig(n_states=6, max_iter=10))
+    seg = bank.segments["W"]
+    s0, th = seg.scale[0], seg.threshold
+
+    def exact():  # a velocity whose H (no acceleration) is the threshold to the last bit
+        for b in np.linspace(0.0, 0.1, 500) * np.sqrt(th * s0):
+            a = float(np.sqrt(th * s0 - b * b))
+            for _ in range(8):
+                v = np.array([a, b])
+                h = float(v @ v / s0)
+                if h == th:
+                    return v
+                a = float(np.nextafter(a, 0.0 if h > th else np.inf))
+        raise AssertionError("no velocity with H exactly at the threshold")
+
+    at = exact()
+    remote = PROTOCOLS["I"](bank)
+    sent = []
+    for k, vel in enumerate([at, at, 0.999 * at]):  # the first sample has no acceleration
+        for m in remote.on_sample(k * bank.dt, seg.waypoints[1], vel):
+            if m.kind == "segment":
+                sent.append((k, m.segment))
+    assert sent == [(2, 1)]
