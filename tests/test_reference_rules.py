@@ -63,6 +63,26 @@ def test_the_left_to_right_test_allows_round_off_only():
     assert ref._left_to_right(D) is None
 
 
+def test_round_off_is_up_to_the_tolerance_inclusive():
+    # an entry of exactly 1e-12 below the diagonal, or on the diagonal of a state that is
+    # not absorbing, is round-off: the model is still left to right
+    A = np.eye(3, k=1)
+    A[-1, -1] = 1.0
+    for i, j in ((1, 0), (0, 0)):
+        B = A.copy()
+        B[i, j] = 1e-12
+        assert list(ref._left_to_right(B)) == [False, False, True]
+
+
+def test_the_lqt_precisions_are_exactly_symmetric():
+    # solve(Sigma, I) is symmetric only to round-off; the targets are symmetrised so that
+    # every Q_t the LQT gets is symmetric to the last bit, at any speed-up
+    p = _chain(K=4, seed=5)
+    for s in (1.0, 1.7):
+        Q = ref.state_targets(p.means, p.covs, speedup=s).precisions
+        assert np.array_equal(Q, np.swapaxes(Q, -1, -2))
+
+
 def test_the_filter_state_is_normalised_and_checked():
     p = _chain()
     a = initial_alpha(p.initial_probs, p.duration_pmf)
