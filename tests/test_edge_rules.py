@@ -153,3 +153,28 @@ def test_the_edge_keeps_the_compute_time_of_jobs_that_were_timed_only(small_bank
     planner.run()
     e.step(0.0)
     assert e.plan is not None and e.stats.plan_compute_s == [0.001]
+
+
+def test_without_a_jitter_buffer_the_pen_up_pose_is_followed_even_with_no_sample(small_bank):
+    """``jitter_buffer <= 0``: the newest sample at once, with no play-out delay to wait for;
+    when every sample of the letter was lost, that is the end's pen-up pose."""
+    e = Edge(small_bank)  # jitter_buffer 0
+    e.reset(np.zeros(2))
+    e.on_message(0.6, Message("end", 0, 0.5, t_op=0.5, position=(1.0, 2.0)))
+    r = e.step(0.6)
+    assert r.mode == "follow" and r.progress == 0.5
+    np.testing.assert_allclose(r.position, (1.0, 2.0))
+
+
+def test_the_jitter_buffer_interpolates_the_velocity_too(small_bank):
+    """Between two samples the followed velocity is interpolated like the position."""
+    e = Edge(small_bank, jitter_buffer=0.05)
+    e.reset(np.zeros(2))
+    e.on_message(0.2, Message("sample", 0, 0.0, t_op=0.0, position=(0.0, 0.0),
+                              velocity=(1.0, 0.0)))
+    e.on_message(0.3, Message("sample", 1, 0.1, t_op=0.1, position=(10.0, 0.0),
+                              velocity=(3.0, 4.0)))
+    r = e.step(0.3)  # due 0.05: halfway
+    assert r.mode == "follow"
+    np.testing.assert_allclose(r.position, (5.0, 0.0), atol=1e-9)
+    np.testing.assert_allclose(r.velocity, (2.0, 2.0), atol=1e-9)

@@ -96,3 +96,46 @@ def test_a_segment_folded_into_a_job_commits_nothing_the_letter_does(small_bank)
     assert e.job.segment == 3 and e.committed_letter is None
     e.on_message(0.02, _letter(3, t=0.02))
     assert e.job.final and e.committed_letter == "O" and len(planner.jobs) == 1
+
+
+@pytest.mark.parametrize("t_req", [0.0, 0.5])
+def test_the_robot_is_looked_for_up_to_twice_the_clock_plus_8_samples_ahead(small_bank, t_req):
+    """``u_clock = (now - t_start) / dt`` (capped at the plan's limit), the nearest sample
+    among ``0 .. 2 u_clock + 8`` and the piece after it: a robot at the furthest point of that
+    reach is swapped in; one sample further it is planned again (a tight tolerance)."""
+    outcomes = []
+    for extra in (0, 1):
+        e, planner, start = _edge(small_bank, swap_tolerance_cm=0.01)
+        e.on_message(t_req, _letter(1, t=t_req))
+        planner.run()
+        traj = planner._done[0][1]
+        now = t_req + 2 * traj.dt
+        u_clock = (now - t_req) / traj.dt  # about 2
+        far = int(2 * u_clock + 8) + 1
+        assert far < traj.n_steps - 2
+        e.observe(now, traj.positions[far + extra], np.zeros(2))
+        e.step(now)
+        outcomes.append(e.stats.replans)
+    assert outcomes == [0, 1]
+
+
+def test_a_robot_exactly_at_the_tolerance_is_swapped_in(small_bank):
+    """``distance > swap_tolerance_cm`` plans again, so a robot exactly at the tolerance from
+    the plan's nearest point is still swapped in."""
+    from teleseg.protocols.edge import Plan
+
+    e, planner, start = _edge(small_bank)
+    e.on_message(0.0, _letter(1))
+    planner.run()
+    job, traj = planner._done[0]
+    pos = traj.positions[3] + 0.2 * _normal(traj, 3)
+    now = 0.05
+    # the nearest point as the swap finds it, on the same plan
+    plan = Plan(traj, job.request_time, job.start, job.start + 1.0, "letter", "O", final=True)
+    u_clock = min((now - plan.t_start) / traj.dt, plan.u_of(plan.limit))
+    u = plan.nearest_point(pos, plan.nearest_u(pos, u_clock, back=u_clock, ahead=u_clock + 8))
+    e.swap_tolerance_cm = float(np.linalg.norm(plan.sample(u)[0] - pos))
+    assert 0.1 < e.swap_tolerance_cm < 0.25
+    e.observe(now, pos, np.zeros(2))
+    e.step(now)
+    assert e.stats.replans == 0 and e.plan is not None and e.plan.traj is traj

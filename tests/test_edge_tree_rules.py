@@ -20,3 +20,26 @@ def test_a_super_nodes_segments_are_checked_from_zero(shared_bank):  # noqa: F81
         edge.on_message(0.1, _cmd("segment", seq, node.name, seg))
         assert (edge.stats.rejected == 0) == ok, seg
         assert (edge.plan is not None) == ok, seg
+
+
+def test_a_meta_segment_within_one_sample_of_its_end_is_not_executed(shared_bank):  # noqa: F811
+    """``progress >= node end - dt``: a robot that has followed the operator to one sample
+    before the meta-segment's expected end has nothing of it left to execute; a hair before
+    that, it plans it."""
+    from teleseg.protocols import Edge, Message
+
+    node = shared_bank.tree.super_nodes[0]
+    dt = shared_bank.dt
+    planned = []
+    for before in (0.0, 1e-6):
+        edge = Edge(shared_bank)
+        edge.reset(np.zeros(2))
+        cmd = _cmd("segment", 2, node.name, node.last_state)
+        at = edge._node_end(cmd) - dt - before
+        edge.on_message(at, Message("sample", 1, at, 2.5, t_op=at, position=(0.0, 0.0),
+                                    velocity=(0.0, 0.0)))
+        edge.update(at)
+        assert edge.progress == at
+        edge.on_message(at, cmd)
+        planned.append(edge.plan is not None)
+    assert planned == [False, True]
