@@ -296,3 +296,24 @@ def test_the_output_reads_what_the_last_update_decided(small_bank):
     assert r.mode == "hold"
     np.testing.assert_allclose(r.position, start)
     assert e.step(0.1).mode == "plan"
+
+
+def test_the_nanosecond_allowances_of_the_tick_are_inclusive(small_bank):
+    """``progress >= t - 1e-9`` twice: a robot exactly 1e-9 s short of a Protocol I
+    segment's start replays it, and exactly 1e-9 s short of the letter's end it is done."""
+    seg = small_bank.segments["O"]
+    wp = tuple(tuple(map(float, w)) for w in seg.waypoints[:2])
+    e = Edge(small_bank, Limits(300.0, 1e4))
+    e.reset(seg.waypoints[0])
+    e.on_message(0.0, _sample(0, 0.0, seg.waypoints[0]))
+    e.on_message(0.0, Message("segment", 1, 0.0, ttl=100.0, t_op=1e-9, letter="O",
+                              entries=(0.0,), speedup=2.0, segment=0, waypoints=wp))
+    assert _tick(e, 0.0).mode == "follow" and e.progress == 0.0
+    r = _tick(e, 0.01)
+    assert r.mode == "plan" and e.plan.kind == "replay" and not e.pending
+    e = Edge(small_bank)
+    e.reset(np.zeros(2))
+    e.on_message(0.0, _sample(0, 0.0, (0.0, 0.0)))
+    e.on_message(0.0, Message("end", 1, 0.0, ttl=100.0, t_op=1e-9))
+    e.step(0.01)
+    assert e.progress == 0.0 and e.finish_time == 0.01
