@@ -299,8 +299,9 @@ def test_the_output_reads_what_the_last_update_decided(small_bank):
 
 
 def test_the_nanosecond_allowances_of_the_tick_are_inclusive(small_bank):
-    """``progress >= t - 1e-9`` twice: a robot exactly 1e-9 s short of a Protocol I
-    segment's start replays it, and exactly 1e-9 s short of the letter's end it is done."""
+    """``progress >= t - 1e-9`` three times: a robot exactly 1e-9 s short of a Protocol I
+    segment's start replays it, and exactly 1e-9 s short of the letter's end it is done and
+    its last sample is no longer dead-reckoned."""
     seg = small_bank.segments["O"]
     wp = tuple(tuple(map(float, w)) for w in seg.waypoints[:2])
     e = Edge(small_bank, Limits(300.0, 1e4))
@@ -313,7 +314,11 @@ def test_the_nanosecond_allowances_of_the_tick_are_inclusive(small_bank):
     assert r.mode == "plan" and e.plan.kind == "replay" and not e.pending
     e = Edge(small_bank)
     e.reset(np.zeros(2))
-    e.on_message(0.0, _sample(0, 0.0, (0.0, 0.0)))
+    e.on_message(0.0, _sample(0, 0.0, (0.0, 0.0), vel=(5.0, 0.0)))
     e.on_message(0.0, Message("end", 1, 0.0, ttl=100.0, t_op=1e-9))
     e.step(0.01)
     assert e.progress == 0.0 and e.finish_time == 0.01
+    r = e.output(0.015)  # at the end: the last sample is not dead-reckoned on
+    assert r.mode == "follow"
+    np.testing.assert_array_equal(r.position, (0.0, 0.0))
+    np.testing.assert_array_equal(r.velocity, (0.0, 0.0))
