@@ -34,6 +34,8 @@ def test_the_system_is_a_square_a_and_a_matching_b():
     with pytest.raises(LQTError, match="A must be a non-empty square"):
         check_system(np.zeros((0, 0)), np.zeros((0, 1)))
     with pytest.raises(LQTError, match="A must be a non-empty square"):
+        check_system(np.ones((2, 3)), np.ones((2, 1)))  # B would fit its rows
+    with pytest.raises(LQTError, match="A must be a non-empty square"):
         check_system(np.zeros((2, 2, 2)), np.zeros((2, 1)))
     with pytest.raises(LQTError, match="B must have shape"):
         check_system(np.eye(2), np.zeros((2, 0)))
@@ -69,6 +71,9 @@ def test_symmetry_and_definiteness_allow_round_off_and_no_more():
     ok = Q.copy()
     ok[2, 0, 1] += 0.5 * SYMMETRY_RTOL
     check_problem(A, B, ok, R, r)
+    edge = Q.copy()
+    edge[2] = [[1.0, SYMMETRY_RTOL], [0.0, 1.0]]  # |M - M^T| exactly rtol * max|M|: allowed
+    check_problem(A, B, edge, R, r)
     bad = Q.copy()
     bad[2, 0, 1] += 3 * SYMMETRY_RTOL
     with pytest.raises(LQTError, match=r"^Q\[2\] is not symmetric"):
