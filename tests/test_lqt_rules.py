@@ -193,3 +193,69 @@ def test_symmetry_is_relative_to_the_matrix_scale_and_one_state_is_a_system():
         check_problem(A, B, small, R, r)
     A1, B1 = check_system(np.eye(1), [[0.5]])  # a single state and control
     assert A1.shape == (1, 1) and B1.shape == (1, 1)
+
+
+def test_an_eigenvalue_exactly_at_the_round_off_allowance_counts_as_zero():
+    # "down to -PSD_RTOL * max|Q_t|": exactly there the shifted Cholesky meets a zero pivot
+    # and fails; the eigenvalues, which decide, allow it (it used to raise)
+    A, B, Q, R, r = _problem()
+    at = Q.copy()
+    at[3] = np.diag([1.0, -PSD_RTOL])
+    check_problem(A, B, at, R, r)
+    # judged by its symmetric part: the lower triangle alone would have an eigenvalue of
+    # -2.5e-9, the symmetric part has 0
+    lop = Q.copy()
+    lop[1] = [[1.0, 1.0 - 0.25e-8], [1.0 + 0.25e-8, 1.0]]
+    check_problem(A, B, lop, R, r)
+
+
+@pytest.mark.parametrize("scale", [1e3, 1e-3])
+def test_the_definiteness_allowance_is_relative_to_each_steps_scale(scale):
+    A, B, Q, R, r = _problem()
+    near = Q * scale
+    near[3] = scale * np.diag([1.0, -0.5 * PSD_RTOL])  # round-off at this scale: allowed
+    check_problem(A, B, near, R, r)
+    neg = Q * scale
+    neg[1] = scale * np.diag([1.0, -0.5 * PSD_RTOL])  # round-off, and before it in time
+    neg[3] = scale * np.diag([1.0, -10 * PSD_RTOL])  # ten times the allowance: refused
+    with pytest.raises(LQTError, match=r"^Q\[3\] is not positive semi-definite") as err:
+        check_problem(A, B, neg, R, r)
+    assert err.value.args[0].endswith(f"(smallest eigenvalue {-10 * PSD_RTOL * scale:.3g})")
+
+
+def test_the_first_step_beyond_the_allowance_is_named():
+    A, B, Q, R, r = _problem()
+    neg = Q.copy()
+    neg[1] = np.diag([1.0, -10 * PSD_RTOL])
+    neg[3] = np.diag([1.0, -20 * PSD_RTOL])  # more negative, but later
+    neg[2] = np.diag([1.0, -PSD_RTOL])  # exactly the allowance: zero
+    with pytest.raises(LQTError, match=r"^Q\[1\] is not positive semi-definite"):
+        check_problem(A, B, neg, R, r)
+    with pytest.raises(LQTError, match=r"= \(5, 2, 2\) or \(n, n\)"):  # T + 1 = 5 steps
+        check_problem(A, B, Q[:3], R, r)
+
+
+def test_r_is_definite_above_1e14_of_its_scale_at_any_scale():
+    A, B, Q, R, r = _problem(n_dims=2)
+    check_problem(A, B, Q, 1e-15 * np.eye(2), r)  # tiny, but definite
+    with pytest.raises(LQTError, match=r"^R is not positive definite"):
+        check_problem(A, B, Q, np.diag([1.0, 1e-14]), r)  # exactly 1e-14 of it: zero
+
+
+def test_the_cost_to_go_is_exactly_symmetric():
+    A, B, Q, R, r = _problem(n_dims=2)
+    rng = np.random.default_rng(4)
+    W = rng.normal(size=Q.shape)
+    sol = lqt_backward(A, B, W @ np.swapaxes(W, -1, -2) + Q, R, r)
+    assert np.array_equal(sol.P, np.swapaxes(sol.P, -1, -2))
+
+
+def test_a_bounded_rollout_starts_at_x0_and_takes_bounds_below_one():
+    A, B, Q, R, r = _problem()
+    sol = lqt_backward(A, B, Q, R, 100 * r)
+    x0 = np.array([3.0, -1.0])
+    x, u = rollout(sol, A, B, x0, u_limit=0.5)
+    np.testing.assert_array_equal(x[0], x0)
+    np.testing.assert_allclose(x[1], A @ x0 + B @ u[0])
+    assert np.all(np.linalg.norm(u, axis=-1) <= 0.5 + 1e-12)
+    assert np.any(np.linalg.norm(u, axis=-1) > 0.5 - 1e-9)  # the bound was met

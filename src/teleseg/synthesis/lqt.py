@@ -172,9 +172,9 @@ def _check_psd_q(Q: np.ndarray) -> None:
         pass
     w = np.linalg.eigvalsh(0.5 * (Q + np.swapaxes(Q, -1, -2)))
     bad = np.flatnonzero(w[:, 0] < -PSD_RTOL * np.maximum(scale, 1e-300))
-    t = int(bad[0]) if bad.size else int(np.argmin(w[:, 0]))
-    raise LQTError(f"Q[{t}] is not positive semi-definite (smallest eigenvalue "
-                   f"{w[t, 0]:.3g})")
+    if bad.size:  # (else an eigenvalue at exactly -PSD_RTOL * scale, shifted to 0: allowed)
+        raise LQTError(f"Q[{bad[0]}] is not positive semi-definite (smallest eigenvalue "
+                       f"{w[bad[0], 0]:.3g})")
 
 
 def _check_pd_r(R: np.ndarray, per_step: bool) -> None:
