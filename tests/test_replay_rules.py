@@ -156,3 +156,48 @@ def test_a_two_step_segment_is_a_curve_through_its_middle_sample():
     np.testing.assert_allclose(tr.positions, bend, atol=1e-12)
     half = replay_segment(m, 0, bend[0], speedup=0.5)  # 4 steps: the parabola between
     np.testing.assert_allclose(half.positions[:, 1], [0.0, 0.75, 1.0, 0.75, 0.0], atol=1e-12)
+
+
+def _limit_at(peak):
+    """The limit whose round-off allowance ``limit * (1 + 1e-9)`` is ``peak`` exactly."""
+    lim = peak / (1 + 1e-9)
+    for _ in range(50):
+        if lim * (1 + 1e-9) == peak:
+            return lim
+        lim = float(np.nextafter(lim, np.inf if lim * (1 + 1e-9) < peak else 0.0))
+    raise AssertionError(f"no limit with {peak} exactly at its allowance")
+
+
+@pytest.mark.parametrize("template", [LINE, PARABOLA])
+def test_a_replay_exactly_at_its_limits_allowance_runs_as_asked(template):
+    """``peak > limit * (1 + 1e-9)`` is over the limit: a replay whose peak speed (or
+    acceleration) is exactly the limit plus its 1e-9 allowance runs at the speed-up asked
+    (``on_infeasible="raise"`` would raise otherwise)."""
+    from teleseg.synthesis.replay import _peaks, _replay, _spline
+
+    m = _model(template)
+    v, a = _peaks(*_replay(template, template[0], DT, 2.0, "uniform", _spline(template))[1:3])
+    for lim in (Limits(v_max=_limit_at(v)), Limits(a_max=_limit_at(a)) if a > 1 else None):
+        if lim is None:
+            continue
+        tr = replay_segment(m, 0, template[0], speedup=2.0, limits=lim)
+        assert tr.speedup == 2.0 and tr.n_steps == 2
+
+
+def test_the_default_speedup_is_the_papers_2x_and_states_name_the_segment():
+    six = np.column_stack([np.arange(7.0), np.zeros(7)])  # six steps: 3 at 2x, 2 at 3x
+    m = _model(six, STEP)
+    tr = replay_segment(m, 0, six[0], t0=1.0)
+    assert tr.n_steps == 3 and tr.speedup == 2.0  # ceil(6 / 2)
+    np.testing.assert_array_equal(tr.states, np.zeros(4, dtype=int))
+    tr = replay_segment(m, 1, STEP[0])
+    np.testing.assert_array_equal(tr.states, [1, 1])
+
+
+def test_the_fastest_feasible_replay_may_be_slower_than_the_demonstration():
+    """``on_infeasible="fastest"`` with limits only a slower replay meets: it runs below 1x
+    (a feasible speed-up is any positive one, not only a speed-up above 1)."""
+    m = _model(LINE)  # 10 cm/s at 1x
+    tr = replay_segment(m, 0, LINE[0], speedup=2.0, limits=Limits(v_max=5.0),
+                        on_infeasible="fastest")
+    assert tr.speedup < 1.0 and tr.peak_speed <= 5.0 * (1 + 1e-9)
