@@ -201,3 +201,18 @@ def test_the_fastest_feasible_replay_may_be_slower_than_the_demonstration():
     tr = replay_segment(m, 0, LINE[0], speedup=2.0, limits=Limits(v_max=5.0),
                         on_infeasible="fastest")
     assert tr.speedup < 1.0 and tr.peak_speed <= 5.0 * (1 + 1e-9)
+
+
+@pytest.mark.parametrize("template", [LINE, PARABOLA])
+def test_the_fastest_feasible_replay_may_reach_its_limits_allowance(template):
+    """The bisection's feasibility test is the same ``peak <= limit * (1 + 1e-9)``: asked
+    for 4x (one step) with limits whose allowance is exactly the two-step replay's peak, the
+    fastest feasible replay is the two-step one, not the three-step one."""
+    from teleseg.synthesis.replay import _peaks, _replay, _spline
+
+    m = _model(template)
+    v, a = _peaks(*_replay(template, template[0], DT, 2.0, "uniform", _spline(template))[1:3])
+    lims = [Limits(v_max=_limit_at(v))] + ([Limits(a_max=_limit_at(a))] if a > 1 else [])
+    for lim in lims:
+        tr = replay_segment(m, 0, template[0], speedup=4.0, limits=lim, on_infeasible="fastest")
+        assert tr.n_steps == 2 and tr.speedup == 2.0
