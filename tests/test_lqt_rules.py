@@ -259,3 +259,10 @@ def test_a_bounded_rollout_starts_at_x0_and_takes_bounds_below_one():
     np.testing.assert_allclose(x[1], A @ x0 + B @ u[0])
     assert np.all(np.linalg.norm(u, axis=-1) <= 0.5 + 1e-12)
     assert np.any(np.linalg.norm(u, axis=-1) > 0.5 - 1e-9)  # the bound was met
+
+
+def test_the_default_system_is_the_papers_planar_double_integrator():
+    dt = 0.1
+    A, B = double_integrator(dt)  # two axes, order 2: [x, y, vx, vy], u the acceleration
+    np.testing.assert_allclose(A, np.kron([[1.0, dt], [0.0, 1.0]], np.eye(2)))
+    np.testing.assert_allclose(B, np.kron([[dt * dt / 2], [dt]], np.eye(2)))
