@@ -86,20 +86,31 @@ def _sites(tree: ast.Module, funcs: list[str] | None):
     """(node path, description) of every mutation site inside ``funcs`` (None: everywhere)."""
     scopes = []
 
-    def walk(node, qual):
+    def walk(node, qual, inside):
+        # a function inside a selected one is selected with it (a scope of its own)
         for child in ast.iter_child_nodes(node):
             if isinstance(child, (ast.FunctionDef, ast.ClassDef)):
                 q = f"{qual}.{child.name}" if qual else child.name
-                if isinstance(child, ast.FunctionDef) and (funcs is None or q in funcs):
+                sel = isinstance(child, ast.FunctionDef) and (funcs is None or q in funcs
+                                                              or inside)
+                if sel:
                     scopes.append((q, child))
-                walk(child, q)
+                walk(child, q, sel or (inside and isinstance(child, ast.ClassDef)))
 
-    walk(tree, "")
+    def own(fn):
+        """The nodes of ``fn`` but those of the functions defined in it (their own scopes:
+        counted there, once)."""
+        todo = list(ast.iter_child_nodes(fn))
+        while todo:
+            node = todo.pop(0)
+            yield node
+            if not isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                todo.extend(ast.iter_child_nodes(node))
+
+    walk(tree, "", False)
     out = []
     for q, fn in scopes:
-        for node in ast.walk(fn):
-            if node is fn:
-                continue
+        for node in own(fn):
             if isinstance(node, ast.Compare):
                 for i, op in enumerate(node.ops):
                     if type(op) in FLIP:

@@ -88,3 +88,20 @@ def test_a_default_runs_the_tests_that_call_its_function():
            '    return x\n')
     tree = ast.parse(src)
     assert m._tests_of(tree, None, {1: [None], 3: ["t::calls"]}, ["t"]) == [["t::calls"]]
+
+
+def test_a_nested_functions_sites_are_counted_once_and_kept_with_its_enclosing_one():
+    # a nested function is a scope of its own: its sites were also counted in the enclosing
+    # function's walk, so every one of them was made (and run) twice
+    m = _tool()
+    src = ("def f(x):\n"
+           "    def g(y):\n"
+           "        return y + 1\n"
+           "    return g(x) * 2\n")
+    tree = ast.parse(src)
+    descs = [d for _, _, d in m._sites(tree, None)]
+    assert sorted(descs) == ["f.g:3 1 -> 2", "f.g:3 Add -> Sub", "f:4 2 -> 3", "f:4 Mult -> Div"]
+    # naming the enclosing function takes in what it defines; naming the nested one, only it
+    assert sorted(d for _, _, d in m._sites(tree, ["f"])) == sorted(descs)
+    assert sorted(d for _, _, d in m._sites(tree, ["f.g"])) == ["f.g:3 1 -> 2",
+                                                              "f.g:3 Add -> Sub"]
