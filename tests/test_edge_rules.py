@@ -166,6 +166,19 @@ def test_without_a_jitter_buffer_the_pen_up_pose_is_followed_even_with_no_sample
     np.testing.assert_allclose(r.position, (1.0, 2.0))
 
 
+def test_with_a_jitter_buffer_the_pen_up_pose_is_followed_when_every_sample_was_lost(small_bank):
+    """``jitter_buffer > 0`` and no sample of the letter arrived: the end's pen-up pose is
+    followed once the buffer's delay has passed (the end's own delay is the only one measured),
+    not never (the play-out delay stayed infinite and the robot stood where it was)."""
+    e = Edge(small_bank, jitter_buffer=0.05)
+    e.reset(np.zeros(2))
+    e.on_message(0.6, Message("end", 0, 0.5, t_op=0.5, position=(1.0, 2.0)))
+    assert e.step(0.62).mode != "follow"  # due 0.62 - 0.1 - 0.05 = 0.47 < 0.5: not yet
+    r = e.step(0.66)
+    assert r.mode == "follow" and r.progress == 0.5
+    np.testing.assert_allclose(r.position, (1.0, 2.0))
+
+
 def test_the_jitter_buffer_interpolates_the_velocity_too(small_bank):
     """Between two samples the followed velocity is interpolated like the position."""
     e = Edge(small_bank, jitter_buffer=0.05)

@@ -456,6 +456,7 @@ class Edge:
                 # the pen-up pose is the letter's last sample: followed like one, so a
                 # letter whose last samples were lost still ends where the operator's did
                 zero = np.zeros(len(msg.position))
+                self._min_delay = min(self._min_delay, now - msg.t_op)  # timed like one too
                 self.samples.append((msg.t_op, np.array(msg.position), zero))
                 self._sample_t.append(msg.t_op)
             return
