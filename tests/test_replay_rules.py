@@ -216,3 +216,27 @@ def test_the_fastest_feasible_replay_may_reach_its_limits_allowance(template):
     for lim in lims:
         tr = replay_segment(m, 0, template[0], speedup=4.0, limits=lim, on_infeasible="fastest")
         assert tr.n_steps == 2 and tr.speedup == 2.0
+
+
+@pytest.mark.parametrize("on_infeasible", ["raise", "fastest"])
+def test_limits_no_replay_can_meet_end_in_an_error_not_an_endless_slow_down(monkeypatch,
+                                                                             on_infeasible):
+    """Absurdly tight limits (1e-12 cm/s): the search for the largest feasible speed-up stops
+    at MAX_REPLAY_STEPS control steps and reports none, instead of halving the speed-up 60
+    times (2^60 steps: the memory ran out before the error came)."""
+    import teleseg.synthesis.replay as rp
+
+    real, most = rp._replay, []
+
+    def counted(template, start, dt, speedup, *args):
+        n = rp._n_steps(template.shape[0] - 1, speedup)
+        most.append(n)
+        if n > rp.MAX_REPLAY_STEPS:
+            raise AssertionError(f"a replay of {n} steps was computed")
+        return real(template, start, dt, speedup, *args)
+    monkeypatch.setattr(rp, "_replay", counted)
+    m = _model(LINE)
+    with pytest.raises(InfeasibleSpeedup) as err:
+        replay_segment(m, 0, LINE[0], speedup=2.0, limits=Limits(1e-12, 1e-12),
+                       on_infeasible=on_infeasible)
+    assert err.value.feasible == 0.0 and max(most) <= rp.MAX_REPLAY_STEPS

@@ -50,6 +50,11 @@ def min_jerk(u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return b, db, ddb
 
 
+#: The most control steps one replay may take (about 28 minutes at 60 Hz): the search for a
+#: feasible speed-up goes no slower, and limits that no replay within it meets are infeasible
+MAX_REPLAY_STEPS = 100_000
+
+
 def _n_steps(d: int, speedup: float) -> int:
     """Control steps of a replay of ``d`` template steps at ``speedup``: all that a replay
     depends on of the speed-up."""
@@ -167,7 +172,7 @@ def replay_segment(model: SegmentModel, i: int, x_robot, speedup: float = 2.0,
     if limits is not None:
         v, a = _peaks(vel, acc)
         if v > limits.v_max * (1 + 1e-9) or a > limits.a_max * (1 + 1e-9):
-            s_max = _max_feasible(run, limits, speedup)
+            s_max = _max_feasible(run, limits, speedup, lambda s: _n_steps(d, s))
             if on_infeasible == "raise":
                 raise InfeasibleSpeedup(
                     speedup, s_max, f"replay of segment {i} reaches {v:.3g} cm/s and "
@@ -180,11 +185,13 @@ def replay_segment(model: SegmentModel, i: int, x_robot, speedup: float = 2.0,
                       dt, float(used), 0)
 
 
-def _max_feasible(run, limits: Limits, s_hi: float, iters: int = 40) -> float:
+def _max_feasible(run, limits: Limits, s_hi: float, steps=None, iters: int = 40) -> float:
     """Largest ``s <= s_hi`` (to bisection precision) whose replay is within ``limits``.
 
     ``s`` is first halved until feasible (a slower replay is gentler), then bisected; 0 if
-    nothing down to ``s_hi / 2^60`` is feasible."""
+    nothing is feasible down to ``s_hi / 2^60`` or to the speed-up of a replay of
+    :data:`MAX_REPLAY_STEPS` steps (``steps(s)``: a replay's step count at ``s``), whichever
+    comes first (each halving doubles the steps)."""
     def ok(s):
         _, vel, acc, _ = run(s)
         v, a = _peaks(vel, acc)
@@ -193,6 +200,8 @@ def _max_feasible(run, limits: Limits, s_hi: float, iters: int = 40) -> float:
     lo, probe = 0.0, float(s_hi)
     for _ in range(60):  # find a feasible lower end
         probe /= 2
+        if steps is not None and steps(probe) > MAX_REPLAY_STEPS:
+            return 0.0
         if ok(probe):
             lo = probe
             break
