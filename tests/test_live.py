@@ -378,7 +378,17 @@ def test_teleseg_live_stops_every_process_it_started(tmp_path, bank_file, how):
             edge = next(k for k in kids if "edge" in Path(f"/proc/{k}/cmdline").read_text())
             os.kill(edge, signal.SIGKILL)
             expect = 1
-        out, _ = live.communicate(timeout=30)
+        try:
+            out, _ = live.communicate(timeout=30)
+        except subprocess.TimeoutExpired:  # say where it hangs: every thread's stack
+            os.kill(live.pid, signal.SIGUSR1)  # (teleseg.cli.main), and the nodes' logs
+            time.sleep(2.0)
+            os.killpg(live.pid, signal.SIGKILL)
+            out, _ = live.communicate(timeout=10)
+            logs = "".join(f"\n--- {f.name}\n" + f.read_text(errors="replace")[-1500:]
+                           for f in sorted(tmp_path.glob("*.log")))
+            pytest.fail(f"teleseg live did not exit 30 s after {how}; its output and "
+                        f"stacks:\n{out.decode(errors='replace')[-6000:]}{logs}")
         print(out.decode()[-600:])
         assert live.returncode == expect
         assert all(_gone(k) for k in kids)

@@ -414,9 +414,24 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _stacks_on_sigusr1() -> None:
+    """``kill -USR1 PID`` prints every thread's stack to stderr (the node's log), and the
+    process goes on: what a hung node or ``teleseg live`` is waiting for."""
+    import faulthandler
+    import signal
+
+    if not hasattr(signal, "SIGUSR1"):
+        return
+    try:
+        faulthandler.register(signal.SIGUSR1, file=sys.stderr, all_threads=True)
+    except (AttributeError, ValueError, OSError, RuntimeError):
+        pass  # a stderr without a file descriptor (an embedding, a test's capture)
+
+
 def main(argv=None) -> int:
     from .security import SecureSetupError
 
+    _stacks_on_sigusr1()
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
