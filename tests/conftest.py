@@ -72,6 +72,23 @@ def small_bank(small_data):
 
 
 @pytest.fixture(scope="session")
+def clos_data():
+    """Four generated letters (C L O S, 8 demonstrations) for the library's tests."""
+    from teleseg.data.generator import generate_dataset
+
+    return generate_dataset(letters="CLOS", n_demos=8, n_samples=100, seed=5, dt=1 / 60)
+
+
+@pytest.fixture(scope="session")
+def clos_bank(clos_data):
+    """``teleseg.train`` on ``clos_data``'s first 6 demonstrations: calibrated, as a library
+    user gets it (trained once for test_api and test_scaled_api)."""
+    import teleseg
+
+    return teleseg.train(clos_data, n_train=6, n_states=6)
+
+
+@pytest.fixture(scope="session")
 def live_bank_file(tmp_path_factory):
     """The live tests' bank file: five generated letters (B C L O S) at 60 Hz, eight
     demonstrations each (:func:`teleseg.bench.fuzz.small_bank`, what the fuzz and fault

@@ -8,18 +8,17 @@ import pytest
 
 import teleseg
 from teleseg.data.features import features
-from teleseg.data.generator import generate_dataset
 from teleseg.recognition import LetterFilter, recognize_batch
 
 
-@pytest.fixture(scope="module")
-def data():
-    return generate_dataset(letters="CLOS", n_demos=8, n_samples=100, seed=5, dt=1 / 60)
+@pytest.fixture
+def data(clos_data):
+    return clos_data
 
 
-@pytest.fixture(scope="module")
-def bank(data):
-    return teleseg.train(data, n_train=6, n_states=6)
+@pytest.fixture
+def bank(clos_bank):
+    return clos_bank
 
 
 def test_train_calibrates_by_default(data, bank):

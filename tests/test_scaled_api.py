@@ -9,20 +9,19 @@ import pytest
 
 import teleseg
 from teleseg.cli.main import main
-from teleseg.data.generator import generate_dataset
 from teleseg.protocols.remote import PROTOCOLS
 from teleseg.recognition import adapt
 from teleseg.recognition.scaled import ScaledLetterFilter, bank_scales, parse_scales, with_scales
 
 
-@pytest.fixture(scope="module")
-def data():
-    return generate_dataset(letters="CLOS", n_demos=8, n_samples=100, seed=5, dt=1 / 60)
+@pytest.fixture
+def data(clos_data):
+    return clos_data
 
 
-@pytest.fixture(scope="module")
-def bank(data):
-    return teleseg.train(data, n_train=6, n_states=6)
+@pytest.fixture
+def bank(clos_bank):
+    return clos_bank
 
 
 def _drawn(pos, scale, shift):
