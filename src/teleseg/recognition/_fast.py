@@ -680,6 +680,12 @@ def _session(FS, IS, n, lay, lk):
 
 
 @njit(cache=True)
+def _scratch(SCR, lk):
+    """The scratch's views, one per state each (:data:`SCR_FIELDS`)."""
+    return SCR[0:lk], SCR[lk:2 * lk], SCR[2 * lk:3 * lk], SCR[3 * lk:4 * lk]
+
+
+@njit(cache=True)
 def update(X, idx, L, K, EM, gaussian, t_power, temperature, uniform, FS, IS, FT, IT, SCR,
            ll, lay, outf, outi, stats):
     """Emissions of samples ``X[q]`` and one step of sessions ``idx[q]``; returns 0 (nothing
@@ -696,10 +702,7 @@ def update(X, idx, L, K, EM, gaussian, t_power, temperature, uniform, FS, IS, FT
     log_prior = EM[e[3]:e[4]]
     (p2, s2, p2h, s2h, logp, logs, inv_s1, e_lo, e_hi, log_pi, pred, pred_a, pred_w, R,
      roff) = _tables(FT, IT, lay, lk)
-    ended = SCR[0:lk]
-    elog = SCR[lk:2 * lk]
-    inflow = SCR[2 * lk:3 * lk]
-    inlog = SCR[3 * lk:4 * lk]
+    ended, elog, inflow, inlog = _scratch(SCR, lk)
     ti = lay[_IS + 3]  # the column of t in IS
     out_post = outf[0]
     out_ll = outf[1]
@@ -728,10 +731,7 @@ def run(LL, L, K, FS, IS, FT, IT, SCR, lay, out_ll, out_state, want_state, stats
     lk = L * K
     (p2, s2, p2h, s2h, logp, logs, inv_s1, e_lo, e_hi, log_pi, pred, pred_a, pred_w, R,
      roff) = _tables(FT, IT, lay, lk)
-    ended = SCR[0:lk]
-    elog = SCR[lk:2 * lk]
-    inflow = SCR[2 * lk:3 * lk]
-    inlog = SCR[3 * lk:4 * lk]
+    ended, elog, inflow, inlog = _scratch(SCR, lk)
     ti = lay[_IS + 3]
     for n in range(N):
         Wn, lon, hin, Gn, Mn, mt, cn, lln, pn = _session(FS, IS, n, lay, lk)
