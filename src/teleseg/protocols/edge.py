@@ -381,6 +381,7 @@ class Edge:
         self.finish_time: float | None = None
         self._last_cmd_seq = -1
         self._last_sample_seq = -1
+        self._shrinks: dict[int, float] = {}  # accepted placed commands: seq -> shrink
         self._hold = (self.pos.copy(), self.vel.copy())
         self._follow = None  # (time it became the target, position, velocity)
         self.stats = EdgeStats()
@@ -475,6 +476,7 @@ class Edge:
                 return
             if why is not None:
                 self.stats.shrunk.append((float(now), msg.seq, why))
+            self._shrinks[msg.seq] = fit  # decided once, on receipt; its plans take it
         self._acks.append(msg.seq)
         if self.stopped is not None:
             self.stopped = None  # a fresh command: planned from the actual state
@@ -567,7 +569,7 @@ class Edge:
             start = msg.entries[0] if msg.entries else 0.0
         final = msg.kind in ("letter", "revision")
         self._job_id += 1
-        shrink = placement_fit(self.bank, msg, self.workspace)[0] if msg.placed() else 1.0
+        shrink = self._shrinks.get(msg.seq, 1.0)
         job = PlanJob(self._job_id, msg, now, start, np.concatenate([self.pos, self.vel]),
                       final, None if final else int(msg.segment), record,
                       speedup_mode=self.speedup_mode, fit_margin_s=self.fit_margin_s,
