@@ -33,7 +33,6 @@ from ..net import keys
 from ..net.delayline import DelayLine
 from ..protocols import PROTOCOLS
 from ..protocols.messages import Message
-from ..protocols.remote import Remote
 from ..sim.clock import Pacer
 from ..sim.teleop import ReplayStroke
 from .priority import normal_thread, raised
@@ -259,8 +258,6 @@ class RemoteNode:
         beat_every = max(1, round(BEAT_S / dt))
         k = 0
         how = None
-        # a block that defines on_sample itself (not the two parts) is called whole
-        split = type(remote).on_sample is Remote.on_sample
 
         def send(ms) -> None:
             for m in ms:
@@ -278,22 +275,21 @@ class RemoteNode:
                 first, msgs = [], []
                 if nxt is not None:  # drawing: each sample when it is due
                     ts, p, v = nxt
-                    if pacer.wait(ts) > BEHIND_S and self.priority.startswith("fifo"):
+                    lag = pacer.wait(ts)
+                    if lag > BEHIND_S and self.priority.startswith("fifo"):
                         # this far behind the operator the machine cannot keep up: at
                         # a real-time priority the thread would starve it (.priority)
                         normal_thread()
                         self.priority = "normal (overloaded)"
                         log.warning("the Remote is %.2f s behind its operator: back at the "
-                                    "normal priority", pacer.lag(ts))
+                                    "normal priority", lag)
                     now = t0 + ts
                     # the sample itself (when the protocol streams it) goes out before
                     # the recognizer's update and the states' work; what it decides, after
-                    if split:
-                        first = remote.sample_first(now, p, v)
-                        send(first)
+                    first = remote.sample_first(now, p, v)
+                    send(first)
                     self._drain_states(now, remote)
-                    msgs = remote.sample_rest(now, p, v) if split else \
-                        remote.on_sample(now, p, v)
+                    msgs = remote.sample_rest(now, p, v)
                     if self.slog is not None:
                         self.slog.posterior(n, protocol, remote, now, p)
                     nxt = next(samples, None)
