@@ -35,12 +35,10 @@ def screen(msg: Message, t_recv: float, clock_error: float, n_dims: int) -> str 
     ahead = msg.send_time - t_recv
     if ahead > clock_error + FUTURE_SLACK_S:
         return f"sent in the future ({ahead:.3g} s ahead of its receipt)"
-    for name in ("position", "velocity"):
+    for name in ("position", "velocity", "origin"):
         v = getattr(msg, name)
         if v is not None and len(v) != n_dims:
             return f"wrong number of coordinates ({name} has {len(v)}, the robot {n_dims})"
-    if msg.origin is not None and len(msg.origin) != n_dims:
-        return f"wrong number of coordinates (origin has {len(msg.origin)}, the robot {n_dims})"
     if msg.waypoints is not None and any(len(w) != n_dims for w in msg.waypoints):
         return f"wrong number of coordinates (waypoints, the robot has {n_dims})"
     return None
