@@ -25,7 +25,7 @@ import numpy as np
 
 from .base import PlantState
 from .integrator import IntegratorPlant, _vec
-from .limits import _FLAGS, Intervention
+from .limits import _FLAGS, Intervention, _bound, _reach
 
 try:  # the ``fast`` extra
     from numba import njit
@@ -69,21 +69,6 @@ def batchable(plants) -> bool:
     gains."""
     groups = {_group(p) for p in plants}
     return len(groups) == 1 and -1 not in groups
-
-
-def _reach(p, v, a, b, dt):
-    pn = p + v * dt + a * dt * dt / 2
-    w = max(v + a * dt, 0.0)
-    return pn + w * w / (2 * b) + w * dt / 2
-
-
-def _bound(p, v, hi, b, dt):
-    a1 = 2 * (hi - p - v * dt) / (dt * dt)
-    if a1 <= -v / dt:
-        return a1
-    c = max(hi - p - v * dt / 2, 0.0)
-    w = 2 * c / (dt + math.sqrt(dt * dt + 2 * c / b))
-    return (w - v) / dt
 
 
 def _ball(w0, d, radius):
@@ -149,7 +134,7 @@ def _steps(X, R, hold, AB, par, Xn, acc, flags):
         if not finite:
             for k in range(n):
                 acc[i, k] = c[k]
-            flags[i] = 16 if hold[i] else 1  # HOLD, NONFINITE
+            flags[i] = _HOLD if hold[i] else _NONFINITE
         else:
             m = 0.0
             for k in range(n):
@@ -161,7 +146,7 @@ def _steps(X, R, hold, AB, par, Xn, acc, flags):
                 if m * nu > a_max:
                     for k in range(n):
                         a[k] = u[k] * (a_max / nu)
-                    f |= 2  # ACCELERATION
+                    f |= _ACC
             changed = False
             for k in range(n):
                 p, v = X[i, k], X[i, n + k]
@@ -175,14 +160,14 @@ def _steps(X, R, hold, AB, par, Xn, acc, flags):
                 w0[k] = v + c[k] * dt
                 dtd[k] = d[k] * dt
             if changed:
-                f |= 8  # WORKSPACE
+                f |= _WORK
             s_acc = _ball(c, d, a_max)
             v_lim = max(v_max, _norm(w0))
             s_vel = _ball(w0, dtd, v_lim)
             if s_acc < 1.0:
-                f |= 2
+                f |= _ACC
             if s_vel < 1.0:
-                f |= 4  # SPEED
+                f |= _SPEED
             s = min(s_acc, s_vel)
             for k in range(n):
                 out[k] = t[k] if s >= 1.0 else c[k] + s * d[k]
@@ -202,6 +187,7 @@ def _steps(X, R, hold, AB, par, Xn, acc, flags):
 
 
 if njit is not None:
+    # the safety filter's per-axis helpers are limits.py's own, compiled here
     _reach = njit(cache=True, inline="always")(_reach)
     _bound = njit(cache=True, inline="always")(_bound)
     _ball = njit(cache=True)(_ball)
