@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import sys
 import warnings
-from dataclasses import replace
 from pathlib import Path
 from typing import NamedTuple
 
@@ -285,12 +284,11 @@ class Recognizer:
             return f.params[i], f.alpha()[i]
         j = f.scaled_index(i)
         params, alpha = f.inner.params[j], f.inner.alpha()[j]
-        if "pos" in self.bank.kinds and self.start is not None:
-            d = self.bank.n_dims
-            k = self.bank.kinds.index("pos") * d
-            means = params.means.copy()
-            means[:, k:k + d] += self.start
-            params = replace(params, means=means)
+        if self.start is not None:  # the scaled filter's letters begin at 0
+            from .synthesis.placement import place_letter
+
+            params = place_letter(params, np.zeros(self.bank.n_dims), self.start,
+                                  kinds=self.bank.kinds)
         return params, alpha
 
 
