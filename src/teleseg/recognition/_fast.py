@@ -166,10 +166,9 @@ def _slot(cur, t, s, D):
 
 
 @njit(cache=True)
-def _log_sum(Wn, wo, sl, s0, s1, D, logT, j, t, de, linear_only=False):
-    """log Σ_s w_s T(t - s + de) over s0..s1 (``sl``: the slot of s0), every term in log space
-    (``logT[j, e - 1]``), the ring at ``Wn[wo:wo + D]``; over the linear weights only if
-    ``linear_only``."""
+def _log_sum(Wn, wo, sl, s0, s1, D, logT, j, t, de):
+    """log Σ_s w_s T(t - s + de) over the linear weights of s0..s1 (``sl``: the slot of s0),
+    every term in log space (``logT[j, e - 1]``), the ring at ``Wn[wo:wo + D]``."""
     m = NEG_INF
     acc = 0.0
     for s in range(s0, s1 + 1):
@@ -177,12 +176,12 @@ def _log_sum(Wn, wo, sl, s0, s1, D, logT, j, t, de, linear_only=False):
         sl += 1
         if sl == D:
             sl = 0
-        if x == 0.0 or (linear_only and x < 0.0):
+        if x <= 0.0:  # none, or a logarithmic weight
             continue
         lt = logT[j, t - s + de - 1]
         if lt == NEG_INF:
             continue
-        v = (math.log(x) if x > 0.0 else x + BIG) + lt
+        v = math.log(x) + lt
         if v > m:
             acc = acc * math.exp(m - v) + 1.0
             m = v
@@ -293,7 +292,7 @@ def _exact_sum(Wn, wo, T2h, to, lin, sl, n, D, off, logT, s0, t, de, meta, j, st
             stats[which + 1] += 1
             return _lae(math.log(lh) - LOG_SCH, lside)
     stats[which + 2] += 1
-    return _lae(_log_sum(Wn, wo, sl, s0, s0 + n - 1, D, logT, j, t, de, True), lside)
+    return _lae(_log_sum(Wn, wo, sl, s0, s0 + n - 1, D, logT, j, t, de), lside)
 
 
 @njit(cache=True)

@@ -196,7 +196,6 @@ class NumbaEngine:
         logs = tab["log_surv"].reshape(lk, D)
         self.logp = np.ascontiguousarray(logp)
         self.logs = np.ascontiguousarray(logs)
-        self.log_surv = self.logs
         self.inv_s1 = np.exp(-logs[:, 0])
         pos = pmf.reshape(lk, D) > 0
         has = pos.any(-1)
@@ -212,7 +211,7 @@ class NumbaEngine:
         # (no subnormal on the way)
         surv = np.exp(logs + _fast.LOG_SC)
         # and the same by 2^600, for sums of terms far below the normal range (see _fast)
-        surv_h = np.exp(logs + float(np.log(_fast.SCH)))
+        surv_h = np.exp(logs + _fast.LOG_SCH)
         tabs = [np.empty(2 * self.ring_size) for _ in range(4)]
         self.p2, self.s2, self.p2h, self.s2h = tabs
         for j in range(lk):
@@ -243,7 +242,6 @@ class NumbaEngine:
         self._lay = np.zeros(_fast.N_LAY, dtype=np.int64)
         self._ft = self._pack(_fast.FT_FIELDS, _fast._FT, float)
         self._it = self._pack(_fast.IT_FIELDS, _fast._IT, np.int64)
-        self.log_surv = self.logs
         self._lay[_fast._DIMS:_fast._DIMS + 2] = (D, P)
         self.n = int(n_sessions)
         self._alloc(self.n)
