@@ -418,6 +418,11 @@ class WaypointRemote(Remote):
         self._below = True  # the pen starts at rest
         self.last_waypoint = 0
 
+    def placement(self, letter: int) -> dict:
+        """None: the way-points are found and the segments replayed in the bank's coordinates
+        (eq. 7 on absolute positions), so a segment is never placed."""
+        return {}
+
     def sample_rest(self, t_op, position, velocity) -> list[Message]:
         r = self.observe(t_op, position, velocity)
         out = []
@@ -434,10 +439,8 @@ class WaypointRemote(Remote):
             if self.last_waypoint < i < seg.n_clusters - 1:
                 self.last_waypoint = i
                 wp = (tuple(map(float, seg.waypoints[i])), tuple(map(float, seg.waypoints[i + 1])))
-                out.append(self._msg("segment", t_op, t_op=float(t_op),
-                                     letter=self.bank.labels[int(r.top)],
-                                     entries=self.entries(int(r.top)), speedup=self.speedup,
-                                     tempo=self._tempo(), segment=i, waypoints=wp))
+                out.append(self.command("segment", t_op, int(r.top), segment=i,
+                                        waypoints=wp))
         self._below = below
         return out
 
