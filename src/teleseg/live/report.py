@@ -35,16 +35,11 @@ from ..plants.limits import RobotLimits
 from ..sim.teleop import SessionTrace
 from .wirelog import seq_gaps
 
-__all__ = ["MAX_REPORT_BYTES", "REPORT_VERSION", "check_report", "edge_report",
-           "encode_report", "limits_of", "report_record", "stroke_trace"]
+__all__ = ["MAX_REPORT_BYTES", "REPORT_VERSION", "check_report", "encode_report",
+           "limits_of", "report_record", "stroke_trace"]
 
 REPORT_VERSION = 1
 MAX_REPORT_BYTES = 16 * 1024 * 1024
-
-
-def edge_report(node, how: str, why: str) -> bytes:
-    """The report of ``node``'s letter that just ended, as bytes."""
-    return encode_report(report_record(node, how, why))
 
 
 def report_record(node, how: str, why: str) -> dict:
