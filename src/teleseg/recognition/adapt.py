@@ -381,6 +381,22 @@ def marginal_over_scales(loglik: np.ndarray, n_scales: int) -> np.ndarray:
         return np.log(np.exp(a - m).mean(-1)) + m[..., 0]
 
 
+def over_scales(loglik, state, n_scales: int, temperature: float):
+    """The letters' view of a recognition of every letter at every scale (:func:`scaled_params`,
+    (..., L S)): their posterior at ``temperature`` and log-likelihood marginalized over the
+    scales, each letter's most likely scale (index) and its most likely state at that scale;
+    shapes (..., L)."""
+    S = int(n_scales)
+    ll = marginal_over_scales(loglik, S)
+    lp = ll / temperature
+    best = lp.max(-1, keepdims=True)
+    post = np.exp(lp - np.where(np.isfinite(best), best, 0.0))
+    post /= post.sum(-1, keepdims=True)
+    at = np.asarray(loglik).reshape(ll.shape + (S,)).argmax(-1)
+    st = np.take_along_axis(np.asarray(state).reshape(ll.shape + (S,)), at[..., None], -1)
+    return post, ll, at, st[..., 0]
+
+
 def recognize_scale_invariant(bank, x: np.ndarray, scales=SCALES, engine=None):
     """:func:`teleseg.recognition.online.recognize_batch` of features ``x`` (..., T, D)
     (positions relative to the start) with every letter at every scale, marginalized: a
@@ -390,14 +406,7 @@ def recognize_scale_invariant(bank, x: np.ndarray, scales=SCALES, engine=None):
     sc = _check_scales(scales)
     r = recognize_batch(scaled_params(bank.recognition_hsmm(), sc), x,
                         temperature=bank.temperature, dof=bank.dof, engine=engine)
-    ll = marginal_over_scales(r.log_likelihood, len(sc))
-    lp = ll / bank.temperature
-    lp = lp - lp.max(-1, keepdims=True)
-    post = np.exp(lp)
-    post /= post.sum(-1, keepdims=True)
-    S = len(sc)
-    best = r.log_likelihood.reshape(ll.shape + (S,)).argmax(-1)
-    st = np.take_along_axis(r.state.reshape(ll.shape + (S,)), best[..., None], -1)[..., 0]
+    post, ll, _, st = over_scales(r.log_likelihood, r.state, len(sc), bank.temperature)
     return BatchRecognition(post, ll, st)
 
 

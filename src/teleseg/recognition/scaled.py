@@ -27,7 +27,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from .adapt import SCALES, _check_scales, marginal_over_scales, relative_bank, scaled_params
+from .adapt import SCALES, _check_scales, over_scales, relative_bank, scaled_params
 from .online import LetterFilter, RecognitionStep, SensorNoise
 
 
@@ -118,17 +118,9 @@ class ScaledLetterFilter:
         return self.inner.log_likelihoods(x)
 
     def _step(self, r: RecognitionStep) -> RecognitionStep:
-        S = self.n_scales
-        ll = marginal_over_scales(r.log_likelihood, S)
-        lp = ll / self.temperature
-        best = lp.max(-1, keepdims=True)
-        post = np.exp(lp - np.where(np.isfinite(best), best, 0.0))
-        post /= post.sum(-1, keepdims=True)
-        at = np.asarray(r.log_likelihood).reshape(ll.shape + (S,)).argmax(-1)
-        self.best_scale = at  # every letter's most likely scale index (so far)
-        st = np.take_along_axis(np.asarray(r.state).reshape(ll.shape + (S,)), at[..., None],
-                                -1)[..., 0]
-        return RecognitionStep(post, ll, lp.argmax(-1), st)
+        post, ll, self.best_scale, st = over_scales(r.log_likelihood, r.state, self.n_scales,
+                                                    self.temperature)
+        return RecognitionStep(post, ll, (ll / self.temperature).argmax(-1), st)
 
     def update(self, x: np.ndarray) -> RecognitionStep:
         return self._step(self.inner.update(x))
