@@ -92,11 +92,6 @@ class ScaledLetterFilter:
         self.n_features = self.inner.n_features
         self.best_scale = np.zeros(self.n_letters, dtype=int)
 
-    @classmethod
-    def from_bank(cls, bank, noise: SensorNoise | None = None, tempo: float = 1.0,
-                  scales=SCALES, engine: str | None = None) -> ScaledLetterFilter:
-        return cls(bank, scales, noise, tempo, engine)
-
     def reset(self) -> None:
         self.inner.reset()
         self.best_scale = np.zeros(self.n_letters, dtype=int)
