@@ -352,12 +352,17 @@ def _gone(pid: int) -> bool:
     return " Z " in state  # a zombie is dead, waiting to be reaped
 
 
-@pytest.mark.parametrize("how", ["ctrl-c", "crash"])
+@pytest.mark.parametrize("how", ["ctrl-c", "ctrl-c, ignored by its parent", "sigterm",
+                                 "crash"])
 def test_teleseg_live_stops_every_process_it_started(tmp_path, bank_file, how):
-    """``teleseg live`` on Ctrl-C (SIGINT), and when one of its nodes dies (SIGKILL of the
-    Edge): it exits, and none of the processes it started is left."""
+    """``teleseg live`` on Ctrl-C (SIGINT: also when it was started with SIGINT ignored, as a
+    background job of a script is), on SIGTERM, and when one of its nodes dies (SIGKILL of
+    the Edge): it exits, and none of the processes it started is left."""
     import subprocess
     import sys
+
+    def ignore_sigint():
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
 
     # more letters than the run lives: on a loaded machine two letters were over before the
     # signal came (it exited 0)
@@ -366,13 +371,17 @@ def test_teleseg_live_stops_every_process_it_started(tmp_path, bank_file, how):
                              "--protocols", "direct",
                              "--scenario", "none", "--out", str(tmp_path)],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            start_new_session=True)
+                            start_new_session=True,
+                            preexec_fn=ignore_sigint if "ignored" in how else None)
     try:
         kids = wait_for(lambda: len(_children(live.pid)) == 3 and _children(live.pid), 60,
                         None, "three node processes")
         time.sleep(1.0)
-        if how == "ctrl-c":
+        if how.startswith("ctrl-c"):
             live.send_signal(signal.SIGINT)
+            expect = 130
+        elif how == "sigterm":
+            live.send_signal(signal.SIGTERM)
             expect = 130
         else:
             edge = next(k for k in kids if "edge" in Path(f"/proc/{k}/cmdline").read_text())

@@ -230,6 +230,21 @@ def cmd_remote(args) -> int:
 
 
 # ------------------------------------------------------------------------------------- live
+def _interrupt_on_signals() -> None:
+    """SIGINT and SIGTERM end ``teleseg live`` as Ctrl-C does (every node it started is
+    stopped): SIGINT also when the process was started with it ignored (a script's background
+    job is), and SIGTERM, whose default would end it and leave its nodes running. From the
+    main thread only (``main`` may run in another, in a test)."""
+    import signal
+    import threading
+
+    from ..live.signals import sigterm_as_interrupt
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+        sigterm_as_interrupt()
+
+
 def cmd_live(args) -> int:
     from ..live.run import NodeDied, run_live
     from .main import _demo_figure
@@ -249,6 +264,7 @@ def cmd_live(args) -> int:
 
     from .security import live_pki
 
+    _interrupt_on_signals()
     with tempfile.TemporaryDirectory(prefix="teleseg-pki-") as tmp:
         pki, how = live_pki(args, tmp)
         print(how, flush=True)
