@@ -12,6 +12,7 @@ import pytest
 from teleseg.net.toxiproxy import (
     ToxiproxyError,
     ToxiproxyServer,
+    _thread_states,
     find_server,
     free_port,
     toxic_attributes,
@@ -75,6 +76,19 @@ def _roundtrip(conn, payload=b"x" * 16, timeout=2.0) -> float:
             raise ConnectionError("closed")
         got += b
     return time.monotonic() - t
+
+
+@needs_toxiproxy
+def test_pause_returns_only_once_every_thread_is_stopped():
+    """kill(SIGSTOP) returns before the signal has stopped the proxy's threads: one still
+    running could forward bytes sent just after pause() (a CI run failed so). pause() waits
+    for every thread to stop; resume() for none to be."""
+    with ToxiproxyServer() as srv:
+        for _ in range(40):
+            srv.pause()
+            assert set(_thread_states(srv.proc.pid)) == {"T"}
+            srv.resume()
+            assert "T" not in _thread_states(srv.proc.pid)
 
 
 @needs_toxiproxy

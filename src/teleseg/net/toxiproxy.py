@@ -162,6 +162,24 @@ class Proxy:
         self.enable()
 
 
+def _thread_states(pid: int) -> list[str] | None:
+    """The scheduler state letter of every thread of ``pid`` from /proc (``T``: stopped by a
+    signal), or None where there is no /proc. A thread that ends while read is left out."""
+    try:
+        tids = os.listdir(f"/proc/{pid}/task")
+    except FileNotFoundError:
+        return None
+    states = []
+    for tid in tids:
+        try:
+            with open(f"/proc/{pid}/task/{tid}/stat") as f:
+                stat = f.read()
+        except (FileNotFoundError, ProcessLookupError):
+            continue
+        states.append(stat[stat.rindex(")") + 2])  # (the name, in parentheses, may hold spaces)
+    return states
+
+
 class ToxiproxyServer:
     """A toxiproxy server process on a free loopback port; a context manager that always
     stops it (also when it was paused). ``log``: a file for its output (default: discarded).
@@ -206,15 +224,32 @@ class ToxiproxyServer:
                                          f"within {timeout:g} s") from None
                 time.sleep(0.05)
 
-    def pause(self) -> None:
-        """SIGSTOP: the proxy neither reads nor writes; TCP keeps the backlog."""
+    def pause(self, timeout: float = 2.0) -> None:
+        """SIGSTOP: the proxy neither reads nor writes; TCP keeps the backlog. Returns once
+        every thread of the proxy has stopped (kill returns before they have, and a thread
+        still running would forward what is sent next)."""
         os.kill(self.proc.pid, signal.SIGSTOP)
         self._paused = True
+        self._await_threads(stopped=True, timeout=timeout)
 
-    def resume(self) -> None:
-        """SIGCONT: the backlog goes out, late, in order, in a burst."""
+    def resume(self, timeout: float = 2.0) -> None:
+        """SIGCONT: the backlog goes out, late, in order, in a burst. Returns once no thread
+        of the proxy is stopped."""
         os.kill(self.proc.pid, signal.SIGCONT)
         self._paused = False
+        self._await_threads(stopped=False, timeout=timeout)
+
+    def _await_threads(self, stopped: bool, timeout: float) -> None:
+        end = time.monotonic() + timeout
+        while True:
+            states = _thread_states(self.proc.pid)
+            if states is None or all((s == "T") == stopped for s in states):
+                return  # (None: no /proc here; the signal is all we can do)
+            if time.monotonic() > end:
+                raise ToxiproxyError(
+                    f"toxiproxy's threads not {'stopped' if stopped else 'running'} within "
+                    f"{timeout:g} s of the signal: states {''.join(sorted(states))}")
+            time.sleep(0.001)
 
     def stop(self, grace: float = 3.0) -> None:
         p = self.proc
