@@ -100,11 +100,31 @@ class _NLL:
         return {tau: float(v) for tau, v in zip(temperatures, mean, strict=True)}
 
 
+def _fold_split(dataset: Dataset, folds: int, f: int) -> tuple[dict, dict]:
+    """Fold ``f``'s training and held-out demonstrations, per label: demonstration ``i`` is
+    held out when ``i % folds == f``."""
+    train, test = {}, {}
+    for L in dataset:
+        idx = np.arange(dataset[L].n_demos)
+        train[L] = dataset[L].subset(idx[idx % folds != f])
+        test[L] = dataset[L].subset(idx[idx % folds == f])
+    return train, test
+
+
+def train_fold_bank(dataset: Dataset, config, folds: int, f: int):
+    """The bank fold ``f`` of the calibration trains with ``config`` on ``dataset`` (every
+    demonstration but the held-out ones)."""
+    from ..cloud.train import train_bank
+
+    return train_bank(Dataset(dataset.name + f"/cv{f}", _fold_split(dataset, folds, f)[0]),
+                      config)
+
+
 def calibrate_temperature(dataset: Dataset, config, folds: int = 2,
                           noise: SensorNoise | None = None, start: float = 0.1,
                           temperatures=TEMPERATURES, rng_seed: int = 0,
                           dofs=DOFS, duration_scales=DURATION_SCALES,
-                          tempos=(1.0,), extend: bool = True) -> dict:
+                          tempos=(1.0,), extend: bool = True, banks=None) -> dict:
     """Cross-validated temperature, emission degrees of freedom and duration scale for banks
     trained with ``config`` on ``dataset``.
 
@@ -127,6 +147,9 @@ def calibrate_temperature(dataset: Dataset, config, folds: int = 2,
         the demonstrations; a spread of speeds calibrates for operators who draw faster or
         slower, which keeps the durations looser (see the tempo study of
         :mod:`teleseg.bench.recognition`).
+    banks : the folds' banks, ``[train_fold_bank(dataset, config, folds, f) for f in
+        range(folds)]`` (the default); given, they are not trained again (the calibrations of
+        two sensors share them)
 
     Returns
     -------
@@ -135,8 +158,6 @@ def calibrate_temperature(dataset: Dataset, config, folds: int = 2,
     temperatures, per tried ``dof``, fitted durations), ``nll_by_duration_scale`` (the same per
     tried scale, chosen ``dof``), ``folds``, ``noise``, ``tempos``
     """
-    from ..cloud.train import train_bank
-
     n_min = min(dataset[L].n_demos for L in dataset)
     dofs = tuple(float(v) for v in dofs)
     if not dofs or not all(v > 0 for v in dofs):
@@ -150,16 +171,17 @@ def calibrate_temperature(dataset: Dataset, config, folds: int = 2,
     if folds < 2 or n_min - -(-n_min // folds) < 2:  # fewest left for training in a fold
         raise ValueError(f"calibration with {folds} folds needs every fold to leave 2 "
                          f"demonstrations per label for training (fewest per label: {n_min})")
+    if banks is None:
+        banks = [train_fold_bank(dataset, config, folds, f) for f in range(folds)]
+    elif len(banks) != folds:
+        raise ValueError(f"{len(banks)} fold banks for {folds} folds")
     rng = np.random.default_rng(rng_seed)
     folds_data = []  # per fold: its bank, held-out features and labels
-    for f in range(folds):
-        train = {}
-        test = {}
-        for L in dataset:
-            idx = np.arange(dataset[L].n_demos)
-            train[L] = dataset[L].subset(idx[idx % folds != f])
-            test[L] = dataset[L].subset(idx[idx % folds == f])
-        bank = train_bank(Dataset(dataset.name + f"/cv{f}", train), config)
+    for f, bank in enumerate(banks):
+        test = _fold_split(dataset, folds, f)[1]
+        if sorted(bank.labels) != sorted(test):
+            raise ValueError(f"fold bank {f} has labels {list(bank.labels)}, the data "
+                             f"{list(test)}")
         pos = np.concatenate([test[L].pos for L in bank.labels])
         xs = []
         for s in tempos:
@@ -243,19 +265,66 @@ def _map_folds(fn, n: int) -> list:
 
 
 def calibrate_sensors(dataset: Dataset, config, sensor: SensorNoise, jobs: int = 2,
-                      seed: int = 0, **grids) -> dict:
-    """:func:`calibrate_temperature` for a clean sensor and for ``sensor``, in two processes
-    when ``jobs`` > 1 (they are independent). Returns ``{"clean": ..., "noisy": ...}``; the
-    noisy one draws its held-out noise with ``seed``."""
+                      seed: int = 0, pool=None, **grids) -> dict:
+    """:func:`calibrate_temperature` for a clean sensor and for ``sensor``, on the same fold
+    banks (trained once), in two processes when ``jobs`` > 1 (the two folds' banks trained
+    side by side, then the two sensors). Returns ``{"clean": ..., "noisy": ...}``; the noisy
+    one draws its held-out noise with ``seed``. ``pool``: the executor to use (default, for
+    ``jobs`` > 1: :func:`process_pool`)."""
+    folds = grids.get("folds", 2)
     args = {"clean": dict(grids), "noisy": dict(grids, noise=sensor, rng_seed=seed)}
-    if jobs <= 1:
-        return {k: calibrate_temperature(dataset, config, **kw) for k, kw in args.items()}
+    if jobs <= 1 and pool is None:
+        banks = [train_fold_bank(dataset, config, folds, f) for f in range(folds)]
+        return {k: calibrate_temperature(dataset, config, banks=banks, **kw)
+                for k, kw in args.items()}
+    ex = process_pool(jobs) if pool is None else pool
+    banks = [f.result() for f in [ex.submit(train_fold_bank, dataset, config, folds, f)
+                                  for f in range(folds)]]
+    futs = {k: ex.submit(calibrate_temperature, dataset, config, banks=banks, **kw)
+            for k, kw in args.items()}
+    return {k: f.result() for k, f in futs.items()}
+
+
+PRELOAD = ("teleseg.recognition.warm",)
+"""Modules the forkserver imports once, before it forks any worker (see :func:`mp_context`)."""
+
+_PROCESS_POOL = []
+
+
+def mp_context():
+    """The ``forkserver`` start method, its server preloaded with :data:`PRELOAD`: every worker
+    it forks starts with teleseg imported and the compiled kernels loaded (about 2 s of CPU
+    each otherwise). Not ``fork``: a process that already ran an OpenMP pool (scikit-learn's
+    k-means in ``train_bank``) deadlocks its forked children in their first k-means; the
+    forkserver is a fresh process that trains nothing."""
     import multiprocessing
+
+    ctx = multiprocessing.get_context("forkserver")
+    ctx.set_forkserver_preload(list(PRELOAD))  # no effect once the server runs
+    return ctx
+
+
+def process_pool(jobs: int = 2):
+    """A pool of ``jobs`` worker processes (:func:`mp_context`) kept for this process's next
+    calibrations: the recognition benchmark calibrates six splits, and a worker's start costs
+    more than a fold's training."""
+    import os
     from concurrent.futures import ProcessPoolExecutor
 
-    # not "fork": a process that already ran an OpenMP pool (scikit-learn's k-means in
-    # train_bank) deadlocks its forked children in their first k-means
-    with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("forkserver")) as ex:
-        futs = {k: ex.submit(calibrate_temperature, dataset, config, **kw)
-                for k, kw in args.items()}
-        return {k: f.result() for k, f in futs.items()}
+    key = (jobs, os.getpid())
+    if not _PROCESS_POOL or _PROCESS_POOL[0][0] != key:
+        if not _PROCESS_POOL:
+            import atexit
+
+            atexit.register(_close_process_pool)
+        _close_process_pool()
+        _PROCESS_POOL[:] = [(key, ProcessPoolExecutor(jobs, mp_context=mp_context()))]
+    return _PROCESS_POOL[0][1]
+
+
+def _close_process_pool() -> None:
+    import os
+
+    if _PROCESS_POOL and _PROCESS_POOL[0][0][1] == os.getpid():
+        _PROCESS_POOL[0][1].shutdown(wait=True)
+    _PROCESS_POOL.clear()

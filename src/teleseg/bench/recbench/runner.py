@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import multiprocessing
 import time
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 
 import numpy as np
 
@@ -86,18 +86,26 @@ def run(train: Dataset, tests: dict[str, Dataset], quick: bool, seed: int, jobs:
     timings = {}
     t0 = time.perf_counter()
     cfg = TrainConfig()
-    bank = train_bank(train, cfg)
-    timings["train_bank_s"] = time.perf_counter() - t0
     # the recognizer's confidence, calibrated on the training demonstrations alone (2-fold
-    # cross-validation), once for each sensor the Remote may have
-    from ...recognition.calibrate import calibrate_sensors
-    t0 = time.perf_counter()
-    sensor = paper_sensor(bank.kinds, bank.n_dims)
-    calibrations = calibrate_sensors(train, cfg, sensor, jobs, seed)
+    # cross-validation), once for each sensor the Remote may have: in the calibration's
+    # worker processes (jobs > 1) while this one trains the bank
+    from ...recognition.calibrate import calibrate_sensors, process_pool
+    sensor = paper_sensor(tuple(cfg.kinds), train[train.labels[0]].n_dims)
+    if jobs > 1:
+        with ThreadPoolExecutor(1) as waiter:
+            cal = waiter.submit(calibrate_sensors, train, cfg, sensor, jobs, seed,
+                                pool=process_pool(jobs))
+            bank = train_bank(train, cfg)
+            timings["train_bank_s"] = time.perf_counter() - t0
+            calibrations = cal.result()
+    else:
+        bank = train_bank(train, cfg)
+        timings["train_bank_s"] = time.perf_counter() - t0
+        calibrations = calibrate_sensors(train, cfg, sensor, jobs, seed)
     temperatures = {k: c["temperature"] for k, c in calibrations.items()}
     dofs = {k: c["dof"] for k, c in calibrations.items()}
     duration_scales = {k: c["duration_scale"] for k, c in calibrations.items()}
-    timings["calibrate_s"] = time.perf_counter() - t0
+    timings["calibrate_s"] = time.perf_counter() - t0 - timings["train_bank_s"]
     log(f"recognizer calibration (2-fold CV on the training demonstrations): temperature "
         f"clean {temperatures['clean']:.3g}, noisy {temperatures['noisy']:.3g}; emission dof "
         f"(None: Gaussian) clean {dofs['clean']}, noisy {dofs['noisy']}; duration spreads "
@@ -142,8 +150,11 @@ def run(train: Dataset, tests: dict[str, Dataset], quick: bool, seed: int, jobs:
     t1 = time.perf_counter()
     init_worker(ctx)  # this process's own tasks (--jobs 1, the DTW check)
     if jobs > 1:
-        ex = ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context(start_method),
-                                 initializer=init_worker, initargs=(ctx,))
+        from ...recognition.calibrate import mp_context
+
+        mp = mp_context() if start_method == "forkserver" else \
+            multiprocessing.get_context(start_method)
+        ex = ProcessPoolExecutor(jobs, mp_context=mp, initializer=init_worker, initargs=(ctx,))
     else:
         ex = _Inline()
     futures: list = []
