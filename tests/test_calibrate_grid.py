@@ -21,3 +21,23 @@ def test_the_grid_grows_past_a_winning_edge():
     assert tried[min(tried)] >= tried[chosen]  # every spread it is the same model: equal)
     assert tried[chosen] == min(tried.values())
     assert all(k == chosen or tried[k] >= tried[chosen] for k in tried)
+
+
+def test_the_folds_nll_sums_pool_into_the_nll_of_all_their_sequences():
+    """The folds add up their NLL sums in their own threads: pooled, they give the NLL of all
+    their sequences at once (the mean over every prefix, then over the tempos), also for folds
+    of different sizes (the mean of the folds' means would not)."""
+    import numpy as np
+
+    from teleseg.recognition.calibrate import _NLL, TEMPERATURES, _nll_from_sums
+
+    rng = np.random.default_rng(5)
+    ll = [-np.abs(rng.normal(size=(9, 30, 5))) * rng.choice([1, 30], size=(9, 30, 5))
+          for _ in range(2)]  # two tempos
+    y = rng.integers(5, size=9)
+    whole = _NLL(ll, y)
+    parts = [_NLL([a[:2] for a in ll], y[:2]).sums(TEMPERATURES),
+             _NLL([a[2:] for a in ll], y[2:]).sums(TEMPERATURES)]
+    got = _nll_from_sums(parts, TEMPERATURES)
+    for tau in TEMPERATURES:
+        np.testing.assert_allclose(got[tau], whole(tau), rtol=1e-12)

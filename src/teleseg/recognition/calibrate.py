@@ -82,23 +82,37 @@ class _NLL:
             out.append(float((gap / tau + lse).mean()))
         return float(np.mean(out))
 
-    def many(self, temperatures) -> dict[float, float]:
-        """``{tau: self(tau)}`` for every temperature."""
+    def sums(self, temperatures) -> tuple[np.ndarray, np.ndarray]:
+        """The sums the means are made of: per tempo (rows) and temperature (columns), the
+        sum over sequences and prefixes, and per tempo the number of prefixes. Sums of
+        disjoint sets of sequences add up (:func:`_nll_from_sums`); :meth:`many` takes every
+        temperature in one compiled pass where numba is installed."""
         from . import _fast
 
-        if _fast.numba is None:
-            return {tau: self(tau) for tau in temperatures}
         taus = np.asarray(temperatures, dtype=float)
-        per = []
-        for d, gap in zip(self._d, self._gap, strict=True):
+        out = np.empty((len(self._d), taus.size))
+        for j, (d, gap) in enumerate(zip(self._d, self._gap, strict=True)):
+            if _fast.numba is None:
+                for i, tau in enumerate(taus):
+                    out[j, i] = float((gap / tau + np.log(np.exp(d / tau).sum(-1))).sum())
+                continue
             L = d.shape[-1]
-            sums = np.empty(taus.size)
             _fast.nll_sums(np.ascontiguousarray(d.reshape(-1, L)),
-                           np.ascontiguousarray(gap.reshape(-1)), taus, sums)
-            per.append(sums / gap.size)
-        mean = np.mean(per, axis=0)
-        return {tau: float(v) for tau, v in zip(temperatures, mean, strict=True)}
+                           np.ascontiguousarray(gap.reshape(-1)), taus, out[j])
+        return out, np.array([gap.size for gap in self._gap], dtype=float)
 
+    def many(self, temperatures) -> dict[float, float]:
+        """``{tau: self(tau)}`` for every temperature."""
+        return _nll_from_sums([self.sums(temperatures)], temperatures)
+
+
+def _nll_from_sums(parts, temperatures) -> dict[float, float]:
+    """``{tau: NLL}`` from the :meth:`_NLL.sums` of disjoint parts of the sequences (the
+    folds): per tempo the sum over parts over their count, then the mean over tempos."""
+    tot = sum(p[0] for p in parts)
+    n = sum(p[1] for p in parts)
+    mean = (tot / n[:, None]).mean(0)
+    return {tau: float(v) for tau, v in zip(temperatures, mean, strict=True)}
 
 def _fold_split(dataset: Dataset, folds: int, f: int) -> tuple[dict, dict]:
     """Fold ``f``'s training and held-out demonstrations, per label: demonstration ``i`` is
@@ -191,7 +205,6 @@ def calibrate_temperature(dataset: Dataset, config, folds: int = 2,
             xs.append(x)
         y = np.concatenate([np.full(test[L].n_demos, i) for i, L in enumerate(bank.labels)])
         folds_data.append((bank, xs, y))
-    y = np.concatenate([fd[2] for fd in folds_data])
 
     emissions = {}  # (fold, dof) -> per tempo (n, T, L·K): the same for every duration scale
 
@@ -199,17 +212,16 @@ def calibrate_temperature(dataset: Dataset, config, folds: int = 2,
         """NLL per temperature, recognizing every fold's held-out demonstrations (the mean
         over the tempos)."""
         def fold(i):
-            bank, xs, _ = folds_data[i]
+            bank, xs, y = folds_data[i]
             params = bank.recognition_hsmm(scale)
             if (i, dof) not in emissions:
                 f = LetterFilter(params, noise=noise, dof=dof)
                 emissions[i, dof] = [emission_log_likelihoods(f, x) for x in xs]
-            return [filter_emissions(params, emissions[i, dof][j])[0][:, int(start * x.shape[1]):]
-                    for j, x in enumerate(xs)]
+            ll = [filter_emissions(params, emissions[i, dof][j])[0][:, int(start * x.shape[1]):]
+                  for j, x in enumerate(xs)]
+            return _NLL(ll, y).sums(temperatures)  # in the fold's thread too
 
-        per_fold = _map_folds(fold, len(folds_data))  # (fold, tempo) -> (n, T, L)
-        ll = [np.concatenate([pf[j] for pf in per_fold]) for j in range(len(tempos))]
-        return _NLL(ll, y).many(temperatures)
+        return _nll_from_sums(_map_folds(fold, len(folds_data)), temperatures)
 
     by_dof = {v: held_out_nll(v, 1.0) for v in dofs}
     dof = min(by_dof, key=lambda v: min(by_dof[v].values()))
