@@ -41,3 +41,46 @@ def test_the_folds_nll_sums_pool_into_the_nll_of_all_their_sequences():
     got = _nll_from_sums(parts, TEMPERATURES)
     for tau in TEMPERATURES:
         np.testing.assert_allclose(got[tau], whole(tau), rtol=1e-12)
+
+
+def test_the_bisection_finds_the_least_of_falling_then_rising_values_in_few_calls():
+    """unimodal_argmin against the whole grid's argmin (the first of equal ones), on seeded
+    random curves that fall then rise, with a tie of the two least or a plateau to the end."""
+    import math
+
+    import numpy as np
+
+    from teleseg.recognition.calibrate import unimodal_argmin, walk_down
+
+    rng = np.random.default_rng(11)
+    for trial in range(3000):
+        n = int(rng.integers(1, 12))
+        c = int(rng.integers(n))
+        steps = rng.uniform(0.01, 1.0, n)
+        v = np.array([steps[i:c].sum() if i <= c else steps[c:i].sum() for i in range(n)])
+        if trial % 3 == 1 and c + 1 < n:
+            v[c + 1] = v[c]  # the two least tie
+        if trial % 3 == 2:
+            v[c:] = v[c]  # a plateau from the least to the end (spreads at their floor)
+        called = set()
+        got = unimodal_argmin(lambda i, v=v, called=called: called.add(i) or v[i], n)
+        assert got == int(np.argmin(v)), (trial, v, got)
+        assert len(called) <= max(n, 2 * math.ceil(math.log2(max(n, 2))))
+        assert all(j in called for j in (got - 1, got + 1) if 0 <= j < n) or n == 1
+        k = walk_down(list(range(n)), lambda i, v=v: v[i])
+        assert int(np.argmin(v[:k])) == int(np.argmin(v)) and k <= min(n, c + 2)
+
+
+def test_the_search_chooses_what_the_whole_grid_chooses():
+    """calibrate_temperature's search (search=True) against every dof and scale of the grid,
+    extended while its sharpest scale wins (search=False): the same choice and numbers, with
+    fewer scales filtered."""
+    ds = generate_dataset(letters="CGOS", n_demos=6, n_samples=100, seed=4)
+    cfg = TrainConfig(n_states=6, max_iter=10)
+    fast = calibrate_temperature(ds, cfg)
+    grid = calibrate_temperature(ds, cfg, search=False)
+    for key in ("temperature", "dof", "duration_scale", "nll"):
+        assert fast[key] == grid[key], key
+    tried, full = fast["nll_by_duration_scale"], grid["nll_by_duration_scale"]
+    assert all(full[k] == v for k, v in tried.items() if k in full)
+    assert fast["nll_by_dof"].items() <= grid["nll_by_dof"].items()

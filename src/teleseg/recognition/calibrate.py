@@ -16,13 +16,19 @@ The same cross-validation picks two more of the recognizer's settings, each with
    state);
 2. then, with that ``ν``, a factor on every state's duration spread
    (:meth:`teleseg.models.hsmm.DurationModel.sharpened`): independently fitted durations make
-   the time at which a motion reaches a state too uncertain. When the sharpest factor of the
-   grid wins, the grid is extended by halving until a sharper one does no better, so the
-   choice is always inside the grid. On 2Dletters the noisy sensor takes 1/2.
+   the time at which a motion reaches a state too uncertain. The factors are 1, 1/2, 1/4,
+   1/8 and on by halving to 1/64, so that the choice is inside the grid (on 2Dletters the
+   clean sensor takes 1/32, the noisy one 1/2).
 
 One after the other, not on the joint grid: that costs the sum of the grids' sizes, not their
 product (on 2Dletters a joint grid of the three ν and the scales 1 to 1/4 picks the same
-pair for both sensors).
+pair for both sensors). And neither grid is filtered whole: along each, the held-out NLL
+falls and then rises, and a search finds its least value from a few points. The ``ν`` from
+the heaviest tails on until a lighter one is no better (:func:`walk_down`: the Gaussian, the
+dearest to filter, only when 10 beat 3), the scale by bisection on the slope
+(:func:`unimodal_argmin`: 4 of the 6 sharpened scales for the clean sensor, instead of all
+of them). On curves that fall then rise this is the whole grid's choice
+(``search=False`` filters the whole grid).
 """
 
 from __future__ import annotations
@@ -134,11 +140,52 @@ def train_fold_bank(dataset: Dataset, config, folds: int, f: int):
                       config)
 
 
+def unimodal_argmin(f, n: int) -> int:
+    """The ``i`` in ``0..n-1`` of the least ``f(i)`` (the first of equal ones), for values
+    that fall and then rise (strictly, but for a tie of the two least or a plateau that
+    runs to the end), by bisection on the slope: ``f`` is called (and may cache) at about
+    ``2 log2 n`` indices, always at both neighbours of the one returned.
+
+    >>> values = [5.0, 3.0, 2.0, 1.0, 1.5, 4.0, 9.0]
+    >>> called = []
+    >>> unimodal_argmin(lambda i: called.append(i) or values[i], len(values))
+    3
+    >>> sorted(set(called))
+    [1, 2, 3, 4]
+    """
+    lo, hi = 0, n - 1
+    while hi - lo >= 2:
+        m = (lo + hi) // 2
+        if f(m + 1) < f(m):
+            lo = m + 1
+        else:
+            hi = m
+    return hi if hi > lo and f(hi) < f(lo) else lo
+
+
+def walk_down(values, f) -> int:
+    """Call ``f`` on ``values`` in order until one is no better (no less) than the one
+    before: for values that fall and then rise, the last but one (or the last) is the least.
+    Returns how many were called (from the grid's first end: 2 when it wins).
+
+    >>> walk_down([3.0, 10.0, float("inf")], {3.0: 0.1, 10.0: 0.2, float("inf"): 0.3}.get)
+    2
+    """
+    prev = None
+    for i, v in enumerate(values):
+        cur = f(v)
+        if prev is not None and cur >= prev:
+            return i + 1
+        prev = cur
+    return len(values)
+
+
 def calibrate_temperature(dataset: Dataset, config, folds: int = 2,
                           noise: SensorNoise | None = None, start: float = 0.1,
                           temperatures=TEMPERATURES, rng_seed: int = 0,
                           dofs=DOFS, duration_scales=DURATION_SCALES,
-                          tempos=(1.0,), extend: bool = True, banks=None) -> dict:
+                          tempos=(1.0,), extend: bool = True, banks=None,
+                          search: bool = True) -> dict:
     """Cross-validated temperature, emission degrees of freedom and duration scale for banks
     trained with ``config`` on ``dataset``.
 
@@ -151,16 +198,22 @@ def calibrate_temperature(dataset: Dataset, config, folds: int = 2,
     noise : SensorNoise to add to the held-out features (and to the filter), optional
     dofs : degrees of freedom to try (``inf``: Gaussian emissions)
     duration_scales : factors on the duration spreads to try, with the chosen ``dof``
-    extend : when the sharpest of ``duration_scales`` wins, try half of it, and so on, until a
-        sharper one does no better (or no spread changes any more: the same model, the same
-        NLL): the chosen scale then has a tried neighbour on each side
-        (``nll_by_duration_scale`` lists every one tried)
+    extend : the scales also include half of the sharpest of ``duration_scales``, half of
+        that, and so on down to :data:`MIN_DURATION_SCALE`; the chosen scale then has a tried
+        neighbour on each side unless it is 1/64 (``nll_by_duration_scale`` lists every one
+        tried; scales whose spreads are all at their floor are the same model, with the
+        same NLL, filtered once)
     tempos : the held-out demonstrations are recognized replayed at each of these speeds
         (:func:`teleseg.data.features.retimed`; 1.1: a tenth faster) and the NLL is the mean
         over them. The default, their own speed only, calibrates for operators who draw like
         the demonstrations; a spread of speeds calibrates for operators who draw faster or
         slower, which keeps the durations looser (see the tempo study of
         :mod:`teleseg.bench.recognition`).
+    search : find the best ``dof`` and duration scale with fewer held-out evaluations, for
+        NLL curves that fall and then rise along each grid (see :func:`unimodal_argmin`,
+        :func:`walk_down`): the same choice as the whole grid on such curves. False: every
+        ``dof`` and every scale of ``duration_scales`` evaluated, and the grid extended
+        from its sharpest scale while that one wins
     banks : the folds' banks, ``[train_fold_bank(dataset, config, folds, f) for f in
         range(folds)]`` (the default); given, they are not trained again (the calibrations of
         two sensors share them)
@@ -223,26 +276,46 @@ def calibrate_temperature(dataset: Dataset, config, folds: int = 2,
 
         return _nll_from_sums(_map_folds(fold, len(folds_data)), temperatures)
 
-    by_dof = {v: held_out_nll(v, 1.0) for v in dofs}
-    dof = min(by_dof, key=lambda v: min(by_dof[v].values()))
-    by_scale = {k: by_dof[dof] if k == 1.0 else held_out_nll(dof, k) for k in duration_scales}
+    def best_nll(curve: dict) -> float:
+        return min(curve.values())
 
-    def best_nll(k):
-        return min(by_scale[k].values())
+    by_dof: dict[float, dict] = {}
+    if search:  # from the heaviest tails on, until a lighter one is no better
+        walk_down(sorted(dofs), lambda v: best_nll(by_dof.setdefault(v, held_out_nll(v, 1.0))))
+    else:
+        by_dof = {v: held_out_nll(v, 1.0) for v in dofs}
+    dof = min(by_dof, key=lambda v: best_nll(by_dof[v]))
+    by_scale = {1.0: by_dof[dof]}
+    same = {}  # the folds' spreads -> the scale first tried with them (a floor: one model)
 
-    scale = min(by_scale, key=best_nll)
-    # the sharpest scale tried won: halve it until a sharper one is no better (or changes no
-    # state's spread any more, all at their floor), so the choice lies inside the grid
-    while extend and scale == min(by_scale) and scale / 2 >= MIN_DURATION_SCALE:
-        k = scale / 2
-        if all(np.array_equal(b.durations.sharpened(k).sigma, b.durations.sharpened(scale).sigma)
-               for b, _, _ in folds_data):
-            by_scale[k] = by_scale[scale]  # every spread at its floor: the same model
-            break
-        by_scale[k] = held_out_nll(dof, k)
-        if best_nll(k) >= best_nll(scale):
-            break
-        scale = k
+    def scale_nll(k: float) -> float:
+        if k not in by_scale:
+            sig = ("fitted",) if k == 1.0 else tuple(
+                b.durations.sharpened(k).sigma.tobytes() for b, _, _ in folds_data)
+            by_scale[k] = by_scale[same[sig]] if sig in same else held_out_nll(dof, k)
+            same.setdefault(sig, k)
+        return best_nll(by_scale[k])
+
+    same[("fitted",)] = 1.0
+    if search:
+        grid = set(duration_scales)
+        while extend and min(grid) / 2 >= MIN_DURATION_SCALE:
+            grid.add(min(grid) / 2)
+        grid = sorted(grid, reverse=True)
+        scale = grid[unimodal_argmin(lambda i: scale_nll(grid[i]), len(grid))]
+    else:
+        for k in duration_scales:
+            scale_nll(k)
+        scale = min(by_scale, key=lambda k: best_nll(by_scale[k]))
+        # the sharpest scale tried won: halve it until a sharper one is no better (or
+        # changes no state's spread any more, all at their floor), so the choice lies inside
+        # the grid
+        while extend and scale == min(by_scale) and scale / 2 >= MIN_DURATION_SCALE:
+            k = scale / 2
+            if scale_nll(k) >= scale_nll(scale) or by_scale[k] is by_scale[scale]:
+                break
+            scale = k
+    by_scale = dict(sorted(by_scale.items(), reverse=True))
     nll = by_scale[scale]
     best = min(nll, key=nll.get)
     return {"temperature": best, "dof": None if np.isinf(dof) else dof,
