@@ -43,14 +43,13 @@ def test_the_folds_nll_sums_pool_into_the_nll_of_all_their_sequences():
         np.testing.assert_allclose(got[tau], whole(tau), rtol=1e-12)
 
 
-def test_the_bisection_finds_the_least_of_falling_then_rising_values_in_few_calls():
-    """unimodal_argmin against the whole grid's argmin (the first of equal ones), on seeded
-    random curves that fall then rise, with a tie of the two least or a plateau to the end."""
-    import math
-
+def test_the_walk_stops_past_the_least_of_falling_then_rising_values():
+    """walk_down against the whole grid's argmin (the first of equal ones), on seeded random
+    curves that fall then rise, with a tie of the two least or a plateau to the end: it calls
+    the least one and at most one past it."""
     import numpy as np
 
-    from teleseg.recognition.calibrate import unimodal_argmin, walk_down
+    from teleseg.recognition.calibrate import walk_down
 
     rng = np.random.default_rng(11)
     for trial in range(3000):
@@ -62,13 +61,10 @@ def test_the_bisection_finds_the_least_of_falling_then_rising_values_in_few_call
             v[c + 1] = v[c]  # the two least tie
         if trial % 3 == 2:
             v[c:] = v[c]  # a plateau from the least to the end (spreads at their floor)
-        called = set()
-        got = unimodal_argmin(lambda i, v=v, called=called: called.add(i) or v[i], n)
-        assert got == int(np.argmin(v)), (trial, v, got)
-        assert len(called) <= max(n, 2 * math.ceil(math.log2(max(n, 2))))
-        assert all(j in called for j in (got - 1, got + 1) if 0 <= j < n) or n == 1
-        k = walk_down(list(range(n)), lambda i, v=v: v[i])
-        assert int(np.argmin(v[:k])) == int(np.argmin(v)) and k <= min(n, c + 2)
+        called = []
+        k = walk_down(list(range(n)), lambda i, v=v, called=called: called.append(i) or v[i])
+        assert called == list(range(k)) and k == min(n, c + 2), (trial, v, k)
+        assert int(np.argmin(v[:k])) == int(np.argmin(v))
 
 
 def test_the_search_chooses_what_the_whole_grid_chooses():

@@ -108,11 +108,16 @@ def cmd_train(args) -> int:
           f"{sum(ds[L].n_demos for L in ds)} demonstrations, dt {ds.dt:g} s", file=sys.stderr)
     bar = Progress()
     config = _train_config(args)
+    banks = None
+    if not args.no_calibrate:  # the calibration's fold banks in two processes meanwhile
+        from ..recognition.calibrate import fold_banks_beside
+
+        banks = fold_banks_beside(ds, config)
     bank = train_bank(ds, config, progress=bar)
     bar.close()
     bank.data["spec"] = args.data
     if not args.no_calibrate:
-        bank = _calibrated(bank, ds, config, args.calibration_tempos)
+        bank = _calibrated(bank, ds, config, args.calibration_tempos, banks)
     bank = bank.with_tree()  # the motion tree of shared beginnings (teleseg.cloud.tree)
     digest = save_bank(bank, args.out)
     print(bank_summary(bank))
@@ -120,14 +125,15 @@ def cmd_train(args) -> int:
     return 0
 
 
-def _calibrated(bank, ds, config, tempos=(1.0,)):
+def _calibrated(bank, ds, config, tempos=(1.0,), banks=None):
     import time
 
     from ..recognition.calibrate import calibrate_temperature
 
     t0 = time.perf_counter()
     try:
-        cal = calibrate_temperature(ds, config, tempos=tempos)
+        cal = calibrate_temperature(ds, config, tempos=tempos,
+                                    banks=None if banks is None else banks())
     except ValueError as exc:
         print(f"calibration skipped: {exc}", file=sys.stderr)
         return bank

@@ -23,12 +23,11 @@ The same cross-validation picks two more of the recognizer's settings, each with
 One after the other, not on the joint grid: that costs the sum of the grids' sizes, not their
 product (on 2Dletters a joint grid of the three ν and the scales 1 to 1/4 picks the same
 pair for both sensors). And neither grid is filtered whole: along each, the held-out NLL
-falls and then rises, and a search finds its least value from a few points. The ``ν`` from
-the heaviest tails on until a lighter one is no better (:func:`walk_down`: the Gaussian, the
-dearest to filter, only when 10 beat 3), the scale by bisection on the slope
-(:func:`unimodal_argmin`: 4 of the 6 sharpened scales for the clean sensor, instead of all
-of them). On curves that fall then rise this is the whole grid's choice
-(``search=False`` filters the whole grid).
+falls and then rises, so each is walked, from the heaviest tails and from the widest spreads,
+until a point is no better than the one before (:func:`walk_down`): the Gaussian, the dearest
+to filter, only when 10 degrees of freedom beat 3, and a scale sharper than the best only
+once. On curves that fall then rise this is the whole grid's choice (``search=False``
+filters the whole grid).
 """
 
 from __future__ import annotations
@@ -131,6 +130,23 @@ def _fold_split(dataset: Dataset, folds: int, f: int) -> tuple[dict, dict]:
     return train, test
 
 
+def can_calibrate(dataset: Dataset, folds: int = 2) -> bool:
+    """Whether every fold leaves 2 demonstrations per label for training."""
+    n_min = min(dataset[L].n_demos for L in dataset)
+    return folds >= 2 and n_min - -(-n_min // folds) >= 2  # fewest left for training
+
+
+def fold_banks_beside(dataset: Dataset, config, folds: int = 2, jobs: int = 2):
+    """Start training the calibration's fold banks in :func:`process_pool` (while the caller
+    trains the bank itself): a callable that returns them, for ``calibrate_temperature(...,
+    banks=...)``, or None when ``jobs`` <= 1 or the data cannot be calibrated."""
+    if jobs <= 1 or not can_calibrate(dataset, folds):
+        return None
+    pool = process_pool(jobs)
+    futs = [pool.submit(train_fold_bank, dataset, config, folds, f) for f in range(folds)]
+    return lambda: [f.result() for f in futs]
+
+
 def train_fold_bank(dataset: Dataset, config, folds: int, f: int):
     """The bank fold ``f`` of the calibration trains with ``config`` on ``dataset`` (every
     demonstration but the held-out ones)."""
@@ -138,29 +154,6 @@ def train_fold_bank(dataset: Dataset, config, folds: int, f: int):
 
     return train_bank(Dataset(dataset.name + f"/cv{f}", _fold_split(dataset, folds, f)[0]),
                       config)
-
-
-def unimodal_argmin(f, n: int) -> int:
-    """The ``i`` in ``0..n-1`` of the least ``f(i)`` (the first of equal ones), for values
-    that fall and then rise (strictly, but for a tie of the two least or a plateau that
-    runs to the end), by bisection on the slope: ``f`` is called (and may cache) at about
-    ``2 log2 n`` indices, always at both neighbours of the one returned.
-
-    >>> values = [5.0, 3.0, 2.0, 1.0, 1.5, 4.0, 9.0]
-    >>> called = []
-    >>> unimodal_argmin(lambda i: called.append(i) or values[i], len(values))
-    3
-    >>> sorted(set(called))
-    [1, 2, 3, 4]
-    """
-    lo, hi = 0, n - 1
-    while hi - lo >= 2:
-        m = (lo + hi) // 2
-        if f(m + 1) < f(m):
-            lo = m + 1
-        else:
-            hi = m
-    return hi if hi > lo and f(hi) < f(lo) else lo
 
 
 def walk_down(values, f) -> int:
@@ -209,11 +202,11 @@ def calibrate_temperature(dataset: Dataset, config, folds: int = 2,
         the demonstrations; a spread of speeds calibrates for operators who draw faster or
         slower, which keeps the durations looser (see the tempo study of
         :mod:`teleseg.bench.recognition`).
-    search : find the best ``dof`` and duration scale with fewer held-out evaluations, for
-        NLL curves that fall and then rise along each grid (see :func:`unimodal_argmin`,
-        :func:`walk_down`): the same choice as the whole grid on such curves. False: every
-        ``dof`` and every scale of ``duration_scales`` evaluated, and the grid extended
-        from its sharpest scale while that one wins
+    search : filter along each grid (``dofs`` from the heaviest tails, the scales from the
+        widest) only until the held-out NLL is no better than at the point before
+        (:func:`walk_down`): for NLL curves that fall and then rise along each grid, the
+        whole grid's choice. False: every ``dof`` and every scale of ``duration_scales``
+        filtered, and the grid extended from its sharpest scale while that one wins
     banks : the folds' banks, ``[train_fold_bank(dataset, config, folds, f) for f in
         range(folds)]`` (the default); given, they are not trained again (the calibrations of
         two sensors share them)
@@ -235,7 +228,7 @@ def calibrate_temperature(dataset: Dataset, config, folds: int = 2,
         raise ValueError(f"duration scales must be positive numbers and include 1 (the fitted "
                          f"durations, with which the degrees of freedom are chosen), got "
                          f"{duration_scales}")
-    if folds < 2 or n_min - -(-n_min // folds) < 2:  # fewest left for training in a fold
+    if not can_calibrate(dataset, folds):
         raise ValueError(f"calibration with {folds} folds needs every fold to leave 2 "
                          f"demonstrations per label for training (fewest per label: {n_min})")
     if banks is None:
@@ -302,7 +295,8 @@ def calibrate_temperature(dataset: Dataset, config, folds: int = 2,
         while extend and min(grid) / 2 >= MIN_DURATION_SCALE:
             grid.add(min(grid) / 2)
         grid = sorted(grid, reverse=True)
-        scale = grid[unimodal_argmin(lambda i: scale_nll(grid[i]), len(grid))]
+        tried = grid[:walk_down(grid, scale_nll)]
+        scale = min(tried, key=scale_nll)  # the first (the widest) of equal ones
     else:
         for k in duration_scales:
             scale_nll(k)
