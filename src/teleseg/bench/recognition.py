@@ -232,7 +232,7 @@ from .recbench.report import (
     write_csv,
     write_figures,
 )
-from .recbench.runner import FRACTIONS, QUICK_FRACTIONS, START_METHOD, run
+from .recbench.runner import FRACTIONS, QUICK_FRACTIONS, START_METHOD, calibrations_ahead, run
 from .recbench.splits import (
     CONDITIONS,
     N_DRAWS,
@@ -324,15 +324,22 @@ def main(argv=None) -> int:
     except ImportError:  # pragma: no cover - optional
         limits = contextlib.nullcontext()
     with limits:
+        n_random = (QUICK_RANDOM_SPLITS if a.quick else N_RANDOM_SPLITS) \
+            if a.random_splits is None else a.random_splits
+        full = union(train, tests["heldout"]) if a.train is None else None
+        splitting = full is not None and n_random and can_split(full)
+        # every split's calibration queued at once (jobs > 1): the next ones run while this
+        # process evaluates the first
+        ahead = None if jobs <= 1 else calibrations_ahead(
+            [train] + ([random_split(full, N_TRAIN, a.seed, i)[0] for i in range(n_random)]
+                       if splitting else []), jobs, a.seed)
         try:
             res = run(train, tests, a.quick, a.seed, jobs, a.synth_draws,
-                      start_method=a.start_method)
-            n_random = (QUICK_RANDOM_SPLITS if a.quick else N_RANDOM_SPLITS) \
-                if a.random_splits is None else a.random_splits
-            full = union(train, tests["heldout"]) if a.train is None else None
-            if full is not None and n_random and can_split(full):
+                      start_method=a.start_method, calibrations=ahead and ahead[0])
+            if splitting:
                 recs, rmeta = random_splits(full, n_random, a.quick, a.seed, jobs,
-                                            a.start_method)
+                                            a.start_method,
+                                            calibrations=ahead and ahead[1:])
                 res["records"] += recs
                 res["meta"]["random_splits"] = rmeta
             elif n_random:
@@ -342,6 +349,9 @@ def main(argv=None) -> int:
         except DataError as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 2
+        finally:
+            for f in ahead or ():
+                f.cancel()  # those not started (after an error)
     res["meta"]["source"] = source
     res["targets"] = evaluate_targets(res)
     res["meta"]["wall_s"] = time.perf_counter() - start

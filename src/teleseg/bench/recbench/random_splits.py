@@ -84,9 +84,11 @@ def split_records(per_split: list[list[dict]]) -> list[dict]:
 
 
 def random_splits(full: Dataset, n_splits: int, quick: bool, seed: int, jobs: int,
-                  start_method: str, log=print) -> tuple[list[dict], dict]:
+                  start_method: str, log=print, calibrations=None) -> tuple[list[dict], dict]:
     """Run ``n_splits`` random splits of ``full``; returns the ``split = "random"`` records
-    and the meta data (per split: its calibration and timings)."""
+    and the meta data (per split: its calibration and timings). ``calibrations``: per split,
+    a future of its calibration (:func:`~.runner.calibrations_ahead` of the
+    :func:`random_split` training sets), else each split is calibrated in its turn."""
     import time
 
     from .runner import run
@@ -96,7 +98,8 @@ def random_splits(full: Dataset, n_splits: int, quick: bool, seed: int, jobs: in
     for i in range(n_splits):
         train, test = random_split(full, N_TRAIN, seed, i)
         res = run(train, {"heldout": test}, quick, seed, jobs, log=lambda *a: None,
-                  start_method=start_method, lean=True)
+                  start_method=start_method, lean=True,
+                  calibrations=None if calibrations is None else calibrations[i])
         per_split.append([r for r in res["records"] if r["split"] == "heldout"])
         m = res["meta"]
         meta["splits"].append({"index": i, "duration_scales": m["duration_scales"],

@@ -72,15 +72,35 @@ class _Inline:
         pass
 
 
+def calibrations_ahead(trains: list[Dataset], jobs: int, seed: int) -> list:
+    """Futures of :func:`~teleseg.recognition.calibrate.calibrate_sensors` for each training
+    set of ``trains`` (the paper's split, then the random ones), computed one after the other
+    in the calibration's process pool (:func:`~teleseg.recognition.calibrate.process_pool`),
+    in the background: the next split is calibrated while this process evaluates the last,
+    both cores busy. Cancel those not started (``f.cancel()``) to stop early."""
+    from ...cloud.train import TrainConfig
+    from ...recognition.calibrate import calibrate_sensors, process_pool
+
+    cfg = TrainConfig()
+    queue = ThreadPoolExecutor(1, thread_name_prefix="calibrations")
+    futs = [queue.submit(calibrate_sensors, t, cfg,
+                         paper_sensor(tuple(cfg.kinds), t[t.labels[0]].n_dims), jobs, seed,
+                         pool=process_pool(jobs)) for t in trains]
+    queue.shutdown(wait=False)
+    return futs
+
+
 def run(train: Dataset, tests: dict[str, Dataset], quick: bool, seed: int, jobs: int,
         synth_draws: int = 1, log=print, start_method: str = START_METHOD,
-        lean: bool = False) -> dict:
+        lean: bool = False, calibrations=None) -> dict:
     """The whole benchmark on ``train`` and the test sets of each split (``tests``: split ->
     Dataset); the records, commit and tempo records and their meta data (see
     :mod:`teleseg.bench.recognition`). ``start_method``: of the worker processes (``jobs > 1``),
     ``fork``, ``forkserver`` or ``spawn``; the records do not depend on it. ``lean``: the
     held-out recognition errors only (no in-sample split, synthesis, noise-aware variants,
-    tempo study or checks; what a random split needs, ``tests`` with ``heldout`` only)."""
+    tempo study or checks; what a random split needs, ``tests`` with ``heldout`` only).
+    ``calibrations``: a future of ``train``'s :func:`calibrate_sensors` (from
+    :func:`calibrations_ahead`), else calibrated here."""
     from ...cloud.train import TrainConfig, train_bank
 
     timings = {}
@@ -88,20 +108,17 @@ def run(train: Dataset, tests: dict[str, Dataset], quick: bool, seed: int, jobs:
     cfg = TrainConfig()
     # the recognizer's confidence, calibrated on the training demonstrations alone (2-fold
     # cross-validation), once for each sensor the Remote may have: in the calibration's
-    # worker processes (jobs > 1) while this one trains the bank
-    from ...recognition.calibrate import calibrate_sensors, process_pool
+    # worker processes (jobs > 1) while this one trains the bank (calibrate_s: the wait after)
+    from ...recognition.calibrate import calibrate_sensors
     sensor = paper_sensor(tuple(cfg.kinds), train[train.labels[0]].n_dims)
-    if jobs > 1:
-        with ThreadPoolExecutor(1) as waiter:
-            cal = waiter.submit(calibrate_sensors, train, cfg, sensor, jobs, seed,
-                                pool=process_pool(jobs))
-            bank = train_bank(train, cfg)
-            timings["train_bank_s"] = time.perf_counter() - t0
-            calibrations = cal.result()
-    else:
-        bank = train_bank(train, cfg)
-        timings["train_bank_s"] = time.perf_counter() - t0
+    if calibrations is None and jobs > 1:
+        calibrations = calibrations_ahead([train], jobs, seed)[0]
+    bank = train_bank(train, cfg)
+    timings["train_bank_s"] = time.perf_counter() - t0
+    if calibrations is None:
         calibrations = calibrate_sensors(train, cfg, sensor, jobs, seed)
+    else:  # calibrated in the calibration's worker processes meanwhile
+        calibrations = calibrations.result()
     temperatures = {k: c["temperature"] for k, c in calibrations.items()}
     dofs = {k: c["dof"] for k, c in calibrations.items()}
     duration_scales = {k: c["duration_scale"] for k, c in calibrations.items()}
