@@ -68,9 +68,8 @@ def test_the_walk_stops_past_the_least_of_falling_then_rising_values():
 
 
 def test_the_search_chooses_what_the_whole_grid_chooses():
-    """calibrate_temperature's search (search=True) against every dof and scale of the grid,
-    extended while its sharpest scale wins (search=False): the same choice and numbers, with
-    fewer scales filtered."""
+    """calibrate_temperature's walk over the dofs (search=True) against every dof filtered
+    (search=False): the same choice and numbers."""
     ds = generate_dataset(letters="CGOS", n_demos=6, n_samples=100, seed=4)
     cfg = TrainConfig(n_states=6, max_iter=10)
     fast = calibrate_temperature(ds, cfg)

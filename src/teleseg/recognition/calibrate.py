@@ -16,18 +16,17 @@ The same cross-validation picks two more of the recognizer's settings, each with
    state);
 2. then, with that ``ν``, a factor on every state's duration spread
    (:meth:`teleseg.models.hsmm.DurationModel.sharpened`): independently fitted durations make
-   the time at which a motion reaches a state too uncertain. The factors are 1, 1/2, 1/4,
-   1/8 and on by halving to 1/64, so that the choice is inside the grid (on 2Dletters the
-   clean sensor takes 1/32, the noisy one 1/2).
+   the time at which a motion reaches a state too uncertain. When the sharpest factor of the
+   grid wins, the grid is extended by halving until a sharper one does no better, so the
+   choice is always inside the grid. On 2Dletters the noisy sensor takes 1/2.
 
 One after the other, not on the joint grid: that costs the sum of the grids' sizes, not their
 product (on 2Dletters a joint grid of the three ν and the scales 1 to 1/4 picks the same
-pair for both sensors). And neither grid is filtered whole: along each, the held-out NLL
-falls and then rises, so each is walked, from the heaviest tails and from the widest spreads,
-until a point is no better than the one before (:func:`walk_down`): the Gaussian, the dearest
-to filter, only when 10 degrees of freedom beat 3, and a scale sharper than the best only
-once. On curves that fall then rise this is the whole grid's choice (``search=False``
-filters the whole grid).
+pair for both sensors). The ``ν`` are walked from the heaviest tails on until a lighter one
+is no better (:func:`walk_down`): the Gaussian, the dearest to filter, only when 10 degrees
+of freedom beat 3; on NLL curves that fall then rise along the grid (every split of
+2Dletters, both sensors) this is the whole grid's choice (``search=False`` filters every
+``ν``). The scales' grid is filtered whole: its NLL does not always fall then rise.
 """
 
 from __future__ import annotations
@@ -191,22 +190,19 @@ def calibrate_temperature(dataset: Dataset, config, folds: int = 2,
     noise : SensorNoise to add to the held-out features (and to the filter), optional
     dofs : degrees of freedom to try (``inf``: Gaussian emissions)
     duration_scales : factors on the duration spreads to try, with the chosen ``dof``
-    extend : the scales also include half of the sharpest of ``duration_scales``, half of
-        that, and so on down to :data:`MIN_DURATION_SCALE`; the chosen scale then has a tried
-        neighbour on each side unless it is 1/64 (``nll_by_duration_scale`` lists every one
-        tried; scales whose spreads are all at their floor are the same model, with the
-        same NLL, filtered once)
+    extend : when the sharpest of ``duration_scales`` wins, try half of it, and so on (to
+        :data:`MIN_DURATION_SCALE`), until a sharper one does no better (or no spread changes
+        any more: the same model, the same NLL, not filtered again): the chosen scale then
+        has a tried neighbour on each side (``nll_by_duration_scale`` lists every one tried)
     tempos : the held-out demonstrations are recognized replayed at each of these speeds
         (:func:`teleseg.data.features.retimed`; 1.1: a tenth faster) and the NLL is the mean
         over them. The default, their own speed only, calibrates for operators who draw like
         the demonstrations; a spread of speeds calibrates for operators who draw faster or
         slower, which keeps the durations looser (see the tempo study of
         :mod:`teleseg.bench.recognition`).
-    search : filter along each grid (``dofs`` from the heaviest tails, the scales from the
-        widest) only until the held-out NLL is no better than at the point before
-        (:func:`walk_down`): for NLL curves that fall and then rise along each grid, the
-        whole grid's choice. False: every ``dof`` and every scale of ``duration_scales``
-        filtered, and the grid extended from its sharpest scale while that one wins
+    search : filter the ``dofs`` from the heaviest tails on only until the held-out NLL is no
+        better than at the one before (:func:`walk_down`): for NLL curves that fall and then
+        rise along the grid, the whole grid's choice. False: every ``dof`` filtered
     banks : the folds' banks, ``[train_fold_bank(dataset, config, folds, f) for f in
         range(folds)]`` (the default); given, they are not trained again (the calibrations of
         two sensors share them)
@@ -290,25 +286,17 @@ def calibrate_temperature(dataset: Dataset, config, folds: int = 2,
         return best_nll(by_scale[k])
 
     same[("fitted",)] = 1.0
-    if search:
-        grid = set(duration_scales)
-        while extend and min(grid) / 2 >= MIN_DURATION_SCALE:
-            grid.add(min(grid) / 2)
-        grid = sorted(grid, reverse=True)
-        tried = grid[:walk_down(grid, scale_nll)]
-        scale = min(tried, key=scale_nll)  # the first (the widest) of equal ones
-    else:
-        for k in duration_scales:
-            scale_nll(k)
-        scale = min(by_scale, key=lambda k: best_nll(by_scale[k]))
-        # the sharpest scale tried won: halve it until a sharper one is no better (or
-        # changes no state's spread any more, all at their floor), so the choice lies inside
-        # the grid
-        while extend and scale == min(by_scale) and scale / 2 >= MIN_DURATION_SCALE:
-            k = scale / 2
-            if scale_nll(k) >= scale_nll(scale) or by_scale[k] is by_scale[scale]:
-                break
-            scale = k
+    # the scales' grid whole (its NLL does not always fall then rise: on one random split of
+    # 2Dletters, noisy sensor, 1/2 beats 1/4 and 1/8 beats both), then extended from its
+    # sharpest scale while that one wins, so the choice lies inside the grid
+    for k in duration_scales:
+        scale_nll(k)
+    scale = min(by_scale, key=lambda k: best_nll(by_scale[k]))
+    while extend and scale == min(by_scale) and scale / 2 >= MIN_DURATION_SCALE:
+        k = scale / 2
+        if scale_nll(k) >= scale_nll(scale) or by_scale[k] is by_scale[scale]:
+            break  # no better, or every spread at its floor: the same model
+        scale = k
     by_scale = dict(sorted(by_scale.items(), reverse=True))
     nll = by_scale[scale]
     best = min(nll, key=nll.get)
