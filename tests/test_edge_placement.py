@@ -193,6 +193,7 @@ def test_a_placement_the_edge_cannot_use_is_refused(small_bank):
                  speedup=2.0, segment=0, waypoints=((0.0, 0.0), (1.0, 1.0)), origin=(0.0, 0.0))
     e = _plan(small_bank, np.zeros(2), wp)
     assert e.stats.rejected == 1 and not e.pending
+    assert "replay" in e.stats.refusals[0][2]  # said, so the live Edge tells the Remote
 
 
 def _draw(remote, pos, scales=None):

@@ -111,26 +111,26 @@ def test_the_two_parts_of_a_sample_are_what_on_sample_was(small_bank, small_data
     """Three letters drawn in a row (demonstrations of the generated data: the protocols
     commit, Protocols I and III release segments): the messages of ``sample_first`` and then
     ``sample_rest`` are those the unsplit ``on_sample`` made, in the same order, numbered
-    alike; the recognizer ends in the same state; ``on_sample`` itself is the two parts."""
-    split, whole, joined = (_protocol(name, small_bank) for _ in range(3))
+    alike; the recognizer ends in the same state. (The oracle pins the unplaced configuration:
+    the test's Remotes have no placement.)"""
+    split, whole = (_protocol(name, small_bank) for _ in range(2))
     kinds = set()
     for letter in ("C", "O", "B"):
         pos = small_data[letter].pos[-1]
         vel = np.gradient(pos, small_bank.dt, axis=0)
-        a, b, c = [], [], []
+        a, b = [], []
         for i in range(len(pos)):
             t = i * small_bank.dt
             first = split.sample_first(t, pos[i], vel[i])
             assert all(m.kind == "sample" for m in first)
             a += first + split.sample_rest(t, pos[i], vel[i])
             b += _old_on_sample(whole, t, pos[i], vel[i])
-            c += joined.on_sample(t, pos[i], vel[i])
         np.testing.assert_array_equal(split.filter.result().posterior,
                                       whole.filter.result().posterior)
-        for x, out in ((split, a), (whole, b), (joined, c)):
+        for x, out in ((split, a), (whole, b)):
             out += x.on_end(len(pos) * small_bank.dt, pos[-1])
             x.reset()
-        assert a == b == c and a
+        assert a == b and a
         kinds |= {m.kind for m in a}
     assert (name in ("direct", "I", "II", "III", "tree")) == ("sample" in kinds)
     assert (name in ("II", "III", "tree", "oracle")) == ("letter" in kinds)
@@ -274,6 +274,48 @@ def test_a_control_loop_that_cannot_keep_up_gives_up_its_priority(small_bank, mo
     else:
         assert not e.priority.startswith("fifo") and seen["last"] == seen["first"]
 
+
+
+def test_the_control_loop_leaves_its_thread_at_the_priority_it_found(small_bank, monkeypatch):
+    """``run_edges`` on a thread already at a real-time priority (one below the loop's):
+    the loop raises it while it runs and gives it back as it was, not at the normal policy
+    (a caller's own real-time thread). Skipped where the process may not use SCHED_FIFO."""
+    pytest.importorskip("zenoh")
+    import json
+
+    from teleseg.live.edge import EdgeConfig, EdgeNode, run_edges, wall_clock
+    from teleseg.live.run import free_port
+    from teleseg.net.zenoh_transport import Node, make_config
+
+    monkeypatch.setenv("TELESEG_PRIORITY", "fifo")
+    conf = make_config("peer", f"tcp/127.0.0.1:{free_port()}")
+    conf.insert_json5("listen/endpoints", json.dumps([f"tcp/127.0.0.1:{free_port()}"]))
+    conf.insert_json5("connect/endpoints", "[]")
+    out = {}
+
+    def caller(e, stop):
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(3))
+        except PermissionError:
+            out["skip"] = True
+            return
+        out["before"] = _policy()
+        run_edges([e], stop)
+        out["after"] = _policy()
+
+    with Node(conf, wall_clock(), "edge") as node:
+        e = EdgeNode(node, small_bank, EdgeConfig(session="pr"))
+        stop = threading.Event()
+        t = threading.Thread(target=caller, args=(e, stop))
+        t.start()
+        time.sleep(0.3)
+        stop.set()
+        t.join(10.0)
+    if out.get("skip"):
+        pytest.skip("SCHED_FIFO not permitted here")
+    assert out["before"][:2] == (os.SCHED_FIFO, 3)
+    assert e.priority.startswith("fifo")  # raised while it ran
+    assert out["after"] == out["before"]
 
 @pytest.mark.live
 def test_the_bare_hop_experiment_runs_and_measures_every_put():

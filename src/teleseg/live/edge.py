@@ -52,7 +52,7 @@ from .bankswitch import BankSwitch
 from .clocksync import OffsetEstimator, SessionClock
 from .guard import screen
 from .planner import ThreadPlanner
-from .priority import Overload, normal_thread, raise_thread
+from .priority import Overload, normal_thread, raise_thread, raised
 from .report import encode_report, report_record
 from .statewire import StateEncoder
 from .wirelog import WireLog
@@ -551,41 +551,40 @@ def run_edges(nodes: list[EdgeNode], stop: threading.Event | None = None) -> Non
                for n in nodes]
     for t in probers:
         t.start()
-    # the loop's thread at a real-time priority where permitted (teleseg.live.priority): a
-    # tick must not wait behind the machine's other work
-    got = raise_thread("control")
-    for n in nodes:
-        n.priority = got
-    pacer = Pacer(local, tolerance=period)
-    for n in nodes:
-        n.pacer = pacer
-    pacer.start(local.now())
-    for i, n in enumerate(nodes):
-        n._next_state = pacer.s0 + (i % max(1, round(1.0 / (n.cfg.state_hz * period)))) \
-            * period
-    missed, logged = 0, -math.inf
-    overload = Overload(pacer.s0, 1.0 / period)
     try:
-        for _, s in pacer.ticks(period, stop=stop.is_set):
-            tick_all(nodes, s)
-            if pacer.missed != missed and s - logged >= 1.0:  # at most once a second
-                log.warning("%d control deadline(s) missed (%d in all; worst lateness "
-                            "%.1f ms)", pacer.missed - missed, pacer.missed,
-                            1e3 * pacer.worst_lateness)
-                missed, logged = pacer.missed, s
-            if overload.update(s, pacer.missed) and got.startswith("fifo"):
-                # most of a second's deadlines missed: this loop cannot keep up, and at a
-                # real-time priority it would starve the machine (teleseg.live.priority)
-                normal_thread()
-                got = "normal (overloaded)"
-                for n in nodes:
-                    n.priority = got
-                log.warning("the control loop cannot keep up (%d of %d deadlines missed in a "
-                            "second): back at the normal priority", overload.last,
-                            round(1.0 / period))
-    finally:
+        # the loop's thread at a real-time priority where permitted (teleseg.live.priority): a
+        # tick must not wait behind the machine's other work
+        with raised("control") as got:
+            for n in nodes:
+                n.priority = got
+            pacer = Pacer(local, tolerance=period)
+            for n in nodes:
+                n.pacer = pacer
+            pacer.start(local.now())
+            for i, n in enumerate(nodes):
+                n._next_state = pacer.s0 + (i % max(1, round(1.0 / (n.cfg.state_hz * period)))) \
+                    * period
+            missed, logged = 0, -math.inf
+            overload = Overload(pacer.s0, 1.0 / period)
+            for _, s in pacer.ticks(period, stop=stop.is_set):
+                tick_all(nodes, s)
+                if pacer.missed != missed and s - logged >= 1.0:  # at most once a second
+                    log.warning("%d control deadline(s) missed (%d in all; worst lateness "
+                                "%.1f ms)", pacer.missed - missed, pacer.missed,
+                                1e3 * pacer.worst_lateness)
+                    missed, logged = pacer.missed, s
+                if overload.update(s, pacer.missed) and got.startswith("fifo"):
+                    # most of a second's deadlines missed: this loop cannot keep up, and at a
+                    # real-time priority it would starve the machine (teleseg.live.priority)
+                    normal_thread()
+                    got = "normal (overloaded)"
+                    for n in nodes:
+                        n.priority = got
+                    log.warning("the control loop cannot keep up (%d of %d deadlines missed in a "
+                                "second): back at the normal priority", overload.last,
+                                round(1.0 / period))
+    finally:  # (the thread at its own priority again)
         stop.set()
-        normal_thread()
         REPORTER.flush(timeout=5.0)  # the reports of letters that ended: sent
         for n in nodes:
             n.planner.close()

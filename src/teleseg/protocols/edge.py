@@ -465,6 +465,11 @@ class Edge:
             self.stats.duplicate += 1
             return
         self._last_cmd_seq = msg.seq
+        if msg.placed() and msg.waypoints is not None:
+            self.stats.rejected += 1  # a stored segment is replayed as stored
+            self.stats.refusals.append((float(now), msg.seq, "a stored segment's replay is "
+                                        "never placed (Protocol I): origin or scale given"))
+            return
         if not self._valid(msg):
             self.stats.rejected += 1  # never guess what an unknown command meant
             return
@@ -493,8 +498,6 @@ class Edge:
         self._command(now, msg)
 
     def _valid(self, msg: Message) -> bool:
-        if msg.placed() and msg.waypoints is not None:
-            return False  # a stored segment is replayed as stored (Protocol I is not placed)
         lo, hi = SPEEDUP_RANGE
         if not lo <= msg.speedup <= hi or len(msg.entries) > self.bank.n_states:
             return False  # the synthesis could not take it (found by teleseg bench fuzz)
