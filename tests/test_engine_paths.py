@@ -109,3 +109,19 @@ def test_the_bounds_on_logarithmic_weights_cover_every_one_still_in_a_band(small
                     assert e.meta[0, j, 1] >= side.max() - 1e-12 * abs(side.max())
         recounts += e.stats[11]
     assert recounts > 0  # the recount ran
+
+
+def test_the_bound_of_the_logarithmic_weights_skips_exp_only_where_it_is_zero():
+    """The logarithmic weights' share of a linear sum's bound, ``nside · exp(hi) · SC``, is
+    taken without calling ``exp`` where that gives 0: every value of the full formula, to
+    the bit, also across the underflow (subnormal results down to -745.13) and above 700."""
+    import math
+
+    from teleseg.recognition import _fast
+
+    his = np.concatenate([np.linspace(-800.0, 720.0, 30001),
+                          [-746.0, -745.2, -745.13, -745.0, -744.44, -708.4, -np.inf, 700.0]])
+    for nside in (0.0, 1.0, 7.0):
+        for hi in his:
+            want = nside * math.exp(min(hi, 700.0)) * _fast.SC if nside > 0.0 else 0.0
+            assert _fast._side(nside, hi, _fast.SC) == want, (nside, hi)

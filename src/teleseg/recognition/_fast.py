@@ -231,16 +231,29 @@ def _rescale(Wn, wo, sl, s0, s1, D, d, meta, j):
     meta[j, 2] = wmax
 
 
+EXP_ZERO = -746.0
+"""``exp(x)`` is exactly 0 below this (the smallest subnormal is ``exp(-744.44)``; libm's
+exp reaches that result only through its slow underflow path)."""
+
+
 @njit(cache=True, inline="always")
-def _lost(nside, side_hi, n_terms, sc):
-    """What a linear sum (in the units of tables scaled by ``sc``) over ``n_terms`` weights of
-    a state may have left out: the products' rounding below the normal range, and its
-    ``nside`` logarithmic weights (the largest ``side_hi``). Scalars only: an inlined
-    function that takes an array costs two atomic reference counts per call."""
-    lost = n_terms * SUB
-    if nside > 0.0:
-        lost += nside * math.exp(min(side_hi, 700.0)) * sc
-    return lost
+def _side(nside, side_hi, sc):
+    """What the ``nside`` logarithmic weights of a state (the largest ``side_hi``) may add to
+    a linear sum in the units of tables scaled by ``sc``: ``nside · exp(side_hi) · sc``, 0
+    without an ``exp`` call where that is 0 anyway (no weight, or ``exp`` underflows to 0).
+    Scalars only: an inlined function that takes an array costs two atomic reference counts
+    per call."""
+    if nside > 0.0 and side_hi > EXP_ZERO:
+        return nside * math.exp(min(side_hi, 700.0)) * sc
+    return 0.0
+
+
+@njit(cache=True, inline="always")
+def _lost(side, n_terms):
+    """What a linear sum over ``n_terms`` weights of a state may have left out: the products'
+    rounding below the normal range, and its logarithmic weights (``side``, from
+    :func:`_side`)."""
+    return n_terms * SUB + side
 
 
 @njit(cache=True)
@@ -301,7 +314,7 @@ def _mass(Wn, wo, sl, a, b, D, s2, s2h, to, off_m, logs, t, meta, j, stats):
     weights included where they matter)."""
     n = b - a + 1
     sm = _ring_dot(Wn, wo, s2, to, sl, n, D, off_m)
-    if sm >= SAFE * _lost(meta[j, 0], meta[j, 1], n, SC):
+    if sm >= SAFE * _lost(_side(meta[j, 0], meta[j, 1], SC), n):
         return sm * ISC
     lm = _exact_sum(Wn, wo, s2h, to, sm, sl, n, D, off_m, logs, a, t, 1, meta, j, stats, 11)
     return math.exp(lm) if lm > NEG_INF else 0.0
@@ -405,8 +418,11 @@ def _step(t, llrow, L, K, Wn, lon, hin, Gn, Mn, mt, cn, lln, pn,
                     se += max(Wn[r0 + c], 0.0) * p2[2 * r0 + D]
                 e0 = max(a, t - eh)
                 e1 = min(b, t - e_lo[j])
+                # the logarithmic weights' share of both bounds (the ended sum's exact path
+                # below leaves mt[j] as it is)
+                side = _side(mt[j, 0], mt[j, 1], SC)
                 if e1 >= e0:
-                    if se >= SAFE * _lost(mt[j, 0], mt[j, 1], e1 - e0 + 1, SC):
+                    if se >= SAFE * _lost(side, e1 - e0 + 1):
                         if se >= 1e-280:
                             ended[j] = se * ISC
                         elif se > 0.0:  # exact, but below the normal range unscaled
@@ -421,7 +437,7 @@ def _step(t, llrow, L, K, Wn, lon, hin, Gn, Mn, mt, cn, lln, pn,
                     Mn[j] = 0.0
                     continue
                 stats[7] += b - a + 1
-                exact = sm >= SAFE * _lost(mt[j, 0], mt[j, 1], b - a + 1, SC)
+                exact = sm >= SAFE * _lost(side, b - a + 1)
                 if exact and sm * ISC >= RENORM_LO:
                     Mn[j] = sm * ISC
                     continue
