@@ -125,3 +125,51 @@ def test_the_bound_of_the_logarithmic_weights_skips_exp_only_where_it_is_zero():
         for hi in his:
             want = nside * math.exp(min(hi, 700.0)) * _fast.SC if nside > 0.0 else 0.0
             assert _fast._side(nside, hi, _fast.SC) == want, (nside, hi)
+
+
+def test_the_cheap_bound_of_the_logarithmic_weights_is_never_below_their_share():
+    """Without an ``exp`` call the share of the logarithmic weights is bounded from above
+    (every weight below exp(-690)); the bound is never below the share, and is the share
+    itself above -690 (else a sum would be taken as exact that is not)."""
+    import math
+
+    from teleseg.recognition import _fast
+
+    his = np.concatenate([np.linspace(-760.0, 710.0, 20001), [-690.0, -689.999, -np.inf]])
+    for nside in (1.0, 3.0, 1e4):
+        for hi in his:
+            share = _fast._side(nside, hi, _fast.SC)
+            ub = _fast._side_ub(nside, hi, _fast.SC)
+            assert ub >= share, (nside, hi)
+            if hi > -690.0:
+                assert ub == share
+            assert share == nside * math.exp(min(hi, 700.0)) * _fast.SC
+
+
+def test_log_space_sums_skip_exp_only_where_it_changes_nothing():
+    """``_lae`` and the log-space accumulation ``_acc`` skip ``exp`` where it cannot change
+    the result: the same bits as the plain formulas, for differences across both
+    thresholds (-746 for ``_lae``, -37 for a term added to a sum >= 1)."""
+    import math
+
+    from teleseg.recognition import _fast
+
+    rng = np.random.default_rng(0)
+    diffs = np.concatenate([np.linspace(-800.0, 0.0, 8001), -36.0 - 2.0 * rng.random(4000)])
+    for a in (0.0, 1e-300, 3e-17, -2.5, 700.0):
+        for d in diffs:
+            b = a + d
+            want = a + math.log1p(math.exp(b - a))
+            assert _fast._lae(a, b) == want and _fast._lae(b, a) == want, (a, d)
+    for _ in range(300):  # sums of terms spread over many nats, in any order
+        v = rng.choice([0.0, -30.0, -37.0, -40.0, -800.0]) + rng.normal(size=40) * \
+            rng.choice([0.5, 5.0, 50.0, 500.0])
+        acc, m = 0.0, -np.inf
+        acc_ref, m_ref = 0.0, -np.inf
+        for x in v:
+            acc, m = _fast._acc(acc, m, x)
+            if x > m_ref:
+                acc_ref, m_ref = acc_ref * math.exp(m_ref - x) + 1.0, x
+            else:
+                acc_ref += math.exp(x - m_ref)
+        assert (acc, m) == (acc_ref, m_ref)

@@ -89,16 +89,37 @@ FM = {"reassoc", "contract"}
 """numba fastmath flags for the dot products (vectorized sums; no finite-math assumption)."""
 
 
+EXP_ZERO = -746.0
+"""``exp(x)`` is exactly 0 below this (the smallest subnormal is ``exp(-744.44)``; libm's
+exp reaches that result only through its slow underflow path)."""
+ACC_SKIP = -37.0
+"""A term ``exp(x)`` below this is under half an ulp of 1 (``exp(-36.8) < 2^-53``): added to
+a sum that is at least 1 it leaves the sum as it is, to the bit."""
+
+
 @njit(cache=True, inline="always")
 def _lae(a, b):
-    """log(exp(a) + exp(b))."""
+    """log(exp(a) + exp(b)); without a call where ``exp`` of the difference is 0."""
     if a == NEG_INF:
         return b
     if b == NEG_INF:
         return a
     if a > b:
-        return a + math.log1p(math.exp(b - a))
-    return b + math.log1p(math.exp(a - b))
+        return a + math.log1p(math.exp(b - a)) if b - a > EXP_ZERO else a + 0.0
+    return b + math.log1p(math.exp(a - b)) if a - b > EXP_ZERO else b + 0.0
+
+
+@njit(cache=True, inline="always")
+def _acc(acc, m, v):
+    """One term ``v`` of a sum in log space kept as ``exp(m) · acc`` (``acc >= 1`` once a
+    term is in): the new (acc, m). No ``exp`` call where it could not change ``acc``."""
+    if v > m:
+        if m - v > EXP_ZERO:
+            return acc * math.exp(m - v) + 1.0, v
+        return acc * 0.0 + 1.0, v
+    if v - m > ACC_SKIP:
+        return acc + math.exp(v - m), m
+    return acc, m
 
 
 @njit(cache=True, nogil=True)
@@ -158,6 +179,25 @@ def _ring_dot(Wn, wo, T2, to, a, n, D, off):
     return acc
 
 
+@njit(cache=True, fastmath=FM)
+def _band_sums(Wn, wb, p2, pb, s2, sb, n):
+    """``Σ_i max(w_i, 0) p2[pb + i]`` and ``Σ_i max(w_i, 0) s2[sb + i]`` over the ``n``
+    weights ``w_i = Wn[wb + i]``: what ends and what goes on, one pass over contiguous
+    memory. Its own function for the fastmath flags (the sums reassociated: vectorized,
+    4 lanes at a time), which the rest of the step does not get; no branch inside, so numba
+    drops the arrays' reference counts."""
+    se = 0.0
+    sm = 0.0
+    w0 = uint64(wb)
+    p0 = uint64(pb)
+    s0 = uint64(sb)
+    for i in range(uint64(n)):
+        w = max(Wn[w0 + i], 0.0)
+        se += w * p2[p0 + i]
+        sm += w * s2[s0 + i]
+    return se, sm
+
+
 @njit(cache=True, inline="always")
 def _slot(cur, t, s, D):
     """The ring slot of start sample ``s`` (``s % D``, with ``cur = t % D``; t - s <= D)."""
@@ -181,12 +221,7 @@ def _log_sum(Wn, wo, sl, s0, s1, D, logT, j, t, de):
         lt = logT[j, t - s + de - 1]
         if lt == NEG_INF:
             continue
-        v = math.log(x) + lt
-        if v > m:
-            acc = acc * math.exp(m - v) + 1.0
-            m = v
-        else:
-            acc += math.exp(v - m)
+        acc, m = _acc(acc, m, math.log(x) + lt)
     return m + math.log(acc) if m > NEG_INF else NEG_INF
 
 
@@ -231,11 +266,6 @@ def _rescale(Wn, wo, sl, s0, s1, D, d, meta, j):
     meta[j, 2] = wmax
 
 
-EXP_ZERO = -746.0
-"""``exp(x)`` is exactly 0 below this (the smallest subnormal is ``exp(-744.44)``; libm's
-exp reaches that result only through its slow underflow path)."""
-
-
 @njit(cache=True, inline="always")
 def _side(nside, side_hi, sc):
     """What the ``nside`` logarithmic weights of a state (the largest ``side_hi``) may add to
@@ -246,6 +276,23 @@ def _side(nside, side_hi, sc):
     if nside > 0.0 and side_hi > EXP_ZERO:
         return nside * math.exp(min(side_hi, 700.0)) * sc
     return 0.0
+
+
+EXP_690 = math.exp(-690.0) * (1.0 + 1e-12)
+"""Above ``exp(x)`` for every ``x <= -690`` (libm's exp is within an ulp and increasing)."""
+
+
+@njit(cache=True, inline="always")
+def _side_ub(nside, side_hi, sc):
+    """An upper bound of :func:`_side` without an ``exp`` call where every logarithmic
+    weight is below ``exp(-690)`` (the usual case: a weight becomes a logarithm below
+    ``TINY``), else :func:`_side` itself. A linear sum shown exact against this bound is
+    exact against :func:`_side` (the rounded sums and products are monotonic); only where it
+    is not is the bound taken again with :func:`_side` (``_side_ub(..) == _side(..)``
+    tells)."""
+    if nside > 0.0 and side_hi <= -690.0:
+        return nside * EXP_690 * sc
+    return _side(nside, side_hi, sc)
 
 
 @njit(cache=True, inline="always")
@@ -283,12 +330,7 @@ def _exact_sum(Wn, wo, T2h, to, lin, sl, n, D, off, logT, s0, t, de, meta, j, st
                 lt = logT[j, t - s0 - i + de - 1]
                 if lt == NEG_INF:
                     continue
-                v = x + BIG + lt
-                if v > m:
-                    acc = acc * math.exp(m - v) + 1.0
-                    m = v
-                else:
-                    acc += math.exp(v - m)
+                acc, m = _acc(acc, m, x + BIG + lt)
         if which == 11:
             # the mass sums over the whole band: count what is still there (the logarithmic
             # weights of segments that have ended are gone), so later steps' bounds are tight
@@ -314,7 +356,8 @@ def _mass(Wn, wo, sl, a, b, D, s2, s2h, to, off_m, logs, t, meta, j, stats):
     weights included where they matter)."""
     n = b - a + 1
     sm = _ring_dot(Wn, wo, s2, to, sl, n, D, off_m)
-    if sm >= SAFE * _lost(_side(meta[j, 0], meta[j, 1], SC), n):
+    if (sm >= SAFE * _lost(_side_ub(meta[j, 0], meta[j, 1], SC), n)
+            or sm >= SAFE * _lost(_side(meta[j, 0], meta[j, 1], SC), n)):
         return sm * ISC
     lm = _exact_sum(Wn, wo, s2h, to, sm, sl, n, D, off_m, logs, a, t, 1, meta, j, stats, 11)
     return math.exp(lm) if lm > NEG_INF else 0.0
@@ -376,53 +419,32 @@ def _step(t, llrow, L, K, Wn, lon, hin, Gn, Mn, mt, cn, lln, pn,
                 sm = 0.0
                 sl = _slot(c, t, a1, D) if b >= a1 else 0
                 if b >= a1:
-                    # the ring from slot sl to its end, then from its start; four partial
-                    # sums of each (independent chains: the adds do not wait on each other)
-                    e_0 = e_1 = e_2 = e_3 = 0.0
-                    m_0 = m_1 = m_2 = m_3 = 0.0
+                    # the ring from slot sl to its end, then from its start
                     n1 = min(b - a1 + 1, D - sl)
-                    for part in range(2):
-                        if part == 0:
-                            nn = uint64(n1)
-                            wb = uint64(r0 + sl)
-                            pb = uint64(2 * r0 + sl + off_e)
-                            sb = uint64(2 * r0 + sl + off_m)
-                        else:
-                            nn = uint64(b - a1 + 1 - n1)
-                            wb = uint64(r0)
-                            pb = uint64(2 * r0 + off_e)
-                            sb = uint64(2 * r0 + off_m)
-                        i = uint64(0)
-                        while i + uint64(4) <= nn:
-                            w0 = max(Wn[wb + i], 0.0)
-                            w1 = max(Wn[wb + i + uint64(1)], 0.0)
-                            w2 = max(Wn[wb + i + uint64(2)], 0.0)
-                            w3 = max(Wn[wb + i + uint64(3)], 0.0)
-                            e_0 += w0 * p2[pb + i]
-                            e_1 += w1 * p2[pb + i + uint64(1)]
-                            e_2 += w2 * p2[pb + i + uint64(2)]
-                            e_3 += w3 * p2[pb + i + uint64(3)]
-                            m_0 += w0 * s2[sb + i]
-                            m_1 += w1 * s2[sb + i + uint64(1)]
-                            m_2 += w2 * s2[sb + i + uint64(2)]
-                            m_3 += w3 * s2[sb + i + uint64(3)]
-                            i += uint64(4)
-                        while i < nn:
-                            w0 = max(Wn[wb + i], 0.0)
-                            e_0 += w0 * p2[pb + i]
-                            m_0 += w0 * s2[sb + i]
-                            i += uint64(1)
-                    se = (e_0 + e_1) + (e_2 + e_3)
-                    sm = (m_0 + m_1) + (m_2 + m_3)
+                    se, sm = _band_sums(Wn, r0 + sl, p2, 2 * r0 + sl + off_e, s2,
+                                        2 * r0 + sl + off_m, n1)
+                    n2 = b - a1 + 1 - n1
+                    if n2 > 0:
+                        se2, sm2 = _band_sums(Wn, r0, p2, 2 * r0 + off_e, s2, 2 * r0 + off_m,
+                                              n2)
+                        se += se2
+                        sm += sm2
                 if a <= t - eh <= b:  # the oldest segment (slot c) can only end
                     se += max(Wn[r0 + c], 0.0) * p2[2 * r0 + D]
                 e0 = max(a, t - eh)
                 e1 = min(b, t - e_lo[j])
-                # the logarithmic weights' share of both bounds (the ended sum's exact path
-                # below leaves mt[j] as it is)
-                side = _side(mt[j, 0], mt[j, 1], SC)
+                # the logarithmic weights' share of both bounds, first an upper bound
+                # (``bound``), their exact share only where that does not show a sum exact
+                # (the ended sum's exact path below leaves mt[j] as it is)
+                side = _side_ub(mt[j, 0], mt[j, 1], SC)
+                bound = side > 0.0 and mt[j, 1] <= -690.0
                 if e1 >= e0:
-                    if se >= SAFE * _lost(side, e1 - e0 + 1):
+                    ok = se >= SAFE * _lost(side, e1 - e0 + 1)
+                    if not ok and bound:
+                        side = _side(mt[j, 0], mt[j, 1], SC)
+                        bound = False
+                        ok = se >= SAFE * _lost(side, e1 - e0 + 1)
+                    if ok:
                         if se >= 1e-280:
                             ended[j] = se * ISC
                         elif se > 0.0:  # exact, but below the normal range unscaled
@@ -438,6 +460,8 @@ def _step(t, llrow, L, K, Wn, lon, hin, Gn, Mn, mt, cn, lln, pn,
                     continue
                 stats[7] += b - a + 1
                 exact = sm >= SAFE * _lost(side, b - a + 1)
+                if not exact and bound:
+                    exact = sm >= SAFE * _lost(_side(mt[j, 0], mt[j, 1], SC), b - a + 1)
                 if exact and sm * ISC >= RENORM_LO:
                     Mn[j] = sm * ISC
                     continue
