@@ -173,3 +173,20 @@ def test_log_space_sums_skip_exp_only_where_it_changes_nothing():
             else:
                 acc_ref += math.exp(x - m_ref)
         assert (acc, m) == (acc_ref, m_ref)
+
+
+def test_the_exactness_threshold_is_safe_times_what_a_sum_may_leave_out():
+    """A linear sum is taken as exact when it is at least ``_threshold``: ``SAFE`` times
+    what it may have left out (``SUB`` per product, and the logarithmic weights' share),
+    computed in normal numbers only; never below that (to rounding), and not far above."""
+    from fractions import Fraction
+
+    from teleseg.recognition import _fast
+
+    rng = np.random.default_rng(1)
+    shares = np.concatenate([[0.0], 10.0 ** rng.uniform(-300, 10, 3000)])
+    for side in shares:
+        for n in (1, 7, 39, 110, 2600):
+            want = Fraction(_fast.SAFE) * (n * Fraction(_fast.SUB) + Fraction(side))
+            got = Fraction(_fast._threshold(side, n))
+            assert want * (1 - Fraction(1, 2 ** 50)) <= got <= want * (1 + Fraction(1, 2 ** 30))

@@ -82,6 +82,9 @@ SAFE = 1e17
 """A linear sum is taken as exact when it is this many times what it may have left out."""
 SUB = 5e-324
 """What a product that underflows may lose (the smallest subnormal)."""
+SAFE_SUB = SAFE * SUB * (1.0 + 2.0 ** -40)
+"""``SAFE · SUB`` (rounded up), a normal number: the bounds are computed without a
+subnormal operand (an operation on one takes a microcode assist, about a hundred cycles)."""
 NEG_INF = -np.inf
 LOG_RENORM_HI = float(np.log(RENORM_HI))
 LOG_RENORM_LO = float(np.log(RENORM_LO))
@@ -296,11 +299,11 @@ def _side_ub(nside, side_hi, sc):
 
 
 @njit(cache=True, inline="always")
-def _lost(side, n_terms):
-    """What a linear sum over ``n_terms`` weights of a state may have left out: the products'
-    rounding below the normal range, and its logarithmic weights (``side``, from
-    :func:`_side`)."""
-    return n_terms * SUB + side
+def _threshold(side, n_terms):
+    """``SAFE`` times what a linear sum over ``n_terms`` weights of a state may have left
+    out: the products' rounding below the normal range (``SUB`` each) and its logarithmic
+    weights (``side``, from :func:`_side`). The sum is exact when it is at least this."""
+    return n_terms * SAFE_SUB + SAFE * side
 
 
 @njit(cache=True)
@@ -337,7 +340,7 @@ def _exact_sum(Wn, wo, T2h, to, lin, sl, n, D, off, logT, s0, t, de, meta, j, st
             meta[j, 0] = nside
             meta[j, 1] = hi
     lside = m + math.log(acc) if m > NEG_INF else NEG_INF
-    floor = SAFE * n * SUB
+    floor = n * SAFE_SUB
     if lin >= floor:
         stats[which] += 1
         return _lae(math.log(lin) - LOG_SC, lside)
@@ -356,8 +359,8 @@ def _mass(Wn, wo, sl, a, b, D, s2, s2h, to, off_m, logs, t, meta, j, stats):
     weights included where they matter)."""
     n = b - a + 1
     sm = _ring_dot(Wn, wo, s2, to, sl, n, D, off_m)
-    if (sm >= SAFE * _lost(_side_ub(meta[j, 0], meta[j, 1], SC), n)
-            or sm >= SAFE * _lost(_side(meta[j, 0], meta[j, 1], SC), n)):
+    if (sm >= _threshold(_side_ub(meta[j, 0], meta[j, 1], SC), n)
+            or sm >= _threshold(_side(meta[j, 0], meta[j, 1], SC), n)):
         return sm * ISC
     lm = _exact_sum(Wn, wo, s2h, to, sm, sl, n, D, off_m, logs, a, t, 1, meta, j, stats, 11)
     return math.exp(lm) if lm > NEG_INF else 0.0
@@ -439,11 +442,11 @@ def _step(t, llrow, L, K, Wn, lon, hin, Gn, Mn, mt, cn, lln, pn,
                 side = _side_ub(mt[j, 0], mt[j, 1], SC)
                 bound = side > 0.0 and mt[j, 1] <= -690.0
                 if e1 >= e0:
-                    ok = se >= SAFE * _lost(side, e1 - e0 + 1)
+                    ok = se >= _threshold(side, e1 - e0 + 1)
                     if not ok and bound:
                         side = _side(mt[j, 0], mt[j, 1], SC)
                         bound = False
-                        ok = se >= SAFE * _lost(side, e1 - e0 + 1)
+                        ok = se >= _threshold(side, e1 - e0 + 1)
                     if ok:
                         if se >= 1e-280:
                             ended[j] = se * ISC
@@ -459,9 +462,9 @@ def _step(t, llrow, L, K, Wn, lon, hin, Gn, Mn, mt, cn, lln, pn,
                     Mn[j] = 0.0
                     continue
                 stats[7] += b - a + 1
-                exact = sm >= SAFE * _lost(side, b - a + 1)
+                exact = sm >= _threshold(side, b - a + 1)
                 if not exact and bound:
-                    exact = sm >= SAFE * _lost(_side(mt[j, 0], mt[j, 1], SC), b - a + 1)
+                    exact = sm >= _threshold(_side(mt[j, 0], mt[j, 1], SC), b - a + 1)
                 if exact and sm * ISC >= RENORM_LO:
                     Mn[j] = sm * ISC
                     continue
