@@ -190,3 +190,38 @@ def test_the_exactness_threshold_is_safe_times_what_a_sum_may_leave_out():
             want = Fraction(_fast.SAFE) * (n * Fraction(_fast.SUB) + Fraction(side))
             got = Fraction(_fast._threshold(side, n))
             assert want * (1 - Fraction(1, 2 ** 50)) <= got <= want * (1 + Fraction(1, 2 ** 30))
+
+
+def test_one_session_takes_the_short_path_with_the_general_paths_results(small_bank,
+                                                                         small_data):
+    """A single-session filter on the compiled engine updates through ``update_one`` (the
+    Remote's call): at every sample the same posterior, log-likelihoods, top letter and
+    states, of the same types and shapes, as the general path; a letter that cannot start
+    stays dead on both; a refused sample changes nothing on either."""
+    import dataclasses
+
+    p0 = small_bank.recognition_hsmm(0.25)
+    pi = p0.initial_probs.copy()
+    pi[1] = 0.0
+    p = dataclasses.replace(p0, initial_probs=pi)
+    x = features(small_data["P"].pos[1], small_data.dt)
+    short, general = LetterFilter(p, dof=3.0), LetterFilter(p, dof=3.0)
+    general._one = False
+    assert short._one and short.engine == "numba"
+    calls = []
+    orig = short._engine.update_one
+    short._engine.update_one = lambda *a: calls.append(1) or orig(*a)
+    for t in range(len(x)):
+        a, b = short.update(x[t]), general.update(x[t])
+        for u, v in zip(a, b, strict=True):
+            u, v = np.asarray(u), np.asarray(v)
+            assert u.shape == v.shape and u.dtype == v.dtype
+            np.testing.assert_array_equal(u, v)
+        assert a.log_likelihood[1] == -np.inf
+    assert len(calls) == len(x)
+    for f in (short, general):
+        with pytest.raises(ValueError, match="refused"):
+            f.update(np.array([1e160, 0.0, 0.0, 0.0]))
+        assert f.t == len(x)
+    np.testing.assert_array_equal(short.result().log_likelihood,
+                                  general.result().log_likelihood)

@@ -248,6 +248,7 @@ class NumbaEngine:
         self._scr = np.empty(len(_fast.SCR_FIELDS) * lk)
         self.stats = np.zeros(14, dtype=np.int64)  # counts of the kernel's paths (diagnostics)
         self.dead = False  # whether the last update left a letter of its sessions dead
+        self._idx0 = np.zeros(1, dtype=np.int64)  # session 0, for update_one
 
     def _pack(self, fields, at, dtype):
         """One flat array of the attributes ``fields``, which become views of it; their
@@ -321,6 +322,20 @@ class NumbaEngine:
                           self._lay, f, i, self.stats)
         self.dead = ok == 2
         return (f[0], f[1], i[:, 0], i[:, 1:]) if ok else None
+
+    def update_one(self, x: np.ndarray, em: np.ndarray, gaussian: bool, t_power: float,
+                   temperature: float, uniform: bool):
+        """:meth:`update` of session 0 alone, from its sample ``x`` (D,) (C-contiguous), the
+        Remote's call: None if an emission is not finite, else (posterior, log-likelihoods,
+        top, states) of the session, without the batch axis (fewer arrays to make)."""
+        L, K, _ = self.shape
+        f = np.empty((2, 1, L))
+        i = np.empty((1, L + 1), dtype=np.int64)
+        ok = _fast.update(x.reshape(1, -1), self._idx0, L, K, em, gaussian, t_power,
+                          temperature, uniform, self._fs, self._is, self._ft, self._it,
+                          self._scr, self._ll, self._lay, f, i, self.stats)
+        self.dead = ok == 2
+        return (f[0, 0], f[1, 0], i[0, 0], i[0, 1:]) if ok else None
 
     def run(self, log_likelihoods: np.ndarray, want_state: bool = True):
         """Whole sequences from their first sample: ``log_likelihoods`` (n, T, L·K) emission

@@ -180,6 +180,7 @@ class LetterFilter:
         self._ll = np.empty((self._n_seq, L * K))
         self._all = np.arange(self._n_seq)
         self._want = self.batch_shape + (D,)
+        self._one = self.engine == "numba" and not self.batch_shape  # see update()
         self.tempo = 1.0  # the operator tempo the models are for (from_bank sets it)
         self.reset()
 
@@ -260,6 +261,14 @@ class LetterFilter:
         ``sessions`` (indices or a mask over a 1-d batch), ``(len(sessions), D)`` for those
         sessions only; returns what they know now (for ``sessions``: their rows)."""
         x = np.asarray(x, dtype=float)
+        if self._one and sessions is None and x.shape == self._want and x.flags.c_contiguous:
+            # one session on the compiled engine (the Remote): the same call, fewer steps
+            out = self._engine.update_one(x, self._em, self._gaussian, self._t_power,
+                                          self.temperature, self._uniform)
+            if out is None:
+                self._refuse(x, x)
+            self._any_dead = self._any_dead or self._engine.dead
+            return RecognitionStep(*out)
         idx = self._sessions(sessions)
         want = self._want if sessions is None else (idx.size, self.n_features)
         if x.shape != want:
