@@ -225,3 +225,26 @@ def test_one_session_takes_the_short_path_with_the_general_paths_results(small_b
         assert f.t == len(x)
     np.testing.assert_array_equal(short.result().log_likelihood,
                                   general.result().log_likelihood)
+
+
+def test_the_vectorized_log1p_of_the_student_t_emissions_is_within_an_ulp_of_libm():
+    """The Student-t emissions take ``log1p`` of every squared distance in vectorized
+    loops (fdlibm's algorithm): within an ulp of libm's over the whole range of doubles
+    (tiny distances, where ``1 + o`` rounds, included), NaN where the distance is not
+    finite (so the sample is refused as before)."""
+    import math
+
+    from teleseg.recognition import _fast
+
+    rng = np.random.default_rng(2)
+    o = np.concatenate([10.0 ** rng.uniform(-24, 308, 200000), rng.random(100000) * 4,
+                        [0.0, 5e-324, 1e-300, 1.1e-16, 2.2e-16, 0.41421356237, 1.0, 2.0,
+                         2.0 ** 53, 2.0 ** 53 + 2, 1.7e308]])
+    want = np.array([math.log1p(v) for v in o])
+    got = o.copy()
+    n = o.size
+    _fast._log1p_into(got, np.empty(n), np.empty(n, dtype=np.int64), np.empty(n))
+    assert np.all(np.abs(got - want) <= np.spacing(np.abs(want)))
+    bad = np.array([np.inf, np.nan, 1.0])
+    _fast._log1p_into(bad, np.empty(3), np.empty(3, dtype=np.int64), np.empty(3))
+    assert np.isnan(bad[:2]).all() and bad[2] == math.log1p(1.0)

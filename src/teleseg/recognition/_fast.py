@@ -125,6 +125,49 @@ def _acc(acc, m, v):
     return acc, m
 
 
+# fdlibm's log1p (e_log.c, s_log1p.c): log(1 + f) = f - hfsq + s (hfsq + R(s^2)), s = f/(2+f)
+LN2_HI, LN2_LO = 6.93147180369123816490e-01, 1.90821492927058770002e-10
+LG = (6.666666666666735130e-01, 3.999999999940941908e-01, 2.857142874366239149e-01,
+      2.222219843214978396e-01, 1.818357216161805012e-01, 1.531383769920937332e-01,
+      1.479819860511658591e-01)
+MANT_BITS = (1 << 52) - 1
+ONE_BITS = 1023 << 52
+SQRT2 = math.sqrt(2.0)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _log1p_into(o, u, mi, kf):
+    """``o[j] <- log1p(o[j])`` for every ``o[j] >= 0`` (NaN where ``o[j]`` is not finite),
+    within an ulp of libm's (fdlibm's algorithm), in loops without calls or branches that
+    vectorize: a quarter of libm's time. ``u``, ``mi``, ``kf`` are scratch (as long as ``o``).
+    The error model without division checks is what lets the divisions vectorize."""
+    n = o.shape[0]
+    for j in range(n):
+        u[j] = 1.0 + o[j]
+    ub = u.view(np.int64)
+    for j in range(n):  # u = 2^k m, m in [1, 2)
+        b = ub[j]
+        mi[j] = (b & MANT_BITS) | ONE_BITS
+        kf[j] = float((b >> 52) - 1023)
+    mf = mi.view(np.float64)
+    g1, g2, g3, g4, g5, g6, g7 = LG
+    for j in range(n):
+        m = mf[j]
+        big = m > SQRT2  # m in [sqrt(2)/2, sqrt(2))
+        f = (0.5 * m if big else m) - 1.0
+        k = kf[j] + (1.0 if big else 0.0)
+        oj = o[j]
+        uj = u[j]
+        # the rounding error of u = 1 + o, relative to u
+        c = ((1.0 - (uj - oj)) if uj >= 2.0 else (oj - (uj - 1.0))) / uj
+        s = f / (2.0 + f)
+        z = s * s
+        w = z * z
+        r = z * (g1 + w * (g3 + w * (g5 + w * g7))) + w * (g2 + w * (g4 + w * g6))
+        hfsq = 0.5 * f * f
+        o[j] = k * LN2_HI - ((hfsq - (s * (hfsq + r) + (k * LN2_LO + c))) - f)
+
+
 @njit(cache=True, nogil=True)
 def emissions(X, WT, WmuT, const, gaussian, t_power, out):
     """Emission log-densities ``out[q, j]`` of samples ``X[q]`` (whitened distance through the
@@ -135,6 +178,8 @@ def emissions(X, WT, WmuT, const, gaussian, t_power, out):
     LK = const.shape[0]
     ok = True
     y = np.empty(LK)
+    mi = np.empty(0 if gaussian else LK, dtype=np.int64)
+    kf = np.empty(0 if gaussian else LK)
     for q in range(m):
         o = out[q]
         for j in range(LK):
@@ -150,11 +195,13 @@ def emissions(X, WT, WmuT, const, gaussian, t_power, out):
                     y[j] += w[j] * xb
             for j in range(LK):
                 o[j] += y[j] * y[j]
+        if not gaussian:
+            _log1p_into(o, y, mi, kf)
         for j in range(LK):
             if gaussian:
                 v = const[j] - o[j]
             else:
-                v = const[j] + t_power * math.log1p(o[j])
+                v = const[j] + t_power * o[j]
             o[j] = v
             if not (v > NEG_INF and v < np.inf):
                 ok = False
