@@ -248,3 +248,31 @@ def test_the_vectorized_log1p_of_the_student_t_emissions_is_within_an_ulp_of_lib
     bad = np.array([np.inf, np.nan, 1.0])
     _fast._log1p_into(bad, np.empty(3), np.empty(3, dtype=np.int64), np.empty(3))
     assert np.isnan(bad[:2]).all() and bad[2] == math.log1p(1.0)
+
+
+def test_the_logarithmic_weights_sum_drops_only_terms_it_drowns():
+    """The exact sum takes the logarithmic weights relative to their largest term and skips
+    those below exp(-50) of it: the log of their sum as math.fsum gives it, to 1e-15
+    (terms 31 nats down still count; the skipped ones could not change a double)."""
+    import math
+
+    from teleseg.recognition import _fast
+
+    rng = np.random.default_rng(4)
+    for _ in range(200):
+        n = int(rng.integers(5, 40))
+        D = 40
+        rel = rng.choice([0.0, -3.0, -31.0, -31.5, -45.0, -49.0, -60.0, -800.0], size=n)
+        rel[rng.integers(n)] = 0.0
+        v = rel + rng.normal(scale=0.01, size=n) - 1.0  # log weight + log table, near 0
+        logT = np.log(rng.uniform(0.1, 1.0, size=(1, D)))
+        lg = v - logT[0, n - 1 - np.arange(n)]  # the term of slot i uses logT[0, n - 1 - i]
+        W = np.zeros(D)
+        W[:n] = lg - _fast.BIG
+        meta = np.array([[float(n), lg.max(), 0.0, 0.0]])
+        got = _fast._exact_sum(W, 0, np.ones(2 * D), 0, 0.0, 0, n, D, 0, logT, 0, n - 1, 1,
+                               meta, 0, np.zeros(14, dtype=np.int64), 8)
+        terms = (W[:n] + _fast.BIG) + logT[0, n - 1 - np.arange(n)]  # as stored
+        m = terms.max()
+        want = m + math.log(math.fsum(np.exp(terms - m)))
+        assert abs(got - want) <= 1e-15, (got, want)

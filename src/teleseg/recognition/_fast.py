@@ -112,6 +112,13 @@ def _lae(a, b):
     return b + math.log1p(math.exp(a - b)) if a - b > EXP_ZERO else b + 0.0
 
 
+LOG_DROWNED = -50.0
+"""In a sum of at most ``Dmax`` terms in log space, taken relative to its largest term (which
+adds 1), a term below ``exp(-50)`` of it is skipped: all of them together are below
+``110 · 2e-22``, far under the sum's own rounding (``2^-53``). Most logarithmic weights
+are (measured on 2Dletters: 52 of 289 per sample are within 50 nats of their largest)."""
+
+
 @njit(cache=True, inline="always")
 def _acc(acc, m, v):
     """One term ``v`` of a sum in log space kept as ``exp(m) · acc`` (``acc >= 1`` once a
@@ -364,7 +371,7 @@ def _exact_sum(Wn, wo, T2h, to, lin, sl, n, D, off, logT, s0, t, de, meta, j, st
     that is exact, else term by term in log space."""
     m = NEG_INF
     acc = 0.0
-    if meta[j, 0] > 0.0:  # the logarithmic weights
+    if meta[j, 0] > 0.0:  # the logarithmic weights: their largest term first
         nside = 0
         hi = NEG_INF
         x_sl = sl
@@ -377,15 +384,25 @@ def _exact_sum(Wn, wo, T2h, to, lin, sl, n, D, off, logT, s0, t, de, meta, j, st
                 nside += 1
                 if x + BIG > hi:
                     hi = x + BIG
-                lt = logT[j, t - s0 - i + de - 1]
-                if lt == NEG_INF:
-                    continue
-                acc, m = _acc(acc, m, x + BIG + lt)
+                v = x + BIG + logT[j, t - s0 - i + de - 1]
+                if v > m:
+                    m = v
         if which == 11:
             # the mass sums over the whole band: count what is still there (the logarithmic
             # weights of segments that have ended are gone), so later steps' bounds are tight
             meta[j, 0] = nside
             meta[j, 1] = hi
+        if m > NEG_INF:  # then their sum relative to it, without the terms it drowns
+            x_sl = sl
+            for i in range(n):
+                x = Wn[wo + x_sl]
+                x_sl += 1
+                if x_sl == D:
+                    x_sl = 0
+                if x < 0.0:
+                    v = x + BIG + logT[j, t - s0 - i + de - 1] - m
+                    if v > LOG_DROWNED:
+                        acc += math.exp(v)
     lside = m + math.log(acc) if m > NEG_INF else NEG_INF
     floor = n * SAFE_SUB
     if lin >= floor:
