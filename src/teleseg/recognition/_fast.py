@@ -32,6 +32,15 @@ log space. When a state's mass leaves ``[RENORM_LO, RENORM_HI]`` its scale moves
 weights are rewritten (logarithmic ones that come back into range become linear again), so
 the linear weights carry the mass and the slow paths stay rare.
 
+What it costs
+-------------
+About 120 ns per state and sample (26 letters of 10 states: 31 µs). Where a cheap bound
+settles a test, the costly form is not computed: the logarithmic weights' share of a bound
+without ``exp`` while they are all below ``exp(-690)`` (:func:`_side_ub`), no ``exp`` whose
+result is 0 or too small to change a sum (:func:`_lae`, :func:`_acc`, ``LOG_DROWNED``), and
+the bounds never touch a subnormal number (the product ``n · SUB`` was the step's hottest
+instruction; computing the bounds in normal numbers took 5 µs off 35).
+
 The same numbers as the log-space oracle of :mod:`teleseg.models.hsmm` at any tempo and
 duration sharpness (tested), for many sessions at once, one call per update (or per whole
 sequence, :func:`run`).
@@ -84,7 +93,7 @@ SUB = 5e-324
 """What a product that underflows may lose (the smallest subnormal)."""
 SAFE_SUB = SAFE * SUB * (1.0 + 2.0 ** -40)
 """``SAFE · SUB`` (rounded up), a normal number: the bounds are computed without a
-subnormal operand (an operation on one takes a microcode assist, about a hundred cycles)."""
+subnormal operand or result (``n · SUB`` was the step's hottest instruction)."""
 NEG_INF = -np.inf
 LOG_RENORM_HI = float(np.log(RENORM_HI))
 LOG_RENORM_LO = float(np.log(RENORM_LO))
