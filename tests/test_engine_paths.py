@@ -109,3 +109,170 @@ def test_the_bounds_on_logarithmic_weights_cover_every_one_still_in_a_band(small
                     assert e.meta[0, j, 1] >= side.max() - 1e-12 * abs(side.max())
         recounts += e.stats[11]
     assert recounts > 0  # the recount ran
+
+
+def test_the_bound_of_the_logarithmic_weights_skips_exp_only_where_it_is_zero():
+    """The logarithmic weights' share of a linear sum's bound, ``nside · exp(hi) · SC``, is
+    taken without calling ``exp`` where that gives 0: every value of the full formula, to
+    the bit, also across the underflow (subnormal results down to -745.13) and above 700."""
+    import math
+
+    from teleseg.recognition import _fast
+
+    his = np.concatenate([np.linspace(-800.0, 720.0, 30001),
+                          [-746.0, -745.2, -745.13, -745.0, -744.44, -708.4, -np.inf, 700.0]])
+    for nside in (0.0, 1.0, 7.0):
+        for hi in his:
+            want = nside * math.exp(min(hi, 700.0)) * _fast.SC if nside > 0.0 else 0.0
+            assert _fast._side(nside, hi, _fast.SC) == want, (nside, hi)
+
+
+def test_the_cheap_bound_of_the_logarithmic_weights_is_never_below_their_share():
+    """Without an ``exp`` call the share of the logarithmic weights is bounded from above
+    (every weight below exp(-690)); the bound is never below the share, and is the share
+    itself above -690 (else a sum would be taken as exact that is not)."""
+    import math
+
+    from teleseg.recognition import _fast
+
+    his = np.concatenate([np.linspace(-760.0, 710.0, 20001), [-690.0, -689.999, -np.inf]])
+    for nside in (1.0, 3.0, 1e4):
+        for hi in his:
+            share = _fast._side(nside, hi, _fast.SC)
+            ub = _fast._side_ub(nside, hi, _fast.SC)
+            assert ub >= share, (nside, hi)
+            if hi > -690.0:
+                assert ub == share
+            assert share == nside * math.exp(min(hi, 700.0)) * _fast.SC
+
+
+def test_log_space_sums_skip_exp_only_where_it_changes_nothing():
+    """``_lae`` and the log-space accumulation ``_acc`` skip ``exp`` where it cannot change
+    the result: the same bits as the plain formulas, for differences across both
+    thresholds (-746 for ``_lae``, -37 for a term added to a sum >= 1)."""
+    import math
+
+    from teleseg.recognition import _fast
+
+    rng = np.random.default_rng(0)
+    diffs = np.concatenate([np.linspace(-800.0, 0.0, 8001), -36.0 - 2.0 * rng.random(4000)])
+    for a in (0.0, 1e-300, 3e-17, -2.5, 700.0):
+        for d in diffs:
+            b = a + d
+            want = a + math.log1p(math.exp(b - a))
+            assert _fast._lae(a, b) == want and _fast._lae(b, a) == want, (a, d)
+    for _ in range(300):  # sums of terms spread over many nats, in any order
+        v = rng.choice([0.0, -30.0, -37.0, -40.0, -800.0]) + rng.normal(size=40) * \
+            rng.choice([0.5, 5.0, 50.0, 500.0])
+        acc, m = 0.0, -np.inf
+        acc_ref, m_ref = 0.0, -np.inf
+        for x in v:
+            acc, m = _fast._acc(acc, m, x)
+            if x > m_ref:
+                acc_ref, m_ref = acc_ref * math.exp(m_ref - x) + 1.0, x
+            else:
+                acc_ref += math.exp(x - m_ref)
+        assert (acc, m) == (acc_ref, m_ref)
+
+
+def test_the_exactness_threshold_is_safe_times_what_a_sum_may_leave_out():
+    """A linear sum is taken as exact when it is at least ``_threshold``: ``SAFE`` times
+    what it may have left out (``SUB`` per product, and the logarithmic weights' share),
+    computed in normal numbers only; never below that (to rounding), and not far above."""
+    from fractions import Fraction
+
+    from teleseg.recognition import _fast
+
+    rng = np.random.default_rng(1)
+    shares = np.concatenate([[0.0], 10.0 ** rng.uniform(-300, 10, 3000)])
+    for side in shares:
+        for n in (1, 7, 39, 110, 2600):
+            want = Fraction(_fast.SAFE) * (n * Fraction(_fast.SUB) + Fraction(side))
+            got = Fraction(_fast._threshold(side, n))
+            assert want * (1 - Fraction(1, 2 ** 50)) <= got <= want * (1 + Fraction(1, 2 ** 30))
+
+
+def test_one_session_takes_the_short_path_with_the_general_paths_results(small_bank,
+                                                                         small_data):
+    """A single-session filter on the compiled engine updates through ``update_one`` (the
+    Remote's call): at every sample the same posterior, log-likelihoods, top letter and
+    states, of the same types and shapes, as the general path; a letter that cannot start
+    stays dead on both; a refused sample changes nothing on either."""
+    import dataclasses
+
+    p0 = small_bank.recognition_hsmm(0.25)
+    pi = p0.initial_probs.copy()
+    pi[1] = 0.0
+    p = dataclasses.replace(p0, initial_probs=pi)
+    x = features(small_data["P"].pos[1], small_data.dt)
+    short, general = LetterFilter(p, dof=3.0), LetterFilter(p, dof=3.0)
+    general._one = False
+    assert short._one and short.engine == "numba"
+    calls = []
+    orig = short._engine.update_one
+    short._engine.update_one = lambda *a: calls.append(1) or orig(*a)
+    for t in range(len(x)):
+        a, b = short.update(x[t]), general.update(x[t])
+        for u, v in zip(a, b, strict=True):
+            u, v = np.asarray(u), np.asarray(v)
+            assert u.shape == v.shape and u.dtype == v.dtype
+            np.testing.assert_array_equal(u, v)
+        assert a.log_likelihood[1] == -np.inf
+    assert len(calls) == len(x)
+    for f in (short, general):
+        with pytest.raises(ValueError, match="refused"):
+            f.update(np.array([1e160, 0.0, 0.0, 0.0]))
+        assert f.t == len(x)
+    np.testing.assert_array_equal(short.result().log_likelihood,
+                                  general.result().log_likelihood)
+
+
+def test_the_vectorized_log1p_of_the_student_t_emissions_is_within_an_ulp_of_libm():
+    """The Student-t emissions take ``log1p`` of every squared distance in vectorized
+    loops (fdlibm's algorithm): within an ulp of libm's over the whole range of doubles
+    (tiny distances, where ``1 + o`` rounds, included), NaN where the distance is not
+    finite (so the sample is refused as before)."""
+    import math
+
+    from teleseg.recognition import _fast
+
+    rng = np.random.default_rng(2)
+    o = np.concatenate([10.0 ** rng.uniform(-24, 308, 200000), rng.random(100000) * 4,
+                        [0.0, 5e-324, 1e-300, 1.1e-16, 2.2e-16, 0.41421356237, 1.0, 2.0,
+                         2.0 ** 53, 2.0 ** 53 + 2, 1.7e308]])
+    want = np.array([math.log1p(v) for v in o])
+    got = o.copy()
+    n = o.size
+    _fast._log1p_into(got, np.empty(n), np.empty(n, dtype=np.int64), np.empty(n))
+    assert np.all(np.abs(got - want) <= np.spacing(np.abs(want)))
+    bad = np.array([np.inf, np.nan, 1.0])
+    _fast._log1p_into(bad, np.empty(3), np.empty(3, dtype=np.int64), np.empty(3))
+    assert np.isnan(bad[:2]).all() and bad[2] == math.log1p(1.0)
+
+
+def test_the_logarithmic_weights_sum_drops_only_terms_it_drowns():
+    """The exact sum takes the logarithmic weights relative to their largest term and skips
+    those below exp(-50) of it: the log of their sum as math.fsum gives it, to 1e-15
+    (terms 31 nats down still count; the skipped ones could not change a double)."""
+    import math
+
+    from teleseg.recognition import _fast
+
+    rng = np.random.default_rng(4)
+    for _ in range(200):
+        n = int(rng.integers(5, 40))
+        D = 40
+        rel = rng.choice([0.0, -3.0, -31.0, -31.5, -45.0, -49.0, -60.0, -800.0], size=n)
+        rel[rng.integers(n)] = 0.0
+        v = rel + rng.normal(scale=0.01, size=n) - 1.0  # log weight + log table, near 0
+        logT = np.log(rng.uniform(0.1, 1.0, size=(1, D)))
+        lg = v - logT[0, n - 1 - np.arange(n)]  # the term of slot i uses logT[0, n - 1 - i]
+        W = np.zeros(D)
+        W[:n] = lg - _fast.BIG
+        meta = np.array([[float(n), lg.max(), 0.0, 0.0]])
+        got = _fast._exact_sum(W, 0, np.ones(2 * D), 0, 0.0, 0, n, D, 0, logT, 0, n - 1, 1,
+                               meta, 0, np.zeros(14, dtype=np.int64), 8)
+        terms = (W[:n] + _fast.BIG) + logT[0, n - 1 - np.arange(n)]  # as stored
+        m = terms.max()
+        want = m + math.log(math.fsum(np.exp(terms - m)))
+        assert abs(got - want) <= 1e-15, (got, want)

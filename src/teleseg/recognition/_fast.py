@@ -32,6 +32,15 @@ log space. When a state's mass leaves ``[RENORM_LO, RENORM_HI]`` its scale moves
 weights are rewritten (logarithmic ones that come back into range become linear again), so
 the linear weights carry the mass and the slow paths stay rare.
 
+What it costs
+-------------
+About 120 ns per state and sample (26 letters of 10 states: 31 µs). Where a cheap bound
+settles a test, the costly form is not computed: the logarithmic weights' share of a bound
+without ``exp`` while they are all below ``exp(-690)`` (:func:`_side_ub`), no ``exp`` whose
+result is 0 or too small to change a sum (:func:`_lae`, :func:`_acc`, ``LOG_DROWNED``), and
+the bounds never touch a subnormal number (the product ``n · SUB`` was the step's hottest
+instruction; computing the bounds in normal numbers took 5 µs off 35).
+
 The same numbers as the log-space oracle of :mod:`teleseg.models.hsmm` at any tempo and
 duration sharpness (tested), for many sessions at once, one call per update (or per whole
 sequence, :func:`run`).
@@ -82,6 +91,9 @@ SAFE = 1e17
 """A linear sum is taken as exact when it is this many times what it may have left out."""
 SUB = 5e-324
 """What a product that underflows may lose (the smallest subnormal)."""
+SAFE_SUB = SAFE * SUB * (1.0 + 2.0 ** -40)
+"""``SAFE · SUB`` (rounded up), a normal number: the bounds are computed without a
+subnormal operand or result (``n · SUB`` was the step's hottest instruction)."""
 NEG_INF = -np.inf
 LOG_RENORM_HI = float(np.log(RENORM_HI))
 LOG_RENORM_LO = float(np.log(RENORM_LO))
@@ -89,16 +101,87 @@ FM = {"reassoc", "contract"}
 """numba fastmath flags for the dot products (vectorized sums; no finite-math assumption)."""
 
 
+EXP_ZERO = -746.0
+"""``exp(x)`` is exactly 0 below this (the smallest subnormal is ``exp(-744.44)``; libm's
+exp reaches that result only through its slow underflow path)."""
+ACC_SKIP = -37.0
+"""A term ``exp(x)`` below this is under half an ulp of 1 (``exp(-36.8) < 2^-53``): added to
+a sum that is at least 1 it leaves the sum as it is, to the bit."""
+
+
 @njit(cache=True, inline="always")
 def _lae(a, b):
-    """log(exp(a) + exp(b))."""
+    """log(exp(a) + exp(b)); without a call where ``exp`` of the difference is 0."""
     if a == NEG_INF:
         return b
     if b == NEG_INF:
         return a
     if a > b:
-        return a + math.log1p(math.exp(b - a))
-    return b + math.log1p(math.exp(a - b))
+        return a + math.log1p(math.exp(b - a)) if b - a > EXP_ZERO else a + 0.0
+    return b + math.log1p(math.exp(a - b)) if a - b > EXP_ZERO else b + 0.0
+
+
+LOG_DROWNED = -50.0
+"""In a sum of at most ``Dmax`` terms in log space, taken relative to its largest term (which
+adds 1), a term below ``exp(-50)`` of it is skipped: all of them together are below
+``110 · 2e-22``, far under the sum's own rounding (``2^-53``). Most logarithmic weights
+are (measured on 2Dletters: 52 of 289 per sample are within 50 nats of their largest)."""
+
+
+@njit(cache=True, inline="always")
+def _acc(acc, m, v):
+    """One term ``v`` of a sum in log space kept as ``exp(m) · acc`` (``acc >= 1`` once a
+    term is in): the new (acc, m). No ``exp`` call where it could not change ``acc``."""
+    if v > m:
+        if m - v > EXP_ZERO:
+            return acc * math.exp(m - v) + 1.0, v
+        return acc * 0.0 + 1.0, v
+    if v - m > ACC_SKIP:
+        return acc + math.exp(v - m), m
+    return acc, m
+
+
+# fdlibm's log1p (e_log.c, s_log1p.c): log(1 + f) = f - hfsq + s (hfsq + R(s^2)), s = f/(2+f)
+LN2_HI, LN2_LO = 6.93147180369123816490e-01, 1.90821492927058770002e-10
+LG = (6.666666666666735130e-01, 3.999999999940941908e-01, 2.857142874366239149e-01,
+      2.222219843214978396e-01, 1.818357216161805012e-01, 1.531383769920937332e-01,
+      1.479819860511658591e-01)
+MANT_BITS = (1 << 52) - 1
+ONE_BITS = 1023 << 52
+SQRT2 = math.sqrt(2.0)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _log1p_into(o, u, mi, kf):
+    """``o[j] <- log1p(o[j])`` for every ``o[j] >= 0`` (NaN where ``o[j]`` is not finite),
+    within an ulp of libm's (fdlibm's algorithm), in loops without calls or branches that
+    vectorize: a quarter of libm's time. ``u``, ``mi``, ``kf`` are scratch (as long as ``o``).
+    The error model without division checks is what lets the divisions vectorize."""
+    n = o.shape[0]
+    for j in range(n):
+        u[j] = 1.0 + o[j]
+    ub = u.view(np.int64)
+    for j in range(n):  # u = 2^k m, m in [1, 2)
+        b = ub[j]
+        mi[j] = (b & MANT_BITS) | ONE_BITS
+        kf[j] = float((b >> 52) - 1023)
+    mf = mi.view(np.float64)
+    g1, g2, g3, g4, g5, g6, g7 = LG
+    for j in range(n):
+        m = mf[j]
+        big = m > SQRT2  # m in [sqrt(2)/2, sqrt(2))
+        f = (0.5 * m if big else m) - 1.0
+        k = kf[j] + (1.0 if big else 0.0)
+        oj = o[j]
+        uj = u[j]
+        # the rounding error of u = 1 + o, relative to u
+        c = ((1.0 - (uj - oj)) if uj >= 2.0 else (oj - (uj - 1.0))) / uj
+        s = f / (2.0 + f)
+        z = s * s
+        w = z * z
+        r = z * (g1 + w * (g3 + w * (g5 + w * g7))) + w * (g2 + w * (g4 + w * g6))
+        hfsq = 0.5 * f * f
+        o[j] = k * LN2_HI - ((hfsq - (s * (hfsq + r) + (k * LN2_LO + c))) - f)
 
 
 @njit(cache=True, nogil=True)
@@ -111,6 +194,8 @@ def emissions(X, WT, WmuT, const, gaussian, t_power, out):
     LK = const.shape[0]
     ok = True
     y = np.empty(LK)
+    mi = np.empty(0 if gaussian else LK, dtype=np.int64)
+    kf = np.empty(0 if gaussian else LK)
     for q in range(m):
         o = out[q]
         for j in range(LK):
@@ -126,11 +211,13 @@ def emissions(X, WT, WmuT, const, gaussian, t_power, out):
                     y[j] += w[j] * xb
             for j in range(LK):
                 o[j] += y[j] * y[j]
+        if not gaussian:
+            _log1p_into(o, y, mi, kf)
         for j in range(LK):
             if gaussian:
                 v = const[j] - o[j]
             else:
-                v = const[j] + t_power * math.log1p(o[j])
+                v = const[j] + t_power * o[j]
             o[j] = v
             if not (v > NEG_INF and v < np.inf):
                 ok = False
@@ -158,6 +245,25 @@ def _ring_dot(Wn, wo, T2, to, a, n, D, off):
     return acc
 
 
+@njit(cache=True, fastmath=FM)
+def _band_sums(Wn, wb, p2, pb, s2, sb, n):
+    """``Σ_i max(w_i, 0) p2[pb + i]`` and ``Σ_i max(w_i, 0) s2[sb + i]`` over the ``n``
+    weights ``w_i = Wn[wb + i]``: what ends and what goes on, one pass over contiguous
+    memory. Its own function for the fastmath flags (the sums reassociated: vectorized,
+    4 lanes at a time), which the rest of the step does not get; no branch inside, so numba
+    drops the arrays' reference counts."""
+    se = 0.0
+    sm = 0.0
+    w0 = uint64(wb)
+    p0 = uint64(pb)
+    s0 = uint64(sb)
+    for i in range(uint64(n)):
+        w = max(Wn[w0 + i], 0.0)
+        se += w * p2[p0 + i]
+        sm += w * s2[s0 + i]
+    return se, sm
+
+
 @njit(cache=True, inline="always")
 def _slot(cur, t, s, D):
     """The ring slot of start sample ``s`` (``s % D``, with ``cur = t % D``; t - s <= D)."""
@@ -181,12 +287,7 @@ def _log_sum(Wn, wo, sl, s0, s1, D, logT, j, t, de):
         lt = logT[j, t - s + de - 1]
         if lt == NEG_INF:
             continue
-        v = math.log(x) + lt
-        if v > m:
-            acc = acc * math.exp(m - v) + 1.0
-            m = v
-        else:
-            acc += math.exp(v - m)
+        acc, m = _acc(acc, m, math.log(x) + lt)
     return m + math.log(acc) if m > NEG_INF else NEG_INF
 
 
@@ -232,15 +333,40 @@ def _rescale(Wn, wo, sl, s0, s1, D, d, meta, j):
 
 
 @njit(cache=True, inline="always")
-def _lost(nside, side_hi, n_terms, sc):
-    """What a linear sum (in the units of tables scaled by ``sc``) over ``n_terms`` weights of
-    a state may have left out: the products' rounding below the normal range, and its
-    ``nside`` logarithmic weights (the largest ``side_hi``). Scalars only: an inlined
-    function that takes an array costs two atomic reference counts per call."""
-    lost = n_terms * SUB
-    if nside > 0.0:
-        lost += nside * math.exp(min(side_hi, 700.0)) * sc
-    return lost
+def _side(nside, side_hi, sc):
+    """What the ``nside`` logarithmic weights of a state (the largest ``side_hi``) may add to
+    a linear sum in the units of tables scaled by ``sc``: ``nside · exp(side_hi) · sc``, 0
+    without an ``exp`` call where that is 0 anyway (no weight, or ``exp`` underflows to 0).
+    Scalars only: an inlined function that takes an array costs two atomic reference counts
+    per call."""
+    if nside > 0.0 and side_hi > EXP_ZERO:
+        return nside * math.exp(min(side_hi, 700.0)) * sc
+    return 0.0
+
+
+EXP_690 = math.exp(-690.0) * (1.0 + 1e-12)
+"""Above ``exp(x)`` for every ``x <= -690`` (libm's exp is within an ulp and increasing)."""
+
+
+@njit(cache=True, inline="always")
+def _side_ub(nside, side_hi, sc):
+    """An upper bound of :func:`_side` without an ``exp`` call where every logarithmic
+    weight is below ``exp(-690)`` (the usual case: a weight becomes a logarithm below
+    ``TINY``), else :func:`_side` itself. A linear sum shown exact against this bound is
+    exact against :func:`_side` (the rounded sums and products are monotonic); only where it
+    is not is the bound taken again with :func:`_side` (``_side_ub(..) == _side(..)``
+    tells)."""
+    if nside > 0.0 and side_hi <= -690.0:
+        return nside * EXP_690 * sc
+    return _side(nside, side_hi, sc)
+
+
+@njit(cache=True, inline="always")
+def _threshold(side, n_terms):
+    """``SAFE`` times what a linear sum over ``n_terms`` weights of a state may have left
+    out: the products' rounding below the normal range (``SUB`` each) and its logarithmic
+    weights (``side``, from :func:`_side`). The sum is exact when it is at least this."""
+    return n_terms * SAFE_SUB + SAFE * side
 
 
 @njit(cache=True)
@@ -254,7 +380,7 @@ def _exact_sum(Wn, wo, T2h, to, lin, sl, n, D, off, logT, s0, t, de, meta, j, st
     that is exact, else term by term in log space."""
     m = NEG_INF
     acc = 0.0
-    if meta[j, 0] > 0.0:  # the logarithmic weights
+    if meta[j, 0] > 0.0:  # the logarithmic weights: their largest term first
         nside = 0
         hi = NEG_INF
         x_sl = sl
@@ -267,22 +393,27 @@ def _exact_sum(Wn, wo, T2h, to, lin, sl, n, D, off, logT, s0, t, de, meta, j, st
                 nside += 1
                 if x + BIG > hi:
                     hi = x + BIG
-                lt = logT[j, t - s0 - i + de - 1]
-                if lt == NEG_INF:
-                    continue
-                v = x + BIG + lt
+                v = x + BIG + logT[j, t - s0 - i + de - 1]
                 if v > m:
-                    acc = acc * math.exp(m - v) + 1.0
                     m = v
-                else:
-                    acc += math.exp(v - m)
         if which == 11:
             # the mass sums over the whole band: count what is still there (the logarithmic
             # weights of segments that have ended are gone), so later steps' bounds are tight
             meta[j, 0] = nside
             meta[j, 1] = hi
+        if m > NEG_INF:  # then their sum relative to it, without the terms it drowns
+            x_sl = sl
+            for i in range(n):
+                x = Wn[wo + x_sl]
+                x_sl += 1
+                if x_sl == D:
+                    x_sl = 0
+                if x < 0.0:
+                    v = x + BIG + logT[j, t - s0 - i + de - 1] - m
+                    if v > LOG_DROWNED:
+                        acc += math.exp(v)
     lside = m + math.log(acc) if m > NEG_INF else NEG_INF
-    floor = SAFE * n * SUB
+    floor = n * SAFE_SUB
     if lin >= floor:
         stats[which] += 1
         return _lae(math.log(lin) - LOG_SC, lside)
@@ -301,7 +432,8 @@ def _mass(Wn, wo, sl, a, b, D, s2, s2h, to, off_m, logs, t, meta, j, stats):
     weights included where they matter)."""
     n = b - a + 1
     sm = _ring_dot(Wn, wo, s2, to, sl, n, D, off_m)
-    if sm >= SAFE * _lost(meta[j, 0], meta[j, 1], n, SC):
+    if (sm >= _threshold(_side_ub(meta[j, 0], meta[j, 1], SC), n)
+            or sm >= _threshold(_side(meta[j, 0], meta[j, 1], SC), n)):
         return sm * ISC
     lm = _exact_sum(Wn, wo, s2h, to, sm, sl, n, D, off_m, logs, a, t, 1, meta, j, stats, 11)
     return math.exp(lm) if lm > NEG_INF else 0.0
@@ -363,50 +495,32 @@ def _step(t, llrow, L, K, Wn, lon, hin, Gn, Mn, mt, cn, lln, pn,
                 sm = 0.0
                 sl = _slot(c, t, a1, D) if b >= a1 else 0
                 if b >= a1:
-                    # the ring from slot sl to its end, then from its start; four partial
-                    # sums of each (independent chains: the adds do not wait on each other)
-                    e_0 = e_1 = e_2 = e_3 = 0.0
-                    m_0 = m_1 = m_2 = m_3 = 0.0
+                    # the ring from slot sl to its end, then from its start
                     n1 = min(b - a1 + 1, D - sl)
-                    for part in range(2):
-                        if part == 0:
-                            nn = uint64(n1)
-                            wb = uint64(r0 + sl)
-                            pb = uint64(2 * r0 + sl + off_e)
-                            sb = uint64(2 * r0 + sl + off_m)
-                        else:
-                            nn = uint64(b - a1 + 1 - n1)
-                            wb = uint64(r0)
-                            pb = uint64(2 * r0 + off_e)
-                            sb = uint64(2 * r0 + off_m)
-                        i = uint64(0)
-                        while i + uint64(4) <= nn:
-                            w0 = max(Wn[wb + i], 0.0)
-                            w1 = max(Wn[wb + i + uint64(1)], 0.0)
-                            w2 = max(Wn[wb + i + uint64(2)], 0.0)
-                            w3 = max(Wn[wb + i + uint64(3)], 0.0)
-                            e_0 += w0 * p2[pb + i]
-                            e_1 += w1 * p2[pb + i + uint64(1)]
-                            e_2 += w2 * p2[pb + i + uint64(2)]
-                            e_3 += w3 * p2[pb + i + uint64(3)]
-                            m_0 += w0 * s2[sb + i]
-                            m_1 += w1 * s2[sb + i + uint64(1)]
-                            m_2 += w2 * s2[sb + i + uint64(2)]
-                            m_3 += w3 * s2[sb + i + uint64(3)]
-                            i += uint64(4)
-                        while i < nn:
-                            w0 = max(Wn[wb + i], 0.0)
-                            e_0 += w0 * p2[pb + i]
-                            m_0 += w0 * s2[sb + i]
-                            i += uint64(1)
-                    se = (e_0 + e_1) + (e_2 + e_3)
-                    sm = (m_0 + m_1) + (m_2 + m_3)
+                    se, sm = _band_sums(Wn, r0 + sl, p2, 2 * r0 + sl + off_e, s2,
+                                        2 * r0 + sl + off_m, n1)
+                    n2 = b - a1 + 1 - n1
+                    if n2 > 0:
+                        se2, sm2 = _band_sums(Wn, r0, p2, 2 * r0 + off_e, s2, 2 * r0 + off_m,
+                                              n2)
+                        se += se2
+                        sm += sm2
                 if a <= t - eh <= b:  # the oldest segment (slot c) can only end
                     se += max(Wn[r0 + c], 0.0) * p2[2 * r0 + D]
                 e0 = max(a, t - eh)
                 e1 = min(b, t - e_lo[j])
+                # the logarithmic weights' share of both bounds, first an upper bound
+                # (``bound``), their exact share only where that does not show a sum exact
+                # (the ended sum's exact path below leaves mt[j] as it is)
+                side = _side_ub(mt[j, 0], mt[j, 1], SC)
+                bound = side > 0.0 and mt[j, 1] <= -690.0
                 if e1 >= e0:
-                    if se >= SAFE * _lost(mt[j, 0], mt[j, 1], e1 - e0 + 1, SC):
+                    ok = se >= _threshold(side, e1 - e0 + 1)
+                    if not ok and bound:
+                        side = _side(mt[j, 0], mt[j, 1], SC)
+                        bound = False
+                        ok = se >= _threshold(side, e1 - e0 + 1)
+                    if ok:
                         if se >= 1e-280:
                             ended[j] = se * ISC
                         elif se > 0.0:  # exact, but below the normal range unscaled
@@ -421,7 +535,9 @@ def _step(t, llrow, L, K, Wn, lon, hin, Gn, Mn, mt, cn, lln, pn,
                     Mn[j] = 0.0
                     continue
                 stats[7] += b - a + 1
-                exact = sm >= SAFE * _lost(mt[j, 0], mt[j, 1], b - a + 1, SC)
+                exact = sm >= _threshold(side, b - a + 1)
+                if not exact and bound:
+                    exact = sm >= _threshold(_side(mt[j, 0], mt[j, 1], SC), b - a + 1)
                 if exact and sm * ISC >= RENORM_LO:
                     Mn[j] = sm * ISC
                     continue
