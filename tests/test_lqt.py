@@ -98,11 +98,53 @@ def test_riccati_rollout_equals_least_squares(seed, variant):
 def test_kronecker_and_plain_recursions_agree(monkeypatch):
     rng = np.random.default_rng(7)
     A, B, Q, R, r, x0 = random_problem(rng, 4, 2, 30)
+    monkeypatch.setattr(lqt, "USE_KERNEL", False)
     fast = lqt_backward(A, B, Q, R, r)
     monkeypatch.setattr(lqt, "KRON_MAX_STATE", 0)
     plain = lqt_backward(A, B, Q, R, r)
     for a, b in zip(fast, plain, strict=True):
         np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-10)
+
+
+def _max_rel(a, b):
+    return np.abs(a - b).max() / max(np.abs(b).max(), 1e-300)
+
+
+@pytest.mark.skipif(not lqt._fast.available(), reason="the compiled kernels need numba")
+@pytest.mark.parametrize("per_step_R", [False, True])
+@pytest.mark.parametrize("n, m, T", [(4, 2, 200), (1, 1, 3), (3, 2, 1), (6, 3, 40),
+                                     (lqt.KRON_MAX_STATE + 1, 2, 12)])
+def test_the_compiled_kernels_equal_the_numpy_recursions(monkeypatch, n, m, T, per_step_R):
+    rng = np.random.default_rng(n * 100 + T)
+    A, B, Q, R, r, x0 = random_problem(rng, n, m, T, per_step_R=per_step_R)
+    # a stable A: an unstable one amplifies round-off backwards in t (any two recursions part)
+    A = 0.9 * A / max(1.0, np.abs(np.linalg.eigvals(A)).max())
+    monkeypatch.setattr(lqt, "USE_KERNEL", True)
+    sol = lqt_backward(A, B, Q, R, r)
+    x, u = rollout(sol, A, B, x0)
+    monkeypatch.setattr(lqt, "USE_KERNEL", False)
+    ref = lqt_backward(A, B, Q, R, r)
+    x_ref, u_ref = rollout(ref, A, B, x0)
+    for a, b in zip(list(sol) + [x, u], list(ref) + [x_ref, u_ref], strict=True):
+        assert a.shape == b.shape
+        assert _max_rel(a, b) <= 1e-12
+    np.testing.assert_array_equal(sol.P, np.swapaxes(sol.P, -1, -2))
+    np.testing.assert_array_equal(x[0], x0)
+
+
+@pytest.mark.parametrize("kernel", [False, True])
+def test_a_control_weight_too_small_for_q_names_the_step(monkeypatch, kernel):
+    if kernel and not lqt._fast.available():
+        pytest.skip("the compiled kernels need numba")
+    monkeypatch.setattr(lqt, "USE_KERNEL", kernel)
+    A, B = double_integrator(0.1, 2)
+    T = 4
+    b = B @ np.ones(2)  # B^T Q_T B = c (B^T b)(B^T b)^T: rank one, equal entries
+    Q = np.zeros((T + 1, 4, 4))
+    Q[T] = 1e30 * np.outer(b, b)  # G = R + that: its second pivot is exactly 0 in doubles
+    with pytest.raises(LQTError, match=rf"^R \+ B\^T P B is not positive definite at step "
+                                       rf"{T - 1} \(its leading minor of order 2 is not\)"):
+        lqt_backward(A, B, Q, 1e-5 * np.eye(2), np.zeros((T + 1, 4)))
 
 
 def test_large_state_uses_plain_recursion_and_matches_least_squares():

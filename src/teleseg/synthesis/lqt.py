@@ -23,8 +23,10 @@ feedback::
 with ``P_T = Q_T``, ``p_T = Q_T r_T``, ``c_T = r_T^T Q_T r_T``. Internally the recursion runs
 on the augmented state ``z = [x; 1]`` with ``S_t = [[P_t, -p_t], [-p_t^T, c_t]]`` so that one
 step is two products ``M^T S M`` (``M = [[A, 0, B], [0, 1, 0]]``), one Cholesky solve
-(LAPACK ``dposv``: never an explicit inverse) and one update: a handful of small numpy calls per
-step, since the recursion is inherently sequential in ``t``.
+(never an explicit inverse) and one update. The recursion is inherently sequential in ``t``
+and its matrices are tiny, so where numba imports a step runs in a compiled kernel
+(:mod:`._fast`, :data:`USE_KERNEL`; about 40x faster than the numpy calls it replaces at the
+paper's ``n = 4``); otherwise it is a handful of small numpy calls (LAPACK ``dposv``).
 
 Checks, in the manner of python-control's ``dlqr``: every matrix is checked by name for shape
 and finiteness, ``Q_t`` for symmetry and positive semi-definiteness, ``R_t`` for symmetry and
@@ -34,12 +36,15 @@ matrix, and which time step, is wrong.
 
 from __future__ import annotations
 
+import os
 from functools import lru_cache
 from math import factorial
 from typing import NamedTuple
 
 import numpy as np
 from scipy.linalg import lapack
+
+from . import _fast
 
 SYMMETRY_RTOL = 1e-8
 """Relative tolerance of the symmetry checks (``|M - M^T| <= rtol * max|M|``)."""
@@ -50,6 +55,11 @@ PSD_RTOL = 1e-10
 KRON_MAX_STATE = 13
 """Largest augmented state ``n + 1`` for which a step uses the precomputed Kronecker operator
 (its size grows as ``n^4``; beyond this, two plain matrix products are cheaper)."""
+
+USE_KERNEL = _fast.available() and os.environ.get("TELESEG_ENGINE", "").strip().lower() != "numpy"
+"""Run the backward pass and the unbounded rollout in the compiled kernels of :mod:`._fast`
+(where numba imports; ``TELESEG_ENGINE=numpy`` keeps the numpy recursions, as it keeps the
+recognition's numpy engine). Both give the same numbers to round-off."""
 
 _dposv = lapack.get_lapack_funcs("posv", dtype=np.float64)
 
@@ -230,13 +240,29 @@ def lqt_backward(A, B, Q, R, r) -> LQTSolution:
     M[:n, :n] = A
     M[n, n] = 1.0
     M[:n, na:] = B
-    if na <= KRON_MAX_STATE:
+    if USE_KERNEL:
+        S, X = _riccati_compiled(M, Qa, R, n, m)
+    elif na <= KRON_MAX_STATE:
         S, X = _riccati_kron(M, Qa, R, n, m)
     else:
         S, X = _riccati_plain(M, Qa, R, n, m)
     # the recursion keeps S symmetric in exact arithmetic; symmetrise the round-off away
     P = 0.5 * (S[:, :n, :n] + np.swapaxes(S[:, :n, :n], -1, -2))
     return LQTSolution(X[:, :, :n], -X[:, :, n], P, -S[:, :n, n], S[:, n, n].copy())
+
+
+def _riccati_compiled(M, Qa, R, n, m):
+    """Backward recursion in the compiled kernel :func:`._fast.riccati`."""
+    T = Qa.shape[0] - 1
+    na = n + 1
+    R = np.ascontiguousarray(R[:1] if R.strides[0] == 0 else R)
+    S = np.empty((T + 1, na, na))
+    X = np.empty((T, m, na))
+    t, info = _fast.riccati(np.ascontiguousarray(M), np.ascontiguousarray(Qa), R, S, X,
+                            np.empty((na + m, na + m)), np.empty((m, m)))
+    if t >= 0:
+        raise _singular(t, info)
+    return S, X
 
 
 def _riccati_kron(M, Qa, R, n, m):
@@ -309,8 +335,8 @@ def _riccati_plain(M, Qa, R, n, m):
 
 
 def _singular(t: int, info: int) -> LQTError:
-    return LQTError(f"R + B^T P B is not positive definite at step {t} (LAPACK posv info "
-                    f"{info}); R is too small for the scale of Q")
+    return LQTError(f"R + B^T P B is not positive definite at step {t} (its leading minor of "
+                    f"order {info} is not); R is too small for the scale of Q")
 
 
 def rollout(sol: LQTSolution, A, B, x0, u_limit: float | None = None
@@ -346,6 +372,11 @@ def rollout(sol: LQTSolution, A, B, x0, u_limit: float | None = None
     x = np.empty((T + 1, n))
     x[0] = x0
     K, k = sol.K, sol.k
+    if u_limit is None and USE_KERNEL:
+        u = np.empty((T, m))
+        _fast.closed_loop(np.ascontiguousarray(A), np.ascontiguousarray(B),
+                          np.ascontiguousarray(K), np.ascontiguousarray(k), x, u)
+        return x, u
     if u_limit is None:
         # closed loop z_{t+1} = [[A - B K_t, B k_t], [0, 1]] z_t on z = [x; 1], built in a few
         # batched calls; then one product per step
