@@ -237,6 +237,80 @@ def test_synthesize_letter_and_trajectory_fields(data):
                                atol=1e-9)
 
 
+def _composed(p, alpha, n_steps, x0, dt, kinds, speedup=1.0, limits=None):
+    """The synthesis as its parts compose it (eqs. 14-16), step by step."""
+    from teleseg.synthesis import reference as ref
+
+    a = alpha / alpha.sum()
+    future = predict_state_sequence(p, a, ref.horizon(p, a, n_steps))
+    if speedup != 1:
+        future = compress_states(future, speedup)
+    states = np.concatenate([[ref.current_state(a)], future])
+    targets = state_targets(p.means, p.covs, kinds, 2, speedup)
+    return ref.track(ref.build_reference(targets, states), x0, dt, ref.DEFAULT_R / speedup ** 4,
+                     0.0, speedup, limits)
+
+
+@pytest.mark.parametrize("kernel", [True, False])
+def test_synthesis_equals_its_parts_composed(data, monkeypatch, kernel):
+    """The cached, state-indexed synthesis path gives what predicting, building the
+    reference and tracking it give (the prediction from mid-letter too, at speed-ups and
+    with limits), within 1e-12 relative, with the compiled kernels and without."""
+    from teleseg.synthesis import lqt
+
+    if kernel and not lqt._fast.available():
+        pytest.skip("the compiled kernels need numba")
+    monkeypatch.setattr(lqt, "USE_KERNEL", kernel)
+    ds, bank = data
+    for L in LETTERS:
+        p = bank.letter_hsmm(L)
+        x = demo_states(ds, bank, L)[0]
+        mid = hsmm.forward_filter(p, p.log_likelihoods(x[:60])).alpha
+        for alpha, x0 in ((start_alpha(p), x[0]), (mid, x[59])):
+            for n_steps, s, lim in ((200, 1.0, None), (None, 1.0, None), (None, 1.7, None),
+                                    (150, 2.0, Limits(v_max=40.0, a_max=400.0))):
+                got = synthesize(p, alpha, n_steps, x0, bank.dt, kinds=bank.kinds, speedup=s,
+                                 limits=lim)
+                want = _composed(p, alpha, n_steps, x0, bank.dt, bank.kinds, s, lim)
+                np.testing.assert_array_equal(got.states, want.states)
+                np.testing.assert_array_equal(got.t, want.t)
+                assert got.n_clipped == want.n_clipped
+                for a, b in ((got.positions, want.positions), (got.velocities, want.velocities),
+                             (got.controls, want.controls)):
+                    assert np.abs(a - b).max() <= 1e-12 * np.abs(b).max()
+
+
+def test_the_kept_preparation_follows_the_models_contents(data):
+    """What is kept per model is keyed by its arrays' contents: a model changed in place
+    synthesizes as a fresh one does, and the kept results are those of an empty cache."""
+    from dataclasses import replace
+
+    from teleseg.synthesis import reference as ref
+
+    ds, bank = data
+    p = bank.letter_hsmm("C")
+    x0 = demo_states(ds, bank, "C")[0, 0]
+    q = replace(p, means=p.means.copy(), duration_pmf=p.duration_pmf.copy())
+    first = synthesize(q, start_alpha(q), 120, x0, bank.dt, kinds=bank.kinds)
+    h_first = expected_remaining_steps(q, start_alpha(q))
+    q.means[:, 0] += 3.0  # in place: every state 3 cm further along x
+    moved = synthesize(q, start_alpha(q), 120, x0, bank.dt, kinds=bank.kinds)
+    want = _composed(q, start_alpha(q), 120, x0, bank.dt, bank.kinds)
+    np.testing.assert_allclose(moved.positions, want.positions, rtol=0, atol=1e-12)
+    assert np.abs(moved.positions[-1] - first.positions[-1] - [3.0, 0.0]).max() < 0.1
+    q.duration_pmf[:, 5:] = p.duration_pmf[:, :-5]  # in place: every state longer
+    q.duration_pmf[:, :5] = 0.0
+    h_longer = expected_remaining_steps(q, start_alpha(q))
+    assert h_longer > h_first + 5
+    slower = synthesize(q, start_alpha(q), 120, x0, bank.dt, kinds=bank.kinds)
+    assert not np.array_equal(slower.states, moved.states)
+    ref._structure.cache_clear()
+    ref._prepared.cache_clear()
+    assert expected_remaining_steps(q, start_alpha(q)) == h_longer
+    again = synthesize(q, start_alpha(q), 120, x0, bank.dt, kinds=bank.kinds)
+    np.testing.assert_array_equal(again.positions, slower.positions)
+
+
 def test_synthesize_bad_inputs(data):
     _, bank = data
     p = bank.letter_hsmm("A")

@@ -27,13 +27,14 @@ except ImportError:  # pragma: no cover - exercised where numba is absent
 
 
 @njit(cache=True, nogil=True)
-def riccati(M, Qa, R, S, X, H, L):
+def riccati(M, Qa, idx, R, S, X, H, L):
     """Backward recursion on the augmented state, in place.
 
     Parameters
     ----------
     M : (na, na + m) ``[[A, 0, B], [0, 1, 0]]``
-    Qa : (T + 1, na, na) augmented stage weights
+    Qa : (N, na, na) augmented stage weights, ``Qa[idx[t]]`` that of step ``t``
+    idx : (T + 1,) int
     R : (1, m, m) one control weight for every step, or (T, m, m) one per step
     S : (T + 1, na, na) out: the augmented cost-to-go, ``S[T] = Qa[T]``
     X : (T, m, na) out: ``G_t^{-1} H_uz``, i.e. ``[K_t, -k_t]``
@@ -45,15 +46,16 @@ def riccati(M, Qa, R, S, X, H, L):
     (t, i) : the step and the (1-based) pivot at which ``G_t`` is not positive definite
         (LAPACK's ``info``), or (-1, 0).
     """
-    T = Qa.shape[0] - 1
+    T = idx.shape[0] - 1
     na = Qa.shape[1]
     nz = M.shape[1]
     m = nz - na
     const_R = R.shape[0] == 1
     for a in range(na):
         for b in range(na):
-            S[T, a, b] = Qa[T, a, b]
+            S[T, a, b] = Qa[idx[T], a, b]
     for t in range(T - 1, -1, -1):
+        st = idx[t]
         # H = M^T (S_{t+1} M), a column of S_{t+1} M at a time
         for a in range(nz):
             for b in range(nz):
@@ -96,7 +98,7 @@ def riccati(M, Qa, R, S, X, H, L):
                 s = 0.0
                 for i in range(m):
                     s += H[a, na + i] * X[t, i, b]
-                S[t, a, b] = Qa[t, a, b] + (H[a, b] - s)
+                S[t, a, b] = Qa[st, a, b] + (H[a, b] - s)
     return -1, 0
 
 
@@ -134,6 +136,6 @@ def warm() -> None:
     Qa = np.zeros((2, 2, 2))
     Qa[:, 0, 0] = 1.0
     S, X = np.empty((2, 2, 2)), np.empty((1, 1, 2))
-    riccati(M, Qa, np.ones((1, 1, 1)), S, X, np.empty((3, 3)), np.empty((1, 1)))
+    riccati(M, Qa, np.arange(2), np.ones((1, 1, 1)), S, X, np.empty((3, 3)), np.empty((1, 1)))
     closed_loop(np.eye(1), np.ones((1, 1)), np.zeros((1, 1, 1)), np.zeros((1, 1)),
                 np.zeros((2, 1)), np.empty((1, 1)))

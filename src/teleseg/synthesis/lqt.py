@@ -227,39 +227,57 @@ def lqt_backward(A, B, Q, R, r) -> LQTSolution:
     """
     A, B, Q, R, r = check_problem(A, B, Q, R, r)
     n, m = B.shape
-    T = r.shape[0] - 1
-    na = n + 1
-    # augmented stage weights [[Q, -Q r], [-(Q r)^T, r^T Q r]]
-    Qr = np.einsum("tij,tj->ti", Q, r)
-    Qa = np.empty((T + 1, na, na))
-    Qa[:, :n, :n] = Q
-    Qa[:, :n, n] = -Qr
-    Qa[:, n, :n] = -Qr
-    Qa[:, n, n] = np.einsum("ti,ti->t", r, Qr)
-    M = np.zeros((na, na + m))
-    M[:n, :n] = A
-    M[n, n] = 1.0
-    M[:n, na:] = B
-    if USE_KERNEL:
-        S, X = _riccati_compiled(M, Qa, R, n, m)
-    elif na <= KRON_MAX_STATE:
-        S, X = _riccati_kron(M, Qa, R, n, m)
-    else:
-        S, X = _riccati_plain(M, Qa, R, n, m)
+    S, X = solve_augmented(A, B, augmented_weights(Q, r), np.arange(r.shape[0]), R)
     # the recursion keeps S symmetric in exact arithmetic; symmetrise the round-off away
     P = 0.5 * (S[:, :n, :n] + np.swapaxes(S[:, :n, :n], -1, -2))
     return LQTSolution(X[:, :, :n], -X[:, :, n], P, -S[:, :n, n], S[:, n, n].copy())
 
 
-def _riccati_compiled(M, Qa, R, n, m):
+def augmented_weights(Q: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """Stage weights on the augmented state ``[x; 1]``: ``[[Q, -Q r], [-(Q r)^T, r^T Q r]]``,
+    shape (N, n + 1, n + 1), of ``Q`` (N, n, n) and ``r`` (N, n) (not checked)."""
+    n = Q.shape[-1]
+    Qr = np.einsum("tij,tj->ti", Q, r)
+    Qa = np.empty((Q.shape[0], n + 1, n + 1))
+    Qa[:, :n, :n] = Q
+    Qa[:, :n, n] = -Qr
+    Qa[:, n, :n] = -Qr
+    Qa[:, n, n] = np.einsum("ti,ti->t", r, Qr)
+    return Qa
+
+
+def solve_augmented(A: np.ndarray, B: np.ndarray, Qa: np.ndarray, idx: np.ndarray,
+                    R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The backward recursion of :func:`lqt_backward` on checked input, stage ``t`` weighted
+    by ``Qa[idx[t]]`` (:func:`augmented_weights`; a synthesis has one per HSMM state),
+    ``R`` (T, m, m) (a broadcast view for one weight). Returns the augmented cost-to-go ``S``
+    (T + 1, n + 1, n + 1) and ``X`` (T, m, n + 1) = ``[K_t, -k_t]``.
+
+    :func:`lqt_backward` checks its input and calls this; callers that build their weights
+    from checked parts (:func:`teleseg.synthesis.reference.synthesize`) call it directly."""
+    n, m = B.shape
+    na = n + 1
+    M = np.zeros((na, na + m))
+    M[:n, :n] = A
+    M[n, n] = 1.0
+    M[:n, na:] = B
+    if USE_KERNEL:
+        return _riccati_compiled(M, Qa, idx, R, n, m)
+    Qa = Qa[idx]
+    if na <= KRON_MAX_STATE:
+        return _riccati_kron(M, Qa, R, n, m)
+    return _riccati_plain(M, Qa, R, n, m)
+
+
+def _riccati_compiled(M, Qa, idx, R, n, m):
     """Backward recursion in the compiled kernel :func:`._fast.riccati`."""
-    T = Qa.shape[0] - 1
+    T = idx.shape[0] - 1
     na = n + 1
     R = np.ascontiguousarray(R[:1] if R.strides[0] == 0 else R)
     S = np.empty((T + 1, na, na))
     X = np.empty((T, m, na))
-    t, info = _fast.riccati(np.ascontiguousarray(M), np.ascontiguousarray(Qa), R, S, X,
-                            np.empty((na + m, na + m)), np.empty((m, m)))
+    t, info = _fast.riccati(M, np.ascontiguousarray(Qa), np.ascontiguousarray(idx, np.intp),
+                            R, S, X, np.empty((na + m, na + m)), np.empty((m, m)))
     if t >= 0:
         raise _singular(t, info)
     return S, X
@@ -369,29 +387,11 @@ def rollout(sol: LQTSolution, A, B, x0, u_limit: float | None = None
     x0 = _as_float("x0", x0)
     if x0.shape != (n,):
         raise LQTError(f"x0 must have shape ({n},), got {x0.shape}")
+    if u_limit is None:
+        return closed_loop(sol.K, sol.k, A, B, x0)
     x = np.empty((T + 1, n))
     x[0] = x0
     K, k = sol.K, sol.k
-    if u_limit is None and USE_KERNEL:
-        u = np.empty((T, m))
-        _fast.closed_loop(np.ascontiguousarray(A), np.ascontiguousarray(B),
-                          np.ascontiguousarray(K), np.ascontiguousarray(k), x, u)
-        return x, u
-    if u_limit is None:
-        # closed loop z_{t+1} = [[A - B K_t, B k_t], [0, 1]] z_t on z = [x; 1], built in a few
-        # batched calls; then one product per step
-        F = np.zeros((T, n + 1, n + 1))
-        F[:, :n, :n] = A - B @ K
-        F[:, :n, n] = k @ B.T
-        F[:, n, n] = 1.0
-        z = np.empty((T + 1, n + 1))
-        z[0, :n] = x0
-        z[0, n] = 1.0
-        for t in range(T):
-            np.dot(F[t], z[t], out=z[t + 1])
-        x = z[:, :n]
-        u = k - np.einsum("tij,tj->ti", K, x[:-1])
-        return np.ascontiguousarray(x), u
     u_limit = float(u_limit)
     if not u_limit > 0:
         raise LQTError(f"u_limit must be positive, got {u_limit}")
@@ -406,6 +406,34 @@ def rollout(sol: LQTSolution, A, B, x0, u_limit: float | None = None
         xt = A @ xt + B @ ut
         x[t + 1] = xt
     return x, u
+
+
+def closed_loop(K: np.ndarray, k: np.ndarray, A: np.ndarray, B: np.ndarray, x0: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """The unbounded rollout of :func:`rollout` on checked input: ``x`` (T + 1, n) from
+    ``x0`` under ``u_t = k_t - K_t x_t`` (``K`` (T, m, n), ``k`` (T, m)), and ``u`` (T, m)."""
+    T, m, n = K.shape
+    if USE_KERNEL:
+        x = np.empty((T + 1, n))
+        x[0] = x0
+        u = np.empty((T, m))
+        _fast.closed_loop(np.ascontiguousarray(A), np.ascontiguousarray(B),
+                          np.ascontiguousarray(K), np.ascontiguousarray(k), x, u)
+        return x, u
+    # closed loop z_{t+1} = [[A - B K_t, B k_t], [0, 1]] z_t on z = [x; 1], built in a few
+    # batched calls; then one product per step
+    F = np.zeros((T, n + 1, n + 1))
+    F[:, :n, :n] = A - B @ K
+    F[:, :n, n] = k @ B.T
+    F[:, n, n] = 1.0
+    z = np.empty((T + 1, n + 1))
+    z[0, :n] = x0
+    z[0, n] = 1.0
+    for t in range(T):
+        np.dot(F[t], z[t], out=z[t + 1])
+    x = z[:, :n]
+    u = k - np.einsum("tij,tj->ti", K, x[:-1])
+    return np.ascontiguousarray(x), u
 
 
 def lqt_cost(Q, R, r, x, u) -> float:

@@ -38,6 +38,7 @@ each demonstration within 1.2 cm on average (its own spread); larger ``r`` cuts 
 
 from __future__ import annotations
 
+from functools import lru_cache
 from typing import NamedTuple
 
 import numpy as np
@@ -45,6 +46,7 @@ import numpy as np
 from teleseg.data.features import KINDS
 from teleseg.models.hsmm import HSMMParams, predict_states
 
+from . import lqt
 from .lqt import LQTError, double_integrator, lqt_backward, rollout
 from .trajectory import Limits, Trajectory, rollout_limited
 
@@ -52,6 +54,21 @@ DEFAULT_R = 1e-5
 """Default control weight ``r`` of ``R = r I`` (see the module docstring)."""
 
 _TOL = 1e-12
+
+CACHE_SIZE = 256
+"""Models (HSMMs, and their LQT targets per kinds and speed-up) whose preparation is kept
+across calls, keyed by their arrays' contents (a letter's model is the same every call)."""
+
+
+def _content(a: np.ndarray) -> tuple:
+    """A hashable key of an array's contents: ``(dtype, shape, bytes)``."""
+    a = np.ascontiguousarray(a, dtype=float)
+    return a.shape, a.tobytes()
+
+
+def _array(key: tuple) -> np.ndarray:
+    shape, data = key
+    return np.frombuffer(data, dtype=float).reshape(shape)
 
 
 # --------------------------------------------------------------------------------------------
@@ -82,6 +99,35 @@ def _left_to_right(A: np.ndarray) -> np.ndarray | None:
     return absorbing
 
 
+@lru_cache(maxsize=CACHE_SIZE)
+def _structure(A_key: tuple, pmf_key: tuple) -> tuple:
+    """What the prediction and the horizon need of a model's transitions and durations:
+    ``(absorbing mask or None, remaining lengths L or None, mean durations)``
+    (:func:`_left_to_right`, :func:`expected_remaining_steps`)."""
+    A, pmf = _array(A_key), _array(pmf_key)
+    K, D = pmf.shape
+    dbar = pmf @ np.arange(1, D + 1)
+    absorbing = np.abs(np.diag(A) - 1.0) <= _TOL
+    Ao = np.where(absorbing[:, None], 0.0, A)
+    try:
+        L = np.linalg.solve(np.eye(K) - Ao, Ao @ dbar)
+    except np.linalg.LinAlgError:
+        L = None
+    if L is not None and (not np.all(np.isfinite(L)) or np.any(L < -1e-9)):
+        L = None
+    for a in (dbar, L):
+        if a is not None:
+            a.flags.writeable = False
+    lr = _left_to_right(A)
+    if lr is not None:
+        lr.flags.writeable = False
+    return lr, L, dbar
+
+
+def _structure_of(params: HSMMParams) -> tuple:
+    return _structure(_content(params.transition_matrix), _content(params.duration_pmf))
+
+
 def predict_state_marginals(params: HSMMParams, alpha, n_steps: int) -> np.ndarray:
     """State marginals of the next ``n_steps`` samples, shape (n_steps, K).
 
@@ -96,8 +142,13 @@ def predict_state_marginals(params: HSMMParams, alpha, n_steps: int) -> np.ndarr
     n = int(n_steps)
     if n != n_steps or n < 1:
         raise ValueError(f"n_steps must be a positive integer, got {n_steps}")
+    return _marginals(params, alpha, n)
+
+
+def _marginals(params: HSMMParams, alpha: np.ndarray, n: int) -> np.ndarray:
+    """:func:`predict_state_marginals` of a checked ``alpha`` and ``n``."""
     A, pmf = params.transition_matrix, params.duration_pmf
-    absorbing = _left_to_right(A)
+    absorbing = _structure_of(params)[0]
     if absorbing is None:
         return predict_states(params, alpha, n)
     K, D = alpha.shape
@@ -122,6 +173,11 @@ def predict_state_sequence(params: HSMMParams, alpha, n_steps: int) -> np.ndarra
     return np.argmax(predict_state_marginals(params, alpha, n_steps), axis=-1)
 
 
+def _sequence(params: HSMMParams, alpha: np.ndarray, n: int) -> np.ndarray:
+    """:func:`predict_state_sequence` of a checked ``alpha`` and ``n``."""
+    return np.argmax(_marginals(params, alpha, n), axis=-1)
+
+
 def current_state(alpha) -> int:
     """Most likely state at the current sample (the filter's ``h_t``, eq. 10)."""
     return int(np.argmax(np.asarray(alpha).sum(-1)))
@@ -141,21 +197,16 @@ def expected_remaining_steps(params: HSMMParams, alpha) -> float:
     ValueError
         If the model has no absorbing state reachable from everywhere (no notion of "done").
     """
-    alpha = _check_alpha(params, alpha)
-    A = np.asarray(params.transition_matrix, dtype=float)
-    K, D = alpha.shape
-    dbar = params.duration_pmf @ np.arange(1, D + 1)
-    absorbing = np.abs(np.diag(A) - 1.0) <= _TOL
-    Ao = np.where(absorbing[:, None], 0.0, A)
-    try:
-        L = np.linalg.solve(np.eye(K) - Ao, Ao @ dbar)
-    except np.linalg.LinAlgError:
-        raise ValueError("the HSMM has no final (absorbing) state reachable from every state: "
-                         "give n_steps explicitly") from None
-    if not np.all(np.isfinite(L)) or np.any(L < -1e-9):
+    return _remaining(params, _check_alpha(params, alpha))
+
+
+def _remaining(params: HSMMParams, alpha: np.ndarray) -> float:
+    """:func:`expected_remaining_steps` of a checked ``alpha`` (``L`` per model, cached)."""
+    L = _structure_of(params)[1]
+    if L is None:
         raise ValueError("the HSMM has no final (absorbing) state reachable from every state: "
                          "give n_steps explicitly")
-    rest = alpha @ np.arange(D)  # (K,): expected remaining samples of the current segment
+    rest = alpha @ np.arange(alpha.shape[1])  # (K,): expected remaining samples of the segment
     return float(rest.sum() + alpha.sum(-1) @ L)
 
 
@@ -303,6 +354,13 @@ def horizon(params: HSMMParams, alpha, n_steps: int | None = None) -> int:
     """``n_steps`` if given, else the rounded expected remaining duration (at least 1)."""
     if n_steps is None:
         return max(1, int(round(expected_remaining_steps(params, alpha))))
+    return _horizon(params, alpha, n_steps)
+
+
+def _horizon(params: HSMMParams, alpha: np.ndarray, n_steps: int | None) -> int:
+    """:func:`horizon` of a checked ``alpha``."""
+    if n_steps is None:
+        return max(1, int(round(_remaining(params, alpha))))
     n = int(n_steps)
     if n != n_steps or n < 1:
         raise ValueError(f"n_steps must be a positive integer, got {n_steps}")
@@ -371,8 +429,8 @@ def synthesize(params: HSMMParams, alpha, n_steps: int | None, x0, dt: float,
     """
     alpha = _check_alpha(params, alpha)
     speedup = _check_positive("speedup", speedup)
-    future = predict_state_sequence(params, alpha, horizon(params, alpha, n_steps))
-    return synthesize_predicted(params, alpha, future, x0, dt, r, kinds, t0, speedup, limits)
+    future = _sequence(params, alpha, _horizon(params, alpha, n_steps))
+    return _synthesize_checked(params, alpha, future, x0, dt, r, kinds, t0, speedup, limits)
 
 
 def synthesize_predicted(params: HSMMParams, alpha: np.ndarray, future: np.ndarray, x0,
@@ -381,13 +439,69 @@ def synthesize_predicted(params: HSMMParams, alpha: np.ndarray, future: np.ndarr
                          limits: Limits | None = None) -> Trajectory:
     """:func:`synthesize` from an already predicted state sequence ``future``
     (:func:`predict_state_sequence` of the checked ``alpha``), so that several speed-ups of
-    one prediction cost one prediction."""
+    one prediction cost one prediction.
+
+    The same numbers as ``track(build_reference(state_targets(...), states), ...)`` of the
+    current state and ``future`` compressed by ``speedup``; what depends only on the model
+    (the targets, their LQT weights and their checks) is prepared once per model, kinds and
+    speed-up and kept (:data:`CACHE_SIZE`), and the recursion weights each step by its state's
+    weights instead of stacking a copy per step."""
+    return _synthesize_checked(params, alpha, future, x0, dt, r, kinds, t0, speedup, limits)
+
+
+def _synthesize_checked(params, alpha, future, x0, dt, r, kinds, t0, speedup, limits):
     if speedup != 1:
         future = compress_states(future, speedup)
     states = np.concatenate([[current_state(alpha)], future])
-    targets = state_targets(params.means, params.covs, kinds, 2, speedup)
-    ref = build_reference(targets, states)
-    return track(ref, x0, dt, r / speedup ** 4, t0, speedup, limits)
+    prep = _prepared(_content(params.means), _content(params.covs), tuple(kinds),
+                     float(speedup))
+    return _track_states(prep, states, x0, dt, r / speedup ** 4, t0, speedup, limits)
+
+
+class _Prepared(NamedTuple):
+    """A model's LQT targets (:func:`state_targets`), checked as :func:`.lqt.lqt_backward`
+    checks its weights, and their augmented stage weights (:func:`.lqt.augmented_weights`)."""
+
+    targets: StateTargets
+    weights: np.ndarray  # (K, n + 1, n + 1)
+
+
+@lru_cache(maxsize=CACHE_SIZE)
+def _prepared(means_key: tuple, covs_key: tuple, kinds: tuple, speedup: float) -> _Prepared:
+    t = state_targets(_array(means_key), _array(covs_key), kinds, 2, speedup)
+    Q, mu = lqt._as_float("Q", t.precisions), lqt._as_float("r", t.means)
+    lqt._check_symmetric("Q", Q, True)
+    lqt._check_psd_q(Q)
+    Qa = lqt.augmented_weights(Q, mu)
+    for a in (Q, mu, Qa):
+        a.flags.writeable = False
+    return _Prepared(StateTargets(mu, Q), Qa)
+
+
+def _track_states(prep: _Prepared, states: np.ndarray, x0, dt: float, r: float, t0: float,
+                  speedup: float, limits: Limits | None) -> Trajectory:
+    """:func:`track` of the reference ``build_reference(prep.targets, states)``."""
+    dt = _check_positive("dt", dt)
+    r = _check_positive("r", r)
+    n = prep.targets.means.shape[1]
+    d = n // 2
+    if n != 2 * d:
+        raise ValueError(f"track needs the [pos, vel] LQT state, got {n} components")
+    x0 = _initial_state(x0, d)
+    A, B = double_integrator(dt, d, order=2)
+    R = np.broadcast_to(r * np.eye(d), (len(states) - 1, d, d))
+    S, X = lqt.solve_augmented(A, B, prep.weights, states, R)
+    K, k = X[:, :, :n], -X[:, :, n]
+    clipped = 0
+    if limits is None:
+        x, u = lqt.closed_loop(K, k, A, B, x0)
+    else:
+        P = 0.5 * (S[:, :n, :n] + np.swapaxes(S[:, :n, :n], -1, -2))
+        sol = lqt.LQTSolution(K, k, P, -S[:, :n, n], S[:, n, n].copy())
+        x, u, clipped = rollout_limited(sol, A, B, x0, d, limits)
+    T = u.shape[0]
+    return Trajectory(t0 + dt * np.arange(T + 1), x[:, :d], x[:, d:], u, states, dt,
+                      float(speedup), int(clipped))
 
 
 def synthesize_letter(bank, label: str, x0, alpha=None, n_steps: int | None = None,

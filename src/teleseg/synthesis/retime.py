@@ -31,8 +31,8 @@ from .reference import (
     DEFAULT_R,
     _check_alpha,
     _check_positive,
-    horizon,
-    predict_state_sequence,
+    _horizon,
+    _sequence,
     synthesize_predicted,
 )
 from .trajectory import InfeasibleSpeedup, Limits, Trajectory
@@ -81,7 +81,7 @@ def synthesize_fast(params: HSMMParams, alpha, x0, dt: float, speedup: float = 2
         raise ValueError(f"on_infeasible must be one of {ON_INFEASIBLE}, got {on_infeasible!r}")
     speedup = _check_positive("speedup", speedup)
     alpha = _check_alpha(params, alpha)
-    future = predict_state_sequence(params, alpha, horizon(params, alpha, n_steps))
+    future = _sequence(params, alpha, _horizon(params, alpha, n_steps))
     if limits is not None:
         nominal = synthesize_predicted(params, alpha, future, x0, dt, r, kinds, t0)
         s_max = feasible_speedup(nominal, limits)
