@@ -26,7 +26,18 @@ def _chain(K=3, D=4, A=None, seed=0):
     return HSMMParams(np.eye(K)[0], np.asarray(A, float), means, covs, pmf)
 
 
-def test_the_fast_marginals_equal_predict_states_for_horizons_shorter_than_dmax():
+@pytest.fixture(params=[True, False], ids=["kernel", "numpy"])
+def kernel(request, monkeypatch):
+    """The compiled kernels (where numba imports) and the numpy code, in turn."""
+    from teleseg.synthesis import lqt
+
+    if request.param and not lqt._fast.available():
+        pytest.skip("the compiled kernels need numba")
+    monkeypatch.setattr(lqt, "USE_KERNEL", request.param)
+    return request.param
+
+
+def test_the_fast_marginals_equal_predict_states_for_horizons_shorter_than_dmax(kernel):
     p = _chain(D=6)
     a = initial_alpha(p.initial_probs, p.duration_pmf)
     for n in (1, 3, 6, 20):
@@ -39,7 +50,7 @@ def test_the_fast_marginals_equal_predict_states_for_horizons_shorter_than_dmax(
     [[0.0, 1.0, 0.0], [0.3, 0.0, 0.7], [0.0, 0.0, 1.0]],  # a step back
     [[0.0, 0.6, 0.4], [0.0, 0.0, 1.0], [0.0, 0.0, 1.0]],  # a skip forward: left to right
 ])
-def test_models_that_are_not_left_to_right_fall_back_to_the_reference(A):
+def test_models_that_are_not_left_to_right_fall_back_to_the_reference(A, kernel):
     p = _chain(A=A)
     a = initial_alpha(p.initial_probs, p.duration_pmf)
     np.testing.assert_allclose(ref.predict_state_marginals(p, a, 15), predict_states(p, a, 15),

@@ -63,15 +63,31 @@ def demo_states(ds, bank, L):
 # --------------------------------------------------------------------------------------------
 # Eq. (14): prediction
 # --------------------------------------------------------------------------------------------
+@pytest.fixture(params=[True, False], ids=["kernel", "numpy"])
+def kernel(request, monkeypatch):
+    """The compiled kernels (where numba imports) and the numpy code, in turn."""
+    from teleseg.synthesis import lqt
+
+    if request.param and not lqt._fast.available():
+        pytest.skip("the compiled kernels need numba")
+    monkeypatch.setattr(lqt, "USE_KERNEL", request.param)
+    return request.param
+
+
 @pytest.mark.parametrize("L", LETTERS)
-def test_fast_marginals_equal_predict_states(data, L):
+def test_fast_marginals_equal_predict_states(data, L, kernel):
     ds, bank = data
     p = bank.letter_hsmm(L)
     x = demo_states(ds, bank, L)[0]
     mid = hsmm.forward_filter(p, p.log_likelihoods(x[:70])).alpha
     for alpha in (start_alpha(p), mid):
-        ref = hsmm.predict_states(p, alpha, 260)
-        np.testing.assert_allclose(predict_state_marginals(p, alpha, 260), ref, atol=1e-12)
+        for n in (1, 50, 260):
+            ref = hsmm.predict_states(p, alpha, n)
+            got = predict_state_marginals(p, alpha, n)
+            assert got.shape == (n, p.n_states)
+            np.testing.assert_allclose(got, ref, rtol=0, atol=1e-12)
+            np.testing.assert_array_equal(predict_state_sequence(p, alpha, n),
+                                          np.argmax(ref, axis=-1))
 
 
 def test_marginals_fall_back_for_cyclic_models(data):
@@ -251,16 +267,10 @@ def _composed(p, alpha, n_steps, x0, dt, kinds, speedup=1.0, limits=None):
                      0.0, speedup, limits)
 
 
-@pytest.mark.parametrize("kernel", [True, False])
-def test_synthesis_equals_its_parts_composed(data, monkeypatch, kernel):
+def test_synthesis_equals_its_parts_composed(data, kernel):
     """The cached, state-indexed synthesis path gives what predicting, building the
     reference and tracking it give (the prediction from mid-letter too, at speed-ups and
     with limits), within 1e-12 relative, with the compiled kernels and without."""
-    from teleseg.synthesis import lqt
-
-    if kernel and not lqt._fast.available():
-        pytest.skip("the compiled kernels need numba")
-    monkeypatch.setattr(lqt, "USE_KERNEL", kernel)
     ds, bank = data
     for L in LETTERS:
         p = bank.letter_hsmm(L)

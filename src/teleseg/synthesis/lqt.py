@@ -25,7 +25,7 @@ on the augmented state ``z = [x; 1]`` with ``S_t = [[P_t, -p_t], [-p_t^T, c_t]]`
 step is two products ``M^T S M`` (``M = [[A, 0, B], [0, 1, 0]]``), one Cholesky solve
 (never an explicit inverse) and one update. The recursion is inherently sequential in ``t``
 and its matrices are tiny, so where numba imports a step runs in a compiled kernel
-(:mod:`._fast`, :data:`USE_KERNEL`; about 40x faster than the numpy calls it replaces at the
+(:mod:`._fast`, :data:`USE_KERNEL`; about 13x faster than the numpy calls it replaces at the
 paper's ``n = 4``); otherwise it is a handful of small numpy calls (LAPACK ``dposv``).
 
 Checks, in the manner of python-control's ``dlqr``: every matrix is checked by name for shape
@@ -277,7 +277,7 @@ def _riccati_compiled(M, Qa, idx, R, n, m):
     S = np.empty((T + 1, na, na))
     X = np.empty((T, m, na))
     t, info = _fast.riccati(M, np.ascontiguousarray(Qa), np.ascontiguousarray(idx, np.intp),
-                            R, S, X, np.empty((na + m, na + m)), np.empty((m, m)))
+                            R, S, X)
     if t >= 0:
         raise _singular(t, info)
     return S, X

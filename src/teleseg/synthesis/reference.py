@@ -10,8 +10,8 @@ Pipeline, as pure functions (no I/O, no clocks):
    The marginals equal :func:`teleseg.models.hsmm.predict_states`; for left-to-right models
    (every transition goes to a higher state index; a state either leaves or is absorbing, like
    a letter's last state) they are computed per state with one convolution each instead of one
-   predict step per sample (:func:`predict_state_marginals`), which is what makes a 200-step
-   synthesis take about a millisecond.
+   predict step per sample (:func:`predict_state_marginals`; compiled where numba imports,
+   :func:`._fast.marginals`).
 2. **Step-wise reference** (eq. 15). The means and covariances of those states, in the
    coordinates of the LQT state ``[pos, vel]`` (:func:`state_targets`): the model's feature
    vector is the concatenation of its ``kinds`` (e.g. ``("pos", "vel")`` -> ``[x, y, vx, vy]``),
@@ -46,7 +46,7 @@ import numpy as np
 from teleseg.data.features import KINDS
 from teleseg.models.hsmm import HSMMParams, predict_states
 
-from . import lqt
+from . import _fast, lqt
 from .lqt import LQTError, double_integrator, lqt_backward, rollout
 from .trajectory import Limits, Trajectory, rollout_limited
 
@@ -102,8 +102,9 @@ def _left_to_right(A: np.ndarray) -> np.ndarray | None:
 @lru_cache(maxsize=CACHE_SIZE)
 def _structure(A_key: tuple, pmf_key: tuple) -> tuple:
     """What the prediction and the horizon need of a model's transitions and durations:
-    ``(absorbing mask or None, remaining lengths L or None, mean durations)``
-    (:func:`_left_to_right`, :func:`expected_remaining_steps`)."""
+    ``(absorbing mask or None, remaining lengths L or None, mean durations, the duration pmfs
+    reversed)`` (:func:`_left_to_right`, :func:`expected_remaining_steps`,
+    :func:`._fast.marginals`)."""
     A, pmf = _array(A_key), _array(pmf_key)
     K, D = pmf.shape
     dbar = pmf @ np.arange(1, D + 1)
@@ -115,13 +116,12 @@ def _structure(A_key: tuple, pmf_key: tuple) -> tuple:
         L = None
     if L is not None and (not np.all(np.isfinite(L)) or np.any(L < -1e-9)):
         L = None
-    for a in (dbar, L):
+    lr = _left_to_right(A)
+    pmf_rev = np.ascontiguousarray(pmf[:, ::-1])
+    for a in (dbar, L, lr, pmf_rev):
         if a is not None:
             a.flags.writeable = False
-    lr = _left_to_right(A)
-    if lr is not None:
-        lr.flags.writeable = False
-    return lr, L, dbar
+    return lr, L, dbar, pmf_rev
 
 
 def _structure_of(params: HSMMParams) -> tuple:
@@ -136,7 +136,9 @@ def predict_state_marginals(params: HSMMParams, alpha, n_steps: int) -> np.ndarr
     order: ``E_j = alpha_j + (inflow_j * p_j)`` (one convolution per state, inflow from the
     lower states' ends), and the mass in state ``j`` at sample ``k`` is
     ``mass_j(now) + entered_j(<= k) - ended_j(< k)``; an absorbing state only accumulates.
-    Other models fall back to stepping :func:`~teleseg.models.hsmm.predict_states`.
+    Where numba imports (:data:`.lqt.USE_KERNEL`) this runs compiled
+    (:func:`._fast.marginals`, the same sums in another order). Other models fall back to
+    stepping :func:`~teleseg.models.hsmm.predict_states`.
     """
     alpha = _check_alpha(params, alpha)
     n = int(n_steps)
@@ -148,10 +150,15 @@ def predict_state_marginals(params: HSMMParams, alpha, n_steps: int) -> np.ndarr
 def _marginals(params: HSMMParams, alpha: np.ndarray, n: int) -> np.ndarray:
     """:func:`predict_state_marginals` of a checked ``alpha`` and ``n``."""
     A, pmf = params.transition_matrix, params.duration_pmf
-    absorbing = _structure_of(params)[0]
+    absorbing, _, _, pmf_rev = _structure_of(params)
     if absorbing is None:
         return predict_states(params, alpha, n)
     K, D = alpha.shape
+    if lqt.USE_KERNEL:  # the same algorithm, compiled
+        out = np.empty((n, K))
+        _fast.marginals(np.ascontiguousarray(alpha), np.ascontiguousarray(A, dtype=float),
+                        pmf_rev, absorbing, out)
+        return out
     w = min(D, n)
     ended = np.zeros((K, n))  # ended[j, tau]: a segment of j ends at sample now + tau
     ended[:, :w] = alpha[:, :w]
