@@ -48,6 +48,7 @@ from ..protocols.edge import Edge, Liveness
 from ..protocols.messages import Message
 from ..sim.clock import Pacer, WallClock
 from ..sim.teleop import Recorder, setpoint_of
+from ..synthesis._fast import warm as warm_synthesis
 from .bankswitch import BankSwitch
 from .clocksync import OffsetEstimator, SessionClock
 from .guard import screen
@@ -118,6 +119,7 @@ class EdgeNode:
         self.local = node.clock
         self.plant = make_plant(config.plant, config.control_hz)
         warm_kernel(self.plant)  # the plants' compiled step (run_edges), before the loop
+        warm_synthesis()  # and the synthesis' kernels, before the first plan
         self.limits = self.plant.limits
         self.planner, self.edge = self._edge_block(bank)
         self.estimator = OffsetEstimator()
