@@ -12,6 +12,17 @@ from teleseg.synthesis import InfeasibleSpeedup, Limits, LQTError, Trajectory, r
 from teleseg.synthesis.lqt import LQTSolution, double_integrator
 
 
+@pytest.fixture(params=[True, False], ids=["kernel", "numpy"])
+def kernel(request, monkeypatch):
+    """The compiled loop (where numba imports) and the Python one, in turn."""
+    from teleseg.synthesis import lqt
+
+    if request.param and not lqt._fast.available():
+        pytest.skip("the compiled kernels need numba")
+    monkeypatch.setattr(lqt, "USE_KERNEL", request.param)
+    return request.param
+
+
 def test_limits_are_positive_numbers_or_inf():
     assert Limits().v_max == np.inf and Limits(1e-9, 1e-9).a_max == 1e-9
     for kw in ({"v_max": 0.0}, {"a_max": -1.0}, {"v_max": "fast"}, {"a_max": None},
@@ -73,7 +84,7 @@ def _law(T, k, K=None, n=4, m=2):
     return LQTSolution(K, k, np.zeros((T + 1, n, n)), np.zeros((T + 1, n)), np.zeros(T + 1))
 
 
-def test_the_limited_rollout_clips_the_control_to_the_acceleration_ball():
+def test_the_limited_rollout_clips_the_control_to_the_acceleration_ball(kernel):
     dt = 0.5
     A, B = double_integrator(dt, 2)
     x, u, clipped = rollout_limited(_law(3, [30.0, 40.0]), A, B, np.zeros(4), 2,
@@ -87,7 +98,7 @@ def test_the_limited_rollout_clips_the_control_to_the_acceleration_ball():
     np.testing.assert_allclose(u, np.tile([3.0, 4.0], (3, 1)))
 
 
-def test_the_limited_rollout_projects_the_next_velocity_onto_the_velocity_ball():
+def test_the_limited_rollout_projects_the_next_velocity_onto_the_velocity_ball(kernel):
     dt = 0.5
     A, B = double_integrator(dt, 2)
     # accelerate at 8 cm/s^2 along x: velocities 4, 8 (capped to 6), 6, ...
@@ -102,7 +113,7 @@ def test_the_limited_rollout_projects_the_next_velocity_onto_the_velocity_ball()
     assert clipped == 0 and x[1, 2] == 6.0
 
 
-def test_an_initial_velocity_above_the_limit_comes_down_at_no_more_than_a_max():
+def test_an_initial_velocity_above_the_limit_comes_down_at_no_more_than_a_max(kernel):
     dt = 0.5
     A, B = double_integrator(dt, 2)
     x0 = np.array([0.0, 0.0, 20.0, 0.0])  # 20 cm/s, the limit 6
@@ -113,7 +124,7 @@ def test_an_initial_velocity_above_the_limit_comes_down_at_no_more_than_a_max():
     assert clipped == 3
 
 
-def test_the_limited_rollout_feeds_back_on_the_clipped_state():
+def test_the_limited_rollout_feeds_back_on_the_clipped_state(kernel):
     dt = 0.5
     A, B = double_integrator(dt, 1)
     K = np.tile(np.array([[0.0, 1.0]]), (3, 1, 1))  # u = 10 - v
@@ -143,3 +154,28 @@ def test_the_limited_rollout_needs_a_double_integrator_and_a_state_x0():
         rollout_limited(law, A, 0.0 * B, np.zeros(4), 2, lim)  # dt = 0: no control at all
     with pytest.raises(LQTError, match="x0 must have shape \\(4,\\)"):
         rollout_limited(law, A, B, np.zeros(2), 2, lim)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_the_compiled_limited_rollout_equals_the_python_loop(monkeypatch, seed):
+    """On tracking problems whose law breaks both bounds (and starts above v_max for odd
+    seeds): the same states and controls within 1e-12 relative and the same count."""
+    from teleseg.synthesis import lqt
+
+    if not lqt._fast.available():
+        pytest.skip("the compiled kernels need numba")
+    rng = np.random.default_rng(seed)
+    A, B = double_integrator(0.01, 2)
+    T = 150
+    r = np.zeros((T + 1, 4))
+    r[:, :2] = np.cumsum(rng.normal(size=(T + 1, 2)), axis=0)  # a jumpy path to track
+    sol = lqt.lqt_backward(A, B, np.diag([1e3, 1e3, 1.0, 1.0]), 1e-6 * np.eye(2), r)
+    x0 = np.r_[rng.normal(size=2), (400.0 if seed % 2 else 0.0) * rng.normal(size=2)]
+    lim = Limits(v_max=float(rng.uniform(30, 80)), a_max=float(rng.uniform(500, 3000)))
+    out = {}
+    for k in (True, False):
+        monkeypatch.setattr(lqt, "USE_KERNEL", k)
+        out[k] = rollout_limited(sol, A, B, x0, 2, lim)
+    assert out[True][2] == out[False][2] > 10
+    for a, b in zip(out[True][:2], out[False][:2], strict=True):
+        assert np.abs(a - b).max() <= 1e-12 * np.abs(b).max()

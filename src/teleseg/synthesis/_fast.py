@@ -203,6 +203,63 @@ def closed_loop(A, B, K, k, x, u):
             x[t + 1, i] = s
 
 
+@njit(cache=True, nogil=True)
+def limited_loop(A, B, K, k, x, u, d, dt, a_max, v_max):
+    """The loop of :func:`teleseg.synthesis.trajectory.rollout_limited`, in place from
+    ``x[0]``: ``u_t = k_t - K_t x_t`` scaled back onto ``||u|| <= a_max``, then, if the next
+    velocity (``x[d:]`` + ``dt u``) would leave ``||v|| <= v_max``, projected onto it and the
+    control recomputed (and bounded again). Returns the number of steps changed."""
+    T, m, n = K.shape
+    clipped = 0
+    ut = np.empty(m)
+    vn = np.empty(d)
+    for t in range(T):
+        for i in range(m):
+            s = 0.0
+            for j in range(n):
+                s += K[t, i, j] * x[t, j]
+            ut[i] = k[t, i] - s
+        changed = False
+        s = 0.0
+        for i in range(m):
+            s += ut[i] * ut[i]
+        na = math.sqrt(s)
+        if na > a_max:
+            f = a_max / na
+            for i in range(m):
+                ut[i] = ut[i] * f
+            changed = True
+        s = 0.0
+        for i in range(d):
+            vn[i] = x[t, d + i] + dt * ut[i]
+            s += vn[i] * vn[i]
+        sv = math.sqrt(s)
+        if sv > v_max:
+            f = v_max / sv
+            s = 0.0
+            for i in range(d):
+                ut[i] = (vn[i] * f - x[t, d + i]) / dt
+                s += ut[i] * ut[i]
+            na = math.sqrt(s)
+            if na > a_max:  # only when the current velocity is itself above v_max
+                f = a_max / na
+                for i in range(m):
+                    ut[i] = ut[i] * f
+            changed = True
+        if changed:
+            clipped += 1
+        for i in range(m):
+            u[t, i] = ut[i]
+        for i in range(n):
+            s = 0.0
+            for j in range(n):
+                s += A[i, j] * x[t, j]
+            for j in range(m):
+                s += B[i, j] * ut[j]
+            x[t + 1, i] = s
+    return clipped
+
+
 def available() -> bool:
     """True where numba imports (the kernels are compiled)."""
     return numba is not None
@@ -220,5 +277,7 @@ def warm() -> None:
     riccati(M, Qa, np.arange(2), np.ones((1, 1, 1)), S, X)
     closed_loop(np.eye(1), np.ones((1, 1)), np.zeros((1, 1, 1)), np.zeros((1, 1)),
                 np.zeros((2, 1)), np.empty((1, 1)))
+    limited_loop(np.eye(2), np.array([[0.5], [1.0]]), np.zeros((1, 1, 2)), np.zeros((1, 1)),
+                 np.zeros((2, 2)), np.empty((1, 1)), 1, 1.0, 1.0, 1.0)
     marginals(np.full((2, 2), 0.25), np.array([[0.0, 1.0], [0.0, 1.0]]), np.full((2, 2), 0.5),
               np.array([False, True]), np.empty((3, 2)))

@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import _fast, lqt
 from .lqt import LQTError, LQTSolution, check_system
 
 
@@ -128,7 +129,8 @@ def rollout_limited(sol: LQTSolution, A, B, x0, n_dims: int, limits: Limits
     (``u = (v_next - v) / dt``). Projection onto a convex set containing the current velocity is
     non-expansive, so the recomputed control is no larger than before and the acceleration bound
     still holds. An initial velocity above ``v_max`` is brought down at no more than ``a_max``.
-    The feedback acts on the actual (modified) states: the loop stays closed.
+    The feedback acts on the actual (modified) states: the loop stays closed. Compiled where
+    numba imports (:func:`._fast.limited_loop`, :data:`.lqt.USE_KERNEL`).
 
     Returns
     -------
@@ -155,6 +157,11 @@ def rollout_limited(sol: LQTSolution, A, B, x0, n_dims: int, limits: Limits
     x[0] = x0
     K, k = sol.K, sol.k
     a_max, v_max = float(limits.a_max), float(limits.v_max)
+    if lqt.USE_KERNEL:
+        clipped = _fast.limited_loop(np.ascontiguousarray(A), np.ascontiguousarray(B),
+                                     np.ascontiguousarray(K), np.ascontiguousarray(k), x, u,
+                                     int(n_dims), dt, a_max, v_max)
+        return x, u, int(clipped)
     clipped = 0
     xt = x[0]
     for t in range(T):
