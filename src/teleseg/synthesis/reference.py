@@ -437,7 +437,7 @@ def synthesize(params: HSMMParams, alpha, n_steps: int | None, x0, dt: float,
     alpha = _check_alpha(params, alpha)
     speedup = _check_positive("speedup", speedup)
     future = _sequence(params, alpha, _horizon(params, alpha, n_steps))
-    return _synthesize_checked(params, alpha, future, x0, dt, r, kinds, t0, speedup, limits)
+    return synthesize_predicted(params, alpha, future, x0, dt, r, kinds, t0, speedup, limits)
 
 
 def synthesize_predicted(params: HSMMParams, alpha: np.ndarray, future: np.ndarray, x0,
@@ -453,10 +453,6 @@ def synthesize_predicted(params: HSMMParams, alpha: np.ndarray, future: np.ndarr
     (the targets, their LQT weights and their checks) is prepared once per model, kinds and
     speed-up and kept (:data:`CACHE_SIZE`), and the recursion weights each step by its state's
     weights instead of stacking a copy per step."""
-    return _synthesize_checked(params, alpha, future, x0, dt, r, kinds, t0, speedup, limits)
-
-
-def _synthesize_checked(params, alpha, future, x0, dt, r, kinds, t0, speedup, limits):
     if speedup != 1:
         future = compress_states(future, speedup)
     states = np.concatenate([[current_state(alpha)], future])
