@@ -132,13 +132,13 @@ def test_the_compiled_kernels_equal_the_numpy_recursions(monkeypatch, n, m, T, p
     np.testing.assert_array_equal(x[0], x0)
 
 
+@pytest.mark.parametrize("T", [1, 4])
 @pytest.mark.parametrize("kernel", [False, True])
-def test_a_control_weight_too_small_for_q_names_the_step(monkeypatch, kernel):
+def test_a_control_weight_too_small_for_q_names_the_step(monkeypatch, kernel, T):
     if kernel and not lqt._fast.available():
         pytest.skip("the compiled kernels need numba")
     monkeypatch.setattr(lqt, "USE_KERNEL", kernel)
     A, B = double_integrator(0.1, 2)
-    T = 4
     b = B @ np.ones(2)  # B^T Q_T B = c (B^T b)(B^T b)^T: rank one, equal entries
     Q = np.zeros((T + 1, 4, 4))
     Q[T] = 1e30 * np.outer(b, b)  # G = R + that: its second pivot is exactly 0 in doubles

@@ -48,7 +48,7 @@ from teleseg.models.hsmm import HSMMParams, predict_states
 
 from . import _fast, lqt
 from .lqt import LQTError, double_integrator, lqt_backward, rollout
-from .trajectory import Limits, Trajectory, rollout_limited
+from .trajectory import Limits, Trajectory, limited_loop, rollout_limited
 
 DEFAULT_R = 1e-5
 """Default control weight ``r`` of ``R = r I`` (see the module docstring)."""
@@ -360,7 +360,7 @@ def _check_positive(name: str, v) -> float:
 def horizon(params: HSMMParams, alpha, n_steps: int | None = None) -> int:
     """``n_steps`` if given, else the rounded expected remaining duration (at least 1)."""
     if n_steps is None:
-        return max(1, int(round(expected_remaining_steps(params, alpha))))
+        alpha = _check_alpha(params, alpha)
     return _horizon(params, alpha, n_steps)
 
 
@@ -493,15 +493,13 @@ def _track_states(prep: _Prepared, states: np.ndarray, x0, dt: float, r: float, 
     x0 = _initial_state(x0, d)
     A, B = double_integrator(dt, d, order=2)
     R = np.broadcast_to(r * np.eye(d), (len(states) - 1, d, d))
-    S, X = lqt.solve_augmented(A, B, prep.weights, states, R)
+    _, X = lqt.solve_augmented(A, B, prep.weights, states, R)
     K, k = X[:, :, :n], -X[:, :, n]
     clipped = 0
     if limits is None:
         x, u = lqt.closed_loop(K, k, A, B, x0)
     else:
-        P = 0.5 * (S[:, :n, :n] + np.swapaxes(S[:, :n, :n], -1, -2))
-        sol = lqt.LQTSolution(K, k, P, -S[:, :n, n], S[:, n, n].copy())
-        x, u, clipped = rollout_limited(sol, A, B, x0, d, limits)
+        x, u, clipped = limited_loop(K, k, A, B, x0, d, dt, limits)
     T = u.shape[0]
     return Trajectory(t0 + dt * np.arange(T + 1), x[:, :d], x[:, d:], u, states, dt,
                       float(speedup), int(clipped))

@@ -151,11 +151,17 @@ def rollout_limited(sol: LQTSolution, A, B, x0, n_dims: int, limits: Limits
     x0 = np.asarray(x0, dtype=float)
     if x0.shape != (n,):
         raise LQTError(f"x0 must have shape ({n},), got {x0.shape}")
-    T = sol.K.shape[0]
+    return limited_loop(sol.K, sol.k, A, B, x0, n_dims, dt, limits)
+
+
+def limited_loop(K: np.ndarray, k: np.ndarray, A: np.ndarray, B: np.ndarray, x0: np.ndarray,
+                 n_dims: int, dt: float, limits: Limits) -> tuple[np.ndarray, np.ndarray, int]:
+    """:func:`rollout_limited` of the law ``u_t = k_t - K_t x_t`` on checked input (``A``,
+    ``B`` those of ``double_integrator(dt, n_dims)``)."""
+    T, m, n = K.shape
     x = np.empty((T + 1, n))
     u = np.empty((T, m))
     x[0] = x0
-    K, k = sol.K, sol.k
     a_max, v_max = float(limits.a_max), float(limits.v_max)
     if lqt.USE_KERNEL:
         clipped = _fast.limited_loop(np.ascontiguousarray(A), np.ascontiguousarray(B),
