@@ -128,6 +128,8 @@ def test_the_remaining_duration_counts_the_current_segment_and_the_states_to_com
     assert ref.expected_remaining_steps(p, a) == pytest.approx(
         0.5 * (0 + d[2]) + 0.5 * (3 + d[1] + d[2]))
     assert ref.horizon(p, a) == round(0.5 * d[2] + 0.5 * (3 + d[1] + d[2]))
+    assert ref.horizon(p, 4.0 * a) == ref.horizon(p, a)  # the filter state is normalised
+    assert ref.horizon(p, -a, 5) == 5  # and, for a given horizon, not read
     done = np.zeros((3, 4))
     done[2, 0] = 1.0  # the last sample of the letter: still one step to plan
     assert ref.expected_remaining_steps(p, done) == 0.0 and ref.horizon(p, done) == 1
