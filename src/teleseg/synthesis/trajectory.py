@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import _fast, lqt
 from .lqt import LQTError, LQTSolution, check_system
 
 
@@ -128,7 +129,8 @@ def rollout_limited(sol: LQTSolution, A, B, x0, n_dims: int, limits: Limits
     (``u = (v_next - v) / dt``). Projection onto a convex set containing the current velocity is
     non-expansive, so the recomputed control is no larger than before and the acceleration bound
     still holds. An initial velocity above ``v_max`` is brought down at no more than ``a_max``.
-    The feedback acts on the actual (modified) states: the loop stays closed.
+    The feedback acts on the actual (modified) states: the loop stays closed. Compiled where
+    numba imports (:func:`._fast.limited_loop`, :data:`.lqt.USE_KERNEL`).
 
     Returns
     -------
@@ -149,12 +151,23 @@ def rollout_limited(sol: LQTSolution, A, B, x0, n_dims: int, limits: Limits
     x0 = np.asarray(x0, dtype=float)
     if x0.shape != (n,):
         raise LQTError(f"x0 must have shape ({n},), got {x0.shape}")
-    T = sol.K.shape[0]
+    return limited_loop(sol.K, sol.k, A, B, x0, n_dims, dt, limits)
+
+
+def limited_loop(K: np.ndarray, k: np.ndarray, A: np.ndarray, B: np.ndarray, x0: np.ndarray,
+                 n_dims: int, dt: float, limits: Limits) -> tuple[np.ndarray, np.ndarray, int]:
+    """:func:`rollout_limited` of the law ``u_t = k_t - K_t x_t`` on checked input (``A``,
+    ``B`` those of ``double_integrator(dt, n_dims)``)."""
+    T, m, n = K.shape
     x = np.empty((T + 1, n))
     u = np.empty((T, m))
     x[0] = x0
-    K, k = sol.K, sol.k
     a_max, v_max = float(limits.a_max), float(limits.v_max)
+    if lqt.USE_KERNEL:
+        clipped = _fast.limited_loop(np.ascontiguousarray(A), np.ascontiguousarray(B),
+                                     np.ascontiguousarray(K), np.ascontiguousarray(k), x, u,
+                                     int(n_dims), dt, a_max, v_max)
+        return x, u, int(clipped)
     clipped = 0
     xt = x[0]
     for t in range(T):
