@@ -26,7 +26,18 @@ def _chain(K=3, D=4, A=None, seed=0):
     return HSMMParams(np.eye(K)[0], np.asarray(A, float), means, covs, pmf)
 
 
-def test_the_fast_marginals_equal_predict_states_for_horizons_shorter_than_dmax():
+@pytest.fixture(params=[True, False], ids=["kernel", "numpy"])
+def kernel(request, monkeypatch):
+    """The compiled kernels (where numba imports) and the numpy code, in turn."""
+    from teleseg.synthesis import lqt
+
+    if request.param and not lqt._fast.available():
+        pytest.skip("the compiled kernels need numba")
+    monkeypatch.setattr(lqt, "USE_KERNEL", request.param)
+    return request.param
+
+
+def test_the_fast_marginals_equal_predict_states_for_horizons_shorter_than_dmax(kernel):
     p = _chain(D=6)
     a = initial_alpha(p.initial_probs, p.duration_pmf)
     for n in (1, 3, 6, 20):
@@ -39,7 +50,7 @@ def test_the_fast_marginals_equal_predict_states_for_horizons_shorter_than_dmax(
     [[0.0, 1.0, 0.0], [0.3, 0.0, 0.7], [0.0, 0.0, 1.0]],  # a step back
     [[0.0, 0.6, 0.4], [0.0, 0.0, 1.0], [0.0, 0.0, 1.0]],  # a skip forward: left to right
 ])
-def test_models_that_are_not_left_to_right_fall_back_to_the_reference(A):
+def test_models_that_are_not_left_to_right_fall_back_to_the_reference(A, kernel):
     p = _chain(A=A)
     a = initial_alpha(p.initial_probs, p.duration_pmf)
     np.testing.assert_allclose(ref.predict_state_marginals(p, a, 15), predict_states(p, a, 15),
@@ -117,6 +128,8 @@ def test_the_remaining_duration_counts_the_current_segment_and_the_states_to_com
     assert ref.expected_remaining_steps(p, a) == pytest.approx(
         0.5 * (0 + d[2]) + 0.5 * (3 + d[1] + d[2]))
     assert ref.horizon(p, a) == round(0.5 * d[2] + 0.5 * (3 + d[1] + d[2]))
+    assert ref.horizon(p, 4.0 * a) == ref.horizon(p, a)  # the filter state is normalised
+    assert ref.horizon(p, -a, 5) == 5  # and, for a given horizon, not read
     done = np.zeros((3, 4))
     done[2, 0] = 1.0  # the last sample of the letter: still one step to plan
     assert ref.expected_remaining_steps(p, done) == 0.0 and ref.horizon(p, done) == 1

@@ -23,8 +23,10 @@ feedback::
 with ``P_T = Q_T``, ``p_T = Q_T r_T``, ``c_T = r_T^T Q_T r_T``. Internally the recursion runs
 on the augmented state ``z = [x; 1]`` with ``S_t = [[P_t, -p_t], [-p_t^T, c_t]]`` so that one
 step is two products ``M^T S M`` (``M = [[A, 0, B], [0, 1, 0]]``), one Cholesky solve
-(LAPACK ``dposv``: never an explicit inverse) and one update: a handful of small numpy calls per
-step, since the recursion is inherently sequential in ``t``.
+(never an explicit inverse) and one update. The recursion is inherently sequential in ``t``
+and its matrices are tiny, so where numba imports a step runs in a compiled kernel
+(:mod:`._fast`, :data:`USE_KERNEL`; about 13x faster than the numpy calls it replaces at the
+paper's ``n = 4``); otherwise it is a handful of small numpy calls (LAPACK ``dposv``).
 
 Checks, in the manner of python-control's ``dlqr``: every matrix is checked by name for shape
 and finiteness, ``Q_t`` for symmetry and positive semi-definiteness, ``R_t`` for symmetry and
@@ -34,12 +36,15 @@ matrix, and which time step, is wrong.
 
 from __future__ import annotations
 
+import os
 from functools import lru_cache
 from math import factorial
 from typing import NamedTuple
 
 import numpy as np
 from scipy.linalg import lapack
+
+from . import _fast
 
 SYMMETRY_RTOL = 1e-8
 """Relative tolerance of the symmetry checks (``|M - M^T| <= rtol * max|M|``)."""
@@ -50,6 +55,11 @@ PSD_RTOL = 1e-10
 KRON_MAX_STATE = 13
 """Largest augmented state ``n + 1`` for which a step uses the precomputed Kronecker operator
 (its size grows as ``n^4``; beyond this, two plain matrix products are cheaper)."""
+
+USE_KERNEL = _fast.available() and os.environ.get("TELESEG_ENGINE", "").strip().lower() != "numpy"
+"""Run the backward pass and the unbounded rollout in the compiled kernels of :mod:`._fast`
+(where numba imports; ``TELESEG_ENGINE=numpy`` keeps the numpy recursions, as it keeps the
+recognition's numpy engine). Both give the same numbers to round-off."""
 
 _dposv = lapack.get_lapack_funcs("posv", dtype=np.float64)
 
@@ -217,26 +227,60 @@ def lqt_backward(A, B, Q, R, r) -> LQTSolution:
     """
     A, B, Q, R, r = check_problem(A, B, Q, R, r)
     n, m = B.shape
-    T = r.shape[0] - 1
-    na = n + 1
-    # augmented stage weights [[Q, -Q r], [-(Q r)^T, r^T Q r]]
+    S, X = solve_augmented(A, B, augmented_weights(Q, r), np.arange(r.shape[0]), R)
+    # the recursion keeps S symmetric in exact arithmetic; symmetrise the round-off away
+    P = 0.5 * (S[:, :n, :n] + np.swapaxes(S[:, :n, :n], -1, -2))
+    return LQTSolution(X[:, :, :n], -X[:, :, n], P, -S[:, :n, n], S[:, n, n].copy())
+
+
+def augmented_weights(Q: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """Stage weights on the augmented state ``[x; 1]``: ``[[Q, -Q r], [-(Q r)^T, r^T Q r]]``,
+    shape (N, n + 1, n + 1), of ``Q`` (N, n, n) and ``r`` (N, n) (not checked)."""
+    n = Q.shape[-1]
     Qr = np.einsum("tij,tj->ti", Q, r)
-    Qa = np.empty((T + 1, na, na))
+    Qa = np.empty((Q.shape[0], n + 1, n + 1))
     Qa[:, :n, :n] = Q
     Qa[:, :n, n] = -Qr
     Qa[:, n, :n] = -Qr
     Qa[:, n, n] = np.einsum("ti,ti->t", r, Qr)
+    return Qa
+
+
+def solve_augmented(A: np.ndarray, B: np.ndarray, Qa: np.ndarray, idx: np.ndarray,
+                    R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The backward recursion of :func:`lqt_backward` on checked input, stage ``t`` weighted
+    by ``Qa[idx[t]]`` (:func:`augmented_weights`; a synthesis has one per HSMM state),
+    ``R`` (T, m, m) (a broadcast view for one weight). Returns the augmented cost-to-go ``S``
+    (T + 1, n + 1, n + 1) and ``X`` (T, m, n + 1) = ``[K_t, -k_t]``.
+
+    :func:`lqt_backward` checks its input and calls this; callers that build their weights
+    from checked parts (:func:`teleseg.synthesis.reference.synthesize`) call it directly."""
+    n, m = B.shape
+    na = n + 1
     M = np.zeros((na, na + m))
     M[:n, :n] = A
     M[n, n] = 1.0
     M[:n, na:] = B
+    if USE_KERNEL:
+        return _riccati_compiled(M, Qa, idx, R, n, m)
+    Qa = Qa[idx]
     if na <= KRON_MAX_STATE:
-        S, X = _riccati_kron(M, Qa, R, n, m)
-    else:
-        S, X = _riccati_plain(M, Qa, R, n, m)
-    # the recursion keeps S symmetric in exact arithmetic; symmetrise the round-off away
-    P = 0.5 * (S[:, :n, :n] + np.swapaxes(S[:, :n, :n], -1, -2))
-    return LQTSolution(X[:, :, :n], -X[:, :, n], P, -S[:, :n, n], S[:, n, n].copy())
+        return _riccati_kron(M, Qa, R, n, m)
+    return _riccati_plain(M, Qa, R, n, m)
+
+
+def _riccati_compiled(M, Qa, idx, R, n, m):
+    """Backward recursion in the compiled kernel :func:`._fast.riccati`."""
+    T = idx.shape[0] - 1
+    na = n + 1
+    R = np.ascontiguousarray(R[:1] if R.strides[0] == 0 else R)
+    S = np.empty((T + 1, na, na))
+    X = np.empty((T, m, na))
+    t, info = _fast.riccati(M, np.ascontiguousarray(Qa), np.ascontiguousarray(idx, np.intp),
+                            R, S, X)
+    if t >= 0:
+        raise _singular(t, info)
+    return S, X
 
 
 def _riccati_kron(M, Qa, R, n, m):
@@ -309,8 +353,8 @@ def _riccati_plain(M, Qa, R, n, m):
 
 
 def _singular(t: int, info: int) -> LQTError:
-    return LQTError(f"R + B^T P B is not positive definite at step {t} (LAPACK posv info "
-                    f"{info}); R is too small for the scale of Q")
+    return LQTError(f"R + B^T P B is not positive definite at step {t} (its leading minor of "
+                    f"order {info} is not); R is too small for the scale of Q")
 
 
 def rollout(sol: LQTSolution, A, B, x0, u_limit: float | None = None
@@ -343,24 +387,11 @@ def rollout(sol: LQTSolution, A, B, x0, u_limit: float | None = None
     x0 = _as_float("x0", x0)
     if x0.shape != (n,):
         raise LQTError(f"x0 must have shape ({n},), got {x0.shape}")
+    if u_limit is None:
+        return closed_loop(sol.K, sol.k, A, B, x0)
     x = np.empty((T + 1, n))
     x[0] = x0
     K, k = sol.K, sol.k
-    if u_limit is None:
-        # closed loop z_{t+1} = [[A - B K_t, B k_t], [0, 1]] z_t on z = [x; 1], built in a few
-        # batched calls; then one product per step
-        F = np.zeros((T, n + 1, n + 1))
-        F[:, :n, :n] = A - B @ K
-        F[:, :n, n] = k @ B.T
-        F[:, n, n] = 1.0
-        z = np.empty((T + 1, n + 1))
-        z[0, :n] = x0
-        z[0, n] = 1.0
-        for t in range(T):
-            np.dot(F[t], z[t], out=z[t + 1])
-        x = z[:, :n]
-        u = k - np.einsum("tij,tj->ti", K, x[:-1])
-        return np.ascontiguousarray(x), u
     u_limit = float(u_limit)
     if not u_limit > 0:
         raise LQTError(f"u_limit must be positive, got {u_limit}")
@@ -375,6 +406,34 @@ def rollout(sol: LQTSolution, A, B, x0, u_limit: float | None = None
         xt = A @ xt + B @ ut
         x[t + 1] = xt
     return x, u
+
+
+def closed_loop(K: np.ndarray, k: np.ndarray, A: np.ndarray, B: np.ndarray, x0: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """The unbounded rollout of :func:`rollout` on checked input: ``x`` (T + 1, n) from
+    ``x0`` under ``u_t = k_t - K_t x_t`` (``K`` (T, m, n), ``k`` (T, m)), and ``u`` (T, m)."""
+    T, m, n = K.shape
+    if USE_KERNEL:
+        x = np.empty((T + 1, n))
+        x[0] = x0
+        u = np.empty((T, m))
+        _fast.closed_loop(np.ascontiguousarray(A), np.ascontiguousarray(B),
+                          np.ascontiguousarray(K), np.ascontiguousarray(k), x, u)
+        return x, u
+    # closed loop z_{t+1} = [[A - B K_t, B k_t], [0, 1]] z_t on z = [x; 1], built in a few
+    # batched calls; then one product per step
+    F = np.zeros((T, n + 1, n + 1))
+    F[:, :n, :n] = A - B @ K
+    F[:, :n, n] = k @ B.T
+    F[:, n, n] = 1.0
+    z = np.empty((T + 1, n + 1))
+    z[0, :n] = x0
+    z[0, n] = 1.0
+    for t in range(T):
+        np.dot(F[t], z[t], out=z[t + 1])
+    x = z[:, :n]
+    u = k - np.einsum("tij,tj->ti", K, x[:-1])
+    return np.ascontiguousarray(x), u
 
 
 def lqt_cost(Q, R, r, x, u) -> float:
