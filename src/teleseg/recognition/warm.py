@@ -1,7 +1,8 @@
 """Imported, loads what a worker process of the calibration or of a benchmark needs before its
-first task: teleseg's modules, scikit-learn and numba's cached kernels (run once on a tiny
-hand-made model). The forkserver imports it (:func:`teleseg.recognition.calibrate.mp_context`),
-so every worker it forks starts warm; nothing else should.
+first task: teleseg's modules, scikit-learn and numba's cached kernels (the recognition's run
+once on a tiny hand-made model, the synthesis' by its own ``warm``). The forkserver imports
+it (:func:`teleseg.recognition.calibrate.mp_context`), so every worker it forks starts warm;
+nothing else should.
 
 It trains nothing: scikit-learn's k-means starts an OpenMP pool, and the children forked from
 a process that ran one deadlock in their own first k-means.
@@ -37,6 +38,9 @@ def warm_up() -> None:
         em = emission_log_likelihoods(LetterFilter(params, dof=dof), x)
         ll = filter_emissions(params, em)[0]
     _NLL([ll], np.zeros(len(ll), dtype=np.intp)).many((1.0, 2.0))
+    from ..synthesis import _fast as synthesis_kernels
+
+    synthesis_kernels.warm()  # the benchmark's workers synthesize
 
 
 warm_up()
