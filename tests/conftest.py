@@ -96,3 +96,15 @@ def live_bank_file(tmp_path_factory):
     from teleseg.bench.fuzz import small_bank
 
     return small_bank(tmp_path_factory.mktemp("live-bank") / "bank.tsb")
+
+
+@pytest.fixture(params=[True, False], ids=["kernel", "numpy"])
+def kernel(request, monkeypatch):
+    """The synthesis' compiled kernels (where numba imports) and its numpy code, in turn
+    (``teleseg.synthesis.lqt.USE_KERNEL``)."""
+    from teleseg.synthesis import lqt
+
+    if request.param and not lqt._fast.available():
+        pytest.skip("the compiled kernels need numba")
+    monkeypatch.setattr(lqt, "USE_KERNEL", request.param)
+    return request.param

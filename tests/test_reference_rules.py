@@ -26,17 +26,6 @@ def _chain(K=3, D=4, A=None, seed=0):
     return HSMMParams(np.eye(K)[0], np.asarray(A, float), means, covs, pmf)
 
 
-@pytest.fixture(params=[True, False], ids=["kernel", "numpy"])
-def kernel(request, monkeypatch):
-    """The compiled kernels (where numba imports) and the numpy code, in turn."""
-    from teleseg.synthesis import lqt
-
-    if request.param and not lqt._fast.available():
-        pytest.skip("the compiled kernels need numba")
-    monkeypatch.setattr(lqt, "USE_KERNEL", request.param)
-    return request.param
-
-
 def test_the_fast_marginals_equal_predict_states_for_horizons_shorter_than_dmax(kernel):
     p = _chain(D=6)
     a = initial_alpha(p.initial_probs, p.duration_pmf)

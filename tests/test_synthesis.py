@@ -63,17 +63,6 @@ def demo_states(ds, bank, L):
 # --------------------------------------------------------------------------------------------
 # Eq. (14): prediction
 # --------------------------------------------------------------------------------------------
-@pytest.fixture(params=[True, False], ids=["kernel", "numpy"])
-def kernel(request, monkeypatch):
-    """The compiled kernels (where numba imports) and the numpy code, in turn."""
-    from teleseg.synthesis import lqt
-
-    if request.param and not lqt._fast.available():
-        pytest.skip("the compiled kernels need numba")
-    monkeypatch.setattr(lqt, "USE_KERNEL", request.param)
-    return request.param
-
-
 @pytest.mark.parametrize("L", LETTERS)
 def test_fast_marginals_equal_predict_states(data, L, kernel):
     ds, bank = data

@@ -12,17 +12,6 @@ from teleseg.synthesis import InfeasibleSpeedup, Limits, LQTError, Trajectory, r
 from teleseg.synthesis.lqt import LQTSolution, double_integrator
 
 
-@pytest.fixture(params=[True, False], ids=["kernel", "numpy"])
-def kernel(request, monkeypatch):
-    """The compiled loop (where numba imports) and the Python one, in turn."""
-    from teleseg.synthesis import lqt
-
-    if request.param and not lqt._fast.available():
-        pytest.skip("the compiled kernels need numba")
-    monkeypatch.setattr(lqt, "USE_KERNEL", request.param)
-    return request.param
-
-
 def test_limits_are_positive_numbers_or_inf():
     assert Limits().v_max == np.inf and Limits(1e-9, 1e-9).a_max == 1e-9
     for kw in ({"v_max": 0.0}, {"a_max": -1.0}, {"v_max": "fast"}, {"a_max": None},
