@@ -250,7 +250,7 @@ def test_a_control_loop_that_cannot_keep_up_gives_up_its_priority(small_bank, mo
     def slow(nodes, s):
         real(nodes, s)
         seen.setdefault("first", _policy())
-        seen["last"] = _policy()
+        seen["last"] = (nodes[0].priority, _policy())  # what the loop said, what it had
         end = time.perf_counter() + 0.012
         while time.perf_counter() < end:
             pass
@@ -263,16 +263,18 @@ def test_a_control_loop_that_cannot_keep_up_gives_up_its_priority(small_bank, mo
         stop = threading.Event()
         t = threading.Thread(target=run_edges, args=([e], stop))
         t.start()
-        for _ in range(400):
-            if e.priority is not None and not e.priority.startswith("fifo"):
+        for _ in range(400):  # until a tick ran after the loop said it is not real-time
+            said = seen.get("last", (None,))[0]  # (stopped sooner, the tick before the
+            if said is not None and not said.startswith("fifo"):  # switch was the last)
                 break
             time.sleep(0.01)
         stop.set()
         t.join(10.0)
+    said, policy = seen["last"]
     if seen["first"][0] == os.SCHED_FIFO:
-        assert e.priority == "normal (overloaded)" and seen["last"][0] == os.SCHED_OTHER
+        assert said == e.priority == "normal (overloaded)" and policy[0] == os.SCHED_OTHER
     else:
-        assert not e.priority.startswith("fifo") and seen["last"] == seen["first"]
+        assert not said.startswith("fifo") and policy == seen["first"]
 
 
 
