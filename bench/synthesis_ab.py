@@ -58,27 +58,36 @@ def rel(a, b) -> float:
     return float(np.abs(np.asarray(a) - np.asarray(b)).max() / max(np.abs(b).max(), 1e-300))
 
 
-def table_speed(bank, test, old, new, calls: int) -> list[str]:
+def _start(bank, test, lab):
+    """Letter ``lab``'s model, its start belief and the first test demonstration's first
+    position: bench speed's synthesis inputs."""
     from teleseg.models import hsmm
 
     p = bank.hsmm
+    i = bank.index(lab)
+    return p[i], hsmm.initial_alpha(p.initial_probs[i], p.duration_pmf[i]), test[lab].pos[0, 0]
+
+
+def _alternate(fs, calls: int) -> tuple[float, float]:
+    """Median ms of the two calls ``fs`` (old, new), timed in turn ``calls`` times each."""
+    ts = [[], []]
+    for _ in range(calls):
+        for k in (0, 1):
+            t0 = time.perf_counter()
+            fs[k]()
+            ts[k].append(time.perf_counter() - t0)
+    return np.median(ts[0]) * 1e3, np.median(ts[1]) * 1e3
+
+
+def table_speed(bank, test, old, new, calls: int) -> list[str]:
     rows = []
     for lab in bank.labels:
-        i = bank.index(lab)
-        alpha = hsmm.initial_alpha(p.initial_probs[i], p.duration_pmf[i])
-        x0 = test[lab].pos[0, 0]
-        fs = [partial(m.synthesize, p[i], alpha, 200, x0, bank.dt, kinds=bank.kinds)
+        model, alpha, x0 = _start(bank, test, lab)
+        fs = [partial(m.synthesize, model, alpha, 200, x0, bank.dt, kinds=bank.kinds)
               for m in (old["reference"], new["reference"])]
         a, b = fs[0](), fs[1]()
         same = bool(np.array_equal(a.states, b.states))
-        ts = [[], []]
-        for _ in range(calls):
-            for k in (0, 1):
-                t0 = time.perf_counter()
-                fs[k]()
-                ts[k].append(time.perf_counter() - t0)
-        rows.append((np.median(ts[0]) * 1e3, np.median(ts[1]) * 1e3, rel(b.positions,
-                                                                           a.positions), same))
+        rows.append((*_alternate(fs, calls), rel(b.positions, a.positions), same))
     r = np.array([x[:3] for x in rows])
     return ["| 200-step synthesis from a letter's start | old ms | new ms | old/new | "
             "max rel. diff. | states equal |", "|---|---:|---:|---:|---:|---|",
@@ -177,26 +186,15 @@ def table_recbench(bank, calls, old, new, repeat: int) -> list[str]:
 
 
 def table_limits(bank, test, old, new, calls: int) -> list[str]:
-    from teleseg.models import hsmm
-
-    p = bank.hsmm
     rows = []
     for lab in bank.labels:
-        i = bank.index(lab)
-        alpha = hsmm.initial_alpha(p.initial_probs[i], p.duration_pmf[i])
-        x0 = test[lab].pos[0, 0]
-        fs = [partial(m["retime"].synthesize_fast, p[i], alpha, x0, bank.dt, 2.0,
+        model, alpha, x0 = _start(bank, test, lab)
+        fs = [partial(m["retime"].synthesize_fast, model, alpha, x0, bank.dt, 2.0,
                       m["trajectory"].Limits(150.0, 2000.0), kinds=bank.kinds,
                       on_infeasible="fastest") for m in (old, new)]
         a, b = fs[0](), fs[1]()
         same = (bool(np.array_equal(a.states, b.states)) and a.n_clipped == b.n_clipped)
-        ts = [[], []]
-        for _ in range(calls):
-            for k in (0, 1):
-                t0 = time.perf_counter()
-                fs[k]()
-                ts[k].append(time.perf_counter() - t0)
-        rows.append((np.median(ts[0]) * 1e3, np.median(ts[1]) * 1e3,
+        rows.append((*_alternate(fs, calls),
                      max(rel(b.positions, a.positions), abs(b.speedup / a.speedup - 1)), same))
     r = np.array([x[:3] for x in rows])
     return ["| Edge's plan at s = 2 within 150 cm/s, 2000 cm/s^2 | old ms | new ms | old/new | "
