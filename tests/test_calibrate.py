@@ -159,3 +159,19 @@ def test_both_sensors_calibrated_alike_in_one_or_two_processes(small_data):
     assert one["noisy"]["noise"] == sensor.variances.tolist()
     alone = calibrate_temperature(small_data, cfg, noise=sensor, rng_seed=4, **grids)
     assert alone == one["noisy"]
+
+
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_both_sensors_refuse_too_few_demonstrations_before_training(small_data, jobs,
+                                                                     monkeypatch):
+    """Three demonstrations per label leave one per fold for training: the clear error,
+    before any fold bank trains (in this process or the pool)."""
+    import teleseg.recognition.calibrate as cal
+
+    def no_training(*a, **k):
+        raise AssertionError("a fold bank trained before the data were checked")
+    monkeypatch.setattr(cal, "train_fold_bank", no_training)
+    thin = Dataset(small_data.name, {L: small_data[L].subset(np.arange(3)) for L in small_data})
+    sensor = SensorNoise.uniform(("pos", "vel"), 2, pos=2, vel=20)
+    with pytest.raises(ValueError, match="needs every fold to leave 2 demonstrations"):
+        calibrate_sensors(thin, TrainConfig(n_states=6, max_iter=15), sensor, jobs=jobs)

@@ -118,6 +118,7 @@ def _nll_from_sums(parts, temperatures) -> dict[float, float]:
     mean = (tot / n[:, None]).mean(0)
     return {tau: float(v) for tau, v in zip(temperatures, mean, strict=True)}
 
+
 def _fold_split(dataset: Dataset, folds: int, f: int) -> tuple[dict, dict]:
     """Fold ``f``'s training and held-out demonstrations, per label: demonstration ``i`` is
     held out when ``i % folds == f``."""
@@ -135,15 +136,32 @@ def can_calibrate(dataset: Dataset, folds: int = 2) -> bool:
     return folds >= 2 and n_min - -(-n_min // folds) >= 2  # fewest left for training
 
 
+def _check_folds(dataset: Dataset, folds: int) -> None:
+    """A ValueError unless :func:`can_calibrate` (before anything trains)."""
+    if not can_calibrate(dataset, folds):
+        n_min = min(dataset[L].n_demos for L in dataset)
+        raise ValueError(f"calibration with {folds} folds needs every fold to leave 2 "
+                         f"demonstrations per label for training (fewest per label: {n_min})")
+
+
+def _fold_banks(dataset: Dataset, config, folds: int, pool=None):
+    """The calibration's fold banks, checked for first: trained here (``pool`` None), or
+    started in ``pool``; a callable that returns them."""
+    _check_folds(dataset, folds)
+    if pool is None:
+        banks = [train_fold_bank(dataset, config, folds, f) for f in range(folds)]
+        return lambda: banks
+    futs = [pool.submit(train_fold_bank, dataset, config, folds, f) for f in range(folds)]
+    return lambda: [f.result() for f in futs]
+
+
 def fold_banks_beside(dataset: Dataset, config, folds: int = 2, jobs: int = 2):
     """Start training the calibration's fold banks in :func:`process_pool` (while the caller
     trains the bank itself): a callable that returns them, for ``calibrate_temperature(...,
     banks=...)``, or None when ``jobs`` <= 1 or the data cannot be calibrated."""
     if jobs <= 1 or not can_calibrate(dataset, folds):
         return None
-    pool = process_pool(jobs)
-    futs = [pool.submit(train_fold_bank, dataset, config, folds, f) for f in range(folds)]
-    return lambda: [f.result() for f in futs]
+    return _fold_banks(dataset, config, folds, process_pool(jobs))
 
 
 def train_fold_bank(dataset: Dataset, config, folds: int, f: int):
@@ -214,7 +232,6 @@ def calibrate_temperature(dataset: Dataset, config, folds: int = 2,
     temperatures, per tried ``dof``, fitted durations), ``nll_by_duration_scale`` (the same per
     tried scale, chosen ``dof``), ``folds``, ``noise``, ``tempos``
     """
-    n_min = min(dataset[L].n_demos for L in dataset)
     dofs = tuple(float(v) for v in dofs)
     if not dofs or not all(v > 0 for v in dofs):
         raise ValueError(f"degrees of freedom must be positive (or inf), got {dofs}")
@@ -224,11 +241,9 @@ def calibrate_temperature(dataset: Dataset, config, folds: int = 2,
         raise ValueError(f"duration scales must be positive numbers and include 1 (the fitted "
                          f"durations, with which the degrees of freedom are chosen), got "
                          f"{duration_scales}")
-    if not can_calibrate(dataset, folds):
-        raise ValueError(f"calibration with {folds} folds needs every fold to leave 2 "
-                         f"demonstrations per label for training (fewest per label: {n_min})")
+    _check_folds(dataset, folds)
     if banks is None:
-        banks = [train_fold_bank(dataset, config, folds, f) for f in range(folds)]
+        banks = _fold_banks(dataset, config, folds)()
     elif len(banks) != folds:
         raise ValueError(f"{len(banks)} fold banks for {folds} folds")
     rng = np.random.default_rng(rng_seed)
@@ -279,13 +294,11 @@ def calibrate_temperature(dataset: Dataset, config, folds: int = 2,
 
     def scale_nll(k: float) -> float:
         if k not in by_scale:
-            sig = ("fitted",) if k == 1.0 else tuple(
-                b.durations.sharpened(k).sigma.tobytes() for b, _, _ in folds_data)
+            sig = tuple(b.durations.sharpened(k).sigma.tobytes() for b, _, _ in folds_data)
             by_scale[k] = by_scale[same[sig]] if sig in same else held_out_nll(dof, k)
             same.setdefault(sig, k)
         return best_nll(by_scale[k])
 
-    same[("fitted",)] = 1.0
     # the scales' grid whole (its NLL does not always fall then rise: on one random split of
     # 2Dletters, noisy sensor, 1/2 beats 1/4 and 1/8 beats both), then extended from its
     # sharpest scale while that one wins, so the choice lies inside the grid
@@ -294,8 +307,8 @@ def calibrate_temperature(dataset: Dataset, config, folds: int = 2,
     scale = min(by_scale, key=lambda k: best_nll(by_scale[k]))
     while extend and scale == min(by_scale) and scale / 2 >= MIN_DURATION_SCALE:
         k = scale / 2
-        if scale_nll(k) >= scale_nll(scale) or by_scale[k] is by_scale[scale]:
-            break  # no better, or every spread at its floor: the same model
+        if scale_nll(k) >= scale_nll(scale):
+            break  # no better (or every spread at its floor: the same model, equal)
         scale = k
     by_scale = dict(sorted(by_scale.items(), reverse=True))
     nll = by_scale[scale]
@@ -340,13 +353,11 @@ def calibrate_sensors(dataset: Dataset, config, sensor: SensorNoise, jobs: int =
     ``jobs`` > 1: :func:`process_pool`)."""
     folds = grids.get("folds", 2)
     args = {"clean": dict(grids), "noisy": dict(grids, noise=sensor, rng_seed=seed)}
-    if jobs <= 1 and pool is None:
-        banks = [train_fold_bank(dataset, config, folds, f) for f in range(folds)]
+    ex = pool if pool is not None or jobs <= 1 else process_pool(jobs)
+    banks = _fold_banks(dataset, config, folds, ex)()
+    if ex is None:
         return {k: calibrate_temperature(dataset, config, banks=banks, **kw)
                 for k, kw in args.items()}
-    ex = process_pool(jobs) if pool is None else pool
-    banks = [f.result() for f in [ex.submit(train_fold_bank, dataset, config, folds, f)
-                                  for f in range(folds)]]
     futs = {k: ex.submit(calibrate_temperature, dataset, config, banks=banks, **kw)
             for k, kw in args.items()}
     return {k: f.result() for k, f in futs.items()}
