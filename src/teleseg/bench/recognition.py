@@ -330,15 +330,15 @@ def main(argv=None) -> int:
         splitting = full is not None and n_random and can_split(full)
         # every split's calibration queued at once (jobs > 1): the next ones run while this
         # process evaluates the first
+        splits = [random_split(full, N_TRAIN, a.seed, i) for i in range(n_random)] \
+            if splitting else []
         ahead = None if jobs <= 1 else calibrations_ahead(
-            [train] + ([random_split(full, N_TRAIN, a.seed, i)[0] for i in range(n_random)]
-                       if splitting else []), jobs, a.seed)
+            [train] + [tr for tr, _ in splits], jobs, a.seed)
         try:
             res = run(train, tests, a.quick, a.seed, jobs, a.synth_draws,
                       start_method=a.start_method, calibrations=ahead and ahead[0])
             if splitting:
-                recs, rmeta = random_splits(full, n_random, a.quick, a.seed, jobs,
-                                            a.start_method,
+                recs, rmeta = random_splits(splits, a.quick, a.seed, jobs, a.start_method,
                                             calibrations=ahead and ahead[1:])
                 res["records"] += recs
                 res["meta"]["random_splits"] = rmeta

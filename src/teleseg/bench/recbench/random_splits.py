@@ -83,20 +83,21 @@ def split_records(per_split: list[list[dict]]) -> list[dict]:
     return out
 
 
-def random_splits(full: Dataset, n_splits: int, quick: bool, seed: int, jobs: int,
-                  start_method: str, log=print, calibrations=None) -> tuple[list[dict], dict]:
-    """Run ``n_splits`` random splits of ``full``; returns the ``split = "random"`` records
-    and the meta data (per split: its calibration and timings). ``calibrations``: per split,
-    a future of its calibration (:func:`~.runner.calibrations_ahead` of the
-    :func:`random_split` training sets), else each split is calibrated in its turn."""
+def random_splits(splits: list, quick: bool, seed: int, jobs: int, start_method: str,
+                  log=print, calibrations=None) -> tuple[list[dict], dict]:
+    """Run the random ``splits`` (``(train, test)`` each, :func:`random_split`); returns the
+    ``split = "random"`` records and the meta data (per split: its calibration and timings).
+    ``calibrations``: per split, a future of its calibration (:func:`~.runner.
+    calibrations_ahead` of the same training sets), else each split is calibrated in its
+    turn."""
     import time
 
     from .runner import run
 
+    n_splits = len(splits)
     per_split, meta = [], {"n_splits": n_splits, "n_train": N_TRAIN, "splits": []}
     t0 = time.perf_counter()
-    for i in range(n_splits):
-        train, test = random_split(full, N_TRAIN, seed, i)
+    for i, (train, test) in enumerate(splits):
         res = run(train, {"heldout": test}, quick, seed, jobs, log=lambda *a: None,
                   start_method=start_method, lean=True,
                   calibrations=None if calibrations is None else calibrations[i])
