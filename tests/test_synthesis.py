@@ -451,3 +451,43 @@ def test_nearest_waypoint_is_eq7(data):
         assert nearest_waypoint(seg, w + 0.01) == k
     with pytest.raises(ValueError, match="segment index"):
         replay_segment(seg, seg.n_segments, seg.waypoints[0])
+
+
+def test_the_kernels_warm_up_with_the_argument_types_of_the_real_calls(small_bank, tmp_path):
+    """In a fresh process: after ``_fast.warm()`` a synthesis (free, and within limits)
+    compiles no other version of any kernel (numba types read-only arrays apart, and the
+    cached weights and tables are frozen: a warm-up with writable ones missed two kernels,
+    so the Edge's first plan paid the compile it was meant to save)."""
+    import ast
+    import subprocess
+    import sys
+
+    from teleseg.cloud.bank import save_bank
+    from teleseg.synthesis import _fast
+
+    if not _fast.available():
+        pytest.skip("the compiled kernels need numba")
+    save_bank(small_bank, tmp_path / "bank.tsb")
+    code = f"""
+import numpy as np
+from teleseg.cloud.bank import load_bank
+from teleseg.models import hsmm
+from teleseg.synthesis import _fast
+from teleseg.synthesis.reference import synthesize
+from teleseg.synthesis.retime import synthesize_fast
+from teleseg.synthesis.trajectory import Limits
+_fast.warm()
+ks = ("riccati", "closed_loop", "limited_loop", "marginals")
+before = [len(getattr(_fast, k).signatures) for k in ks]
+bank = load_bank({str(tmp_path / "bank.tsb")!r})
+p = bank.hsmm
+alpha = hsmm.initial_alpha(p.initial_probs[0], p.duration_pmf[0])
+synthesize(p[0], alpha, 50, np.zeros(2), bank.dt, kinds=bank.kinds)
+synthesize_fast(p[0], alpha, np.zeros(2), bank.dt, 2.0, Limits(150.0, 2000.0),
+                kinds=bank.kinds, on_infeasible="fastest")
+print([before, [len(getattr(_fast, k).signatures) for k in ks]])
+"""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True, timeout=300).stdout
+    before, after = ast.literal_eval(out.strip())
+    assert after == before  # versions per kernel

@@ -265,8 +265,15 @@ def available() -> bool:
     return numba is not None
 
 
+def _frozen(a: np.ndarray) -> np.ndarray:
+    a.flags.writeable = False
+    return a
+
+
 def warm() -> None:
-    """Compile (or load from numba's cache) the kernels on a tiny problem."""
+    """Compile (or load from numba's cache) the kernels on a tiny problem, with the argument
+    types of the real calls: numba types a read-only array apart, and the weights, the
+    control weight and the prediction's tables come from caches that are frozen."""
     if numba is None:
         return
     M = np.zeros((2, 3))
@@ -274,10 +281,10 @@ def warm() -> None:
     Qa = np.zeros((2, 2, 2))
     Qa[:, 0, 0] = 1.0
     S, X = np.empty((2, 2, 2)), np.empty((1, 1, 2))
-    riccati(M, Qa, np.arange(2), np.ones((1, 1, 1)), S, X)
+    riccati(M, _frozen(Qa), np.arange(2), _frozen(np.ones((1, 1, 1))), S, X)
     closed_loop(np.eye(1), np.ones((1, 1)), np.zeros((1, 1, 1)), np.zeros((1, 1)),
                 np.zeros((2, 1)), np.empty((1, 1)))
     limited_loop(np.eye(2), np.array([[0.5], [1.0]]), np.zeros((1, 1, 2)), np.zeros((1, 1)),
                  np.zeros((2, 2)), np.empty((1, 1)), 1, 1.0, 1.0, 1.0)
-    marginals(np.full((2, 2), 0.25), np.array([[0.0, 1.0], [0.0, 1.0]]), np.full((2, 2), 0.5),
-              np.array([False, True]), np.empty((3, 2)))
+    marginals(np.full((2, 2), 0.25), np.array([[0.0, 1.0], [0.0, 1.0]]),
+              _frozen(np.full((2, 2), 0.5)), _frozen(np.array([False, True])), np.empty((3, 2)))
