@@ -61,7 +61,7 @@ across calls, keyed by their arrays' contents (a letter's model is the same ever
 
 
 def _content(a: np.ndarray) -> tuple:
-    """A hashable key of an array's contents: ``(dtype, shape, bytes)``."""
+    """A hashable key of an array's contents as floats: ``(shape, bytes)``."""
     a = np.ascontiguousarray(a, dtype=float)
     return a.shape, a.tobytes()
 
@@ -102,9 +102,8 @@ def _left_to_right(A: np.ndarray) -> np.ndarray | None:
 @lru_cache(maxsize=CACHE_SIZE)
 def _structure(A_key: tuple, pmf_key: tuple) -> tuple:
     """What the prediction and the horizon need of a model's transitions and durations:
-    ``(absorbing mask or None, remaining lengths L or None, mean durations, the duration pmfs
-    reversed)`` (:func:`_left_to_right`, :func:`expected_remaining_steps`,
-    :func:`._fast.marginals`)."""
+    ``(absorbing mask or None, remaining lengths L or None, the duration pmfs reversed)``
+    (:func:`_left_to_right`, :func:`expected_remaining_steps`, :func:`._fast.marginals`)."""
     A, pmf = _array(A_key), _array(pmf_key)
     K, D = pmf.shape
     dbar = pmf @ np.arange(1, D + 1)
@@ -118,13 +117,15 @@ def _structure(A_key: tuple, pmf_key: tuple) -> tuple:
         L = None
     lr = _left_to_right(A)
     pmf_rev = np.ascontiguousarray(pmf[:, ::-1])
-    for a in (dbar, L, lr, pmf_rev):
+    for a in (L, lr, pmf_rev):
         if a is not None:
             a.flags.writeable = False
-    return lr, L, dbar, pmf_rev
+    return lr, L, pmf_rev
 
 
 def _structure_of(params: HSMMParams) -> tuple:
+    """:func:`_structure` of ``params`` (its keys cost copies of A and the pmfs: a caller
+    that needs it twice computes it once and passes it on)."""
     return _structure(_content(params.transition_matrix), _content(params.duration_pmf))
 
 
@@ -147,10 +148,11 @@ def predict_state_marginals(params: HSMMParams, alpha, n_steps: int) -> np.ndarr
     return _marginals(params, alpha, n)
 
 
-def _marginals(params: HSMMParams, alpha: np.ndarray, n: int) -> np.ndarray:
-    """:func:`predict_state_marginals` of a checked ``alpha`` and ``n``."""
+def _marginals(params: HSMMParams, alpha: np.ndarray, n: int, st=None) -> np.ndarray:
+    """:func:`predict_state_marginals` of a checked ``alpha`` and ``n`` (``st``: the model's
+    :func:`_structure_of`, if known)."""
     A, pmf = params.transition_matrix, params.duration_pmf
-    absorbing, _, _, pmf_rev = _structure_of(params)
+    absorbing, _, pmf_rev = _structure_of(params) if st is None else st
     if absorbing is None:
         return predict_states(params, alpha, n)
     K, D = alpha.shape
@@ -180,9 +182,9 @@ def predict_state_sequence(params: HSMMParams, alpha, n_steps: int) -> np.ndarra
     return np.argmax(predict_state_marginals(params, alpha, n_steps), axis=-1)
 
 
-def _sequence(params: HSMMParams, alpha: np.ndarray, n: int) -> np.ndarray:
+def _sequence(params: HSMMParams, alpha: np.ndarray, n: int, st=None) -> np.ndarray:
     """:func:`predict_state_sequence` of a checked ``alpha`` and ``n``."""
-    return np.argmax(_marginals(params, alpha, n), axis=-1)
+    return np.argmax(_marginals(params, alpha, n, st), axis=-1)
 
 
 def current_state(alpha) -> int:
@@ -207,9 +209,9 @@ def expected_remaining_steps(params: HSMMParams, alpha) -> float:
     return _remaining(params, _check_alpha(params, alpha))
 
 
-def _remaining(params: HSMMParams, alpha: np.ndarray) -> float:
+def _remaining(params: HSMMParams, alpha: np.ndarray, st=None) -> float:
     """:func:`expected_remaining_steps` of a checked ``alpha`` (``L`` per model, cached)."""
-    L = _structure_of(params)[1]
+    L = (_structure_of(params) if st is None else st)[1]
     if L is None:
         raise ValueError("the HSMM has no final (absorbing) state reachable from every state: "
                          "give n_steps explicitly")
@@ -364,10 +366,10 @@ def horizon(params: HSMMParams, alpha, n_steps: int | None = None) -> int:
     return _horizon(params, alpha, n_steps)
 
 
-def _horizon(params: HSMMParams, alpha: np.ndarray, n_steps: int | None) -> int:
+def _horizon(params: HSMMParams, alpha: np.ndarray, n_steps: int | None, st=None) -> int:
     """:func:`horizon` of a checked ``alpha``."""
     if n_steps is None:
-        return max(1, int(round(_remaining(params, alpha))))
+        return max(1, int(round(_remaining(params, alpha, st))))
     n = int(n_steps)
     if n != n_steps or n < 1:
         raise ValueError(f"n_steps must be a positive integer, got {n_steps}")
@@ -436,7 +438,8 @@ def synthesize(params: HSMMParams, alpha, n_steps: int | None, x0, dt: float,
     """
     alpha = _check_alpha(params, alpha)
     speedup = _check_positive("speedup", speedup)
-    future = _sequence(params, alpha, _horizon(params, alpha, n_steps))
+    st = _structure_of(params)  # once, for the horizon and the prediction
+    future = _sequence(params, alpha, _horizon(params, alpha, n_steps, st), st)
     return synthesize_predicted(params, alpha, future, x0, dt, r, kinds, t0, speedup, limits)
 
 

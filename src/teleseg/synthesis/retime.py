@@ -33,6 +33,7 @@ from .reference import (
     _check_positive,
     _horizon,
     _sequence,
+    _structure_of,
     synthesize_predicted,
 )
 from .trajectory import InfeasibleSpeedup, Limits, Trajectory
@@ -81,7 +82,8 @@ def synthesize_fast(params: HSMMParams, alpha, x0, dt: float, speedup: float = 2
         raise ValueError(f"on_infeasible must be one of {ON_INFEASIBLE}, got {on_infeasible!r}")
     speedup = _check_positive("speedup", speedup)
     alpha = _check_alpha(params, alpha)
-    future = _sequence(params, alpha, _horizon(params, alpha, n_steps))
+    st = _structure_of(params)  # once, for the horizon and the prediction
+    future = _sequence(params, alpha, _horizon(params, alpha, n_steps, st), st)
     if limits is not None:
         nominal = synthesize_predicted(params, alpha, future, x0, dt, r, kinds, t0)
         s_max = feasible_speedup(nominal, limits)
