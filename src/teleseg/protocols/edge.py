@@ -271,20 +271,19 @@ def placement_fit(bank, msg: Message, workspace) -> tuple[float, str | None]:
                      f"{bank.n_dims})")
     if workspace is None or "pos" not in bank.kinds:
         return 1.0, None
-    from ..cloud.tree import node_members, tree_of
     from ..synthesis.placement import place_letter, position_means
 
-    model = (bank.hsmm[bank.index(msg.letter)] if node_members(msg.letter) is None
-             else tree_of(bank).model(msg.letter))
     o = np.asarray(msg.origin, float)
-    placed = place_letter(model, placement_start(bank, msg.letter), o, msg.scale,
-                          msg.linear, bank.kinds)
+    placed = place_letter(plan_model(bank, msg.letter), placement_start(bank, msg.letter), o,
+                          msg.scale, msg.linear, bank.kinds)
     v = position_means(placed, bank.kinds, bank.n_dims) - o  # (K, d) about the origin
     lo, hi = np.asarray(workspace, float).T
-    what = (f"{msg.letter} at origin {[round(x, 2) for x in msg.origin]}, scale "
-            f"{msg.scale or 1.0:g}, workspace {np.asarray(workspace).tolist()}")
+
+    def what():  # (only where a note is given: the control thread's usual case has none)
+        return (f"{msg.letter} at origin {[round(x, 2) for x in msg.origin]}, scale "
+                f"{msg.scale or 1.0:g}, workspace {np.asarray(workspace).tolist()}")
     if np.any(o < lo) or np.any(o > hi):
-        return 0.0, f"placed letter outside the workspace (its origin: {what})"
+        return 0.0, f"placed letter outside the workspace (its origin: {what()})"
     with np.errstate(divide="ignore", invalid="ignore"):
         room = np.where(v > 0, (hi - o) / v, np.where(v < 0, (lo - o) / v, np.inf))
     fit = float(min(room.min(), 1.0))
@@ -294,9 +293,9 @@ def placement_fit(bank, msg: Message, workspace) -> tuple[float, str | None]:
     if fit < MIN_FIT:
         return 0.0, (f"placed letter outside the workspace (fits only shrunk x{fit:.2f}, less "
                      f"than x{MIN_FIT:g}: its state {k} at "
-                     f"{np.round(o + v[k], 2).tolist()} cm; {what})")
+                     f"{np.round(o + v[k], 2).tolist()} cm; {what()})")
     return fit, (f"placed letter shrunk to fit the workspace (x{fit:.3f}: its state {k} at "
-                 f"{np.round(o + v[k], 2).tolist()} cm; {what})")
+                 f"{np.round(o + v[k], 2).tolist()} cm; {what()})")
 
 
 @dataclass
