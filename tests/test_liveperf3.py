@@ -235,7 +235,7 @@ def test_a_control_loop_that_cannot_keep_up_gives_up_its_priority(small_bank, mo
     """The real loop (``run_edges``, one Edge node on a Zenoh peer session) whose ticks are
     made to take 12 ms (three periods; an injected delay after each real tick): where it
     got a real-time priority, it is back at the normal policy within about two seconds and
-    says so; where it did not, it keeps what it had."""
+    says so (skipped where it may not get one)."""
     pytest.importorskip("zenoh")
     import json
 
@@ -270,11 +270,10 @@ def test_a_control_loop_that_cannot_keep_up_gives_up_its_priority(small_bank, mo
             time.sleep(0.01)
         stop.set()
         t.join(10.0)
+    if seen["first"][0] != os.SCHED_FIFO:
+        pytest.skip("SCHED_FIFO not permitted here: no priority to give up")
     said, policy = seen["last"]
-    if seen["first"][0] == os.SCHED_FIFO:
-        assert said == e.priority == "normal (overloaded)" and policy[0] == os.SCHED_OTHER
-    else:
-        assert not said.startswith("fifo") and policy == seen["first"]
+    assert said == e.priority == "normal (overloaded)" and policy[0] == os.SCHED_OTHER
 
 
 

@@ -133,11 +133,7 @@ def test_the_compiled_kernels_equal_the_numpy_recursions(monkeypatch, n, m, T, p
 
 
 @pytest.mark.parametrize("T", [1, 4])
-@pytest.mark.parametrize("kernel", [False, True])
-def test_a_control_weight_too_small_for_q_names_the_step(monkeypatch, kernel, T):
-    if kernel and not lqt._fast.available():
-        pytest.skip("the compiled kernels need numba")
-    monkeypatch.setattr(lqt, "USE_KERNEL", kernel)
+def test_a_control_weight_too_small_for_q_names_the_step(kernel, T):
     A, B = double_integrator(0.1, 2)
     b = B @ np.ones(2)  # B^T Q_T B = c (B^T b)(B^T b)^T: rank one, equal entries
     Q = np.zeros((T + 1, 4, 4))
