@@ -384,8 +384,8 @@ def marginal_over_scales(loglik: np.ndarray, n_scales: int) -> np.ndarray:
 def over_scales(loglik, state, n_scales: int, temperature: float):
     """The letters' view of a recognition of every letter at every scale (:func:`scaled_params`,
     (..., L S)): their posterior at ``temperature`` and log-likelihood marginalized over the
-    scales, each letter's most likely scale (index) and its most likely state at that scale;
-    shapes (..., L)."""
+    scales, each letter's most likely scale (index) and its most likely state at that scale,
+    shapes (..., L); and the most likely letter (...)."""
     S = int(n_scales)
     ll = marginal_over_scales(loglik, S)
     lp = ll / temperature
@@ -394,7 +394,7 @@ def over_scales(loglik, state, n_scales: int, temperature: float):
     post /= post.sum(-1, keepdims=True)
     at = np.asarray(loglik).reshape(ll.shape + (S,)).argmax(-1)
     st = np.take_along_axis(np.asarray(state).reshape(ll.shape + (S,)), at[..., None], -1)
-    return post, ll, at, st[..., 0]
+    return post, ll, at, st[..., 0], lp.argmax(-1)
 
 
 def recognize_scale_invariant(bank, x: np.ndarray, scales=SCALES, engine=None):
@@ -406,7 +406,7 @@ def recognize_scale_invariant(bank, x: np.ndarray, scales=SCALES, engine=None):
     sc = _check_scales(scales)
     r = recognize_batch(scaled_params(bank.recognition_hsmm(), sc), x,
                         temperature=bank.temperature, dof=bank.dof, engine=engine)
-    post, ll, _, st = over_scales(r.log_likelihood, r.state, len(sc), bank.temperature)
+    post, ll, _, st, _ = over_scales(r.log_likelihood, r.state, len(sc), bank.temperature)
     return BatchRecognition(post, ll, st)
 
 

@@ -113,9 +113,9 @@ class ScaledLetterFilter:
         return self.inner.log_likelihoods(x)
 
     def _step(self, r: RecognitionStep) -> RecognitionStep:
-        post, ll, self.best_scale, st = over_scales(r.log_likelihood, r.state, self.n_scales,
-                                                    self.temperature)
-        return RecognitionStep(post, ll, (ll / self.temperature).argmax(-1), st)
+        post, ll, self.best_scale, st, top = over_scales(r.log_likelihood, r.state,
+                                                         self.n_scales, self.temperature)
+        return RecognitionStep(post, ll, top, st)
 
     def update(self, x: np.ndarray) -> RecognitionStep:
         return self._step(self.inner.update(x))
