@@ -711,6 +711,18 @@ def _step(t, llrow, L, K, Wn, lon, hin, Gn, Mn, mt, cn, lln, pn,
         lln[l] = norm if t == 0 else lln[l] + norm
 
 
+@njit(cache=True, inline="always")
+def _best_state(pn, base, K):
+    """The letter's most likely state: the first largest of ``pn[base:base + K]``."""
+    kb = 0
+    pb = -1.0
+    for k in range(K):
+        if pn[base + k] > pb:
+            pb = pn[base + k]
+            kb = k
+    return kb
+
+
 @njit(cache=True)
 def _outputs(q, L, K, lln, pn, temperature, log_prior, uniform, out_post, out_ll, outi):
     """Sample ``q``'s posterior, log-likelihoods (``out_post[q]``, ``out_ll[q]``), top letter
@@ -734,13 +746,7 @@ def _outputs(q, L, K, lln, pn, temperature, log_prior, uniform, out_post, out_ll
         tot += v
     for l in range(L):
         out_post[q, l] = out_post[q, l] / tot if tot > 0.0 else 0.0
-        kb = 0
-        pb = -1.0
-        for k in range(K):
-            if pn[l * K + k] > pb:
-                pb = pn[l * K + k]
-                kb = k
-        outi[q, l + 1] = kb
+        outi[q, l + 1] = _best_state(pn, l * K, K)
 
 
 # The packed layout (see :class:`teleseg.recognition.engine.NumbaEngine`): the kernels take
@@ -857,13 +863,7 @@ def run(LL, L, K, FS, IS, FT, IT, SCR, lay, out_ll, out_state, want_state, stats
             for l in range(L):
                 out_ll[n, t, l] = lln[l]
                 if want_state:
-                    kb = 0
-                    pb = -1.0
-                    for k in range(K):
-                        if pn[l * K + k] > pb:
-                            pb = pn[l * K + k]
-                            kb = k
-                    out_state[n, t, l] = kb
+                    out_state[n, t, l] = _best_state(pn, l * K, K)
         IS[n, ti] = T
 
 
