@@ -363,7 +363,7 @@ def calibrate_sensors(dataset: Dataset, config, sensor: SensorNoise, jobs: int =
     return {k: f.result() for k, f in futs.items()}
 
 
-PRELOAD = ("teleseg.recognition.warm",)
+PRELOAD = ("teleseg.warm",)
 """Modules the forkserver imports once, before it forks any worker (see :func:`mp_context`)."""
 
 _PROCESS_POOL = []

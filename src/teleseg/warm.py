@@ -2,7 +2,8 @@
 first task: teleseg's modules, scikit-learn and numba's cached kernels (the recognition's run
 once on a tiny hand-made model, the synthesis' by its own ``warm``). The forkserver imports
 it (:func:`teleseg.recognition.calibrate.mp_context`), so every worker it forks starts warm;
-nothing else should.
+nothing else should. (Beside the packages, not in one: it loads the Cloud's, the
+Remote's, the Edge's and the benchmark's code alike.)
 
 It trains nothing: scikit-learn's k-means starts an OpenMP pool, and the children forked from
 a process that ran one deadlock in their own first k-means.
@@ -13,12 +14,12 @@ from __future__ import annotations
 import numpy as np
 import sklearn.cluster  # noqa: F401  (imported, not run: see above)
 
-from ..bench.recbench import methods, tempo  # noqa: F401
-from ..cloud import train  # noqa: F401
-from ..models.hsmm import HSMMParams
-from .calibrate import _NLL
-from .engine import default_engine
-from .online import LetterFilter, emission_log_likelihoods, filter_emissions
+from .bench.recbench import methods, tempo  # noqa: F401
+from .cloud import train  # noqa: F401
+from .models.hsmm import HSMMParams
+from .recognition.calibrate import _NLL
+from .recognition.engine import default_engine
+from .recognition.online import LetterFilter, emission_log_likelihoods, filter_emissions
 
 
 def warm_up() -> None:
@@ -38,7 +39,7 @@ def warm_up() -> None:
         em = emission_log_likelihoods(LetterFilter(params, dof=dof), x)
         ll = filter_emissions(params, em)[0]
     _NLL([ll], np.zeros(len(ll), dtype=np.intp)).many((1.0, 2.0))
-    from ..synthesis import _fast as synthesis_kernels
+    from .synthesis import _fast as synthesis_kernels
 
     synthesis_kernels.warm()  # the benchmark's workers synthesize
 
