@@ -47,8 +47,8 @@ from teleseg.data.features import KINDS
 from teleseg.models.hsmm import HSMMParams, predict_states
 
 from . import _fast, lqt
-from .lqt import LQTError, double_integrator, lqt_backward, rollout
-from .trajectory import Limits, Trajectory, limited_loop, rollout_limited
+from .lqt import LQTError, double_integrator, lqt_backward
+from .trajectory import Limits, Trajectory, limited_loop
 
 DEFAULT_R = 1e-5
 """Default control weight ``r`` of ``R = r I`` (see the module docstring)."""
@@ -383,23 +383,37 @@ def track(reference: Reference, x0, dt: float, r: float = DEFAULT_R, t0: float =
     ``R = r I``; with ``limits`` the rollout keeps ``||u|| <= a_max`` and ``||v|| <= v_max``
     (:func:`.trajectory.rollout_limited`), otherwise it is the exact unconstrained optimum.
     """
+    dt, r, d, x0, A, B = _tracking_system(reference.means.shape[1], x0, dt, r)
+    sol = lqt_backward(A, B, reference.precisions, r * np.eye(d), reference.means)
+    return _run_law(sol.K, sol.k, A, B, x0, d, dt, t0, np.asarray(reference.states), speedup,
+                    limits)
+
+
+def _tracking_system(n: int, x0, dt: float, r: float) -> tuple:
+    """:func:`track`'s checked ``dt``, ``r`` and ``x0``, the position dimensions ``d`` of its
+    [pos, vel] LQT state of ``n`` components, and the double integrator ``A, B``."""
     dt = _check_positive("dt", dt)
     r = _check_positive("r", r)
-    n = reference.means.shape[1]
     d = n // 2
     if n != 2 * d:
         raise ValueError(f"track needs the [pos, vel] LQT state, got {n} components")
     x0 = _initial_state(x0, d)
     A, B = double_integrator(dt, d, order=2)
-    sol = lqt_backward(A, B, reference.precisions, r * np.eye(d), reference.means)
+    return dt, r, d, x0, A, B
+
+
+def _run_law(K, k, A, B, x0, d: int, dt: float, t0: float, states, speedup: float,
+             limits: Limits | None) -> Trajectory:
+    """The rollout of the law ``u_t = k_t - K_t x_t`` from ``x0`` (within ``limits``, if
+    any: :func:`.trajectory.rollout_limited`'s), as the Trajectory of :func:`track`."""
     clipped = 0
     if limits is None:
-        x, u = rollout(sol, A, B, x0)
+        x, u = lqt.closed_loop(K, k, A, B, x0)
     else:
-        x, u, clipped = rollout_limited(sol, A, B, x0, d, limits)
+        x, u, clipped = limited_loop(K, k, A, B, x0, d, dt, limits)
     T = u.shape[0]
-    return Trajectory(t0 + dt * np.arange(T + 1), x[:, :d], x[:, d:], u,
-                      np.asarray(reference.states), dt, float(speedup), int(clipped))
+    return Trajectory(t0 + dt * np.arange(T + 1), x[:, :d], x[:, d:], u, states, dt,
+                      float(speedup), int(clipped))
 
 
 def synthesize(params: HSMMParams, alpha, n_steps: int | None, x0, dt: float,
@@ -487,25 +501,11 @@ def _prepared(means_key: tuple, covs_key: tuple, kinds: tuple, speedup: float) -
 def _track_states(prep: _Prepared, states: np.ndarray, x0, dt: float, r: float, t0: float,
                   speedup: float, limits: Limits | None) -> Trajectory:
     """:func:`track` of the reference ``build_reference(prep.targets, states)``."""
-    dt = _check_positive("dt", dt)
-    r = _check_positive("r", r)
-    n = prep.targets.means.shape[1]
-    d = n // 2
-    if n != 2 * d:
-        raise ValueError(f"track needs the [pos, vel] LQT state, got {n} components")
-    x0 = _initial_state(x0, d)
-    A, B = double_integrator(dt, d, order=2)
+    dt, r, d, x0, A, B = _tracking_system(prep.targets.means.shape[1], x0, dt, r)
     R = np.broadcast_to(r * np.eye(d), (len(states) - 1, d, d))
     _, X = lqt.solve_augmented(A, B, prep.weights, states, R)
-    K, k = X[:, :, :n], -X[:, :, n]
-    clipped = 0
-    if limits is None:
-        x, u = lqt.closed_loop(K, k, A, B, x0)
-    else:
-        x, u, clipped = limited_loop(K, k, A, B, x0, d, dt, limits)
-    T = u.shape[0]
-    return Trajectory(t0 + dt * np.arange(T + 1), x[:, :d], x[:, d:], u, states, dt,
-                      float(speedup), int(clipped))
+    n = 2 * d
+    return _run_law(X[:, :, :n], -X[:, :, n], A, B, x0, d, dt, t0, states, speedup, limits)
 
 
 def synthesize_letter(bank, label: str, x0, alpha=None, n_steps: int | None = None,
