@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from teleseg.cloud.train import TrainConfig
 from teleseg.data.generator import generate_dataset
-from teleseg.recognition.calibrate import calibrate_temperature
+from teleseg.recognition.calibrate import TEMPERATURES, calibrate_temperature
 
 
 def test_the_grid_grows_past_a_winning_edge():
@@ -74,8 +74,52 @@ def test_the_search_chooses_what_the_whole_grid_chooses():
     cfg = TrainConfig(n_states=6, max_iter=10)
     fast = calibrate_temperature(ds, cfg)
     grid = calibrate_temperature(ds, cfg, search=False)
-    for key in ("temperature", "dof", "duration_scale", "nll"):
+    for key in ("temperature", "dof", "duration_scale"):
         assert fast[key] == grid[key], key
+    # the bisection computed the NLL at a few temperatures, the same numbers there
+    assert len(fast["nll"]) < len(grid["nll"]) == len(TEMPERATURES)
+    assert fast["nll"].items() <= grid["nll"].items()
     tried, full = fast["nll_by_duration_scale"], grid["nll_by_duration_scale"]
     assert all(full[k] == v for k, v in tried.items() if k in full)
     assert fast["nll_by_dof"].items() <= grid["nll_by_dof"].items()
+
+
+def test_the_bisection_finds_the_first_least_of_falling_then_rising_values():
+    """first_least against the whole range's argmin (the first of equal ones), on seeded random
+    curves that fall strictly then rise strictly, with a tie of the two least in a third of
+    them; it asks each index once."""
+    import numpy as np
+
+    from teleseg.recognition.calibrate import first_least
+
+    rng = np.random.default_rng(12)
+    for trial in range(3000):
+        n = int(rng.integers(1, 40))
+        c = int(rng.integers(n))
+        steps = rng.uniform(0.01, 1.0, n)
+        v = np.array([steps[i:c].sum() if i <= c else steps[c:i].sum() for i in range(n)])
+        if trial % 3 == 1 and c + 1 < n:
+            v[c + 1] = v[c]
+        asked = []
+        seen = first_least(n, lambda idx, v=v, asked=asked: asked.extend(idx) or v[idx].tolist())
+        assert len(asked) == len(set(asked)) == len(seen) <= 2 * int(np.ceil(np.log2(n))) + 1
+        assert min(sorted(seen), key=seen.get) == int(np.argmin(v)), (trial, v, seen)
+
+
+def test_the_nll_is_convex_in_the_inverse_temperature_so_the_bisection_is_exact():
+    """On seeded random log-likelihoods (letters far apart and near, true letters on top or
+    not), the least NLL over the temperatures' grid where the bisection asks is the least over
+    the whole grid, at the same temperature."""
+    import numpy as np
+
+    from teleseg.recognition.calibrate import _NLL, first_least
+
+    rng = np.random.default_rng(13)
+    for _ in range(40):
+        n, L = int(rng.integers(1, 12)), int(rng.integers(2, 8))
+        ll = [-np.abs(rng.normal(size=(n, 20, L))) * rng.choice([0.1, 3, 300], size=(n, 20, L))]
+        nll = _NLL(ll, rng.integers(L, size=n))
+        whole = nll.many(TEMPERATURES)
+        seen = first_least(len(TEMPERATURES),
+                           lambda idx, whole=whole: [whole[TEMPERATURES[i]] for i in idx])
+        assert TEMPERATURES[min(sorted(seen), key=seen.get)] == min(whole, key=whole.get)

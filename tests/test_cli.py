@@ -60,6 +60,26 @@ def test_train_on_a_csv_folder(tmp_path, capsys):
     assert "3 labels" in capsys.readouterr().out
 
 
+def test_train_calibrates_beside_the_training_as_it_would_alone(tmp_path, capsys):
+    """The command calibrates in its process pool while it trains the bank: the same
+    calibration as calibrate_temperature computes here, after the bank."""
+    from teleseg.cli.main import _train_config, build_parser
+    from teleseg.cloud.bank import load_bank
+    from teleseg.data.folder import write_folder
+    from teleseg.data.generator import generate_dataset
+    from teleseg.data.sources import load_dataset
+    from teleseg.recognition.calibrate import calibrate_temperature
+
+    write_folder(generate_dataset(letters="COS", n_demos=5, n_samples=80), tmp_path / "mine")
+    argv = ["train", "--data", str(tmp_path / "mine"), "--n-states", "4", "--max-iter", "4",
+            "--out", str(tmp_path / "b.tsb")]
+    assert main(argv) == 0
+    assert "2-fold cross-validation" in capsys.readouterr().err
+    want = calibrate_temperature(load_dataset(str(tmp_path / "mine")),
+                                 _train_config(build_parser().parse_args(argv)))
+    assert load_bank(tmp_path / "b.tsb").calibration == want
+
+
 def test_plot_writes_the_figures(tmp_path, capsys):
     bank = tmp_path / "b.tsb"
     assert main(["train", "--data", "generated:2", "--n-train", "4", "--n-states", "5",

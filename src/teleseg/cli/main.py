@@ -108,16 +108,16 @@ def cmd_train(args) -> int:
           f"{sum(ds[L].n_demos for L in ds)} demonstrations, dt {ds.dt:g} s", file=sys.stderr)
     bar = Progress()
     config = _train_config(args)
-    banks = None
-    if not args.no_calibrate:  # the calibration's fold banks in two processes meanwhile
-        from ..recognition.calibrate import fold_banks_beside
+    beside = None
+    if not args.no_calibrate:  # the calibration in two more processes meanwhile
+        from ..recognition.calibrate import calibrate_beside
 
-        banks = fold_banks_beside(ds, config)
+        beside = calibrate_beside(ds, config, tempos=args.calibration_tempos)
     bank = train_bank(ds, config, progress=bar)
     bar.close()
     bank.data["spec"] = args.data
     if not args.no_calibrate:
-        bank = _calibrated(bank, ds, config, args.calibration_tempos, banks)
+        bank = _calibrated(bank, ds, config, args.calibration_tempos, beside)
     bank = bank.with_tree()  # the motion tree of shared beginnings (teleseg.cloud.tree)
     digest = save_bank(bank, args.out)
     print(bank_summary(bank))
@@ -125,21 +125,19 @@ def cmd_train(args) -> int:
     return 0
 
 
-def _calibrated(bank, ds, config, tempos=(1.0,), banks=None):
-    import time
+def _calibrated(bank, ds, config, tempos=(1.0,), beside=None):
+    """``bank`` with the calibration started ``beside`` its training
+    (:func:`~teleseg.recognition.calibrate.calibrate_beside`), or computed here (None)."""
+    from ..recognition.calibrate import timed_calibration
 
-    from ..recognition.calibrate import calibrate_temperature
-
-    t0 = time.perf_counter()
     try:
-        cal = calibrate_temperature(ds, config, tempos=tempos,
-                                    banks=None if banks is None else banks())
+        cal, took = timed_calibration(ds, config, tempos=tempos) if beside is None \
+            else beside()
     except ValueError as exc:
         print(f"calibration skipped: {exc}", file=sys.stderr)
         return bank
     summary = bank.with_calibration(cal).recognizer_summary()
-    print(f"  calibrate  {summary} (2-fold cross-validation, {time.perf_counter() - t0:.1f} s)",
-          file=sys.stderr)
+    print(f"  calibrate  {summary} (2-fold cross-validation, {took:.1f} s)", file=sys.stderr)
     if cal["duration_scale"] < 1.0 and tuple(cal["tempos"]) == (1.0,):
         print("  note       the sharpened durations assume operators who draw at the "
               "demonstrations' speed; for others, train with --calibration-tempos 0.9,1,1.1",

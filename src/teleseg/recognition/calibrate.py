@@ -155,13 +155,33 @@ def _fold_banks(dataset: Dataset, config, folds: int, pool=None):
     return lambda: [f.result() for f in futs]
 
 
-def fold_banks_beside(dataset: Dataset, config, folds: int = 2, jobs: int = 2):
-    """Start training the calibration's fold banks in :func:`process_pool` (while the caller
-    trains the bank itself): a callable that returns them, for ``calibrate_temperature(...,
-    banks=...)``, or None when ``jobs`` <= 1 or the data cannot be calibrated."""
+def calibrate_beside(dataset: Dataset, config, jobs: int = 2, **kwargs):
+    """Start the whole :func:`calibrate_temperature` in :func:`process_pool`, while the caller
+    trains the bank itself: its fold banks in two processes, then the calibration in one of
+    them (its folds in two threads), as soon as they are trained, not after the caller's
+    bank. Returns a callable that waits for it and returns ``(calibration, seconds it took
+    from its fold banks on)``, raising what it raised; or None when ``jobs`` <= 1 or the data
+    cannot be calibrated (calibrate in this process then)."""
+    folds = kwargs.get("folds", 2)
     if jobs <= 1 or not can_calibrate(dataset, folds):
         return None
-    return _fold_banks(dataset, config, folds, process_pool(jobs))
+    from concurrent.futures import ThreadPoolExecutor
+
+    pool = process_pool(jobs)
+    banks = _fold_banks(dataset, config, folds, pool)
+    waiter = ThreadPoolExecutor(1, thread_name_prefix="calibration")
+    fut = waiter.submit(lambda: pool.submit(timed_calibration, dataset, config,
+                                            banks=banks(), **kwargs).result())
+    waiter.shutdown(wait=False)  # its thread ends with the calibration
+    return fut.result
+
+
+def timed_calibration(dataset: Dataset, config, **kwargs) -> tuple[dict, float]:
+    """``calibrate_temperature(dataset, config, **kwargs)`` and the seconds it took."""
+    import time
+
+    t0 = time.perf_counter()
+    return calibrate_temperature(dataset, config, **kwargs), time.perf_counter() - t0
 
 
 def train_fold_bank(dataset: Dataset, config, folds: int, f: int):
@@ -171,6 +191,38 @@ def train_fold_bank(dataset: Dataset, config, folds: int, f: int):
 
     return train_bank(Dataset(dataset.name + f"/cv{f}", _fold_split(dataset, folds, f)[0]),
                       config)
+
+
+def first_least(n: int, f) -> dict[int, float]:
+    """``{i: f(i)}`` for the indices called, the first index of the least of ``f(0) .. f(n -
+    1)`` among them (its first least is the whole range's), for values that fall strictly,
+    then rise strictly (a tie of the two least allowed): the values of a convex function at
+    increasing points, such as the calibration's NLL against ``1 / τ``. A bisection on the
+    sign of ``f(i + 1) - f(i)``, about ``2 log2(n)`` calls of ``f`` (a list of indices to a
+    list of values; what it returned is not asked again) instead of ``n``.
+
+    >>> seen = first_least(7, lambda idx: [abs(i - 4.2) for i in idx])
+    >>> min(sorted(seen), key=seen.get), sorted(seen)
+    (4, [3, 4, 5, 6])
+    """
+    seen: dict[int, float] = {}
+
+    def at(*idx):
+        new = [i for i in idx if i not in seen]
+        if new:
+            seen.update(zip(new, f(new), strict=True))
+        return [seen[i] for i in idx]
+
+    lo, hi = 0, n - 1  # the first i with f(i + 1) >= f(i) lies in lo..hi (hi: none does)
+    while lo < hi:
+        mid = (lo + hi) // 2
+        a, b = at(mid, mid + 1)
+        if b >= a:
+            hi = mid
+        else:
+            lo = mid + 1
+    at(lo)
+    return seen
 
 
 def walk_down(values, f) -> int:
@@ -220,7 +272,10 @@ def calibrate_temperature(dataset: Dataset, config, folds: int = 2,
         :mod:`teleseg.bench.recognition`).
     search : filter the ``dofs`` from the heaviest tails on only until the held-out NLL is no
         better than at the one before (:func:`walk_down`): for NLL curves that fall and then
-        rise along the grid, the whole grid's choice. False: every ``dof`` filtered
+        rise along the grid, the whole grid's choice; and of the ``temperatures`` compute the
+        NLL only where a bisection for its least asks (:func:`first_least`: the NLL is convex
+        in ``1 / τ``, so this is the whole grid's choice; 9 of the 31). False: every ``dof``
+        filtered, the NLL at every temperature
     banks : the folds' banks, ``[train_fold_bank(dataset, config, folds, f) for f in
         range(folds)]`` (the default); given, they are not trained again (the calibrations of
         two sensors share them)
@@ -228,7 +283,7 @@ def calibrate_temperature(dataset: Dataset, config, folds: int = 2,
     Returns
     -------
     dict, JSON-ready: ``temperature``, ``dof`` (``None`` for the Gaussian), ``duration_scale``,
-    ``nll`` (per tried temperature, at the chosen pair), ``nll_by_dof`` (the best over
+    ``nll`` (per temperature computed, at the chosen pair), ``nll_by_dof`` (the best over
     temperatures, per tried ``dof``, fitted durations), ``nll_by_duration_scale`` (the same per
     tried scale, chosen ``dof``), ``folds``, ``noise``, ``tempos``
     """
@@ -241,6 +296,9 @@ def calibrate_temperature(dataset: Dataset, config, folds: int = 2,
         raise ValueError(f"duration scales must be positive numbers and include 1 (the fitted "
                          f"durations, with which the degrees of freedom are chosen), got "
                          f"{duration_scales}")
+    temperatures = tuple(sorted({float(t) for t in temperatures}))
+    if not temperatures or not all(0 < t < np.inf for t in temperatures):
+        raise ValueError(f"temperatures must be positive numbers, got {temperatures}")
     _check_folds(dataset, folds)
     if banks is None:
         banks = _fold_banks(dataset, config, folds)()
@@ -276,9 +334,21 @@ def calibrate_temperature(dataset: Dataset, config, folds: int = 2,
                 emissions[i, dof] = [emission_log_likelihoods(f, x) for x in xs]
             ll = [filter_emissions(params, emissions[i, dof][j])[0][:, int(start * x.shape[1]):]
                   for j, x in enumerate(xs)]
-            return _NLL(ll, y).sums(temperatures)  # in the fold's thread too
+            return _NLL(ll, y)
 
-        return _nll_from_sums(_map_folds(fold, len(folds_data)), temperatures)
+        nlls = _map_folds(fold, len(folds_data))
+
+        def at(idx):  # the NLL at temperatures[i] for i in idx, the folds in their threads
+            taus = [temperatures[i] for i in idx]
+            return list(_nll_from_sums(_map_folds(lambda i: nlls[i].sums(taus), len(nlls)),
+                                       taus).values())
+
+        if not search:
+            return dict(zip(temperatures, at(range(len(temperatures))), strict=True))
+        # convex in 1 / τ (``gap / τ`` plus a log-sum-exp of ``d / τ``, summed over prefixes):
+        # along the sorted grid its values fall, then rise
+        seen = first_least(len(temperatures), at)
+        return {temperatures[i]: seen[i] for i in sorted(seen)}
 
     def best_nll(curve: dict) -> float:
         return min(curve.values())
