@@ -116,9 +116,11 @@ def cmd_train(args) -> int:
     bank = train_bank(ds, config, progress=bar)
     bar.close()
     bank.data["spec"] = args.data
+    # the motion tree of shared beginnings (teleseg.cloud.tree), from the models alone: built
+    # while the calibration runs
+    bank = bank.with_tree()
     if not args.no_calibrate:
         bank = _calibrated(bank, ds, config, args.calibration_tempos, beside)
-    bank = bank.with_tree()  # the motion tree of shared beginnings (teleseg.cloud.tree)
     digest = save_bank(bank, args.out)
     print(bank_summary(bank))
     print(f"\nwrote {args.out} (sha256 {digest})")
