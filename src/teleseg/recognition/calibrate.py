@@ -5,7 +5,11 @@ letters computed as if they were independent is far too sure of itself (on 2Dlet
 posterior of 0.99 is right about 95 % of the time). A temperature ``τ`` divides the prefix
 log-likelihoods before Bayes' rule; we pick the ``τ`` that minimizes the cross-validated
 negative log-likelihood of the true letter over prefixes of 10–100 %, with folds made of the
-training demonstrations only (train on the others, recognize the held-out ones).
+training demonstrations only (train on the others, recognize the held-out ones). That NLL,
+``gap / τ + log Σ_l exp(d_l / τ)`` summed over prefixes (``d_l <= 0`` the letters' distances
+to the top one, ``gap`` the true letter's), is convex in ``1 / τ``: along the sorted grid it
+falls, then rises, and a bisection on its slope (:func:`first_least`) finds the grid's least
+at 8 of :data:`TEMPERATURES`' 31.
 
 The same cross-validation picks two more of the recognizer's settings, each with its own best
 ``τ``, by the least held-out negative log-likelihood:
