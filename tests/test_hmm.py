@@ -71,6 +71,24 @@ def test_log_mvn_equals_scipy():
                                    rtol=1e-10)
 
 
+def test_log_mvn_broadcasts_like_scipy_per_model():
+    """Leading axes broadcast (models x sequences against models x 1), as the trainers call it,
+    and a sample far from a state keeps its exact log-density."""
+    from scipy.stats import multivariate_normal
+
+    rng = np.random.default_rng(5)
+    covs = np.stack([random_spd(rng, 3, 4) for _ in range(2)])  # (2 models, 3 states, 4, 4)
+    means = rng.normal(size=(2, 3, 4))
+    x = rng.normal(size=(2, 5, 7, 4)) * 3.0  # (2 models, 5 sequences, 7 samples, 4)
+    x[1, 2, 3] += 40.0
+    got = log_mvn(x, means[:, None], covs[:, None])
+    assert got.shape == (2, 5, 7, 3)
+    for m in range(2):
+        for k in range(3):
+            ref = multivariate_normal(means[m, k], covs[m, k]).logpdf(x[m].reshape(-1, 4))
+            np.testing.assert_allclose(got[m, ..., k].ravel(), ref, rtol=1e-12)
+
+
 def test_batched_inference_equals_one_by_one():
     rng = np.random.default_rng(4)
     ps = [random_params(rng) for _ in range(3)]

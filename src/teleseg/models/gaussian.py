@@ -63,13 +63,23 @@ def log_mvn(x: np.ndarray, means: np.ndarray, covs: np.ndarray | None = None,
         factors = precision_cholesky(covs)
     inv_chol, log_det = factors
     d = means.shape[-1]
-    # whiten samples and means with inv(L): y = inv(L) (x - mu), as batched matmuls
-    w = np.swapaxes(inv_chol, -1, -2)  # (..., K, D, D)
-    xw = np.matmul(x[..., None, :, :], w)  # (..., K, T, D)
-    mw = np.matmul(means[..., :, None, :], w)  # (..., K, 1, D)
-    y = xw - mw
-    maha = np.swapaxes(np.einsum("...i,...i->...", y, y), -1, -2)  # (..., T, K)
-    return -0.5 * (maha + d * LOG_2PI + log_det[..., None, :])
+    # whiten samples and means with inv(L), one coordinate at a time: y_i = (x @ V_i) - (mu
+    # whitened)_i, with V_i[j, k] = inv(L_k)[i, j] (lower triangular: only j <= i), so every
+    # array is (..., T, K), in the output's layout, and no (..., K, T, D) temporary is made
+    v = np.moveaxis(inv_chol, -3, -1)  # (..., D_i, D_j, K)
+    mw = np.einsum("...kij,...kj->...ik", inv_chol, means)[..., None, :]  # (..., D_i, 1, K)
+    maha = None
+    for i in range(d):
+        y = np.matmul(x[..., :i + 1], v[..., i, :i + 1, :]) - mw[..., i, :, :]
+        if maha is None:
+            maha = y * y
+        else:
+            y *= y
+            maha += y
+    maha += d * LOG_2PI
+    maha += log_det[..., None, :]
+    maha *= -0.5
+    return maha
 
 
 def student_t_constant(dof: float, n_features: int, log_det: np.ndarray) -> np.ndarray:

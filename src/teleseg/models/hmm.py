@@ -350,10 +350,13 @@ def _gaussian_m_step(x, gamma, prior: CovariancePrior):
     g = gamma.reshape(M, N * T, K)
     nk = g.sum(1)  # (M, K)
     nk_safe = np.maximum(nk, 1e-10)
-    sums = np.matmul(np.swapaxes(g, 1, 2), xf)  # (M, K, D)
+    gt = np.swapaxes(g, 1, 2)  # (M, K, NT)
+    sums = np.matmul(gt, xf)  # (M, K, D)
     mean_c = sums / nk_safe[..., None]
-    gx = np.swapaxes(g, 1, 2)[..., None] * xf[:, None]  # (M, K, NT, D)
-    second = np.matmul(np.swapaxes(gx, -1, -2), xf[:, None])  # (M, K, D, D)
+    # second moments as one product with the samples' outer products (M, NT, D*D): no
+    # (M, K, NT, D) temporary
+    outer = (xf[..., :, None] * xf[..., None, :]).reshape(M, N * T, D * D)
+    second = np.matmul(gt, outer).reshape(M, K, D, D)
     scatter = second - nk[..., None, None] * mean_c[..., :, None] * mean_c[..., None, :]
     means = mean_c + center
     covs = (scatter + prior.psi[:, None]) / nk_safe[..., None, None]
