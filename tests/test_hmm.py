@@ -107,6 +107,43 @@ def test_batched_inference_equals_one_by_one():
             np.testing.assert_allclose(batch.transition_counts[m, n], one.transition_counts)
 
 
+@pytest.mark.parametrize("band", ["left-to-right", "tridiagonal"])
+def test_banded_recursions_equal_matrix_product_and_log_space(band, monkeypatch):
+    """Banded transition matrices (left-to-right: two diagonals; tridiagonal: three, one of
+    them below the diagonal) take the diagonal-by-diagonal recursions: the same posteriors,
+    transition counts and likelihoods as the matrix-product recursion and the log-space one,
+    batched as Baum-Welch calls them (models x sequences against models x 1)."""
+    rng = np.random.default_rng(7)
+    K, D = 5, 2
+    ps = [random_params(rng, K=K, D=D, topology="left-to-right") for _ in range(3)]
+    A = np.stack([p.transition_matrix for p in ps])
+    if band == "tridiagonal":
+        A = A + np.eye(K, k=-1) * rng.uniform(0.1, 0.5, size=(3, K, K))
+        A /= A.sum(-1, keepdims=True)
+    assert len(hmm._banded_diagonals(A)) == (2 if band == "left-to-right" else 3)
+    pi = np.stack([rng.dirichlet(np.ones(K)) for _ in ps])
+    means, covs = np.stack([p.means for p in ps]), np.stack([p.covs for p in ps])
+    X = rng.normal(scale=2.0, size=(3, 4, 30, D))
+    ll = log_mvn(X, means[:, None], covs[:, None])
+    got = hmm.forward_backward(pi[:, None], A[:, None], ll)
+    filt = hmm.forward_filter(pi[:, None], A[:, None], ll)
+    logspace = hmm._forward_backward_log_space(pi[:, None], A[:, None], ll)
+    monkeypatch.setattr(hmm, "BANDED_MAX_DIAGONALS", 0)
+    assert hmm._banded_diagonals(A) is None
+    dense = hmm.forward_backward(pi[:, None], A[:, None], ll)
+    dense_filt = hmm.forward_filter(pi[:, None], A[:, None], ll)
+    for ref in (dense, logspace):
+        np.testing.assert_allclose(got.marginal_loglik, ref.marginal_loglik, rtol=1e-12)
+        np.testing.assert_allclose(got.smoothed_probs, ref.smoothed_probs, rtol=1e-9,
+                                   atol=1e-13)
+        np.testing.assert_allclose(got.transition_counts, ref.transition_counts, rtol=1e-9,
+                                   atol=1e-13)
+    np.testing.assert_allclose(filt.filtered_probs, dense_filt.filtered_probs, rtol=1e-12,
+                               atol=1e-15)
+    np.testing.assert_allclose(filt.log_norms, dense_filt.log_norms, rtol=1e-12)
+    assert np.all(np.where(A[:, None] == 0, got.transition_counts, 0.0) == 0)
+
+
 def test_far_observation_gives_finite_tiny_likelihood():
     """A sample 1000 sigma from every reachable state must not give NaN (wrong letter)."""
     p = hmm.HMMParams(np.array([1.0, 0.0]), np.array([[0.9, 0.1], [0.0, 1.0]]),

@@ -80,6 +80,94 @@ def condition_on(probs: np.ndarray, log_lik: np.ndarray) -> tuple[np.ndarray, np
     return p / s, (np.log(s) + m)[..., 0]
 
 
+BANDED_MAX_DIAGONALS = 3
+"""Transition matrices with at most this many non-zero diagonals (a left-to-right model has
+two) take the banded recursions (:func:`_banded_diagonals`)."""
+
+
+def _banded_diagonals(transition_matrix: np.ndarray) -> list | None:
+    """The non-zero diagonals ``(offset o, A[..., i, i + o])`` of a batch of transition
+    matrices, or None when there are more than :data:`BANDED_MAX_DIAGONALS`.
+
+    Why: one step of a recursion is a small matrix product per model, ``(N, K) @ (K, K)``, whose
+    cost is mostly the call; over a banded matrix it is instead a few elementwise products of
+    the diagonals with shifted probabilities, and with the batch as the last axis (probabilities
+    ``(K, P)`` for ``P`` sequences) these are long contiguous loops. The same terms as the
+    matrix product without its exact zeros: the same numbers up to the rounding of the sum.
+    """
+    A = np.asarray(transition_matrix)
+    K = A.shape[-1]
+    diags = []
+    for o in range(1 - K, K):
+        d = np.diagonal(A, o, -2, -1)
+        if np.any(d != 0):
+            diags.append((o, d))
+            if len(diags) > BANDED_MAX_DIAGONALS:
+                return None
+    return diags
+
+
+def _band_step(q: np.ndarray, diags: list) -> np.ndarray:
+    """``q @ A`` for probabilities ``q`` (K, P) and the diagonals (offset, (K - |o|, P))."""
+    K = q.shape[0]
+    out = None
+    for o, d in diags:
+        if o == 0:
+            out = q * d if out is None else out + q * d
+    if out is None:
+        out = np.zeros_like(q)
+    for o, d in diags:  # A[i, i + o] carries q[i] to i + o
+        if o > 0:
+            out[o:] += q[:K - o] * d
+        elif o < 0:
+            out[:K + o] += q[-o:] * d
+    return out
+
+
+class _Banded(NamedTuple):
+    """The scaled forward pass in the banded layout: axes (T, K, P), batch last."""
+
+    alpha: np.ndarray  # (T, K, P)
+    c: np.ndarray  # (T, P)
+    B: np.ndarray  # (T, K, P)
+    diags: list  # offset, (K - |o|, P)
+    batch: tuple
+
+
+def _banded_forward(initial_probs, transition_matrix, log_likelihoods, diags) -> _Banded | None:
+    T, K = log_likelihoods.shape[-2:]
+    batch = np.broadcast_shapes(log_likelihoods.shape[:-2], np.shape(initial_probs)[:-1],
+                                np.shape(transition_matrix)[:-2])
+    P = int(np.prod(batch))
+
+    def lay(a, tail):  # (..., *tail) -> (*tail, P)
+        a = np.broadcast_to(a, batch + tail).reshape((P,) + tail)
+        return np.ascontiguousarray(np.moveaxis(a, 0, -1))
+
+    shift = log_likelihoods.max(-1, keepdims=True)
+    B = lay(np.exp(log_likelihoods - shift), (T, K))
+    d = [(o, lay(v, (K - abs(o),))) for o, v in diags]
+    alpha = np.empty((T, K, P))
+    c = np.empty((T, P))
+    ones = np.ones(K)
+    q = lay(initial_probs, (K,)) * B[0]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for t in range(T):
+            if t:
+                q = _band_step(q, d)
+                q *= B[t]
+            np.dot(ones, q, out=c[t])
+            q = np.divide(q, c[t], out=alpha[t])
+    if not np.all(c > 0) or not np.all(np.isfinite(c)):
+        return None
+    return _Banded(alpha, c, B, d, batch), shift
+
+
+def _unlay(a: np.ndarray, batch: tuple) -> np.ndarray:
+    """(*tail, P) -> (..., *tail), contiguous."""
+    return np.ascontiguousarray(np.moveaxis(a, -1, 0)).reshape(batch + a.shape[:-1])
+
+
 def _scaled_forward(initial_probs, transition_matrix, log_likelihoods):
     """Textbook scaled forward pass: fast, but gives up (returns None) on underflow.
 
@@ -130,6 +218,14 @@ def forward_filter(initial_probs: np.ndarray, transition_matrix: np.ndarray,
     The same numbers as repeated :func:`predict` / :func:`condition_on`; computed with the
     scaled recursion where it does not underflow, else in log space.
     """
+    diags = _banded_diagonals(transition_matrix)
+    if diags is not None:
+        fast = _banded_forward(initial_probs, transition_matrix, log_likelihoods, diags)
+        if fast is None:
+            return _filter_log_space(initial_probs, transition_matrix, log_likelihoods)
+        band, shift = fast
+        log_norms = _unlay(np.log(band.c), band.batch) + shift[..., 0]
+        return FilterResult(log_norms.sum(-1), _unlay(band.alpha, band.batch), log_norms)
     fast = _scaled_forward(initial_probs, transition_matrix, log_likelihoods)
     if fast is None:
         return _filter_log_space(initial_probs, transition_matrix, log_likelihoods)
@@ -187,6 +283,26 @@ def _forward_backward_log_space(initial_probs, transition_matrix, log_likelihood
     return PosteriorResult(loglik, gamma, counts * transition_matrix)
 
 
+def _banded_backward(band: _Banded, shift, transition_matrix) -> PosteriorResult:
+    """The backward pass of :func:`forward_backward` in the banded layout."""
+    alpha, c, B, diags, batch = band
+    T = alpha.shape[0]
+    back = [(-o, d) for o, d in diags]  # A.T's diagonals: A[i, i + o] is A.T[i + o, i]
+    beta = np.empty_like(alpha)
+    beta[T - 1] = 1.0
+    # w_t = B_t / c_t * beta_t, the factor both beta and the transition counts need
+    w = B / c[:, None, :]
+    for t in range(T - 2, -1, -1):
+        b = _band_step(w[t + 1], back)
+        beta[t] = b
+        w[t] *= b
+    gamma = _unlay(alpha * beta, batch)
+    a, w = _unlay(alpha, batch), _unlay(w, batch)
+    counts = np.matmul(np.swapaxes(a[..., :-1, :], -1, -2), w[..., 1:, :])
+    log_norms = _unlay(np.log(c), batch) + shift[..., 0]
+    return PosteriorResult(log_norms.sum(-1), gamma, counts * transition_matrix)
+
+
 def forward_backward(initial_probs: np.ndarray, transition_matrix: np.ndarray,
                      log_likelihoods: np.ndarray) -> PosteriorResult:
     """Smoothed state posteriors and expected transition counts (the E-step).
@@ -194,6 +310,13 @@ def forward_backward(initial_probs: np.ndarray, transition_matrix: np.ndarray,
     Scaled recursions (alpha_hat, beta_hat with the forward normalizers c_t) where they do not
     underflow, else the same quantities in log space.
     """
+    diags = _banded_diagonals(transition_matrix)
+    if diags is not None:
+        fast = _banded_forward(initial_probs, transition_matrix, log_likelihoods, diags)
+        if fast is None:
+            return _forward_backward_log_space(initial_probs, transition_matrix,
+                                               log_likelihoods)
+        return _banded_backward(*fast, transition_matrix)
     fast = _scaled_forward(initial_probs, transition_matrix, log_likelihoods)
     if fast is None:
         return _forward_backward_log_space(initial_probs, transition_matrix, log_likelihoods)
