@@ -7,6 +7,7 @@ import time
 from dataclasses import asdict, dataclass
 
 import numpy as np
+import threadpoolctl
 
 from ..data.dataset import DataError, Dataset
 from ..data.features import features
@@ -118,11 +119,17 @@ def train_bank(dataset: Dataset, config: TrainConfig = TrainConfig(), progress=N
     timings["gmm_s"] = time.perf_counter() - t1
     t2 = time.perf_counter()
     segs = {}
-    for m, L in enumerate(labels):
-        segs[L] = seg_mod.fit_segments(dataset[L].pos, dt, config.segment_clusters,
-                                       seed=config.seed, n_init=config.segment_n_init)
-        if progress:
-            progress("segments", m + 1, len(labels))
+    # k-means of a few dozen events per letter on one OpenMP thread: the same clusters as on
+    # several (up to 256 events scikit-learn's Lloyd makes one chunk, nothing is reduced
+    # across threads), without the threads' wake-ups and spin-waits, which cost ten times the
+    # work itself on a loaded machine (the calibration trains its fold banks in processes
+    # beside this one)
+    with threadpoolctl.threadpool_limits(1, user_api="openmp"):
+        for m, L in enumerate(labels):
+            segs[L] = seg_mod.fit_segments(dataset[L].pos, dt, config.segment_clusters,
+                                           seed=config.seed, n_init=config.segment_n_init)
+            if progress:
+                progress("segments", m + 1, len(labels))
     timings["segments_s"] = time.perf_counter() - t2
     timings["total_s"] = time.perf_counter() - t0
     training = {

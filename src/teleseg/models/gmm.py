@@ -18,6 +18,7 @@ from .hmm import (
     _gaussian_m_step,
     _logsumexp,
     record_and_stop,
+    sample_moments,
     time_sliced_init,
 )
 
@@ -103,24 +104,32 @@ def fit_gmm(x: np.ndarray, n_components: int, weights: np.ndarray | None = None,
         means, covs = _gaussian_m_step(x, resp * sw[..., None], prior)
     w_all, mu_all, cov_all = np.full((M, K), 1.0 / K), np.array(means), np.array(covs)
     n_samples = sw.sum((1, 2))
+    moments = sample_moments(x)
     active = np.ones(M, dtype=bool)
     n_iter = np.zeros(M, dtype=int)
     history: list[list[float]] = [[] for _ in range(M)]
     for it in range(max_iter + 1):
         idx = np.flatnonzero(active)  # only the models still improving pay for an E-step
+        every = len(idx) == M
         sub = GMMParams(w_all[idx], mu_all[idx], cov_all[idx])
-        xs, sws = x[idx], sw[idx]
+        xs, sws = (x, sw) if every else (x[idx], sw[idx])
         n = len(idx)
         lj = sub.log_joint(xs.reshape(n, N * T, D)).reshape(n, N, T, K)
-        norm = _logsumexp(lj, -1)
+        # the log-sum-exp over components once: its exponentials are the responsibilities'
+        top = lj.max(-1, keepdims=True)
+        top = np.where(np.isfinite(top), top, 0.0)
+        e = np.exp(lj - top)
+        tot = e.sum(-1, keepdims=True)
+        norm = (np.log(tot) + top)[..., 0]
         sub_prior = CovariancePrior(prior.psi[idx])
         obj = (sws * norm).sum((1, 2)) + sub_prior.log_prior(sub.covs)
         keep = record_and_stop(history, idx, obj, tol * n_samples, active)
         if it == max_iter or not active.any():
             break
-        resp = np.exp(lj - norm[..., None]) * sws[..., None]
+        resp = e * (sws[..., None] / tot)
         nk = np.maximum(resp.sum((1, 2)), 1e-10)  # a component that lost every sample keeps
-        new_means, new_covs = _gaussian_m_step(xs, resp, sub_prior)  # a tiny weight
+        new_means, new_covs = _gaussian_m_step(  # a tiny weight
+            xs, resp, sub_prior, moments if every else moments[idx])
         u = idx[keep]
         w_all[u] = (nk / nk.sum(-1, keepdims=True))[keep]
         mu_all[u], cov_all[u] = new_means[keep], new_covs[keep]

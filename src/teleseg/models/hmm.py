@@ -464,22 +464,45 @@ def time_sliced_init(x: np.ndarray, weights: np.ndarray, n_states: int,
     return _gaussian_m_step(x, gamma, prior)
 
 
-def _gaussian_m_step(x, gamma, prior: CovariancePrior):
-    """Weighted means and prior-regularized covariances. x (M,N,T,D), gamma (M,N,T,K)."""
+class SampleMoments(NamedTuple):
+    """What the Gaussian M-step needs of the samples, whatever the responsibilities: computed
+    once per EM (:func:`sample_moments`), not at every iteration."""
+
+    center: np.ndarray
+    """(M, 1, D) mean sample of each model's batch (the shift of a well-conditioned scatter)."""
+    features: np.ndarray
+    """(M, N*T, 1 + D + D*D): per sample ``1``, ``x - center`` and its outer product, so that
+    one matrix product with the responsibilities gives counts, sums and second moments."""
+
+    def __getitem__(self, idx) -> SampleMoments:
+        return SampleMoments(self.center[idx], self.features[idx])
+
+
+def sample_moments(x: np.ndarray) -> SampleMoments:
+    """``x`` (M, N, T, D) -> :class:`SampleMoments`."""
+    M, N, T, D = x.shape
+    center = x.reshape(M, -1, D).mean(1)[:, None, :]
+    xf = x.reshape(M, N * T, D) - center
+    feats = np.empty((M, N * T, 1 + D + D * D))
+    feats[..., 0] = 1.0
+    feats[..., 1:1 + D] = xf
+    feats[..., 1 + D:] = (xf[..., :, None] * xf[..., None, :]).reshape(M, N * T, D * D)
+    return SampleMoments(center, feats)
+
+
+def _gaussian_m_step(x, gamma, prior: CovariancePrior, moments: SampleMoments | None = None):
+    """Weighted means and prior-regularized covariances. x (M,N,T,D), gamma (M,N,T,K);
+    ``moments``: ``sample_moments(x)``, when the caller keeps them across iterations."""
     M, N, T, D = x.shape
     K = gamma.shape[-1]
-    center = x.reshape(M, -1, D).mean(1)[:, None, :]  # shift for a well-conditioned scatter
-    xf = x.reshape(M, N * T, D) - center
+    center, feats = sample_moments(x) if moments is None else moments
     g = gamma.reshape(M, N * T, K)
-    nk = g.sum(1)  # (M, K)
+    # counts, sums and second moments about the center in one product: (M, K, 1 + D + D*D)
+    stats = np.matmul(np.swapaxes(g, 1, 2), feats)
+    nk = stats[..., 0]  # (M, K)
     nk_safe = np.maximum(nk, 1e-10)
-    gt = np.swapaxes(g, 1, 2)  # (M, K, NT)
-    sums = np.matmul(gt, xf)  # (M, K, D)
-    mean_c = sums / nk_safe[..., None]
-    # second moments as one product with the samples' outer products (M, NT, D*D): no
-    # (M, K, NT, D) temporary
-    outer = (xf[..., :, None] * xf[..., None, :]).reshape(M, N * T, D * D)
-    second = np.matmul(gt, outer).reshape(M, K, D, D)
+    mean_c = stats[..., 1:1 + D] / nk_safe[..., None]  # (M, K, D)
+    second = stats[..., 1 + D:].reshape(M, K, D, D)
     scatter = second - nk[..., None, None] * mean_c[..., :, None] * mean_c[..., None, :]
     means = mean_c + center
     covs = (scatter + prior.psi[:, None]) / nk_safe[..., None, None]
@@ -563,10 +586,12 @@ def baum_welch(x: np.ndarray, params: HMMParams, weights: np.ndarray | None = No
     n_iter = np.zeros(M, dtype=int)
     history: list[list[float]] = [[] for _ in range(M)]
     objective = np.full(M, np.nan)
+    moments = sample_moments(x)
     for it in range(max_iter + 1):
         # only the models that are still improving pay for an E-step
         idx = np.flatnonzero(active)
-        xs, ws = x[idx], weights[idx]
+        every = len(idx) == M
+        xs, ws = (x, weights) if every else (x[idx], weights[idx])
         ll = log_mvn(xs, mu[idx, None],
                      factors=tuple(f[:, None] for f in precision_cholesky(cov[idx])))
         post = forward_backward(pi[idx, None], A[idx, None], ll)
@@ -585,7 +610,8 @@ def baum_welch(x: np.ndarray, params: HMMParams, weights: np.ndarray | None = No
         counts = np.where(allowed[idx], counts, 0.0)
         rows = counts.sum(-1, keepdims=True)
         new_A = np.where(rows > 0, counts / np.where(rows > 0, rows, 1.0), A[idx])
-        new_mu, new_cov = _gaussian_m_step(xs, gamma, sub_prior)
+        new_mu, new_cov = _gaussian_m_step(xs, gamma, sub_prior,
+                                           moments if every else moments[idx])
         unvisited = gamma.sum((1, 2)) < 1e-10  # keep an unvisited state as it was
         new_mu = np.where(unvisited[..., None], mu[idx], new_mu)
         new_cov = np.where(unvisited[..., None, None], cov[idx], new_cov)
