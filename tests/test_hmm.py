@@ -87,6 +87,10 @@ def test_log_mvn_broadcasts_like_scipy_per_model():
         for k in range(3):
             ref = multivariate_normal(means[m, k], covs[m, k]).logpdf(x[m].reshape(-1, 4))
             np.testing.assert_allclose(got[m, ..., k].ravel(), ref, rtol=1e-12)
+    # the same samples broadcast against every model (no sequence axis shared with them)
+    np.testing.assert_allclose(log_mvn(x[1], means[:, None], covs[:, None])[1], got[1],
+                               rtol=1e-13)
+    np.testing.assert_allclose(log_mvn(x[1, 2], means, covs)[1], got[1, 2], rtol=1e-13)
 
 
 def test_batched_inference_equals_one_by_one():

@@ -63,6 +63,14 @@ def log_mvn(x: np.ndarray, means: np.ndarray, covs: np.ndarray | None = None,
         factors = precision_cholesky(covs)
     inv_chol, log_det = factors
     d = means.shape[-1]
+    batch = np.broadcast_shapes(inv_chol.shape[:-3], means.shape[:-2], log_det.shape[:-1])
+    fold = x.ndim == len(batch) + 2 and x.ndim >= 3 and batch[-1] == 1 and x.shape[-3] > 1
+    if fold:  # sequences sharing one model (..., N, T, D) against (..., 1, K, D): N * T samples
+        inv_chol, means, log_det = (np.take(np.broadcast_to(a, batch + a.shape[a.ndim - n:]), 0,
+                                            axis=len(batch) - 1)
+                                    for a, n in ((inv_chol, 3), (means, 2), (log_det, 1)))
+        shape = x.shape
+        x = x.reshape(shape[:-3] + (shape[-3] * shape[-2], d))
     # whiten samples and means with inv(L), one coordinate at a time: y_i = (x @ V_i) - (mu
     # whitened)_i, with V_i[j, k] = inv(L_k)[i, j] (lower triangular: only j <= i), so every
     # array is (..., T, K), in the output's layout, and no (..., K, T, D) temporary is made
@@ -70,16 +78,20 @@ def log_mvn(x: np.ndarray, means: np.ndarray, covs: np.ndarray | None = None,
     mw = np.einsum("...kij,...kj->...ik", inv_chol, means)[..., None, :]  # (..., D_i, 1, K)
     maha = None
     for i in range(d):
-        y = np.matmul(x[..., :i + 1], v[..., i, :i + 1, :]) - mw[..., i, :, :]
-        if maha is None:
-            maha = y * y
+        y = np.matmul(x[..., :i + 1], v[..., i, :i + 1, :])
+        if y.shape == np.broadcast_shapes(y.shape, mw.shape[:-3] + mw.shape[-2:]):
+            y -= mw[..., i, :, :]
         else:
-            y *= y
+            y = y - mw[..., i, :, :]
+        y *= y
+        if maha is None:
+            maha = y
+        else:
             maha += y
     maha += d * LOG_2PI
     maha += log_det[..., None, :]
     maha *= -0.5
-    return maha
+    return maha.reshape(shape[:-1] + maha.shape[-1:]) if fold else maha
 
 
 def student_t_constant(dof: float, n_features: int, log_det: np.ndarray) -> np.ndarray:
