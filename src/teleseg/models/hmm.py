@@ -107,15 +107,16 @@ def _banded_diagonals(transition_matrix: np.ndarray) -> list | None:
     return diags
 
 
-def _band_step(q: np.ndarray, diags: list) -> np.ndarray:
-    """``q @ A`` for probabilities ``q`` (K, P) and the diagonals (offset, (K - |o|, P))."""
+def _band_step(q: np.ndarray, diags: list, out: np.ndarray) -> np.ndarray:
+    """``q @ A`` into ``out`` for probabilities ``q`` (K, P) and the diagonals (offset o,
+    ``A[i, i + o]`` of shape (K - |o|, P)) (times any factor of the target states the caller
+    multiplied into them)."""
     K = q.shape[0]
-    out = None
-    for o, d in diags:
-        if o == 0:
-            out = q * d if out is None else out + q * d
-    if out is None:
-        out = np.zeros_like(q)
+    main = [d for o, d in diags if o == 0]
+    if main:
+        np.multiply(q, main[0], out=out)
+    else:
+        out[...] = 0.0
     for o, d in diags:  # A[i, i + o] carries q[i] to i + o
         if o > 0:
             out[o:] += q[:K - o] * d
@@ -149,15 +150,16 @@ def _banded_forward(initial_probs, transition_matrix, log_likelihoods, diags) ->
     d = [(o, lay(v, (K - abs(o),))) for o, v in diags]
     alpha = np.empty((T, K, P))
     c = np.empty((T, P))
+    # the diagonals times the emission factors of the states they lead to, for every sample
+    db = [(o, v[None] * (B[:, o:] if o >= 0 else B[:, :K + o])) for o, v in d]
     ones = np.ones(K)
-    q = lay(initial_probs, (K,)) * B[0]
+    q = np.multiply(lay(initial_probs, (K,)), B[0], out=alpha[0])
     with np.errstate(divide="ignore", invalid="ignore"):
         for t in range(T):
             if t:
-                q = _band_step(q, d)
-                q *= B[t]
+                q = _band_step(q, [(o, v[t]) for o, v in db], alpha[t])
             np.dot(ones, q, out=c[t])
-            q = np.divide(q, c[t], out=alpha[t])
+            q /= c[t]
     if not np.all(c > 0) or not np.all(np.isfinite(c)):
         return None
     return _Banded(alpha, c, B, d, batch), shift
@@ -293,9 +295,7 @@ def _banded_backward(band: _Banded, shift, transition_matrix) -> PosteriorResult
     # w_t = B_t / c_t * beta_t, the factor both beta and the transition counts need
     w = B / c[:, None, :]
     for t in range(T - 2, -1, -1):
-        b = _band_step(w[t + 1], back)
-        beta[t] = b
-        w[t] *= b
+        w[t] *= _band_step(w[t + 1], back, beta[t])
     gamma = _unlay(alpha * beta, batch)
     a, w = _unlay(alpha, batch), _unlay(w, batch)
     counts = np.matmul(np.swapaxes(a[..., :-1, :], -1, -2), w[..., 1:, :])
