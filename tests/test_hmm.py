@@ -212,3 +212,13 @@ def test_bad_input():
         hmm.topology_matrix(3, "circular")
     with pytest.raises(ValueError, match="cannot be split"):
         hmm.GaussianHMM(20).fit(np.zeros((2, 10, 2)))
+
+
+@pytest.mark.parametrize("K", [1, 2, 10])
+def test_max_last_equals_reduction(K):
+    a = np.random.default_rng(K).normal(size=(3, 4, K))
+    a[0, 0] = -np.inf
+    a[1, 2, -1] = np.nan
+    got = hmm._max_last(a)
+    np.testing.assert_array_equal(got, a.max(-1, keepdims=True))
+    assert not np.shares_memory(got, a)

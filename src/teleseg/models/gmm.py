@@ -17,6 +17,7 @@ from .hmm import (
     CovariancePrior,
     _gaussian_m_step,
     _logsumexp,
+    _max_last,
     record_and_stop,
     sample_moments,
     time_sliced_init,
@@ -116,10 +117,10 @@ def fit_gmm(x: np.ndarray, n_components: int, weights: np.ndarray | None = None,
         n = len(idx)
         lj = sub.log_joint(xs.reshape(n, N * T, D)).reshape(n, N, T, K)
         # the log-sum-exp over components once: its exponentials are the responsibilities'
-        top = lj.max(-1, keepdims=True)
+        top = _max_last(lj)
         top = np.where(np.isfinite(top), top, 0.0)
         e = np.exp(lj - top)
-        tot = e.sum(-1, keepdims=True)
+        tot = e @ np.ones((K, 1))
         norm = (np.log(tot) + top)[..., 0]
         sub_prior = CovariancePrior(prior.psi[idx])
         obj = (sws * norm).sum((1, 2)) + sub_prior.log_prior(sub.covs)
