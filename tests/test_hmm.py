@@ -71,11 +71,16 @@ def test_log_mvn_equals_scipy():
                                    rtol=1e-10)
 
 
-def test_log_mvn_broadcasts_like_scipy_per_model():
+@pytest.mark.parametrize("block", [None, 7, 1])
+def test_log_mvn_broadcasts_like_scipy_per_model(block, monkeypatch):
     """Leading axes broadcast (models x sequences against models x 1), as the trainers call it,
-    and a sample far from a state keeps its exact log-density."""
+    and a sample far from a state keeps its exact log-density; in blocks of samples too."""
     from scipy.stats import multivariate_normal
 
+    from teleseg.models import gaussian
+
+    if block is not None:
+        monkeypatch.setattr(gaussian, "LOG_MVN_BLOCK", block)
     rng = np.random.default_rng(5)
     covs = np.stack([random_spd(rng, 3, 4) for _ in range(2)])  # (2 models, 3 states, 4, 4)
     means = rng.normal(size=(2, 3, 4))

@@ -11,6 +11,10 @@ import numpy as np
 
 LOG_2PI = float(np.log(2.0 * np.pi))
 
+LOG_MVN_BLOCK = 1 << 17
+"""Elements of one (..., block of samples, K) array of :func:`log_mvn` (1 MiB): the passes over
+a block find it in cache (twice as fast as whole arrays for the 26 letters' training set)."""
+
 
 class CovarianceError(ValueError):
     """A covariance matrix that is not symmetric positive definite."""
@@ -69,29 +73,31 @@ def log_mvn(x: np.ndarray, means: np.ndarray, covs: np.ndarray | None = None,
         inv_chol, means, log_det = (np.take(np.broadcast_to(a, batch + a.shape[a.ndim - n:]), 0,
                                             axis=len(batch) - 1)
                                     for a, n in ((inv_chol, 3), (means, 2), (log_det, 1)))
-        shape = x.shape
+        shape, batch = x.shape, batch[:-1]
         x = x.reshape(shape[:-3] + (shape[-3] * shape[-2], d))
     # whiten samples and means with inv(L), one coordinate at a time: y_i = (x @ V_i) - (mu
     # whitened)_i, with V_i[j, k] = inv(L_k)[i, j] (lower triangular: only j <= i), so every
     # array is (..., T, K), in the output's layout, and no (..., K, T, D) temporary is made
     v = np.moveaxis(inv_chol, -3, -1)  # (..., D_i, D_j, K)
     mw = np.einsum("...kij,...kj->...ik", inv_chol, means)[..., None, :]  # (..., D_i, 1, K)
-    maha = None
-    for i in range(d):
-        y = np.matmul(x[..., :i + 1], v[..., i, :i + 1, :])
-        if y.shape == np.broadcast_shapes(y.shape, mw.shape[:-3] + mw.shape[-2:]):
-            y -= mw[..., i, :, :]
-        else:
-            y = y - mw[..., i, :, :]
-        y *= y
-        if maha is None:
-            maha = y
-        else:
+    const = d * LOG_2PI + log_det[..., None, :]
+    out_batch = np.broadcast_shapes(x.shape[:-2], batch)
+    n, k = x.shape[-2], means.shape[-2]
+    out = np.empty(out_batch + (n, k))
+    # blocks of samples whose (..., block, K) arrays stay in cache between the passes
+    block = max(1, LOG_MVN_BLOCK // max(1, int(np.prod(out_batch)) * k))
+    for s in range(0, n, block):
+        xb, maha = x[..., s:s + block, :], out[..., s:s + block, :]
+        np.subtract(np.matmul(xb[..., :1], v[..., 0, :1, :]), mw[..., 0, :, :], out=maha)
+        maha *= maha
+        for i in range(1, d):
+            y = np.matmul(xb[..., :i + 1], v[..., i, :i + 1, :])
+            y = np.subtract(y, mw[..., i, :, :], out=y if y.shape == maha.shape else None)
+            y *= y
             maha += y
-    maha += d * LOG_2PI
-    maha += log_det[..., None, :]
-    maha *= -0.5
-    return maha.reshape(shape[:-1] + maha.shape[-1:]) if fold else maha
+        maha += const
+        maha *= -0.5
+    return out.reshape(shape[:-1] + (k,)) if fold else out
 
 
 def student_t_constant(dof: float, n_features: int, log_det: np.ndarray) -> np.ndarray:
