@@ -108,9 +108,9 @@ def _banded_diagonals(transition_matrix: np.ndarray) -> list | None:
 
 
 def _band_step(q: np.ndarray, diags: list, out: np.ndarray) -> np.ndarray:
-    """``q @ A`` into ``out`` for probabilities ``q`` (K, P) and the diagonals (offset o,
-    ``A[i, i + o]`` of shape (K - |o|, P)) (times any factor of the target states the caller
-    multiplied into them)."""
+    """``q @ A`` into ``out`` for probabilities ``q`` (K, P), ``A`` given by its diagonals:
+    offset o and ``A[i, i + o]`` of shape (K - |o|, P) (a caller may have multiplied a factor
+    of the target state ``i + o`` into them)."""
     K = q.shape[0]
     main = [d for o, d in diags if o == 0]
     if main:
@@ -135,7 +135,11 @@ class _Banded(NamedTuple):
     batch: tuple
 
 
-def _banded_forward(initial_probs, transition_matrix, log_likelihoods, diags) -> _Banded | None:
+def _banded_forward(initial_probs, transition_matrix, log_likelihoods,
+                    diags) -> tuple[_Banded, np.ndarray] | None:
+    """:func:`_scaled_forward` over the banded matrix of ``diags``
+    (:func:`_banded_diagonals`): the pass and the emissions' shift ``(..., T, 1)``, or None on
+    underflow."""
     T, K = log_likelihoods.shape[-2:]
     batch = np.broadcast_shapes(log_likelihoods.shape[:-2], np.shape(initial_probs)[:-1],
                                 np.shape(transition_matrix)[:-2])
