@@ -227,3 +227,23 @@ def test_max_last_equals_reduction(K):
     got = hmm._max_last(a)
     np.testing.assert_array_equal(got, a.max(-1, keepdims=True))
     assert not np.shares_memory(got, a)
+
+
+def test_batched_baum_welch_equals_single_fits_when_models_stop_apart():
+    """Models that converge at different iterations leave the batch (the M-step then runs on
+    a subset of the batch's models): each model learns what it learns alone."""
+    rng = np.random.default_rng(8)
+    x = np.stack([rng.normal(size=(3, 40, 2)).cumsum(1) * s for s in (1.0, 3.0, 0.3)])
+    w = np.ones(x.shape[:2])
+    prior = hmm.CovariancePrior.from_data(x, w, 4, 1e-2)
+    p0 = hmm.initial_params(x, w, 4, "left-to-right", prior)
+    batch, trace = hmm.baum_welch(x, p0, w, prior, max_iter=40, tol=1e-3)
+    assert len(set(trace.n_iter.tolist())) > 1  # they did stop apart
+    for m in range(3):
+        one, t1 = hmm.baum_welch(x[m:m + 1], p0[m:m + 1], w[m:m + 1],
+                                 hmm.CovariancePrior(prior.psi[m:m + 1]), max_iter=40,
+                                 tol=1e-3)
+        assert t1.n_iter[0] == trace.n_iter[m]
+        for name in ("initial_probs", "transition_matrix", "means", "covs"):
+            np.testing.assert_allclose(getattr(batch, name)[m], getattr(one, name)[0],
+                                       rtol=1e-10, atol=1e-13)

@@ -130,7 +130,7 @@ def fit_gmm(x: np.ndarray, n_components: int, weights: np.ndarray | None = None,
         resp = e * (sws[..., None] / tot)
         nk = np.maximum(resp.sum((1, 2)), 1e-10)  # a component that lost every sample keeps
         new_means, new_covs = _gaussian_m_step(  # a tiny weight
-            xs, resp, sub_prior, moments if every else moments[idx])
+            xs, resp, sub_prior, moments, None if every else idx)
         u = idx[keep]
         w_all[u] = (nk / nk.sum(-1, keepdims=True))[keep]
         mu_all[u], cov_all[u] = new_means[keep], new_covs[keep]

@@ -487,9 +487,6 @@ class SampleMoments(NamedTuple):
     """(M, N*T, 1 + D + D*D): per sample ``1``, ``x - center`` and its outer product, so that
     one matrix product with the responsibilities gives counts, sums and second moments."""
 
-    def __getitem__(self, idx) -> SampleMoments:
-        return SampleMoments(self.center[idx], self.features[idx])
-
 
 def sample_moments(x: np.ndarray) -> SampleMoments:
     """``x`` (M, N, T, D) -> :class:`SampleMoments`."""
@@ -503,15 +500,22 @@ def sample_moments(x: np.ndarray) -> SampleMoments:
     return SampleMoments(center, feats)
 
 
-def _gaussian_m_step(x, gamma, prior: CovariancePrior, moments: SampleMoments | None = None):
+def _gaussian_m_step(x, gamma, prior: CovariancePrior, moments: SampleMoments | None = None,
+                     models: np.ndarray | None = None):
     """Weighted means and prior-regularized covariances. x (M,N,T,D), gamma (M,N,T,K);
-    ``moments``: ``sample_moments(x)``, when the caller keeps them across iterations."""
+    ``moments``: ``sample_moments`` of the whole batch, when the caller keeps them across
+    iterations, and ``models``: the batch's model of each of the M rows (default: all, in
+    order; the features are not copied for a subset)."""
     M, N, T, D = x.shape
     K = gamma.shape[-1]
     center, feats = sample_moments(x) if moments is None else moments
-    g = gamma.reshape(M, N * T, K)
+    gt = np.swapaxes(gamma.reshape(M, N * T, K), 1, 2)
     # counts, sums and second moments about the center in one product: (M, K, 1 + D + D*D)
-    stats = np.matmul(np.swapaxes(g, 1, 2), feats)
+    if models is None:
+        stats = np.matmul(gt, feats)
+    else:
+        center = center[models]
+        stats = np.stack([gt[j] @ feats[m] for j, m in enumerate(models)])
     nk = stats[..., 0]  # (M, K)
     nk_safe = np.maximum(nk, 1e-10)
     mean_c = stats[..., 1:1 + D] / nk_safe[..., None]  # (M, K, D)
@@ -623,8 +627,8 @@ def baum_welch(x: np.ndarray, params: HMMParams, weights: np.ndarray | None = No
         counts = np.where(allowed[idx], counts, 0.0)
         rows = counts.sum(-1, keepdims=True)
         new_A = np.where(rows > 0, counts / np.where(rows > 0, rows, 1.0), A[idx])
-        new_mu, new_cov = _gaussian_m_step(xs, gamma, sub_prior,
-                                           moments if every else moments[idx])
+        new_mu, new_cov = _gaussian_m_step(xs, gamma, sub_prior, moments,
+                                           None if every else idx)
         unvisited = gamma.sum((1, 2)) < 1e-10  # keep an unvisited state as it was
         new_mu = np.where(unvisited[..., None], mu[idx], new_mu)
         new_cov = np.where(unvisited[..., None, None], cov[idx], new_cov)
