@@ -310,8 +310,14 @@ def _banded_backward(band: _Banded, shift, transition_matrix) -> PosteriorResult
     for t in range(T - 2, -1, -1):
         w[t] *= _band_step(w[t + 1], back, beta[t])
     gamma = _unlay(alpha * beta, batch)
-    a, w = _unlay(alpha, batch), _unlay(w, batch)
-    counts = np.matmul(np.swapaxes(a[..., :-1, :], -1, -2), w[..., 1:, :])
+    # counts_ij = sum_t alpha_t(i) w_t+1(j) on the band only (A_ij is 0 elsewhere)
+    K, P = alpha.shape[1:]
+    counts = np.zeros((P, K, K))
+    for o, _ in diags:
+        lo, hi = max(0, -o), K - max(0, o)  # rows i of the diagonal, columns i + o
+        i = np.arange(lo, hi)
+        counts[:, i, i + o] = np.einsum("tkp,tkp->pk", alpha[:-1, lo:hi], w[1:, lo + o:hi + o])
+    counts = counts.reshape(batch + (K, K))
     log_norms = _unlay(np.log(c), batch) + shift[..., 0]
     return PosteriorResult(log_norms.sum(-1), gamma, counts * transition_matrix)
 
