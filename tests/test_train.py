@@ -88,3 +88,36 @@ def test_mixed_lengths_and_too_short_are_clear_errors():
     short = Dataset("s", {"A": Demos("A", rng.normal(size=(3, 4, 2)), 0.01, ("1", "2", "3"))})
     with pytest.raises(DataError, match="fewer than"):
         train_bank(short)
+
+
+def test_segmentation_k_means_runs_on_one_openmp_thread_in_a_fresh_process():
+    """train_bank limits scikit-learn's OpenMP pool to one thread around the k-means of the
+    segmentation, also in a process that has not imported scikit-learn yet (a limit holds
+    only for a runtime already loaded): on a machine with several cores the pool's wake-ups
+    and spin-waits cost many times the few dozen events' clustering."""
+    import os
+    import subprocess
+    import sys
+
+    code = """
+import threadpoolctl
+from teleseg.cloud.train import TrainConfig, train_bank
+from teleseg.data.generator import generate_dataset
+from teleseg.models import segments
+
+seen = []
+fit = segments.fit_segments
+def spy(*a, **k):
+    seen.append(max([p["num_threads"] for p in threadpoolctl.threadpool_info()
+                     if p["user_api"] == "openmp"] or [1]))
+    return fit(*a, **k)
+segments.fit_segments = spy
+assert "sklearn" not in __import__("sys").modules
+train_bank(generate_dataset(letters="AB", n_demos=4, n_samples=60, seed=1),
+           TrainConfig(n_states=4, max_iter=2))
+print(max(seen))
+"""
+    env = {k: v for k, v in os.environ.items() if k != "OMP_NUM_THREADS"}  # the default pool
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                         text=True, check=True).stdout
+    assert out.split()[-1] == "1"

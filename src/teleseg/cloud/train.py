@@ -123,7 +123,9 @@ def train_bank(dataset: Dataset, config: TrainConfig = TrainConfig(), progress=N
     # several (up to 256 events scikit-learn's Lloyd makes one chunk, nothing is reduced
     # across threads), without the threads' wake-ups and spin-waits, which cost ten times the
     # work itself on a loaded machine (the calibration trains its fold banks in processes
-    # beside this one)
+    # beside this one). scikit-learn first: a limit only holds for the OpenMP runtime loaded
+    import sklearn.cluster  # noqa: F401
+
     with threadpoolctl.threadpool_limits(1, user_api="openmp"):
         for m, L in enumerate(labels):
             segs[L] = seg_mod.fit_segments(dataset[L].pos, dt, config.segment_clusters,
