@@ -71,6 +71,33 @@ def test_log_mvn_equals_scipy():
                                    rtol=1e-10)
 
 
+@pytest.mark.parametrize("block", [None, 7, 1])
+def test_log_mvn_broadcasts_like_scipy_per_model(block, monkeypatch):
+    """Leading axes broadcast (models x sequences against models x 1), as the trainers call it,
+    and a sample far from a state keeps its exact log-density; in blocks of samples too."""
+    from scipy.stats import multivariate_normal
+
+    from teleseg.models import gaussian
+
+    if block is not None:
+        monkeypatch.setattr(gaussian, "LOG_MVN_BLOCK", block)
+    rng = np.random.default_rng(5)
+    covs = np.stack([random_spd(rng, 3, 4) for _ in range(2)])  # (2 models, 3 states, 4, 4)
+    means = rng.normal(size=(2, 3, 4))
+    x = rng.normal(size=(2, 5, 7, 4)) * 3.0  # (2 models, 5 sequences, 7 samples, 4)
+    x[1, 2, 3] += 40.0
+    got = log_mvn(x, means[:, None], covs[:, None])
+    assert got.shape == (2, 5, 7, 3)
+    for m in range(2):
+        for k in range(3):
+            ref = multivariate_normal(means[m, k], covs[m, k]).logpdf(x[m].reshape(-1, 4))
+            np.testing.assert_allclose(got[m, ..., k].ravel(), ref, rtol=1e-12)
+    # the same samples broadcast against every model (no sequence axis shared with them)
+    np.testing.assert_allclose(log_mvn(x[1], means[:, None], covs[:, None])[1], got[1],
+                               rtol=1e-13)
+    np.testing.assert_allclose(log_mvn(x[1, 2], means, covs)[1], got[1, 2], rtol=1e-13)
+
+
 def test_batched_inference_equals_one_by_one():
     rng = np.random.default_rng(4)
     ps = [random_params(rng) for _ in range(3)]
@@ -87,6 +114,43 @@ def test_batched_inference_equals_one_by_one():
             np.testing.assert_allclose(batch.marginal_loglik[m, n], one.marginal_loglik)
             np.testing.assert_allclose(batch.smoothed_probs[m, n], one.smoothed_probs)
             np.testing.assert_allclose(batch.transition_counts[m, n], one.transition_counts)
+
+
+@pytest.mark.parametrize("band", ["left-to-right", "tridiagonal"])
+def test_banded_recursions_equal_matrix_product_and_log_space(band, monkeypatch):
+    """Banded transition matrices (left-to-right: two diagonals; tridiagonal: three, one of
+    them below the diagonal) take the diagonal-by-diagonal recursions: the same posteriors,
+    transition counts and likelihoods as the matrix-product recursion and the log-space one,
+    batched as Baum-Welch calls them (models x sequences against models x 1)."""
+    rng = np.random.default_rng(7)
+    K, D = 5, 2
+    ps = [random_params(rng, K=K, D=D, topology="left-to-right") for _ in range(3)]
+    A = np.stack([p.transition_matrix for p in ps])
+    if band == "tridiagonal":
+        A = A + np.eye(K, k=-1) * rng.uniform(0.1, 0.5, size=(3, K, K))
+        A /= A.sum(-1, keepdims=True)
+    assert len(hmm._banded_diagonals(A)) == (2 if band == "left-to-right" else 3)
+    pi = np.stack([rng.dirichlet(np.ones(K)) for _ in ps])
+    means, covs = np.stack([p.means for p in ps]), np.stack([p.covs for p in ps])
+    X = rng.normal(scale=2.0, size=(3, 4, 30, D))
+    ll = log_mvn(X, means[:, None], covs[:, None])
+    got = hmm.forward_backward(pi[:, None], A[:, None], ll)
+    filt = hmm.forward_filter(pi[:, None], A[:, None], ll)
+    logspace = hmm._forward_backward_log_space(pi[:, None], A[:, None], ll)
+    monkeypatch.setattr(hmm, "BANDED_MAX_DIAGONALS", 0)
+    assert hmm._banded_diagonals(A) is None
+    dense = hmm.forward_backward(pi[:, None], A[:, None], ll)
+    dense_filt = hmm.forward_filter(pi[:, None], A[:, None], ll)
+    for ref in (dense, logspace):
+        np.testing.assert_allclose(got.marginal_loglik, ref.marginal_loglik, rtol=1e-12)
+        np.testing.assert_allclose(got.smoothed_probs, ref.smoothed_probs, rtol=1e-9,
+                                   atol=1e-13)
+        np.testing.assert_allclose(got.transition_counts, ref.transition_counts, rtol=1e-9,
+                                   atol=1e-13)
+    np.testing.assert_allclose(filt.filtered_probs, dense_filt.filtered_probs, rtol=1e-12,
+                               atol=1e-15)
+    np.testing.assert_allclose(filt.log_norms, dense_filt.log_norms, rtol=1e-12)
+    assert np.all(np.where(A[:, None] == 0, got.transition_counts, 0.0) == 0)
 
 
 def test_far_observation_gives_finite_tiny_likelihood():
@@ -153,3 +217,33 @@ def test_bad_input():
         hmm.topology_matrix(3, "circular")
     with pytest.raises(ValueError, match="cannot be split"):
         hmm.GaussianHMM(20).fit(np.zeros((2, 10, 2)))
+
+
+@pytest.mark.parametrize("K", [1, 2, 10])
+def test_max_last_equals_reduction(K):
+    a = np.random.default_rng(K).normal(size=(3, 4, K))
+    a[0, 0] = -np.inf
+    a[1, 2, -1] = np.nan
+    got = hmm._max_last(a)
+    np.testing.assert_array_equal(got, a.max(-1, keepdims=True))
+    assert not np.shares_memory(got, a)
+
+
+def test_batched_baum_welch_equals_single_fits_when_models_stop_apart():
+    """Models that converge at different iterations leave the batch (the M-step then runs on
+    a subset of the batch's models): each model learns what it learns alone."""
+    rng = np.random.default_rng(8)
+    x = np.stack([rng.normal(size=(3, 40, 2)).cumsum(1) * s for s in (1.0, 3.0, 0.3)])
+    w = np.ones(x.shape[:2])
+    prior = hmm.CovariancePrior.from_data(x, w, 4, 1e-2)
+    p0 = hmm.initial_params(x, w, 4, "left-to-right", prior)
+    batch, trace = hmm.baum_welch(x, p0, w, prior, max_iter=40, tol=1e-3)
+    assert len(set(trace.n_iter.tolist())) > 1  # they did stop apart
+    for m in range(3):
+        one, t1 = hmm.baum_welch(x[m:m + 1], p0[m:m + 1], w[m:m + 1],
+                                 hmm.CovariancePrior(prior.psi[m:m + 1]), max_iter=40,
+                                 tol=1e-3)
+        assert t1.n_iter[0] == trace.n_iter[m]
+        for name in ("initial_probs", "transition_matrix", "means", "covs"):
+            np.testing.assert_allclose(getattr(batch, name)[m], getattr(one, name)[0],
+                                       rtol=1e-10, atol=1e-13)

@@ -80,6 +80,100 @@ def condition_on(probs: np.ndarray, log_lik: np.ndarray) -> tuple[np.ndarray, np
     return p / s, (np.log(s) + m)[..., 0]
 
 
+BANDED_MAX_DIAGONALS = 3
+"""Transition matrices with at most this many non-zero diagonals (a left-to-right model has
+two) take the banded recursions (:func:`_banded_diagonals`)."""
+
+
+def _banded_diagonals(transition_matrix: np.ndarray) -> list | None:
+    """The non-zero diagonals ``(offset o, A[..., i, i + o])`` of a batch of transition
+    matrices, or None when there are more than :data:`BANDED_MAX_DIAGONALS`.
+
+    Why: one step of a recursion is a small matrix product per model, ``(N, K) @ (K, K)``, whose
+    cost is mostly the call; over a banded matrix it is instead a few elementwise products of
+    the diagonals with shifted probabilities, and with the batch as the last axis (probabilities
+    ``(K, P)`` for ``P`` sequences) these are long contiguous loops. The same terms as the
+    matrix product without its exact zeros: the same numbers up to the rounding of the sum.
+    """
+    A = np.asarray(transition_matrix)
+    K = A.shape[-1]
+    diags = []
+    for o in range(1 - K, K):
+        d = np.diagonal(A, o, -2, -1)
+        if np.any(d != 0):
+            diags.append((o, d))
+            if len(diags) > BANDED_MAX_DIAGONALS:
+                return None
+    return diags
+
+
+def _band_step(q: np.ndarray, diags: list, out: np.ndarray) -> np.ndarray:
+    """``q @ A`` into ``out`` for probabilities ``q`` (K, P), ``A`` given by its diagonals:
+    offset o and ``A[i, i + o]`` of shape (K - |o|, P) (a caller may have multiplied a factor
+    of the target state ``i + o`` into them)."""
+    K = q.shape[0]
+    main = [d for o, d in diags if o == 0]
+    if main:
+        np.multiply(q, main[0], out=out)
+    else:
+        out[...] = 0.0
+    for o, d in diags:  # A[i, i + o] carries q[i] to i + o
+        if o > 0:
+            out[o:] += q[:K - o] * d
+        elif o < 0:
+            out[:K + o] += q[-o:] * d
+    return out
+
+
+class _Banded(NamedTuple):
+    """The scaled forward pass in the banded layout: axes (T, K, P), batch last."""
+
+    alpha: np.ndarray  # (T, K, P)
+    c: np.ndarray  # (T, P)
+    B: np.ndarray  # (T, K, P)
+    diags: list  # offset, (K - |o|, P)
+    batch: tuple
+
+
+def _banded_forward(initial_probs, transition_matrix, log_likelihoods,
+                    diags) -> tuple[_Banded, np.ndarray] | None:
+    """:func:`_scaled_forward` over the banded matrix of ``diags``
+    (:func:`_banded_diagonals`): the pass and the emissions' shift ``(..., T, 1)``, or None on
+    underflow."""
+    T, K = log_likelihoods.shape[-2:]
+    batch = np.broadcast_shapes(log_likelihoods.shape[:-2], np.shape(initial_probs)[:-1],
+                                np.shape(transition_matrix)[:-2])
+    P = int(np.prod(batch))
+
+    def lay(a, tail):  # (..., *tail) -> (*tail, P)
+        a = np.broadcast_to(a, batch + tail).reshape((P,) + tail)
+        return np.ascontiguousarray(np.moveaxis(a, 0, -1))
+
+    shift = _max_last(log_likelihoods)
+    B = lay(np.exp(log_likelihoods - shift), (T, K))
+    d = [(o, lay(v, (K - abs(o),))) for o, v in diags]
+    alpha = np.empty((T, K, P))
+    c = np.empty((T, P))
+    # the diagonals times the emission factors of the states they lead to, for every sample
+    db = [(o, v[None] * (B[:, o:] if o >= 0 else B[:, :K + o])) for o, v in d]
+    ones = np.ones(K)
+    q = np.multiply(lay(initial_probs, (K,)), B[0], out=alpha[0])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for t in range(T):
+            if t:
+                q = _band_step(q, [(o, v[t]) for o, v in db], alpha[t])
+            np.dot(ones, q, out=c[t])
+            q /= c[t]
+    if not np.all(c > 0) or not np.all(np.isfinite(c)):
+        return None
+    return _Banded(alpha, c, B, d, batch), shift
+
+
+def _unlay(a: np.ndarray, batch: tuple) -> np.ndarray:
+    """(*tail, P) -> (..., *tail), contiguous."""
+    return np.ascontiguousarray(np.moveaxis(a, -1, 0)).reshape(batch + a.shape[:-1])
+
+
 def _scaled_forward(initial_probs, transition_matrix, log_likelihoods):
     """Textbook scaled forward pass: fast, but gives up (returns None) on underflow.
 
@@ -130,6 +224,14 @@ def forward_filter(initial_probs: np.ndarray, transition_matrix: np.ndarray,
     The same numbers as repeated :func:`predict` / :func:`condition_on`; computed with the
     scaled recursion where it does not underflow, else in log space.
     """
+    diags = _banded_diagonals(transition_matrix)
+    if diags is not None:
+        fast = _banded_forward(initial_probs, transition_matrix, log_likelihoods, diags)
+        if fast is None:
+            return _filter_log_space(initial_probs, transition_matrix, log_likelihoods)
+        band, shift = fast
+        log_norms = _unlay(np.log(band.c), band.batch) + shift[..., 0]
+        return FilterResult(log_norms.sum(-1), _unlay(band.alpha, band.batch), log_norms)
     fast = _scaled_forward(initial_probs, transition_matrix, log_likelihoods)
     if fast is None:
         return _filter_log_space(initial_probs, transition_matrix, log_likelihoods)
@@ -164,6 +266,15 @@ def _log_backward(transition_matrix, log_likelihoods, shape):
     return lb
 
 
+def _max_last(a: np.ndarray) -> np.ndarray:
+    """``a.max(-1, keepdims=True)``, as running maxima of the last axis' slices: the same
+    numbers, about three times faster on a short last axis (K states) than the reduction."""
+    m = np.maximum(a[..., 0], a[..., 1]) if a.shape[-1] > 1 else a[..., 0].copy()
+    for k in range(2, a.shape[-1]):
+        np.maximum(m, a[..., k], out=m)
+    return m[..., None]
+
+
 def _logsumexp(a, axis):
     m = np.max(a, axis=axis, keepdims=True)
     m = np.where(np.isfinite(m), m, 0.0)
@@ -187,6 +298,30 @@ def _forward_backward_log_space(initial_probs, transition_matrix, log_likelihood
     return PosteriorResult(loglik, gamma, counts * transition_matrix)
 
 
+def _banded_backward(band: _Banded, shift, transition_matrix) -> PosteriorResult:
+    """The backward pass of :func:`forward_backward` in the banded layout."""
+    alpha, c, B, diags, batch = band
+    T = alpha.shape[0]
+    back = [(-o, d) for o, d in diags]  # A.T's diagonals: A[i, i + o] is A.T[i + o, i]
+    beta = np.empty_like(alpha)
+    beta[T - 1] = 1.0
+    # w_t = B_t / c_t * beta_t, the factor both beta and the transition counts need
+    w = B / c[:, None, :]
+    for t in range(T - 2, -1, -1):
+        w[t] *= _band_step(w[t + 1], back, beta[t])
+    gamma = _unlay(alpha * beta, batch)
+    # counts_ij = sum_t alpha_t(i) w_t+1(j) on the band only (A_ij is 0 elsewhere)
+    K, P = alpha.shape[1:]
+    counts = np.zeros((P, K, K))
+    for o, _ in diags:
+        lo, hi = max(0, -o), K - max(0, o)  # rows i of the diagonal, columns i + o
+        i = np.arange(lo, hi)
+        counts[:, i, i + o] = np.einsum("tkp,tkp->pk", alpha[:-1, lo:hi], w[1:, lo + o:hi + o])
+    counts = counts.reshape(batch + (K, K))
+    log_norms = _unlay(np.log(c), batch) + shift[..., 0]
+    return PosteriorResult(log_norms.sum(-1), gamma, counts * transition_matrix)
+
+
 def forward_backward(initial_probs: np.ndarray, transition_matrix: np.ndarray,
                      log_likelihoods: np.ndarray) -> PosteriorResult:
     """Smoothed state posteriors and expected transition counts (the E-step).
@@ -194,6 +329,13 @@ def forward_backward(initial_probs: np.ndarray, transition_matrix: np.ndarray,
     Scaled recursions (alpha_hat, beta_hat with the forward normalizers c_t) where they do not
     underflow, else the same quantities in log space.
     """
+    diags = _banded_diagonals(transition_matrix)
+    if diags is not None:
+        fast = _banded_forward(initial_probs, transition_matrix, log_likelihoods, diags)
+        if fast is None:
+            return _forward_backward_log_space(initial_probs, transition_matrix,
+                                               log_likelihoods)
+        return _banded_backward(*fast, transition_matrix)
     fast = _scaled_forward(initial_probs, transition_matrix, log_likelihoods)
     if fast is None:
         return _forward_backward_log_space(initial_probs, transition_matrix, log_likelihoods)
@@ -341,19 +483,49 @@ def time_sliced_init(x: np.ndarray, weights: np.ndarray, n_states: int,
     return _gaussian_m_step(x, gamma, prior)
 
 
-def _gaussian_m_step(x, gamma, prior: CovariancePrior):
-    """Weighted means and prior-regularized covariances. x (M,N,T,D), gamma (M,N,T,K)."""
+class SampleMoments(NamedTuple):
+    """What the Gaussian M-step needs of the samples, whatever the responsibilities: computed
+    once per EM (:func:`sample_moments`), not at every iteration."""
+
+    center: np.ndarray
+    """(M, 1, D) mean sample of each model's batch (the shift of a well-conditioned scatter)."""
+    features: np.ndarray
+    """(M, N*T, 1 + D + D*D): per sample ``1``, ``x - center`` and its outer product, so that
+    one matrix product with the responsibilities gives counts, sums and second moments."""
+
+
+def sample_moments(x: np.ndarray) -> SampleMoments:
+    """``x`` (M, N, T, D) -> :class:`SampleMoments`."""
+    M, N, T, D = x.shape
+    center = x.reshape(M, -1, D).mean(1)[:, None, :]
+    xf = x.reshape(M, N * T, D) - center
+    feats = np.empty((M, N * T, 1 + D + D * D))
+    feats[..., 0] = 1.0
+    feats[..., 1:1 + D] = xf
+    feats[..., 1 + D:] = (xf[..., :, None] * xf[..., None, :]).reshape(M, N * T, D * D)
+    return SampleMoments(center, feats)
+
+
+def _gaussian_m_step(x, gamma, prior: CovariancePrior, moments: SampleMoments | None = None,
+                     models: np.ndarray | None = None):
+    """Weighted means and prior-regularized covariances. x (M,N,T,D), gamma (M,N,T,K);
+    ``moments``: ``sample_moments`` of the whole batch, when the caller keeps them across
+    iterations, and ``models``: the batch's model of each of the M rows (default: all, in
+    order; the features are not copied for a subset)."""
     M, N, T, D = x.shape
     K = gamma.shape[-1]
-    center = x.reshape(M, -1, D).mean(1)[:, None, :]  # shift for a well-conditioned scatter
-    xf = x.reshape(M, N * T, D) - center
-    g = gamma.reshape(M, N * T, K)
-    nk = g.sum(1)  # (M, K)
+    center, feats = sample_moments(x) if moments is None else moments
+    gt = np.swapaxes(gamma.reshape(M, N * T, K), 1, 2)
+    # counts, sums and second moments about the center in one product: (M, K, 1 + D + D*D)
+    if models is None:
+        stats = np.matmul(gt, feats)
+    else:
+        center = center[models]
+        stats = np.stack([gt[j] @ feats[m] for j, m in enumerate(models)])
+    nk = stats[..., 0]  # (M, K)
     nk_safe = np.maximum(nk, 1e-10)
-    sums = np.matmul(np.swapaxes(g, 1, 2), xf)  # (M, K, D)
-    mean_c = sums / nk_safe[..., None]
-    gx = np.swapaxes(g, 1, 2)[..., None] * xf[:, None]  # (M, K, NT, D)
-    second = np.matmul(np.swapaxes(gx, -1, -2), xf[:, None])  # (M, K, D, D)
+    mean_c = stats[..., 1:1 + D] / nk_safe[..., None]  # (M, K, D)
+    second = stats[..., 1 + D:].reshape(M, K, D, D)
     scatter = second - nk[..., None, None] * mean_c[..., :, None] * mean_c[..., None, :]
     means = mean_c + center
     covs = (scatter + prior.psi[:, None]) / nk_safe[..., None, None]
@@ -437,10 +609,12 @@ def baum_welch(x: np.ndarray, params: HMMParams, weights: np.ndarray | None = No
     n_iter = np.zeros(M, dtype=int)
     history: list[list[float]] = [[] for _ in range(M)]
     objective = np.full(M, np.nan)
+    moments = sample_moments(x)
     for it in range(max_iter + 1):
         # only the models that are still improving pay for an E-step
         idx = np.flatnonzero(active)
-        xs, ws = x[idx], weights[idx]
+        every = len(idx) == M
+        xs, ws = (x, weights) if every else (x[idx], weights[idx])
         ll = log_mvn(xs, mu[idx, None],
                      factors=tuple(f[:, None] for f in precision_cholesky(cov[idx])))
         post = forward_backward(pi[idx, None], A[idx, None], ll)
@@ -459,7 +633,8 @@ def baum_welch(x: np.ndarray, params: HMMParams, weights: np.ndarray | None = No
         counts = np.where(allowed[idx], counts, 0.0)
         rows = counts.sum(-1, keepdims=True)
         new_A = np.where(rows > 0, counts / np.where(rows > 0, rows, 1.0), A[idx])
-        new_mu, new_cov = _gaussian_m_step(xs, gamma, sub_prior)
+        new_mu, new_cov = _gaussian_m_step(xs, gamma, sub_prior, moments,
+                                           None if every else idx)
         unvisited = gamma.sum((1, 2)) < 1e-10  # keep an unvisited state as it was
         new_mu = np.where(unvisited[..., None], mu[idx], new_mu)
         new_cov = np.where(unvisited[..., None, None], cov[idx], new_cov)
