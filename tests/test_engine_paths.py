@@ -21,14 +21,15 @@ PATHS = {8: "ended: linear sum exact beside the logarithmic weights",
          9: "ended: the 2^600-scaled tables",
          10: "ended: term by term in log space",
          11: "mass: linear sum exact beside the logarithmic weights",
-         1: "mass rescaled"}
+         1: "mass rescaled",
+         14: "both sums over the whole ring (the band fills it)"}
 
 
 def test_sharpest_durations_at_any_tempo_take_every_exact_path(small_bank, small_data):
     """Durations x1/32 and x1/64 (the sharpest the calibration tries), operators at 0.5x and
     2x, Student-t emissions: every prefix log-likelihood equals the log-space oracle's
     (1e-9 relative), and between them the letters took each of the exact sums' paths."""
-    taken = np.zeros(14, dtype=np.int64)
+    taken = np.zeros(16, dtype=np.int64)
     for scale in (1 / 32, MIN_DURATION_SCALE):
         p = small_bank.recognition_hsmm(scale)
         for tempo in (0.5, 2.0):
@@ -276,3 +277,34 @@ def test_the_logarithmic_weights_sum_drops_only_terms_it_drowns():
         m = terms.max()
         want = m + math.log(math.fsum(np.exp(terms - m)))
         assert abs(got - want) <= 1e-15, (got, want)
+
+
+def _outside_bands(e, n=0):
+    """Session ``n``'s ring entries outside every state's band (start samples lo..hi)."""
+    t = int(e.t[n]) - 1
+    out = []
+    for j in range(e.R.size):
+        r, o = int(e.R[j]), int(e.roff[j])
+        live = {s % r for s in range(e.lo[n, j], e.hi[n, j] + 1)} if t >= 0 else set()
+        out += [e.W[n, o + i] for i in range(r) if i not in live]
+    return np.array(out)
+
+
+def test_rings_hold_zeros_outside_the_bands_across_letters(small_bank, small_data):
+    """The sums over a whole ring (taken where the band fills it) count every slot: outside
+    its band a ring must hold zeros, after every sample and after a reset, when the session
+    filters its next letter (here at 0.5x, where bands fill their rings, and at 2x, where
+    segments leave them), and the numbers stay the oracle's."""
+    p = small_bank.recognition_hsmm(1 / 8)
+    f = LetterFilter(p, dof=3.0, engine="numba")
+    e = f._engine
+    seen = 0
+    for tempo, lab in ((0.5, "B"), (2.0, "O"), (0.5, "C")):
+        x = features(retimed(small_data[lab].pos[1], tempo), small_data.dt)
+        f.reset()
+        for t in range(len(x)):
+            f.update(x[t])
+            assert not np.any(_outside_bands(e)), (lab, t)
+        seen += e.stats[14]
+        _check_against_oracle(f, x, p, None, 3.0)  # the same filter, reset by the check
+    assert seen > 0

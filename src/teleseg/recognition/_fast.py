@@ -101,6 +101,11 @@ FM = {"reassoc", "contract"}
 """numba fastmath flags for the dot products (vectorized sums; no finite-math assumption)."""
 
 
+RING_SLACK = 4
+"""A band at most this many slots short of its whole ring is summed over the whole ring
+(zeros outside the band): one contiguous pass instead of two around the wrap."""
+
+
 EXP_ZERO = -746.0
 """``exp(x)`` is exactly 0 below this (the smallest subnormal is ``exp(-744.44)``; libm's
 exp reaches that result only through its slow underflow path)."""
@@ -454,6 +459,10 @@ def _step(t, llrow, L, K, Wn, lon, hin, Gn, Mn, mt, cn, lln, pn,
         if t > 0 and lln[l] == NEG_INF:
             continue  # a dead letter stays dead
         if t == 0:
+            # every slot of the letter's rings cleared: outside its band a ring holds zeros
+            # (what the whole-ring sums below rely on)
+            for i in range(roff[base], roff[base + K - 1] + R[base + K - 1]):
+                Wn[i] = 0.0
             for k in range(K):
                 j = base + k
                 mt[j, 0] = 0.0
@@ -494,7 +503,18 @@ def _step(t, llrow, L, K, Wn, lon, hin, Gn, Mn, mt, cn, lln, pn,
                 se = 0.0
                 sm = 0.0
                 sl = _slot(c, t, a1, D) if b >= a1 else 0
-                if b >= a1:
+                oldest = a <= t - eh <= b  # the oldest segment (slot c) can only end
+                w_old = Wn[r0 + c]
+                if b - a1 + 1 >= D - RING_SLACK:
+                    # the band fills (nearly) the whole ring, and outside the band the ring
+                    # holds zeros: one pass over the whole ring, contiguous, without the
+                    # wrap; slot c (whose mass table entry is S(1), the tables' period)
+                    # held out of it
+                    Wn[r0 + c] = 0.0
+                    se, sm = _band_sums(Wn, r0, p2, 2 * r0 + off_e, s2, 2 * r0 + off_m, D)
+                    Wn[r0 + c] = w_old
+                    stats[14] += 1
+                elif b >= a1:
                     # the ring from slot sl to its end, then from its start
                     n1 = min(b - a1 + 1, D - sl)
                     se, sm = _band_sums(Wn, r0 + sl, p2, 2 * r0 + sl + off_e, s2,
@@ -505,8 +525,8 @@ def _step(t, llrow, L, K, Wn, lon, hin, Gn, Mn, mt, cn, lln, pn,
                                               n2)
                         se += se2
                         sm += sm2
-                if a <= t - eh <= b:  # the oldest segment (slot c) can only end
-                    se += max(Wn[r0 + c], 0.0) * p2[2 * r0 + D]
+                if oldest:
+                    se += max(w_old, 0.0) * p2[2 * r0 + D]
                 e0 = max(a, t - eh)
                 e1 = min(b, t - e_lo[j])
                 # the logarithmic weights' share of both bounds, first an upper bound
@@ -529,8 +549,9 @@ def _step(t, llrow, L, K, Wn, lon, hin, Gn, Mn, mt, cn, lln, pn,
                         elog[j] = _exact_sum(Wn, r0, p2h, 2 * r0, se, _slot(c, t, e0, D),
                                              e1 - e0 + 1, D, off_e, logp, e0, t, 0, mt, j,
                                              stats, 8)
-                a = a1  # segments that cannot go on are gone
+                a = a1  # segments that cannot go on are gone (the oldest: its slot cleared)
                 lon[j] = a
+                Wn[r0 + c] = 0.0
                 if b < a:
                     Mn[j] = 0.0
                     continue
@@ -555,6 +576,8 @@ def _step(t, llrow, L, K, Wn, lon, hin, Gn, Mn, mt, cn, lln, pn,
                     Mn[j] = 0.0
                     lon[j] = 1
                     hin[j] = 0
+                    for i in range(r0, r0 + D):  # the band emptied: its ring cleared
+                        Wn[i] = 0.0
                     continue
                 _rescale(Wn, r0, sl, a, b, D, lm, mt, j)
                 Gn[j] += lm
@@ -609,6 +632,9 @@ def _step(t, llrow, L, K, Wn, lon, hin, Gn, Mn, mt, cn, lln, pn,
                 a, b = lon[j], hin[j]
                 if b < a or Gn[j] == NEG_INF:
                     # the first segment of the state: its scale is the inflow
+                    if b >= a:  # (a band without a scale: its ring cleared)
+                        for i in range(r0, r0 + D):
+                            Wn[i] = 0.0
                     g = alog
                     if acc > 0.0:
                         g = _lae(g, Gn[j] + math.log(acc))

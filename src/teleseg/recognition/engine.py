@@ -246,7 +246,7 @@ class NumbaEngine:
         self.n = int(n_sessions)
         self._alloc(self.n)
         self._scr = np.empty(len(_fast.SCR_FIELDS) * lk)
-        self.stats = np.zeros(14, dtype=np.int64)  # counts of the kernel's paths (diagnostics)
+        self.stats = np.zeros(16, dtype=np.int64)  # counts of the kernel's paths (diagnostics)
         self.dead = False  # whether the last update left a letter of its sessions dead
         self._idx0 = np.zeros(1, dtype=np.int64)  # session 0, for update_one
 
