@@ -101,11 +101,6 @@ FM = {"reassoc", "contract"}
 """numba fastmath flags for the dot products (vectorized sums; no finite-math assumption)."""
 
 
-RING_SLACK = 4
-"""A band at most this many slots short of its whole ring is summed over the whole ring
-(zeros outside the band): one contiguous pass instead of two around the wrap."""
-
-
 EXP_ZERO = -746.0
 """``exp(x)`` is exactly 0 below this (the smallest subnormal is ``exp(-744.44)``; libm's
 exp reaches that result only through its slow underflow path)."""
@@ -505,8 +500,9 @@ def _step(t, llrow, L, K, Wn, lon, hin, Gn, Mn, mt, cn, lln, pn,
                 sl = _slot(c, t, a1, D) if b >= a1 else 0
                 oldest = a <= t - eh <= b  # the oldest segment (slot c) can only end
                 w_old = Wn[r0 + c]
-                if b - a1 + 1 >= D - RING_SLACK:
-                    # the band fills (nearly) the whole ring, and outside the band the ring
+                if b >= a1 and 4 * (b - a1 + 1) >= 3 * D:
+                    # the band fills most of the ring (the whole pass costs at most 4/3 of
+                    # the band's, and saves the wrap), and outside the band the ring
                     # holds zeros: one pass over the whole ring, contiguous, without the
                     # wrap; slot c (whose mass table entry is S(1), the tables' period)
                     # held out of it
