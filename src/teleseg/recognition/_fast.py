@@ -14,7 +14,9 @@ exact support, nothing cut; at durations x1/32 on 2Dletters 39 slots on average 
 ``Dmax`` = 110), all rings of a session one flat array (``W[n, roff[j] + s % R[j]]``); the
 slot of the current sample is counted, not divided (``cur``). The tables are stored over the
 same support, reversed and twice (``p2[2 roff[j] + s % R[j] + off]``), so the dot products
-run over contiguous memory.
+run over contiguous memory. Outside its band a ring holds zeros (cleared at a letter's first
+sample, a slot as its segment leaves), so where the band fills most of the ring both sums
+take the whole ring in one pass instead of two around the wrap.
 
 Nothing is dropped
 ------------------
@@ -34,12 +36,13 @@ the linear weights carry the mass and the slow paths stay rare.
 
 What it costs
 -------------
-About 120 ns per state and sample (26 letters of 10 states: 31 µs). Where a cheap bound
-settles a test, the costly form is not computed: the logarithmic weights' share of a bound
-without ``exp`` while they are all below ``exp(-690)`` (:func:`_side_ub`), no ``exp`` whose
-result is 0 or too small to change a sum (:func:`_lae`, :func:`_acc`, ``LOG_DROWNED``), and
-the bounds never touch a subnormal number (the product ``n · SUB`` was the step's hottest
-instruction; computing the bounds in normal numbers took 5 µs off 35).
+About 110 ns per state and sample (26 letters of 10 states: 28 µs in :func:`run`; the
+whole-ring pass made it 1.07-1.10x faster). Where a cheap bound settles a test, the costly
+form is not computed: the logarithmic weights' share of a bound without ``exp`` while they
+are all below ``exp(-690)`` (:func:`_side_ub`), no ``exp`` whose result is 0 or too small
+to change a sum (:func:`_lae`, :func:`_acc`, ``LOG_DROWNED``), and the bounds never touch a
+subnormal number (the product ``n · SUB`` was the step's hottest instruction; computing the
+bounds in normal numbers took 5 µs off 35).
 
 The same numbers as the log-space oracle of :mod:`teleseg.models.hsmm` at any tempo and
 duration sharpness (tested), for many sessions at once, one call per update (or per whole
