@@ -194,10 +194,13 @@ def test_the_exactness_threshold_is_safe_times_what_a_sum_may_leave_out():
 
 def test_one_session_takes_the_short_path_with_the_general_paths_results(small_bank,
                                                                          small_data):
-    """A single-session filter on the compiled engine updates through ``update_one`` (the
-    Remote's call): at every sample the same posterior, log-likelihoods, top letter and
-    states, of the same types and shapes, as the general path; a letter that cannot start
-    stays dead on both; a refused sample changes nothing on either."""
+    """A single-session filter on the compiled engine updates through the engine's
+    ``stepper`` (the Remote's call): at every sample the same posterior, log-likelihoods,
+    top letter and states, of the same types and shapes, as the general path, and the
+    results kept from earlier samples are still those (fresh arrays, not overwritten); a
+    letter that cannot start stays dead on both; a sample as a list, read-only,
+    non-contiguous or float32 goes the general way to the same numbers; a refused sample or
+    one of the wrong shape changes nothing on either."""
     import dataclasses
 
     p0 = small_bank.recognition_hsmm(0.25)
@@ -206,22 +209,33 @@ def test_one_session_takes_the_short_path_with_the_general_paths_results(small_b
     p = dataclasses.replace(p0, initial_probs=pi)
     x = features(small_data["P"].pos[1], small_data.dt)
     short, general = LetterFilter(p, dof=3.0), LetterFilter(p, dof=3.0)
-    general._one = False
-    assert short._one and short.engine == "numba"
+    general._step1 = None
+    assert short._step1 is not None and short.engine == "numba"
     calls = []
-    orig = short._engine.update_one
-    short._engine.update_one = lambda *a: calls.append(1) or orig(*a)
+    orig = short._step1
+    short._step1 = lambda *a: calls.append(1) or orig(*a)
+    wide = np.repeat(x, 2, axis=1)  # wide[t, ::2] is x[t], not contiguous
+    ro = x.copy()
+    ro.setflags(write=False)
+    kept = []
     for t in range(len(x)):
-        a, b = short.update(x[t]), general.update(x[t])
+        xt = (x[t], x[t].tolist(), ro[t], wide[t, ::2], x[t].astype(np.float32))[t % 5]
+        a, b = short.update(xt), general.update(x[t] if t % 5 < 4 else xt)
+        kept.append((a, b))
+        assert a.log_likelihood[1] == -np.inf
+    for a, b in kept:
         for u, v in zip(a, b, strict=True):
             u, v = np.asarray(u), np.asarray(v)
             assert u.shape == v.shape and u.dtype == v.dtype
             np.testing.assert_array_equal(u, v)
-        assert a.log_likelihood[1] == -np.inf
     assert len(calls) == len(x)
     for f in (short, general):
         with pytest.raises(ValueError, match="refused"):
             f.update(np.array([1e160, 0.0, 0.0, 0.0]))
+        with pytest.raises(ValueError, match="sample has shape"):
+            f.update(np.zeros(3))
+        with pytest.raises(ValueError, match="sample has shape"):
+            f.update(np.zeros((1, 4)))
         assert f.t == len(x)
     np.testing.assert_array_equal(short.result().log_likelihood,
                                   general.result().log_likelihood)

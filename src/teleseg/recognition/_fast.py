@@ -190,12 +190,19 @@ def emissions(X, WT, WmuT, const, gaussian, t_power, out):
     lower-triangular matrices, stored by entry across the L·K states: ``WT[a, b, j]``
     (D, D, L·K), ``WmuT[a, j]`` (D, L·K), so that every loop runs over all states at once
     and vectorizes); False if any is not finite."""
+    LK = const.shape[0]
+    return _emissions(X, WT, WmuT, const, gaussian, t_power, out, np.empty(LK),
+                      np.empty(0 if gaussian else LK, dtype=np.int64),
+                      np.empty(0 if gaussian else LK))
+
+
+@njit(cache=True, nogil=True)
+def _emissions(X, WT, WmuT, const, gaussian, t_power, out, y, mi, kf):
+    """:func:`emissions` with its scratch given (``y``, and ``mi``, ``kf`` unless
+    ``gaussian``: as long as ``const``)."""
     m, D = X.shape
     LK = const.shape[0]
     ok = True
-    y = np.empty(LK)
-    mi = np.empty(0 if gaussian else LK, dtype=np.int64)
-    kf = np.empty(0 if gaussian else LK)
     for q in range(m):
         o = out[q]
         for j in range(LK):
@@ -771,7 +778,19 @@ _IS = _FS + len(FS_FIELDS) + 1
 _EM = _IS + len(IS_FIELDS) + 1
 _DIMS = _EM + len(EM_FIELDS) + 1
 """``lay[_DIMS:]``: Dmax, the predecessors per state P, the features D."""
-N_LAY = _DIMS + 3
+F_PARTS = ("FT", "EM", "PAR", "SCR", "EY", "LL", "FS")
+"""An engine's one float buffer ``F``: the float tables, the emissions, the parameters
+(``t_power``), the scratch, the emissions' scratch (2 L·K), the emissions of a batch (n,
+L·K), the sessions' float state (n rows)."""
+I_PARTS = ("LAY", "IT", "STATS", "MI", "IDX0", "IS")
+"""Its one integer buffer ``I``: this layout, the integer tables, the paths' counters, the
+emissions' integer scratch (L·K), session 0's index, the sessions' integer state."""
+_BUF = _DIMS + 3
+"""``lay[_BUF:]``: the offsets of :data:`F_PARTS` in ``F`` (and its end), then of
+:data:`I_PARTS` in ``I`` (and its end)."""
+_PAR = _BUF + len(F_PARTS) + len(I_PARTS) + 2
+"""``lay[_PAR:]``: sessions n, letters L, states K, gaussian, uniform prior."""
+N_LAY = _PAR + 5
 
 
 @njit(cache=True)
@@ -807,18 +826,18 @@ def _scratch(SCR, lk):
 
 
 @njit(cache=True)
-def update(X, idx, L, K, EM, gaussian, t_power, temperature, uniform, FS, IS, FT, IT, SCR,
-           ll, lay, outf, outi, stats):
+def _update(X, idx, L, K, EM, gaussian, t_power, temperature, uniform, FS, IS, FT, IT, SCR,
+            ll, lay, outf, outi, stats, y, mi, kf):
     """Emissions of samples ``X[q]`` and one step of sessions ``idx[q]``; returns 0 (nothing
     changed) if an emission is not finite, 2 if a letter of these sessions is dead (its
     likelihood is 0), else 1. Writes the posterior over letters and the log-likelihoods into
     ``outf[0, q]``, ``outf[1, q]``, the top letter and every letter's most likely state into
-    ``outi[q, 0]``, ``outi[q, 1:]``."""
+    ``outi[q, 0]``, ``outi[q, 1:]``. ``y``, ``mi``, ``kf``: the emissions' scratch."""
     lk = L * K
     D = lay[_DIMS + 2]
     e = lay[_EM:_EM + len(EM_FIELDS) + 1]
-    if not emissions(X, EM[e[0]:e[1]].reshape((D, D, lk)), EM[e[1]:e[2]].reshape((D, lk)),
-                     EM[e[2]:e[3]], gaussian, t_power, ll):
+    if not _emissions(X, EM[e[0]:e[1]].reshape((D, D, lk)), EM[e[1]:e[2]].reshape((D, lk)),
+                      EM[e[2]:e[3]], gaussian, t_power, ll, y, mi, kf):
         return 0
     log_prior = EM[e[3]:e[4]]
     (p2, s2, p2h, s2h, logp, logs, inv_s1, e_lo, e_hi, log_pi, pred, pred_a, pred_w, R,
@@ -841,6 +860,46 @@ def update(X, idx, L, K, EM, gaussian, t_power, temperature, uniform, FS, IS, FT
             if lln[l] == NEG_INF:
                 status = 2
     return status
+
+
+@njit(cache=True, inline="always")
+def _call(X, idx, F, I, temperature, outf, outi):
+    """:func:`_update` with every array cut out of the engine's two buffers (see
+    :data:`F_PARTS`, :data:`I_PARTS`)."""
+    lay = I[:N_LAY]
+    b = lay[_BUF:_BUF + len(F_PARTS) + 1]
+    c = lay[_BUF + len(F_PARTS) + 1:_PAR]
+    n, L, K = lay[_PAR], lay[_PAR + 1], lay[_PAR + 2]
+    lk = L * K
+    ey = F[b[4]:b[5]]
+    return _update(X, idx, L, K, F[b[1]:b[2]], lay[_PAR + 3] != 0, F[b[2]], temperature,
+                   lay[_PAR + 4] != 0, F[b[6]:b[7]].reshape((n, (b[7] - b[6]) // max(n, 1))),
+                   I[c[5]:c[6]].reshape((n, (c[6] - c[5]) // max(n, 1))), F[b[0]:b[1]],
+                   I[c[1]:c[2]], F[b[3]:b[4]], F[b[5]:b[6]].reshape((n, lk)), lay, outf, outi,
+                   I[c[2]:c[3]], ey[:lk], I[c[3]:c[4]], ey[lk:])
+
+
+@njit(cache=True)
+def update(X, idx, F, I, temperature, outf, outi):
+    """Emissions of samples ``X[q]`` (m, D) and one step of sessions ``idx[q]`` of the engine
+    whose buffers are ``F``, ``I``; the return value and the outputs ``outf`` (2, m, L),
+    ``outi`` (m, L + 1) of :func:`_update`."""
+    return _call(X, idx, F, I, temperature, outf, outi)
+
+
+@njit(cache=True)
+def update_one(x, F, I, temperature, outf, outi):
+    """:func:`update` of session 0 alone, from its sample ``x`` (D,): the posterior and the
+    log-likelihoods into ``outf[:L]``, ``outf[L:]`` (2 L,), the top letter and the states
+    into ``outi[0]``, ``outi[1:]`` (L + 1,). One call takes 6 arguments (a compiled call
+    costs per argument: 19 took 1.3 µs, 6 take 0.5). 3 if ``x`` does not have the models' D
+    features (nothing changed)."""
+    if x.shape[0] != I[_DIMS + 2]:
+        return 3
+    L = I[_PAR + 1]
+    c = I[_BUF + len(F_PARTS) + 1:_PAR]
+    return _call(x.reshape((1, x.shape[0])), I[c[4]:c[5]], F, I, temperature,
+                 outf.reshape((2, 1, L)), outi.reshape((1, L + 1)))
 
 
 @njit(cache=True, nogil=True)

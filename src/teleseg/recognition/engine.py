@@ -237,45 +237,66 @@ class NumbaEngine:
                 self.pred_a[l * K + j, :len(src)] = A[l, src, j]
         with np.errstate(divide="ignore"):
             self.pred_w = np.log(self.pred_a)
-        # the tables packed into one float and one integer array, the attributes views of
-        # them (see _fast: a compiled call costs per array argument)
-        self._lay = np.zeros(_fast.N_LAY, dtype=np.int64)
-        self._ft = self._pack(_fast.FT_FIELDS, _fast._FT, float)
-        self._it = self._pack(_fast.IT_FIELDS, _fast._IT, np.int64)
+        # everything in one float and one integer buffer (_fast.F_PARTS, I_PARTS), the
+        # attributes views of them: a compiled call costs per array argument
+        self.n = n = int(n_sessions)
+        nf = params.means.shape[-1]
+        fs, ints = self._state_fields()
+        f_sizes = (sum(np.size(getattr(self, f)) for f in _fast.FT_FIELDS),
+                   nf * nf * lk + nf * lk + lk + L, 1, len(_fast.SCR_FIELDS) * lk, 2 * lk,
+                   n * lk, n * sum(m for _, m in fs))
+        i_sizes = (_fast.N_LAY, sum(np.size(getattr(self, f)) for f in _fast.IT_FIELDS), 14,
+                   lk, 1, n * sum(m for _, m in ints))
+        fo, io = (np.concatenate([[0], np.cumsum(z)]) for z in (f_sizes, i_sizes))
+        self._F = np.zeros(fo[-1])
+        self._I = np.zeros(io[-1], dtype=np.int64)
+        self._lay = self._I[:_fast.N_LAY]
+        self._lay[_fast._BUF:_fast._PAR] = np.concatenate([fo, io])
+        self._lay[_fast._PAR:_fast._PAR + 3] = (n, L, K)
         self._lay[_fast._DIMS:_fast._DIMS + 2] = (D, P)
-        self.n = int(n_sessions)
-        self._alloc(self.n)
-        self._scr = np.empty(len(_fast.SCR_FIELDS) * lk)
-        self.stats = np.zeros(14, dtype=np.int64)  # counts of the kernel's paths (diagnostics)
-        self.dead = False  # whether the last update left a letter of its sessions dead
-        self._idx0 = np.zeros(1, dtype=np.int64)  # session 0, for update_one
+        self._ft = self._pack(_fast.FT_FIELDS, _fast._FT, self._F[fo[0]:fo[1]])
+        self._it = self._pack(_fast.IT_FIELDS, _fast._IT, self._I[io[1]:io[2]])
+        self._em = self._F[fo[1]:fo[2]]
+        self._scr = self._F[fo[3]:fo[4]]
+        self._ll = self._F[fo[5]:fo[6]].reshape(n, lk)
+        self.stats = self._I[io[2]:io[3]]  # counts of the kernel's paths (diagnostics)
+        self._alloc(n, self._F[fo[6]:], self._I[io[5]:])
 
-    def _pack(self, fields, at, dtype):
-        """One flat array of the attributes ``fields``, which become views of it; their
-        offsets into ``self._lay[at:]``."""
-        parts = [np.asarray(getattr(self, f), dtype=dtype) for f in fields]
+    def _pack(self, fields, at, flat):
+        """The attributes ``fields`` copied into ``flat`` (as long as they are together),
+        and views of it from then on; their offsets into ``self._lay[at:]``."""
+        parts = [np.asarray(getattr(self, f), dtype=flat.dtype) for f in fields]
         off = np.concatenate([[0], np.cumsum([a.size for a in parts])])
+        assert off[-1] == flat.size
         self._lay[at:at + len(off)] = off
-        flat = np.concatenate([a.ravel() for a in parts])
         for f, a, o in zip(fields, parts, off, strict=False):
+            flat[o:o + a.size] = a.ravel()
             setattr(self, f, flat[o:o + a.size].reshape(a.shape))
         return flat
 
-    def _alloc(self, n):
-        """Every session's state: a row of one float array (``_fast.FS_FIELDS``) and of one
-        integer array (``_fast.IS_FIELDS``); the attributes are (strided) views of them."""
-        L, K, D = self.shape
+    def _state_fields(self):
+        """A session's float state (``_fast.FS_FIELDS``) and integer state
+        (``_fast.IS_FIELDS``): (name, length) each."""
+        L, K, _ = self.shape
         lk = L * K
         fs = (("W", self.ring_size), ("G", lk), ("M", lk), ("meta", 4 * lk), ("probs", lk),
               ("loglik", L))
         ints = (("lo", lk), ("hi", lk), ("cur", lk), ("t", 1))
         assert tuple(f for f, _ in fs) == _fast.FS_FIELDS
         assert tuple(f for f, _ in ints) == _fast.IS_FIELDS
-        for fields, at, dtype, name in ((fs, _fast._FS, float, "_fs"),
-                                        (ints, _fast._IS, np.int64, "_is")):
+        return fs, ints
+
+    def _alloc(self, n, fbuf, ibuf):
+        """Every session's state: a row of one float array (``fbuf``'s start) and of one
+        integer array (``ibuf``'s), the fields of :meth:`_state_fields`; the attributes are
+        (strided) views of them."""
+        L, K, D = self.shape
+        lk = L * K
+        fs, ints = self._state_fields()
+        for fields, at, buf, name in ((fs, _fast._FS, fbuf, "_fs"), (ints, _fast._IS, ibuf, "_is")):
             off = np.concatenate([[0], np.cumsum([m for _, m in fields])])
             self._lay[at:at + len(off)] = off
-            arr = np.zeros((n, off[-1]), dtype=dtype)
+            arr = buf[:n * off[-1]].reshape(n, off[-1])
             setattr(self, name, arr)
             for (f, m), o in zip(fields, off, strict=False):
                 setattr(self, f, arr[:, o:o + m])
@@ -286,7 +307,6 @@ class NumbaEngine:
             assert np.shares_memory(v, self._fs) or np.shares_memory(v, self._is)
         self.lo[:] = 1
         self.G[:] = -np.inf
-        self._ll = np.empty((n, lk))
 
     def reset(self, idx) -> None:
         # nothing outside a state's band is ever read: emptying the bands clears it
@@ -298,44 +318,58 @@ class NumbaEngine:
         self.probs[idx] = 0.0
         self.t[idx] = 0
 
-    def pack_emission(self, emission: tuple, log_prior: np.ndarray) -> np.ndarray:
-        """The emission parameters ``(WT, WmuT, const, ...)`` (see ``_fast.emissions``) and
-        the log prior over letters as the one flat array :meth:`update` takes (offsets
-        recorded in the layout)."""
+    def pack_emission(self, emission: tuple, log_prior: np.ndarray, uniform: bool) -> None:
+        """The emission parameters ``(WT, WmuT, const, gaussian, t_power)`` (see
+        ``_fast.emissions``), the log prior over letters and whether it is uniform (the
+        posterior then does without it), into the engine's buffers, for :meth:`update`."""
         parts = [np.asarray(a, dtype=float) for a in (*emission[:3], log_prior)]
         off = np.concatenate([[0], np.cumsum([a.size for a in parts])])
+        if off[-1] != self._em.size:
+            raise ValueError(f"emission parameters of {off[-1]} numbers, the engine's models "
+                             f"take {self._em.size}")
         self._lay[_fast._EM:_fast._EM + len(off)] = off
         self._lay[_fast._DIMS + 2] = parts[0].shape[0]  # D features
-        return np.concatenate([a.ravel() for a in parts])
+        for a, o in zip(parts, off, strict=False):
+            self._em[o:o + a.size] = a.ravel()
+        self._F[self._lay[_fast._BUF + 2]] = emission[4]  # t_power (PAR)
+        self._lay[_fast._PAR + 3:_fast._PAR + 5] = (bool(emission[3]), bool(uniform))
 
-    def update(self, x: np.ndarray, idx: np.ndarray, em: np.ndarray, gaussian: bool,
-               t_power: float, temperature: float, uniform: bool):
-        """Emissions and one step for sessions ``idx``, ``em`` from :meth:`pack_emission`;
-        None if an emission is not finite (nothing changed), else (posterior,
-        log-likelihoods, top, states) of those sessions."""
+    def update(self, x: np.ndarray, idx: np.ndarray, temperature: float):
+        """Emissions and one step for sessions ``idx`` (``x`` (len(idx), D), C-contiguous),
+        with the emissions of :meth:`pack_emission`; None if an emission is not finite
+        (nothing changed), else (posterior, log-likelihoods, top, states) of those sessions
+        (fresh arrays)."""
         m = idx.shape[0]
         L = self.shape[0]
         f = np.empty((2, m, L))
         i = np.empty((m, L + 1), dtype=np.int64)
-        ok = _fast.update(x, idx, L, self.shape[1], em, gaussian, t_power, temperature,
-                          uniform, self._fs, self._is, self._ft, self._it, self._scr, self._ll,
-                          self._lay, f, i, self.stats)
-        self.dead = ok == 2
+        ok = _fast.update(x, idx, self._F, self._I, temperature, f, i)
         return (f[0], f[1], i[:, 0], i[:, 1:]) if ok else None
 
-    def update_one(self, x: np.ndarray, em: np.ndarray, gaussian: bool, t_power: float,
-                   temperature: float, uniform: bool):
-        """:meth:`update` of session 0 alone, from its sample ``x`` (D,) (C-contiguous), the
-        Remote's call: None if an emission is not finite, else (posterior, log-likelihoods,
-        top, states) of the session, without the batch axis (fewer arrays to make)."""
-        L, K, _ = self.shape
-        f = np.empty((2, 1, L))
-        i = np.empty((1, L + 1), dtype=np.int64)
-        ok = _fast.update(x.reshape(1, -1), self._idx0, L, K, em, gaussian, t_power,
-                          temperature, uniform, self._fs, self._is, self._ft, self._it,
-                          self._scr, self._ll, self._lay, f, i, self.stats)
-        self.dead = ok == 2
-        return (f[0, 0], f[1, 0], i[0, 0], i[0, 1:]) if ok else None
+    def stepper(self, make):
+        """The Remote's call, :meth:`update` of session 0 alone, as a function
+        ``step(x, temperature)`` of its sample ``x``: ``make((posterior, log-likelihoods,
+        top, states))`` (``make`` a tuple type; fresh arrays, without the batch axis), or 0
+        if an emission is not finite, 3 if ``x`` does not have D features (nothing changed
+        then). ``x`` must be a C-contiguous float64 vector, else TypeError: the compiled
+        kernel takes no other type (it compiles no new ones; :meth:`warm` compiled it), so
+        the function needs no check of its own. Everything it uses is bound once."""
+        kernel, F, I = _fast.update_one, self._F, self._I
+        L = self.shape[0]
+        nf, ni = 2 * L, L + 1
+        empty, i64, new = np.empty, np.int64, tuple.__new__
+        if hasattr(kernel, "disable_compile") and kernel.signatures:
+            kernel.disable_compile()
+
+        def step(x, temperature):
+            f = empty(nf)
+            i = empty(ni, i64)
+            ok = kernel(x, F, I, temperature, f, i)
+            if ok == 1 or ok == 2:
+                return new(make, (f[:L], f[L:], i[0], i[1:]))
+            return ok
+
+        return step
 
     def run(self, log_likelihoods: np.ndarray, want_state: bool = True):
         """Whole sequences from their first sample: ``log_likelihoods`` (n, T, L·K) emission
@@ -354,12 +388,17 @@ class NumbaEngine:
                   out_ll, out_state, want_state, self.stats)
         return out_ll, (out_state if want_state else None)
 
-    def warm(self, em: np.ndarray, gaussian: bool, t_power: float, n_features: int) -> None:
-        """Compile, or load from numba's cache, the kernel now, not at the first sample of a
-        stream: one update of session 0, undone."""
+    def warm(self, n_features: int) -> None:
+        """Compile, or load from numba's cache, the kernels now, not at the first sample of a
+        stream: one update of session 0 by each of :meth:`update` and :meth:`stepper`'s
+        kernel, undone (after :meth:`pack_emission`)."""
         if self.n:
             idx = np.zeros(1, dtype=np.int64)
-            self.update(np.zeros((1, n_features)), idx, em, gaussian, t_power, 1.0, True)
+            self.update(np.zeros((1, n_features)), idx, 1.0)
+            self.reset(idx)
+            L = self.shape[0]
+            _fast.update_one(np.zeros(n_features), self._F, self._I, 1.0, np.empty(2 * L),
+                             np.empty(L + 1, dtype=np.int64))
             self.reset(idx)
             self.stats[:] = 0
 

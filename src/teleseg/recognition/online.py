@@ -171,8 +171,8 @@ class LetterFilter:
         self.engine = default_engine() if engine is None else engine
         if self.engine == "numba":
             self._engine = NumbaEngine(params, self._n_seq)
-            self._em = self._engine.pack_emission(self._emission, self._log_prior)
-            self._engine.warm(self._em, self._gaussian, self._t_power, D)
+            self._engine.pack_emission(self._emission, self._log_prior, self._uniform)
+            self._engine.warm(D)
         elif self.engine == "numpy":
             self._engine = NumpyEngine(params, self._n_seq)
         else:
@@ -180,7 +180,9 @@ class LetterFilter:
         self._ll = np.empty((self._n_seq, L * K))
         self._all = np.arange(self._n_seq)
         self._want = self.batch_shape + (D,)
-        self._one = self.engine == "numba" and not self.batch_shape  # see update()
+        # one session on the compiled engine (the Remote): a short path (see update())
+        one = self.engine == "numba" and not self.batch_shape and self._n_seq
+        self._step1 = self._engine.stepper(RecognitionStep) if one else None
         self.tempo = 1.0  # the operator tempo the models are for (from_bank sets it)
         self.reset()
 
@@ -221,7 +223,6 @@ class LetterFilter:
         is the first of a new one."""
         idx = self._sessions(sessions)
         self._engine.reset(idx)
-        self._any_dead = bool((self._engine.loglik == -np.inf).any())
 
     @property
     def t(self):
@@ -260,15 +261,19 @@ class LetterFilter:
         """Take one feature vector per session, shape ``batch_shape + (D,)``, or, with
         ``sessions`` (indices or a mask over a 1-d batch), ``(len(sessions), D)`` for those
         sessions only; returns what they know now (for ``sessions``: their rows)."""
-        x = np.asarray(x, dtype=float)
-        if self._one and sessions is None and x.shape == self._want and x.flags.c_contiguous:
-            # one session on the compiled engine (the Remote): the same call, fewer steps
-            out = self._engine.update_one(x, self._em, self._gaussian, self._t_power,
-                                          self.temperature, self._uniform)
-            if out is None:
+        if sessions is None and self._step1 is not None:
+            # one session on the compiled engine (the Remote): the same kernel, one call that
+            # takes x as it is if it is a C-contiguous float vector of D features (the kernel
+            # checks), else the general path below (which raises what is wrong)
+            try:
+                out = self._step1(x, self.temperature)
+            except TypeError:  # not such a vector
+                out = 3
+            if type(out) is not int:
+                return out
+            if out == 0:
                 self._refuse(x, x)
-            self._any_dead = self._any_dead or self._engine.dead
-            return RecognitionStep(*out)
+        x = np.asarray(x, dtype=float)
         idx = self._sessions(sessions)
         want = self._want if sessions is None else (idx.size, self.n_features)
         if x.shape != want:
@@ -277,11 +282,9 @@ class LetterFilter:
         if not flat.flags.c_contiguous:
             flat = np.ascontiguousarray(flat)
         if self.engine == "numba":
-            out = self._engine.update(flat, idx, self._em, self._gaussian, self._t_power,
-                                      self.temperature, self._uniform)
+            out = self._engine.update(flat, idx, self.temperature)
             if out is None:
                 self._refuse(x, flat)
-            self._any_dead = self._any_dead or self._engine.dead
             post, ll, top, state = out
             if sessions is None:
                 if not self.batch_shape:  # one session: its row
@@ -297,7 +300,6 @@ class LetterFilter:
             self._refuse(x, flat)
         self._engine.step(ll.reshape(idx.size, self.n_letters, self.n_states), idx)
         eng = self._engine.loglik
-        self._any_dead = bool((eng == -np.inf).any())
         if sessions is None:
             return self.result()
         return self._result(eng[idx], self._engine.probs[idx])
@@ -328,8 +330,7 @@ class LetterFilter:
         if not self._uniform:
             lp = lp + self._log_prior
         best = lp.max(-1, keepdims=True)
-        if self._any_dead:  # a sequence whose letters all died has best = -inf
-            best = np.where(np.isfinite(best), best, 0.0)
+        best = np.where(np.isfinite(best), best, 0.0)  # all its letters dead: -inf
         post = np.exp(lp - best)
         post /= post.sum(-1, keepdims=True)
         probs = probs.reshape(loglik.shape + (self.n_states,))
