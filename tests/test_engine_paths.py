@@ -241,6 +241,39 @@ def test_one_session_takes_the_short_path_with_the_general_paths_results(small_b
                                   general.result().log_likelihood)
 
 
+def test_the_emissions_squared_distances_are_the_general_loops_numbers_to_the_bit():
+    """The compiled emissions take D = 4 (2-d positions and velocities) in one fused loop:
+    every squared distance is, to the bit, what the general loops' order of operations gives
+    (``y = -Wmu_a``, ``y += W_ab x_b`` for b <= a, ``o += y²``, here in numpy), and so is
+    the general loop (D = 3, 5); a sample that is not finite is refused."""
+    from teleseg.recognition import _fast
+
+    rng = np.random.default_rng(4)
+    for D in (3, 4, 5):
+        lk = 37
+        WT = np.tril(rng.normal(size=(lk, D, D)) * 10.0 ** rng.uniform(-3, 3, (lk, 1, 1)))
+        WT = np.ascontiguousarray(WT.transpose(1, 2, 0))
+        WmuT = rng.normal(size=(D, lk)) * 50.0
+        const = rng.normal(size=lk)
+        X = rng.normal(size=(6, D)) * 20.0
+        want = np.empty((6, lk))
+        for q in range(6):
+            o = np.zeros(lk)
+            for a in range(D):
+                y = -WmuT[a]
+                for b in range(a + 1):
+                    y = y + WT[a, b] * X[q, b]
+                o = o + y * y
+            want[q] = const - o
+        got = np.empty((6, lk))
+        assert _fast.emissions(X, WT, WmuT, const, True, 0.0, got)
+        assert np.array_equal(got, want), D
+        X[4, D - 1] = np.nan
+        assert not _fast.emissions(X, WT, WmuT, const, True, 0.0, got)
+        X[4, D - 1] = np.inf
+        assert not _fast.emissions(X, WT, WmuT, const, False, -2.5, got)
+
+
 def test_the_vectorized_log1p_of_the_student_t_emissions_is_within_an_ulp_of_libm():
     """The Student-t emissions take ``log1p`` of every squared distance in vectorized
     loops (fdlibm's algorithm): within an ulp of libm's over the whole range of doubles

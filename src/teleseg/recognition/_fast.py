@@ -202,33 +202,59 @@ def _emissions(X, WT, WmuT, const, gaussian, t_power, out, y, mi, kf):
     ``gaussian``: as long as ``const``)."""
     m, D = X.shape
     LK = const.shape[0]
-    ok = True
+    bad = False
     for q in range(m):
         o = out[q]
-        for j in range(LK):
-            o[j] = 0.0
-        for a in range(D):
-            wm = WmuT[a]
+        if D == 4:  # (2-d positions and velocities) in one pass, the same operations
+            _distances4(X[q], WT, WmuT, o, LK)
+        else:
             for j in range(LK):
-                y[j] = -wm[j]
-            for b in range(a + 1):
-                xb = X[q, b]
-                w = WT[a, b]
+                o[j] = 0.0
+            for a in range(D):
+                wm = WmuT[a]
                 for j in range(LK):
-                    y[j] += w[j] * xb
+                    y[j] = -wm[j]
+                for b in range(a + 1):
+                    xb = X[q, b]
+                    w = WT[a, b]
+                    for j in range(LK):
+                        y[j] += w[j] * xb
+                for j in range(LK):
+                    o[j] += y[j] * y[j]
+        if gaussian:
             for j in range(LK):
-                o[j] += y[j] * y[j]
-        if not gaussian:
+                o[j] = const[j] - o[j]
+        else:
             _log1p_into(o, y, mi, kf)
-        for j in range(LK):
-            if gaussian:
-                v = const[j] - o[j]
-            else:
-                v = const[j] + t_power * o[j]
-            o[j] = v
-            if not (v > NEG_INF and v < np.inf):
-                ok = False
-    return ok
+            for j in range(LK):
+                o[j] = const[j] + t_power * o[j]
+        for j in range(LK):  # v - v is 0 exactly where v is finite, else NaN
+            v = o[j]
+            bad |= (v - v) != 0.0
+    return not bad
+
+
+@njit(cache=True, inline="always")
+def _distances4(x, WT, WmuT, o, LK):
+    """:func:`_emissions`' squared distances ``o`` for D = 4, in one loop over the states
+    (instead of 18 over memory), every state's operations in the general loops' order
+    (``y = -Wmu_a; y += W_ab x_b`` for b = 0..a; ``o = 0; o += y²`` for a = 0..3): the
+    same numbers, to the bit."""
+    x0, x1, x2, x3 = x[0], x[1], x[2], x[3]
+    # one flat array each (W by entry (a, b), Wmu by a): few pointers, so that the loop
+    # vectorizes (LLVM checks each pair of arrays that may overlap, up to a few)
+    w = WT.reshape(16 * LK)
+    m = WmuT.reshape(4 * LK)
+    for j in range(LK):
+        y = -m[j] + w[j] * x0
+        acc = 0.0 + y * y
+        y = (-m[LK + j] + w[4 * LK + j] * x0) + w[5 * LK + j] * x1
+        acc += y * y
+        y = ((-m[2 * LK + j] + w[8 * LK + j] * x0) + w[9 * LK + j] * x1) + w[10 * LK + j] * x2
+        acc += y * y
+        y = ((((-m[3 * LK + j] + w[12 * LK + j] * x0) + w[13 * LK + j] * x1)
+              + w[14 * LK + j] * x2) + w[15 * LK + j] * x3)
+        o[j] = acc + y * y
 
 
 @njit(cache=True, fastmath=FM)
