@@ -75,6 +75,31 @@ def test_uneven_sample_times_use_np_gradients_formula(bank):
             assert r.posteriors[bank.labels[0]] == pytest.approx(want.posterior[0], rel=1e-9)
 
 
+def test_the_recognizers_features_are_numpys_pair_arithmetic_to_the_bit(bank):
+    """The recognizer differentiates in floats, coordinate by coordinate: the features it
+    feeds the filter are, to the bit, the same formulas on numpy pairs (one-sided at the
+    first sample and at end(), np.gradient's central form between, uneven times)."""
+    rng = np.random.default_rng(1)
+    t = np.cumsum(rng.uniform(0.5, 1.5, 25)) * bank.dt
+    pos = np.column_stack([np.sin(t * 3), np.cos(t * 2)]) * 5 + rng.normal(size=(25, 2))
+    rec = teleseg.Recognizer(bank)
+    fed = []
+    update = rec.filter.update
+    rec.filter.update = lambda x: fed.append(np.array(x)) or update(x)
+    for k in range(25):
+        rec.update(*pos[k], t[k])
+    rec.end()
+    want = [(pos[1] - pos[0]) / (t[1] - t[0])]
+    for k in range(1, 24):
+        h1, h2 = t[k] - t[k - 1], t[k + 1] - t[k]
+        want.append((h1 ** 2 * pos[k + 1] - h2 ** 2 * pos[k - 1] + (h2 ** 2 - h1 ** 2) * pos[k])
+                    / (h1 * h2 * (h1 + h2)))
+    want.append((pos[24] - pos[23]) / (t[24] - t[23]))
+    assert len(fed) == 25
+    for k in range(25):
+        assert np.array_equal(fed[k], np.concatenate([pos[k], want[k]])), k
+
+
 def test_bad_samples_are_refused(bank):
     rec = teleseg.Recognizer(bank)
     rec.update(0.0, 0.0, 0.0)

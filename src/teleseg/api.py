@@ -30,6 +30,7 @@ Names: :func:`train` (a data spec or a :class:`~teleseg.data.Dataset` -> a calib
 
 from __future__ import annotations
 
+import math
 import sys
 import warnings
 from pathlib import Path
@@ -213,7 +214,7 @@ class Recognizer:
     def reset(self) -> None:
         """Forget the current letter; the next sample starts a new one."""
         self.filter.reset()
-        self._p: list[np.ndarray] = []
+        self._p: list[tuple[float, float]] = []
         self._t: list[float] = []
         self.start: np.ndarray | None = None  # where the letter began (its first sample)
         self.last: Recognition | None = None
@@ -223,29 +224,34 @@ class Recognizer:
         the sample before it (None on a letter's first sample)."""
         p = np.array([x, y], dtype=float)
         t = float(t)
-        if p.shape != (self.bank.n_dims,) or not np.all(np.isfinite(p)) or not np.isfinite(t):
+        px = py = math.nan
+        if p.shape == (self.bank.n_dims,):  # (2,): [x, y] is 1-d only of two numbers
+            px, py = p.tolist()
+        if not (math.isfinite(px) and math.isfinite(py) and math.isfinite(t)):
             raise ValueError(f"a sample is a finite ({self.bank.n_dims}-d position, time), got "
                              f"{(x, y, t)}")
         if self._t and t <= self._t[-1]:
             raise ValueError(f"sample times must increase: {t} after {self._t[-1]}")
-        self._p.append(p)
+        self._p.append((px, py))
         self._t.append(t)
         n = len(self._p)
         if n == 1:
             self.start = p
             return None
-        p0, p1 = self._p[-2], self._p[-1]
+        (x0, y0), (x1, y1) = self._p[-2], self._p[-1]
         t0, t1 = self._t[-2], self._t[-1]
+        # in floats, each coordinate as numpy did it on the pair (the same operations)
         if n == 2:  # the first sample: one-sided, as np.gradient
-            v = (p1 - p0) / (t1 - t0)
+            v = ((x1 - x0) / (t1 - t0), (y1 - y0) / (t1 - t0))
         else:  # central, on uneven spacing too (np.gradient's second-order formula)
-            pm, tm = self._p[-3], self._t[-3]
+            (xm, ym), tm = self._p[-3], self._t[-3]
             h1, h2 = t0 - tm, t1 - t0
-            v = (h1 ** 2 * p1 - h2 ** 2 * pm + (h2 ** 2 - h1 ** 2) * p0) / (h1 * h2 * (h1 + h2))
+            a, b, c, d = h1 ** 2, h2 ** 2, h2 ** 2 - h1 ** 2, h1 * h2 * (h1 + h2)
+            v = ((a * x1 - b * xm + c * x0) / d, (a * y1 - b * ym + c * y0) / d)
         # keep only what the next difference needs
         if n > 3:
             del self._p[0], self._t[0]
-        return self._feed(p0, v, t0)
+        return self._feed((x0, y0), v, t0)
 
     def end(self) -> Recognition | None:
         """The pen is up: report on the letter's last sample (one-sided difference); the next
@@ -253,24 +259,28 @@ class Recognizer:
         if len(self._p) < 2:
             out = self.last
         else:
-            v = (self._p[-1] - self._p[-2]) / (self._t[-1] - self._t[-2])
-            out = self._feed(self._p[-1], v, self._t[-1])
+            (x0, y0), (x1, y1) = self._p[-2], self._p[-1]
+            dt = self._t[-1] - self._t[-2]
+            out = self._feed((x1, y1), ((x1 - x0) / dt, (y1 - y0) / dt), self._t[-1])
         self._p, self._t = [], []
         self.start = None
         self.filter.reset()
         return out
 
     def _feed(self, p, v, t) -> Recognition:
+        """The filter's update with the features of position ``p`` and velocity ``v`` (pairs
+        of floats)."""
         if self.scales is not None:  # the scaled letters start at the origin
-            p = p - self.start
+            sx, sy = self.start.tolist()
+            p = (p[0] - sx, p[1] - sy)
         parts = {"pos": p, "vel": v}
-        r = self.filter.update(np.concatenate([parts[k] for k in self.bank.kinds]))
+        r = self.filter.update(np.array([c for k in self.bank.kinds for c in parts[k]]))
         top = int(r.top)
         labels = self.bank.labels
         scale = 1.0 if self.scales is None else self.filter.scale_of(top)
-        self.last = Recognition(labels[top], float(r.posterior[top]), int(r.state[top]), t,
-                                int(self.filter.t) - 1,
-                                {L: float(q) for L, q in zip(labels, r.posterior, strict=True)},
+        post = r.posterior.tolist()
+        self.last = Recognition(labels[top], post[top], int(r.state[top]), t,
+                                int(self.filter.t) - 1, dict(zip(labels, post, strict=True)),
                                 scale)
         return self.last
 
