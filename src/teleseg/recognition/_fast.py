@@ -914,18 +914,20 @@ def update(X, idx, F, I, temperature, outf, outi):
 
 
 @njit(cache=True)
-def update_one(x, F, I, temperature, outf, outi):
-    """:func:`update` of session 0 alone, from its sample ``x`` (D,): the posterior and the
-    log-likelihoods into ``outf[:L]``, ``outf[L:]`` (2 L,), the top letter and the states
-    into ``outi[0]``, ``outi[1:]`` (L + 1,). One call takes 6 arguments (a compiled call
-    costs per argument: 19 took 1.3 µs, 6 take 0.5). 3 if ``x`` does not have the models' D
-    features (nothing changed)."""
+def update_one(x, F, I, temperature, outf, outi, o):
+    """:func:`update` of session 0 alone, from its sample ``x`` (D,), into the outputs'
+    row ``k`` (``o = 2 L k``): the posterior and the log-likelihoods into ``outf[o:o + L]``,
+    ``outf[o + L:o + 2 L]``, the top letter and the states into ``outi[u]``,
+    ``outi[u + 1:u + L + 1]`` (``u = (L + 1) k``). One call takes 7 arguments (a compiled
+    call costs per argument: 19 took 1.3 µs, 7 take 0.5). 3 if ``x`` does not have the
+    models' D features (nothing changed)."""
     if x.shape[0] != I[_DIMS + 2]:
         return 3
     L = I[_PAR + 1]
     c = I[_BUF + len(F_PARTS) + 1:_PAR]
+    u = o // 2 * (L + 1) // L
     return _call(x.reshape((1, x.shape[0])), I[c[4]:c[5]], F, I, temperature,
-                 outf.reshape((2, 1, L)), outi.reshape((1, L + 1)))
+                 outf[o:o + 2 * L].reshape((2, 1, L)), outi[u:u + L + 1].reshape((1, L + 1)))
 
 
 @njit(cache=True, nogil=True)

@@ -346,27 +346,41 @@ class NumbaEngine:
         ok = _fast.update(x, idx, self._F, self._I, temperature, f, i)
         return (f[0], f[1], i[:, 0], i[:, 1:]) if ok else None
 
-    def stepper(self, make):
+    def stepper(self, make, rows: int = 64):
         """The Remote's call, :meth:`update` of session 0 alone, as a function
         ``step(x, temperature)`` of its sample ``x``: ``make((posterior, log-likelihoods,
-        top, states))`` (``make`` a tuple type; fresh arrays, without the batch axis), or 0
-        if an emission is not finite, 3 if ``x`` does not have D features (nothing changed
-        then). ``x`` must be a C-contiguous float64 vector, else TypeError: the compiled
-        kernel takes no other type (it compiles no new ones; :meth:`warm` compiled it), so
-        the function needs no check of its own. Everything it uses is bound once."""
+        top, states))`` (``make`` a tuple type; without the batch axis), or 0 if an emission
+        is not finite, 3 if ``x`` does not have D features (nothing changed then). ``x`` must
+        be a C-contiguous float64 vector, else TypeError: the compiled kernel takes no other
+        type (it compiles no new ones; :meth:`warm` compiled it), so the function needs no
+        check of its own. Everything it uses is bound once.
+
+        The outputs are views of a row of output arrays allocated ``rows`` updates at a time
+        (one allocation instead of two per update); a row is never written again, so what a
+        caller keeps stays valid (and keeps its block of ``rows`` alive)."""
         kernel, F, I = _fast.update_one, self._F, self._I
         L = self.shape[0]
         nf, ni = 2 * L, L + 1
         empty, i64, new = np.empty, np.int64, tuple.__new__
         if hasattr(kernel, "disable_compile") and kernel.signatures:
             kernel.disable_compile()
+        end = rows * nf
+        o = end  # row k of the block: f[o:o + 2L], i[u:u + L + 1], o = 2L k, u = o - k
+        u = 0
+        f = i = None
 
         def step(x, temperature):
-            f = empty(nf)
-            i = empty(ni, i64)
-            ok = kernel(x, F, I, temperature, f, i)
+            nonlocal o, u, f, i
+            if o == end:  # a new block: the old one lives on in what callers kept
+                f = empty(end)
+                i = empty(rows * ni, i64)
+                o = u = 0
+            ok = kernel(x, F, I, temperature, f, i, o)
             if ok == 1 or ok == 2:
-                return new(make, (f[:L], f[L:], i[0], i[1:]))
+                a, b = o + L, u + 1
+                o += nf
+                u = b + L
+                return new(make, (f[a - L:a], f[a:o], i[b - 1], i[b:u]))
             return ok
 
         return step
@@ -398,7 +412,7 @@ class NumbaEngine:
             self.reset(idx)
             L = self.shape[0]
             _fast.update_one(np.zeros(n_features), self._F, self._I, 1.0, np.empty(2 * L),
-                             np.empty(L + 1, dtype=np.int64))
+                             np.empty(L + 1, dtype=np.int64), 0)
             self.reset(idx)
             self.stats[:] = 0
 
