@@ -785,7 +785,9 @@ def _outputs(q, L, K, lln, pn, temperature, log_prior, uniform, out_post, out_ll
 # The packed layout (see :class:`teleseg.recognition.engine.NumbaEngine`): the kernels take
 # a few flat arrays and cut their views out of them, because every array argument of a
 # compiled function costs its own unboxing at each call from Python (41 arrays took about
-# 10 us, a tenth of an update). ``lay`` holds the offsets, in this order:
+# 10 us, a tenth of an update; 19 arguments 1.3 us). All of them are parts of one float and
+# one integer buffer (F_PARTS, I_PARTS below): an update takes 7 arguments. ``lay`` holds
+# the offsets, in this order:
 FT_FIELDS = ("p2", "s2", "p2h", "s2h", "logp", "logs", "inv_s1", "log_pi", "pred_a", "pred_w")
 """The float tables (``FT``)."""
 IT_FIELDS = ("e_lo", "e_hi", "R", "roff", "pred")
