@@ -241,6 +241,30 @@ def test_one_session_takes_the_short_path_with_the_general_paths_results(small_b
                                   general.result().log_likelihood)
 
 
+def test_filters_built_in_threads_while_others_update(small_bank, small_data):
+    """Filters built and updated in threads at once (the calibration's folds do): no
+    filter closes the kernel's compilation to the others (a short path that did raised
+    "compilation disabled" in a thread whose warm-up was still compiling), and each
+    gives the numbers of one built alone."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from teleseg.recognition import _fast
+
+    p = small_bank.recognition_hsmm(0.25)
+    x = features(small_data["B"].pos[0], small_data.dt)
+    alone = LetterFilter(p, dof=3.0)
+    want = [alone.update(v).log_likelihood for v in x[:20]]
+
+    def job(_):
+        f = LetterFilter(p, dof=3.0)
+        return [f.update(v).log_likelihood for v in x[:20]]
+
+    with ThreadPoolExecutor(4) as ex:
+        for got in ex.map(job, range(8)):
+            np.testing.assert_array_equal(np.array(got), np.array(want))
+    assert getattr(_fast.update_one, "_can_compile", True)
+
+
 def test_the_emissions_squared_distances_are_the_general_loops_numbers_to_the_bit():
     """The compiled emissions take D = 4 (2-d positions and velocities) in one fused loop:
     every squared distance is, to the bit, what the general loops' order of operations gives

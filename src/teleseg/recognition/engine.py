@@ -350,10 +350,9 @@ class NumbaEngine:
         """The Remote's call, :meth:`update` of session 0 alone, as a function
         ``step(x, temperature)`` of its sample ``x``: ``make((posterior, log-likelihoods,
         top, states))`` (``make`` a tuple type; without the batch axis), or 0 if an emission
-        is not finite, 3 if ``x`` does not have D features (nothing changed then). ``x`` must
-        be a C-contiguous float64 vector, else TypeError: the compiled kernel takes no other
-        type (it compiles no new ones; :meth:`warm` compiled it), so the function needs no
-        check of its own. Everything it uses is bound once.
+        is not finite, 3 if ``x`` is not a writeable C-contiguous float64 vector of D
+        features (the type :meth:`warm` compiled the kernel for; the kernel checks D),
+        nothing changed then. Everything it uses is bound once.
 
         The outputs are views of a row of output arrays allocated ``rows`` updates at a time
         (one allocation instead of two per update); a row is never written again, so what a
@@ -361,9 +360,7 @@ class NumbaEngine:
         kernel, F, I = _fast.update_one, self._F, self._I
         L = self.shape[0]
         nf, ni = 2 * L, L + 1
-        empty, i64, new = np.empty, np.int64, tuple.__new__
-        if hasattr(kernel, "disable_compile") and kernel.signatures:
-            kernel.disable_compile()
+        empty, i64, new, nd, f8 = np.empty, np.int64, tuple.__new__, np.ndarray, np.dtype(float)
         end = rows * nf
         o = end  # row k of the block: f[o:o + 2L], i[u:u + L + 1], o = 2L k, u = o - k
         u = 0
@@ -371,6 +368,11 @@ class NumbaEngine:
 
         def step(x, temperature):
             nonlocal o, u, f, i
+            if x.__class__ is not nd or x.dtype is not f8 or x.ndim != 1:
+                return 3
+            flags = x.flags
+            if not (flags.c_contiguous and flags.writeable):
+                return 3
             if o == end:  # a new block: the old one lives on in what callers kept
                 f = empty(end)
                 i = empty(rows * ni, i64)

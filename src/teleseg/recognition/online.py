@@ -263,12 +263,9 @@ class LetterFilter:
         sessions only; returns what they know now (for ``sessions``: their rows)."""
         if sessions is None and self._step1 is not None:
             # one session on the compiled engine (the Remote): the same kernel, one call that
-            # takes x as it is if it is a C-contiguous float vector of D features (the kernel
-            # checks), else the general path below (which raises what is wrong)
-            try:
-                out = self._step1(x, self.temperature)
-            except TypeError:  # not such a vector
-                out = 3
+            # takes x as it is if it is a C-contiguous float vector of D features, else (3)
+            # the general path below (which raises what is wrong)
+            out = self._step1(x, self.temperature)
             if type(out) is not int:
                 return out
             if out == 0:
