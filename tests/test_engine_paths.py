@@ -199,7 +199,7 @@ def test_one_session_takes_the_short_path_with_the_general_paths_results(small_b
     top letter and states, of the same types and shapes, as the general path, and the
     results kept from earlier samples are still those (fresh arrays, not overwritten); a
     letter that cannot start stays dead on both; a sample as a list, read-only,
-    non-contiguous or float32 goes the general way to the same numbers; a refused sample or
+    non-contiguous or float32 goes through a copy to the same numbers; a refused sample or
     one of the wrong shape changes nothing on either."""
     import dataclasses
 
@@ -213,7 +213,7 @@ def test_one_session_takes_the_short_path_with_the_general_paths_results(small_b
     assert short._step1 is not None and short.engine == "numba"
     calls = []
     orig = short._step1
-    short._step1 = lambda *a: calls.append(1) or orig(*a)
+    short._step1 = lambda *a: (lambda r: calls.append(type(r) is not int) or r)(orig(*a))
     wide = np.repeat(x, 2, axis=1)  # wide[t, ::2] is x[t], not contiguous
     ro = x.copy()
     ro.setflags(write=False)
@@ -228,7 +228,7 @@ def test_one_session_takes_the_short_path_with_the_general_paths_results(small_b
             u, v = np.asarray(u), np.asarray(v)
             assert u.shape == v.shape and u.dtype == v.dtype
             np.testing.assert_array_equal(u, v)
-    assert len(calls) == len(x)
+    assert sum(calls) == len(x)  # every sample through the short path's kernel
     for f in (short, general):
         with pytest.raises(ValueError, match="refused"):
             f.update(np.array([1e160, 0.0, 0.0, 0.0]))

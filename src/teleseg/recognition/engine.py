@@ -404,17 +404,19 @@ class NumbaEngine:
                   out_ll, out_state, want_state, self.stats)
         return out_ll, (out_state if want_state else None)
 
-    def warm(self, n_features: int) -> None:
-        """Compile, or load from numba's cache, the kernels now, not at the first sample of a
-        stream: one update of session 0 by each of :meth:`update` and :meth:`stepper`'s
-        kernel, undone (after :meth:`pack_emission`)."""
+    def warm(self, n_features: int, one: bool = False) -> None:
+        """Compile, or load from numba's cache, the kernel now, not at the first sample of a
+        stream: one update of session 0, undone (after :meth:`pack_emission`), by
+        :meth:`stepper`'s kernel if ``one`` (a single session's filter uses no other), else
+        by :meth:`update`'s."""
         if self.n:
             idx = np.zeros(1, dtype=np.int64)
-            self.update(np.zeros((1, n_features)), idx, 1.0)
-            self.reset(idx)
-            L = self.shape[0]
-            _fast.update_one(np.zeros(n_features), self._F, self._I, 1.0, np.empty(2 * L),
-                             np.empty(L + 1, dtype=np.int64), 0)
+            if one:
+                L = self.shape[0]
+                _fast.update_one(np.zeros(n_features), self._F, self._I, 1.0, np.empty(2 * L),
+                                 np.empty(L + 1, dtype=np.int64), 0)
+            else:
+                self.update(np.zeros((1, n_features)), idx, 1.0)
             self.reset(idx)
             self.stats[:] = 0
 

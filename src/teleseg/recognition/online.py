@@ -172,7 +172,7 @@ class LetterFilter:
         if self.engine == "numba":
             self._engine = NumbaEngine(params, self._n_seq)
             self._engine.pack_emission(self._emission, self._log_prior, self._uniform)
-            self._engine.warm(D)
+            self._engine.warm(D, one=not self.batch_shape)
         elif self.engine == "numpy":
             self._engine = NumpyEngine(params, self._n_seq)
         else:
@@ -263,11 +263,18 @@ class LetterFilter:
         sessions only; returns what they know now (for ``sessions``: their rows)."""
         if sessions is None and self._step1 is not None:
             # one session on the compiled engine (the Remote): the same kernel, one call that
-            # takes x as it is if it is a C-contiguous float vector of D features, else (3)
-            # the general path below (which raises what is wrong)
+            # takes x as it is if it is a writeable C-contiguous float vector of D features
+            # (else 3: then a copy that is, if the shape is right; the general path below
+            # raises what is wrong)
             out = self._step1(x, self.temperature)
             if type(out) is not int:
                 return out
+            if out == 3:
+                x = np.asarray(x, dtype=float)
+                if x.shape == self._want:
+                    out = self._step1(np.array(x), self.temperature)
+                    if type(out) is not int:
+                        return out
             if out == 0:
                 self._refuse(x, x)
         x = np.asarray(x, dtype=float)
