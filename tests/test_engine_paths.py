@@ -195,10 +195,13 @@ def test_the_exactness_threshold_is_safe_times_what_a_sum_may_leave_out():
 
 def test_one_session_takes_the_short_path_with_the_general_paths_results(small_bank,
                                                                          small_data):
-    """A single-session filter on the compiled engine updates through ``update_one`` (the
-    Remote's call): at every sample the same posterior, log-likelihoods, top letter and
-    states, of the same types and shapes, as the general path; a letter that cannot start
-    stays dead on both; a refused sample changes nothing on either."""
+    """A single-session filter on the compiled engine updates through the engine's
+    ``stepper`` (the Remote's call): at every sample the same posterior, log-likelihoods,
+    top letter and states, of the same types and shapes, as the general path, and the
+    results kept from earlier samples are still those (fresh arrays, not overwritten); a
+    letter that cannot start stays dead on both; a sample as a list, read-only,
+    non-contiguous or float32 goes through a copy to the same numbers; a refused sample or
+    one of the wrong shape changes nothing on either."""
     import dataclasses
 
     p0 = small_bank.recognition_hsmm(0.25)
@@ -207,25 +210,93 @@ def test_one_session_takes_the_short_path_with_the_general_paths_results(small_b
     p = dataclasses.replace(p0, initial_probs=pi)
     x = features(small_data["P"].pos[1], small_data.dt)
     short, general = LetterFilter(p, dof=3.0), LetterFilter(p, dof=3.0)
-    general._one = False
-    assert short._one and short.engine == "numba"
+    general._step1 = None
+    assert short._step1 is not None and short.engine == "numba"
     calls = []
-    orig = short._engine.update_one
-    short._engine.update_one = lambda *a: calls.append(1) or orig(*a)
+    orig = short._step1
+    short._step1 = lambda *a: (lambda r: calls.append(type(r) is not int) or r)(orig(*a))
+    wide = np.repeat(x, 2, axis=1)  # wide[t, ::2] is x[t], not contiguous
+    ro = x.copy()
+    ro.setflags(write=False)
+    kept = []
     for t in range(len(x)):
-        a, b = short.update(x[t]), general.update(x[t])
+        xt = (x[t], x[t].tolist(), ro[t], wide[t, ::2], x[t].astype(np.float32))[t % 5]
+        a, b = short.update(xt), general.update(x[t] if t % 5 < 4 else xt)
+        kept.append((a, b))
+        assert a.log_likelihood[1] == -np.inf
+    for a, b in kept:
         for u, v in zip(a, b, strict=True):
             u, v = np.asarray(u), np.asarray(v)
             assert u.shape == v.shape and u.dtype == v.dtype
             np.testing.assert_array_equal(u, v)
-        assert a.log_likelihood[1] == -np.inf
-    assert len(calls) == len(x)
+    assert sum(calls) == len(x)  # every sample through the short path's kernel
     for f in (short, general):
         with pytest.raises(ValueError, match="refused"):
             f.update(np.array([1e160, 0.0, 0.0, 0.0]))
+        with pytest.raises(ValueError, match="sample has shape"):
+            f.update(np.zeros(3))
+        with pytest.raises(ValueError, match="sample has shape"):
+            f.update(np.zeros((1, 4)))
         assert f.t == len(x)
     np.testing.assert_array_equal(short.result().log_likelihood,
                                   general.result().log_likelihood)
+
+
+def test_filters_built_in_threads_while_others_update(small_bank, small_data):
+    """Filters built and updated in threads at once (the calibration's folds do): no
+    filter closes the kernel's compilation to the others (a short path that did raised
+    "compilation disabled" in a thread whose warm-up was still compiling), and each
+    gives the numbers of one built alone."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from teleseg.recognition import _fast
+
+    p = small_bank.recognition_hsmm(0.25)
+    x = features(small_data["B"].pos[0], small_data.dt)
+    alone = LetterFilter(p, dof=3.0)
+    want = [alone.update(v).log_likelihood for v in x[:20]]
+
+    def job(_):
+        f = LetterFilter(p, dof=3.0)
+        return [f.update(v).log_likelihood for v in x[:20]]
+
+    with ThreadPoolExecutor(4) as ex:
+        for got in ex.map(job, range(8)):
+            np.testing.assert_array_equal(np.array(got), np.array(want))
+    assert getattr(_fast.update_one, "_can_compile", True)
+
+
+def test_the_emissions_squared_distances_are_the_general_loops_numbers_to_the_bit():
+    """The compiled emissions take D = 4 (2-d positions and velocities) in one fused loop:
+    every squared distance is, to the bit, what the general loops' order of operations gives
+    (``y = -Wmu_a``, ``y += W_ab x_b`` for b <= a, ``o += y²``, here in numpy), and so is
+    the general loop (D = 3, 5); a sample that is not finite is refused."""
+    from teleseg.recognition import _fast
+
+    rng = np.random.default_rng(4)
+    for D in (3, 4, 5):
+        lk = 37
+        WT = np.tril(rng.normal(size=(lk, D, D)) * 10.0 ** rng.uniform(-3, 3, (lk, 1, 1)))
+        WT = np.ascontiguousarray(WT.transpose(1, 2, 0))
+        WmuT = rng.normal(size=(D, lk)) * 50.0
+        const = rng.normal(size=lk)
+        X = rng.normal(size=(6, D)) * 20.0
+        want = np.empty((6, lk))
+        for q in range(6):
+            o = np.zeros(lk)
+            for a in range(D):
+                y = -WmuT[a]
+                for b in range(a + 1):
+                    y = y + WT[a, b] * X[q, b]
+                o = o + y * y
+            want[q] = const - o
+        got = np.empty((6, lk))
+        assert _fast.emissions(X, WT, WmuT, const, True, 0.0, got)
+        assert np.array_equal(got, want), D
+        X[4, D - 1] = np.nan
+        assert not _fast.emissions(X, WT, WmuT, const, True, 0.0, got)
+        X[4, D - 1] = np.inf
+        assert not _fast.emissions(X, WT, WmuT, const, False, -2.5, got)
 
 
 def test_the_vectorized_log1p_of_the_student_t_emissions_is_within_an_ulp_of_libm():

@@ -193,38 +193,71 @@ def emissions(X, WT, WmuT, const, gaussian, t_power, out):
     lower-triangular matrices, stored by entry across the L·K states: ``WT[a, b, j]``
     (D, D, L·K), ``WmuT[a, j]`` (D, L·K), so that every loop runs over all states at once
     and vectorizes); False if any is not finite."""
+    LK = const.shape[0]
+    return _emissions(X, WT, WmuT, const, gaussian, t_power, out, np.empty(LK),
+                      np.empty(0 if gaussian else LK, dtype=np.int64),
+                      np.empty(0 if gaussian else LK))
+
+
+@njit(cache=True, nogil=True)
+def _emissions(X, WT, WmuT, const, gaussian, t_power, out, y, mi, kf):
+    """:func:`emissions` with its scratch given (``y``, and ``mi``, ``kf`` unless
+    ``gaussian``: as long as ``const``)."""
     m, D = X.shape
     LK = const.shape[0]
-    ok = True
-    y = np.empty(LK)
-    mi = np.empty(0 if gaussian else LK, dtype=np.int64)
-    kf = np.empty(0 if gaussian else LK)
+    bad = False
     for q in range(m):
         o = out[q]
-        for j in range(LK):
-            o[j] = 0.0
-        for a in range(D):
-            wm = WmuT[a]
+        if D == 4:  # (2-d positions and velocities) in one pass, the same operations
+            _distances4(X[q], WT, WmuT, o, LK)
+        else:
             for j in range(LK):
-                y[j] = -wm[j]
-            for b in range(a + 1):
-                xb = X[q, b]
-                w = WT[a, b]
+                o[j] = 0.0
+            for a in range(D):
+                wm = WmuT[a]
                 for j in range(LK):
-                    y[j] += w[j] * xb
+                    y[j] = -wm[j]
+                for b in range(a + 1):
+                    xb = X[q, b]
+                    w = WT[a, b]
+                    for j in range(LK):
+                        y[j] += w[j] * xb
+                for j in range(LK):
+                    o[j] += y[j] * y[j]
+        if gaussian:
             for j in range(LK):
-                o[j] += y[j] * y[j]
-        if not gaussian:
+                o[j] = const[j] - o[j]
+        else:
             _log1p_into(o, y, mi, kf)
-        for j in range(LK):
-            if gaussian:
-                v = const[j] - o[j]
-            else:
-                v = const[j] + t_power * o[j]
-            o[j] = v
-            if not (v > NEG_INF and v < np.inf):
-                ok = False
-    return ok
+            for j in range(LK):
+                o[j] = const[j] + t_power * o[j]
+        for j in range(LK):  # v - v is 0 exactly where v is finite, else NaN
+            v = o[j]
+            bad |= (v - v) != 0.0
+    return not bad
+
+
+@njit(cache=True, inline="always")
+def _distances4(x, WT, WmuT, o, LK):
+    """:func:`_emissions`' squared distances ``o`` for D = 4, in one loop over the states
+    (instead of 18 over memory), every state's operations in the general loops' order
+    (``y = -Wmu_a; y += W_ab x_b`` for b = 0..a; ``o = 0; o += y²`` for a = 0..3): the
+    same numbers, to the bit."""
+    x0, x1, x2, x3 = x[0], x[1], x[2], x[3]
+    # one flat array each (W by entry (a, b), Wmu by a): few pointers, so that the loop
+    # vectorizes (LLVM checks each pair of arrays that may overlap, up to a few)
+    w = WT.reshape(16 * LK)
+    m = WmuT.reshape(4 * LK)
+    for j in range(LK):
+        y = -m[j] + w[j] * x0
+        acc = 0.0 + y * y
+        y = (-m[LK + j] + w[4 * LK + j] * x0) + w[5 * LK + j] * x1
+        acc += y * y
+        y = ((-m[2 * LK + j] + w[8 * LK + j] * x0) + w[9 * LK + j] * x1) + w[10 * LK + j] * x2
+        acc += y * y
+        y = ((((-m[3 * LK + j] + w[12 * LK + j] * x0) + w[13 * LK + j] * x1)
+              + w[14 * LK + j] * x2) + w[15 * LK + j] * x3)
+        o[j] = acc + y * y
 
 
 @njit(cache=True, fastmath=FM)
@@ -777,7 +810,9 @@ def _outputs(q, L, K, lln, pn, temperature, log_prior, uniform, out_post, out_ll
 # The packed layout (see :class:`teleseg.recognition.engine.NumbaEngine`): the kernels take
 # a few flat arrays and cut their views out of them, because every array argument of a
 # compiled function costs its own unboxing at each call from Python (41 arrays took about
-# 10 us, a tenth of an update). ``lay`` holds the offsets, in this order:
+# 10 us, a tenth of an update; 19 arguments 1.3 us). All of them are parts of one float and
+# one integer buffer (F_PARTS, I_PARTS below): an update takes 7 arguments. ``lay`` holds
+# the offsets, in this order:
 FT_FIELDS = ("p2", "s2", "p2h", "s2h", "logp", "logs", "inv_s1", "log_pi", "pred_a", "pred_w")
 """The float tables (``FT``)."""
 IT_FIELDS = ("e_lo", "e_hi", "R", "roff", "pred")
@@ -788,6 +823,8 @@ IS_FIELDS = ("lo", "hi", "cur", "t")
 """A session's integer state, one row of ``IS``."""
 SCR_FIELDS = ("ended", "elog", "inflow", "inlog")
 """Scratch per state (``SCR``)."""
+N_STATS = 16
+"""Counters of the kernel's paths (``NumbaEngine.stats``, diagnostics and the paths' tests)."""
 EM_FIELDS = ("WT", "WmuT", "const", "log_prior")
 """The emissions and the prior over letters (``EM``)."""
 _FT, _IT = 0, len(FT_FIELDS) + 1
@@ -796,7 +833,19 @@ _IS = _FS + len(FS_FIELDS) + 1
 _EM = _IS + len(IS_FIELDS) + 1
 _DIMS = _EM + len(EM_FIELDS) + 1
 """``lay[_DIMS:]``: Dmax, the predecessors per state P, the features D."""
-N_LAY = _DIMS + 3
+F_PARTS = ("FT", "EM", "PAR", "SCR", "EY", "LL", "FS")
+"""An engine's one float buffer ``F``: the float tables, the emissions, the parameters
+(``t_power``), the scratch, the emissions' scratch (2 L·K), the emissions of a batch (n,
+L·K), the sessions' float state (n rows)."""
+I_PARTS = ("LAY", "IT", "STATS", "MI", "IDX0", "IS")
+"""Its one integer buffer ``I``: this layout, the integer tables, the paths' counters, the
+emissions' integer scratch (L·K), session 0's index, the sessions' integer state."""
+_BUF = _DIMS + 3
+"""``lay[_BUF:]``: the offsets of :data:`F_PARTS` in ``F`` (and its end), then of
+:data:`I_PARTS` in ``I`` (and its end)."""
+_PAR = _BUF + len(F_PARTS) + len(I_PARTS) + 2
+"""``lay[_PAR:]``: sessions n, letters L, states K, gaussian, uniform prior."""
+N_LAY = _PAR + 5
 
 
 @njit(cache=True)
@@ -832,18 +881,18 @@ def _scratch(SCR, lk):
 
 
 @njit(cache=True)
-def update(X, idx, L, K, EM, gaussian, t_power, temperature, uniform, FS, IS, FT, IT, SCR,
-           ll, lay, outf, outi, stats):
+def _update(X, idx, L, K, EM, gaussian, t_power, temperature, uniform, FS, IS, FT, IT, SCR,
+            ll, lay, outf, outi, stats, y, mi, kf):
     """Emissions of samples ``X[q]`` and one step of sessions ``idx[q]``; returns 0 (nothing
     changed) if an emission is not finite, 2 if a letter of these sessions is dead (its
     likelihood is 0), else 1. Writes the posterior over letters and the log-likelihoods into
     ``outf[0, q]``, ``outf[1, q]``, the top letter and every letter's most likely state into
-    ``outi[q, 0]``, ``outi[q, 1:]``."""
+    ``outi[q, 0]``, ``outi[q, 1:]``. ``y``, ``mi``, ``kf``: the emissions' scratch."""
     lk = L * K
     D = lay[_DIMS + 2]
     e = lay[_EM:_EM + len(EM_FIELDS) + 1]
-    if not emissions(X, EM[e[0]:e[1]].reshape((D, D, lk)), EM[e[1]:e[2]].reshape((D, lk)),
-                     EM[e[2]:e[3]], gaussian, t_power, ll):
+    if not _emissions(X, EM[e[0]:e[1]].reshape((D, D, lk)), EM[e[1]:e[2]].reshape((D, lk)),
+                      EM[e[2]:e[3]], gaussian, t_power, ll, y, mi, kf):
         return 0
     log_prior = EM[e[3]:e[4]]
     (p2, s2, p2h, s2h, logp, logs, inv_s1, e_lo, e_hi, log_pi, pred, pred_a, pred_w, R,
@@ -866,6 +915,48 @@ def update(X, idx, L, K, EM, gaussian, t_power, temperature, uniform, FS, IS, FT
             if lln[l] == NEG_INF:
                 status = 2
     return status
+
+
+@njit(cache=True, inline="always")
+def _call(X, idx, F, I, temperature, outf, outi):
+    """:func:`_update` with every array cut out of the engine's two buffers (see
+    :data:`F_PARTS`, :data:`I_PARTS`)."""
+    lay = I[:N_LAY]
+    b = lay[_BUF:_BUF + len(F_PARTS) + 1]
+    c = lay[_BUF + len(F_PARTS) + 1:_PAR]
+    n, L, K = lay[_PAR], lay[_PAR + 1], lay[_PAR + 2]
+    lk = L * K
+    ey = F[b[4]:b[5]]
+    return _update(X, idx, L, K, F[b[1]:b[2]], lay[_PAR + 3] != 0, F[b[2]], temperature,
+                   lay[_PAR + 4] != 0, F[b[6]:b[7]].reshape((n, (b[7] - b[6]) // max(n, 1))),
+                   I[c[5]:c[6]].reshape((n, (c[6] - c[5]) // max(n, 1))), F[b[0]:b[1]],
+                   I[c[1]:c[2]], F[b[3]:b[4]], F[b[5]:b[6]].reshape((n, lk)), lay, outf, outi,
+                   I[c[2]:c[3]], ey[:lk], I[c[3]:c[4]], ey[lk:])
+
+
+@njit(cache=True)
+def update(X, idx, F, I, temperature, outf, outi):
+    """Emissions of samples ``X[q]`` (m, D) and one step of sessions ``idx[q]`` of the engine
+    whose buffers are ``F``, ``I``; the return value and the outputs ``outf`` (2, m, L),
+    ``outi`` (m, L + 1) of :func:`_update`."""
+    return _call(X, idx, F, I, temperature, outf, outi)
+
+
+@njit(cache=True)
+def update_one(x, F, I, temperature, outf, outi, o):
+    """:func:`update` of session 0 alone, from its sample ``x`` (D,), into the outputs'
+    row ``k`` (``o = 2 L k``): the posterior and the log-likelihoods into ``outf[o:o + L]``,
+    ``outf[o + L:o + 2 L]``, the top letter and the states into ``outi[u]``,
+    ``outi[u + 1:u + L + 1]`` (``u = (L + 1) k``). One call takes 7 arguments (a compiled
+    call costs per argument: 19 took 1.3 µs, 7 take 0.5). 3 if ``x`` does not have the
+    models' D features (nothing changed)."""
+    if x.shape[0] != I[_DIMS + 2]:
+        return 3
+    L = I[_PAR + 1]
+    c = I[_BUF + len(F_PARTS) + 1:_PAR]
+    u = o // 2 * (L + 1) // L
+    return _call(x.reshape((1, x.shape[0])), I[c[4]:c[5]], F, I, temperature,
+                 outf[o:o + 2 * L].reshape((2, 1, L)), outi[u:u + L + 1].reshape((1, L + 1)))
 
 
 @njit(cache=True, nogil=True)
