@@ -96,6 +96,13 @@ def test_log_mvn_broadcasts_like_scipy_per_model(block, monkeypatch):
     np.testing.assert_allclose(log_mvn(x[1], means[:, None], covs[:, None])[1], got[1],
                                rtol=1e-13)
     np.testing.assert_allclose(log_mvn(x[1, 2], means, covs)[1], got[1, 2], rtol=1e-13)
+    # one batch of sequences (a leading axis of 1) broadcast against both models
+    both = log_mvn(x[1:], means[:, None], covs[:, None])
+    assert both.shape == (2, 5, 7, 3)
+    np.testing.assert_allclose(both[1], got[1], rtol=1e-13)
+    for k in range(3):
+        ref = multivariate_normal(means[0, k], covs[0, k]).logpdf(x[1].reshape(-1, 4))
+        np.testing.assert_allclose(both[0, ..., k].ravel(), ref, rtol=1e-12)
 
 
 def test_batched_inference_equals_one_by_one():

@@ -68,7 +68,8 @@ def log_mvn(x: np.ndarray, means: np.ndarray, covs: np.ndarray | None = None,
     inv_chol, log_det = factors
     d = means.shape[-1]
     batch = np.broadcast_shapes(inv_chol.shape[:-3], means.shape[:-2], log_det.shape[:-1])
-    fold = x.ndim == len(batch) + 2 and x.ndim >= 3 and batch[-1] == 1 and x.shape[-3] > 1
+    fold = (x.ndim == len(batch) + 2 and x.ndim >= 3 and batch[-1] == 1 and x.shape[-3] > 1
+            and x.shape[:-3] == batch[:-1])  # the models' axes as they are: none broadcast
     if fold:  # sequences sharing one model (..., N, T, D) against (..., 1, K, D): N * T samples
         inv_chol, means, log_det = (np.take(np.broadcast_to(a, batch + a.shape[a.ndim - n:]), 0,
                                             axis=len(batch) - 1)
