@@ -123,3 +123,16 @@ def test_the_nll_is_convex_in_the_inverse_temperature_so_the_bisection_is_exact(
         seen = first_least(len(TEMPERATURES),
                            lambda idx, whole=whole: [whole[TEMPERATURES[i]] for i in idx])
         assert TEMPERATURES[min(sorted(seen), key=seen.get)] == min(whole, key=whole.get)
+
+
+def test_a_held_out_nll_that_is_not_a_number_stops_the_calibration():
+    """A NaN would be the least of the grid (every comparison with it is false): a
+    CalibrationError naming the temperature instead."""
+    import numpy as np
+    import pytest
+
+    from teleseg.recognition.calibrate import CalibrationError, _nll_from_sums
+
+    sums = (np.array([[1.0, np.nan, 3.0]]), np.array([2.0]))
+    with pytest.raises(CalibrationError, match="not a number at temperature 2"):
+        _nll_from_sums([sums], (1.0, 2.0, 4.0))

@@ -60,24 +60,72 @@ def test_train_on_a_csv_folder(tmp_path, capsys):
     assert "3 labels" in capsys.readouterr().out
 
 
-def test_train_calibrates_beside_the_training_as_it_would_alone(tmp_path, capsys):
-    """The command calibrates in its process pool while it trains the bank: the same
-    calibration as calibrate_temperature computes here, after the bank."""
-    from teleseg.cli.main import _train_config, build_parser
-    from teleseg.cloud.bank import load_bank
+def _spied_beside(monkeypatch, kill: bool = False) -> list:
+    """Wrap calibrate_beside: what it returned goes into the list; ``kill``: the pool's worker
+    processes are killed (SIGKILL) as soon as it has started them."""
+    import os
+    import signal
+
+    from teleseg.recognition import calibrate
+
+    real, seen = calibrate.calibrate_beside, []
+
+    def spy(*args, **kwargs):
+        out = real(*args, **kwargs)
+        seen.append(out)
+        if kill:
+            for pid in list(calibrate.process_pool()._processes):
+                os.kill(pid, signal.SIGKILL)
+        return out
+
+    monkeypatch.setattr(calibrate, "calibrate_beside", spy)
+    return seen
+
+
+def _cos_folder(tmp_path):
     from teleseg.data.folder import write_folder
     from teleseg.data.generator import generate_dataset
+
+    write_folder(generate_dataset(letters="COS", n_demos=5, n_samples=80), tmp_path / "mine")
+    return ["train", "--data", str(tmp_path / "mine"), "--n-states", "4", "--max-iter", "4",
+            "--out", str(tmp_path / "b.tsb")]
+
+
+def _calibrated_here(tmp_path, argv) -> dict:
+    from teleseg.cli.main import _train_config, build_parser
     from teleseg.data.sources import load_dataset
     from teleseg.recognition.calibrate import calibrate_temperature
 
-    write_folder(generate_dataset(letters="COS", n_demos=5, n_samples=80), tmp_path / "mine")
-    argv = ["train", "--data", str(tmp_path / "mine"), "--n-states", "4", "--max-iter", "4",
-            "--out", str(tmp_path / "b.tsb")]
-    assert main(argv) == 0
-    assert "2-fold cross-validation" in capsys.readouterr().err
-    want = calibrate_temperature(load_dataset(str(tmp_path / "mine")),
+    return calibrate_temperature(load_dataset(str(tmp_path / "mine")),
                                  _train_config(build_parser().parse_args(argv)))
-    assert load_bank(tmp_path / "b.tsb").calibration == want
+
+
+def test_train_calibrates_beside_the_training_as_it_would_alone(tmp_path, capsys, monkeypatch):
+    """The command calibrates in its process pool while it trains the bank: the same
+    calibration as calibrate_temperature computes here, after the bank."""
+    from teleseg.cloud.bank import load_bank
+
+    seen = _spied_beside(monkeypatch)
+    argv = _cos_folder(tmp_path)
+    assert main(argv) == 0
+    assert len(seen) == 1 and callable(seen[0])  # the pool's path, not this process's
+    assert "2-fold cross-validation" in capsys.readouterr().err
+    assert load_bank(tmp_path / "b.tsb").calibration == _calibrated_here(tmp_path, argv)
+
+
+def test_train_calibrates_here_when_a_worker_of_the_pool_dies(tmp_path, capsys, monkeypatch):
+    """The calibration's worker processes killed: the command says so, calibrates in its own
+    process (the same calibration) and writes the bank; the next pool is a new, working one."""
+    from teleseg.cloud.bank import load_bank
+    from teleseg.recognition import calibrate
+
+    seen = _spied_beside(monkeypatch, kill=True)
+    argv = _cos_folder(tmp_path)
+    assert main(argv) == 0
+    assert len(seen) == 1 and callable(seen[0])
+    assert "ended abruptly: calibrating in this process" in capsys.readouterr().err
+    assert load_bank(tmp_path / "b.tsb").calibration == _calibrated_here(tmp_path, argv)
+    assert calibrate.process_pool().submit(int, "7").result() == 7
 
 
 def test_plot_writes_the_figures(tmp_path, capsys):

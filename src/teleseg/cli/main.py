@@ -129,13 +129,21 @@ def cmd_train(args) -> int:
 
 def _calibrated(bank, ds, config, tempos=(1.0,), beside=None):
     """``bank`` with the calibration started ``beside`` its training
-    (:func:`~teleseg.recognition.calibrate.calibrate_beside`), or computed here (None)."""
-    from ..recognition.calibrate import timed_calibration
+    (:func:`~teleseg.recognition.calibrate.calibrate_beside`), or computed here (None, or
+    when a worker process of ``beside`` died)."""
+    from concurrent.futures.process import BrokenProcessPool
+
+    from ..recognition.calibrate import CalibrationError, timed_calibration
 
     try:
-        cal, took = timed_calibration(ds, config, tempos=tempos) if beside is None \
-            else beside()
-    except ValueError as exc:
+        try:
+            cal, took = beside() if beside is not None else \
+                timed_calibration(ds, config, tempos=tempos)
+        except BrokenProcessPool:
+            print("  calibrate  a worker process of the calibration ended abruptly: "
+                  "calibrating in this process", file=sys.stderr)
+            cal, took = timed_calibration(ds, config, tempos=tempos)
+    except CalibrationError as exc:
         print(f"calibration skipped: {exc}", file=sys.stderr)
         return bank
     summary = bank.with_calibration(cal).recognizer_summary()

@@ -120,6 +120,9 @@ def _nll_from_sums(parts, temperatures) -> dict[float, float]:
     tot = sum(p[0] for p in parts)
     n = sum(p[1] for p in parts)
     mean = (tot / n[:, None]).mean(0)
+    if np.isnan(mean).any():  # the least of the grid would be a NaN
+        tau = temperatures[int(np.flatnonzero(np.isnan(mean))[0])]
+        raise CalibrationError(f"the held-out NLL is not a number at temperature {tau:g}")
     return {tau: float(v) for tau, v in zip(temperatures, mean, strict=True)}
 
 
@@ -140,11 +143,16 @@ def can_calibrate(dataset: Dataset, folds: int = 2) -> bool:
     return folds >= 2 and n_min - -(-n_min // folds) >= 2  # fewest left for training
 
 
+class CalibrationError(ValueError):
+    """The data cannot be calibrated (too few demonstrations for the folds, a held-out NLL
+    that is not a number)."""
+
+
 def _check_folds(dataset: Dataset, folds: int) -> None:
-    """A ValueError unless :func:`can_calibrate` (before anything trains)."""
+    """A :class:`CalibrationError` unless :func:`can_calibrate` (before anything trains)."""
     if not can_calibrate(dataset, folds):
         n_min = min(dataset[L].n_demos for L in dataset)
-        raise ValueError(f"calibration with {folds} folds needs every fold to leave 2 "
+        raise CalibrationError(f"calibration with {folds} folds needs every fold to leave 2 "
                          f"demonstrations per label for training (fewest per label: {n_min})")
 
 
@@ -162,22 +170,40 @@ def _fold_banks(dataset: Dataset, config, folds: int, pool=None):
 def calibrate_beside(dataset: Dataset, config, jobs: int = 2, **kwargs):
     """Start the whole :func:`calibrate_temperature` in :func:`process_pool`, while the caller
     trains the bank itself: its fold banks in two processes, then the calibration in one of
-    them (its folds in two threads), as soon as they are trained, not after the caller's
-    bank. Returns a callable that waits for it and returns ``(calibration, seconds it took
-    from its fold banks on)``, raising what it raised; or None when ``jobs`` <= 1 or the data
-    cannot be calibrated (calibrate in this process then)."""
+    them (with numba, its folds in two threads), as soon as they are trained, not after the
+    caller's bank. Returns a callable that waits for it and returns ``(calibration, seconds
+    from this call on)``, raising what it raised (``BrokenProcessPool`` if a worker died: the
+    pool is then replaced for the next call, and the caller may calibrate in its own process,
+    :func:`timed_calibration`); or None when ``jobs`` <= 1 or the data cannot be calibrated
+    (calibrate in this process then)."""
+    import time
+    from concurrent.futures import ThreadPoolExecutor
+    from concurrent.futures.process import BrokenProcessPool
+
     folds = kwargs.get("folds", 2)
     if jobs <= 1 or not can_calibrate(dataset, folds):
         return None
-    from concurrent.futures import ThreadPoolExecutor
-
+    t0 = time.perf_counter()
     pool = process_pool(jobs)
     banks = _fold_banks(dataset, config, folds, pool)
+
+    def calibrate():
+        cal = pool.submit(calibrate_temperature, dataset, config, banks=banks(),
+                          **kwargs).result()
+        return cal, time.perf_counter() - t0
+
     waiter = ThreadPoolExecutor(1, thread_name_prefix="calibration")
-    fut = waiter.submit(lambda: pool.submit(timed_calibration, dataset, config,
-                                            banks=banks(), **kwargs).result())
+    fut = waiter.submit(calibrate)
     waiter.shutdown(wait=False)  # its thread ends with the calibration
-    return fut.result
+
+    def result():
+        try:
+            return fut.result()
+        except BrokenProcessPool:
+            _close_process_pool()
+            raise
+
+    return result
 
 
 def timed_calibration(dataset: Dataset, config, **kwargs) -> tuple[dict, float]:
