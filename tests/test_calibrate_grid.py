@@ -43,6 +43,16 @@ def test_the_folds_nll_sums_pool_into_the_nll_of_all_their_sequences():
         np.testing.assert_allclose(got[tau], whole(tau), rtol=1e-12)
 
 
+def _falling_then_rising(rng, n: int):
+    """``n`` values that fall strictly to their least at a random index ``c``, then rise
+    strictly (random steps); (values, c)."""
+    import numpy as np
+
+    c = int(rng.integers(n))
+    steps = rng.uniform(0.01, 1.0, n)
+    return np.array([steps[i:c].sum() if i <= c else steps[c:i].sum() for i in range(n)]), c
+
+
 def test_the_walk_stops_past_the_least_of_falling_then_rising_values():
     """walk_down against the whole grid's argmin (the first of equal ones), on seeded random
     curves that fall then rise, with a tie of the two least or a plateau to the end: it calls
@@ -54,9 +64,7 @@ def test_the_walk_stops_past_the_least_of_falling_then_rising_values():
     rng = np.random.default_rng(11)
     for trial in range(3000):
         n = int(rng.integers(1, 12))
-        c = int(rng.integers(n))
-        steps = rng.uniform(0.01, 1.0, n)
-        v = np.array([steps[i:c].sum() if i <= c else steps[c:i].sum() for i in range(n)])
+        v, c = _falling_then_rising(rng, n)
         if trial % 3 == 1 and c + 1 < n:
             v[c + 1] = v[c]  # the two least tie
         if trial % 3 == 2:
@@ -94,10 +102,8 @@ def test_the_bisection_finds_the_first_least_of_falling_then_rising_values():
 
     rng = np.random.default_rng(12)
     for trial in range(3000):
-        n = int(rng.integers(1, 40))
-        c = int(rng.integers(n))
-        steps = rng.uniform(0.01, 1.0, n)
-        v = np.array([steps[i:c].sum() if i <= c else steps[c:i].sum() for i in range(n)])
+        v, c = _falling_then_rising(rng, int(rng.integers(1, 40)))
+        n = len(v)
         if trial % 3 == 1 and c + 1 < n:
             v[c + 1] = v[c]
         asked = []

@@ -123,20 +123,24 @@ def test_batched_inference_equals_one_by_one():
             np.testing.assert_allclose(batch.transition_counts[m, n], one.transition_counts)
 
 
-@pytest.mark.parametrize("band", ["left-to-right", "tridiagonal"])
+@pytest.mark.parametrize("band", ["left-to-right", "tridiagonal", "cyclic", "one state"])
 def test_banded_recursions_equal_matrix_product_and_log_space(band, monkeypatch):
     """Banded transition matrices (left-to-right: two diagonals; tridiagonal: three, one of
-    them below the diagonal) take the diagonal-by-diagonal recursions: the same posteriors,
+    them below the diagonal; cyclic: the last state back to the first, the diagonal K - 1
+    below; one state: one) take the diagonal-by-diagonal recursions: the same posteriors,
     transition counts and likelihoods as the matrix-product recursion and the log-space one,
     batched as Baum-Welch calls them (models x sequences against models x 1)."""
     rng = np.random.default_rng(7)
-    K, D = 5, 2
+    K, D = (1 if band == "one state" else 5), 2
     ps = [random_params(rng, K=K, D=D, topology="left-to-right") for _ in range(3)]
     A = np.stack([p.transition_matrix for p in ps])
     if band == "tridiagonal":
         A = A + np.eye(K, k=-1) * rng.uniform(0.1, 0.5, size=(3, K, K))
-        A /= A.sum(-1, keepdims=True)
-    assert len(hmm._banded_diagonals(A)) == (2 if band == "left-to-right" else 3)
+    if band == "cyclic":
+        A = A + np.eye(K, k=-(K - 1)) * rng.uniform(0.1, 0.5, size=(3, K, K))
+    A /= A.sum(-1, keepdims=True)
+    n_diagonals = {"left-to-right": 2, "tridiagonal": 3, "cyclic": 3, "one state": 1}[band]
+    assert len(hmm._banded_diagonals(A)) == n_diagonals
     pi = np.stack([rng.dirichlet(np.ones(K)) for _ in ps])
     means, covs = np.stack([p.means for p in ps]), np.stack([p.covs for p in ps])
     X = rng.normal(scale=2.0, size=(3, 4, 30, D))

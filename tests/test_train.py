@@ -99,6 +99,8 @@ def test_segmentation_k_means_runs_on_one_openmp_thread_in_a_fresh_process():
     import subprocess
     import sys
 
+    if os.cpu_count() == 1:
+        pytest.skip("one CPU: the pool has one thread anyway")
     code = """
 import threadpoolctl
 from teleseg.cloud.train import TrainConfig, train_bank
@@ -108,8 +110,8 @@ from teleseg.models import segments
 seen = []
 fit = segments.fit_segments
 def spy(*a, **k):
-    seen.append(max([p["num_threads"] for p in threadpoolctl.threadpool_info()
-                     if p["user_api"] == "openmp"] or [1]))
+    seen.append(max(p["num_threads"] for p in threadpoolctl.threadpool_info()
+                    if p["user_api"] == "openmp"))  # no OpenMP runtime: a ValueError
     return fit(*a, **k)
 segments.fit_segments = spy
 assert "sklearn" not in __import__("sys").modules

@@ -124,6 +124,7 @@ def train_bank(dataset: Dataset, config: TrainConfig = TrainConfig(), progress=N
     # across threads), without the threads' wake-ups and spin-waits, which cost ten times the
     # work itself on a loaded machine (the calibration trains its fold banks in processes
     # beside this one). scikit-learn first: a limit only holds for the OpenMP runtime loaded
+    # at the time it is set
     import sklearn.cluster  # noqa: F401
 
     with threadpoolctl.threadpool_limits(1, user_api="openmp"):

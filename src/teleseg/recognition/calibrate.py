@@ -9,7 +9,7 @@ training demonstrations only (train on the others, recognize the held-out ones).
 ``gap / τ + log Σ_l exp(d_l / τ)`` summed over prefixes (``d_l <= 0`` the letters' distances
 to the top one, ``gap`` the true letter's), is convex in ``1 / τ``: along the sorted grid it
 falls, then rises, and a bisection on its slope (:func:`first_least`) finds the grid's least
-at 8 of :data:`TEMPERATURES`' 31.
+at 8 of :data:`TEMPERATURES`' 31 (9 when the least is one of the first two).
 
 The same cross-validation picks two more of the recognizer's settings, each with its own best
 ``τ``, by the least held-out negative log-likelihood:
@@ -226,7 +226,7 @@ def train_fold_bank(dataset: Dataset, config, folds: int, f: int):
 def first_least(n: int, f) -> dict[int, float]:
     """``{i: f(i)}`` for the indices called, the first index of the least of ``f(0) .. f(n -
     1)`` among them (its first least is the whole range's), for values that fall strictly,
-    then rise strictly (a tie of the two least allowed): the values of a convex function at
+    then rise (a plateau at the least allowed): the values of a convex function at
     increasing points, such as the calibration's NLL against ``1 / τ``. A bisection on the
     sign of ``f(i + 1) - f(i)``, about ``2 log2(n)`` calls of ``f`` (a list of indices to a
     list of values; what it returned is not asked again) instead of ``n``.
@@ -304,7 +304,7 @@ def calibrate_temperature(dataset: Dataset, config, folds: int = 2,
         better than at the one before (:func:`walk_down`): for NLL curves that fall and then
         rise along the grid, the whole grid's choice; and of the ``temperatures`` compute the
         NLL only where a bisection for its least asks (:func:`first_least`: the NLL is convex
-        in ``1 / τ``, so this is the whole grid's choice; 9 of the 31). False: every ``dof``
+        in ``1 / τ``, so this is the whole grid's choice; 8 or 9 of the 31). False: every ``dof``
         filtered, the NLL at every temperature
     banks : the folds' banks, ``[train_fold_bank(dataset, config, folds, f) for f in
         range(folds)]`` (the default); given, they are not trained again (the calibrations of
