@@ -65,6 +65,7 @@ def _spied_beside(monkeypatch, kill: bool = False) -> list:
     processes are killed (SIGKILL) as soon as it has started them."""
     import os
     import signal
+    import time
 
     from teleseg.recognition import calibrate
 
@@ -73,8 +74,11 @@ def _spied_beside(monkeypatch, kill: bool = False) -> list:
     def spy(*args, **kwargs):
         out = real(*args, **kwargs)
         seen.append(out)
-        if kill:
-            for pid in list(calibrate.process_pool()._processes):
+        if kill:  # once its thread has started them
+            pool, t0 = calibrate.process_pool(), time.monotonic()
+            while not pool._processes and time.monotonic() - t0 < 60:
+                time.sleep(0.01)
+            for pid in list(pool._processes):
                 os.kill(pid, signal.SIGKILL)
         return out
 

@@ -1,7 +1,7 @@
 """Imported, loads what a worker process of the calibration or of a benchmark needs before its
 first task: teleseg's modules, scikit-learn and numba's cached kernels (the recognition's run
 once on a tiny hand-made model, the synthesis' by its own ``warm``). The forkserver imports
-it (:func:`teleseg.recognition.calibrate.mp_context`), so every worker it forks starts warm;
+it (:func:`teleseg.pool.mp_context`), so every worker it forks starts warm;
 nothing else should. (Beside the packages, not in one: it loads the Cloud's, the
 Remote's, the Edge's and the benchmark's code alike.)
 

@@ -103,6 +103,10 @@ def cmd_train(args) -> int:
     from ..cloud.train import train_bank
     from .progress import Progress
 
+    if not args.no_calibrate:  # its worker processes' imports meanwhile
+        from ..pool import start_forkserver
+
+        start_forkserver()
     ds = _load_training_data(args.data, args.n_train, args.dt)
     print(f"training on {ds.name}: {len(ds)} labels, "
           f"{sum(ds[L].n_demos for L in ds)} demonstrations, dt {ds.dt:g} s", file=sys.stderr)

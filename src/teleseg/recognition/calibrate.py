@@ -39,6 +39,7 @@ import numpy as np
 
 from ..data.dataset import Dataset
 from ..data.features import features, retimed
+from ..pool import PRELOAD, _close_process_pool, mp_context, process_pool  # noqa: F401
 from .online import LetterFilter, SensorNoise, emission_log_likelihoods, filter_emissions
 
 TEMPERATURES = tuple(float(t) for t in np.geomspace(1.0, 1000.0, 31))
@@ -184,10 +185,10 @@ def calibrate_beside(dataset: Dataset, config, jobs: int = 2, **kwargs):
     if jobs <= 1 or not can_calibrate(dataset, folds):
         return None
     t0 = time.perf_counter()
-    pool = process_pool(jobs)
-    banks = _fold_banks(dataset, config, folds, pool)
 
-    def calibrate():
+    def calibrate():  # in a thread: a worker's start waits for the forkserver's imports
+        pool = process_pool(jobs)
+        banks = _fold_banks(dataset, config, folds, pool)
         cal = pool.submit(calibrate_temperature, dataset, config, banks=banks(),
                           **kwargs).result()
         return cal, time.perf_counter() - t0
@@ -461,48 +462,3 @@ def calibrate_sensors(dataset: Dataset, config, sensor: SensorNoise, jobs: int =
     futs = {k: ex.submit(calibrate_temperature, dataset, config, banks=banks, **kw)
             for k, kw in args.items()}
     return {k: f.result() for k, f in futs.items()}
-
-
-PRELOAD = ("teleseg.warm",)
-"""Modules the forkserver imports once, before it forks any worker (see :func:`mp_context`)."""
-
-_PROCESS_POOL = []
-
-
-def mp_context():
-    """The ``forkserver`` start method, its server preloaded with :data:`PRELOAD`: every worker
-    it forks starts with teleseg imported and the compiled kernels loaded (about 2 s of CPU
-    each otherwise). Not ``fork``: a process that already ran an OpenMP pool (scikit-learn's
-    k-means in ``train_bank``) deadlocks its forked children in their first k-means; the
-    forkserver is a fresh process that trains nothing."""
-    import multiprocessing
-
-    ctx = multiprocessing.get_context("forkserver")
-    ctx.set_forkserver_preload(list(PRELOAD))  # no effect once the server runs
-    return ctx
-
-
-def process_pool(jobs: int = 2):
-    """A pool of ``jobs`` worker processes (:func:`mp_context`) kept for this process's next
-    calibrations: the recognition benchmark calibrates six splits, and a worker's start costs
-    more than a fold's training."""
-    import os
-    from concurrent.futures import ProcessPoolExecutor
-
-    key = (jobs, os.getpid())
-    if not _PROCESS_POOL or _PROCESS_POOL[0][0] != key:
-        if not _PROCESS_POOL:
-            import atexit
-
-            atexit.register(_close_process_pool)
-        _close_process_pool()
-        _PROCESS_POOL[:] = [(key, ProcessPoolExecutor(jobs, mp_context=mp_context()))]
-    return _PROCESS_POOL[0][1]
-
-
-def _close_process_pool() -> None:
-    import os
-
-    if _PROCESS_POOL and _PROCESS_POOL[0][0][1] == os.getpid():
-        _PROCESS_POOL[0][1].shutdown(wait=True)
-    _PROCESS_POOL.clear()

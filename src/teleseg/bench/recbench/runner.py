@@ -75,11 +75,12 @@ class _Inline:
 def calibrations_ahead(trains: list[Dataset], jobs: int, seed: int) -> list:
     """Futures of :func:`~teleseg.recognition.calibrate.calibrate_sensors` for each training
     set of ``trains`` (the paper's split, then the random ones), computed one after the other
-    in the calibration's process pool (:func:`~teleseg.recognition.calibrate.process_pool`),
+    in the calibration's process pool (:func:`~teleseg.pool.process_pool`),
     in the background: the next split is calibrated while this process evaluates the last,
     both cores busy. Cancel those not started (``f.cancel()``) to stop early."""
     from ...cloud.train import TrainConfig
-    from ...recognition.calibrate import calibrate_sensors, process_pool
+    from ...pool import process_pool
+    from ...recognition.calibrate import calibrate_sensors
 
     cfg = TrainConfig()
     queue = ThreadPoolExecutor(1, thread_name_prefix="calibrations")
@@ -167,7 +168,7 @@ def run(train: Dataset, tests: dict[str, Dataset], quick: bool, seed: int, jobs:
     t1 = time.perf_counter()
     init_worker(ctx)  # this process's own tasks (--jobs 1, the DTW check)
     if jobs > 1:
-        from ...recognition.calibrate import mp_context
+        from ...pool import mp_context
 
         mp = mp_context() if start_method == "forkserver" else \
             multiprocessing.get_context(start_method)
