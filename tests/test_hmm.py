@@ -71,15 +71,17 @@ def test_log_mvn_equals_scipy():
                                    rtol=1e-10)
 
 
-@pytest.mark.parametrize("block", [None, 7, 1])
+@pytest.mark.parametrize("block", [None, 7, 1, "direct"])
 def test_log_mvn_broadcasts_like_scipy_per_model(block, monkeypatch):
     """Leading axes broadcast (models x sequences against models x 1), as the trainers call it,
-    and a sample far from a state keeps its exact log-density; in blocks of samples too."""
+    and a sample far from a state keeps its exact log-density; one coordinate at a time, in
+    blocks of samples too, and in one batched product (few outputs)."""
     from scipy.stats import multivariate_normal
 
     from teleseg.models import gaussian
 
-    if block is not None:
+    monkeypatch.setattr(gaussian, "LOG_MVN_DIRECT", 10**9 if block == "direct" else 0)
+    if block not in (None, "direct"):
         monkeypatch.setattr(gaussian, "LOG_MVN_BLOCK", block)
     rng = np.random.default_rng(5)
     covs = np.stack([random_spd(rng, 3, 4) for _ in range(2)])  # (2 models, 3 states, 4, 4)
