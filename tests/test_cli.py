@@ -152,3 +152,20 @@ def test_demo_runs_a_teleoperation_session_on_the_embedded_default(tmp_path, cap
     assert len(rows) == 8  # 2 letters x (direct, I, II, III)
     assert all(line.split("|")[-2].strip() == "0" for line in rows)  # no limit violations
     assert (tmp_path / "teleop_paths.png").stat().st_size > 10_000
+
+
+def test_the_command_as_a_process_writes_a_whole_bank(tmp_path):
+    """``python -m teleseg.cli.main`` (the console script's run(): main, then the objects
+    frozen out of the last garbage collections) exits 0 with the bank written whole."""
+    import subprocess
+    import sys
+
+    from teleseg.cloud.bank import load_bank
+
+    out = tmp_path / "b.tsb"
+    done = subprocess.run([sys.executable, "-m", "teleseg.cli.main", "train", "--data",
+                           "generated:3", "--n-train", "4", "--n-states", "4", "--max-iter",
+                           "2", "--no-calibrate", "--out", str(out)], capture_output=True,
+                          text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert f"wrote {out}" in done.stdout and len(load_bank(out).labels) == 26

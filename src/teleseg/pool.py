@@ -17,8 +17,16 @@ def start_forkserver() -> None:
     forkserver.ensure_running()
 
 
-PRELOAD = ("teleseg.warm",)
-"""Modules the forkserver imports once, before it forks any worker (see :func:`mp_context`)."""
+PRELOAD = ["teleseg.warm"]
+"""Modules the forkserver imports once, before it forks any worker (see :func:`mp_context`,
+:func:`preload`)."""
+
+
+def preload(module: str) -> None:
+    """Have the forkserver also import ``module`` before it forks any worker; before the server
+    starts (the first worker, or :func:`start_forkserver`), else it has no effect."""
+    if module not in PRELOAD:
+        PRELOAD.append(module)
 
 _PROCESS_POOL = []
 

@@ -1,9 +1,9 @@
-"""Imported, loads what a worker process of the calibration or of a benchmark needs before its
-first task: teleseg's modules, scikit-learn and numba's cached kernels (the recognition's run
-once on a tiny hand-made model, the synthesis' by its own ``warm``). The forkserver imports
-it (:func:`teleseg.pool.mp_context`), so every worker it forks starts warm;
-nothing else should. (Beside the packages, not in one: it loads the Cloud's, the
-Remote's, the Edge's and the benchmark's code alike.)
+"""Imported, loads what a worker process of the calibration needs before its first task:
+teleseg's Cloud and recognition, scikit-learn and numba's cached kernels (the recognition's
+run once on a tiny hand-made model). The forkserver imports it (:func:`teleseg.pool.mp_context`),
+so every worker it forks starts warm; nothing else should. The recognition benchmark's workers
+also synthesize: its forkserver imports :mod:`teleseg.bench.warm`, this and the synthesis'
+kernels. (Beside the packages, not in one: it loads the Cloud's and the Remote's code alike.)
 
 It trains nothing: scikit-learn's k-means starts an OpenMP pool, and the children forked from
 a process that ran one deadlock in their own first k-means.
@@ -14,7 +14,6 @@ from __future__ import annotations
 import numpy as np
 import sklearn.cluster  # noqa: F401  (imported, not run: see above)
 
-from .bench.recbench import methods, tempo  # noqa: F401
 from .cloud import train  # noqa: F401
 from .models.hsmm import HSMMParams
 from .recognition.calibrate import _NLL
@@ -39,9 +38,6 @@ def warm_up() -> None:
         em = emission_log_likelihoods(LetterFilter(params, dof=dof), x)
         ll = filter_emissions(params, em)[0]
     _NLL([ll], np.zeros(len(ll), dtype=np.intp)).many((1.0, 2.0))
-    from .synthesis import _fast as synthesis_kernels
-
-    synthesis_kernels.warm()  # the benchmark's workers synthesize
 
 
 warm_up()

@@ -323,6 +323,9 @@ def main(argv=None) -> int:
         limits = threadpoolctl.threadpool_limits(limits=1)
     except ImportError:  # pragma: no cover - optional
         limits = contextlib.nullcontext()
+    from ..pool import preload
+
+    preload("teleseg.bench.warm")  # its workers synthesize too
     with limits:
         n_random = (QUICK_RANDOM_SPLITS if a.quick else N_RANDOM_SPLITS) \
             if a.random_splits is None else a.random_splits

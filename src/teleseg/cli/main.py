@@ -460,5 +460,18 @@ def main(argv=None) -> int:
         return 130
 
 
+def run() -> int:
+    """The ``teleseg`` command (its console script): :func:`main`, and then the objects it
+    made are frozen out of the interpreter's last garbage collections (``gc.freeze``; the
+    atexit handlers run, files are closed): over numba's, scikit-learn's and a bank's
+    objects they cost about 0.4 s at the end of a ``teleseg train`` of 10 s. Not for
+    :func:`main` called in a process that goes on (the tests)."""
+    import gc
+
+    code = main()
+    gc.freeze()
+    return code
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run())

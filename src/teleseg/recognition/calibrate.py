@@ -39,7 +39,7 @@ import numpy as np
 
 from ..data.dataset import Dataset
 from ..data.features import features, retimed
-from ..pool import PRELOAD, _close_process_pool, mp_context, process_pool  # noqa: F401
+from ..pool import _close_process_pool, mp_context, process_pool  # noqa: F401
 from .online import LetterFilter, SensorNoise, emission_log_likelihoods, filter_emissions
 
 TEMPERATURES = tuple(float(t) for t in np.geomspace(1.0, 1000.0, 31))
