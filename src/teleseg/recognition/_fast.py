@@ -416,28 +416,12 @@ def _exact_sum(Wn, wo, T2h, to, lin, sl, n, D, off, logT, s0, t, de, meta, j, st
     that is exact, else term by term in log space."""
     m = NEG_INF
     acc = 0.0
-    if meta[j, 0] > 0.0:  # the logarithmic weights: their largest term first
-        nside = 0
+    if meta[j, 0] > 0.0:  # the logarithmic weights: pass 0 their largest term, pass 1
+        nside = 0  # their sum relative to it, without the terms it drowns
         hi = NEG_INF
-        x_sl = sl
-        for i in range(n):
-            x = Wn[wo + x_sl]
-            x_sl += 1
-            if x_sl == D:
-                x_sl = 0
-            if x < 0.0:
-                nside += 1
-                if x + BIG > hi:
-                    hi = x + BIG
-                v = x + BIG + logT[j, t - s0 - i + de - 1]
-                if v > m:
-                    m = v
-        if which == 11:
-            # the mass sums over the whole band: count what is still there (the logarithmic
-            # weights of segments that have ended are gone), so later steps' bounds are tight
-            meta[j, 0] = nside
-            meta[j, 1] = hi
-        if m > NEG_INF:  # then their sum relative to it, without the terms it drowns
+        for p in range(2):
+            if p == 1 and m == NEG_INF:
+                break
             x_sl = sl
             for i in range(n):
                 x = Wn[wo + x_sl]
@@ -445,9 +429,21 @@ def _exact_sum(Wn, wo, T2h, to, lin, sl, n, D, off, logT, s0, t, de, meta, j, st
                 if x_sl == D:
                     x_sl = 0
                 if x < 0.0:
-                    v = x + BIG + logT[j, t - s0 - i + de - 1] - m
-                    if v > LOG_DROWNED:
-                        acc += math.exp(v)
+                    v = x + BIG + logT[j, t - s0 - i + de - 1]
+                    if p == 1:
+                        if v - m > LOG_DROWNED:
+                            acc += math.exp(v - m)
+                        continue
+                    nside += 1
+                    if x + BIG > hi:
+                        hi = x + BIG
+                    if v > m:
+                        m = v
+        if which == 11:
+            # the mass sums over the whole band: count what is still there (the logarithmic
+            # weights of segments that have ended are gone), so later steps' bounds are tight
+            meta[j, 0] = nside
+            meta[j, 1] = hi
     lside = m + math.log(acc) if m > NEG_INF else NEG_INF
     floor = n * SAFE_SUB
     if lin >= floor:
