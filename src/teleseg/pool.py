@@ -1,21 +1,9 @@
 """The worker processes of the calibration and the benchmarks: one kept pool, forked by a
 ``forkserver`` that imported teleseg once (:mod:`teleseg.warm`). No numerical code here, so
 that a command starts the server before it imports any (``teleseg train``: the server's
-imports, about 2 s of CPU, run while the command loads its data and trains)."""
+imports, about 1.8 s of CPU, run while the command loads its data and trains)."""
 
 from __future__ import annotations
-
-
-def start_forkserver() -> None:
-    """Start the forkserver of :func:`mp_context` now, without a worker: it imports
-    :data:`PRELOAD` (about 2 s of CPU) while this process goes on (loading data, say), and
-    the first worker forks sooner. (The first worker's start otherwise waits for those
-    imports in the thread that asks for it.)"""
-    from multiprocessing import forkserver
-
-    mp_context()
-    forkserver.ensure_running()
-
 
 PRELOAD = ["teleseg.warm"]
 """Modules the forkserver imports once, before it forks any worker (see :func:`mp_context`,
@@ -27,6 +15,7 @@ def preload(module: str) -> None:
     starts (the first worker, or :func:`start_forkserver`), else it has no effect."""
     if module not in PRELOAD:
         PRELOAD.append(module)
+
 
 _PROCESS_POOL = []
 
@@ -42,6 +31,17 @@ def mp_context():
     ctx = multiprocessing.get_context("forkserver")
     ctx.set_forkserver_preload(list(PRELOAD))  # no effect once the server runs
     return ctx
+
+
+def start_forkserver() -> None:
+    """Start the forkserver of :func:`mp_context` now, without a worker: it imports
+    :data:`PRELOAD` (about 1.8 s of CPU) while this process goes on (loading data, say), and
+    the first worker forks sooner. (The first worker's start otherwise waits for those
+    imports in the thread that asks for it.)"""
+    from multiprocessing import forkserver
+
+    mp_context()
+    forkserver.ensure_running()
 
 
 def process_pool(jobs: int = 2):

@@ -64,18 +64,13 @@ def check_tempos(tempos) -> tuple[float, ...]:
     return tempos
 
 
-def _nll(loglik: np.ndarray, y: np.ndarray, tau: float) -> float:
-    """Mean negative log posterior of the true letters ``y`` (n,) over sequences and prefixes,
-    ``loglik`` (n, T, L) tempered by ``tau``."""
-    return _NLL([loglik], y)(tau)
-
-
 class _NLL:
-    """:func:`_nll` at any temperature, the mean over several arrays of log-likelihoods (one
-    per tempo), with what does not depend on the temperature computed once: each prefix's
-    largest log-likelihood and the true letter's gap to it (``log p = -gap / tau -
-    log Σ exp((ll - max) / tau)``). :meth:`many` takes every temperature in one compiled
-    pass where numba is installed."""
+    """The mean negative log posterior of the true letters ``y`` (n,) over sequences and
+    prefixes of log-likelihoods (n, T, L) tempered by a temperature, at any temperature; the
+    mean over several such arrays (one per tempo). What does not depend on the temperature is
+    computed once: each prefix's largest log-likelihood and the true letter's gap to it
+    (``log p = -gap / tau - log Σ exp((ll - max) / tau)``). :meth:`many` takes every
+    temperature in one compiled pass where numba is installed."""
 
     def __init__(self, logliks, y):
         self._d, self._gap = [], []
@@ -154,7 +149,8 @@ def _check_folds(dataset: Dataset, folds: int) -> None:
     if not can_calibrate(dataset, folds):
         n_min = min(dataset[L].n_demos for L in dataset)
         raise CalibrationError(f"calibration with {folds} folds needs every fold to leave 2 "
-                         f"demonstrations per label for training (fewest per label: {n_min})")
+                               f"demonstrations per label for training (fewest per label: "
+                               f"{n_min})")
 
 
 def _fold_banks(dataset: Dataset, config, folds: int, pool=None):
