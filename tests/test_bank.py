@@ -173,3 +173,17 @@ def test_calibration_round_trips_and_bad_calibration_is_refused(small_bank):
 
         with pytest.raises(BankError, match="calibration tempos must be a list"):
             Bank.from_bytes(_repacked(small_bank, edit))
+
+
+def test_one_letter_model_at_a_tempo_is_its_row_of_all_letters(small_bank):
+    """letter_hsmm retimes and sharpens one letter's durations alone (not every letter's to
+    return one): the same arrays, bit for bit, as its row of recognition_hsmm."""
+    import numpy as np
+
+    for tempo, scale in ((1.0, 1.0), (1.1, 1.0), (0.8, 0.25), (1.0, 0.5), (2.0, 1 / 32)):
+        every = small_bank.recognition_hsmm(scale, tempo=tempo)
+        for i, lab in enumerate(small_bank.labels):
+            one, row = small_bank.letter_hsmm(lab, tempo=tempo, duration_scale=scale), every[i]
+            for name in ("initial_probs", "transition_matrix", "means", "covs",
+                         "duration_pmf"):
+                assert np.array_equal(getattr(one, name), getattr(row, name)), (tempo, lab, name)

@@ -105,11 +105,18 @@ class Bank:
         velocity and acceleration means and covariances scaled by
         :func:`~teleseg.data.features.tempo_factors`)."""
         k = self.duration_scale if duration_scale is None else float(duration_scale)
+        return self._at(self.hsmm, self.durations, k, tempo)
+
+    def _at(self, hsmm: HSMMParams, durations: DurationModel, k: float,
+            tempo: float) -> HSMMParams:
+        """``hsmm`` (all letters or one) with ``durations`` sharpened by ``k`` and both
+        retimed to ``tempo`` (:meth:`recognition_hsmm`); elementwise, so one letter's model
+        is its row of all letters'."""
         tempo = check_tempo(tempo)
         if k == 1.0 and tempo == 1.0:
-            return self.hsmm
-        durations = self.durations.sharpened(k) if k != 1.0 else self.durations
-        p = replace(self.hsmm, duration_pmf=durations.retimed(tempo).pmf())
+            return hsmm
+        durations = durations.sharpened(k) if k != 1.0 else durations
+        p = replace(hsmm, duration_pmf=durations.retimed(tempo).pmf())
         if tempo == 1.0:
             return p
         f = tempo_factors(self.kinds, self.n_dims, tempo)
@@ -165,7 +172,10 @@ class Bank:
         i = self.index(label)
         if tempo == 1.0 and duration_scale == 1.0:
             return self.hsmm[i]
-        return self.recognition_hsmm(duration_scale, tempo=tempo)[i]
+        d = self.durations  # the letter's row: not all letters' models for one
+        return self._at(self.hsmm[i], replace(d, mu=np.asarray(d.mu)[i],
+                                              sigma=np.asarray(d.sigma)[i]),
+                        float(duration_scale), tempo)
 
     def letter_gmm(self, label: str) -> GMMParams:
         return self.gmm[self.index(label)]
