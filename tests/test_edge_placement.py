@@ -12,7 +12,12 @@ from teleseg.models.hsmm import HSMMParams
 from teleseg.protocols import PROTOCOLS, Edge, Message
 from teleseg.protocols.edge import command_model, placement_start, plan_model
 from teleseg.recognition import adapt
-from teleseg.synthesis.placement import place_letter, placement_matrix
+from teleseg.synthesis.placement import (
+    place_letter,
+    placed_position_means,
+    placement_matrix,
+    position_means,
+)
 from teleseg.synthesis.retime import synthesize_fast
 from teleseg.synthesis.trajectory import Limits
 from tests.test_tree import shared_bank, shared_data  # noqa: F401 (fixtures)
@@ -61,6 +66,20 @@ def test_place_letter_against_the_per_state_oracle():
     np.testing.assert_array_equal(placement_matrix(2, None, None), np.eye(2))
     with pytest.raises(ValueError, match="coordinates"):
         place_letter(p, start, (0.0, 0.0, 0.0))
+
+
+def test_the_placed_position_means_are_those_of_the_placed_letter_to_the_bit():
+    """What the Edge's workspace check reads (no placed covariances): the position means of
+    place_letter, the same numbers, the same refusal of wrong coordinates."""
+    rng = np.random.default_rng(3)
+    p = _random_params(rng, K=4)
+    start, origin = np.array([1.0, -2.0]), np.array([4.0, 0.5])
+    for scale, linear in ((None, None), (1.3, None), (0.7, (1.1, 0.3, -0.1, 0.8))):
+        np.testing.assert_array_equal(
+            placed_position_means(p, start, origin, scale, linear),
+            position_means(place_letter(p, start, origin, scale, linear), ("pos", "vel"), 2))
+    with pytest.raises(ValueError, match="coordinates"):
+        placed_position_means(p, start, (0.0, 0.0, 0.0))
 
 
 def _cmd(seq=0, letter="O", **kw):

@@ -271,12 +271,11 @@ def placement_fit(bank, msg: Message, workspace) -> tuple[float, str | None]:
                      f"{bank.n_dims})")
     if workspace is None or "pos" not in bank.kinds:
         return 1.0, None
-    from ..synthesis.placement import place_letter, position_means
+    from ..synthesis.placement import placed_position_means
 
     o = np.asarray(msg.origin, float)
-    placed = place_letter(plan_model(bank, msg.letter), placement_start(bank, msg.letter), o,
-                          msg.scale, msg.linear, bank.kinds)
-    v = position_means(placed, bank.kinds, bank.n_dims) - o  # (K, d) about the origin
+    v = placed_position_means(plan_model(bank, msg.letter), placement_start(bank, msg.letter),
+                              o, msg.scale, msg.linear, bank.kinds) - o  # (K, d) about o
     lo, hi = np.asarray(workspace, float).T
 
     def what():  # (only where a note is given: the control thread's usual case has none)

@@ -22,7 +22,8 @@ from dataclasses import replace
 
 import numpy as np
 
-__all__ = ["feature_map", "place_letter", "placement_matrix", "position_means"]
+__all__ = ["feature_map", "place_letter", "placed_position_means", "placement_matrix",
+           "position_means"]
 
 
 def placement_matrix(n_dims: int, scale: float | None = None, linear=None) -> np.ndarray:
@@ -56,6 +57,20 @@ def place_letter(params, start, origin, scale: float | None = None, linear=None,
     -------
     HSMMParams with the same shapes.
     """
+    means, B = _placed_means(params, start, origin, scale, linear, kinds)
+    return replace(params, means=means, covs=B @ params.covs @ B.T)
+
+
+def placed_position_means(params, start, origin, scale: float | None = None, linear=None,
+                          kinds=("pos", "vel")) -> np.ndarray:
+    """``position_means(place_letter(params, ...), kinds, n_dims)`` without the placed
+    covariances (what the Edge's workspace check reads, on the control thread)."""
+    means, _ = _placed_means(params, start, origin, scale, linear, kinds)
+    return _position_block(means, kinds, means.shape[-1] // len(kinds))
+
+
+def _placed_means(params, start, origin, scale, linear, kinds) -> tuple:
+    """The means of :func:`place_letter` and its feature map ``B``."""
     start = np.asarray(start, float).reshape(-1)
     origin = np.asarray(origin, float).reshape(-1)
     d = start.shape[0]
@@ -68,14 +83,16 @@ def place_letter(params, start, origin, scale: float | None = None, linear=None,
     if "pos" in kinds:
         k = list(kinds).index("pos") * d
         shift[k:k + d] = origin - B[k:k + d, k:k + d] @ start
-    means = params.means @ B.T + shift
-    covs = B @ params.covs @ B.T
-    return replace(params, means=means, covs=covs)
+    return params.means @ B.T + shift, B
 
 
 def position_means(params, kinds, n_dims: int) -> np.ndarray:
     """The position means (..., K, n_dims) of ``params`` (empty if it has no positions)."""
+    return _position_block(params.means, kinds, n_dims)
+
+
+def _position_block(means: np.ndarray, kinds, n_dims: int) -> np.ndarray:
     if "pos" not in kinds:
-        return np.zeros(params.means.shape[:-1] + (0,))
+        return np.zeros(means.shape[:-1] + (0,))
     k = list(kinds).index("pos") * n_dims
-    return params.means[..., k:k + n_dims]
+    return means[..., k:k + n_dims]
