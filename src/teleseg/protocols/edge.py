@@ -463,10 +463,9 @@ class Edge:
             self.stats.duplicate += 1
             return
         self._last_cmd_seq = msg.seq
-        if msg.placed() and msg.waypoints is not None:
-            self.stats.rejected += 1  # a stored segment is replayed as stored
-            self.stats.refusals.append((float(now), msg.seq, "a stored segment's replay is "
-                                        "never placed (Protocol I): origin or scale given"))
+        if msg.placed() and msg.waypoints is not None:  # a stored segment: replayed as stored
+            self._refuse(now, msg, "a stored segment's replay is never placed (Protocol I): "
+                                   "origin or scale given")
             return
         if not self._valid(msg):
             self.stats.rejected += 1  # never guess what an unknown command meant
@@ -474,8 +473,7 @@ class Edge:
         if msg.placed():
             fit, why = placement_fit(self.bank, msg, self.workspace)
             if fit == 0.0:
-                self.stats.rejected += 1
-                self.stats.refusals.append((float(now), msg.seq, why))
+                self._refuse(now, msg, why)
                 return
             if why is not None:
                 self.stats.shrunk.append((float(now), msg.seq, why))
@@ -494,6 +492,11 @@ class Edge:
         if self.letter_done and msg.kind != "revision":
             return
         self._command(now, msg)
+
+    def _refuse(self, now: float, msg: Message, why: str) -> None:
+        """A command rejected with its reason (the live Edge tells the Remote)."""
+        self.stats.rejected += 1
+        self.stats.refusals.append((float(now), msg.seq, why))
 
     def _valid(self, msg: Message) -> bool:
         lo, hi = SPEEDUP_RANGE
