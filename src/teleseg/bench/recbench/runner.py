@@ -80,15 +80,21 @@ def calibrations_ahead(trains: list[Dataset], jobs: int, seed: int) -> list:
     both cores busy. Cancel those not started (``f.cancel()``) to stop early."""
     from ...cloud.train import TrainConfig
     from ...pool import process_pool
-    from ...recognition.calibrate import calibrate_sensors
 
     cfg = TrainConfig()
     queue = ThreadPoolExecutor(1, thread_name_prefix="calibrations")
-    futs = [queue.submit(calibrate_sensors, t, cfg,
-                         paper_sensor(tuple(cfg.kinds), t[t.labels[0]].n_dims), jobs, seed,
-                         pool=process_pool(jobs)) for t in trains]
+    futs = [queue.submit(_calibrate, t, cfg, jobs, seed, process_pool(jobs)) for t in trains]
     queue.shutdown(wait=False)
     return futs
+
+
+def _calibrate(train: Dataset, cfg, jobs: int, seed: int, pool=None) -> dict:
+    """:func:`~teleseg.recognition.calibrate.calibrate_sensors` of ``train`` for the paper's
+    sensor (``pool``: its executor, None: its default)."""
+    from ...recognition.calibrate import calibrate_sensors
+
+    sensor = paper_sensor(tuple(cfg.kinds), train[train.labels[0]].n_dims)
+    return calibrate_sensors(train, cfg, sensor, jobs, seed, pool=pool)
 
 
 def run(train: Dataset, tests: dict[str, Dataset], quick: bool, seed: int, jobs: int,
@@ -110,16 +116,12 @@ def run(train: Dataset, tests: dict[str, Dataset], quick: bool, seed: int, jobs:
     # the recognizer's confidence, calibrated on the training demonstrations alone (2-fold
     # cross-validation), once for each sensor the Remote may have: in the calibration's
     # worker processes (jobs > 1) while this one trains the bank (calibrate_s: the wait after)
-    from ...recognition.calibrate import calibrate_sensors
-    sensor = paper_sensor(tuple(cfg.kinds), train[train.labels[0]].n_dims)
     if calibrations is None and jobs > 1:
         calibrations = calibrations_ahead([train], jobs, seed)[0]
     bank = train_bank(train, cfg)
     timings["train_bank_s"] = time.perf_counter() - t0
-    if calibrations is None:
-        calibrations = calibrate_sensors(train, cfg, sensor, jobs, seed)
-    else:  # calibrated in the calibration's worker processes meanwhile
-        calibrations = calibrations.result()
+    calibrations = _calibrate(train, cfg, jobs, seed) if calibrations is None \
+        else calibrations.result()  # (calibrated in the worker processes meanwhile)
     temperatures = {k: c["temperature"] for k, c in calibrations.items()}
     dofs = {k: c["dof"] for k, c in calibrations.items()}
     duration_scales = {k: c["duration_scale"] for k, c in calibrations.items()}
