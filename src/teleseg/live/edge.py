@@ -557,34 +557,7 @@ def run_edges(nodes: list[EdgeNode], stop: threading.Event | None = None) -> Non
         # the loop's thread at a real-time priority where permitted (teleseg.live.priority): a
         # tick must not wait behind the machine's other work
         with raised("control") as got:
-            for n in nodes:
-                n.priority = got
-            pacer = Pacer(local, tolerance=period)
-            for n in nodes:
-                n.pacer = pacer
-            pacer.start(local.now())
-            for i, n in enumerate(nodes):
-                n._next_state = pacer.s0 + (i % max(1, round(1.0 / (n.cfg.state_hz * period)))) \
-                    * period
-            missed, logged = 0, -math.inf
-            overload = Overload(pacer.s0, 1.0 / period)
-            for _, s in pacer.ticks(period, stop=stop.is_set):
-                tick_all(nodes, s)
-                if pacer.missed != missed and s - logged >= 1.0:  # at most once a second
-                    log.warning("%d control deadline(s) missed (%d in all; worst lateness "
-                                "%.1f ms)", pacer.missed - missed, pacer.missed,
-                                1e3 * pacer.worst_lateness)
-                    missed, logged = pacer.missed, s
-                if overload.update(s, pacer.missed) and got.startswith("fifo"):
-                    # most of a second's deadlines missed: this loop cannot keep up, and at a
-                    # real-time priority it would starve the machine (teleseg.live.priority)
-                    normal_thread()
-                    got = "normal (overloaded)"
-                    for n in nodes:
-                        n.priority = got
-                    log.warning("the control loop cannot keep up (%d of %d deadlines missed in a "
-                                "second): back at the normal priority", overload.last,
-                                round(1.0 / period))
+            _control_loop(nodes, local, period, stop, got)
     finally:  # (the thread at its own priority again)
         stop.set()
         REPORTER.flush(timeout=5.0)  # the reports of letters that ended: sent
@@ -592,6 +565,41 @@ def run_edges(nodes: list[EdgeNode], stop: threading.Event | None = None) -> Non
             n.planner.close()
         for t in probers:
             t.join(timeout=2.0)
+
+
+def _control_loop(nodes: list[EdgeNode], local, period: float, stop: threading.Event,
+                  got: str) -> None:
+    """:func:`run_edges`' ticks until ``stop``, on a thread at the priority ``got``
+    (:func:`teleseg.live.priority.raise_thread`); it gives a real-time one up when the loop
+    cannot keep up."""
+    for n in nodes:
+        n.priority = got
+    pacer = Pacer(local, tolerance=period)
+    for n in nodes:
+        n.pacer = pacer
+    pacer.start(local.now())
+    for i, n in enumerate(nodes):
+        n._next_state = pacer.s0 + (i % max(1, round(1.0 / (n.cfg.state_hz * period)))) \
+            * period
+    missed, logged = 0, -math.inf
+    overload = Overload(pacer.s0, 1.0 / period)
+    for _, s in pacer.ticks(period, stop=stop.is_set):
+        tick_all(nodes, s)
+        if pacer.missed != missed and s - logged >= 1.0:  # at most once a second
+            log.warning("%d control deadline(s) missed (%d in all; worst lateness "
+                        "%.1f ms)", pacer.missed - missed, pacer.missed,
+                        1e3 * pacer.worst_lateness)
+            missed, logged = pacer.missed, s
+        if overload.update(s, pacer.missed) and got.startswith("fifo"):
+            # most of a second's deadlines missed: this loop cannot keep up, and at a
+            # real-time priority it would starve the machine (teleseg.live.priority)
+            normal_thread()
+            got = "normal (overloaded)"
+            for n in nodes:
+                n.priority = got
+            log.warning("the control loop cannot keep up (%d of %d deadlines missed in a "
+                        "second): back at the normal priority", overload.last,
+                        round(1.0 / period))
 
 
 def tick_all(nodes: list[EdgeNode], s: float) -> None:
