@@ -271,12 +271,11 @@ def placement_fit(bank, msg: Message, workspace) -> tuple[float, str | None]:
                      f"{bank.n_dims})")
     if workspace is None or "pos" not in bank.kinds:
         return 1.0, None
-    from ..synthesis.placement import place_letter, position_means
+    from ..synthesis.placement import placed_position_means
 
     o = np.asarray(msg.origin, float)
-    placed = place_letter(plan_model(bank, msg.letter), placement_start(bank, msg.letter), o,
-                          msg.scale, msg.linear, bank.kinds)
-    v = position_means(placed, bank.kinds, bank.n_dims) - o  # (K, d) about the origin
+    v = placed_position_means(plan_model(bank, msg.letter), placement_start(bank, msg.letter),
+                              o, msg.scale, msg.linear, bank.kinds) - o  # (K, d) about o
     lo, hi = np.asarray(workspace, float).T
 
     def what():  # (only where a note is given: the control thread's usual case has none)
@@ -464,10 +463,9 @@ class Edge:
             self.stats.duplicate += 1
             return
         self._last_cmd_seq = msg.seq
-        if msg.placed() and msg.waypoints is not None:
-            self.stats.rejected += 1  # a stored segment is replayed as stored
-            self.stats.refusals.append((float(now), msg.seq, "a stored segment's replay is "
-                                        "never placed (Protocol I): origin or scale given"))
+        if msg.placed() and msg.waypoints is not None:  # a stored segment: replayed as stored
+            self._refuse(now, msg, "a stored segment's replay is never placed (Protocol I): "
+                                   "origin or scale given")
             return
         if not self._valid(msg):
             self.stats.rejected += 1  # never guess what an unknown command meant
@@ -475,8 +473,7 @@ class Edge:
         if msg.placed():
             fit, why = placement_fit(self.bank, msg, self.workspace)
             if fit == 0.0:
-                self.stats.rejected += 1
-                self.stats.refusals.append((float(now), msg.seq, why))
+                self._refuse(now, msg, why)
                 return
             if why is not None:
                 self.stats.shrunk.append((float(now), msg.seq, why))
@@ -495,6 +492,11 @@ class Edge:
         if self.letter_done and msg.kind != "revision":
             return
         self._command(now, msg)
+
+    def _refuse(self, now: float, msg: Message, why: str) -> None:
+        """A command rejected with its reason (the live Edge tells the Remote)."""
+        self.stats.rejected += 1
+        self.stats.refusals.append((float(now), msg.seq, why))
 
     def _valid(self, msg: Message) -> bool:
         lo, hi = SPEEDUP_RANGE
