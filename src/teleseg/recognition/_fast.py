@@ -884,10 +884,10 @@ def _scratch(SCR, lk):
 def _update(X, idx, L, K, EM, gaussian, t_power, temperature, uniform, FS, IS, FT, IT, SCR,
             ll, lay, outf, outi, stats, y, mi, kf):
     """Emissions of samples ``X[q]`` and one step of sessions ``idx[q]``; returns 0 (nothing
-    changed) if an emission is not finite, 2 if a letter of these sessions is dead (its
-    likelihood is 0), else 1. Writes the posterior over letters and the log-likelihoods into
-    ``outf[0, q]``, ``outf[1, q]``, the top letter and every letter's most likely state into
-    ``outi[q, 0]``, ``outi[q, 1:]``. ``y``, ``mi``, ``kf``: the emissions' scratch."""
+    changed) if an emission is not finite, else 1. Writes the posterior over letters and the
+    log-likelihoods into ``outf[0, q]``, ``outf[1, q]``, the top letter and every letter's most
+    likely state into ``outi[q, 0]``, ``outi[q, 1:]``. ``y``, ``mi``, ``kf``: the emissions'
+    scratch."""
     lk = L * K
     D = lay[_DIMS + 2]
     e = lay[_EM:_EM + len(EM_FIELDS) + 1]
@@ -901,7 +901,6 @@ def _update(X, idx, L, K, EM, gaussian, t_power, temperature, uniform, FS, IS, F
     ti = lay[_IS + 3]  # the column of t in IS
     out_post = outf[0]
     out_ll = outf[1]
-    status = 1
     for q in range(idx.shape[0]):
         n = idx[q]
         t = IS[n, ti]
@@ -911,10 +910,7 @@ def _update(X, idx, L, K, EM, gaussian, t_power, temperature, uniform, FS, IS, F
               elog, inflow, inlog, stats)
         IS[n, ti] = t + 1
         _outputs(q, L, K, lln, pn, temperature, log_prior, uniform, out_post, out_ll, outi)
-        for l in range(L):
-            if lln[l] == NEG_INF:
-                status = 2
-    return status
+    return 1
 
 
 @njit(cache=True, inline="always")

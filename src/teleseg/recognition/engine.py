@@ -378,7 +378,7 @@ class NumbaEngine:
                 i = empty(rows * ni, i64)
                 o = u = 0
             ok = kernel(x, F, I, temperature, f, i, o)
-            if ok == 1 or ok == 2:
+            if ok == 1:
                 a, b = o + L, u + 1
                 o += nf
                 u = b + L
