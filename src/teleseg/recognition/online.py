@@ -264,15 +264,15 @@ class LetterFilter:
         if sessions is None and self._step1 is not None:
             # one session on the compiled engine (the Remote): the same kernel, one call that
             # takes x as it is if it is a writeable C-contiguous float vector of D features
-            # (else 3: then a copy that is, if the shape is right; the general path below
-            # raises what is wrong)
+            # (else 3: then a copy that is, one, if the shape is right; the general path
+            # below raises what is wrong)
             out = self._step1(x, self.temperature)
             if type(out) is not int:
                 return out
             if out == 3:
-                x = np.asarray(x, dtype=float)
+                x = np.array(x, dtype=float)  # fresh: writeable, C-contiguous
                 if x.shape == self._want:
-                    out = self._step1(np.array(x), self.temperature)
+                    out = self._step1(x, self.temperature)
                     if type(out) is not int:
                         return out
             if out == 0:
