@@ -362,7 +362,7 @@ class NumbaEngine:
         nf, ni = 2 * L, L + 1
         empty, i64, new, nd, f8 = np.empty, np.int64, tuple.__new__, np.ndarray, np.dtype(float)
         end = rows * nf
-        o = end  # row k of the block: f[o:o + 2L], i[u:u + L + 1], o = 2L k, u = o - k
+        o = end  # row k of the block: f[o:o + 2L], i[u:u + L + 1], o = 2L k, u = (L + 1) k
         u = 0
         f = i = None
 
