@@ -31,6 +31,7 @@ Names: :func:`train` (a data spec or a :class:`~teleseg.data.Dataset` -> a calib
 from __future__ import annotations
 
 import math
+import operator
 import sys
 import warnings
 from pathlib import Path
@@ -193,6 +194,9 @@ class Recognizer:
         if not (np.isfinite(noise_cm) and noise_cm >= 0):
             raise ValueError(f"noise_cm must be >= 0, got {noise_cm}")
         self.bank = bank
+        # the features in the bank's order, out of (x, y, vx, vy)
+        at = {"pos": (0, 1), "vel": (2, 3)}
+        self._features = operator.itemgetter(*(i for k in bank.kinds for i in at[k]))
         noise = None
         if noise_cm > 0:  # U(-a, a) on positions; central differences: a / (sqrt(2) dt)
             noise = SensorNoise.uniform(bank.kinds, bank.n_dims, pos=noise_cm,
@@ -273,8 +277,7 @@ class Recognizer:
         if self.scales is not None:  # the scaled letters start at the origin
             sx, sy = self.start.tolist()
             p = (p[0] - sx, p[1] - sy)
-        parts = {"pos": p, "vel": v}
-        r = self.filter.update(np.array([c for k in self.bank.kinds for c in parts[k]]))
+        r = self.filter.update(np.array(self._features(p + v)))
         top = int(r.top)
         labels = self.bank.labels
         scale = 1.0 if self.scales is None else self.filter.scale_of(top)
