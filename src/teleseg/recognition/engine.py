@@ -309,7 +309,8 @@ class NumbaEngine:
         self.G[:] = -np.inf
 
     def reset(self, idx) -> None:
-        # nothing outside a state's band is ever read: emptying the bands clears it
+        # emptying the bands clears it (the kernel zeroes a letter's rings at its first
+        # sample, which the whole-ring sums rely on)
         self.lo[idx] = 1
         self.hi[idx] = 0
         self.G[idx] = -np.inf
