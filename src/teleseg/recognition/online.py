@@ -227,8 +227,9 @@ class LetterFilter:
     @property
     def t(self):
         """Samples of the current letter seen so far (an array over a batch of sessions)."""
-        t = self._engine.t.reshape(self.batch_shape)
-        return int(t) if t.ndim == 0 else t.copy()
+        if not self.batch_shape:  # one session (the Recognizer asks at every sample)
+            return int(self._engine.t[0])
+        return self._engine.t.reshape(self.batch_shape).copy()
 
     def state_probs(self) -> np.ndarray:
         """p(z_t | ξ_1..t, letter), shape (..., L, K)."""
