@@ -376,9 +376,9 @@ def marginal_over_scales(loglik: np.ndarray, n_scales: int) -> np.ndarray:
     ll = np.asarray(loglik, dtype=float)
     a = ll.reshape(ll.shape[:-1] + (ll.shape[-1] // n_scales, n_scales))
     m = a.max(-1, keepdims=True)
-    m = np.where(np.isfinite(m), m, 0.0)
-    with np.errstate(divide="ignore"):
-        return np.log(np.exp(a - m).mean(-1)) + m[..., 0]
+    m[~np.isfinite(m)] = 0.0
+    with np.errstate(divide="ignore"):  # the mean as numpy's (its sum, divided)
+        return np.log(np.exp(a - m).sum(-1) / n_scales) + m[..., 0]
 
 
 def over_scales(loglik, state, n_scales: int, temperature: float):
@@ -393,8 +393,8 @@ def over_scales(loglik, state, n_scales: int, temperature: float):
     post = np.exp(lp - np.where(np.isfinite(best), best, 0.0))
     post /= post.sum(-1, keepdims=True)
     at = np.asarray(loglik).reshape(ll.shape + (S,)).argmax(-1)
-    st = np.take_along_axis(np.asarray(state).reshape(ll.shape + (S,)), at[..., None], -1)
-    return post, ll, at, st[..., 0], lp.argmax(-1)
+    st = np.asarray(state).reshape(-1, S)[np.arange(at.size), at.ravel()].reshape(at.shape)
+    return post, ll, at, st, lp.argmax(-1)
 
 
 def recognize_scale_invariant(bank, x: np.ndarray, scales=SCALES, engine=None):
