@@ -413,9 +413,7 @@ class NumbaEngine:
         if self.n:
             idx = np.zeros(1, dtype=np.int64)
             if one:
-                L = self.shape[0]
-                _fast.update_one(np.zeros(n_features), self._F, self._I, 1.0, np.empty(2 * L),
-                                 np.empty(L + 1, dtype=np.int64), 0)
+                self.stepper(tuple, rows=1)(np.zeros(n_features), 1.0)
             else:
                 self.update(np.zeros((1, n_features)), idx, 1.0)
             self.reset(idx)
