@@ -390,7 +390,8 @@ def over_scales(loglik, state, n_scales: int, temperature: float):
     ll = marginal_over_scales(loglik, S)
     lp = ll / temperature
     best = lp.max(-1, keepdims=True)
-    post = np.exp(lp - np.where(np.isfinite(best), best, 0.0))
+    best[~np.isfinite(best)] = 0.0
+    post = np.exp(lp - best)
     post /= post.sum(-1, keepdims=True)
     at = np.asarray(loglik).reshape(ll.shape + (S,)).argmax(-1)
     st = np.asarray(state).reshape(-1, S)[np.arange(at.size), at.ravel()].reshape(at.shape)
