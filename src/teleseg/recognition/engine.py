@@ -309,7 +309,8 @@ class NumbaEngine:
         self.G[:] = -np.inf
 
     def reset(self, idx) -> None:
-        # nothing outside a state's band is ever read: emptying the bands clears it
+        # emptying the bands clears it (the kernel zeroes a letter's rings at its first
+        # sample, which the whole-ring sums rely on)
         self.lo[idx] = 1
         self.hi[idx] = 0
         self.G[idx] = -np.inf
@@ -362,7 +363,7 @@ class NumbaEngine:
         nf, ni = 2 * L, L + 1
         empty, i64, new, nd, f8 = np.empty, np.int64, tuple.__new__, np.ndarray, np.dtype(float)
         end = rows * nf
-        o = end  # row k of the block: f[o:o + 2L], i[u:u + L + 1], o = 2L k, u = o - k
+        o = end  # row k of the block: f[o:o + 2L], i[u:u + L + 1], o = 2L k, u = (L + 1) k
         u = 0
         f = i = None
 
@@ -378,7 +379,7 @@ class NumbaEngine:
                 i = empty(rows * ni, i64)
                 o = u = 0
             ok = kernel(x, F, I, temperature, f, i, o)
-            if ok == 1 or ok == 2:
+            if ok == 1:
                 a, b = o + L, u + 1
                 o += nf
                 u = b + L
@@ -412,9 +413,7 @@ class NumbaEngine:
         if self.n:
             idx = np.zeros(1, dtype=np.int64)
             if one:
-                L = self.shape[0]
-                _fast.update_one(np.zeros(n_features), self._F, self._I, 1.0, np.empty(2 * L),
-                                 np.empty(L + 1, dtype=np.int64), 0)
+                self.stepper(tuple, rows=1)(np.zeros(n_features), 1.0)
             else:
                 self.update(np.zeros((1, n_features)), idx, 1.0)
             self.reset(idx)
